@@ -1,1 +1,24 @@
-//! placeholder
+//! shoal-proto: everything two shoal components must agree on, and nothing else.
+//! No tokio runtime and no I/O: the radio codec is a pure byte transformation that
+//! plugs into `tokio_util::codec` framing.
+//!
+//! # Layout
+//! - [`ids`]: [`FishId`], the 1..=250 fish address used on the radio and in keys.
+//! - [`keys`]: typed builders for the Zenoh key expressions of DESIGN §2; no other
+//!   crate formats a key string by hand.
+//! - [`messages`]: the JSON payloads on Zenoh (`cmd`, `servo`, `telemetry`, `link`),
+//!   with units in field names.
+//! - [`secret`]: [`FishKey`], a per-fish secret that cannot be printed or serialised.
+//! - [`wire`]: the radio wire format (docs/protocol.md): framing, CRC, MAC, replay
+//!   counter, message payloads, and the codec.
+
+pub mod ids;
+pub mod keys;
+pub mod messages;
+pub mod secret;
+pub mod wire;
+
+pub use ids::FishId;
+pub use keys::{Keys, Topic};
+pub use secret::FishKey;
+pub use shoal_twin::gait::{Gait, TurnDirection};

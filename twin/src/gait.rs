@@ -29,6 +29,8 @@ use crate::reel;
 pub const SERVO_RATE_HZ: u32 = 50;
 /// Resolution of a commanded servo angle (the radio carries tenths of a degree).
 pub const SERVO_RESOLUTION_DEG: f64 = 0.1;
+/// Servo steps per degree: the radio's integer servo unit is 1 / this.
+pub const SERVO_STEPS_PER_DEG: f64 = 10.0;
 /// Largest bend of the active body, |Phi|, the hardware allows (amplitudes tested
 /// in the paper: 10-80 deg).
 pub const MAX_PHI_DEG: f64 = 80.0;
@@ -65,17 +67,33 @@ pub enum Gait {
     Swim {
         frequency_hz: f64,
         amplitude_deg: f64,
+        #[serde(default)]
         bias_deg: f64,
     },
     /// Beat to `beat_angle_deg` in `beat_s`, restore to straight in `restore_s`, repeat.
+    /// Fields left out of JSON default to [`Gait::paper_turn`]'s.
     Turn {
         direction: TurnDirection,
+        #[serde(default = "paper_beat_angle_deg")]
         beat_angle_deg: f64,
+        #[serde(default = "paper_beat_s")]
         beat_s: f64,
+        #[serde(default = "paper_restore_s")]
         restore_s: f64,
     },
     /// Hold one servo angle.
     Servo { servo_deg: f64 },
+}
+
+// The paper's turn (Fig. 15), the default of a turn's unspecified fields.
+fn paper_beat_angle_deg() -> f64 {
+    60.0
+}
+fn paper_beat_s() -> f64 {
+    0.167
+}
+fn paper_restore_s() -> f64 {
+    0.541
 }
 
 /// A gait parameter outside what the hardware can do. Never clamped silently.
@@ -116,9 +134,9 @@ impl Gait {
     pub fn paper_turn(direction: TurnDirection) -> Gait {
         Gait::Turn {
             direction,
-            beat_angle_deg: 60.0,
-            beat_s: 0.167,
-            restore_s: 0.541,
+            beat_angle_deg: paper_beat_angle_deg(),
+            beat_s: paper_beat_s(),
+            restore_s: paper_restore_s(),
         }
     }
 
@@ -155,7 +173,7 @@ impl Gait {
             Gait::Servo { servo_deg } => {
                 let max = reel::servo_deg_from_phi_deg(body, MAX_PHI_DEG);
                 // Round the limit to the radio's resolution so the limit itself is sendable.
-                let max = (max / SERVO_RESOLUTION_DEG).floor() * SERVO_RESOLUTION_DEG;
+                let max = (max * SERVO_STEPS_PER_DEG).floor() / SERVO_STEPS_PER_DEG;
                 check("servo_deg", servo_deg, -max, max, "deg")
             }
         }
@@ -336,8 +354,10 @@ impl GaitGenerator {
 }
 
 /// Round a servo angle to the resolution the radio carries.
+/// Written as steps / 10 (not steps * 0.1) so it gives the very same f64 as a
+/// receiver that divides the integer on the radio by 10.
 pub fn quantize_servo_deg(servo_deg: f64) -> f64 {
-    (servo_deg / SERVO_RESOLUTION_DEG).round() * SERVO_RESOLUTION_DEG
+    (servo_deg * SERVO_STEPS_PER_DEG).round() / SERVO_STEPS_PER_DEG
 }
 
 #[cfg(test)]

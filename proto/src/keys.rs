@@ -1,0 +1,169 @@
+//! Zenoh key expressions (DESIGN §2, a contract). Services build every key through
+//! [`Keys`], so the layout lives in one place and a second fleet can share a Zenoh
+//! network under another root.
+
+use crate::ids::FishId;
+
+/// The per-fish leaves under `{root}/fish/{id}/`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Topic {
+    /// Gait commands, missions -> bridge (JSON [`crate::Gait`]).
+    Cmd,
+    /// Servo angles the fish commanded, bridge -> twin ([`crate::messages::ServoBatch`]).
+    Servo,
+    /// Fish telemetry ([`crate::messages::Telemetry`]).
+    Telemetry,
+    /// Radio link state ([`crate::messages::LinkStatus`]).
+    Link,
+    /// Twin state.
+    Twin,
+    /// Observed pose from a tank tracker.
+    Observed,
+    /// Mission status changes.
+    Mission,
+    /// `foxglove.SceneUpdate` for Foxglove's 3D panel.
+    Scene,
+    /// Raw radio frames received from the fish (bytes).
+    RadioRx,
+    /// Raw radio frames sent to the fish (bytes).
+    RadioTx,
+    /// Liveliness token, held while a bridge hears the fish.
+    Alive,
+}
+
+impl Topic {
+    pub const ALL: [Topic; 11] = [
+        Topic::Cmd,
+        Topic::Servo,
+        Topic::Telemetry,
+        Topic::Link,
+        Topic::Twin,
+        Topic::Observed,
+        Topic::Mission,
+        Topic::Scene,
+        Topic::RadioRx,
+        Topic::RadioTx,
+        Topic::Alive,
+    ];
+
+    /// The key suffix after `{root}/fish/{id}/`.
+    pub fn leaf(self) -> &'static str {
+        match self {
+            Topic::Cmd => "cmd",
+            Topic::Servo => "servo",
+            Topic::Telemetry => "telemetry",
+            Topic::Link => "link",
+            Topic::Twin => "twin",
+            Topic::Observed => "observed",
+            Topic::Mission => "mission",
+            Topic::Scene => "scene",
+            Topic::RadioRx => "radio/rx",
+            Topic::RadioTx => "radio/tx",
+            Topic::Alive => "alive",
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("key root {0:?} is not usable: it must be non-empty chunks of letters, digits, '_' or '-' separated by '/'")]
+pub struct KeyRootError(pub String);
+
+/// Builds the key expressions of one fleet.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Keys {
+    /// The first chunks of every key, `shoal` by default.
+    root: String,
+}
+
+impl Default for Keys {
+    fn default() -> Self {
+        Self {
+            root: "shoal".into(),
+        }
+    }
+}
+
+impl Keys {
+    pub fn new(root: &str) -> Result<Self, KeyRootError> {
+        let ok_chunk = |c: &str| {
+            !c.is_empty()
+                && c.chars()
+                    .all(|ch| ch.is_ascii_alphanumeric() || ch == '_' || ch == '-')
+        };
+        if root.split('/').all(ok_chunk) {
+            Ok(Self {
+                root: root.to_string(),
+            })
+        } else {
+            Err(KeyRootError(root.to_string()))
+        }
+    }
+
+    pub fn root(&self) -> &str {
+        &self.root
+    }
+
+    /// `{root}/fish/{id}/{leaf}`
+    pub fn fish(&self, id: FishId, topic: Topic) -> String {
+        format!("{}/fish/{}/{}", self.root, id, topic.leaf())
+    }
+
+    /// `{root}/fish/*/{leaf}`: one topic of every fish.
+    pub fn every_fish(&self, topic: Topic) -> String {
+        format!("{}/fish/*/{}", self.root, topic.leaf())
+    }
+
+    /// `{root}/fleet/estop`
+    pub fn estop(&self) -> String {
+        format!("{}/fleet/estop", self.root)
+    }
+
+    /// `{root}/**`: everything the fleet says (what the recorder records).
+    pub fn everything(&self) -> String {
+        format!("{}/**", self.root)
+    }
+
+    /// The fish and topic of a concrete per-fish key, or None for any other key.
+    pub fn parse_fish_key(&self, key: &str) -> Option<(FishId, Topic)> {
+        let rest = key.strip_prefix(&self.root)?.strip_prefix("/fish/")?;
+        let (id, leaf) = rest.split_once('/')?;
+        let id: FishId = id.parse().ok()?;
+        let topic = Topic::ALL.into_iter().find(|t| t.leaf() == leaf)?;
+        Some((id, topic))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn keys_match_the_design_table() {
+        let k = Keys::default();
+        let id = FishId::new(3).unwrap();
+        assert_eq!(k.fish(id, Topic::Cmd), "shoal/fish/3/cmd");
+        assert_eq!(k.fish(id, Topic::RadioRx), "shoal/fish/3/radio/rx");
+        assert_eq!(k.fish(id, Topic::Alive), "shoal/fish/3/alive");
+        assert_eq!(k.every_fish(Topic::Telemetry), "shoal/fish/*/telemetry");
+        assert_eq!(k.estop(), "shoal/fleet/estop");
+        assert_eq!(k.everything(), "shoal/**");
+    }
+
+    #[test]
+    fn parse_inverts_build() {
+        let k = Keys::new("tank2/shoal").unwrap();
+        for t in Topic::ALL {
+            let id = FishId::new(250).unwrap();
+            assert_eq!(k.parse_fish_key(&k.fish(id, t)), Some((id, t)));
+        }
+        assert_eq!(k.parse_fish_key("tank2/shoal/fish/0/cmd"), None);
+        assert_eq!(k.parse_fish_key("other/fish/1/cmd"), None);
+    }
+
+    #[test]
+    fn wildcards_are_not_a_root() {
+        assert!(Keys::new("shoal/*").is_err());
+        assert!(Keys::new("").is_err());
+        assert!(Keys::new("a//b").is_err());
+    }
+}

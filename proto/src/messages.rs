@@ -1,0 +1,134 @@
+//! JSON payloads on Zenoh (DESIGN §2). Units are in the field names. Times `_s`
+//! without another qualifier are seconds since the UNIX epoch.
+
+use serde::{Deserialize, Serialize};
+use shoal_twin::gait::Gait;
+
+use crate::ids::FishId;
+use crate::wire::{AckCode, GaitKind};
+
+/// `shoal/fish/{id}/servo`: the servo angles a fish commanded, in order, as the
+/// fish reported them. The twin is stepped by exactly these samples.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ServoBatch {
+    pub fish: FishId,
+    /// The fish's servo tick (count of servo frames since its boot) of `servo_deg[0]`.
+    pub first_tick: u64,
+    /// Seconds between two samples (1 / servo frame rate).
+    pub period_s: f64,
+    /// Commanded servo angles, degrees, oldest first.
+    pub servo_deg: Vec<f64>,
+    /// Servo ticks lost before `first_tick` (a telemetry frame missed on the air).
+    pub gap_ticks: u64,
+}
+
+/// `shoal/fish/{id}/telemetry`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Telemetry {
+    pub fish: FishId,
+    /// When the bridge received it.
+    pub received_s: f64,
+    /// Servo tick of the first servo sample of this report.
+    pub tick: u64,
+    pub gait: GaitKind,
+    /// The last gait the fish acknowledged, as it runs it (rounded to radio units).
+    pub acked_gait: Option<Gait>,
+    pub failsafe: bool,
+    pub battery_v: f64,
+    /// Frames the fish dropped: bad CRC or framing, bad MAC, replayed. Running
+    /// totals since the bridge first heard the fish (the radio carries them mod 256).
+    pub fish_crc_errors: u64,
+    pub fish_mac_rejects: u64,
+    pub fish_replay_rejects: u64,
+    pub servo_deg: Vec<f64>,
+}
+
+/// Radio link state.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LinkState {
+    /// A valid frame was heard within the link timeout.
+    Up,
+    /// The port is gone, or nothing valid was heard for the link timeout.
+    Lost,
+}
+
+/// `shoal/fish/{id}/link`: published on every change and once a second.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LinkStatus {
+    pub fish: FishId,
+    pub state: LinkState,
+    /// Why the link is lost, in words (port missing, silence), when it is.
+    pub reason: Option<String>,
+    /// The serial port (path) of this fish.
+    pub port: String,
+    pub frames_rx: u64,
+    pub frames_tx: u64,
+    pub bytes_rx: u64,
+    pub bytes_tx: u64,
+    /// Frames the fish sent that never arrived (gaps in its sequence numbers).
+    pub frames_lost: u64,
+    pub framing_errors: u64,
+    pub crc_errors: u64,
+    pub mac_rejects: u64,
+    pub replay_rejects: u64,
+    pub malformed: u64,
+    pub cmds_sent: u64,
+    pub cmds_acked: u64,
+    pub cmds_failed: u64,
+    pub retries: u64,
+    /// Port (re)opens that succeeded.
+    pub port_opens: u64,
+    /// When the last valid frame arrived, if ever.
+    pub last_heard_s: Option<f64>,
+    /// When this status was published.
+    pub t_s: f64,
+}
+
+/// The reply to a `cmd` query: what became of the command.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CmdOutcome {
+    pub fish: FishId,
+    /// The command id used on the radio.
+    pub cmd_id: u8,
+    pub state: CmdState,
+    /// The fish's verdict, when it answered.
+    pub code: Option<AckCode>,
+    /// Radio attempts made (1 = no retry).
+    pub attempts: u32,
+    /// The gait as the fish runs it (after rounding to radio units).
+    pub gait: Gait,
+    /// Why it failed, in words, when it did.
+    pub error: Option<String>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum CmdState {
+    /// The fish acknowledged it with code ok.
+    Acked,
+    /// The fish refused it (see `code`).
+    Refused,
+    /// Never acknowledged after every retry, or the link is down.
+    Failed,
+    /// A newer command for the same fish replaced it before it was acked.
+    Superseded,
+}
+
+/// `shoal/fleet/estop` payload (any payload, even empty, triggers the e-stop; this
+/// is what shoal's own services send).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+pub struct Estop {
+    /// Who pulled it, for the log.
+    pub source: String,
+    pub reason: Option<String>,
+}
+
+/// Parse a `cmd` payload, refusing anything the hardware cannot do with an
+/// error that names the field and the limit.
+pub fn parse_cmd(payload: &[u8], body: &shoal_twin::ActiveBodyParams) -> Result<Gait, String> {
+    let gait: Gait =
+        serde_json::from_slice(payload).map_err(|e| format!("cmd is not a valid gait: {e}"))?;
+    gait.validate(body).map_err(|e| e.to_string())?;
+    Ok(gait)
+}
