@@ -12,6 +12,7 @@
 //! - [`wire`]: the radio wire format (docs/protocol.md): framing, CRC, MAC, replay
 //!   counter, message payloads, and the codec.
 
+pub mod fleet;
 pub mod ids;
 pub mod keys;
 pub mod messages;

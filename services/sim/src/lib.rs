@@ -1,1 +1,159 @@
-//! placeholder
+//! shoal-sim: simulated fish that stand in for hardware.
+//!
+//! A simulated fish is the firmware's behaviour ([`firmware`]) running in real
+//! time behind a radio channel emulator ([`channel`]) and a pseudo-terminal
+//! ([`pty`]), so the bridge drives it through tokio-serial exactly as it drives a
+//! real fish on `/dev/ttyUSB0`.
+//!
+//! # Layout
+//! - [`firmware`]: the Nano's logic, no clock, no I/O: parser, key and counter,
+//!   gait generator (shoal-twin's, the one the twin also uses), acks, failsafe,
+//!   telemetry.
+//! - [`channel`]: the APC220 link: pacing, latency, loss, bit flips, bursts.
+//! - [`pty`]: the PTY and its stable port link; unplug and replug.
+//! - [`fish`]: one fish's task tying them together, with a control handle.
+//! - [`run`]: `shoal sim`: N fish, a fleet file, until shutdown.
+//!
+//! # Known limitations
+//! - No physics yet: the simulated fish commands its servo but does not swim.
+//! - The two directions of the channel are paced independently; the real APC220
+//!   is half duplex, so under heavy two-way traffic a real link is slower.
+
+pub mod channel;
+pub mod firmware;
+pub mod fish;
+pub mod pty;
+
+use std::fs::OpenOptions;
+use std::io::Write as _;
+use std::os::unix::fs::{OpenOptionsExt, PermissionsExt};
+use std::path::{Path, PathBuf};
+
+use shoal_proto::fleet::{FleetEntry, FleetFile, DEFAULT_BAUD};
+use shoal_proto::{FishId, FishKey};
+use tokio_util::sync::CancellationToken;
+
+pub use channel::{Burst, ChannelConfig};
+pub use firmware::FirmwareConfig;
+pub use fish::{Control, SimFishConfig, SimFishHandle, SimStatus};
+
+/// `shoal sim`: how many fish, where to put their ports and the fleet file.
+#[derive(Debug, Clone)]
+pub struct SimConfig {
+    /// Fish ids 1..=count.
+    pub count: u8,
+    /// Where to write the fleet file (mode 0600).
+    pub fleet_file: PathBuf,
+    /// Directory for the fish's port links.
+    pub port_dir: PathBuf,
+    pub channel: ChannelConfig,
+    pub firmware: FirmwareConfig,
+    pub seed: u64,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum SimError {
+    #[error("fish count {0} is out of range: it must be within 1..=250")]
+    Count(u8),
+    #[error("could not create port directory {path}: {source}")]
+    PortDir {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("could not create the port of fish {id} at {path}: {source}")]
+    Port {
+        id: FishId,
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("could not write fleet file {path}: {source}")]
+    FleetFile {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+}
+
+/// A fresh random key from the OS.
+pub fn random_key() -> FishKey {
+    let mut k = [0u8; 32];
+    rand::Rng::fill(&mut rand::rngs::OsRng, &mut k);
+    FishKey::from_bytes(k)
+}
+
+/// Write a fleet file readable by its owner only (0600), atomically.
+pub fn write_fleet_file(path: &Path, fleet: &FleetFile) -> std::io::Result<()> {
+    let tmp = path.with_extension("tmp-0600");
+    let _ = std::fs::remove_file(&tmp);
+    let mut f = OpenOptions::new()
+        .write(true)
+        .create_new(true)
+        .mode(0o600)
+        .open(&tmp)?;
+    // mode() is filtered by the umask; make sure of 0600 whatever it is.
+    f.set_permissions(std::fs::Permissions::from_mode(0o600))?;
+    f.write_all(fleet.to_toml().as_bytes())?;
+    f.sync_all()?;
+    std::fs::rename(&tmp, path)
+}
+
+/// Start `config.count` simulated fish and write their fleet file. The fish run
+/// until `shutdown`; join the handles to wait for them.
+pub fn start(
+    config: &SimConfig,
+    shutdown: &CancellationToken,
+) -> Result<Vec<SimFishHandle>, SimError> {
+    if config.count == 0 || config.count > FishId::MAX {
+        return Err(SimError::Count(config.count));
+    }
+    std::fs::create_dir_all(&config.port_dir).map_err(|source| SimError::PortDir {
+        path: config.port_dir.clone(),
+        source,
+    })?;
+    let mut handles = Vec::new();
+    let mut fleet = FleetFile { fish: Vec::new() };
+    for n in 1..=config.count {
+        let id = FishId::new(n).map_err(|_| SimError::Count(config.count))?;
+        let port_link = config.port_dir.join(format!("fish-{n}"));
+        let key = random_key();
+        let fish = SimFishConfig {
+            id,
+            key: key.clone(),
+            port_link: port_link.clone(),
+            channel: config.channel,
+            firmware: config.firmware.clone(),
+            seed: config.seed.wrapping_add(u64::from(n)),
+        };
+        let handle =
+            fish::spawn(fish, shutdown.child_token()).map_err(|source| SimError::Port {
+                id,
+                path: port_link.clone(),
+                source,
+            })?;
+        handles.push(handle);
+        fleet.fish.push(FleetEntry {
+            id,
+            port: port_link.display().to_string(),
+            baud: DEFAULT_BAUD,
+            key,
+        });
+    }
+    write_fleet_file(&config.fleet_file, &fleet).map_err(|source| SimError::FleetFile {
+        path: config.fleet_file.clone(),
+        source,
+    })?;
+    Ok(handles)
+}
+
+/// `shoal sim` as a service: start the fish, run until shutdown, clean up.
+pub async fn run(config: SimConfig, shutdown: CancellationToken) -> Result<(), SimError> {
+    let handles = start(&config, &shutdown)?;
+    for h in &handles {
+        println!("fish {} on {}", h.id, h.port_link.display());
+    }
+    shutdown.cancelled().await;
+    for h in handles {
+        h.join().await;
+    }
+    let _ = std::fs::remove_dir(&config.port_dir);
+    Ok(())
+}

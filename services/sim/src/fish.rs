@@ -1,0 +1,228 @@
+//! One simulated fish: the firmware against real time, behind a radio channel
+//! emulator and a PTY. The bridge cannot tell it from a fish on `/dev/ttyUSB0`.
+
+use std::path::PathBuf;
+use std::time::Duration;
+
+use shoal_proto::{FishId, FishKey};
+use tokio::sync::{mpsc, watch};
+use tokio::task::JoinHandle;
+use tokio::time::{Instant, MissedTickBehavior};
+use tokio_util::sync::CancellationToken;
+
+use crate::channel::{Channel, ChannelConfig, ChannelStats};
+use crate::firmware::{Eeprom, Firmware, FirmwareConfig, FirmwareStatus};
+use crate::pty::Pty;
+
+#[derive(Debug, Clone)]
+pub struct SimFishConfig {
+    pub id: FishId,
+    pub key: FishKey,
+    /// The stable port path (a symlink to the PTY) the bridge opens.
+    pub port_link: PathBuf,
+    /// Ground -> fish and fish -> ground impairments (the same both ways).
+    pub channel: ChannelConfig,
+    pub firmware: FirmwareConfig,
+    /// Seeds the channel's randomness, so a run can be repeated.
+    pub seed: u64,
+}
+
+/// Things a test (or an operator at the console) can do to a simulated fish.
+#[derive(Debug, Clone)]
+pub enum Control {
+    /// The radio's USB adapter vanishes: the PTY closes and the port link goes.
+    Unplug,
+    /// It comes back (a new PTY behind the same link).
+    Replug,
+    /// The fish reboots: RAM state lost, EEPROM (boot counter) kept.
+    Reboot,
+    /// Change the channel's impairments.
+    SetChannel(ChannelConfig),
+    /// The fish's radio goes silent (nothing sent or received) or comes back.
+    Silence(bool),
+}
+
+/// What a simulated fish shows of itself.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct SimStatus {
+    pub firmware: FirmwareStatus,
+    pub plugged: bool,
+    pub silenced: bool,
+    /// The PTY behind the link, while plugged.
+    pub pty: Option<PathBuf>,
+    /// Fish -> ground channel.
+    pub uplink: ChannelStats,
+    /// Ground -> fish channel.
+    pub downlink: ChannelStats,
+    pub boots: u32,
+}
+
+pub struct SimFishHandle {
+    pub id: FishId,
+    pub port_link: PathBuf,
+    control: mpsc::UnboundedSender<Control>,
+    status: watch::Receiver<SimStatus>,
+    task: JoinHandle<()>,
+}
+
+impl SimFishHandle {
+    pub fn control(&self, c: Control) {
+        // The task only ends at shutdown; a control sent then has nothing to act on.
+        let _ = self.control.send(c);
+    }
+
+    pub fn status(&self) -> SimStatus {
+        self.status.borrow().clone()
+    }
+
+    pub fn watch(&self) -> watch::Receiver<SimStatus> {
+        self.status.clone()
+    }
+
+    /// Wait until the task has finished (after the shutdown token fired).
+    pub async fn join(self) {
+        let _ = self.task.await;
+    }
+}
+
+/// Start a simulated fish. The port exists when this returns.
+pub fn spawn(config: SimFishConfig, shutdown: CancellationToken) -> std::io::Result<SimFishHandle> {
+    let pty = Pty::open(&config.port_link)?;
+    let (control, control_rx) = mpsc::unbounded_channel();
+    let (status_tx, status) = watch::channel(SimStatus::default());
+    let handle_link = config.port_link.clone();
+    let id = config.id;
+    let task = tokio::spawn(run(config, pty, control_rx, status_tx, shutdown));
+    Ok(SimFishHandle {
+        id,
+        port_link: handle_link,
+        control,
+        status,
+        task,
+    })
+}
+
+async fn read_port(pty: Option<&Pty>, buf: &mut [u8]) -> std::io::Result<usize> {
+    match pty {
+        Some(p) => p.read(buf).await,
+        None => std::future::pending().await,
+    }
+}
+
+async fn arrival(at: Option<Instant>) {
+    match at {
+        Some(t) => tokio::time::sleep_until(t).await,
+        None => std::future::pending().await,
+    }
+}
+
+async fn run(
+    config: SimFishConfig,
+    pty: Pty,
+    mut control: mpsc::UnboundedReceiver<Control>,
+    status: watch::Sender<SimStatus>,
+    shutdown: CancellationToken,
+) {
+    let mut eeprom = Eeprom::default();
+    let (mut firmware, hello) = Firmware::boot(
+        config.id,
+        config.key.clone(),
+        &mut eeprom,
+        config.firmware.clone(),
+    );
+    let mut up = Channel::new(config.channel, config.seed);
+    let mut down = Channel::new(config.channel, config.seed ^ 0x5eed);
+    let mut pty = Some(pty);
+    let mut silenced = false;
+    up.push(Instant::now(), &hello);
+
+    let mut ticker = tokio::time::interval(Duration::from_millis(20));
+    // A late tick is caught up, so the fish's servo ticks keep to real time.
+    ticker.set_missed_tick_behavior(MissedTickBehavior::Burst);
+    let mut buf = [0u8; 512];
+
+    loop {
+        let next_down = down.next_arrival();
+        let next_up = up.next_arrival();
+        tokio::select! {
+            _ = shutdown.cancelled() => break,
+            _ = ticker.tick() => {
+                let (_servo, bytes) = firmware.tick();
+                if !silenced {
+                    up.push(Instant::now(), &bytes);
+                }
+                status.send_modify(|s| {
+                    s.firmware = firmware.status().clone();
+                    s.uplink = up.stats();
+                    s.downlink = down.stats();
+                });
+            }
+            r = read_port(pty.as_ref(), &mut buf) => match r {
+                Ok(n) if n > 0 => {
+                    if !silenced {
+                        down.push(Instant::now(), &buf[..n]);
+                    }
+                }
+                // EOF or an error on the master: nothing to read until replugged.
+                _ => {
+                    tracing::warn!(fish = %config.id, "pty read failed; treating the port as unplugged");
+                    if let Some(p) = pty.take() { p.close(); }
+                }
+            },
+            _ = arrival(next_down) => {
+                let bytes = down.take_arrived(Instant::now());
+                let reply = firmware.receive(&bytes);
+                up.push(Instant::now(), &reply);
+            }
+            _ = arrival(next_up) => {
+                let bytes = up.take_arrived(Instant::now());
+                if let Some(p) = &pty {
+                    p.write_now(&bytes);
+                }
+            }
+            Some(c) = control.recv() => {
+                match c {
+                    Control::Unplug => {
+                        if let Some(p) = pty.take() { p.close(); }
+                        up.clear();
+                        down.clear();
+                    }
+                    Control::Replug => {
+                        if pty.is_none() {
+                            match Pty::open(&config.port_link) {
+                                Ok(p) => pty = Some(p),
+                                Err(e) => tracing::error!(fish = %config.id, error = %e, "could not replug the pty"),
+                            }
+                        }
+                    }
+                    Control::Reboot => {
+                        let (fw, hello) = Firmware::boot(config.id, config.key.clone(), &mut eeprom, config.firmware.clone());
+                        firmware = fw;
+                        up.push(Instant::now(), &hello);
+                    }
+                    Control::SetChannel(c) => {
+                        up.set_config(c);
+                        down.set_config(c);
+                    }
+                    Control::Silence(on) => silenced = on,
+                }
+                status.send_modify(|s| {
+                    s.plugged = pty.is_some();
+                    s.silenced = silenced;
+                    s.pty = pty.as_ref().map(|p| p.slave_path().to_path_buf());
+                    s.boots = eeprom.boot_count;
+                });
+            }
+        }
+        if status.borrow().plugged != pty.is_some() || status.borrow().boots != eeprom.boot_count {
+            status.send_modify(|s| {
+                s.plugged = pty.is_some();
+                s.pty = pty.as_ref().map(|p| p.slave_path().to_path_buf());
+                s.boots = eeprom.boot_count;
+            });
+        }
+    }
+    if let Some(p) = pty.take() {
+        p.close();
+    }
+}
