@@ -1,1 +1,169 @@
-//! placeholder
+//! shoal-bridge: each fish's radio serial port <-> Zenoh.
+//!
+//! For every fish the bridge opens its serial port with tokio-serial (a real
+//! radio on `/dev/ttyUSB0` or a simulated fish's PTY: the bridge cannot tell), and
+//! - publishes what the fish says: `servo` (every commanded servo angle, for the
+//!   twin), `telemetry`, `link` (state and counters), `radio/rx` and `radio/tx` (raw
+//!   frames) and holds the liveliness token `alive` while it hears the fish;
+//! - takes gait commands from `cmd` (a put: fire and forget; a query with the
+//!   command as payload: answered with the outcome once acked or failed) and sends
+//!   them with ack and retry; sends heartbeats; stops every fish on `fleet/estop`;
+//! - reopens a port that vanishes, with backoff, reporting the link "lost".
+//!
+//! Keys never leave the bridge: not on Zenoh, not in logs, not in errors.
+//!
+//! # Layout
+//! - [`config`]: fish, ports, keys (fleet file or key file), timing.
+//! - `link`: one fish's link task.
+//! - [`run`]: the service: one link task per fish, Zenoh subscribers and queryables.
+//!
+//! # Known limitations
+//! - One fish per serial port: the frame carries a fish id, but a shared radio
+//!   channel (several fish on one APC220 frequency) would need a half-duplex
+//!   transmit scheduler, which is not built.
+
+pub mod config;
+mod link;
+
+use std::collections::BTreeMap;
+
+use shoal_proto::messages::parse_cmd;
+use shoal_proto::{FishId, Gait, Topic};
+use tokio::sync::{mpsc, oneshot};
+use tokio::task::JoinSet;
+use tokio_util::sync::CancellationToken;
+use zenoh::bytes::Encoding;
+use zenoh::Session;
+
+pub use config::{load_fleet_file, single_fish, BridgeConfig, ConfigError, FishLinkConfig, LinkTiming};
+use link::{CmdRequest, Link};
+
+#[derive(Debug, thiserror::Error)]
+pub enum BridgeError {
+    #[error("the bridge has no fish to serve")]
+    NoFish,
+    #[error("fish {0} is listed twice")]
+    Duplicate(FishId),
+    #[error("zenoh: {0}")]
+    Zenoh(#[from] zenoh::Error),
+}
+
+/// Run the bridge until `shutdown` is cancelled.
+pub async fn run(config: BridgeConfig, session: Session, shutdown: CancellationToken) -> Result<(), BridgeError> {
+    if config.fish.is_empty() {
+        return Err(BridgeError::NoFish);
+    }
+    let mut senders: BTreeMap<FishId, mpsc::Sender<CmdRequest>> = BTreeMap::new();
+    let mut tasks = JoinSet::new();
+    for fish in &config.fish {
+        if senders.contains_key(&fish.id) {
+            return Err(BridgeError::Duplicate(fish.id));
+        }
+        let (tx, rx) = mpsc::channel(16);
+        senders.insert(fish.id, tx.clone());
+        let link = Link::new(fish.clone(), config.timing, session.clone(), config.keys.clone()).await?;
+        tasks.spawn(link.run(rx, shutdown.clone()));
+        tasks.spawn(serve_commands(fish.id, tx, session.clone(), config.clone(), shutdown.clone()));
+        tracing::info!(fish = %fish.id, port = %fish.port, baud = fish.baud, "serving");
+    }
+    tasks.spawn(serve_estop(senders, session.clone(), config.clone(), shutdown.clone()));
+    while let Some(r) = tasks.join_next().await {
+        if let Err(e) = r {
+            tracing::error!("a bridge task failed: {e}");
+        }
+    }
+    Ok(())
+}
+
+/// `cmd` puts and queries for one fish.
+async fn serve_commands(
+    id: FishId,
+    tx: mpsc::Sender<CmdRequest>,
+    session: Session,
+    config: BridgeConfig,
+    shutdown: CancellationToken,
+) {
+    let key = config.keys.fish(id, Topic::Cmd);
+    let (sub, queryable) = match (session.declare_subscriber(&key).await, session.declare_queryable(&key).await) {
+        (Ok(s), Ok(q)) => (s, q),
+        (Err(e), _) | (_, Err(e)) => {
+            tracing::error!(fish = %id, "cannot subscribe to {key}: {e}");
+            return;
+        }
+    };
+    loop {
+        tokio::select! {
+            _ = shutdown.cancelled() => break,
+            sample = sub.recv_async() => {
+                let Ok(sample) = sample else { break };
+                match parse_cmd(&sample.payload().to_bytes(), &config.body) {
+                    Ok(gait) => {
+                        if tx.send(CmdRequest { gait, reply: None }).await.is_err() {
+                            break;
+                        }
+                    }
+                    Err(e) => tracing::warn!(fish = %id, "refused a cmd on {key}: {e}"),
+                }
+            }
+            query = queryable.recv_async() => {
+                let Ok(query) = query else { break };
+                let payload = query.payload().map(|p| p.to_bytes().to_vec()).unwrap_or_default();
+                match parse_cmd(&payload, &config.body) {
+                    Ok(gait) => {
+                        let (reply_tx, reply_rx) = oneshot::channel();
+                        if tx.send(CmdRequest { gait, reply: Some(reply_tx) }).await.is_err() {
+                            break;
+                        }
+                        // Answer when the fish has, without holding up the next command.
+                        tokio::spawn(async move {
+                            let answer = match reply_rx.await {
+                                Ok(outcome) => serde_json::to_vec(&outcome).unwrap_or_default(),
+                                Err(_) => br#"{"error":"the link task stopped"}"#.to_vec(),
+                            };
+                            let ke = query.key_expr().clone();
+                            let _ = query.reply(ke, answer).encoding(Encoding::APPLICATION_JSON).await;
+                        });
+                    }
+                    Err(e) => {
+                        let body = serde_json::json!({ "error": e }).to_string();
+                        let _ = query.reply_err(body).encoding(Encoding::APPLICATION_JSON).await;
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// `fleet/estop`: stop every fish this bridge serves, whatever the payload.
+async fn serve_estop(
+    links: BTreeMap<FishId, mpsc::Sender<CmdRequest>>,
+    session: Session,
+    config: BridgeConfig,
+    shutdown: CancellationToken,
+) {
+    let key = config.keys.estop();
+    let sub = match session.declare_subscriber(&key).await {
+        Ok(s) => s,
+        Err(e) => {
+            tracing::error!("cannot subscribe to {key}: {e}");
+            return;
+        }
+    };
+    loop {
+        tokio::select! {
+            _ = shutdown.cancelled() => break,
+            sample = sub.recv_async() => {
+                let Ok(sample) = sample else { break };
+                let who = String::from_utf8_lossy(&sample.payload().to_bytes()).chars().take(200).collect::<String>();
+                tracing::warn!("E-STOP received ({who}): stopping {} fish", links.len());
+                for tx in links.values() {
+                    // try_send: an e-stop must not wait behind a full queue; the
+                    // queue holds at most a few commands and the newest wins anyway.
+                    if tx.try_send(CmdRequest { gait: Gait::Stop, reply: None }).is_err() {
+                        let _ = tx.send(CmdRequest { gait: Gait::Stop, reply: None }).await;
+                    }
+                }
+            }
+        }
+    }
+}

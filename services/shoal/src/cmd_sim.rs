@@ -1,0 +1,90 @@
+//! `shoal sim`: simulated fish on PTYs, and their fleet file.
+
+use std::path::PathBuf;
+use std::time::Duration;
+
+use anyhow::bail;
+use shoal_sim::{Burst, ChannelConfig, FirmwareConfig, SimConfig};
+use tokio_util::sync::CancellationToken;
+
+#[derive(Debug, clap::Args)]
+pub struct SimArgs {
+    /// How many fish (ids 1..=N).
+    #[arg(long = "fish", default_value_t = 1)]
+    pub count: u8,
+    /// Where to write the fleet file (ids, ports, fresh keys; mode 0600).
+    #[arg(long, value_name = "PATH")]
+    pub fleet_file: PathBuf,
+    /// Directory for the port links [default: a fresh one under the temp dir].
+    #[arg(long, value_name = "DIR")]
+    pub port_dir: Option<PathBuf>,
+    /// Probability that the radio loses a byte (0..=1).
+    #[arg(long, default_value_t = 0.0)]
+    pub loss: f64,
+    /// Probability that the radio flips a bit (0..=1).
+    #[arg(long, default_value_t = 0.0)]
+    pub flip: f64,
+    /// Air latency, milliseconds.
+    #[arg(long, default_value_t = 5)]
+    pub latency_ms: u64,
+    /// Radio UART rate.
+    #[arg(long, default_value_t = 9600)]
+    pub baud: u32,
+    /// Bursts of loss: mean seconds between bursts (enables bursts).
+    #[arg(long, value_name = "S")]
+    pub burst_every_s: Option<f64>,
+    /// Bursts of loss: mean burst length, seconds.
+    #[arg(long, value_name = "S", default_value_t = 0.2)]
+    pub burst_length_s: f64,
+    /// Seed for the channel's randomness [default: random].
+    #[arg(long)]
+    pub seed: Option<u64>,
+}
+
+fn probability(flag: &str, v: f64) -> anyhow::Result<f64> {
+    if (0.0..=1.0).contains(&v) {
+        Ok(v)
+    } else {
+        bail!("--{flag} {v} is out of range: a probability must be within 0..=1")
+    }
+}
+
+pub async fn run(args: SimArgs, shutdown: CancellationToken) -> anyhow::Result<()> {
+    if args.count == 0 || args.count > 250 {
+        bail!("--fish {} is out of range: it must be within 1..=250", args.count);
+    }
+    if ![1200, 2400, 4800, 9600, 19200, 38400, 57600].contains(&args.baud) {
+        bail!("--baud {} is not a rate the APC220 speaks (1200 ... 57600)", args.baud);
+    }
+    let burst = match args.burst_every_s {
+        Some(every) if every > 0.0 && args.burst_length_s > 0.0 => {
+            Some(Burst { mean_good_s: every, mean_bad_s: args.burst_length_s, loss: 0.9 })
+        }
+        Some(every) => bail!("--burst-every-s {every} and --burst-length-s {} must be positive", args.burst_length_s),
+        None => None,
+    };
+    let channel = ChannelConfig {
+        baud: args.baud,
+        latency: Duration::from_millis(args.latency_ms),
+        loss: probability("loss", args.loss)?,
+        flip: probability("flip", args.flip)?,
+        burst,
+    };
+    let port_dir =
+        args.port_dir.unwrap_or_else(|| std::env::temp_dir().join(format!("shoal-sim-{}", std::process::id())));
+    let config = SimConfig {
+        count: args.count,
+        fleet_file: args.fleet_file.clone(),
+        port_dir,
+        channel,
+        firmware: FirmwareConfig::default(),
+        seed: args.seed.unwrap_or_else(rand_seed),
+    };
+    println!("fleet file {} (mode 0600)", args.fleet_file.display());
+    shoal_sim::run(config, shutdown).await?;
+    Ok(())
+}
+
+fn rand_seed() -> u64 {
+    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_nanos() as u64).unwrap_or(1)
+}
