@@ -1,1 +1,269 @@
-//! placeholder
+//! The test rig: simulated fish on real PTYs, the real bridge opening them with
+//! tokio-serial, and two real Zenoh sessions on loopback (multicast off): the
+//! bridge's and a client's, as another process would have.
+
+use std::net::TcpListener;
+use std::time::Duration;
+
+use serde::de::DeserializeOwned;
+use shoal_bridge::{BridgeConfig, FishLinkConfig, LinkTiming};
+use shoal_proto::messages::CmdOutcome;
+use shoal_proto::{FishId, Keys, Topic};
+use shoal_sim::{ChannelConfig, FirmwareConfig, SimFishConfig, SimFishHandle};
+use tokio::task::JoinHandle;
+use tokio::time::Instant;
+use tokio_util::sync::CancellationToken;
+use zenoh::handlers::FifoChannelHandler;
+use zenoh::pubsub::Subscriber;
+use zenoh::sample::Sample;
+use zenoh::Session;
+
+pub type Sub = Subscriber<FifoChannelHandler<Sample>>;
+
+/// Log to the test output when RUST_LOG is set.
+pub fn init_logs() {
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(tracing_subscriber::EnvFilter::from_default_env())
+        .with_test_writer()
+        .try_init();
+}
+
+/// A TCP port nobody listens on right now.
+pub fn free_port() -> u16 {
+    TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .map(|a| a.port())
+        .expect("a free loopback port")
+}
+
+fn loopback_config(listen: Option<u16>, connect: Option<u16>) -> zenoh::Config {
+    let mut c = zenoh::Config::default();
+    c.insert_json5("mode", r#""peer""#).unwrap();
+    c.insert_json5("scouting/multicast/enabled", "false")
+        .unwrap();
+    c.insert_json5("scouting/gossip/enabled", "false").unwrap();
+    c.insert_json5(
+        "listen/endpoints",
+        &match listen {
+            Some(p) => format!(r#"["tcp/127.0.0.1:{p}"]"#),
+            None => "[]".into(),
+        },
+    )
+    .unwrap();
+    if let Some(p) = connect {
+        c.insert_json5("connect/endpoints", &format!(r#"["tcp/127.0.0.1:{p}"]"#))
+            .unwrap();
+    }
+    c
+}
+
+/// Two Zenoh peers on loopback: the first listens, the second connects to it.
+pub async fn zenoh_pair() -> (Session, Session) {
+    let port = free_port();
+    let a = zenoh::open(loopback_config(Some(port), None))
+        .await
+        .expect("zenoh session a");
+    let b = zenoh::open(loopback_config(None, Some(port)))
+        .await
+        .expect("zenoh session b");
+    (a, b)
+}
+
+/// Link timing for tests: the defaults, with a longer command timeout so that a
+/// lossy channel gets enough retries.
+pub fn timing() -> LinkTiming {
+    LinkTiming::default()
+}
+
+pub struct Rig {
+    pub fish: Vec<SimFishHandle>,
+    pub links: Vec<FishLinkConfig>,
+    pub client: Session,
+    pub bridge_session: Session,
+    pub keys: Keys,
+    sim_stop: CancellationToken,
+    bridge_stop: CancellationToken,
+    bridge: Option<JoinHandle<()>>,
+    _dir: tempfile::TempDir,
+}
+
+impl Rig {
+    /// `n` simulated fish on PTYs and a bridge serving them.
+    pub async fn start(n: u8, channel: ChannelConfig, timing: LinkTiming) -> Rig {
+        Self::start_with(n, channel, timing, |_| {}).await
+    }
+
+    /// As [`Rig::start`], letting the test alter the bridge's view of the fleet
+    /// (a wrong key, say) before it starts.
+    pub async fn start_with(
+        n: u8,
+        channel: ChannelConfig,
+        timing: LinkTiming,
+        alter: impl FnOnce(&mut Vec<FishLinkConfig>),
+    ) -> Rig {
+        init_logs();
+        let dir = tempfile::tempdir().expect("temp dir");
+        let sim_stop = CancellationToken::new();
+        let mut fish = Vec::new();
+        let mut links = Vec::new();
+        for i in 1..=n {
+            let id = FishId::new(i).unwrap();
+            let key = shoal_sim::random_key();
+            let port_link = dir.path().join(format!("fish-{i}"));
+            let cfg = SimFishConfig {
+                id,
+                key: key.clone(),
+                port_link: port_link.clone(),
+                channel,
+                firmware: FirmwareConfig::default(),
+                seed: 1000 + u64::from(i),
+            };
+            fish.push(shoal_sim::fish::spawn(cfg, sim_stop.child_token()).expect("sim fish"));
+            links.push(FishLinkConfig {
+                id,
+                port: port_link.display().to_string(),
+                baud: 9600,
+                key,
+            });
+        }
+        alter(&mut links);
+        let (bridge_session, client) = zenoh_pair().await;
+        let mut rig = Rig {
+            fish,
+            links,
+            client,
+            bridge_session,
+            keys: Keys::default(),
+            sim_stop,
+            bridge_stop: CancellationToken::new(),
+            bridge: None,
+            _dir: dir,
+        };
+        rig.start_bridge(timing);
+        rig
+    }
+
+    pub fn start_bridge(&mut self, timing: LinkTiming) {
+        let mut config = BridgeConfig::new(self.links.clone());
+        config.timing = timing;
+        self.bridge_stop = CancellationToken::new();
+        let stop = self.bridge_stop.clone();
+        let session = self.bridge_session.clone();
+        self.bridge = Some(tokio::spawn(async move {
+            shoal_bridge::run(config, session, stop)
+                .await
+                .expect("bridge runs");
+        }));
+    }
+
+    /// Stop the bridge (as a crash or Ctrl-C would) and wait for it to finish.
+    pub async fn stop_bridge(&mut self) {
+        self.bridge_stop.cancel();
+        if let Some(b) = self.bridge.take() {
+            let _ = b.await;
+        }
+    }
+
+    pub fn fish(&self, id: u8) -> &SimFishHandle {
+        &self.fish[usize::from(id - 1)]
+    }
+
+    pub fn key(&self, id: u8, topic: Topic) -> String {
+        self.keys.fish(FishId::new(id).unwrap(), topic)
+    }
+
+    pub async fn subscribe(&self, id: u8, topic: Topic) -> Sub {
+        self.client
+            .declare_subscriber(self.key(id, topic))
+            .await
+            .expect("subscriber")
+    }
+
+    /// Send a command as a Zenoh query and wait for its outcome. Retries the query
+    /// while no queryable answers yet (declarations propagate asynchronously).
+    pub async fn command(&self, id: u8, gait: serde_json::Value, within: Duration) -> CmdOutcome {
+        let deadline = Instant::now() + within;
+        let key = self.key(id, Topic::Cmd);
+        loop {
+            let replies = self
+                .client
+                .get(&key)
+                .payload(gait.to_string())
+                .timeout(deadline.saturating_duration_since(Instant::now()))
+                .await
+                .expect("get");
+            if let Ok(reply) = replies.recv_async().await {
+                let sample = reply.result().expect("the bridge accepted the command");
+                return serde_json::from_slice(&sample.payload().to_bytes()).expect("a CmdOutcome");
+            }
+            assert!(
+                Instant::now() < deadline,
+                "no answer to the command on {key}"
+            );
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+    }
+
+    pub async fn shutdown(mut self) {
+        self.stop_bridge().await;
+        self.sim_stop.cancel();
+        for f in self.fish.drain(..) {
+            f.join().await;
+        }
+        let _ = self.client.close().await;
+        let _ = self.bridge_session.close().await;
+    }
+}
+
+/// The first JSON sample on `sub` for which `pred` holds, within `within`.
+pub async fn wait_for<T: DeserializeOwned>(
+    sub: &Sub,
+    within: Duration,
+    mut pred: impl FnMut(&T) -> bool,
+) -> T {
+    let deadline = Instant::now() + within;
+    loop {
+        let left = deadline.saturating_duration_since(Instant::now());
+        match tokio::time::timeout(left, sub.recv_async()).await {
+            Ok(Ok(sample)) => {
+                let Ok(v) = serde_json::from_slice::<T>(&sample.payload().to_bytes()) else {
+                    continue;
+                };
+                if pred(&v) {
+                    return v;
+                }
+            }
+            Ok(Err(e)) => panic!("subscriber on {} closed: {e}", sub.key_expr()),
+            Err(_) => panic!("nothing matching on {} within {within:?}", sub.key_expr()),
+        }
+    }
+}
+
+/// Poll a simulated fish's status until `pred` holds, within `within`.
+pub async fn wait_fish(
+    fish: &SimFishHandle,
+    within: Duration,
+    what: &str,
+    mut pred: impl FnMut(&shoal_sim::SimStatus) -> bool,
+) -> shoal_sim::SimStatus {
+    let mut w = fish.watch();
+    let result = tokio::time::timeout(within, async {
+        loop {
+            if pred(&w.borrow_and_update()) {
+                return w.borrow().clone();
+            }
+            if w.changed().await.is_err() {
+                panic!("fish {} stopped", fish.id);
+            }
+        }
+    })
+    .await;
+    match result {
+        Ok(s) => s,
+        Err(_) => panic!(
+            "fish {}: not {what} within {within:?}: {:?}",
+            fish.id,
+            fish.status()
+        ),
+    }
+}

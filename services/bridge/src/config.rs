@@ -64,14 +64,22 @@ pub struct BridgeConfig {
 
 impl BridgeConfig {
     pub fn new(fish: Vec<FishLinkConfig>) -> Self {
-        Self { fish, keys: Keys::default(), timing: LinkTiming::default(), body: ActiveBodyParams::default() }
+        Self {
+            fish,
+            keys: Keys::default(),
+            timing: LinkTiming::default(),
+            body: ActiveBodyParams::default(),
+        }
     }
 }
 
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
     #[error("cannot read {path}: {source}")]
-    Read { path: PathBuf, source: std::io::Error },
+    Read {
+        path: PathBuf,
+        source: std::io::Error,
+    },
     #[error(
         "{path} holds secret keys but others can read it (mode {mode:04o}); run `chmod 600 {path}`"
     )]
@@ -84,33 +92,61 @@ pub enum ConfigError {
 
 /// Read a file that holds secrets, refusing one that group or others can read.
 fn read_secret_file(path: &Path) -> Result<String, ConfigError> {
-    let meta = std::fs::metadata(path).map_err(|source| ConfigError::Read { path: path.into(), source })?;
+    let meta = std::fs::metadata(path).map_err(|source| ConfigError::Read {
+        path: path.into(),
+        source,
+    })?;
     let mode = meta.permissions().mode() & 0o777;
     if mode & 0o077 != 0 {
-        return Err(ConfigError::Permissions { path: path.into(), mode });
+        return Err(ConfigError::Permissions {
+            path: path.into(),
+            mode,
+        });
     }
-    std::fs::read_to_string(path).map_err(|source| ConfigError::Read { path: path.into(), source })
+    std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+        path: path.into(),
+        source,
+    })
 }
 
 /// Every fish of a fleet file.
 pub fn load_fleet_file(path: &Path) -> Result<Vec<FishLinkConfig>, ConfigError> {
     let text = read_secret_file(path)?;
-    let fleet =
-        FleetFile::parse(&text).map_err(|e| ConfigError::Invalid { path: path.into(), message: e.to_string() })?;
+    let fleet = FleetFile::parse(&text).map_err(|e| ConfigError::Invalid {
+        path: path.into(),
+        message: e.to_string(),
+    })?;
     if fleet.fish.is_empty() {
         return Err(ConfigError::Empty { path: path.into() });
     }
     Ok(fleet
         .fish
         .into_iter()
-        .map(|f| FishLinkConfig { id: f.id, port: f.port, baud: f.baud, key: f.key })
+        .map(|f| FishLinkConfig {
+            id: f.id,
+            port: f.port,
+            baud: f.baud,
+            key: f.key,
+        })
         .collect())
 }
 
 /// One fish from the command line: a port and a key file (64 hex digits).
-pub fn single_fish(id: FishId, port: String, baud: Option<u32>, key_file: &Path) -> Result<FishLinkConfig, ConfigError> {
+pub fn single_fish(
+    id: FishId,
+    port: String,
+    baud: Option<u32>,
+    key_file: &Path,
+) -> Result<FishLinkConfig, ConfigError> {
     let text = read_secret_file(key_file)?;
-    let key =
-        FishKey::from_hex(&text).map_err(|e| ConfigError::Invalid { path: key_file.into(), message: e.to_string() })?;
-    Ok(FishLinkConfig { id, port, baud: baud.unwrap_or(DEFAULT_BAUD), key })
+    let key = FishKey::from_hex(&text).map_err(|e| ConfigError::Invalid {
+        path: key_file.into(),
+        message: e.to_string(),
+    })?;
+    Ok(FishLinkConfig {
+        id,
+        port,
+        baud: baud.unwrap_or(DEFAULT_BAUD),
+        key,
+    })
 }

@@ -35,7 +35,9 @@ use tokio_util::sync::CancellationToken;
 use zenoh::bytes::Encoding;
 use zenoh::Session;
 
-pub use config::{load_fleet_file, single_fish, BridgeConfig, ConfigError, FishLinkConfig, LinkTiming};
+pub use config::{
+    load_fleet_file, single_fish, BridgeConfig, ConfigError, FishLinkConfig, LinkTiming,
+};
 use link::{CmdRequest, Link};
 
 #[derive(Debug, thiserror::Error)]
@@ -49,7 +51,11 @@ pub enum BridgeError {
 }
 
 /// Run the bridge until `shutdown` is cancelled.
-pub async fn run(config: BridgeConfig, session: Session, shutdown: CancellationToken) -> Result<(), BridgeError> {
+pub async fn run(
+    config: BridgeConfig,
+    session: Session,
+    shutdown: CancellationToken,
+) -> Result<(), BridgeError> {
     if config.fish.is_empty() {
         return Err(BridgeError::NoFish);
     }
@@ -61,12 +67,29 @@ pub async fn run(config: BridgeConfig, session: Session, shutdown: CancellationT
         }
         let (tx, rx) = mpsc::channel(16);
         senders.insert(fish.id, tx.clone());
-        let link = Link::new(fish.clone(), config.timing, session.clone(), config.keys.clone()).await?;
+        let link = Link::new(
+            fish.clone(),
+            config.timing,
+            session.clone(),
+            config.keys.clone(),
+        )
+        .await?;
         tasks.spawn(link.run(rx, shutdown.clone()));
-        tasks.spawn(serve_commands(fish.id, tx, session.clone(), config.clone(), shutdown.clone()));
+        tasks.spawn(serve_commands(
+            fish.id,
+            tx,
+            session.clone(),
+            config.clone(),
+            shutdown.clone(),
+        ));
         tracing::info!(fish = %fish.id, port = %fish.port, baud = fish.baud, "serving");
     }
-    tasks.spawn(serve_estop(senders, session.clone(), config.clone(), shutdown.clone()));
+    tasks.spawn(serve_estop(
+        senders,
+        session.clone(),
+        config.clone(),
+        shutdown.clone(),
+    ));
     while let Some(r) = tasks.join_next().await {
         if let Err(e) = r {
             tracing::error!("a bridge task failed: {e}");
@@ -84,7 +107,10 @@ async fn serve_commands(
     shutdown: CancellationToken,
 ) {
     let key = config.keys.fish(id, Topic::Cmd);
-    let (sub, queryable) = match (session.declare_subscriber(&key).await, session.declare_queryable(&key).await) {
+    let (sub, queryable) = match (
+        session.declare_subscriber(&key).await,
+        session.declare_queryable(&key).await,
+    ) {
         (Ok(s), Ok(q)) => (s, q),
         (Err(e), _) | (_, Err(e)) => {
             tracing::error!(fish = %id, "cannot subscribe to {key}: {e}");

@@ -6,8 +6,10 @@ use std::time::{SystemTime, UNIX_EPOCH};
 
 use bytes::{Bytes, BytesMut};
 use shoal_proto::messages::{CmdOutcome, CmdState, LinkState, LinkStatus, ServoBatch, Telemetry};
-use shoal_proto::wire::{AckCode, Accepted, FrameOpener, FrameSealer, Inbound, Message, RejectKind, TelemetryReport};
 use shoal_proto::wire::{message::deg, Direction};
+use shoal_proto::wire::{
+    Accepted, AckCode, FrameOpener, FrameSealer, Inbound, Message, RejectKind, TelemetryReport,
+};
 use shoal_proto::{Gait, Keys, Topic};
 use shoal_twin::gait::SERVO_RATE_HZ;
 use tokio::io::{AsyncReadExt, AsyncWriteExt, ReadHalf, WriteHalf};
@@ -73,7 +75,10 @@ pub(crate) struct Link {
 }
 
 fn now_s() -> f64 {
-    SystemTime::now().duration_since(UNIX_EPOCH).map(|d| d.as_secs_f64()).unwrap_or(0.0)
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map(|d| d.as_secs_f64())
+        .unwrap_or(0.0)
 }
 
 async fn sleep_until_opt(at: Option<Instant>) {
@@ -97,8 +102,16 @@ impl Link {
         keys: Keys,
     ) -> Result<Link, zenoh::Error> {
         let id = cfg.id;
-        let json = |t: Topic| session.declare_publisher(keys.fish(id, t)).encoding(Encoding::APPLICATION_JSON);
-        let bin = |t: Topic| session.declare_publisher(keys.fish(id, t)).encoding(Encoding::APPLICATION_OCTET_STREAM);
+        let json = |t: Topic| {
+            session
+                .declare_publisher(keys.fish(id, t))
+                .encoding(Encoding::APPLICATION_JSON)
+        };
+        let bin = |t: Topic| {
+            session
+                .declare_publisher(keys.fish(id, t))
+                .encoding(Encoding::APPLICATION_OCTET_STREAM)
+        };
         let out = Outputs {
             servo: json(Topic::Servo).await?,
             telemetry: json(Topic::Telemetry).await?,
@@ -108,7 +121,10 @@ impl Link {
         };
         // The ground's epoch is the UNIX time: a restarted bridge numbers its frames
         // above any frame a previous run sent (docs/protocol.md, replay protection).
-        let epoch = SystemTime::now().duration_since(UNIX_EPOCH).map(|d| d.as_secs() as u32).unwrap_or(1);
+        let epoch = SystemTime::now()
+            .duration_since(UNIX_EPOCH)
+            .map(|d| d.as_secs() as u32)
+            .unwrap_or(1);
         let status = LinkStatus {
             fish: id,
             state: LinkState::Lost,
@@ -154,7 +170,11 @@ impl Link {
     }
 
     /// Serve the link until shutdown: open, run, and reopen the port.
-    pub(crate) async fn run(mut self, mut cmds: mpsc::Receiver<CmdRequest>, shutdown: CancellationToken) {
+    pub(crate) async fn run(
+        mut self,
+        mut cmds: mpsc::Receiver<CmdRequest>,
+        shutdown: CancellationToken,
+    ) {
         let id = self.cfg.id;
         let mut backoff = self.timing.reopen_min;
         let mut failures: u64 = 0;
@@ -183,7 +203,9 @@ impl Link {
                     if failures <= 3 || failures % 50 == 0 {
                         tracing::warn!(fish = %id, port = %self.cfg.port, attempt = failures, "cannot open port: {e}");
                     }
-                    if self.status.state == LinkState::Up || self.status.reason.as_deref() == Some("not opened yet") {
+                    if self.status.state == LinkState::Up
+                        || self.status.reason.as_deref() == Some("not opened yet")
+                    {
                         self.set_lost(format!("cannot open port: {e}")).await;
                     }
                 }
@@ -216,7 +238,8 @@ impl Link {
         cmds: &mut mpsc::Receiver<CmdRequest>,
         shutdown: &CancellationToken,
     ) -> PortEnd {
-        let (mut rd, mut wr): (ReadHalf<SerialStream>, WriteHalf<SerialStream>) = tokio::io::split(port);
+        let (mut rd, mut wr): (ReadHalf<SerialStream>, WriteHalf<SerialStream>) =
+            tokio::io::split(port);
         let mut rx = BytesMut::with_capacity(256);
         let mut buf = [0u8; 256];
         let mut heartbeat = tokio::time::interval(self.timing.heartbeat);
@@ -270,7 +293,11 @@ impl Link {
         }
     }
 
-    async fn send(&mut self, wr: &mut WriteHalf<SerialStream>, msg: Message) -> std::io::Result<()> {
+    async fn send(
+        &mut self,
+        wr: &mut WriteHalf<SerialStream>,
+        msg: Message,
+    ) -> std::io::Result<()> {
         let bytes = self
             .sealer
             .seal(msg)
@@ -280,14 +307,27 @@ impl Link {
         self.status.frames_tx += 1;
         self.status.bytes_tx += bytes.len() as u64;
         // Forensics: the frame as sent, without its delimiter.
-        let _ = self.out.radio_tx.put(bytes[..bytes.len() - 1].to_vec()).await;
+        let _ = self
+            .out
+            .radio_tx
+            .put(bytes[..bytes.len() - 1].to_vec())
+            .await;
         Ok(())
     }
 
-    async fn start_command(&mut self, req: CmdRequest, wr: &mut WriteHalf<SerialStream>) -> std::io::Result<()> {
+    async fn start_command(
+        &mut self,
+        req: CmdRequest,
+        wr: &mut WriteHalf<SerialStream>,
+    ) -> std::io::Result<()> {
         if let Some(old) = self.pending.take() {
             // Gait commands set state: the newest one wins.
-            self.finish(old, CmdState::Superseded, None, Some("a newer command replaced it".into()));
+            self.finish(
+                old,
+                CmdState::Superseded,
+                None,
+                Some("a newer command replaced it".into()),
+            );
         }
         let cmd_id = self.next_cmd_id;
         self.next_cmd_id = self.next_cmd_id.wrapping_add(1);
@@ -309,11 +349,16 @@ impl Link {
     }
 
     async fn retry(&mut self, wr: &mut WriteHalf<SerialStream>) -> std::io::Result<()> {
-        let Some(mut p) = self.pending.take() else { return Ok(()) };
+        let Some(mut p) = self.pending.take() else {
+            return Ok(());
+        };
         let now = Instant::now();
         if now >= p.deadline {
             let secs = self.timing.cmd_timeout.as_secs_f64();
-            let why = format!("no ack from fish {} after {} attempts in {secs} s", self.cfg.id, p.attempts);
+            let why = format!(
+                "no ack from fish {} after {} attempts in {secs} s",
+                self.cfg.id, p.attempts
+            );
             tracing::warn!(fish = %self.cfg.id, cmd_id = p.cmd_id, "{why}");
             self.finish(p, CmdState::Failed, None, Some(why));
             return Ok(());
@@ -326,7 +371,13 @@ impl Link {
         self.send(wr, msg).await
     }
 
-    fn finish(&mut self, p: Pending, state: CmdState, code: Option<AckCode>, error: Option<String>) {
+    fn finish(
+        &mut self,
+        p: Pending,
+        state: CmdState,
+        code: Option<AckCode>,
+        error: Option<String>,
+    ) {
         match state {
             CmdState::Acked => self.status.cmds_acked += 1,
             CmdState::Failed | CmdState::Refused => self.status.cmds_failed += 1,
@@ -369,7 +420,11 @@ impl Link {
     }
 
     async fn on_inbound(&mut self, inbound: Inbound) {
-        let _ = self.out.radio_rx.put(Bytes::clone(&inbound.raw).to_vec()).await;
+        let _ = self
+            .out
+            .radio_rx
+            .put(Bytes::clone(&inbound.raw).to_vec())
+            .await;
         match inbound.verdict {
             Ok(accepted) => self.on_frame(accepted).await,
             Err(e) => {
@@ -440,7 +495,13 @@ impl Link {
         let servo_deg: Vec<f64> = t.servo_decideg.iter().map(|&d| deg(d)).collect();
         let id = self.cfg.id;
         if !servo_deg.is_empty() {
-            let batch = ServoBatch { fish: id, first_tick, period_s, servo_deg: servo_deg.clone(), gap_ticks };
+            let batch = ServoBatch {
+                fish: id,
+                first_tick,
+                period_s,
+                servo_deg: servo_deg.clone(),
+                gap_ticks,
+            };
             self.put_json(Topic::Servo, &batch).await;
         }
         if t.failsafe {
@@ -482,7 +543,12 @@ impl Link {
         self.status.state = LinkState::Up;
         self.status.reason = None;
         tracing::info!(fish = %self.cfg.id, port = %self.cfg.port, "link up");
-        match self.session.liveliness().declare_token(self.keys.fish(self.cfg.id, Topic::Alive)).await {
+        match self
+            .session
+            .liveliness()
+            .declare_token(self.keys.fish(self.cfg.id, Topic::Alive))
+            .await
+        {
             Ok(token) => self.alive = Some(token),
             Err(e) => tracing::warn!(fish = %self.cfg.id, "cannot declare liveliness: {e}"),
         }
@@ -513,7 +579,9 @@ impl Link {
 /// The full servo tick of a report whose low 16 bits are `tick16`, given the tick
 /// expected next; and how many ticks were skipped (lost reports).
 fn unwrap_tick(expected: Option<u64>, tick16: u16) -> (u64, u64) {
-    let Some(expected) = expected else { return (u64::from(tick16), 0) };
+    let Some(expected) = expected else {
+        return (u64::from(tick16), 0);
+    };
     // The forward distance mod 2^16: reports only move forward, and 65,536 ticks
     // (22 minutes) of silence would have reset the link long before.
     let ahead = u64::from(tick16.wrapping_sub(expected as u16));
@@ -534,6 +602,9 @@ mod tests {
         assert_eq!(unwrap_tick(None, 7), (7, 0));
         assert_eq!(unwrap_tick(Some(65_530), 65_530), (65_530, 0));
         assert_eq!(unwrap_tick(Some(65_535), 4), (65_540, 5));
-        assert_eq!(unwrap_tick(Some(200_000), (200_000u64 as u16).wrapping_add(10)), (200_010, 10));
+        assert_eq!(
+            unwrap_tick(Some(200_000), (200_000u64 as u16).wrapping_add(10)),
+            (200_010, 10)
+        );
     }
 }

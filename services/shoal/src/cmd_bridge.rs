@@ -10,7 +10,9 @@ use tokio_util::sync::CancellationToken;
 use crate::zenoh_args::ZenohArgs;
 
 #[derive(Debug, clap::Args)]
-#[command(after_help = "Examples:\n  shoal bridge --fleet-file fleet.toml --listen tcp/127.0.0.1:7447 --no-multicast-scouting\n  shoal bridge --port /dev/ttyUSB0 --baud 9600 --fish 1 --key-file fish1.key")]
+#[command(
+    after_help = "Examples:\n  shoal bridge --fleet-file fleet.toml --listen tcp/127.0.0.1:7447 --no-multicast-scouting\n  shoal bridge --port /dev/ttyUSB0 --baud 9600 --fish 1 --key-file fish1.key"
+)]
 pub struct BridgeArgs {
     /// Fleet file: every fish's id, port and key (must be mode 0600).
     #[arg(long, value_name = "PATH", conflicts_with_all = ["port", "fish", "key_file"])]
@@ -37,7 +39,9 @@ pub struct BridgeArgs {
 pub async fn run(args: BridgeArgs, shutdown: CancellationToken) -> anyhow::Result<()> {
     let fish = match (&args.fleet_file, &args.port, args.fish, &args.key_file) {
         (Some(path), ..) => load_fleet_file(path)?,
-        (None, Some(port), Some(id), Some(key)) => vec![single_fish(id, port.clone(), args.baud, key)?],
+        (None, Some(port), Some(id), Some(key)) => {
+            vec![single_fish(id, port.clone(), args.baud, key)?]
+        }
         _ => bail!("give either --fleet-file PATH, or --port DEVICE --fish ID --key-file PATH"),
     };
     let mut config = BridgeConfig::new(fish);

@@ -51,16 +51,27 @@ fn probability(flag: &str, v: f64) -> anyhow::Result<f64> {
 
 pub async fn run(args: SimArgs, shutdown: CancellationToken) -> anyhow::Result<()> {
     if args.count == 0 || args.count > 250 {
-        bail!("--fish {} is out of range: it must be within 1..=250", args.count);
+        bail!(
+            "--fish {} is out of range: it must be within 1..=250",
+            args.count
+        );
     }
     if ![1200, 2400, 4800, 9600, 19200, 38400, 57600].contains(&args.baud) {
-        bail!("--baud {} is not a rate the APC220 speaks (1200 ... 57600)", args.baud);
+        bail!(
+            "--baud {} is not a rate the APC220 speaks (1200 ... 57600)",
+            args.baud
+        );
     }
     let burst = match args.burst_every_s {
-        Some(every) if every > 0.0 && args.burst_length_s > 0.0 => {
-            Some(Burst { mean_good_s: every, mean_bad_s: args.burst_length_s, loss: 0.9 })
-        }
-        Some(every) => bail!("--burst-every-s {every} and --burst-length-s {} must be positive", args.burst_length_s),
+        Some(every) if every > 0.0 && args.burst_length_s > 0.0 => Some(Burst {
+            mean_good_s: every,
+            mean_bad_s: args.burst_length_s,
+            loss: 0.9,
+        }),
+        Some(every) => bail!(
+            "--burst-every-s {every} and --burst-length-s {} must be positive",
+            args.burst_length_s
+        ),
         None => None,
     };
     let channel = ChannelConfig {
@@ -70,8 +81,9 @@ pub async fn run(args: SimArgs, shutdown: CancellationToken) -> anyhow::Result<(
         flip: probability("flip", args.flip)?,
         burst,
     };
-    let port_dir =
-        args.port_dir.unwrap_or_else(|| std::env::temp_dir().join(format!("shoal-sim-{}", std::process::id())));
+    let port_dir = args
+        .port_dir
+        .unwrap_or_else(|| std::env::temp_dir().join(format!("shoal-sim-{}", std::process::id())));
     let config = SimConfig {
         count: args.count,
         fleet_file: args.fleet_file.clone(),
@@ -86,5 +98,8 @@ pub async fn run(args: SimArgs, shutdown: CancellationToken) -> anyhow::Result<(
 }
 
 fn rand_seed() -> u64 {
-    std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_nanos() as u64).unwrap_or(1)
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_nanos() as u64)
+        .unwrap_or(1)
 }

@@ -38,7 +38,8 @@ impl ZenohArgs {
             None => zenoh::Config::default(),
         };
         let set = |c: &mut zenoh::Config, key: &str, value: serde_json::Value| {
-            c.insert_json5(key, &value.to_string()).map_err(|e| anyhow::anyhow!("Zenoh config {key} = {value}: {e}"))
+            c.insert_json5(key, &value.to_string())
+                .map_err(|e| anyhow::anyhow!("Zenoh config {key} = {value}: {e}"))
         };
         let mode = match self.mode {
             Mode::Peer => "peer",
@@ -59,6 +60,8 @@ impl ZenohArgs {
 
     pub async fn open(&self) -> anyhow::Result<zenoh::Session> {
         let config = self.to_config()?;
-        zenoh::open(config).await.map_err(|e| anyhow::anyhow!("cannot open the Zenoh session: {e}"))
+        zenoh::open(config)
+            .await
+            .map_err(|e| anyhow::anyhow!("cannot open the Zenoh session: {e}"))
     }
 }

@@ -40,6 +40,9 @@ pub enum Control {
     SetChannel(ChannelConfig),
     /// The fish's radio goes silent (nothing sent or received) or comes back.
     Silence(bool),
+    /// Someone else transmits these bytes on the fish's radio channel: towards
+    /// the ground (`to_ground`) or towards the fish. Attacks and noise in tests.
+    Inject { to_ground: bool, bytes: Vec<u8> },
 }
 
 /// What a simulated fish shows of itself.
@@ -205,6 +208,8 @@ async fn run(
                         down.set_config(c);
                     }
                     Control::Silence(on) => silenced = on,
+                    Control::Inject { to_ground: true, bytes } => up.push(Instant::now(), &bytes),
+                    Control::Inject { to_ground: false, bytes } => down.push(Instant::now(), &bytes),
                 }
                 status.send_modify(|s| {
                     s.plugged = pty.is_some();
