@@ -1,6 +1,7 @@
 //! `shoal`: the fleet controller's one binary. Each subcommand runs one service
 //! library; this file only parses arguments, sets up logging and shutdown.
 
+mod cmd_bench;
 mod cmd_bridge;
 mod cmd_sim;
 mod zenoh_args;
@@ -27,6 +28,8 @@ enum Command {
     Sim(cmd_sim::SimArgs),
     /// Link each fish's radio serial port to Zenoh.
     Bridge(cmd_bridge::BridgeArgs),
+    /// Measure the running stack (see BENCHMARKS.md).
+    Bench(cmd_bench::BenchArgs),
 }
 
 /// Cancel `token` on Ctrl-C or SIGTERM.
@@ -76,6 +79,7 @@ fn main() -> ExitCode {
         match cli.command {
             Command::Sim(args) => cmd_sim::run(args, shutdown).await,
             Command::Bridge(args) => cmd_bridge::run(args, shutdown).await,
+            Command::Bench(args) => cmd_bench::run(args, shutdown).await,
         }
     });
     match result {

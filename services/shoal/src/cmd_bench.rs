@@ -1,0 +1,109 @@
+//! `shoal bench`: measurements that need the real stack running, in one process.
+//!
+//! - `shoal bench link --seconds S`: one simulated fish swimming, the real bridge
+//!   on its PTY; reports the bytes per second each way on the radio at default
+//!   rates, against the 960 B/s a 9600-baud UART carries.
+
+use std::time::Duration;
+
+use anyhow::Context;
+use shoal_bridge::{BridgeConfig, FishLinkConfig};
+use shoal_proto::{FishId, Keys, Topic};
+use shoal_sim::{ChannelConfig, FirmwareConfig, SimFishConfig};
+use tokio_util::sync::CancellationToken;
+
+#[derive(Debug, clap::Subcommand)]
+pub enum BenchCommand {
+    /// Radio link utilisation of one fish at default rates.
+    Link {
+        /// How long to measure.
+        #[arg(long, default_value_t = 20.0)]
+        seconds: f64,
+    },
+}
+
+#[derive(Debug, clap::Args)]
+pub struct BenchArgs {
+    #[command(subcommand)]
+    pub command: BenchCommand,
+}
+
+/// An in-process Zenoh session that talks to nobody else.
+pub async fn private_session() -> anyhow::Result<zenoh::Session> {
+    let mut c = zenoh::Config::default();
+    for (k, v) in [("mode", r#""peer""#), ("listen/endpoints", "[]"), ("scouting/multicast/enabled", "false")] {
+        c.insert_json5(k, v).map_err(|e| anyhow::anyhow!("zenoh config {k}: {e}"))?;
+    }
+    zenoh::open(c).await.map_err(|e| anyhow::anyhow!("cannot open the Zenoh session: {e}"))
+}
+
+pub async fn run(args: BenchArgs, shutdown: CancellationToken) -> anyhow::Result<()> {
+    match args.command {
+        BenchCommand::Link { seconds } => link(seconds, shutdown).await,
+    }
+}
+
+async fn link(seconds: f64, shutdown: CancellationToken) -> anyhow::Result<()> {
+    anyhow::ensure!(seconds > 0.0 && seconds.is_finite(), "--seconds {seconds} must be a positive number");
+    let dir = std::env::temp_dir().join(format!("shoal-bench-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    let id = FishId::new(1)?;
+    let key = shoal_sim::random_key();
+    let port = dir.join("fish-1");
+    let stop = shutdown.child_token();
+    let fish = shoal_sim::fish::spawn(
+        SimFishConfig {
+            id,
+            key: key.clone(),
+            port_link: port.clone(),
+            channel: ChannelConfig::default(),
+            firmware: FirmwareConfig::default(),
+            seed: 1,
+        },
+        stop.clone(),
+    )?;
+    let session = private_session().await?;
+    let config = BridgeConfig::new(vec![FishLinkConfig { id, port: port.display().to_string(), baud: 9600, key }]);
+    let bridge = tokio::spawn(shoal_bridge::run(config, session.clone(), stop.clone()));
+
+    // Let the link come up, start a swim, then measure.
+    tokio::time::sleep(Duration::from_secs(1)).await;
+    let cmd = Keys::default().fish(id, Topic::Cmd);
+    session
+        .put(cmd, r#"{"kind":"swim","frequency_hz":2.0,"amplitude_deg":40.0}"#)
+        .await
+        .map_err(|e| anyhow::anyhow!("{e}"))?;
+    tokio::time::sleep(Duration::from_secs(1)).await;
+    let start = fish.status();
+    let t0 = tokio::time::Instant::now();
+    tokio::select! {
+        _ = tokio::time::sleep(Duration::from_secs_f64(seconds)) => {}
+        _ = shutdown.cancelled() => {}
+    }
+    let elapsed = t0.elapsed().as_secs_f64();
+    let end = fish.status();
+    stop.cancel();
+    let _ = bridge.await;
+    fish.join().await;
+    let _ = std::fs::remove_dir_all(&dir);
+
+    let down = (end.downlink.bytes_in - start.downlink.bytes_in) as f64 / elapsed;
+    let up = (end.uplink.bytes_in - start.uplink.bytes_in) as f64 / elapsed;
+    let capacity = 960.0;
+    println!("radio link, one fish swimming, default rates, {elapsed:.1} s:");
+    println!("  ground -> fish: {down:7.1} B/s  {:5.1}% of {capacity} B/s", 100.0 * down / capacity);
+    println!("  fish -> ground: {up:7.1} B/s  {:5.1}% of {capacity} B/s", 100.0 * up / capacity);
+    println!("  both (half duplex air): {:5.1}%", 100.0 * (down + up) / capacity);
+    println!(
+        "{}",
+        serde_json::json!({
+            "seconds": elapsed,
+            "ground_to_fish_bytes_per_s": down,
+            "fish_to_ground_bytes_per_s": up,
+            "ground_to_fish_utilisation": down / capacity,
+            "fish_to_ground_utilisation": up / capacity,
+            "half_duplex_utilisation": (down + up) / capacity,
+        })
+    );
+    Ok(())
+}
