@@ -87,7 +87,9 @@ pub enum Gait {
 
 // The paper's turn (Fig. 15), the default of a turn's unspecified fields.
 fn paper_beat_angle_deg() -> f64 {
-    60.0
+    // Retuned by the twin (was 60): the calibrated twin turns closest to the
+    // paper's 45 deg per beat / 38 deg per cycle with the full 80 deg bend.
+    80.0
 }
 fn paper_beat_s() -> f64 {
     0.167
@@ -406,9 +408,10 @@ mod tests {
             }
             let s = g.next_servo_deg();
             // The swim itself moves the servo by at most 2 pi * 1 Hz * 40 deg * 20 ms
-            // = 5.0 deg a sample, the turn's beat by about as much: a switch
-            // that jumped would exceed that.
-            assert!((s - prev).abs() < 6.0, "jump at {i}: {prev} -> {s}");
+            // = 5.0 deg a sample, the turn's 80 deg beat (40 deg of servo in a
+            // 167 ms half cosine) by pi/2 * 40 * 20/167 = 7.5 deg: a switch that
+            // jumped would exceed that.
+            assert!((s - prev).abs() < 8.0, "jump at {i}: {prev} -> {s}");
             prev = s;
         }
         assert_eq!(prev, -20.0);

@@ -10,10 +10,27 @@
 //! - [`reel`]: eq. (4), the servo angle <-> active-body bending angle mapping.
 //! - [`gait`]: the gait generator shared by the simulated fish firmware and the
 //!   twin's prediction: swim and turn waveforms at the servo frame rate.
+//! - [`servo`]: rate limit and lag of the servo (DESIGN §4 step 1).
+//! - [`active`]: the active body, eq. (5), (13)-(17).
+//! - [`prbm`]: the 3R pseudo-rigid-body model, eq. (9), (12) and Su 2009.
+//! - [`tail`]: the compliant tail under the load of eq. (6): eq. (10)
+//!   quasi-statically, or with inertia in time.
+//! - [`twin`]: [`Twin`], the whole pipeline and swimming (Lighthill).
+//! - [`experiments`]: the figures of the paper, for `shoal model`.
+//! - [`design`]: the tail design procedure, Steps 1-3 of Section II.
 
+pub mod active;
+pub mod design;
+pub mod experiments;
 pub mod gait;
+mod linalg;
 pub mod params;
+pub mod prbm;
 pub mod reel;
+pub mod servo;
+pub mod tail;
+pub mod twin;
 
 pub use gait::{Gait, GaitError, GaitGenerator, TurnDirection};
-pub use params::{ActiveBodyParams, FishParams};
+pub use params::{ActiveBodyParams, FishParams, LeverArms, LoadModel, Mode, StiffnessModel};
+pub use twin::{Twin, TwinState};

@@ -1,0 +1,468 @@
+//! Step 4 of DESIGN §4: the compliant tail as a 3R PRBM under the hydrodynamic
+//! load of eq. (6), solved quasi-statically (eq. 10) or dynamically.
+//!
+//! Geometry is in the paper frame X'O'Y' (see `active.rs`). The tail base O and
+//! its direction Phi come from eq. (13)-(14); link 0 (gamma_0 L_c) is clamped to
+//! the last vertebra; link l has absolute angle phi_l = Phi + theta_1 + .. + theta_l.
+//!
+//! The load is integrated over strips, `strips_per_link` per link. On a strip
+//! with normal n, tangent e (towards the tail), velocity v relative to the water:
+//! w = v.n (lateral relative velocity), U = -v.e (the flow passing tailwards) and
+//! eq. (6), L = m (d2h/dt2 + 2U d2h/dxdt + U^2 d2h/dx2), becomes on a rigid link
+//! -m (a.n + 2 U omega) per unit length (omega = the link's rate relative to the
+//! water), with the U^2 curvature term concentrated at the joints where the slope
+//! jumps. Cross-flow drag 1/2 rho C S |w| w is added (not in the paper).
+
+use serde::{Deserialize, Serialize};
+
+use crate::active::ActiveShape;
+use crate::params::{FishParams, LeverArms, LoadModel, StiffnessModel};
+
+/// Most strips per link.
+pub const MAX_STRIPS_PER_LINK: usize = 8;
+const MAX_STRIPS: usize = 4 * MAX_STRIPS_PER_LINK;
+
+/// One strip of the tail, precomputed from the parameters.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct Strip {
+    /// PRBM link (0..=3).
+    pub link: usize,
+    /// Distance of the strip centre from the start of its link.
+    pub offset_m: f64,
+    /// Arc length from the tail base (x of eq. 6 and 10).
+    pub x_m: f64,
+    pub ds_m: f64,
+    /// m(x) = 0.25 pi S_c^2 rho tau, eq. (6).
+    pub added_mass_kg_m: f64,
+    /// Silicone mass per unit length.
+    pub mass_kg_m: f64,
+    /// 1/2 rho C S_c.
+    pub drag_kg_m2: f64,
+}
+
+/// The tail's precomputed geometry, springs and damping.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TailModel {
+    pub strips: Vec<Strip>,
+    pub gamma: [f64; 4],
+    pub length_m: f64,
+    /// Spring constants K_1..K_3 (N m/rad).
+    pub k_n_m: [f64; 3],
+    /// Joint damping (N m s/rad).
+    pub c_n_m_s: [f64; 3],
+    /// m(x) at joints 1..3 (for the concentrated U^2 term) and at the trailing edge.
+    pub joint_added_mass_kg_m: [f64; 3],
+    pub te_added_mass_kg_m: f64,
+    pub lever_arms: LeverArms,
+    pub load: LoadModel,
+}
+
+/// Added mass per unit length of eq. (6) for a section of height `s_m`.
+pub fn added_mass_kg_m(p: &FishParams, s_m: f64) -> f64 {
+    0.25 * std::f64::consts::PI * s_m * s_m * p.fluid.density_kg_m3 * p.hydro.added_mass_tau
+}
+
+impl TailModel {
+    pub fn new(p: &FishParams) -> Self {
+        let t = &p.tail;
+        let l = t.length_m;
+        let nsub = t.strips_per_link as usize;
+        let mut strips = Vec::with_capacity(4 * nsub);
+        let mut start = 0.0;
+        for link in 0..4 {
+            let len = t.gamma[link] * l;
+            let ds = len / nsub as f64;
+            for k in 0..nsub {
+                let off = (k as f64 + 0.5) * ds;
+                let x = start + off;
+                let s = t.height_m(x);
+                strips.push(Strip {
+                    link,
+                    offset_m: off,
+                    x_m: x,
+                    ds_m: ds,
+                    added_mass_kg_m: added_mass_kg_m(p, s),
+                    mass_kg_m: t.mass_per_length_kg_m(x),
+                    drag_kg_m2: 0.5
+                        * p.fluid.density_kg_m3
+                        * p.hydro.crossflow_drag_coefficient
+                        * s,
+                });
+            }
+            start += len;
+        }
+        // Su's model is for a uniform beam; for the tapered tail each spring takes
+        // the EI where it sits (the joint), which is exact for a uniform tail.
+        let ei = [1, 2, 3].map(|j| t.ei_n_m2(t.joint_position_m(j)));
+        let k = crate::prbm::spring_constants(p.model.stiffness, &t.gamma, ei, l);
+        let c = k.map(|k| k * p.hydro.structural_damping_s);
+        let jm = [1, 2, 3].map(|j| added_mass_kg_m(p, t.height_m(t.joint_position_m(j))));
+        Self {
+            strips,
+            gamma: t.gamma,
+            length_m: l,
+            k_n_m: k,
+            c_n_m_s: c,
+            joint_added_mass_kg_m: jm,
+            te_added_mass_kg_m: added_mass_kg_m(p, t.height_m(l)),
+            lever_arms: p.model.lever_arms,
+            load: p.model.load,
+        }
+    }
+}
+
+/// Kinematics of the tail at one instant, paper frame, relative to the body.
+#[derive(Debug, Clone, Copy)]
+pub struct TailKin {
+    pub n: usize,
+    /// Strip centres.
+    pub p: [[f64; 2]; MAX_STRIPS],
+    /// Strip velocities relative to the body frame.
+    pub v: [[f64; 2]; MAX_STRIPS],
+    /// Strip accelerations with theta_ddot = 0 (relative to the body frame).
+    pub a0: [[f64; 2]; MAX_STRIPS],
+    /// Start points of links 0..3 and the trailing edge (index 4).
+    pub link_start: [[f64; 2]; 5],
+    pub link_start_vel: [[f64; 2]; 5],
+    /// Absolute link angles phi_l and rates.
+    pub link_angle: [f64; 4],
+    pub link_rate: [f64; 4],
+    /// (cos, sin) of the link angles.
+    pub link_cs: [[f64; 2]; 4],
+}
+
+/// Compute [`TailKin`] for the base `shape` at Phi and joint angles theta.
+#[allow(clippy::too_many_arguments)]
+pub fn kinematics(
+    m: &TailModel,
+    shape: &ActiveShape,
+    phi: f64,
+    phi_dot: f64,
+    phi_ddot: f64,
+    theta: [f64; 3],
+    theta_dot: [f64; 3],
+) -> TailKin {
+    let mut k = TailKin {
+        n: m.strips.len(),
+        p: [[0.0; 2]; MAX_STRIPS],
+        v: [[0.0; 2]; MAX_STRIPS],
+        a0: [[0.0; 2]; MAX_STRIPS],
+        link_start: [[0.0; 2]; 5],
+        link_start_vel: [[0.0; 2]; 5],
+        link_angle: [0.0; 4],
+        link_rate: [0.0; 4],
+        link_cs: [[0.0; 2]; 4],
+    };
+    let o = shape.joints[shape.n];
+    let od = [shape.base_d1[0] * phi_dot, shape.base_d1[1] * phi_dot];
+    let odd = [
+        shape.base_d2[0] * phi_dot * phi_dot + shape.base_d1[0] * phi_ddot,
+        shape.base_d2[1] * phi_dot * phi_dot + shape.base_d1[1] * phi_ddot,
+    ];
+    let mut ang = phi;
+    let mut rate = phi_dot;
+    let mut s = o;
+    let mut sv = od;
+    let mut sa = odd;
+    let mut link_acc = [[0.0; 2]; 4];
+    for l in 0..4 {
+        if l > 0 {
+            ang += theta[l - 1];
+            rate += theta_dot[l - 1];
+        }
+        let (sn, c) = ang.sin_cos();
+        k.link_angle[l] = ang;
+        k.link_rate[l] = rate;
+        k.link_cs[l] = [c, sn];
+        k.link_start[l] = s;
+        k.link_start_vel[l] = sv;
+        link_acc[l] = sa;
+        let len = m.gamma[l] * m.length_m;
+        // advance to the next link start
+        s = [s[0] + len * c, s[1] + len * sn];
+        sv = [sv[0] - len * rate * sn, sv[1] + len * rate * c];
+        sa = [
+            sa[0] + len * (-phi_ddot * sn - rate * rate * c),
+            sa[1] + len * (phi_ddot * c - rate * rate * sn),
+        ];
+    }
+    k.link_start[4] = s;
+    k.link_start_vel[4] = sv;
+    for (i, st) in m.strips.iter().enumerate() {
+        let l = st.link;
+        let [c, sn] = k.link_cs[l];
+        let r = k.link_rate[l];
+        let b = k.link_start[l];
+        let bv = k.link_start_vel[l];
+        let ba = link_acc[l];
+        let d = st.offset_m;
+        k.p[i] = [b[0] + d * c, b[1] + d * sn];
+        k.v[i] = [bv[0] - d * r * sn, bv[1] + d * r * c];
+        k.a0[i] = [
+            ba[0] + d * (-phi_ddot * sn - r * r * c),
+            ba[1] + d * (phi_ddot * c - r * r * sn),
+        ];
+    }
+    k
+}
+
+/// Velocity (paper frame) of the body-fixed point `p` (paper frame) when the
+/// body moves with surge u, sway v (body frame: x forward, y left) and yaw rate r.
+#[inline]
+pub fn body_point_velocity(nu: [f64; 3], p: [f64; 2]) -> [f64; 2] {
+    [-nu[0] + nu[2] * p[1], nu[1] - nu[2] * p[0]]
+}
+
+/// The tail's joint state, integrated in the dynamic mode.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct TailState {
+    pub theta: [f64; 3],
+    pub theta_dot: [f64; 3],
+    /// Paper load model: eq. (17) lateral velocities of the strips at the last
+    /// substep, for d2h/dt2 by finite difference.
+    #[serde(default)]
+    pub paper_vy: Vec<f64>,
+}
+
+#[inline]
+fn dot(a: [f64; 2], b: [f64; 2]) -> f64 {
+    a[0] * b[0] + a[1] * b[1]
+}
+
+/// One dynamic step of the tail (semi-implicit: springs, joint damping and the
+/// velocity-proportional hydrodynamic terms implicit, the rest explicit).
+pub fn step_dynamic(
+    m: &TailModel,
+    st: &mut TailState,
+    kin: &TailKin,
+    nu: [f64; 3],
+    phi_ddot: f64,
+    h: f64,
+) {
+    let _ = phi_ddot;
+    let mut mass = [[0.0; 3]; 3];
+    let mut damp = [[0.0; 3]; 3];
+    let mut q = [0.0; 3];
+    for (i, s) in m.strips.iter().enumerate() {
+        let l = s.link;
+        if l == 0 {
+            continue; // link 0 is clamped: no joint feels its load
+        }
+        let [c, sn] = kin.link_cs[l];
+        let n = [-sn, c];
+        let e = [c, sn];
+        let p = kin.p[i];
+        let bp = body_point_velocity(nu, p);
+        let vw = [kin.v[i][0] + bp[0], kin.v[i][1] + bp[1]];
+        let w = dot(vw, n);
+        let u = -dot(vw, e);
+        let omega = kin.link_rate[l] - nu[2];
+        let ma = s.added_mass_kg_m * s.ds_m;
+        let mu = s.mass_kg_m * s.ds_m;
+        let dr = s.drag_kg_m2 * s.ds_m;
+        let a0 = kin.a0[i];
+        let fn_ = -ma * (dot(a0, n) + 2.0 * u * omega) - dr * w.abs() * w;
+        let f = [fn_ * n[0] - mu * a0[0], fn_ * n[1] - mu * a0[1]];
+        // Jacobian columns: z x (p - joint j), j = 1..=l
+        let mut jc = [[0.0; 2]; 3];
+        let mut jn = [0.0; 3];
+        for j in 1..=l {
+            let piv = kin.link_start[j];
+            jc[j - 1] = [-(p[1] - piv[1]), p[0] - piv[0]];
+            jn[j - 1] = dot(jc[j - 1], n);
+        }
+        for a in 0..l {
+            q[a] += dot(jc[a], f);
+            for b in 0..l {
+                mass[a][b] += mu * dot(jc[a], jc[b]) + ma * jn[a] * jn[b];
+                damp[a][b] += 2.0 * dr * w.abs() * jn[a] * jn[b];
+            }
+            // d(2 m U omega)/d theta_dot_b = 2 m U for b <= l
+            for row in damp[a].iter_mut().take(l) {
+                *row += jn[a] * 2.0 * ma * u;
+            }
+        }
+    }
+    // The U^2 curvature term of eq. (6), concentrated where the slope jumps.
+    for j in 1..=3 {
+        let piv = kin.link_start[j];
+        let bp = body_point_velocity(nu, piv);
+        let vw = [
+            kin.link_start_vel[j][0] + bp[0],
+            kin.link_start_vel[j][1] + bp[1],
+        ];
+        let [c0, s0] = kin.link_cs[j - 1];
+        let [c1, s1] = kin.link_cs[j];
+        let dw = dot(vw, [-s1 + s0, c1 - c0]);
+        let u = -dot(vw, [c1, s1]);
+        let fmag = -m.joint_added_mass_kg_m[j - 1] * u * dw;
+        let f = [-s1 * fmag, c1 * fmag];
+        for a in 1..j {
+            let pa = kin.link_start[a];
+            let jc = [-(piv[1] - pa[1]), piv[0] - pa[0]];
+            q[a - 1] += dot(jc, f);
+        }
+    }
+    // (M + h (D + C) + h^2 K) a = Q - K theta - C theta_dot - h K theta_dot, with D
+    // the linearised hydrodynamic damping and C the joint damping.
+    let mut a = mass;
+    let mut rhs = q;
+    for r in 0..3 {
+        for c in 0..3 {
+            // Q already holds these terms at the current rates: only the change is implicit.
+            a[r][c] += h * damp[r][c];
+        }
+        a[r][r] += h * m.c_n_m_s[r] + h * h * m.k_n_m[r];
+        rhs[r] -= m.k_n_m[r] * (st.theta[r] + h * st.theta_dot[r]) + m.c_n_m_s[r] * st.theta_dot[r];
+    }
+    let acc = crate::linalg::solve3(a, rhs);
+    for j in 0..3 {
+        st.theta_dot[j] += h * acc[j];
+        st.theta[j] += h * st.theta_dot[j];
+    }
+}
+
+/// Quasi-static tail (eq. 10): the normal load per strip on the tail as a rigid
+/// continuation of the last vertebra, then K theta = tau(theta). Returns theta.
+#[allow(clippy::too_many_arguments)]
+pub fn solve_quasi_static(
+    m: &TailModel,
+    st: &mut TailState,
+    shape: &ActiveShape,
+    phi: f64,
+    phi_dot: f64,
+    phi_ddot: f64,
+    nu: [f64; 3],
+    h: f64,
+) -> [f64; 3] {
+    let mut f = [0.0; MAX_STRIPS];
+    match m.load {
+        LoadModel::RigidTail => {
+            let kin = kinematics(m, shape, phi, phi_dot, phi_ddot, [0.0; 3], [0.0; 3]);
+            let [c, sn] = kin.link_cs[0];
+            let n = [-sn, c];
+            let e = [c, sn];
+            let omega = phi_dot - nu[2];
+            for (i, s) in m.strips.iter().enumerate() {
+                let bp = body_point_velocity(nu, kin.p[i]);
+                let vw = [kin.v[i][0] + bp[0], kin.v[i][1] + bp[1]];
+                let w = dot(vw, n);
+                let u = -dot(vw, e);
+                let an = dot(kin.a0[i], n);
+                f[i] = -s.added_mass_kg_m * s.ds_m * (an + 2.0 * u * omega)
+                    - s.mass_kg_m * s.ds_m * an
+                    - s.drag_kg_m2 * s.ds_m * w.abs() * w;
+            }
+        }
+        LoadModel::Paper => {
+            // Eq. (16)-(17) for dh/dt, slope tan(Phi) along the tail (so d2h/dx2 = 0,
+            // d2h/dxdt = Phi_dot / cos^2 Phi), d2h/dt2 by difference in time.
+            let v_oy = crate::active::paper_base_velocity(shape, phi, phi_dot);
+            let u = nu[0];
+            let cph = phi.cos();
+            let first = st.paper_vy.len() != m.strips.len();
+            if first {
+                st.paper_vy = vec![0.0; m.strips.len()];
+            }
+            for (i, s) in m.strips.iter().enumerate() {
+                let vy = crate::active::paper_tail_velocity(shape, phi, v_oy, s.x_m);
+                let acc = if first {
+                    0.0
+                } else {
+                    (vy - st.paper_vy[i]) / h
+                };
+                st.paper_vy[i] = vy;
+                f[i] = -s.added_mass_kg_m * s.ds_m * (acc + 2.0 * u * phi_dot / (cph * cph));
+            }
+        }
+    }
+    let k = m.k_n_m;
+    let mut theta = st.theta;
+    match m.lever_arms {
+        LeverArms::Undeformed => {
+            let mut tau = [0.0; 3];
+            for (i, s) in m.strips.iter().enumerate() {
+                for j in 1..=s.link.min(3) {
+                    let xj = m.gamma[..j].iter().sum::<f64>() * m.length_m;
+                    tau[j - 1] += f[i] * (s.x_m - xj);
+                }
+            }
+            theta = [tau[0] / k[0], tau[1] / k[1], tau[2] / k[2]];
+        }
+        LeverArms::Deformed => {
+            // Follower loads normal to the deformed links: the lever arm of a strip
+            // about joint j is (p - P_j).e_link, which depends only on the relative
+            // link angles. Newton from the last solution (finite-difference Jacobian).
+            let residual = |t: [f64; 3]| {
+                let tau = deformed_torques(m, &f, t);
+                [
+                    k[0] * t[0] - tau[0],
+                    k[1] * t[1] - tau[1],
+                    k[2] * t[2] - tau[2],
+                ]
+            };
+            for _ in 0..8 {
+                let r0 = residual(theta);
+                let scale = k[0] + k[1] + k[2];
+                if r0.iter().map(|x| x.abs()).sum::<f64>() < 1e-13 * scale {
+                    break;
+                }
+                let mut jac = [[0.0; 3]; 3];
+                for c in 0..3 {
+                    let mut t = theta;
+                    t[c] += 1e-7;
+                    let r = residual(t);
+                    for row in 0..3 {
+                        jac[row][c] = (r[row] - r0[row]) * 1e7;
+                    }
+                }
+                let d = crate::linalg::solve3(jac, [-r0[0], -r0[1], -r0[2]]);
+                // Limit a Newton step to 0.3 rad so a poor start cannot run away.
+                let big = d.iter().fold(0.0f64, |a, x| a.max(x.abs()));
+                let s = if big > 0.3 { 0.3 / big } else { 1.0 };
+                for j in 0..3 {
+                    theta[j] += s * d[j];
+                }
+            }
+        }
+    }
+    theta
+}
+
+/// Joint torques of the normal strip loads `f` on the chain bent by `theta`
+/// (lever arms from the deformed chain).
+fn deformed_torques(m: &TailModel, f: &[f64; MAX_STRIPS], theta: [f64; 3]) -> [f64; 3] {
+    let rel = [
+        0.0,
+        theta[0],
+        theta[0] + theta[1],
+        theta[0] + theta[1] + theta[2],
+    ];
+    let cs = rel.map(|a| [a.cos(), a.sin()]);
+    let mut starts = [[0.0; 2]; 4];
+    for l in 1..4 {
+        let len = m.gamma[l - 1] * m.length_m;
+        starts[l] = [
+            starts[l - 1][0] + len * cs[l - 1][0],
+            starts[l - 1][1] + len * cs[l - 1][1],
+        ];
+    }
+    let mut tau = [0.0; 3];
+    for (i, s) in m.strips.iter().enumerate() {
+        let l = s.link;
+        let e = cs[l];
+        let p = [
+            starts[l][0] + s.offset_m * e[0],
+            starts[l][1] + s.offset_m * e[1],
+        ];
+        for j in 1..=l.min(3) {
+            tau[j - 1] += f[i] * dot([p[0] - starts[j][0], p[1] - starts[j][1]], e);
+        }
+    }
+    tau
+}
+
+/// For tests and the README: is the spring model Su's?
+pub fn is_su(p: &FishParams) -> bool {
+    p.model.stiffness == StiffnessModel::Su2009
+}

@@ -1,0 +1,531 @@
+//! The twin: DESIGN §4 steps 1-6, stepped by one commanded servo angle at a time.
+//!
+//! Frames: the tank frame (x, y, z up, heading counter-clockwise from +x); the
+//! body frame of the rigid head (origin O' at the head / active body plate, x
+//! forward, y to the fish's left); the paper frame X'O'Y' of `active.rs` (X'
+//! towards the tail, Y' = y), so body (x, y) = paper (-X', Y').
+//!
+//! Swimming (step 5) follows Lighthill's large-amplitude elongated-body theory:
+//! the fish and the fluid it carries along (added mass m(s) = 0.25 pi S^2 rho tau
+//! per unit length, lateral) form one system whose momentum (surge, sway, yaw)
+//!   h = sum_i G_i^T (mass_i + m_i ds n_i n_i^T) (G_i nu + r_dot_i)
+//! changes only through what the trailing edge sheds into the wake,
+//!   F_te = -m_te [w U n + 1/2 w^2 t]   (w = V.n, U = -V.t, t towards the tail),
+//! cross-flow drag on every section, surge drag and yaw damping. It is integrated
+//! in the body frame with Kirchhoff's equations, and the body velocity
+//! nu = (u, v, r) recovered from h each substep, so recoil (the head yawing
+//! against the tail) comes out of momentum conservation.
+
+use serde::{Deserialize, Serialize};
+
+use crate::active;
+use crate::params::{FishParams, Mode, ParamsError};
+use crate::reel;
+use crate::servo::Servo;
+use crate::tail::{self, TailModel, TailState};
+
+/// A rigid section of the head, precomputed.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+struct HeadNode {
+    x_m: f64,
+    mass_kg: f64,
+    added_mass_kg: f64,
+    drag_kg_m: f64,
+}
+
+/// What the twin publishes. SI units, angles in degrees, units in the names.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct TwinState {
+    /// Time since the twin started: the sum of the step periods it was given.
+    pub t_s: f64,
+    /// Position of O' (the head / active body plate) in the tank frame.
+    pub x_m: f64,
+    pub y_m: f64,
+    /// Heading of the head, wrapped to (-180, 180], counter-clockwise from +x.
+    pub heading_deg: f64,
+    /// The same, unwrapped (continuous through +-180).
+    pub heading_unwrapped_deg: f64,
+    /// Instantaneous body-frame velocities of O'.
+    pub surge_m_s: f64,
+    pub sway_m_s: f64,
+    /// Forward speed averaged over ~0.5 s (exponential moving average of surge).
+    pub speed_m_s: f64,
+    pub speed_bl_s: f64,
+    pub yaw_rate_deg_s: f64,
+    /// The last servo angle commanded, and where the horn actually is.
+    pub servo_cmd_deg: f64,
+    pub servo_deg: f64,
+    /// Active body bending angle Phi (inverse of eq. 4 on the actual servo angle).
+    pub phi_deg: f64,
+    /// PRBM joint angles theta_1..theta_3.
+    pub theta_deg: [f64; 3],
+    /// Midline in the tank frame: nose, O', the N active-body joints (eq. 5),
+    /// then the tail PRBM points P_0..P_3 (eq. 9), P_3 being the trailing edge.
+    pub midline_m: Vec<[f64; 2]>,
+    /// Flapping frequency measured from the last full cycle of Phi.
+    pub flapping_frequency_hz: f64,
+    /// Peak-to-peak lateral excursion of the trailing edge over the last cycle,
+    /// across the (smoothed) swimming direction.
+    pub tail_amplitude_pp_m: f64,
+    /// St = f A_pp / U.
+    pub strouhal: f64,
+    /// Re = U BL / nu.
+    pub reynolds: f64,
+    /// Froude efficiency, thrust power / (thrust power + wake energy flux), smoothed.
+    pub froude_efficiency: f64,
+    /// Instantaneous reactive force of the trailing edge along the body axis.
+    pub thrust_n: f64,
+    /// Running integrals of the trailing-edge thrust (N s) and of the wake energy
+    /// flux 1/2 m w^2 U (J), so a caller can average the Froude efficiency over
+    /// any window exactly: eta = T U / (T U + E).
+    pub thrust_impulse_n_s: f64,
+    pub wake_energy_j: f64,
+}
+
+/// The digital twin of one fish. Clone it, serialise it, resume it: a
+/// deserialised twin steps bit for bit like the original.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Twin {
+    params: FishParams,
+    tail_model: TailModel,
+    head: Vec<HeadNode>,
+    servo: Servo,
+    /// Bending angle Phi (rad), its rate, and the rate one substep earlier.
+    phi: f64,
+    phi_dot: f64,
+    phi_dot_prev: f64,
+    tail: TailState,
+    /// Momentum of fish + entrained fluid in the body frame (Px, Py, H about O').
+    momentum: [f64; 3],
+    /// Body velocity (u, v, r).
+    nu: [f64; 3],
+    /// Pose in the tank frame (x, y, heading rad, unwrapped).
+    pose: [f64; 3],
+    /// Smoothed heading and position, for the tail amplitude.
+    heading_avg: f64,
+    pos_avg: [f64; 2],
+    /// Current cycle's extremes of the trailing edge's lateral offset.
+    cycle_min: f64,
+    cycle_max: f64,
+    last_crossing_t: Option<f64>,
+    prev_phi_sign: bool,
+    /// Smoothed thrust (N) and wake power (W) for the Froude efficiency.
+    power_thrust_avg: f64,
+    power_wake_avg: f64,
+    state: TwinState,
+}
+
+const SMOOTHING_S: f64 = 0.5;
+
+#[inline]
+fn dot(a: [f64; 2], b: [f64; 2]) -> f64 {
+    a[0] * b[0] + a[1] * b[1]
+}
+
+/// Fixed capacity of the node arrays: head + active body + tail strips.
+const MAX_NODES: usize = 4 + active::MAX_VERTEBRAE + 32;
+const HEAD_NODES: usize = 4;
+
+impl Twin {
+    /// A fish at rest at the tank origin, heading +x, tail straight.
+    pub fn new(params: FishParams) -> Result<Self, ParamsError> {
+        params.validate()?;
+        let tail_model = TailModel::new(&params);
+        let lh = params.head_length_m();
+        let mh = params.head_mass_kg();
+        let ds = lh / HEAD_NODES as f64;
+        let head = (0..HEAD_NODES)
+            .map(|i| {
+                let x = (i as f64 + 0.5) * ds;
+                // Elliptic nose: full depth at the plate, none at the tip.
+                let s = params.body.head_height_m * (1.0 - (x / lh).powi(2)).max(0.0).sqrt();
+                HeadNode {
+                    x_m: x,
+                    mass_kg: mh / HEAD_NODES as f64,
+                    added_mass_kg: tail::added_mass_kg_m(&params, s) * ds,
+                    drag_kg_m: 0.5
+                        * params.fluid.density_kg_m3
+                        * params.hydro.crossflow_drag_coefficient
+                        * s
+                        * ds,
+                }
+            })
+            .collect();
+        let mut t = Self {
+            params,
+            tail_model,
+            head,
+            servo: Servo::default(),
+            phi: 0.0,
+            phi_dot: 0.0,
+            phi_dot_prev: 0.0,
+            tail: TailState::default(),
+            momentum: [0.0; 3],
+            nu: [0.0; 3],
+            pose: [0.0; 3],
+            heading_avg: 0.0,
+            pos_avg: [0.0; 2],
+            cycle_min: f64::INFINITY,
+            cycle_max: f64::NEG_INFINITY,
+            last_crossing_t: None,
+            prev_phi_sign: false,
+            power_thrust_avg: 0.0,
+            power_wake_avg: 0.0,
+            state: TwinState::default(),
+        };
+        t.update_state(0.0);
+        Ok(t)
+    }
+
+    /// Place the fish (before or between steps), e.g. at its observed pose.
+    pub fn set_pose(&mut self, x_m: f64, y_m: f64, heading_deg: f64) {
+        self.pose = [x_m, y_m, heading_deg.to_radians()];
+        self.heading_avg = self.pose[2];
+        self.pos_avg = [x_m, y_m];
+        self.update_state(0.0);
+    }
+
+    pub fn params(&self) -> &FishParams {
+        &self.params
+    }
+
+    pub fn state(&self) -> &TwinState {
+        &self.state
+    }
+
+    /// Spring constants K_1..K_3 the tail uses (N m/rad).
+    pub fn spring_constants_n_m(&self) -> [f64; 3] {
+        self.tail_model.k_n_m
+    }
+
+    /// Advance by `dt_s` with the servo commanded to `servo_deg` (held for the
+    /// whole period, as the servo holds its last PWM pulse).
+    pub fn step(&mut self, servo_deg: f64, dt_s: f64) -> &TwinState {
+        if dt_s > 0.0 && dt_s.is_finite() {
+            let n = (dt_s / self.params.model.internal_dt_s - 1e-9)
+                .ceil()
+                .max(1.0) as usize;
+            let h = dt_s / n as f64;
+            for _ in 0..n {
+                self.substep(servo_deg, h);
+            }
+        }
+        self.state.servo_cmd_deg = servo_deg;
+        self.update_state(dt_s.max(0.0));
+        &self.state
+    }
+
+    fn substep(&mut self, cmd_deg: f64, h: f64) {
+        let ab = self.params.active_body;
+        let head_fixed = self.params.model.head_fixed;
+        let shape = active::shape(&ab, self.phi, self.phi_dot);
+        let phi_ddot = (self.phi_dot - self.phi_dot_prev) / h;
+        let kin = tail::kinematics(
+            &self.tail_model,
+            &shape,
+            self.phi,
+            self.phi_dot,
+            phi_ddot,
+            self.tail.theta,
+            self.tail.theta_dot,
+        );
+
+        // --- nodes in the body frame: position, shape velocity, normal, masses
+        let mut r = [[0.0; 2]; MAX_NODES];
+        let mut rd = [[0.0; 2]; MAX_NODES];
+        let mut nrm = [[0.0; 2]; MAX_NODES];
+        let mut mass = [0.0; MAX_NODES];
+        let mut added = [0.0; MAX_NODES];
+        let mut drag = [0.0; MAX_NODES];
+        let mut k = 0;
+        for hn in &self.head {
+            r[k] = [hn.x_m, 0.0];
+            nrm[k] = [0.0, 1.0];
+            mass[k] = hn.mass_kg;
+            added[k] = hn.added_mass_kg;
+            drag[k] = hn.drag_kg_m;
+            k += 1;
+        }
+        let seg = ab.vertebra_length_m + ab.gap_m;
+        let ma_active =
+            tail::added_mass_kg_m(&self.params, self.params.body.active_body_height_m) * seg;
+        let dr_active = 0.5
+            * self.params.fluid.density_kg_m3
+            * self.params.hydro.crossflow_drag_coefficient
+            * self.params.body.active_body_height_m
+            * seg;
+        let m_vert = self.params.body.active_body_mass_kg / shape.n as f64;
+        for j in 1..=shape.n {
+            let a = shape.joints[j - 1];
+            let b = shape.joints[j];
+            let va = shape.joint_vel[j - 1];
+            let vb = shape.joint_vel[j];
+            let (s, c) = shape.seg_angle[j].sin_cos();
+            r[k] = [-(a[0] + b[0]) * 0.5, (a[1] + b[1]) * 0.5];
+            rd[k] = [-(va[0] + vb[0]) * 0.5, (va[1] + vb[1]) * 0.5];
+            nrm[k] = [s, c]; // paper (-sin, cos) -> body (sin, cos)
+            mass[k] = m_vert;
+            added[k] = ma_active;
+            drag[k] = dr_active;
+            k += 1;
+        }
+        for (i, st) in self.tail_model.strips.iter().enumerate() {
+            let [c, s] = kin.link_cs[st.link];
+            r[k] = [-kin.p[i][0], kin.p[i][1]];
+            rd[k] = [-kin.v[i][0], kin.v[i][1]];
+            nrm[k] = [s, c];
+            mass[k] = st.mass_kg_m * st.ds_m;
+            added[k] = st.added_mass_kg_m * st.ds_m;
+            drag[k] = st.drag_kg_m2 * st.ds_m;
+            k += 1;
+        }
+        let nodes = k;
+
+        // --- generalised mass matrix and shape momentum
+        let mut mm = [[0.0; 3]; 3];
+        let mut hs = [0.0; 3];
+        for i in 0..nodes {
+            let [x, y] = r[i];
+            let [nx, ny] = nrm[i];
+            let a11 = mass[i] + added[i] * nx * nx;
+            let a12 = added[i] * nx * ny;
+            let a22 = mass[i] + added[i] * ny * ny;
+            let c0 = -a11 * y + a12 * x;
+            let c1 = -a12 * y + a22 * x;
+            mm[0][0] += a11;
+            mm[0][1] += a12;
+            mm[1][1] += a22;
+            mm[0][2] += c0;
+            mm[1][2] += c1;
+            mm[2][2] += -y * c0 + x * c1;
+            let g0 = a11 * rd[i][0] + a12 * rd[i][1];
+            let g1 = a12 * rd[i][0] + a22 * rd[i][1];
+            hs[0] += g0;
+            hs[1] += g1;
+            hs[2] += -y * g0 + x * g1;
+        }
+        mm[0][0] += self.params.hydro.surge_added_mass_ratio * self.params.body.mass_kg;
+        mm[1][0] = mm[0][1];
+        mm[2][0] = mm[0][2];
+        mm[2][1] = mm[1][2];
+
+        let nu = if head_fixed {
+            [0.0; 3]
+        } else {
+            crate::linalg::solve3(
+                mm,
+                [
+                    self.momentum[0] - hs[0],
+                    self.momentum[1] - hs[1],
+                    self.momentum[2] - hs[2],
+                ],
+            )
+        };
+        self.nu = nu;
+
+        // --- external forces: cross-flow drag, trailing edge, surge drag, yaw damping
+        let mut f = [0.0; 3];
+        for i in 0..nodes {
+            let [x, y] = r[i];
+            let v = [nu[0] - nu[2] * y + rd[i][0], nu[1] + nu[2] * x + rd[i][1]];
+            let w = dot(v, nrm[i]);
+            let fm = -drag[i] * w.abs() * w;
+            let fx = fm * nrm[i][0];
+            let fy = fm * nrm[i][1];
+            f[0] += fx;
+            f[1] += fy;
+            f[2] += x * fy - y * fx;
+        }
+        // trailing edge (end of link 3)
+        let te = kin.link_start[4];
+        let tev = kin.link_start_vel[4];
+        let [c3, s3] = kin.link_cs[3];
+        let rt = [-te[0], te[1]];
+        let vt = [
+            nu[0] - nu[2] * rt[1] - tev[0],
+            nu[1] + nu[2] * rt[0] + tev[1],
+        ];
+        let tt = [-c3, s3]; // tangent towards the tail
+        let nt = [s3, c3];
+        let w = dot(vt, nt);
+        let u_t = -dot(vt, tt);
+        let m_te = self.tail_model.te_added_mass_kg_m;
+        // Shedding needs the flow to leave at the trailing edge; fade the wake
+        // terms in over the first 2 cm/s of tangential flow.
+        let shed = (u_t / 0.02).clamp(0.0, 1.0);
+        let fte_n = -m_te * w * u_t.max(0.0);
+        let fte_t = -0.5 * m_te * w * w * shed;
+        let fte = [fte_n * nt[0] + fte_t * tt[0], fte_n * nt[1] + fte_t * tt[1]];
+        f[0] += fte[0];
+        f[1] += fte[1];
+        f[2] += rt[0] * fte[1] - rt[1] * fte[0];
+        let front = std::f64::consts::FRAC_PI_4
+            * self.params.body.head_height_m
+            * self.params.body.head_width_m;
+        f[0] -= 0.5
+            * self.params.fluid.density_kg_m3
+            * self.params.hydro.surge_drag_coefficient
+            * front
+            * nu[0]
+            * nu[0].abs();
+        f[2] -= self.params.hydro.yaw_damping_n_m_s * nu[2];
+
+        // energy bookkeeping (Lighthill: useful = thrust x speed, lost = wake energy flux)
+        let p_wake = 0.5 * m_te * w * w * u_t.max(0.0);
+        self.state.thrust_n = fte[0];
+        self.state.thrust_impulse_n_s += fte[0] * h;
+        self.state.wake_energy_j += p_wake * h;
+        let a = h / (SMOOTHING_S + h);
+        self.power_thrust_avg += a * (fte[0] - self.power_thrust_avg);
+        self.power_wake_avg += a * (p_wake - self.power_wake_avg);
+
+        if !head_fixed {
+            let [px, py, hz] = self.momentum;
+            self.momentum = [
+                px + h * (f[0] + nu[2] * py),
+                py + h * (f[1] - nu[2] * px),
+                hz + h * (f[2] - (nu[0] * py - nu[1] * px)),
+            ];
+            let (s, c) = self.pose[2].sin_cos();
+            self.pose[0] += h * (nu[0] * c - nu[1] * s);
+            self.pose[1] += h * (nu[0] * s + nu[1] * c);
+            self.pose[2] += h * nu[2];
+        }
+
+        // --- servo and reel to the next instant
+        self.servo.advance(&self.params.servo, cmd_deg, h);
+        let phi_new = reel::phi_deg_from_servo_deg(&ab, self.servo.angle_deg).to_radians();
+        self.phi_dot_prev = self.phi_dot;
+        self.phi_dot = (phi_new - self.phi) / h;
+        let phi_old = self.phi;
+        self.phi = phi_new;
+
+        // --- tail to the next instant
+        match self.params.model.mode {
+            Mode::Dynamic => {
+                tail::step_dynamic(&self.tail_model, &mut self.tail, &kin, nu, phi_ddot, h);
+            }
+            Mode::QuasiStatic => {
+                let _ = phi_old;
+                let shape_new = active::shape(&ab, self.phi, self.phi_dot);
+                let pdd = (self.phi_dot - self.phi_dot_prev) / h;
+                let th = tail::solve_quasi_static(
+                    &self.tail_model,
+                    &mut self.tail,
+                    &shape_new,
+                    self.phi,
+                    self.phi_dot,
+                    pdd,
+                    nu,
+                    h,
+                );
+                for j in 0..3 {
+                    self.tail.theta_dot[j] = (th[j] - self.tail.theta[j]) / h;
+                }
+                self.tail.theta = th;
+            }
+        }
+    }
+
+    /// Midline in the tank frame (see [`TwinState::midline_m`]).
+    fn midline(&self, out: &mut Vec<[f64; 2]>) {
+        let ab = self.params.active_body;
+        let shape = active::shape(&ab, self.phi, 0.0);
+        let kin = tail::kinematics(
+            &self.tail_model,
+            &shape,
+            self.phi,
+            0.0,
+            0.0,
+            self.tail.theta,
+            [0.0; 3],
+        );
+        let (s, c) = self.pose[2].sin_cos();
+        let to_tank = |p: [f64; 2]| {
+            let (bx, by) = (-p[0], p[1]);
+            [
+                self.pose[0] + c * bx - s * by,
+                self.pose[1] + s * bx + c * by,
+            ]
+        };
+        out.clear();
+        out.push(to_tank([-self.params.head_length_m(), 0.0]));
+        for j in 0..=shape.n {
+            out.push(to_tank(shape.joints[j]));
+        }
+        for l in 1..=4 {
+            out.push(to_tank(kin.link_start[l]));
+        }
+    }
+
+    fn update_state(&mut self, dt_s: f64) {
+        let mut mid = std::mem::take(&mut self.state.midline_m);
+        self.midline(&mut mid);
+        let te = *mid.last().unwrap();
+        let st = &mut self.state;
+        st.midline_m = mid;
+        st.t_s += dt_s;
+        st.x_m = self.pose[0];
+        st.y_m = self.pose[1];
+        st.heading_unwrapped_deg = self.pose[2].to_degrees();
+        let mut hd = st.heading_unwrapped_deg.rem_euclid(360.0);
+        if hd > 180.0 {
+            hd -= 360.0;
+        }
+        st.heading_deg = hd;
+        st.surge_m_s = self.nu[0];
+        st.sway_m_s = self.nu[1];
+        st.yaw_rate_deg_s = self.nu[2].to_degrees();
+        st.servo_deg = self.servo.angle_deg;
+        st.phi_deg = self.phi.to_degrees();
+        st.theta_deg = self.tail.theta.map(f64::to_degrees);
+        let bl = self.params.body.body_length_m;
+        if dt_s > 0.0 {
+            let a = dt_s / (SMOOTHING_S + dt_s);
+            st.speed_m_s += a * (self.nu[0] - st.speed_m_s);
+            self.heading_avg += a * (self.pose[2] - self.heading_avg);
+            self.pos_avg[0] += a * (self.pose[0] - self.pos_avg[0]);
+            self.pos_avg[1] += a * (self.pose[1] - self.pos_avg[1]);
+        }
+        st.speed_bl_s = st.speed_m_s / bl;
+        st.reynolds = st.speed_m_s.abs() * bl / self.params.fluid.kinematic_viscosity_m2_s;
+        let useful = self.power_thrust_avg * st.speed_m_s;
+        let total = useful + self.power_wake_avg;
+        st.froude_efficiency = if useful > 0.0 && total > 0.0 {
+            useful / total
+        } else {
+            0.0
+        };
+        // tail amplitude across the smoothed swimming direction, per cycle of Phi
+        let (s, c) = self.heading_avg.sin_cos();
+        let lat = (te[0] - self.pos_avg[0]) * -s + (te[1] - self.pos_avg[1]) * c;
+        self.cycle_min = self.cycle_min.min(lat);
+        self.cycle_max = self.cycle_max.max(lat);
+        let sign = self.phi > 0.0;
+        if sign && !self.prev_phi_sign {
+            if let Some(t0) = self.last_crossing_t {
+                let period = st.t_s - t0;
+                if period > 0.05 {
+                    st.flapping_frequency_hz = 1.0 / period;
+                    st.tail_amplitude_pp_m = self.cycle_max - self.cycle_min;
+                }
+            }
+            self.last_crossing_t = Some(st.t_s);
+            self.cycle_min = lat;
+            self.cycle_max = lat;
+        }
+        self.prev_phi_sign = sign;
+        if let Some(t0) = self.last_crossing_t {
+            if st.t_s - t0 > 2.0 {
+                // no flapping for 2 s
+                st.flapping_frequency_hz = 0.0;
+                st.tail_amplitude_pp_m = 0.0;
+            }
+        }
+        st.strouhal = if st.speed_m_s > 1e-3 {
+            st.flapping_frequency_hz * st.tail_amplitude_pp_m / st.speed_m_s
+        } else {
+            0.0
+        };
+    }
+}
