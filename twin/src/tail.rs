@@ -328,6 +328,7 @@ pub fn step_dynamic(
 pub fn solve_quasi_static(
     m: &TailModel,
     st: &mut TailState,
+    body: &crate::params::ActiveBodyParams,
     shape: &ActiveShape,
     phi: f64,
     phi_dot: f64,
@@ -356,22 +357,21 @@ pub fn solve_quasi_static(
         }
         LoadModel::Paper => {
             // Eq. (16)-(17) for dh/dt, slope tan(Phi) along the tail (so d2h/dx2 = 0,
-            // d2h/dxdt = Phi_dot / cos^2 Phi), d2h/dt2 by difference in time.
-            let v_oy = crate::active::paper_base_velocity(shape, phi, phi_dot);
+            // d2h/dxdt = Phi_dot / cos^2 Phi), d2h/dt2 = d/dt of eq. (17) along the
+            // motion (central difference in time over +-0.1 ms).
+            let _ = (h, &st.paper_vy);
             let u = nu[0];
             let cph = phi.cos();
-            let first = st.paper_vy.len() != m.strips.len();
-            if first {
-                st.paper_vy = vec![0.0; m.strips.len()];
-            }
+            let eps = 1e-4;
+            let vy_at = |ph: f64, pd: f64, x: f64| {
+                let sh = crate::active::shape(body, ph, pd);
+                let v_oy = crate::active::paper_base_velocity(&sh, ph, pd);
+                crate::active::paper_tail_velocity(&sh, ph, v_oy, x)
+            };
             for (i, s) in m.strips.iter().enumerate() {
-                let vy = crate::active::paper_tail_velocity(shape, phi, v_oy, s.x_m);
-                let acc = if first {
-                    0.0
-                } else {
-                    (vy - st.paper_vy[i]) / h
-                };
-                st.paper_vy[i] = vy;
+                let acc = (vy_at(phi + eps * phi_dot, phi_dot + eps * phi_ddot, s.x_m)
+                    - vy_at(phi - eps * phi_dot, phi_dot - eps * phi_ddot, s.x_m))
+                    / (2.0 * eps);
                 f[i] = -s.added_mass_kg_m * s.ds_m * (acc + 2.0 * u * phi_dot / (cph * cph));
             }
         }
@@ -426,7 +426,10 @@ pub fn solve_quasi_static(
             }
         }
     }
-    theta
+    // A quasi-static tail has no inertia to stop it: under eq. (12)'s soft
+    // springs the load can ask for more than a half turn, which no silicone tail
+    // does. Clamp each joint to +-90 deg (only the paper configuration gets near).
+    theta.map(|x| x.clamp(-std::f64::consts::FRAC_PI_2, std::f64::consts::FRAC_PI_2))
 }
 
 /// Joint torques of the normal strip loads `f` on the chain bent by `theta`

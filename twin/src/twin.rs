@@ -95,6 +95,13 @@ pub struct Twin {
     phi_dot: f64,
     phi_dot_prev: f64,
     tail: TailState,
+    /// Quasi-static mode: Phi at the start of the current step, and the rate and
+    /// acceleration of Phi averaged over whole servo periods. The quasi-static
+    /// load has no inertia to filter the 50 Hz staircase of the commands, so it
+    /// takes its rates per servo period, as the paper's smooth Phi(t) does.
+    step_phi_start: f64,
+    qs_phi_dot: f64,
+    qs_phi_ddot: f64,
     /// Momentum of fish + entrained fluid in the body frame (Px, Py, H about O').
     momentum: [f64; 3],
     /// Body velocity (u, v, r).
@@ -160,6 +167,9 @@ impl Twin {
             phi_dot: 0.0,
             phi_dot_prev: 0.0,
             tail: TailState::default(),
+            step_phi_start: 0.0,
+            qs_phi_dot: 0.0,
+            qs_phi_ddot: 0.0,
             momentum: [0.0; 3],
             nu: [0.0; 3],
             pose: [0.0; 3],
@@ -209,6 +219,12 @@ impl Twin {
             for _ in 0..n {
                 self.substep(servo_deg, h);
             }
+        }
+        if dt_s > 0.0 && dt_s.is_finite() {
+            let rate = (self.phi - self.step_phi_start) / dt_s;
+            self.qs_phi_ddot = (rate - self.qs_phi_dot) / dt_s;
+            self.qs_phi_dot = rate;
+            self.step_phi_start = self.phi;
         }
         self.state.servo_cmd_deg = servo_deg;
         self.update_state(dt_s.max(0.0));
@@ -407,16 +423,20 @@ impl Twin {
             }
             Mode::QuasiStatic => {
                 let _ = phi_old;
-                let shape_new = active::shape(&ab, self.phi, self.phi_dot);
-                let pdd = (self.phi_dot - self.phi_dot_prev) / h;
+                let shape_new = active::shape(&ab, self.phi, self.qs_phi_dot);
                 let th = tail::solve_quasi_static(
                     &self.tail_model,
                     &mut self.tail,
+                    &ab,
                     &shape_new,
                     self.phi,
-                    self.phi_dot,
-                    pdd,
-                    nu,
+                    self.qs_phi_dot,
+                    self.qs_phi_ddot,
+                    // Only the cruising speed U (smoothed surge) enters the
+                    // quasi-static load, as in eq. (6): with the instantaneous body
+                    // velocity in it, the inertia-free tail would close an
+                    // algebraic loop with the recoil and go unstable.
+                    [self.state.speed_m_s, 0.0, 0.0],
                     h,
                 );
                 for j in 0..3 {
