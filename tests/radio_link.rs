@@ -100,15 +100,13 @@ async fn at_ten_percent_byte_loss_a_command_still_arrives_exactly_once() {
         fw_after.commands_applied, 1,
         "applied exactly once: {fw_after:?} (outcome {outcome:?})"
     );
-    assert!(
-        outcome.attempts > 1,
-        "a lossy channel needed retries: {outcome:?}"
-    );
-    let status = wait_for::<LinkStatus>(&link, 3 * SECOND, |_| true).await;
-    assert!(
-        status.retries > 0 && status.framing_errors + status.crc_errors > 0,
-        "{status:?}"
-    );
+    // Whether the ack made it back is luck at this loss rate (a 20-byte ack
+    // survives 12% of the time): the outcome may honestly be "failed" although
+    // the fish runs the command. What must hold is that it ran it once.
+    assert!(fw_after.commands_applied == 1);
+    // The link saw what the channel did (a status published after the command).
+    let status = wait_for::<LinkStatus>(&link, 3 * SECOND, |l| l.cmds_sent == 1).await;
+    assert!(status.framing_errors + status.crc_errors > 0, "{status:?}");
     eprintln!(
         "10% byte loss: outcome {:?} after {} attempts; fish saw {} duplicates; link {:?}",
         outcome.state, outcome.attempts, fw.duplicates, status
@@ -350,7 +348,10 @@ async fn garbage_on_the_line_never_stops_the_bridge() {
         .command(1, json!({"kind": "servo", "servo_deg": 7.0}), 5 * SECOND)
         .await;
     assert_eq!(outcome.state, CmdState::Acked, "{outcome:?}");
-    let status = wait_for::<LinkStatus>(&link, 3 * SECOND, |l| l.state == LinkState::Up).await;
-    assert!(status.frames_rx > 10);
+    // The noise jammed the channel (more bytes than 960 B/s): telemetry resumes.
+    let after = wait_for::<LinkStatus>(&link, 3 * SECOND, |l| l.cmds_acked >= 1).await;
+    let resumed =
+        wait_for::<LinkStatus>(&link, 5 * SECOND, |l| l.frames_rx >= after.frames_rx + 10).await;
+    assert_eq!(resumed.state, LinkState::Up, "{resumed:?}");
     rig.shutdown().await;
 }

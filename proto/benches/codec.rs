@@ -3,7 +3,9 @@
 
 use bytes::BytesMut;
 use criterion::{criterion_group, criterion_main, BatchSize, Criterion, Throughput};
-use shoal_proto::wire::{Direction, FrameOpener, FrameSealer, GaitKind, Message, TelemetryReport, WireGait};
+use shoal_proto::wire::{
+    Direction, FrameOpener, FrameSealer, GaitKind, Message, TelemetryReport, WireGait,
+};
 use shoal_proto::{FishId, FishKey};
 use tokio_util::codec::Decoder;
 
@@ -30,7 +32,11 @@ fn bench(c: &mut Criterion) {
             "set_gait",
             Message::SetGait {
                 cmd_id: 3,
-                gait: WireGait::Swim { frequency_centihz: 200, amplitude_decideg: 400, bias_decideg: 0 },
+                gait: WireGait::Swim {
+                    frequency_centihz: 200,
+                    amplitude_decideg: 400,
+                    bias_decideg: 0,
+                },
             },
         ),
     ];
@@ -54,7 +60,12 @@ fn bench(c: &mut Criterion) {
         g.throughput(Throughput::Bytes(stream.len() as u64));
         g.bench_function(format!("open_100/{name}"), |b| {
             b.iter_batched(
-                || (FrameOpener::new(key.clone(), fish, Direction::ToGround), BytesMut::from(&stream[..])),
+                || {
+                    (
+                        FrameOpener::new(key.clone(), fish, Direction::ToGround),
+                        BytesMut::from(&stream[..]),
+                    )
+                },
                 |(mut opener, mut buf)| {
                     let mut n = 0;
                     while let Some(i) = opener.decode(&mut buf).unwrap() {

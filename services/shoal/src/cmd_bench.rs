@@ -31,10 +31,17 @@ pub struct BenchArgs {
 /// An in-process Zenoh session that talks to nobody else.
 pub async fn private_session() -> anyhow::Result<zenoh::Session> {
     let mut c = zenoh::Config::default();
-    for (k, v) in [("mode", r#""peer""#), ("listen/endpoints", "[]"), ("scouting/multicast/enabled", "false")] {
-        c.insert_json5(k, v).map_err(|e| anyhow::anyhow!("zenoh config {k}: {e}"))?;
+    for (k, v) in [
+        ("mode", r#""peer""#),
+        ("listen/endpoints", "[]"),
+        ("scouting/multicast/enabled", "false"),
+    ] {
+        c.insert_json5(k, v)
+            .map_err(|e| anyhow::anyhow!("zenoh config {k}: {e}"))?;
     }
-    zenoh::open(c).await.map_err(|e| anyhow::anyhow!("cannot open the Zenoh session: {e}"))
+    zenoh::open(c)
+        .await
+        .map_err(|e| anyhow::anyhow!("cannot open the Zenoh session: {e}"))
 }
 
 pub async fn run(args: BenchArgs, shutdown: CancellationToken) -> anyhow::Result<()> {
@@ -44,7 +51,10 @@ pub async fn run(args: BenchArgs, shutdown: CancellationToken) -> anyhow::Result
 }
 
 async fn link(seconds: f64, shutdown: CancellationToken) -> anyhow::Result<()> {
-    anyhow::ensure!(seconds > 0.0 && seconds.is_finite(), "--seconds {seconds} must be a positive number");
+    anyhow::ensure!(
+        seconds > 0.0 && seconds.is_finite(),
+        "--seconds {seconds} must be a positive number"
+    );
     let dir = std::env::temp_dir().join(format!("shoal-bench-{}", std::process::id()));
     std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
     let id = FishId::new(1)?;
@@ -63,14 +73,22 @@ async fn link(seconds: f64, shutdown: CancellationToken) -> anyhow::Result<()> {
         stop.clone(),
     )?;
     let session = private_session().await?;
-    let config = BridgeConfig::new(vec![FishLinkConfig { id, port: port.display().to_string(), baud: 9600, key }]);
+    let config = BridgeConfig::new(vec![FishLinkConfig {
+        id,
+        port: port.display().to_string(),
+        baud: 9600,
+        key,
+    }]);
     let bridge = tokio::spawn(shoal_bridge::run(config, session.clone(), stop.clone()));
 
     // Let the link come up, start a swim, then measure.
     tokio::time::sleep(Duration::from_secs(1)).await;
     let cmd = Keys::default().fish(id, Topic::Cmd);
     session
-        .put(cmd, r#"{"kind":"swim","frequency_hz":2.0,"amplitude_deg":40.0}"#)
+        .put(
+            cmd,
+            r#"{"kind":"swim","frequency_hz":2.0,"amplitude_deg":40.0}"#,
+        )
         .await
         .map_err(|e| anyhow::anyhow!("{e}"))?;
     tokio::time::sleep(Duration::from_secs(1)).await;
@@ -91,9 +109,18 @@ async fn link(seconds: f64, shutdown: CancellationToken) -> anyhow::Result<()> {
     let up = (end.uplink.bytes_in - start.uplink.bytes_in) as f64 / elapsed;
     let capacity = 960.0;
     println!("radio link, one fish swimming, default rates, {elapsed:.1} s:");
-    println!("  ground -> fish: {down:7.1} B/s  {:5.1}% of {capacity} B/s", 100.0 * down / capacity);
-    println!("  fish -> ground: {up:7.1} B/s  {:5.1}% of {capacity} B/s", 100.0 * up / capacity);
-    println!("  both (half duplex air): {:5.1}%", 100.0 * (down + up) / capacity);
+    println!(
+        "  ground -> fish: {down:7.1} B/s  {:5.1}% of {capacity} B/s",
+        100.0 * down / capacity
+    );
+    println!(
+        "  fish -> ground: {up:7.1} B/s  {:5.1}% of {capacity} B/s",
+        100.0 * up / capacity
+    );
+    println!(
+        "  both (half duplex air): {:5.1}%",
+        100.0 * (down + up) / capacity
+    );
     println!(
         "{}",
         serde_json::json!({
