@@ -3,6 +3,7 @@
 
 mod cmd_bench;
 mod cmd_bridge;
+mod cmd_model;
 mod cmd_sim;
 mod zenoh_args;
 
@@ -28,6 +29,8 @@ enum Command {
     Sim(cmd_sim::SimArgs),
     /// Link each fish's radio serial port to Zenoh.
     Bridge(cmd_bridge::BridgeArgs),
+    /// The twin's model on its own: the paper's figures (JSON on the last line).
+    Model(cmd_model::ModelArgs),
     /// Measure the running stack (see BENCHMARKS.md).
     Bench(cmd_bench::BenchArgs),
 }
@@ -56,6 +59,16 @@ fn cancel_on_signals(token: CancellationToken) {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    // The model needs no runtime, network or logging setup.
+    if let Command::Model(args) = cli.command {
+        return match cmd_model::run(args) {
+            Ok(()) => ExitCode::SUCCESS,
+            Err(e) => {
+                eprintln!("error: {e:#}");
+                ExitCode::FAILURE
+            }
+        };
+    }
     tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env()
@@ -80,6 +93,7 @@ fn main() -> ExitCode {
             Command::Sim(args) => cmd_sim::run(args, shutdown).await,
             Command::Bridge(args) => cmd_bridge::run(args, shutdown).await,
             Command::Bench(args) => cmd_bench::run(args, shutdown).await,
+            Command::Model(_) => unreachable!("handled before the runtime starts"),
         }
     });
     match result {
