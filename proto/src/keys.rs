@@ -118,6 +118,28 @@ impl Keys {
         format!("{}/fleet/estop", self.root)
     }
 
+    /// `{root}/missions/new`: queryable of the missions service; the query's
+    /// payload is a [`crate::messages::MissionSubmit`], the replies the missions.
+    pub fn missions_new(&self) -> String {
+        format!("{}/missions/new", self.root)
+    }
+
+    /// `{root}/missions/list`: queryable answering every known mission (JSON array);
+    /// the selector parameters `fish=` and `state=` filter.
+    pub fn missions_list(&self) -> String {
+        format!("{}/missions/list", self.root)
+    }
+
+    /// `{root}/missions/abort`: queryable; payload `{"id": "..."}`, reply the mission.
+    pub fn missions_abort(&self) -> String {
+        format!("{}/missions/abort", self.root)
+    }
+
+    /// `{root}/fish/{id}/twin/residual`: twin minus observed pose.
+    pub fn twin_residual(&self, id: FishId) -> String {
+        format!("{}/fish/{}/twin/residual", self.root, id)
+    }
+
     /// `{root}/**`: everything the fleet says (what the recorder records).
     pub fn everything(&self) -> String {
         format!("{}/**", self.root)

@@ -132,3 +132,142 @@ pub fn parse_cmd(payload: &[u8], body: &shoal_twin::ActiveBodyParams) -> Result<
     gait.validate(body).map_err(|e| e.to_string())?;
     Ok(gait)
 }
+
+/// Where a twin state comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TwinSource {
+    /// Stepped by servo samples the fish reported.
+    Confirmed,
+    /// Samples are missing: stepped by the gait generator from the last known gait.
+    Predicted,
+}
+
+/// `shoal/fish/{id}/twin` (contract: the top-level fields below are relied on by
+/// the REST API, the dashboard and users). SI units; angles in degrees.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TwinSnapshot {
+    pub id: FishId,
+    /// Twin time: seconds of fish time (servo ticks x period) since the twin started.
+    pub t_s: f64,
+    /// Servo tick of the fish this state is at.
+    pub tick: u64,
+    /// Head position in the tank frame (origin at a tank corner, x along the long wall).
+    pub x_m: f64,
+    pub y_m: f64,
+    /// Heading, counter-clockwise from +x, in (-180, 180].
+    pub heading_deg: f64,
+    pub speed_m_s: f64,
+    pub speed_bl_s: f64,
+    pub yaw_rate_deg_s: f64,
+    /// Commanded servo angle of the last sample.
+    pub servo_deg: f64,
+    /// Active-body bend.
+    pub phi_deg: f64,
+    /// 3R PRBM joint angles of the tail.
+    pub theta_deg: [f64; 3],
+    /// Midline in the tank frame: head, active-body joints, tail points.
+    pub midline_m: Vec<[f64; 2]>,
+    pub strouhal: f64,
+    pub reynolds: f64,
+    pub froude_efficiency: f64,
+    pub tail_amplitude_pp_m: f64,
+    pub source: TwinSource,
+}
+
+/// `shoal/fish/{id}/observed`: a pose seen from outside (an overhead camera).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ObservedPose {
+    pub id: FishId,
+    /// When the pose was taken.
+    pub t_s: f64,
+    pub x_m: f64,
+    pub y_m: f64,
+    pub heading_deg: f64,
+    /// Which tracker saw it.
+    pub source: String,
+}
+
+/// `shoal/fish/{id}/twin/residual`: twin minus observation.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TwinResidual {
+    pub id: FishId,
+    pub t_s: f64,
+    pub position_error_m: f64,
+    /// Twin heading minus observed heading, wrapped to (-180, 180].
+    pub heading_error_deg: f64,
+}
+
+/// What a mission asks a fish to do (REST and Zenoh; contract).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum MissionRequest {
+    /// Swim for a duration or a distance (one of them; neither: until replaced).
+    Swim {
+        frequency_hz: f64,
+        amplitude_deg: f64,
+        #[serde(default)]
+        bias_deg: f64,
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        duration_s: Option<f64>,
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        distance_m: Option<f64>,
+    },
+    /// Turn by an angle, closed on the heading.
+    Turn {
+        direction: shoal_twin::TurnDirection,
+        angle_deg: f64,
+    },
+    /// Swim to a point of the tank.
+    Goto { x_m: f64, y_m: f64 },
+    /// Stop the tail.
+    Stop,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum MissionState {
+    Queued,
+    Running,
+    Succeeded,
+    Failed,
+    Aborted,
+}
+
+impl MissionState {
+    pub fn is_final(self) -> bool {
+        matches!(
+            self,
+            MissionState::Succeeded | MissionState::Failed | MissionState::Aborted
+        )
+    }
+}
+
+/// A mission and its state (contract: `shoal/fish/{id}/mission`, the REST API).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Mission {
+    pub id: String,
+    pub fish: FishId,
+    /// The request, flattened: `kind` and its parameters.
+    #[serde(flatten)]
+    pub request: MissionRequest,
+    pub state: MissionState,
+    /// Why it failed or was aborted.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reason: Option<String>,
+    pub created_s: f64,
+    pub started_s: Option<f64>,
+    pub ended_s: Option<f64>,
+    /// Fleet missions share a group id, started together.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub group: Option<String>,
+}
+
+/// `shoal/missions/new` query payload.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MissionSubmit {
+    /// One fish, or several started together (a fleet mission).
+    pub fish: Vec<FishId>,
+    pub mission: MissionRequest,
+}

@@ -1,0 +1,1 @@
+//! shoal-gateway: The operator surface: axum REST API, WebSocket stream, dashboard. (Being built.)

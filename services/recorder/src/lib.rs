@@ -1,0 +1,1 @@
+//! shoal-recorder: Zenoh to MCAP, and MCAP back to Zenoh. (Being built.)
