@@ -1,1 +1,2 @@
-//! shoal-missions: The mission executor: swim, turn, goto, stop, fleet missions, e-stop. (Being built.)
+//! shoal-missions (being built)
+pub mod control;

@@ -1,0 +1,590 @@
+//! Mission controllers: what gait a fish should run, given where it is. Pure: no
+//! Zenoh, no clock (time is passed in), so each controller is tested against the
+//! twin model itself, in closed loop, deterministically.
+//!
+//! The executor calls [`Controller::step`] at its control rate with the freshest
+//! pose (observed by the tank camera when there is one, else the twin's) and
+//! sends the gait it asks for whenever it changes.
+
+use shoal_proto::messages::MissionRequest;
+use shoal_twin::{Gait, TurnDirection};
+
+/// Where a fish is, as the controller sees it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Pose {
+    pub x_m: f64,
+    pub y_m: f64,
+    /// Counter-clockwise from +x, any wrapping.
+    pub heading_deg: f64,
+}
+
+/// Tunables of the controllers. Defaults were tuned in closed loop against the
+/// calibrated twin (see the tests below).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ControlParams {
+    /// Turns longer than this start with full-strength cycles back to back.
+    pub turn_coarse_above_deg: f64,
+    /// A turn has succeeded once settled within this of the target.
+    pub turn_tolerance_deg: f64,
+    /// Settled: the heading stayed within this band over the window.
+    pub settle_band_deg: f64,
+    pub settle_window_s: f64,
+    /// Longest wait for the fish to settle.
+    pub settle_max_s: f64,
+    /// Sized beats allowed beyond what the angle needs.
+    pub max_beats: u32,
+    /// Goto: swim gait, and the bias per degree of heading error (steering).
+    pub goto_frequency_hz: f64,
+    pub goto_amplitude_deg: f64,
+    pub goto_bias_per_deg: f64,
+    pub goto_max_bias_deg: f64,
+    /// Goto: heading error beyond which the fish turns on the spot first.
+    pub goto_turn_above_deg: f64,
+    /// Goto: arrived within this distance.
+    pub goto_arrive_m: f64,
+    /// Goto: do not resend a steering change smaller than this (radio airtime).
+    pub goto_bias_step_deg: f64,
+}
+
+impl Default for ControlParams {
+    fn default() -> Self {
+        Self {
+            turn_coarse_above_deg: 90.0,
+            turn_tolerance_deg: 5.0,
+            settle_band_deg: 3.0,
+            settle_window_s: 0.5,
+            settle_max_s: 2.5,
+            max_beats: 5,
+            goto_frequency_hz: 1.5,
+            goto_amplitude_deg: 40.0,
+            goto_bias_per_deg: 0.5,
+            goto_max_bias_deg: 25.0,
+            goto_turn_above_deg: 75.0,
+            goto_arrive_m: 0.08,
+            goto_bias_step_deg: 3.0,
+        }
+    }
+}
+
+/// One beat+restore cycle of [`Gait::paper_turn`].
+const PAPER_CYCLE_S: f64 = 0.708;
+
+/// Net heading change (deg, after settling) of one beat+restore cycle from rest,
+/// by beat angle (deg), with the paper's 167 ms beat and 541 ms restore, on the
+/// calibrated twin (`cargo run -p shoal-missions --example turn_gain`).
+const TURN_GAIN_TABLE: [(f64, f64); 7] = [
+    (10.0, 1.2),
+    (15.0, 3.5),
+    (20.0, 5.6),
+    (30.0, 9.1),
+    (40.0, 13.0),
+    (60.0, 24.3),
+    (80.0, 44.4),
+];
+
+/// The beat angle whose cycle turns by about `want_deg` (clamped to the table).
+fn beat_angle_for(want_deg: f64) -> f64 {
+    let t = &TURN_GAIN_TABLE;
+    if want_deg <= t[0].1 {
+        return t[0].0;
+    }
+    for w in t.windows(2) {
+        let ((a0, g0), (a1, g1)) = (w[0], w[1]);
+        if want_deg <= g1 {
+            return (a0 + (a1 - a0) * (want_deg - g0) / (g1 - g0)).round();
+        }
+    }
+    t[t.len() - 1].0
+}
+
+/// What the controller wants now.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Step {
+    /// Keep going; run this gait (None: no pose yet, nothing to change).
+    Run(Option<Gait>),
+    /// Done: send this last gait (a stop, usually) and mark the mission succeeded.
+    Done(Gait),
+    /// Cannot do it: stop the fish and fail the mission with this reason.
+    Fail(String),
+}
+
+/// Heading unwrapping: successive headings in any wrapping to a continuous angle.
+#[derive(Debug, Clone, Copy, Default)]
+struct Unwrap {
+    last: Option<f64>,
+    total: f64,
+}
+
+impl Unwrap {
+    fn push(&mut self, heading_deg: f64) -> f64 {
+        match self.last {
+            None => self.total = heading_deg,
+            Some(last) => self.total += wrap_deg(heading_deg - last),
+        }
+        self.last = Some(heading_deg);
+        self.total
+    }
+}
+
+/// An angle in (-180, 180].
+pub fn wrap_deg(a: f64) -> f64 {
+    let r = (a + 180.0).rem_euclid(360.0) - 180.0;
+    if r == -180.0 {
+        180.0
+    } else {
+        r
+    }
+}
+
+#[derive(Debug, Clone)]
+enum TurnPhase {
+    /// Not started: the first step picks coarse or beat.
+    Start,
+    /// Long turns: whole full-strength beat+restore cycles back to back. The
+    /// heading swings by tens of degrees within a cycle (recoil), so progress is
+    /// judged only at cycle ends.
+    Coarse { cycle_start_s: f64 },
+    /// Tail straight, waiting for the rotation to die out: the heading must stay
+    /// within a small band for a while.
+    Settle {
+        since_s: f64,
+        window: std::collections::VecDeque<(f64, f64)>,
+    },
+    /// One beat+restore cycle sized to the remaining error, until `until_s`.
+    Beat { until_s: f64 },
+}
+
+/// One mission's controller.
+#[derive(Debug, Clone)]
+pub struct Controller {
+    request: MissionRequest,
+    params: ControlParams,
+    started_s: Option<f64>,
+    unwrap: Unwrap,
+    /// Unwrapped heading at the start (turn) and distance so far (swim).
+    start_heading: Option<f64>,
+    last_pos: Option<(f64, f64)>,
+    distance_m: f64,
+    turn: TurnPhase,
+    /// Sized beat cycles done so far.
+    beats: u32,
+    /// Last gait asked for, to avoid resending near-identical steering.
+    last_gait: Option<Gait>,
+}
+
+impl Controller {
+    pub fn new(request: MissionRequest, params: ControlParams) -> Self {
+        Self {
+            request,
+            params,
+            started_s: None,
+            unwrap: Unwrap::default(),
+            start_heading: None,
+            last_pos: None,
+            distance_m: 0.0,
+            turn: TurnPhase::Start,
+            beats: 0,
+            last_gait: None,
+        }
+    }
+
+    /// How long a mission of this kind may run before it has failed.
+    pub fn timeout_s(&self) -> Option<f64> {
+        match self.request {
+            MissionRequest::Swim {
+                duration_s: Some(d),
+                ..
+            } => Some(d + 5.0),
+            MissionRequest::Swim {
+                distance_m: Some(d),
+                ..
+            } => Some(30.0 + 20.0 * d),
+            MissionRequest::Swim { .. } => None,
+            MissionRequest::Turn { angle_deg, .. } => Some(15.0 + angle_deg / 20.0),
+            MissionRequest::Goto { .. } => Some(90.0),
+            MissionRequest::Stop => Some(10.0),
+        }
+    }
+
+    /// The gait that starts the mission, sent before any pose is needed.
+    pub fn first_gait(&self) -> Gait {
+        match self.request {
+            MissionRequest::Swim {
+                frequency_hz,
+                amplitude_deg,
+                bias_deg,
+                ..
+            } => Gait::Swim {
+                frequency_hz,
+                amplitude_deg,
+                bias_deg,
+            },
+            // Turns and gotos are sized from the pose: they start straight.
+            MissionRequest::Turn { .. } | MissionRequest::Goto { .. } => Gait::Stop,
+            MissionRequest::Stop => Gait::Stop,
+        }
+    }
+
+    /// Advance to `now_s` (seconds, any origin) with the freshest pose. Asks for
+    /// a gait only when it differs from the last one asked for: restarting a
+    /// turn's beat every control tick would never let it finish.
+    pub fn step(&mut self, now_s: f64, pose: Option<Pose>) -> Step {
+        match self.step_inner(now_s, pose) {
+            Step::Run(Some(g)) if self.last_gait == Some(g) => Step::Run(None),
+            Step::Run(Some(g)) => {
+                self.last_gait = Some(g);
+                Step::Run(Some(g))
+            }
+            other => other,
+        }
+    }
+
+    /// Tell the controller which gait the mission started with.
+    pub fn started_with(&mut self, gait: Gait) {
+        self.last_gait = Some(gait);
+    }
+
+    fn step_inner(&mut self, now_s: f64, pose: Option<Pose>) -> Step {
+        let started = *self.started_s.get_or_insert(now_s);
+        let elapsed = now_s - started;
+        if let Some(t) = self.timeout_s() {
+            if elapsed > t {
+                return Step::Fail(format!("timed out after {t:.0} s"));
+            }
+        }
+        let heading = pose.map(|p| self.unwrap.push(p.heading_deg));
+        if let Some(p) = pose {
+            if let Some((x, y)) = self.last_pos {
+                self.distance_m += (p.x_m - x).hypot(p.y_m - y);
+            }
+            self.last_pos = Some((p.x_m, p.y_m));
+        }
+        match self.request {
+            MissionRequest::Stop => Step::Done(Gait::Stop),
+            MissionRequest::Swim {
+                duration_s,
+                distance_m,
+                ..
+            } => {
+                if duration_s.is_some_and(|d| elapsed >= d)
+                    || distance_m.is_some_and(|d| self.distance_m >= d)
+                {
+                    Step::Done(Gait::Stop)
+                } else {
+                    Step::Run(None)
+                }
+            }
+            MissionRequest::Turn {
+                direction,
+                angle_deg,
+            } => match heading {
+                None => Step::Run(None),
+                Some(h) => self.turn_step(now_s, h, direction, angle_deg),
+            },
+            MissionRequest::Goto { x_m, y_m } => match (pose, heading) {
+                (Some(p), Some(h)) => self.goto_step(p, h, x_m, y_m),
+                _ => Step::Run(None),
+            },
+        }
+    }
+
+    fn turn_step(
+        &mut self,
+        now_s: f64,
+        heading: f64,
+        direction: TurnDirection,
+        angle_deg: f64,
+    ) -> Step {
+        let start = *self.start_heading.get_or_insert(heading);
+        let sign = direction.sign();
+        let remaining = angle_deg - sign * (heading - start);
+        let p = self.params;
+        let settle = |now_s| TurnPhase::Settle {
+            since_s: now_s,
+            window: Default::default(),
+        };
+        match &mut self.turn {
+            TurnPhase::Start => {
+                if remaining > p.turn_coarse_above_deg {
+                    self.turn = TurnPhase::Coarse {
+                        cycle_start_s: now_s,
+                    };
+                    Step::Run(Some(Gait::paper_turn(direction)))
+                } else {
+                    self.beat(now_s, remaining * sign)
+                }
+            }
+            TurnPhase::Coarse { cycle_start_s } => {
+                if now_s - *cycle_start_s < PAPER_CYCLE_S {
+                    return Step::Run(Some(Gait::paper_turn(direction)));
+                }
+                if remaining > p.turn_coarse_above_deg {
+                    // The turn gait cycles on by itself: nothing new to send.
+                    *cycle_start_s = now_s;
+                    Step::Run(None)
+                } else {
+                    self.turn = settle(now_s);
+                    Step::Run(Some(Gait::Stop))
+                }
+            }
+            TurnPhase::Beat { until_s } => {
+                if now_s >= *until_s {
+                    self.turn = settle(now_s);
+                    Step::Run(Some(Gait::Stop))
+                } else {
+                    Step::Run(None)
+                }
+            }
+            TurnPhase::Settle { since_s, window } => {
+                window.push_back((now_s, heading));
+                while window
+                    .front()
+                    .is_some_and(|w| now_s - w.0 > p.settle_window_s)
+                {
+                    window.pop_front();
+                }
+                let spans = window
+                    .front()
+                    .is_some_and(|w| now_s - w.0 >= 0.9 * p.settle_window_s);
+                let (lo, hi) = window.iter().fold((f64::MAX, f64::MIN), |(lo, hi), w| {
+                    (lo.min(w.1), hi.max(w.1))
+                });
+                let settled = spans && hi - lo < p.settle_band_deg;
+                if !settled && now_s - *since_s < p.settle_max_s {
+                    return Step::Run(Some(Gait::Stop));
+                }
+                if remaining.abs() <= p.turn_tolerance_deg {
+                    return Step::Done(Gait::Stop);
+                }
+                let max_beats =
+                    p.max_beats + (angle_deg / TURN_GAIN_TABLE[TURN_GAIN_TABLE.len() - 1].1) as u32;
+                if self.beats >= max_beats {
+                    return Step::Fail(format!(
+                        "heading still {remaining:.1} deg from the target after {} corrective beats",
+                        self.beats
+                    ));
+                }
+                self.beat(now_s, remaining * sign)
+            }
+        }
+    }
+
+    /// Start one beat+restore cycle turning by about `want_deg` (positive: left).
+    fn beat(&mut self, now_s: f64, want_deg: f64) -> Step {
+        self.beats += 1;
+        let direction = if want_deg > 0.0 {
+            TurnDirection::Left
+        } else {
+            TurnDirection::Right
+        };
+        let gait = match Gait::paper_turn(direction) {
+            Gait::Turn {
+                beat_s, restore_s, ..
+            } => Gait::Turn {
+                direction,
+                beat_angle_deg: beat_angle_for(want_deg.abs()),
+                beat_s,
+                restore_s,
+            },
+            other => other,
+        };
+        self.turn = TurnPhase::Beat {
+            until_s: now_s + PAPER_CYCLE_S,
+        };
+        Step::Run(Some(gait))
+    }
+
+    fn goto_step(&mut self, p: Pose, heading: f64, x_m: f64, y_m: f64) -> Step {
+        let c = self.params;
+        let (dx, dy) = (x_m - p.x_m, y_m - p.y_m);
+        if dx.hypot(dy) <= c.goto_arrive_m {
+            return Step::Done(Gait::Stop);
+        }
+        let bearing = dy.atan2(dx).to_degrees();
+        let error = wrap_deg(bearing - heading);
+        let gait = if error.abs() > c.goto_turn_above_deg {
+            let dir = if error > 0.0 {
+                TurnDirection::Left
+            } else {
+                TurnDirection::Right
+            };
+            Gait::paper_turn(dir)
+        } else {
+            let bias =
+                (c.goto_bias_per_deg * error).clamp(-c.goto_max_bias_deg, c.goto_max_bias_deg);
+            let bias = (bias * 10.0).round() / 10.0;
+            // Keep the previous steering if the change is too small to be worth airtime.
+            if let Some(Gait::Swim { bias_deg, .. }) = self.last_gait {
+                if (bias_deg - bias).abs() < c.goto_bias_step_deg {
+                    return Step::Run(None);
+                }
+            }
+            let amplitude = c.goto_amplitude_deg.min(80.0 - bias.abs());
+            Gait::Swim {
+                frequency_hz: c.goto_frequency_hz,
+                amplitude_deg: amplitude,
+                bias_deg: bias,
+            }
+        };
+        Step::Run(Some(gait))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use shoal_twin::gait::{GaitGenerator, SERVO_RATE_HZ};
+    use shoal_twin::{FishParams, Twin};
+
+    /// Closed loop against the calibrated twin: servo at 50 Hz, controller at
+    /// 20 Hz, each new gait applied at once (a perfect radio).
+    fn fly(request: MissionRequest, start: Pose, max_s: f64) -> (Step, Twin, f64) {
+        let params = FishParams::default();
+        let mut twin = Twin::new(params.clone()).unwrap();
+        twin.set_pose(start.x_m, start.y_m, start.heading_deg);
+        let mut gen = GaitGenerator::new(params.active_body);
+        let mut ctl = Controller::new(request, ControlParams::default());
+        gen.set(ctl.first_gait());
+        ctl.started_with(ctl.first_gait());
+        let dt = 1.0 / f64::from(SERVO_RATE_HZ);
+        let mut t = 0.0;
+        let mut n = 0u64;
+        while t < max_s {
+            let s = twin.step(gen.next_servo_deg(), dt).clone();
+            t += dt;
+            n += 1;
+            // Controller at 25 Hz (every other servo frame).
+            if n % 2 == 0 {
+                if std::env::var("TRACE").is_ok() && n % 10 == 0 {
+                    eprintln!(
+                        "t={t:.2} h={:.1} phase={:?} beats={}",
+                        s.heading_unwrapped_deg, ctl.turn, ctl.beats
+                    );
+                }
+                let pose = Pose {
+                    x_m: s.x_m,
+                    y_m: s.y_m,
+                    heading_deg: s.heading_deg,
+                };
+                match ctl.step(t, Some(pose)) {
+                    Step::Run(Some(g)) => gen.set(g),
+                    Step::Run(None) => {}
+                    done => {
+                        if let Step::Done(g) = &done {
+                            gen.set(*g);
+                        }
+                        // Let the fish come to rest, then report.
+                        for _ in 0..100 {
+                            twin.step(gen.next_servo_deg(), dt);
+                        }
+                        return (done, twin, t);
+                    }
+                }
+            }
+        }
+        (Step::Fail("test ran out of time".into()), twin, t)
+    }
+
+    #[test]
+    fn turns_end_within_10_degrees_of_the_target_either_way() {
+        for angle in [20.0, 45.0, 90.0, 180.0] {
+            for (dir, sign) in [(TurnDirection::Left, 1.0), (TurnDirection::Right, -1.0)] {
+                let start = Pose {
+                    x_m: 1.0,
+                    y_m: 0.5,
+                    heading_deg: 0.0,
+                };
+                let (end, twin, t) = fly(
+                    MissionRequest::Turn {
+                        direction: dir,
+                        angle_deg: angle,
+                    },
+                    start,
+                    40.0,
+                );
+                assert!(matches!(end, Step::Done(_)), "{angle} {dir:?}: {end:?}");
+                let turned = twin.state().heading_unwrapped_deg * sign;
+                assert!(
+                    (turned - angle).abs() <= 10.0,
+                    "{dir:?} turned {turned:.1} of {angle} deg in {t:.1} s"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn beat_angles_invert_the_gain_table() {
+        assert_eq!(beat_angle_for(44.4), 80.0);
+        assert_eq!(beat_angle_for(100.0), 80.0);
+        assert_eq!(beat_angle_for(0.5), 10.0);
+        assert_eq!(beat_angle_for(9.1), 30.0);
+    }
+
+    #[test]
+    fn a_swim_with_a_duration_succeeds_and_stops() {
+        let start = Pose {
+            x_m: 0.3,
+            y_m: 0.5,
+            heading_deg: 0.0,
+        };
+        let req = MissionRequest::Swim {
+            frequency_hz: 2.0,
+            amplitude_deg: 40.0,
+            bias_deg: 0.0,
+            duration_s: Some(3.0),
+            distance_m: None,
+        };
+        let (end, twin, t) = fly(req, start, 10.0);
+        assert_eq!(end, Step::Done(Gait::Stop));
+        assert!((t - 3.0).abs() < 0.05, "ended at {t}");
+        assert!(twin.state().x_m > 0.6, "it swam: x = {}", twin.state().x_m);
+    }
+
+    #[test]
+    fn a_swim_by_distance_stops_near_the_distance() {
+        let start = Pose {
+            x_m: 0.3,
+            y_m: 0.5,
+            heading_deg: 0.0,
+        };
+        let req = MissionRequest::Swim {
+            frequency_hz: 2.0,
+            amplitude_deg: 40.0,
+            bias_deg: 0.0,
+            duration_s: None,
+            distance_m: Some(0.8),
+        };
+        let (end, twin, _) = fly(req, start, 20.0);
+        assert_eq!(end, Step::Done(Gait::Stop));
+        let moved = (twin.state().x_m - 0.3).hypot(twin.state().y_m - 0.5);
+        // The head's path wiggles (recoil), so the straight distance is a little
+        // shorter than the path length; the glide after the stop adds 0.2-0.3 m.
+        assert!((0.7..1.2).contains(&moved), "moved {moved:.2} m");
+    }
+
+    #[test]
+    fn goto_reaches_a_point_behind_and_to_the_side() {
+        let start = Pose {
+            x_m: 1.5,
+            y_m: 0.3,
+            heading_deg: 0.0,
+        };
+        let (end, twin, t) = fly(MissionRequest::Goto { x_m: 0.6, y_m: 0.7 }, start, 80.0);
+        let s = twin.state();
+        assert!(
+            matches!(end, Step::Done(_)),
+            "{end:?} at ({:.2}, {:.2}) after {t:.1} s",
+            s.x_m,
+            s.y_m
+        );
+        let miss = (s.x_m - 0.6).hypot(s.y_m - 0.7);
+        assert!(miss < 0.2, "ended {miss:.2} m from the target");
+    }
+
+    #[test]
+    fn wrap_is_half_open() {
+        assert_eq!(wrap_deg(190.0), -170.0);
+        assert_eq!(wrap_deg(-180.0), 180.0);
+        assert_eq!(wrap_deg(540.0), 180.0);
+    }
+}
