@@ -267,3 +267,75 @@ pub async fn wait_fish(
         ),
     }
 }
+
+/// The missions service, running on its own Zenoh session connected to the rig.
+pub struct MissionsHandle {
+    stop: CancellationToken,
+    task: JoinHandle<()>,
+    #[allow(dead_code)]
+    session: Session,
+}
+
+impl MissionsHandle {
+    pub async fn stop(self) {
+        self.stop.cancel();
+        let _ = self.task.await;
+    }
+}
+
+impl Rig {
+    /// Start the missions service (fleet = the rig's fish) beside the bridge.
+    pub async fn start_missions(&self) -> MissionsHandle {
+        let mut config = shoal_missions::MissionsConfig::default();
+        config.fleet = Some(self.links.iter().map(|l| l.id).collect());
+        // The missions service shares the bridge's session (one process, as in
+        // `shoal up`); the test talks to it from the client session.
+        let session = self.bridge_session.clone();
+        let stop = CancellationToken::new();
+        let s = stop.clone();
+        let sess = session.clone();
+        let task = tokio::spawn(async move {
+            shoal_missions::run(config, sess, s)
+                .await
+                .expect("missions service runs");
+        });
+        MissionsHandle {
+            stop,
+            task,
+            session,
+        }
+    }
+
+    /// Submit a mission through the missions service's queryable, as the gateway does.
+    pub async fn submit(
+        &self,
+        fish: &[u8],
+        mission: serde_json::Value,
+    ) -> Result<Vec<shoal_proto::messages::Mission>, serde_json::Value> {
+        let body = serde_json::json!({ "fish": fish, "mission": mission }).to_string();
+        let deadline = Instant::now() + Duration::from_secs(5);
+        loop {
+            let replies = self
+                .client
+                .get(self.keys.missions_new())
+                .payload(body.clone())
+                .timeout(Duration::from_secs(5))
+                .await
+                .expect("get");
+            if let Ok(reply) = replies.recv_async().await {
+                return match reply.result() {
+                    Ok(s) => Ok(serde_json::from_slice(&s.payload().to_bytes()).expect("missions")),
+                    Err(e) => {
+                        Err(serde_json::from_slice(&e.payload().to_bytes())
+                            .expect("an error object"))
+                    }
+                };
+            }
+            assert!(
+                Instant::now() < deadline,
+                "the missions service never answered"
+            );
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+    }
+}

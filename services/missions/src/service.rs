@@ -1,0 +1,684 @@
+//! The executor: owns every mission, reacts to poses, links and e-stops, and
+//! drives each fish through the bridge's `cmd` queryable (so every command is
+//! acknowledged by the fish before the mission counts it as sent).
+//!
+//! One task owns all state and is fed by an event channel; Zenoh subscribers and
+//! queryables are thin tasks that turn samples and queries into events.
+
+use std::collections::BTreeMap;
+use std::time::{Duration, SystemTime, UNIX_EPOCH};
+
+use shoal_proto::messages::{
+    CmdOutcome, CmdState, Estop, LinkState, LinkStatus, Mission, MissionState, MissionSubmit,
+    ObservedPose, TwinSnapshot,
+};
+use shoal_proto::{FishId, Gait, Keys, Topic};
+use tokio::sync::{mpsc, oneshot};
+use tokio::time::Instant;
+use tokio_util::sync::CancellationToken;
+use zenoh::bytes::Encoding;
+use zenoh::Session;
+
+use crate::control::{ControlParams, Controller, Pose, Step};
+use crate::validate::{validate, MissionError, Tank};
+
+#[derive(Debug, Clone)]
+pub struct MissionsConfig {
+    pub keys: Keys,
+    pub tank: Tank,
+    /// The fleet, if fixed; None: any fish whose link status has been seen.
+    pub fleet: Option<Vec<FishId>>,
+    pub control: ControlParams,
+    /// How often running missions are stepped.
+    pub control_period: Duration,
+    /// A pose older than this is not used (the fish is treated as unseen).
+    pub pose_max_age: Duration,
+    /// How long to wait for the bridge's answer to a command.
+    pub cmd_timeout: Duration,
+    /// Finished missions kept for the list.
+    pub history: usize,
+}
+
+impl Default for MissionsConfig {
+    fn default() -> Self {
+        Self {
+            keys: Keys::default(),
+            tank: Tank::default(),
+            fleet: None,
+            control: ControlParams::default(),
+            control_period: Duration::from_millis(40),
+            pose_max_age: Duration::from_millis(600),
+            cmd_timeout: Duration::from_secs(8),
+            history: 1000,
+        }
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum MissionsServiceError {
+    #[error("zenoh: {0}")]
+    Zenoh(#[from] zenoh::Error),
+}
+
+/// Everything the executor reacts to.
+enum Event {
+    Submit(
+        MissionSubmit,
+        oneshot::Sender<Result<Vec<Mission>, MissionError>>,
+    ),
+    Abort(String, oneshot::Sender<Result<Mission, MissionError>>),
+    List(
+        Option<FishId>,
+        Option<MissionState>,
+        oneshot::Sender<Vec<Mission>>,
+    ),
+    Twin(TwinSnapshot),
+    Observed(ObservedPose),
+    Link(LinkStatus),
+    Estop(String),
+    /// The bridge's answer to a command sent for a mission.
+    CmdDone {
+        mission: String,
+        first: bool,
+        outcome: Result<CmdOutcome, String>,
+    },
+}
+
+fn now_s() -> f64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map(|d| d.as_secs_f64())
+        .unwrap_or(0.0)
+}
+
+/// What the executor knows of one fish.
+#[derive(Default)]
+struct FishState {
+    twin: Option<(Pose, Instant)>,
+    observed: Option<(Pose, Instant)>,
+    link: Option<(LinkState, Option<String>)>,
+    /// The fish's running or queued mission.
+    active: Option<String>,
+}
+
+struct Active {
+    ctl: Controller,
+    /// Last gait sent, so a final stop is not sent twice.
+    last_sent: Option<Gait>,
+}
+
+struct Executor {
+    config: MissionsConfig,
+    session: Session,
+    events: mpsc::Sender<Event>,
+    fish: BTreeMap<FishId, FishState>,
+    missions: BTreeMap<String, Mission>,
+    /// Creation order, for the list and for trimming history.
+    order: Vec<String>,
+    active: BTreeMap<String, Active>,
+    next_id: u64,
+    id_prefix: String,
+}
+
+/// Run the missions service until `shutdown`.
+pub async fn run(
+    config: MissionsConfig,
+    session: Session,
+    shutdown: CancellationToken,
+) -> Result<(), MissionsServiceError> {
+    let (tx, mut rx) = mpsc::channel::<Event>(1024);
+    let keys = config.keys.clone();
+    let mut tasks = tokio::task::JoinSet::new();
+    tasks.spawn(forward_samples(
+        session.clone(),
+        keys.every_fish(Topic::Twin),
+        tx.clone(),
+        shutdown.clone(),
+        |b| serde_json::from_slice(b).ok().map(Event::Twin),
+    ));
+    tasks.spawn(forward_samples(
+        session.clone(),
+        keys.every_fish(Topic::Observed),
+        tx.clone(),
+        shutdown.clone(),
+        |b| serde_json::from_slice(b).ok().map(Event::Observed),
+    ));
+    tasks.spawn(forward_samples(
+        session.clone(),
+        keys.every_fish(Topic::Link),
+        tx.clone(),
+        shutdown.clone(),
+        |b| serde_json::from_slice(b).ok().map(Event::Link),
+    ));
+    tasks.spawn(forward_samples(
+        session.clone(),
+        keys.estop(),
+        tx.clone(),
+        shutdown.clone(),
+        |b| {
+            let source = serde_json::from_slice::<Estop>(b)
+                .map(|e| e.source)
+                .unwrap_or_else(|_| "unknown".into());
+            Some(Event::Estop(source))
+        },
+    ));
+    tasks.spawn(serve_queries(
+        session.clone(),
+        keys.clone(),
+        tx.clone(),
+        shutdown.clone(),
+    ));
+
+    let id_prefix = format!("{:x}", (now_s() as u64) & 0xff_ffff);
+    let mut ex = Executor {
+        config,
+        session,
+        events: tx,
+        fish: BTreeMap::new(),
+        missions: BTreeMap::new(),
+        order: Vec::new(),
+        active: BTreeMap::new(),
+        next_id: 1,
+        id_prefix,
+    };
+    let mut tick = tokio::time::interval(ex.config.control_period);
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    loop {
+        tokio::select! {
+            _ = shutdown.cancelled() => break,
+            _ = tick.tick() => ex.step_all().await,
+            Some(ev) = rx.recv() => ex.handle(ev).await,
+        }
+    }
+    // Leave nothing running: abort what is left (the fish are not stopped here;
+    // a stopped missions service must not touch the fleet. Their gaits go on
+    // until another mission, an e-stop or their failsafe).
+    let ids: Vec<String> = ex.active.keys().cloned().collect();
+    for id in ids {
+        ex.finish(
+            &id,
+            MissionState::Aborted,
+            Some("the missions service stopped".into()),
+        )
+        .await;
+    }
+    tasks.abort_all();
+    Ok(())
+}
+
+/// Subscribe to `key` and forward what `parse` makes of each sample.
+async fn forward_samples(
+    session: Session,
+    key: String,
+    tx: mpsc::Sender<Event>,
+    shutdown: CancellationToken,
+    parse: fn(&[u8]) -> Option<Event>,
+) {
+    let sub = match session.declare_subscriber(&key).await {
+        Ok(s) => s,
+        Err(e) => {
+            tracing::error!("cannot subscribe to {key}: {e}");
+            return;
+        }
+    };
+    loop {
+        tokio::select! {
+            _ = shutdown.cancelled() => break,
+            s = sub.recv_async() => {
+                let Ok(sample) = s else { break };
+                if let Some(ev) = parse(&sample.payload().to_bytes()) {
+                    if tx.send(ev).await.is_err() {
+                        break;
+                    }
+                }
+            }
+        }
+    }
+}
+
+fn error_json(e: &MissionError) -> String {
+    serde_json::to_string(e).unwrap_or_else(|_| r#"{"error":"internal","status":500}"#.into())
+}
+
+/// The three queryables: new, list, abort.
+async fn serve_queries(
+    session: Session,
+    keys: Keys,
+    tx: mpsc::Sender<Event>,
+    shutdown: CancellationToken,
+) {
+    let (new, list, abort) = match (
+        session.declare_queryable(keys.missions_new()).await,
+        session.declare_queryable(keys.missions_list()).await,
+        session.declare_queryable(keys.missions_abort()).await,
+    ) {
+        (Ok(a), Ok(b), Ok(c)) => (a, b, c),
+        _ => {
+            tracing::error!("cannot declare the missions queryables");
+            return;
+        }
+    };
+    loop {
+        tokio::select! {
+            _ = shutdown.cancelled() => break,
+            q = new.recv_async() => {
+                let Ok(q) = q else { break };
+                let payload = q.payload().map(|p| p.to_bytes().to_vec()).unwrap_or_default();
+                let tx = tx.clone();
+                tokio::spawn(async move {
+                    let answer = match serde_json::from_slice::<MissionSubmit>(&payload) {
+                        Err(e) => Err(MissionError::bad("mission", format!("not a valid mission request: {e}"))),
+                        Ok(submit) => {
+                            let (rtx, rrx) = oneshot::channel();
+                            let _ = tx.send(Event::Submit(submit, rtx)).await;
+                            rrx.await.unwrap_or_else(|_| Err(MissionError { error: "missions service stopping".into(), field: None, status: 503 }))
+                        }
+                    };
+                    let ke = q.key_expr().clone();
+                    let _ = match answer {
+                        Ok(m) => q.reply(ke, serde_json::to_vec(&m).unwrap_or_default()).encoding(Encoding::APPLICATION_JSON).await,
+                        Err(e) => q.reply_err(error_json(&e)).encoding(Encoding::APPLICATION_JSON).await,
+                    };
+                });
+            }
+            q = list.recv_async() => {
+                let Ok(q) = q else { break };
+                let params = q.parameters();
+                let fish = params.get("fish").and_then(|f| f.parse::<FishId>().ok());
+                let state = params.get("state").and_then(|s| serde_json::from_value::<MissionState>(serde_json::Value::String(s.to_string())).ok());
+                let (rtx, rrx) = oneshot::channel();
+                let _ = tx.send(Event::List(fish, state, rtx)).await;
+                let list = rrx.await.unwrap_or_default();
+                let ke = q.key_expr().clone();
+                let _ = q.reply(ke, serde_json::to_vec(&list).unwrap_or_default()).encoding(Encoding::APPLICATION_JSON).await;
+            }
+            q = abort.recv_async() => {
+                let Ok(q) = q else { break };
+                let payload = q.payload().map(|p| p.to_bytes().to_vec()).unwrap_or_default();
+                let id = serde_json::from_slice::<serde_json::Value>(&payload).ok()
+                    .and_then(|v| v.get("id").and_then(|i| i.as_str()).map(str::to_string));
+                let answer = match id {
+                    None => Err(MissionError::bad("id", "abort needs {\"id\": \"<mission id>\"}".into())),
+                    Some(id) => {
+                        let (rtx, rrx) = oneshot::channel();
+                        let _ = tx.send(Event::Abort(id, rtx)).await;
+                        rrx.await.unwrap_or_else(|_| Err(MissionError { error: "missions service stopping".into(), field: None, status: 503 }))
+                    }
+                };
+                let ke = q.key_expr().clone();
+                let _ = match answer {
+                    Ok(m) => q.reply(ke, serde_json::to_vec(&m).unwrap_or_default()).encoding(Encoding::APPLICATION_JSON).await,
+                    Err(e) => q.reply_err(error_json(&e)).encoding(Encoding::APPLICATION_JSON).await,
+                };
+            }
+        }
+    }
+}
+
+impl Executor {
+    fn known(&self, id: FishId) -> bool {
+        match &self.config.fleet {
+            Some(fleet) => fleet.contains(&id),
+            None => self.fish.get(&id).is_some_and(|f| f.link.is_some()),
+        }
+    }
+
+    async fn handle(&mut self, ev: Event) {
+        match ev {
+            Event::Submit(submit, reply) => {
+                let r = self.submit(submit).await;
+                let _ = reply.send(r);
+            }
+            Event::Abort(id, reply) => {
+                let r = match self.missions.get(&id) {
+                    None => Err(MissionError::not_found("id", format!("no mission {id}"))),
+                    Some(m) if m.state.is_final() => Ok(m.clone()),
+                    Some(m) => {
+                        let fish = m.fish;
+                        self.finish(
+                            &id,
+                            MissionState::Aborted,
+                            Some("aborted by the operator".into()),
+                        )
+                        .await;
+                        self.send(&id, fish, Gait::Stop, false);
+                        Ok(self.missions[&id].clone())
+                    }
+                };
+                let _ = reply.send(r);
+            }
+            Event::List(fish, state, reply) => {
+                let list = self
+                    .order
+                    .iter()
+                    .filter_map(|id| self.missions.get(id))
+                    .filter(|m| {
+                        fish.is_none_or(|f| m.fish == f) && state.is_none_or(|s| m.state == s)
+                    })
+                    .cloned()
+                    .collect();
+                let _ = reply.send(list);
+            }
+            Event::Twin(t) => {
+                let pose = Pose {
+                    x_m: t.x_m,
+                    y_m: t.y_m,
+                    heading_deg: t.heading_deg,
+                };
+                self.fish.entry(t.id).or_default().twin = Some((pose, Instant::now()));
+            }
+            Event::Observed(o) => {
+                let pose = Pose {
+                    x_m: o.x_m,
+                    y_m: o.y_m,
+                    heading_deg: o.heading_deg,
+                };
+                self.fish.entry(o.id).or_default().observed = Some((pose, Instant::now()));
+            }
+            Event::Link(l) => {
+                self.fish.entry(l.fish).or_default().link = Some((l.state, l.reason));
+            }
+            Event::Estop(source) => {
+                tracing::warn!(
+                    "e-stop from {source}: aborting {} missions",
+                    self.active.len()
+                );
+                let ids: Vec<String> = self.active.keys().cloned().collect();
+                for id in ids {
+                    self.finish(
+                        &id,
+                        MissionState::Aborted,
+                        Some(format!("e-stop ({source})")),
+                    )
+                    .await;
+                }
+            }
+            Event::CmdDone {
+                mission,
+                first,
+                outcome,
+            } => self.on_cmd_done(mission, first, outcome).await,
+        }
+    }
+
+    async fn submit(&mut self, submit: MissionSubmit) -> Result<Vec<Mission>, MissionError> {
+        if submit.fish.is_empty() {
+            return Err(MissionError::bad(
+                "fish",
+                "a mission needs at least one fish".into(),
+            ));
+        }
+        validate(&submit.mission, &self.config.tank)?;
+        for (i, id) in submit.fish.iter().enumerate() {
+            if !self.known(*id) {
+                return Err(MissionError::not_found(
+                    "fish",
+                    format!("fish {id} is unknown: no bridge has reported it"),
+                ));
+            }
+            if submit.fish[..i].contains(id) {
+                return Err(MissionError::bad(
+                    "fish",
+                    format!("fish {id} is listed twice"),
+                ));
+            }
+        }
+        let group =
+            (submit.fish.len() > 1).then(|| format!("g{}-{}", self.id_prefix, self.next_id));
+        let now = now_s();
+        let mut created = Vec::new();
+        for &fish in &submit.fish {
+            let id = format!("m{}-{}", self.id_prefix, self.next_id);
+            self.next_id += 1;
+            // A new mission for a fish replaces its running one.
+            if let Some(old) = self.fish.get(&fish).and_then(|f| f.active.clone()) {
+                self.finish(
+                    &old,
+                    MissionState::Aborted,
+                    Some(format!("replaced by mission {id}")),
+                )
+                .await;
+            }
+            let mission = Mission {
+                id: id.clone(),
+                fish,
+                request: submit.mission,
+                state: MissionState::Queued,
+                reason: None,
+                created_s: now,
+                started_s: None,
+                ended_s: None,
+                group: group.clone(),
+            };
+            let ctl = Controller::new(submit.mission, self.config.control);
+            let first = ctl.first_gait();
+            self.active.insert(
+                id.clone(),
+                Active {
+                    ctl,
+                    last_sent: None,
+                },
+            );
+            self.fish.entry(fish).or_default().active = Some(id.clone());
+            self.insert(mission.clone()).await;
+            created.push(mission);
+            // All fish of a fleet mission get their command at once, in parallel.
+            self.send(&id, fish, first, true);
+        }
+        Ok(created)
+    }
+
+    async fn insert(&mut self, mission: Mission) {
+        self.order.push(mission.id.clone());
+        self.missions.insert(mission.id.clone(), mission.clone());
+        // Trim finished missions beyond the history length.
+        while self.order.len() > self.config.history {
+            let oldest = self.order[0].clone();
+            if !self
+                .missions
+                .get(&oldest)
+                .is_some_and(|m| m.state.is_final())
+            {
+                break;
+            }
+            self.order.remove(0);
+            self.missions.remove(&oldest);
+        }
+        self.publish(&mission).await;
+    }
+
+    async fn publish(&self, m: &Mission) {
+        let key = self.config.keys.fish(m.fish, Topic::Mission);
+        match serde_json::to_vec(m) {
+            Ok(json) => {
+                if let Err(e) = self
+                    .session
+                    .put(key, json)
+                    .encoding(Encoding::APPLICATION_JSON)
+                    .await
+                {
+                    tracing::warn!("cannot publish mission {}: {e}", m.id);
+                }
+            }
+            Err(e) => tracing::error!("cannot encode mission {}: {e}", m.id),
+        }
+    }
+
+    /// Send `gait` to `fish` through the bridge's cmd queryable, in the background;
+    /// the outcome comes back as an event.
+    fn send(&mut self, mission: &str, fish: FishId, gait: Gait, first: bool) {
+        if let Some(a) = self.active.get_mut(mission) {
+            a.last_sent = Some(gait);
+        }
+        let key = self.config.keys.fish(fish, Topic::Cmd);
+        let session = self.session.clone();
+        let tx = self.events.clone();
+        let timeout = self.config.cmd_timeout;
+        let mission = mission.to_string();
+        tokio::spawn(async move {
+            let outcome = command(&session, &key, &gait, timeout).await;
+            let _ = tx
+                .send(Event::CmdDone {
+                    mission,
+                    first,
+                    outcome,
+                })
+                .await;
+        });
+    }
+
+    async fn on_cmd_done(&mut self, id: String, first: bool, outcome: Result<CmdOutcome, String>) {
+        if !self.active.contains_key(&id) {
+            return; // the mission ended meanwhile
+        }
+        match outcome {
+            Ok(o) if o.state == CmdState::Acked => {
+                if first {
+                    let now = now_s();
+                    if let Some(m) = self.missions.get_mut(&id) {
+                        m.state = MissionState::Running;
+                        m.started_s = Some(now);
+                        let m = m.clone();
+                        self.publish(&m).await;
+                    }
+                }
+            }
+            // A newer command for the same fish took its place: not a failure.
+            Ok(o) if o.state == CmdState::Superseded => {}
+            Ok(o) => {
+                let why = o.error.unwrap_or_else(|| format!("command {:?}", o.state));
+                self.finish(
+                    &id,
+                    MissionState::Failed,
+                    Some(format!("the fish did not take the command: {why}")),
+                )
+                .await;
+            }
+            Err(e) => self.finish(&id, MissionState::Failed, Some(e)).await,
+        }
+    }
+
+    async fn finish(&mut self, id: &str, state: MissionState, reason: Option<String>) {
+        self.active.remove(id);
+        let Some(m) = self.missions.get_mut(id) else {
+            return;
+        };
+        if m.state.is_final() {
+            return;
+        }
+        m.state = state;
+        m.reason = reason;
+        m.ended_s = Some(now_s());
+        let m = m.clone();
+        if let Some(f) = self.fish.get_mut(&m.fish) {
+            if f.active.as_deref() == Some(id) {
+                f.active = None;
+            }
+        }
+        tracing::info!(mission = %m.id, fish = %m.fish, "mission {:?}{}", m.state, m.reason.as_deref().map(|r| format!(": {r}")).unwrap_or_default());
+        self.publish(&m).await;
+    }
+
+    /// The freshest pose of a fish: the camera's if recent, else the twin's.
+    fn pose(&self, fish: FishId) -> Option<Pose> {
+        let f = self.fish.get(&fish)?;
+        let fresh = |p: &Option<(Pose, Instant)>| {
+            p.filter(|(_, t)| t.elapsed() <= self.config.pose_max_age)
+                .map(|(p, _)| p)
+        };
+        fresh(&f.observed).or_else(|| fresh(&f.twin))
+    }
+
+    async fn step_all(&mut self) {
+        let ids: Vec<String> = self.active.keys().cloned().collect();
+        let now = now_s();
+        for id in ids {
+            let Some(m) = self.missions.get(&id) else {
+                continue;
+            };
+            if m.state != MissionState::Running {
+                continue;
+            }
+            let fish = m.fish;
+            // Link loss and the geofence fail a mission and stop the fish.
+            if let Some((LinkState::Lost, reason)) =
+                self.fish.get(&fish).and_then(|f| f.link.clone())
+            {
+                let why = format!("link to fish {fish} lost: {}", reason.unwrap_or_default());
+                self.finish(&id, MissionState::Failed, Some(why)).await;
+                self.send(&id, fish, Gait::Stop, false);
+                continue;
+            }
+            let pose = self.pose(fish);
+            if let Some(p) = pose {
+                if !self.config.tank.contains(p.x_m, p.y_m) {
+                    let t = self.config.tank;
+                    let why = format!(
+                        "geofence: fish {fish} at ({:.2}, {:.2}) m left the tank area {:.2}..{:.2} x {:.2}..{:.2} m",
+                        p.x_m, p.y_m, t.margin_m, t.length_m - t.margin_m, t.margin_m, t.width_m - t.margin_m
+                    );
+                    self.finish(&id, MissionState::Failed, Some(why)).await;
+                    self.send(&id, fish, Gait::Stop, false);
+                    continue;
+                }
+            }
+            let Some(active) = self.active.get_mut(&id) else {
+                continue;
+            };
+            match active.ctl.step(now, pose) {
+                Step::Run(None) => {}
+                Step::Run(Some(gait)) => self.send(&id, fish, gait, false),
+                Step::Done(gait) => {
+                    let resend = active.last_sent != Some(gait);
+                    self.finish(&id, MissionState::Succeeded, None).await;
+                    if resend {
+                        self.send(&id, fish, gait, false);
+                    }
+                }
+                Step::Fail(why) => {
+                    self.finish(&id, MissionState::Failed, Some(why)).await;
+                    self.send(&id, fish, Gait::Stop, false);
+                }
+            }
+        }
+    }
+}
+
+/// One command through the bridge's queryable: the fish's outcome, or why none came.
+pub async fn command(
+    session: &Session,
+    key: &str,
+    gait: &Gait,
+    timeout: Duration,
+) -> Result<CmdOutcome, String> {
+    let payload = serde_json::to_vec(gait).map_err(|e| e.to_string())?;
+    let deadline = Instant::now() + timeout;
+    // The bridge's queryable may not be known to this session yet (declarations
+    // propagate asynchronously): retry an unanswered query until the deadline.
+    loop {
+        let left = deadline.saturating_duration_since(Instant::now());
+        let replies = session
+            .get(key)
+            .payload(payload.clone())
+            .timeout(left)
+            .await
+            .map_err(|e| format!("cannot query {key}: {e}"))?;
+        if let Ok(reply) = replies.recv_async().await {
+            return match reply.result() {
+                Ok(sample) => serde_json::from_slice(&sample.payload().to_bytes()).map_err(|e| {
+                    format!("the bridge's answer on {key} is not a command outcome: {e}")
+                }),
+                Err(err) => Err(format!(
+                    "the bridge refused the command: {}",
+                    String::from_utf8_lossy(&err.payload().to_bytes())
+                )),
+            };
+        }
+        if Instant::now() + Duration::from_millis(100) >= deadline {
+            return Err(format!(
+                "no bridge answered on {key}: is the fish's bridge running?"
+            ));
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+}

@@ -1,0 +1,166 @@
+//! Refusing what a fish cannot do, with an error a person can act on: it names
+//! the field, the value and the limit. Nothing is clamped silently.
+
+use serde::{Deserialize, Serialize};
+use shoal_proto::messages::MissionRequest;
+use shoal_twin::{ActiveBodyParams, Gait};
+
+/// The tank the fish swim in; missions keep them inside it.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Tank {
+    /// Along x (the paper's tank: 2 m x 1 m x 1.2 m).
+    pub length_m: f64,
+    /// Along y.
+    pub width_m: f64,
+    /// The geofence: this far inside the walls.
+    pub margin_m: f64,
+}
+
+impl Default for Tank {
+    fn default() -> Self {
+        Self {
+            length_m: 2.0,
+            width_m: 1.0,
+            margin_m: 0.03,
+        }
+    }
+}
+
+impl Tank {
+    pub fn contains(&self, x_m: f64, y_m: f64) -> bool {
+        let m = self.margin_m;
+        (m..=self.length_m - m).contains(&x_m) && (m..=self.width_m - m).contains(&y_m)
+    }
+}
+
+/// A refused request: what the REST API turns into a problem+json.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, thiserror::Error)]
+#[error("{error}")]
+pub struct MissionError {
+    pub error: String,
+    /// The offending field, when one is to blame.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub field: Option<String>,
+    /// The HTTP status it maps to: 400 bad value, 404 unknown fish or mission,
+    /// 409 conflict, 503 not available.
+    pub status: u16,
+}
+
+impl MissionError {
+    pub fn bad(field: &str, error: String) -> Self {
+        Self {
+            error,
+            field: Some(field.to_string()),
+            status: 400,
+        }
+    }
+    pub fn not_found(field: &str, error: String) -> Self {
+        Self {
+            error,
+            field: Some(field.to_string()),
+            status: 404,
+        }
+    }
+}
+
+fn range(field: &str, v: f64, lo: f64, hi: f64, unit: &str) -> Result<(), MissionError> {
+    if v > lo && v <= hi {
+        Ok(())
+    } else {
+        Err(MissionError::bad(
+            field,
+            format!("{field} = {v} is out of range: it must be above {lo} and at most {hi} {unit}"),
+        ))
+    }
+}
+
+/// Check a request against the hardware limits and the tank.
+pub fn validate(req: &MissionRequest, tank: &Tank) -> Result<(), MissionError> {
+    match *req {
+        MissionRequest::Swim {
+            frequency_hz,
+            amplitude_deg,
+            bias_deg,
+            duration_s,
+            distance_m,
+        } => {
+            Gait::Swim {
+                frequency_hz,
+                amplitude_deg,
+                bias_deg,
+            }
+            .validate(&ActiveBodyParams::default())
+            .map_err(|e| MissionError::bad(e.field, e.to_string()))?;
+            if duration_s.is_some() && distance_m.is_some() {
+                return Err(MissionError::bad(
+                    "distance_m",
+                    "give duration_s or distance_m, not both".to_string(),
+                ));
+            }
+            if let Some(d) = duration_s {
+                range("duration_s", d, 0.0, 3600.0, "s")?;
+            }
+            if let Some(d) = distance_m {
+                range("distance_m", d, 0.0, 100.0, "m")?;
+            }
+            Ok(())
+        }
+        MissionRequest::Turn { angle_deg, .. } => range("angle_deg", angle_deg, 0.0, 720.0, "deg"),
+        MissionRequest::Goto { x_m, y_m } => {
+            let m = tank.margin_m;
+            for (field, v, max) in [
+                ("x_m", x_m, tank.length_m - m),
+                ("y_m", y_m, tank.width_m - m),
+            ] {
+                if !(m..=max).contains(&v) {
+                    return Err(MissionError::bad(
+                        field,
+                        format!(
+                            "{field} = {v} is outside the tank: it must be within {m}..={max} m"
+                        ),
+                    ));
+                }
+            }
+            Ok(())
+        }
+        MissionRequest::Stop => Ok(()),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use shoal_proto::TurnDirection;
+
+    #[test]
+    fn errors_name_the_field_and_the_limit() {
+        let t = Tank::default();
+        let swim = |a: f64, f: f64| MissionRequest::Swim {
+            frequency_hz: f,
+            amplitude_deg: a,
+            bias_deg: 0.0,
+            duration_s: Some(5.0),
+            distance_m: None,
+        };
+        let e = validate(&swim(120.0, 2.0), &t).unwrap_err();
+        assert_eq!(e.field.as_deref(), Some("amplitude_deg"));
+        assert!(e.error.contains("120") && e.error.contains("80"), "{e}");
+        let e = validate(&swim(40.0, 4.0), &t).unwrap_err();
+        assert_eq!(e.field.as_deref(), Some("frequency_hz"));
+        assert!(e.error.contains("3.5"), "{e}");
+        let e = validate(&MissionRequest::Goto { x_m: 2.5, y_m: 0.5 }, &t).unwrap_err();
+        assert_eq!(e.field.as_deref(), Some("x_m"));
+        let e = validate(
+            &MissionRequest::Turn {
+                direction: TurnDirection::Left,
+                angle_deg: -5.0,
+            },
+            &t,
+        )
+        .unwrap_err();
+        assert_eq!(e.field.as_deref(), Some("angle_deg"));
+        assert!(validate(&swim(40.0, 2.0), &t).is_ok());
+        assert_eq!(e.status, 400);
+    }
+}

@@ -1,0 +1,261 @@
+//! Missions through the real bridge and simulated fish on PTYs.
+
+use std::time::Duration;
+
+use serde_json::json;
+use shoal_e2e::{wait_fish, wait_for, Rig};
+use shoal_proto::messages::{LinkState, LinkStatus, Mission, MissionState};
+use shoal_proto::Topic;
+use shoal_sim::{ChannelConfig, Control};
+use tokio::time::Instant;
+
+const SECOND: Duration = Duration::from_secs(1);
+
+async fn all_up(rig: &Rig, n: u8) {
+    for id in 1..=n {
+        let link = rig.subscribe(id, Topic::Link).await;
+        wait_for::<LinkStatus>(&link, 5 * SECOND, |l| l.state == LinkState::Up).await;
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_fleet_mission_starts_three_fish_together_and_ends_with_them_stopped() {
+    let rig = Rig::start(3, ChannelConfig::default(), shoal_e2e::timing()).await;
+    let missions = rig.start_missions().await;
+    all_up(&rig, 3).await;
+    let status = rig.subscribe(2, Topic::Mission).await;
+
+    // When did each fish apply the command? Watch the firmware of each.
+    let mut watchers = Vec::new();
+    for id in 1..=3u8 {
+        let mut w = rig.fish(id).watch();
+        watchers.push(tokio::spawn(async move {
+            loop {
+                if w.borrow_and_update().firmware.commands_applied >= 1 {
+                    return Instant::now();
+                }
+                w.changed().await.unwrap();
+            }
+        }));
+    }
+    let created = rig
+        .submit(
+            &[1, 2, 3],
+            json!({"kind": "swim", "frequency_hz": 2.0, "amplitude_deg": 40.0, "duration_s": 2.0}),
+        )
+        .await
+        .expect("accepted");
+    assert_eq!(created.len(), 3);
+    assert!(created
+        .iter()
+        .all(|m| m.state == MissionState::Queued && m.group.is_some()));
+    let mut applied = Vec::new();
+    for w in watchers {
+        applied.push(
+            tokio::time::timeout(3 * SECOND, w)
+                .await
+                .expect("every fish got the command")
+                .unwrap(),
+        );
+    }
+    let first = *applied.iter().min().unwrap();
+    let spread = applied
+        .iter()
+        .map(|t| t.duration_since(first))
+        .max()
+        .unwrap();
+    eprintln!("fleet start spread at the fish: {spread:?}");
+    assert!(
+        spread < Duration::from_millis(100),
+        "fish started {spread:?} apart"
+    );
+
+    let running =
+        wait_for::<Mission>(&status, 3 * SECOND, |m| m.state == MissionState::Running).await;
+    assert!(running.started_s.is_some());
+    let done = wait_for::<Mission>(&status, 5 * SECOND, |m| m.state.is_final()).await;
+    assert_eq!(done.state, MissionState::Succeeded, "{done:?}");
+    let swum = done.ended_s.unwrap() - done.started_s.unwrap();
+    assert!((1.9..3.0).contains(&swum), "swam for {swum} s");
+    for id in 1..=3 {
+        wait_fish(rig.fish(id), 2 * SECOND, "stopped", |s| {
+            s.firmware.servo_deg == 0.0
+        })
+        .await;
+    }
+    missions.stop().await;
+    rig.shutdown().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn e_stop_stops_every_fish_within_a_second_and_aborts_their_missions() {
+    let rig = Rig::start(3, ChannelConfig::default(), shoal_e2e::timing()).await;
+    let missions = rig.start_missions().await;
+    all_up(&rig, 3).await;
+    let status = rig.subscribe(3, Topic::Mission).await;
+    rig.submit(
+        &[1, 2, 3],
+        json!({"kind": "swim", "frequency_hz": 1.5, "amplitude_deg": 60.0}),
+    )
+    .await
+    .unwrap();
+    wait_for::<Mission>(&status, 3 * SECOND, |m| m.state == MissionState::Running).await;
+    for id in 1..=3 {
+        wait_fish(rig.fish(id), 3 * SECOND, "swimming", |s| {
+            s.firmware.servo_deg.abs() > 5.0
+        })
+        .await;
+    }
+
+    let pulled = Instant::now();
+    rig.client
+        .put(rig.keys.estop(), r#"{"source":"test","reason":"drill"}"#)
+        .await
+        .unwrap();
+    for id in 1..=3 {
+        wait_fish(rig.fish(id), 2 * SECOND, "straight", |s| {
+            s.firmware.servo_deg == 0.0
+        })
+        .await;
+    }
+    let took = pulled.elapsed();
+    eprintln!("e-stop: all tails straight after {took:?}");
+    assert!(
+        took < Duration::from_millis(1000),
+        "tails straight only after {took:?}"
+    );
+    let aborted = wait_for::<Mission>(&status, 2 * SECOND, |m| m.state.is_final()).await;
+    assert_eq!(aborted.state, MissionState::Aborted);
+    assert!(
+        aborted.reason.as_deref().unwrap_or("").contains("e-stop"),
+        "{aborted:?}"
+    );
+    missions.stop().await;
+    rig.shutdown().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn link_loss_mid_mission_fails_it_and_the_failsafe_stops_the_fish() {
+    let rig = Rig::start(1, ChannelConfig::default(), shoal_e2e::timing()).await;
+    let missions = rig.start_missions().await;
+    all_up(&rig, 1).await;
+    let status = rig.subscribe(1, Topic::Mission).await;
+    rig.submit(
+        &[1],
+        json!({"kind": "swim", "frequency_hz": 1.0, "amplitude_deg": 60.0, "duration_s": 30.0}),
+    )
+    .await
+    .unwrap();
+    wait_for::<Mission>(&status, 3 * SECOND, |m| m.state == MissionState::Running).await;
+    wait_fish(rig.fish(1), 3 * SECOND, "swimming", |s| {
+        s.firmware.servo_deg.abs() > 5.0
+    })
+    .await;
+
+    // The radio goes quiet (the fish swims out of range).
+    rig.fish(1).control(Control::Silence(true));
+    let failed = wait_for::<Mission>(&status, 4 * SECOND, |m| m.state.is_final()).await;
+    assert_eq!(failed.state, MissionState::Failed);
+    assert!(
+        failed.reason.as_deref().unwrap_or("").contains("link"),
+        "{failed:?}"
+    );
+    let s = wait_fish(rig.fish(1), 3 * SECOND, "stopped by its failsafe", |s| {
+        s.firmware.failsafe && s.firmware.servo_deg == 0.0
+    })
+    .await;
+    assert!(s.firmware.failsafe);
+    missions.stop().await;
+    rig.shutdown().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn bad_requests_are_refused_by_name_and_a_new_mission_replaces_the_running_one() {
+    let rig = Rig::start(1, ChannelConfig::default(), shoal_e2e::timing()).await;
+    let missions = rig.start_missions().await;
+    all_up(&rig, 1).await;
+
+    let e = rig
+        .submit(
+            &[1],
+            json!({"kind": "swim", "frequency_hz": 2.0, "amplitude_deg": 120.0}),
+        )
+        .await
+        .unwrap_err();
+    assert_eq!(e["field"], "amplitude_deg");
+    assert_eq!(e["status"], 400);
+    assert!(e["error"].as_str().unwrap().contains("80"), "{e}");
+    let e = rig
+        .submit(
+            &[1],
+            json!({"kind": "swim", "frequency_hz": 9.0, "amplitude_deg": 20.0}),
+        )
+        .await
+        .unwrap_err();
+    assert_eq!(e["field"], "frequency_hz");
+    let e = rig.submit(&[7], json!({"kind": "stop"})).await.unwrap_err();
+    assert_eq!(
+        (e["field"].as_str(), e["status"].as_u64()),
+        (Some("fish"), Some(404))
+    );
+    let e = rig
+        .submit(&[1], json!({"kind": "dance"}))
+        .await
+        .unwrap_err();
+    assert!(e["error"].as_str().unwrap().contains("dance"), "{e}");
+    let e = rig
+        .submit(&[1], json!({"kind": "goto", "x_m": 3.0, "y_m": 0.5}))
+        .await
+        .unwrap_err();
+    assert_eq!(e["field"], "x_m");
+
+    let status = rig.subscribe(1, Topic::Mission).await;
+    let first = rig
+        .submit(
+            &[1],
+            json!({"kind": "swim", "frequency_hz": 1.0, "amplitude_deg": 30.0}),
+        )
+        .await
+        .unwrap();
+    wait_for::<Mission>(&status, 3 * SECOND, |m| {
+        m.id == first[0].id && m.state == MissionState::Running
+    })
+    .await;
+    let second = rig.submit(&[1], json!({"kind": "stop"})).await.unwrap();
+    let replaced = wait_for::<Mission>(&status, 2 * SECOND, |m| {
+        m.id == first[0].id && m.state.is_final()
+    })
+    .await;
+    assert_eq!(replaced.state, MissionState::Aborted);
+    assert!(
+        replaced.reason.as_deref().unwrap().contains(&second[0].id),
+        "{replaced:?}"
+    );
+    let stop = wait_for::<Mission>(&status, 3 * SECOND, |m| {
+        m.id == second[0].id && m.state.is_final()
+    })
+    .await;
+    assert_eq!(stop.state, MissionState::Succeeded);
+
+    // The list queryable answers the history, filtered.
+    let replies = rig
+        .client
+        .get(format!("{}?fish=1;state=aborted", rig.keys.missions_list()))
+        .await
+        .unwrap();
+    let list: Vec<Mission> = serde_json::from_slice(
+        &replies
+            .recv_async()
+            .await
+            .unwrap()
+            .result()
+            .unwrap()
+            .payload()
+            .to_bytes(),
+    )
+    .unwrap();
+    assert_eq!(list.len(), 1);
+    assert_eq!(list[0].id, first[0].id);
+    missions.stop().await;
+    rig.shutdown().await;
+}
