@@ -1,0 +1,52 @@
+//! `shoal missions`: the mission executor as its own process.
+
+use shoal_missions::{MissionsConfig, Tank};
+use shoal_proto::{FishId, Keys};
+use tokio_util::sync::CancellationToken;
+
+use crate::zenoh_args::ZenohArgs;
+
+#[derive(Debug, clap::Args)]
+pub struct MissionsArgs {
+    /// The fleet (repeatable); default: any fish a bridge reports.
+    #[arg(long = "fish", value_name = "ID")]
+    pub fish: Vec<FishId>,
+    /// Tank length along x, m.
+    #[arg(long, default_value_t = 2.0)]
+    pub tank_length_m: f64,
+    /// Tank width along y, m.
+    #[arg(long, default_value_t = 1.0)]
+    pub tank_width_m: f64,
+    /// Geofence margin inside the walls, m.
+    #[arg(long, default_value_t = 0.03)]
+    pub tank_margin_m: f64,
+    /// Root of the Zenoh keys.
+    #[arg(long, default_value = "shoal")]
+    pub key_root: String,
+    #[command(flatten)]
+    pub zenoh: ZenohArgs,
+}
+
+pub fn tank(length_m: f64, width_m: f64, margin_m: f64) -> anyhow::Result<Tank> {
+    for (flag, v) in [("--tank-length-m", length_m), ("--tank-width-m", width_m)] {
+        anyhow::ensure!(v.is_finite() && (0.1..=100.0).contains(&v), "{flag} {v} is out of range: 0.1..=100 m");
+    }
+    anyhow::ensure!(
+        margin_m >= 0.0 && 2.0 * margin_m < length_m.min(width_m),
+        "--tank-margin-m {margin_m} leaves no room in a {length_m} x {width_m} m tank"
+    );
+    Ok(Tank { length_m, width_m, margin_m })
+}
+
+pub async fn run(args: MissionsArgs, shutdown: CancellationToken) -> anyhow::Result<()> {
+    let config = MissionsConfig {
+        keys: Keys::new(&args.key_root)?,
+        tank: tank(args.tank_length_m, args.tank_width_m, args.tank_margin_m)?,
+        fleet: (!args.fish.is_empty()).then_some(args.fish),
+        ..MissionsConfig::default()
+    };
+    let session = args.zenoh.open().await?;
+    shoal_missions::run(config, session.clone(), shutdown).await?;
+    let _ = session.close().await;
+    Ok(())
+}
