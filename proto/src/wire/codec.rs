@@ -8,7 +8,7 @@
 use bytes::{Buf, Bytes, BytesMut};
 use tokio_util::codec::{Decoder, Encoder};
 
-use super::frame::{open, seal, Frame, FrameError};
+use super::frame::{open_with, seal_with, Frame, FrameError, MacKey};
 use super::message::Message;
 use super::seq::{ReplayGuard, SeqCounter};
 use super::{Direction, MAX_ENCODED_LEN};
@@ -34,7 +34,7 @@ pub struct Inbound {
 /// Receiving side of one fish's link.
 #[derive(Debug, Clone)]
 pub struct FrameOpener {
-    key: FishKey,
+    key: MacKey,
     fish: FishId,
     /// The direction frames arriving here travel.
     direction: Direction,
@@ -46,7 +46,7 @@ pub struct FrameOpener {
 impl FrameOpener {
     pub fn new(key: FishKey, fish: FishId, direction: Direction) -> Self {
         Self {
-            key,
+            key: MacKey::new(&key),
             fish,
             direction,
             replay: ReplayGuard::new(),
@@ -56,7 +56,7 @@ impl FrameOpener {
 
     /// Open one encoded frame and, if it is authentic, run the replay guard.
     pub fn open_frame(&mut self, encoded: &[u8]) -> Result<Accepted, FrameError> {
-        let frame = open(encoded, &self.key, self.fish, self.direction)?;
+        let frame = open_with(encoded, &self.key, self.fish, self.direction)?;
         self.replay.check(frame.seq)?;
         let missed = self.replay.accept(frame.seq);
         Ok(Accepted { frame, missed })
@@ -112,7 +112,7 @@ impl Decoder for FrameOpener {
 /// Sending side of one fish's link.
 #[derive(Debug, Clone)]
 pub struct FrameSealer {
-    key: FishKey,
+    key: MacKey,
     fish: FishId,
     direction: Direction,
     seq: SeqCounter,
@@ -122,7 +122,7 @@ impl FrameSealer {
     /// `epoch`: see [`super::seq`] (UNIX seconds on the ground, boot count on a fish).
     pub fn new(key: FishKey, fish: FishId, direction: Direction, epoch: u32) -> Self {
         Self {
-            key,
+            key: MacKey::new(&key),
             fish,
             direction,
             seq: SeqCounter::new(epoch),
@@ -139,7 +139,7 @@ impl FrameSealer {
             seq,
             message,
         };
-        seal(&frame, &self.key, out)?;
+        seal_with(&frame, &self.key, out)?;
         Ok(seq)
     }
 

@@ -86,19 +86,43 @@ pub enum RejectKind {
     Malformed,
 }
 
-fn mac(key: &FishKey, bytes: &[u8]) -> [u8; MAC_LEN] {
-    // HMAC accepts keys of any length, so this cannot fail.
-    let mut m =
-        <Hmac<Sha256> as Mac>::new_from_slice(key.as_bytes()).expect("HMAC takes any key length");
-    m.update(bytes);
-    let full = m.finalize().into_bytes();
-    let mut out = [0u8; MAC_LEN];
-    out.copy_from_slice(&full[..MAC_LEN]);
-    out
+/// HMAC-SHA256 keyed once: the inner and outer pads are hashed when the key is
+/// set, so each frame costs two SHA-256 compressions instead of four.
+#[derive(Clone)]
+pub struct MacKey(Hmac<Sha256>);
+
+impl MacKey {
+    pub fn new(key: &FishKey) -> Self {
+        // HMAC accepts keys of any length, so this cannot fail.
+        Self(
+            <Hmac<Sha256> as Mac>::new_from_slice(key.as_bytes())
+                .expect("HMAC takes any key length"),
+        )
+    }
+
+    fn tag(&self, bytes: &[u8]) -> [u8; MAC_LEN] {
+        let mut m = self.0.clone();
+        m.update(bytes);
+        let full = m.finalize().into_bytes();
+        let mut out = [0u8; MAC_LEN];
+        out.copy_from_slice(&full[..MAC_LEN]);
+        out
+    }
+}
+
+impl std::fmt::Debug for MacKey {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("MacKey(<redacted>)")
+    }
 }
 
 /// Seal `frame` with `key` and append it to `out`: COBS-encoded, then 0x00.
 pub fn seal(frame: &Frame, key: &FishKey, out: &mut Vec<u8>) -> Result<(), FrameError> {
+    seal_with(frame, &MacKey::new(key), out)
+}
+
+/// [`seal`] with a key already set up (what a link does for every frame).
+pub fn seal_with(frame: &Frame, key: &MacKey, out: &mut Vec<u8>) -> Result<(), FrameError> {
     if frame.seq > SEQ_MAX {
         return Err(FrameError::SeqOverflow(frame.seq));
     }
@@ -108,7 +132,7 @@ pub fn seal(frame: &Frame, key: &FishKey, out: &mut Vec<u8>) -> Result<(), Frame
     raw.extend_from_slice(&frame.seq.to_le_bytes()[..6]);
     frame.message.encode_payload(&mut raw)?;
     debug_assert!(raw.len() - HEADER_LEN <= MAX_PAYLOAD_LEN);
-    let tag = mac(key, &raw);
+    let tag = key.tag(&raw);
     raw.extend_from_slice(&tag);
     let crc = CRC16.checksum(&raw);
     raw.extend_from_slice(&crc.to_le_bytes());
@@ -134,6 +158,16 @@ impl Frame {
 pub fn open(
     encoded: &[u8],
     key: &FishKey,
+    fish: FishId,
+    direction: Direction,
+) -> Result<Frame, FrameError> {
+    open_with(encoded, &MacKey::new(key), fish, direction)
+}
+
+/// [`open`] with a key already set up.
+pub fn open_with(
+    encoded: &[u8],
+    key: &MacKey,
     fish: FishId,
     direction: Direction,
 ) -> Result<Frame, FrameError> {
@@ -172,7 +206,7 @@ pub fn open(
         });
     }
     let (signed, tag) = body.split_at(body.len() - MAC_LEN);
-    if !bool::from(mac(key, signed).ct_eq(tag)) {
+    if !bool::from(key.tag(signed).ct_eq(tag)) {
         return Err(FrameError::Mac);
     }
     let mut seq_bytes = [0u8; 8];

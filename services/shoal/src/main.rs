@@ -5,6 +5,7 @@ mod cmd_bench;
 mod cmd_bridge;
 mod cmd_missions;
 mod cmd_model;
+mod cmd_router;
 mod cmd_sim;
 mod zenoh_args;
 
@@ -32,6 +33,8 @@ enum Command {
     Bridge(cmd_bridge::BridgeArgs),
     /// Run missions (swim, turn, goto, stop, fleet, e-stop) on the fleet.
     Missions(cmd_missions::MissionsArgs),
+    /// A Zenoh router for multi-process and multi-machine deployments.
+    Router(cmd_router::RouterArgs),
     /// The twin's model on its own: the paper's figures (JSON on the last line).
     Model(cmd_model::ModelArgs),
     /// Measure the running stack (see BENCHMARKS.md).
@@ -96,6 +99,7 @@ fn main() -> ExitCode {
             Command::Sim(args) => cmd_sim::run(args, shutdown).await,
             Command::Bridge(args) => cmd_bridge::run(args, shutdown).await,
             Command::Missions(args) => cmd_missions::run(args, shutdown).await,
+            Command::Router(args) => cmd_router::run(args, shutdown).await,
             Command::Bench(args) => cmd_bench::run(args, shutdown).await,
             Command::Model(_) => unreachable!("handled before the runtime starts"),
         }
