@@ -3,6 +3,7 @@
 
 mod cmd_bench;
 mod cmd_bridge;
+mod cmd_fleet;
 mod cmd_missions;
 mod cmd_model;
 mod cmd_router;
@@ -35,6 +36,8 @@ enum Command {
     Missions(cmd_missions::MissionsArgs),
     /// A Zenoh router for multi-process and multi-machine deployments.
     Router(cmd_router::RouterArgs),
+    /// Provision fish: fleet file entries with fresh keys, firmware key headers.
+    Fleet(cmd_fleet::FleetArgs),
     /// The twin's model on its own: the paper's figures (JSON on the last line).
     Model(cmd_model::ModelArgs),
     /// Measure the running stack (see BENCHMARKS.md).
@@ -65,45 +68,12 @@ fn cancel_on_signals(token: CancellationToken) {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    // The model needs no runtime, network or logging setup.
-    if let Command::Model(args) = cli.command {
-        return match cmd_model::run(args) {
-            Ok(()) => ExitCode::SUCCESS,
-            Err(e) => {
-                eprintln!("error: {e:#}");
-                ExitCode::FAILURE
-            }
-        };
-    }
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,zenoh=warn")),
-        )
-        .with_writer(std::io::stderr)
-        .init();
-    let runtime = match tokio::runtime::Builder::new_multi_thread()
-        .enable_all()
-        .build()
-    {
-        Ok(rt) => rt,
-        Err(e) => {
-            eprintln!("error: cannot start the async runtime: {e}");
-            return ExitCode::FAILURE;
-        }
+    let result = match cli.command {
+        // The model and provisioning need no runtime, network or logging setup.
+        Command::Model(args) => cmd_model::run(args),
+        Command::Fleet(args) => cmd_fleet::run(args),
+        service => run_service(service),
     };
-    let result = runtime.block_on(async {
-        let shutdown = CancellationToken::new();
-        cancel_on_signals(shutdown.clone());
-        match cli.command {
-            Command::Sim(args) => cmd_sim::run(args, shutdown).await,
-            Command::Bridge(args) => cmd_bridge::run(args, shutdown).await,
-            Command::Missions(args) => cmd_missions::run(args, shutdown).await,
-            Command::Router(args) => cmd_router::run(args, shutdown).await,
-            Command::Bench(args) => cmd_bench::run(args, shutdown).await,
-            Command::Model(_) => unreachable!("handled before the runtime starts"),
-        }
-    });
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
@@ -111,4 +81,31 @@ fn main() -> ExitCode {
             ExitCode::FAILURE
         }
     }
+}
+
+/// Run a long-lived subcommand on a tokio runtime until Ctrl-C or SIGTERM.
+fn run_service(command: Command) -> anyhow::Result<()> {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,zenoh=warn")),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .map_err(|e| anyhow::anyhow!("cannot start the async runtime: {e}"))?;
+    runtime.block_on(async {
+        let shutdown = CancellationToken::new();
+        cancel_on_signals(shutdown.clone());
+        match command {
+            Command::Sim(args) => cmd_sim::run(args, shutdown).await,
+            Command::Bridge(args) => cmd_bridge::run(args, shutdown).await,
+            Command::Missions(args) => cmd_missions::run(args, shutdown).await,
+            Command::Router(args) => cmd_router::run(args, shutdown).await,
+            Command::Bench(args) => cmd_bench::run(args, shutdown).await,
+            Command::Model(_) | Command::Fleet(_) => unreachable!("run without a runtime"),
+        }
+    })
 }

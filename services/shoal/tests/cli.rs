@@ -1,0 +1,229 @@
+//! The `shoal` binary's command-line contracts, run as a user would run them.
+
+use std::os::unix::fs::PermissionsExt;
+use std::process::Command;
+
+fn shoal(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_shoal"))
+        .args(args)
+        .output()
+        .expect("shoal runs")
+}
+
+/// The last line of stdout, parsed as the one JSON object the contract promises.
+fn last_json(out: &std::process::Output) -> serde_json::Value {
+    assert!(
+        out.status.success(),
+        "failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let last = stdout.lines().last().expect("some output");
+    serde_json::from_str(last).unwrap_or_else(|e| panic!("last line is not JSON ({e}): {last}"))
+}
+
+#[test]
+fn model_beam_swim_and_turn_print_their_contract_fields() {
+    let beam = last_json(&shoal(&[
+        "model",
+        "beam",
+        "--load",
+        "tip-force",
+        "--value",
+        "1",
+        "--stiffness",
+        "su2009",
+    ]));
+    // Bisshopp & Drucker 1945: v/L = 0.30172 at PL^2/EI = 1; the 3R PRBM within 2.5%.
+    let v = beam["tip_y_over_l"].as_f64().unwrap();
+    assert!((v - 0.30172).abs() / 0.30172 < 0.025, "{beam}");
+    assert!(beam["tip_x_over_l"].is_number() && beam["tip_angle_deg"].is_number());
+
+    let swim = last_json(&shoal(&[
+        "model",
+        "swim",
+        "--frequency-hz",
+        "3",
+        "--amplitude-deg",
+        "60",
+        "--seconds",
+        "10",
+    ]));
+    for f in [
+        "speed_bl_s",
+        "speed_m_s",
+        "strouhal",
+        "reynolds",
+        "froude_efficiency",
+        "tail_amplitude_pp_m",
+    ] {
+        assert!(swim[f].is_number(), "{f} missing in {swim}");
+    }
+    let bl = swim["speed_bl_s"].as_f64().unwrap();
+    assert!(
+        (bl - 2.15).abs() / 2.15 < 0.10,
+        "2.15 BL/s at 3 Hz, 60 deg: {bl}"
+    );
+
+    let turn = last_json(&shoal(&[
+        "model",
+        "turn",
+        "--direction",
+        "left",
+        "--cycles",
+        "2",
+    ]));
+    for f in [
+        "beat_heading_change_deg",
+        "beat_duration_s",
+        "beat_yaw_rate_deg_s",
+        "cycle_heading_change_deg",
+        "mean_yaw_rate_deg_s",
+        "peak_yaw_rate_deg_s",
+        "heading_change_deg",
+    ] {
+        assert!(turn[f].is_number(), "{f} missing in {turn}");
+    }
+    assert!(
+        turn["beat_heading_change_deg"].as_f64().unwrap() > 0.0,
+        "a left turn turns left: {turn}"
+    );
+}
+
+#[test]
+fn model_sweep_is_csv_and_midline_and_design_are_json() {
+    let out = shoal(&["model", "sweep"]);
+    assert!(out.status.success());
+    let csv = String::from_utf8_lossy(&out.stdout);
+    let mut lines = csv.lines();
+    assert_eq!(
+        lines.next(),
+        Some("frequency_hz,amplitude_deg,speed_bl_s,speed_m_s")
+    );
+    assert_eq!(
+        lines.count(),
+        7 * 8,
+        "Fig. 14: 7 frequencies x 8 amplitudes"
+    );
+
+    let m = last_json(&shoal(&[
+        "model",
+        "midline",
+        "--frequency-hz",
+        "1",
+        "--amplitude-deg",
+        "30",
+        "--phases",
+        "8",
+    ]));
+    assert_eq!(m["phases"].as_array().unwrap().len(), 8);
+    let d = last_json(&shoal(&["model", "design"]));
+    assert!(
+        d["k_n_m_per_rad"].as_array().is_some_and(|k| k.len() == 3),
+        "{d}"
+    );
+}
+
+#[test]
+fn bad_values_are_refused_by_name() {
+    let out = shoal(&[
+        "model",
+        "swim",
+        "--frequency-hz",
+        "2",
+        "--amplitude-deg",
+        "120",
+    ]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("amplitude") && err.contains("120") && err.contains("80"),
+        "{err}"
+    );
+
+    let out = shoal(&[
+        "sim",
+        "--fish",
+        "2",
+        "--fleet-file",
+        "/tmp/never.toml",
+        "--loss",
+        "1.5",
+    ]);
+    assert!(!out.status.success());
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("--loss 1.5"),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+#[test]
+fn fleet_add_writes_private_files_and_refuses_duplicates() {
+    let dir = tempfile::tempdir().unwrap();
+    let fleet = dir.path().join("fleet.toml");
+    let header = dir.path().join("fish1_key.h");
+    let f = fleet.to_str().unwrap();
+    let out = shoal(&[
+        "fleet",
+        "add",
+        "--fleet-file",
+        f,
+        "--fish",
+        "1",
+        "--port",
+        "/dev/shoal-fish-1",
+        "--firmware-header",
+        header.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    for p in [&fleet, &header] {
+        assert_eq!(
+            std::fs::metadata(p).unwrap().permissions().mode() & 0o777,
+            0o600,
+            "{}",
+            p.display()
+        );
+    }
+    // The header and the fleet file hold the same key; stdout holds none of it.
+    let text = std::fs::read_to_string(&fleet).unwrap();
+    let key_hex = text
+        .lines()
+        .find_map(|l| l.strip_prefix("key = "))
+        .unwrap()
+        .trim_matches('"')
+        .to_string();
+    let h = std::fs::read_to_string(&header).unwrap();
+    assert!(h.contains(&format!("0x{}", &key_hex[..2])));
+    assert!(!String::from_utf8_lossy(&out.stdout).contains(&key_hex[..16]));
+
+    let again = shoal(&[
+        "fleet",
+        "add",
+        "--fleet-file",
+        f,
+        "--fish",
+        "1",
+        "--port",
+        "/dev/x",
+    ]);
+    assert!(!again.status.success());
+    assert!(String::from_utf8_lossy(&again.stderr).contains("fish 1"));
+
+    let listed = last_json(&shoal(&["fleet", "list", "--fleet-file", f]));
+    assert_eq!(listed["fish"][0]["port"], "/dev/shoal-fish-1");
+    assert!(
+        !listed.to_string().contains(&key_hex[..16]),
+        "list never shows keys"
+    );
+
+    // A fleet file others can read is refused.
+    std::fs::set_permissions(&fleet, std::fs::Permissions::from_mode(0o644)).unwrap();
+    let out = shoal(&["fleet", "list", "--fleet-file", f]);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("chmod 600"));
+}
