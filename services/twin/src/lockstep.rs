@@ -1,0 +1,649 @@
+//! [`Lockstep`]: one fish's twin, advanced by exactly the servo samples the fish
+//! reported. Pure: no Zenoh, no clock, no I/O. The same stream of
+//! [`ServoBatch`]es and [`Telemetry`] reports, fed in the same order to a fresh
+//! `Lockstep` with the same parameters and start pose, gives the very same
+//! snapshots, bit for bit. That is what `shoal replay --twin` relies on.
+//!
+//! # The sample stream
+//! - Every real sample is one `Twin::step(servo_deg, period_s)`.
+//! - A *gap* (ticks the fish commanded but whose telemetry never arrived: the
+//!   batch's first tick is beyond the tick expected next) is filled with the gait
+//!   generator before the batch is applied, so twin time always equals fish time.
+//!   See [`Lockstep::on_servo`] for how the filler chooses its waveform.
+//! - A snapshot (`source: confirmed`) is emitted after every
+//!   [`LockstepOptions::emit_every`]-th sample stepped (filled samples count, but
+//!   only real samples emit): 25 Hz of fish time by default.
+//!
+//! # Prediction
+//! [`Lockstep::predictor`] clones the lockstep and runs the same gap filler on the
+//! clone, so a prediction never alters the confirmed lineage. When samples
+//! resume, the confirmed lineage bridges the gap with the same filler from the
+//! last confirmed state: the confirmed trajectory itself never jumps (each step is
+//! one servo period of the model's own physics), and it differs from what was
+//! predicted only by what the resumed samples reveal (e.g. that the fish entered
+//! its failsafe).
+
+use serde::{Deserialize, Serialize};
+use shoal_proto::messages::{ServoBatch, Telemetry, TwinSnapshot, TwinSource};
+use shoal_proto::FishId;
+use shoal_twin::gait::{GaitGenerator, DEFAULT_BLEND_S};
+use shoal_twin::{FishParams, Gait, Twin};
+
+/// Format of [`Checkpoint`]; bumped when `Lockstep`'s serialised form changes.
+pub const CHECKPOINT_FORMAT: u32 = 1;
+
+/// Where a fish starts when no checkpoint says otherwise.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Pose {
+    pub x_m: f64,
+    pub y_m: f64,
+    pub heading_deg: f64,
+}
+
+impl Default for Pose {
+    /// Tank centre-left: x = 0.3 m, y = 0.5 m in the 2 m x 1 m tank, heading +x.
+    fn default() -> Self {
+        Self {
+            x_m: 0.3,
+            y_m: 0.5,
+            heading_deg: 0.0,
+        }
+    }
+}
+
+/// Tunables of the lockstep. Part of the checkpoint, so a replay uses the same.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LockstepOptions {
+    /// Emit a snapshot after every n-th sample (2: 25 Hz at the 50 Hz servo rate).
+    pub emit_every: u64,
+    /// The fish's failsafe: silence after which it straightens its tail (firmware
+    /// default 1000 ms) and how long the straightening takes (0.5 s).
+    pub failsafe_s: f64,
+    pub failsafe_ramp_s: f64,
+    /// Longest gap filled sample by sample (5 min at 50 Hz); the rest of a
+    /// longer gap is skipped (the twin's time then lags the fish's).
+    pub max_fill_ticks: u64,
+    /// A batch that starts at most this many ticks before the tick expected is a
+    /// duplicate or stale (its old samples are dropped); further back, the fish
+    /// restarted its count (a reboot) and the stream continues from it unfilled.
+    pub stale_window_ticks: u64,
+}
+
+impl Default for LockstepOptions {
+    fn default() -> Self {
+        Self {
+            emit_every: 2,
+            failsafe_s: 1.0,
+            failsafe_ramp_s: 0.5,
+            max_fill_ticks: 15_000,
+            stale_window_ticks: 250,
+        }
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum LockstepError {
+    #[error("twin parameters refused: {0}")]
+    Params(String),
+    #[error("servo batch for fish {got} given to the twin of fish {expected}")]
+    WrongFish { expected: FishId, got: FishId },
+    #[error("servo batch of fish {fish}: period_s = {value} is not a servo period (0 < period_s <= 1)")]
+    Period { fish: FishId, value: f64 },
+    #[error("servo batch of fish {fish}: servo_deg[{index}] = {value} is not an angle within -180..=180")]
+    Angle {
+        fish: FishId,
+        index: usize,
+        value: f64,
+    },
+    #[error("checkpoint is not readable: {0}")]
+    Checkpoint(String),
+    #[error("checkpoint format {found} is not the supported {CHECKPOINT_FORMAT}")]
+    CheckpointFormat { found: u32 },
+}
+
+/// The serialised form of a [`Lockstep`] (JSON via serde; serde_json must have
+/// `float_roundtrip`, which the workspace enables).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Checkpoint {
+    pub format: u32,
+    pub lockstep: Lockstep,
+}
+
+/// One fish's twin in lockstep with its servo stream.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Lockstep {
+    id: FishId,
+    options: LockstepOptions,
+    twin: Twin,
+    /// Servo tick expected next (after the last sample stepped), once any arrived.
+    next_tick: Option<u64>,
+    /// Tick of the first sample ever stepped: where a replay must start.
+    origin_tick: Option<u64>,
+    /// Samples stepped (real and filled): sets the emission points.
+    samples: u64,
+    /// Of those, filled by the gait generator.
+    filled: u64,
+    /// The last two servo angles stepped (older, newer): the gap filler locks
+    /// onto their phase.
+    recent_servo_deg: [Option<f64>; 2],
+    /// Seconds between samples, from the last batch (50 Hz until one arrives).
+    period_s: f64,
+    /// The acked gait of the latest telemetry (by tick), and that tick.
+    gait: Option<Gait>,
+    gait_tick: Option<u64>,
+}
+
+impl Lockstep {
+    /// A twin of fish `id` at rest at `start`, with default options.
+    pub fn new(id: FishId, params: FishParams, start: Pose) -> Result<Self, LockstepError> {
+        Self::with_options(id, params, start, LockstepOptions::default())
+    }
+
+    pub fn with_options(
+        id: FishId,
+        params: FishParams,
+        start: Pose,
+        options: LockstepOptions,
+    ) -> Result<Self, LockstepError> {
+        let mut twin = Twin::new(params).map_err(|e| LockstepError::Params(e.to_string()))?;
+        twin.set_pose(start.x_m, start.y_m, start.heading_deg);
+        Ok(Self {
+            id,
+            options: LockstepOptions {
+                emit_every: options.emit_every.max(1),
+                ..options
+            },
+            twin,
+            next_tick: None,
+            origin_tick: None,
+            samples: 0,
+            filled: 0,
+            recent_servo_deg: [None, None],
+            period_s: 1.0 / f64::from(shoal_twin::gait::SERVO_RATE_HZ),
+            gait: None,
+            gait_tick: None,
+        })
+    }
+
+    pub fn id(&self) -> FishId {
+        self.id
+    }
+
+    pub fn twin(&self) -> &Twin {
+        &self.twin
+    }
+
+    /// The tick expected next, once a sample arrived.
+    pub fn next_tick(&self) -> Option<u64> {
+        self.next_tick
+    }
+
+    /// The first tick this lineage stepped (a replay starts at the batch holding it).
+    pub fn origin_tick(&self) -> Option<u64> {
+        self.origin_tick
+    }
+
+    /// Samples stepped so far, and how many of them the gap filler made up.
+    pub fn samples(&self) -> (u64, u64) {
+        (self.samples, self.filled)
+    }
+
+    /// The gait the filler would use now.
+    pub fn gait(&self) -> Option<Gait> {
+        self.gait
+    }
+
+    /// Take the fish's acked gait from a telemetry report. Only a report at or
+    /// after the latest one seen (by tick) counts, so a late duplicate is
+    /// harmless. Telemetry of another fish is ignored.
+    pub fn on_telemetry(&mut self, t: &Telemetry) {
+        if t.fish != self.id {
+            return;
+        }
+        if let Some(g) = t.acked_gait {
+            if self.gait_tick.is_none_or(|k| t.tick >= k) || self.gait.is_none() {
+                self.gait = Some(g);
+                self.gait_tick = Some(t.tick);
+            }
+        }
+    }
+
+    /// Step the twin by a batch of servo samples, first filling any gap before it.
+    /// Returns the confirmed snapshots emitted by the batch's samples.
+    ///
+    /// Gap: the ticks between the tick expected next and the batch's first tick
+    /// (compared on the 16 bits the radio carries, so a bridge that lost count
+    /// after a Hello still gives the right gap). The filler runs the last acked
+    /// gait from telemetry, phase-locked onto the last two samples stepped (if
+    /// they fit the gait's waveform within 1 deg; otherwise it cross-fades from
+    /// the last sample into the gait, as the fish does on a new command). When the
+    /// gap is longer than the failsafe time, it also tries "the fish's failsafe
+    /// fired": the gait for `failsafe_s`, then a ramp to straight; it keeps the
+    /// candidate whose next sample is closer to the batch's first sample.
+    pub fn on_servo(&mut self, batch: &ServoBatch) -> Result<Vec<TwinSnapshot>, LockstepError> {
+        if batch.fish != self.id {
+            return Err(LockstepError::WrongFish {
+                expected: self.id,
+                got: batch.fish,
+            });
+        }
+        if !(batch.period_s > 0.0 && batch.period_s <= 1.0) {
+            return Err(LockstepError::Period {
+                fish: self.id,
+                value: batch.period_s,
+            });
+        }
+        if let Some((index, &value)) = batch
+            .servo_deg
+            .iter()
+            .enumerate()
+            .find(|(_, v)| !(-180.0..=180.0).contains(*v))
+        {
+            return Err(LockstepError::Angle {
+                fish: self.id,
+                index,
+                value,
+            });
+        }
+        self.period_s = batch.period_s;
+        let mut skip = 0usize;
+        let mut gap = 0u64;
+        if let Some(expected) = self.next_tick {
+            let ahead = u64::from((batch.first_tick as u16).wrapping_sub(expected as u16));
+            if batch.first_tick >= expected && batch.first_tick - expected < 1 << 15 {
+                gap = batch.first_tick - expected;
+            } else if batch.first_tick < expected
+                && expected - batch.first_tick <= self.options.stale_window_ticks
+            {
+                skip = (expected - batch.first_tick) as usize;
+            } else if ahead < 1 << 15 {
+                gap = ahead;
+            }
+            // Otherwise: a restarted count (reboot); continue from it, unfilled.
+        }
+        if skip >= batch.servo_deg.len() {
+            return Ok(Vec::new());
+        }
+        if gap > 0 {
+            let first = batch.servo_deg[skip];
+            self.fill_gap(gap, Some(first));
+        }
+        let first_tick = batch.first_tick + skip as u64;
+        if self.origin_tick.is_none() {
+            self.origin_tick = Some(first_tick);
+        }
+        let mut out = Vec::new();
+        for (i, &s) in batch.servo_deg[skip..].iter().enumerate() {
+            self.step(s);
+            let tick = first_tick + i as u64;
+            self.next_tick = Some(tick + 1);
+            if self.samples % self.options.emit_every == 0 {
+                out.push(self.snapshot(tick, TwinSource::Confirmed));
+            }
+        }
+        Ok(out)
+    }
+
+    fn step(&mut self, servo_deg: f64) {
+        self.twin.step(servo_deg, self.period_s);
+        self.samples += 1;
+        self.recent_servo_deg = [self.recent_servo_deg[1], Some(servo_deg)];
+    }
+
+    /// Fill `gap` ticks with the gait generator; `next` is the first real sample
+    /// after the gap, when known (it picks between "swimming on" and "failsafe").
+    fn fill_gap(&mut self, gap: u64, next: Option<f64>) {
+        let n = gap.min(self.options.max_fill_ticks);
+        let failsafe_ticks = (self.options.failsafe_s / self.period_s).round() as u64;
+        let mut filler = self.filler(false);
+        if let Some(next) = next.filter(|_| n >= failsafe_ticks) {
+            let mut on = filler.clone();
+            let mut fs = self.filler(true);
+            for _ in 0..n {
+                on.next();
+                fs.next();
+            }
+            if (fs.next() - next).abs() < (on.next() - next).abs() {
+                filler = self.filler(true);
+            }
+        }
+        for _ in 0..n {
+            let s = filler.next();
+            self.step(s);
+            self.filled += 1;
+        }
+        if let Some(t) = self.next_tick.as_mut() {
+            *t += gap;
+        }
+    }
+
+    /// The gap filler from the current state: the last acked gait (straight if
+    /// none is known), phase-locked to the last samples, optionally with the
+    /// fish's failsafe.
+    fn filler(&self, failsafe: bool) -> Filler {
+        let body = self.twin.params().active_body;
+        let gait = self.gait.unwrap_or(Gait::Stop);
+        let fresh = || {
+            let mut g = GaitGenerator::with_period(body, self.period_s);
+            g.set_with_blend(gait, 0.0);
+            g
+        };
+        let mut generator = None;
+        if let [Some(prev), Some(last)] = self.recent_servo_deg {
+            if matches!(gait, Gait::Swim { .. } | Gait::Turn { .. }) {
+                // The fish's phase is unknown: find the tick of the gait's own
+                // waveform that matches the last two samples best (first best
+                // wins, so the choice is deterministic).
+                let mut g = fresh();
+                let mut before = g.next_servo_deg();
+                let mut best: Option<(u64, f64)> = None;
+                for k in 1..=PHASE_SEARCH_TICKS {
+                    let now = g.next_servo_deg();
+                    let err = (now - last).abs() + (before - prev).abs();
+                    if best.is_none_or(|(_, e)| err < e) {
+                        best = Some((k, err));
+                    }
+                    before = now;
+                }
+                if let Some((k, err)) = best.filter(|&(_, e)| e <= PHASE_MATCH_DEG) {
+                    let mut g = fresh();
+                    for _ in 0..=k {
+                        g.next_servo_deg();
+                    }
+                    let _ = err;
+                    generator = Some(g);
+                }
+            }
+        }
+        let generator = generator.unwrap_or_else(|| {
+            // No phase to lock onto: cross-fade from where the servo is, as the
+            // fish does on a new command.
+            let mut g = GaitGenerator::with_period(body, self.period_s);
+            let last = self.recent_servo_deg[1].unwrap_or(0.0);
+            g.set_with_blend(Gait::Servo { servo_deg: last }, 0.0);
+            g.set_with_blend(gait, DEFAULT_BLEND_S);
+            g
+        });
+        Filler {
+            generator,
+            emitted: 0,
+            failsafe_at: failsafe
+                .then(|| (self.options.failsafe_s / self.period_s).round() as u64),
+            failsafe_ramp_s: self.options.failsafe_ramp_s,
+        }
+    }
+
+    /// The current state as a snapshot.
+    pub fn snapshot(&self, tick: u64, source: TwinSource) -> TwinSnapshot {
+        snapshot(self.id, &self.twin, tick, source)
+    }
+
+    /// The last confirmed state (the tick of the last sample stepped).
+    pub fn latest(&self) -> TwinSnapshot {
+        let tick = self.next_tick.map_or(0, |t| t.saturating_sub(1));
+        self.snapshot(tick, TwinSource::Confirmed)
+    }
+
+    /// A forward projection `elapsed_s` past the last sample, from a clone (the
+    /// confirmed lineage is untouched). For repeated projections use
+    /// [`Lockstep::predictor`], which advances incrementally.
+    pub fn predict(&self, elapsed_s: f64) -> TwinSnapshot {
+        let mut p = self.predictor();
+        p.advance_to(elapsed_s)
+    }
+
+    /// A predictor starting from the current state. Before the failsafe time it
+    /// runs the last gait; after it, the fish's failsafe (a link silent for that
+    /// long is usually silent both ways, and then the fish stops its tail).
+    pub fn predictor(&self) -> Predictor {
+        Predictor {
+            filler: self.filler(true),
+            lockstep: self.clone(),
+            elapsed_ticks: 0,
+        }
+    }
+
+    /// Serialise (see [`Checkpoint`]).
+    pub fn checkpoint(&self) -> Checkpoint {
+        Checkpoint {
+            format: CHECKPOINT_FORMAT,
+            lockstep: self.clone(),
+        }
+    }
+
+    /// JSON of [`Lockstep::checkpoint`].
+    pub fn checkpoint_json(&self) -> Vec<u8> {
+        // Serialising plain data with finite-or-not floats cannot fail in
+        // serde_json except for non-string map keys, which this has none of.
+        serde_json::to_vec(&self.checkpoint()).unwrap_or_default()
+    }
+
+    /// The lockstep a checkpoint holds; it steps bit for bit like the original.
+    pub fn restore(checkpoint: Checkpoint) -> Result<Self, LockstepError> {
+        if checkpoint.format != CHECKPOINT_FORMAT {
+            return Err(LockstepError::CheckpointFormat {
+                found: checkpoint.format,
+            });
+        }
+        Ok(checkpoint.lockstep)
+    }
+
+    /// [`Lockstep::restore`] from JSON.
+    pub fn restore_json(json: &[u8]) -> Result<Self, LockstepError> {
+        let c: Checkpoint =
+            serde_json::from_slice(json).map_err(|e| LockstepError::Checkpoint(e.to_string()))?;
+        Self::restore(c)
+    }
+}
+
+/// Ticks of a gait's waveform searched for the phase of the last samples (10 s:
+/// a full cycle of any gait at 0.1 Hz and above).
+const PHASE_SEARCH_TICKS: u64 = 500;
+/// Sum of the two samples' errors under which the phase counts as found.
+const PHASE_MATCH_DEG: f64 = 1.0;
+
+/// The gap filler's waveform: a gait generator, optionally with the failsafe.
+#[derive(Debug, Clone)]
+struct Filler {
+    generator: GaitGenerator,
+    emitted: u64,
+    failsafe_at: Option<u64>,
+    failsafe_ramp_s: f64,
+}
+
+impl Filler {
+    fn next(&mut self) -> f64 {
+        if self.failsafe_at == Some(self.emitted) {
+            self.generator
+                .set_with_blend(Gait::Stop, self.failsafe_ramp_s);
+        }
+        self.emitted += 1;
+        self.generator.next_servo_deg()
+    }
+}
+
+/// Projects a [`Lockstep`] forward while its samples are missing.
+#[derive(Debug, Clone)]
+pub struct Predictor {
+    lockstep: Lockstep,
+    filler: Filler,
+    elapsed_ticks: u64,
+}
+
+impl Predictor {
+    /// Advance to `elapsed_s` after the last confirmed sample (never backwards) and
+    /// return the predicted state.
+    pub fn advance_to(&mut self, elapsed_s: f64) -> TwinSnapshot {
+        let period = self.lockstep.period_s;
+        let target = if elapsed_s.is_finite() && elapsed_s > 0.0 {
+            ((elapsed_s / period).floor() as u64).min(self.lockstep.options.max_fill_ticks)
+        } else {
+            0
+        };
+        while self.elapsed_ticks < target {
+            let s = self.filler.next();
+            self.lockstep.step(s);
+            self.elapsed_ticks += 1;
+        }
+        let tick = self.lockstep.next_tick.map_or(0, |t| t.saturating_sub(1)) + self.elapsed_ticks;
+        self.lockstep.snapshot(tick, TwinSource::Predicted)
+    }
+
+    /// Seconds of fish time projected so far.
+    pub fn elapsed_s(&self) -> f64 {
+        self.elapsed_ticks as f64 * self.lockstep.period_s
+    }
+}
+
+/// A twin's state as the contract's [`TwinSnapshot`].
+pub fn snapshot(id: FishId, twin: &Twin, tick: u64, source: TwinSource) -> TwinSnapshot {
+    let s = twin.state();
+    TwinSnapshot {
+        id,
+        t_s: s.t_s,
+        tick,
+        x_m: s.x_m,
+        y_m: s.y_m,
+        heading_deg: s.heading_deg,
+        speed_m_s: s.speed_m_s,
+        speed_bl_s: s.speed_bl_s,
+        yaw_rate_deg_s: s.yaw_rate_deg_s,
+        servo_deg: s.servo_cmd_deg,
+        phi_deg: s.phi_deg,
+        theta_deg: s.theta_deg,
+        midline_m: s.midline_m.clone(),
+        strouhal: s.strouhal,
+        reynolds: s.reynolds,
+        froude_efficiency: s.froude_efficiency,
+        tail_amplitude_pp_m: s.tail_amplitude_pp_m,
+        source,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use shoal_proto::wire::GaitKind;
+
+    fn id() -> FishId {
+        FishId::new(1).unwrap()
+    }
+
+    fn swim() -> Gait {
+        Gait::Swim {
+            frequency_hz: 2.0,
+            amplitude_deg: 40.0,
+            bias_deg: 0.0,
+        }
+    }
+
+    /// A fish's stream: `n` batches of 5 from a generator running `gait`.
+    fn stream(gait: Gait, n: usize) -> Vec<ServoBatch> {
+        let mut g = GaitGenerator::new(shoal_twin::ActiveBodyParams::default());
+        g.set(gait);
+        (0..n)
+            .map(|b| ServoBatch {
+                fish: id(),
+                first_tick: b as u64 * 5,
+                period_s: 0.02,
+                servo_deg: (0..5).map(|_| g.next_servo_deg()).collect(),
+                gap_ticks: 0,
+            })
+            .collect()
+    }
+
+    fn telemetry(tick: u64, gait: Gait) -> Telemetry {
+        Telemetry {
+            fish: id(),
+            received_s: 0.0,
+            tick,
+            gait: GaitKind::of(&gait),
+            acked_gait: Some(gait),
+            failsafe: false,
+            battery_v: 8.0,
+            fish_crc_errors: 0,
+            fish_mac_rejects: 0,
+            fish_replay_rejects: 0,
+            servo_deg: vec![],
+        }
+    }
+
+    fn run(l: &mut Lockstep, batches: &[ServoBatch]) -> Vec<TwinSnapshot> {
+        let mut out = Vec::new();
+        for b in batches {
+            l.on_telemetry(&telemetry(b.first_tick, swim()));
+            out.extend(l.on_servo(b).unwrap());
+        }
+        out
+    }
+
+    #[test]
+    fn emits_every_second_sample_and_replays_bit_for_bit() {
+        let batches = stream(swim(), 50);
+        let mut a = Lockstep::new(id(), FishParams::default(), Pose::default()).unwrap();
+        let out = run(&mut a, &batches);
+        assert_eq!(out.len(), 125);
+        assert!(out[124].x_m > 0.35, "it swam: {}", out[124].x_m);
+        let mut b = Lockstep::new(id(), FishParams::default(), Pose::default()).unwrap();
+        assert_eq!(run(&mut b, &batches), out);
+    }
+
+    #[test]
+    fn a_checkpoint_resumes_bit_for_bit() {
+        let batches = stream(swim(), 40);
+        let mut a = Lockstep::new(id(), FishParams::default(), Pose::default()).unwrap();
+        run(&mut a, &batches[..20]);
+        let json = a.checkpoint_json();
+        let mut b = Lockstep::restore_json(&json).unwrap();
+        assert_eq!(b, a);
+        assert_eq!(run(&mut b, &batches[20..]), run(&mut a, &batches[20..]));
+    }
+
+    #[test]
+    fn a_gap_is_filled_in_phase_and_lands_near_the_unbroken_run() {
+        let batches = stream(swim(), 60);
+        let mut full = Lockstep::new(id(), FishParams::default(), Pose::default()).unwrap();
+        let all = run(&mut full, &batches);
+        let mut gappy = Lockstep::new(id(), FishParams::default(), Pose::default()).unwrap();
+        // lose batches 30..36 (0.6 s)
+        let mut kept: Vec<ServoBatch> = batches[..30].to_vec();
+        let mut b = batches[36].clone();
+        b.gap_ticks = 30;
+        kept.push(b);
+        kept.extend_from_slice(&batches[37..]);
+        let out = run(&mut gappy, &kept);
+        assert_eq!(gappy.samples(), (300, 30));
+        let (a, g) = (all.last().unwrap(), out.last().unwrap());
+        assert_eq!(a.tick, g.tick);
+        // In phase, the filler reproduces the lost samples exactly.
+        assert_eq!(a.x_m, g.x_m);
+    }
+
+    #[test]
+    fn prediction_does_not_touch_the_confirmed_lineage() {
+        let batches = stream(swim(), 30);
+        let mut a = Lockstep::new(id(), FishParams::default(), Pose::default()).unwrap();
+        run(&mut a, &batches);
+        let before = a.clone();
+        let p = a.predict(0.5);
+        assert_eq!(p.source, TwinSource::Predicted);
+        assert!(p.t_s > a.latest().t_s + 0.49);
+        assert!(p.x_m > a.latest().x_m);
+        assert_eq!(a, before);
+    }
+
+    #[test]
+    fn bad_input_is_refused_naming_the_value() {
+        let mut a = Lockstep::new(id(), FishParams::default(), Pose::default()).unwrap();
+        let mut b = stream(swim(), 1).remove(0);
+        b.servo_deg[2] = f64::NAN;
+        let e = a.on_servo(&b).unwrap_err().to_string();
+        assert!(e.contains("servo_deg[2] = NaN"), "{e}");
+        b.servo_deg[2] = 0.0;
+        b.period_s = 0.0;
+        assert!(a.on_servo(&b).unwrap_err().to_string().contains("period_s = 0"));
+        assert_eq!(a.samples(), (0, 0));
+    }
+}
