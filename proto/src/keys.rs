@@ -140,6 +140,24 @@ impl Keys {
         format!("{}/fish/{}/twin/residual", self.root, id)
     }
 
+    /// `{root}/fish/{id}/twin/checkpoint`: the twin service's full state of one
+    /// fish (JSON), ~1 Hz, so a restarted service resumes from a Zenoh storage.
+    pub fn twin_checkpoint(&self, id: FishId) -> String {
+        format!("{}/fish/{}/twin/checkpoint", self.root, id)
+    }
+
+    /// `{root}/fish/*/twin/checkpoint`: the checkpoints of every fish.
+    pub fn every_twin_checkpoint(&self) -> String {
+        format!("{}/fish/*/twin/checkpoint", self.root)
+    }
+
+    /// The fish id of any key under `{root}/fish/{id}/`, whatever follows.
+    pub fn fish_id_of(&self, key: &str) -> Option<FishId> {
+        let rest = key.strip_prefix(&self.root)?.strip_prefix("/fish/")?;
+        let (id, _) = rest.split_once('/')?;
+        id.parse().ok()
+    }
+
     /// `{root}/**`: everything the fleet says (what the recorder records).
     pub fn everything(&self) -> String {
         format!("{}/**", self.root)

@@ -1,1 +1,50 @@
+//! shoal-twin-service: one shoal-twin model per fish, stepped in lockstep with
+//! the servo samples the fish reported on Zenoh (DESIGN §4), never by wall clock.
+//!
+//! Keys (all built with [`shoal_proto::Keys`]):
+//! - in: `shoal/fish/*/servo` ([`shoal_proto::messages::ServoBatch`]),
+//!   `shoal/fish/*/telemetry` (the acked gait, for gap filling),
+//!   `shoal/fish/*/observed` (a tracker's pose, for residuals);
+//! - out: `shoal/fish/{id}/twin` ([`shoal_proto::messages::TwinSnapshot`], 25 Hz
+//!   of fish time while samples flow, 25 Hz of wall time while predicting),
+//!   `shoal/fish/{id}/scene` (`foxglove.SceneUpdate` JSON, 12.5 Hz),
+//!   `shoal/fish/{id}/twin/residual` (twin minus observed pose, one per
+//!   observation), `shoal/fish/{id}/twin/checkpoint` (the full lockstep, 1 Hz);
+//! - queryables: `shoal/fish/*/twin` (latest state of every fish that matches the
+//!   query) and `shoal/fish/*/twin/checkpoint` (the current checkpoints).
+//!
+//! # Layout
+//! - [`lockstep`]: [`Lockstep`], one fish's twin: pure, deterministic, stepped by
+//!   the servo batches; gap filling, prediction, checkpoints. What `shoal replay
+//!   --twin` re-runs.
+//! - [`service`]: [`run`]: Zenoh in and out, one lockstep per fish (created on its
+//!   first batch, resumed from the newest checkpoint found on disk or on Zenoh),
+//!   prediction while samples are missing, residuals, checkpoints.
+//! - [`scene`]: the `foxglove.SceneUpdate` JSON of a twin state.
+//!
+//! # Resynchronisation
+//! While a fish's samples are silent for more than `predict_after` (250 ms of wall
+//! clock), the service publishes `source: predicted` states from a clone of the
+//! lockstep run by the gait generator (the last acked gait, phase-locked to the
+//! last samples; after the failsafe time, the fish's failsafe ramp to straight).
+//! When samples resume, the confirmed lineage continues from its own last state:
+//! the gap is filled with the same generator, sample by sample, so the confirmed
+//! twin moves through the gap by its own physics, never by more than one servo
+//! period of motion per sample; the switch from the published prediction back to
+//! confirmed differs only by what the new samples reveal.
+//!
+//! # Known limitations
+//! - Wall times of states (for residuals and scene stamps) are estimated from the
+//!   batch's arrival minus a fixed link delay; radio jitter shows in residuals.
+//! - A fish first seen after start-up is not looked up in Zenoh storages (only
+//!   the start-up query and the state directory are); it starts at its start pose.
+//! - The gap filler guesses the fish's phase from two samples; a gait change that
+//!   happened inside the gap is only known once its telemetry arrives.
+//! - No tank walls in the model: a twin (like the simulated fish) swims through them.
+
 pub mod lockstep;
+pub mod scene;
+pub mod service;
+
+pub use lockstep::{Checkpoint, Lockstep, LockstepError, LockstepOptions, Pose, Predictor};
+pub use service::{run, ServiceCheckpoint, TwinConfig, TwinError};

@@ -89,7 +89,9 @@ pub enum LockstepError {
     Params(String),
     #[error("servo batch for fish {got} given to the twin of fish {expected}")]
     WrongFish { expected: FishId, got: FishId },
-    #[error("servo batch of fish {fish}: period_s = {value} is not a servo period (0 < period_s <= 1)")]
+    #[error(
+        "servo batch of fish {fish}: period_s = {value} is not a servo period (0 < period_s <= 1)"
+    )]
     Period { fish: FishId, value: f64 },
     #[error("servo batch of fish {fish}: servo_deg[{index}] = {value} is not an angle within -180..=180")]
     Angle {
@@ -347,12 +349,11 @@ impl Lockstep {
                     }
                     before = now;
                 }
-                if let Some((k, err)) = best.filter(|&(_, e)| e <= PHASE_MATCH_DEG) {
+                if let Some((k, _)) = best.filter(|&(_, e)| e <= PHASE_MATCH_DEG) {
                     let mut g = fresh();
                     for _ in 0..=k {
                         g.next_servo_deg();
                     }
-                    let _ = err;
                     generator = Some(g);
                 }
             }
@@ -369,8 +370,7 @@ impl Lockstep {
         Filler {
             generator,
             emitted: 0,
-            failsafe_at: failsafe
-                .then(|| (self.options.failsafe_s / self.period_s).round() as u64),
+            failsafe_at: failsafe.then(|| (self.options.failsafe_s / self.period_s).round() as u64),
             failsafe_ramp_s: self.options.failsafe_ramp_s,
         }
     }
@@ -643,7 +643,11 @@ mod tests {
         assert!(e.contains("servo_deg[2] = NaN"), "{e}");
         b.servo_deg[2] = 0.0;
         b.period_s = 0.0;
-        assert!(a.on_servo(&b).unwrap_err().to_string().contains("period_s = 0"));
+        assert!(a
+            .on_servo(&b)
+            .unwrap_err()
+            .to_string()
+            .contains("period_s = 0"));
         assert_eq!(a.samples(), (0, 0));
     }
 }
