@@ -7,6 +7,8 @@ use anyhow::bail;
 use shoal_sim::{Burst, ChannelConfig, FirmwareConfig, SimConfig};
 use tokio_util::sync::CancellationToken;
 
+use crate::zenoh_args::ZenohArgs;
+
 #[derive(Debug, clap::Args)]
 pub struct SimArgs {
     /// How many fish (ids 1..=N).
@@ -39,6 +41,9 @@ pub struct SimArgs {
     /// Seed for the channel's randomness [default: random].
     #[arg(long)]
     pub seed: Option<u64>,
+    /// Where the fish's overhead-camera trackers publish `observed`.
+    #[command(flatten)]
+    pub zenoh: ZenohArgs,
 }
 
 fn probability(flag: &str, v: f64) -> anyhow::Result<f64> {
@@ -93,7 +98,9 @@ pub async fn run(args: SimArgs, shutdown: CancellationToken) -> anyhow::Result<(
         seed: args.seed.unwrap_or_else(rand_seed),
     };
     println!("fleet file {} (mode 0600)", args.fleet_file.display());
-    shoal_sim::run(config, shutdown).await?;
+    let session = args.zenoh.open().await?;
+    shoal_sim::run(config, session.clone(), shutdown).await?;
+    let _ = session.close().await;
     Ok(())
 }
 

@@ -5,6 +5,7 @@ mod cmd_bench;
 mod cmd_bridge;
 mod cmd_model;
 mod cmd_sim;
+mod cmd_twin;
 mod zenoh_args;
 
 use std::process::ExitCode;
@@ -29,6 +30,8 @@ enum Command {
     Sim(cmd_sim::SimArgs),
     /// Link each fish's radio serial port to Zenoh.
     Bridge(cmd_bridge::BridgeArgs),
+    /// One twin per fish, stepped by its servo samples on Zenoh.
+    Twin(cmd_twin::TwinArgs),
     /// The twin's model on its own: the paper's figures (JSON on the last line).
     Model(cmd_model::ModelArgs),
     /// Measure the running stack (see BENCHMARKS.md).
@@ -92,6 +95,7 @@ fn main() -> ExitCode {
         match cli.command {
             Command::Sim(args) => cmd_sim::run(args, shutdown).await,
             Command::Bridge(args) => cmd_bridge::run(args, shutdown).await,
+            Command::Twin(args) => cmd_twin::run(args, shutdown).await,
             Command::Bench(args) => cmd_bench::run(args, shutdown).await,
             Command::Model(_) => unreachable!("handled before the runtime starts"),
         }

@@ -12,7 +12,16 @@ use tokio_util::sync::CancellationToken;
 
 use crate::channel::{Channel, ChannelConfig, ChannelStats};
 use crate::firmware::{Eeprom, Firmware, FirmwareConfig, FirmwareStatus};
+use crate::physics::{Physics, PhysicsConfig, TruePose};
 use crate::pty::Pty;
+
+/// Where the simulated fish's overhead-camera tracker publishes its poses
+/// (`{root}/fish/{id}/observed`).
+#[derive(Clone)]
+pub struct Tracker {
+    pub session: zenoh::Session,
+    pub keys: shoal_proto::Keys,
+}
 
 #[derive(Debug, Clone)]
 pub struct SimFishConfig {
@@ -58,6 +67,9 @@ pub struct SimStatus {
     /// Ground -> fish channel.
     pub downlink: ChannelStats,
     pub boots: u32,
+    /// The fish's true pose in the tank (its physics), what the tracker sees
+    /// before noise.
+    pub pose: TruePose,
 }
 
 pub struct SimFishHandle {
@@ -88,14 +100,30 @@ impl SimFishHandle {
     }
 }
 
-/// Start a simulated fish. The port exists when this returns.
+/// Start a simulated fish with the default physics and no tracker. The port
+/// exists when this returns.
 pub fn spawn(config: SimFishConfig, shutdown: CancellationToken) -> std::io::Result<SimFishHandle> {
+    spawn_with_tracker(config, PhysicsConfig::default(), None, shutdown)
+}
+
+/// Start a simulated fish with its `physics`, and an overhead tracker publishing
+/// its observed pose when `tracker` is given. The port exists when this returns.
+pub fn spawn_with_tracker(
+    config: SimFishConfig,
+    physics: PhysicsConfig,
+    tracker: Option<Tracker>,
+    shutdown: CancellationToken,
+) -> std::io::Result<SimFishHandle> {
+    let physics = Physics::new(physics, config.seed)
+        .map_err(|e| std::io::Error::new(std::io::ErrorKind::InvalidInput, e))?;
     let pty = Pty::open(&config.port_link)?;
     let (control, control_rx) = mpsc::unbounded_channel();
     let (status_tx, status) = watch::channel(SimStatus::default());
     let handle_link = config.port_link.clone();
     let id = config.id;
-    let task = tokio::spawn(run(config, pty, control_rx, status_tx, shutdown));
+    let task = tokio::spawn(run(
+        config, physics, tracker, pty, control_rx, status_tx, shutdown,
+    ));
     Ok(SimFishHandle {
         id,
         port_link: handle_link,
@@ -119,8 +147,27 @@ async fn arrival(at: Option<Instant>) {
     }
 }
 
+async fn tracker_tick(t: Option<&mut tokio::time::Interval>) {
+    match t {
+        Some(t) => {
+            t.tick().await;
+        }
+        None => std::future::pending().await,
+    }
+}
+
+fn now_s() -> f64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs_f64())
+        .unwrap_or(0.0)
+}
+
+#[allow(clippy::too_many_arguments)]
 async fn run(
     config: SimFishConfig,
+    mut physics: Physics,
+    tracker: Option<Tracker>,
     pty: Pty,
     mut control: mpsc::UnboundedReceiver<Control>,
     status: watch::Sender<SimStatus>,
@@ -144,17 +191,41 @@ async fn run(
     ticker.set_missed_tick_behavior(MissedTickBehavior::Burst);
     let mut buf = [0u8; 512];
 
+    let publisher = match &tracker {
+        Some(t) => match t
+            .session
+            .declare_publisher(t.keys.fish(config.id, shoal_proto::Topic::Observed))
+            .encoding(zenoh::bytes::Encoding::APPLICATION_JSON)
+            .await
+        {
+            Ok(p) => Some(p),
+            Err(e) => {
+                tracing::error!(fish = %config.id, "tracker cannot publish: {e}");
+                None
+            }
+        },
+        None => None,
+    };
+    let mut camera = publisher.as_ref().map(|_| {
+        let rate = physics.config().tracker_rate_hz.clamp(0.1, 1000.0);
+        let mut t = tokio::time::interval(Duration::from_secs_f64(1.0 / rate));
+        t.set_missed_tick_behavior(MissedTickBehavior::Skip);
+        t
+    });
+
     loop {
         let next_down = down.next_arrival();
         let next_up = up.next_arrival();
         tokio::select! {
             _ = shutdown.cancelled() => break,
             _ = ticker.tick() => {
-                let (_servo, bytes) = firmware.tick();
+                let (servo, bytes) = firmware.tick();
+                physics.step(servo, 0.02);
                 if !silenced {
                     up.push(Instant::now(), &bytes);
                 }
                 status.send_modify(|s| {
+                    s.pose = physics.pose();
                     s.firmware = firmware.status().clone();
                     s.uplink = up.stats();
                     s.downlink = down.stats();
@@ -181,6 +252,24 @@ async fn run(
                 let bytes = up.take_arrived(Instant::now());
                 if let Some(p) = &pty {
                     p.write_now(&bytes);
+                }
+            }
+            _ = tracker_tick(camera.as_mut()) => {
+                if let Some(p) = &publisher {
+                    let (x_m, y_m, heading_deg) = physics.observe();
+                    let pose = shoal_proto::messages::ObservedPose {
+                        id: config.id,
+                        t_s: now_s(),
+                        x_m,
+                        y_m,
+                        heading_deg,
+                        source: "sim-overhead-camera".into(),
+                    };
+                    if let Ok(json) = serde_json::to_vec(&pose) {
+                        if let Err(e) = p.put(json).await {
+                            tracing::warn!(fish = %config.id, "tracker cannot publish: {e}");
+                        }
+                    }
                 }
             }
             Some(c) = control.recv() => {

@@ -11,17 +11,21 @@
 //!   telemetry.
 //! - [`channel`]: the APC220 link: pacing, latency, loss, bit flips, bursts.
 //! - [`pty`]: the PTY and its stable port link; unplug and replug.
+//! - [`physics`]: the fish's body in the water (a shoal-twin with perturbed
+//!   parameters and servo noise) and the overhead camera (`observed`, 30 Hz).
 //! - [`fish`]: one fish's task tying them together, with a control handle.
 //! - [`run`]: `shoal sim`: N fish, a fleet file, until shutdown.
 //!
 //! # Known limitations
-//! - No physics yet: the simulated fish commands its servo but does not swim.
+//! - The tank has no walls: a simulated fish swims through them (missions'
+//!   geofence stops it first).
 //! - The two directions of the channel are paced independently; the real APC220
 //!   is half duplex, so under heavy two-way traffic a real link is slower.
 
 pub mod channel;
 pub mod firmware;
 pub mod fish;
+pub mod physics;
 pub mod pty;
 
 use std::fs::OpenOptions;
@@ -35,7 +39,8 @@ use tokio_util::sync::CancellationToken;
 
 pub use channel::{Burst, ChannelConfig};
 pub use firmware::FirmwareConfig;
-pub use fish::{Control, SimFishConfig, SimFishHandle, SimStatus};
+pub use fish::{Control, SimFishConfig, SimFishHandle, SimStatus, Tracker};
+pub use physics::{PhysicsConfig, TruePose};
 
 /// `shoal sim`: how many fish, where to put their ports and the fleet file.
 #[derive(Debug, Clone)]
@@ -98,8 +103,10 @@ pub fn write_fleet_file(path: &Path, fleet: &FleetFile) -> std::io::Result<()> {
 
 /// Start `config.count` simulated fish and write their fleet file. The fish run
 /// until `shutdown`; join the handles to wait for them.
+/// With `session`, each fish's tracker publishes its observed pose there.
 pub fn start(
     config: &SimConfig,
+    session: Option<&zenoh::Session>,
     shutdown: &CancellationToken,
 ) -> Result<Vec<SimFishHandle>, SimError> {
     if config.count == 0 || config.count > FishId::MAX {
@@ -123,12 +130,21 @@ pub fn start(
             firmware: config.firmware.clone(),
             seed: config.seed.wrapping_add(u64::from(n)),
         };
-        let handle =
-            fish::spawn(fish, shutdown.child_token()).map_err(|source| SimError::Port {
-                id,
-                path: port_link.clone(),
-                source,
-            })?;
+        let tracker = session.map(|s| Tracker {
+            session: s.clone(),
+            keys: shoal_proto::Keys::default(),
+        });
+        let handle = fish::spawn_with_tracker(
+            fish,
+            PhysicsConfig::default(),
+            tracker,
+            shutdown.child_token(),
+        )
+        .map_err(|source| SimError::Port {
+            id,
+            path: port_link.clone(),
+            source,
+        })?;
         handles.push(handle);
         fleet.fish.push(FleetEntry {
             id,
@@ -145,8 +161,12 @@ pub fn start(
 }
 
 /// `shoal sim` as a service: start the fish, run until shutdown, clean up.
-pub async fn run(config: SimConfig, shutdown: CancellationToken) -> Result<(), SimError> {
-    let handles = start(&config, &shutdown)?;
+pub async fn run(
+    config: SimConfig,
+    session: zenoh::Session,
+    shutdown: CancellationToken,
+) -> Result<(), SimError> {
+    let handles = start(&config, Some(&session), &shutdown)?;
     for h in &handles {
         println!("fish {} on {}", h.id, h.port_link.display());
     }

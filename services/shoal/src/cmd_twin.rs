@@ -1,0 +1,59 @@
+//! `shoal twin`: one twin per fish, in lockstep with its servo samples on Zenoh.
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+use shoal_proto::Keys;
+use shoal_twin::FishParams;
+use shoal_twin_service::TwinConfig;
+use tokio_util::sync::CancellationToken;
+
+use crate::zenoh_args::ZenohArgs;
+
+#[derive(Debug, clap::Args)]
+#[command(
+    after_help = "Examples:\n  shoal twin --connect tcp/127.0.0.1:7447 --no-multicast-scouting\n  shoal twin --params fish.toml --state-dir /var/lib/shoal/twin"
+)]
+pub struct TwinArgs {
+    /// Model parameters (TOML, or JSON if the name ends in .json); only what
+    /// differs from the calibrated default needs to be named.
+    #[arg(long, value_name = "FILE")]
+    pub params: Option<PathBuf>,
+    /// Keep checkpoints here (written atomically, read back at start).
+    #[arg(long, value_name = "DIR")]
+    pub state_dir: Option<PathBuf>,
+    /// Root of the Zenoh keys.
+    #[arg(long, default_value = "shoal")]
+    pub key_root: String,
+    #[command(flatten)]
+    pub zenoh: ZenohArgs,
+}
+
+fn load_params(path: &PathBuf) -> anyhow::Result<FishParams> {
+    let text = std::fs::read_to_string(path)
+        .with_context(|| format!("reading parameters {}", path.display()))?;
+    let params: FishParams = if path.extension().is_some_and(|e| e == "json") {
+        serde_json::from_str(&text).with_context(|| format!("parsing {}", path.display()))?
+    } else {
+        toml::from_str(&text).with_context(|| format!("parsing {}", path.display()))?
+    };
+    params
+        .validate()
+        .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+    Ok(params)
+}
+
+pub async fn run(args: TwinArgs, shutdown: CancellationToken) -> anyhow::Result<()> {
+    let mut config = TwinConfig {
+        keys: Keys::new(&args.key_root)?,
+        state_dir: args.state_dir.clone(),
+        ..TwinConfig::default()
+    };
+    if let Some(path) = &args.params {
+        config.params = load_params(path)?;
+    }
+    let session = args.zenoh.open().await?;
+    shoal_twin_service::run(config, session.clone(), shutdown).await?;
+    let _ = session.close().await;
+    Ok(())
+}
