@@ -267,3 +267,122 @@ pub async fn wait_fish(
         ),
     }
 }
+
+// ---- twin service helpers (tests/twin_*.rs) ----
+
+impl Rig {
+    /// As [`Rig::start`], but every simulated fish has its physics and an
+    /// overhead tracker publishing `observed` on the bridge's Zenoh session.
+    pub async fn start_tracked(n: u8, channel: ChannelConfig, timing: LinkTiming) -> Rig {
+        init_logs();
+        let dir = tempfile::tempdir().expect("temp dir");
+        let sim_stop = CancellationToken::new();
+        let (bridge_session, client) = zenoh_pair().await;
+        let mut fish = Vec::new();
+        let mut links = Vec::new();
+        for i in 1..=n {
+            let id = FishId::new(i).unwrap();
+            let key = shoal_sim::random_key();
+            let port_link = dir.path().join(format!("fish-{i}"));
+            let cfg = SimFishConfig {
+                id,
+                key: key.clone(),
+                port_link: port_link.clone(),
+                channel,
+                firmware: FirmwareConfig::default(),
+                seed: 1000 + u64::from(i),
+            };
+            let tracker = shoal_sim::Tracker {
+                session: bridge_session.clone(),
+                keys: Keys::default(),
+            };
+            fish.push(
+                shoal_sim::fish::spawn_with_tracker(
+                    cfg,
+                    shoal_sim::PhysicsConfig::default(),
+                    Some(tracker),
+                    sim_stop.child_token(),
+                )
+                .expect("sim fish"),
+            );
+            links.push(FishLinkConfig {
+                id,
+                port: port_link.display().to_string(),
+                baud: 9600,
+                key,
+            });
+        }
+        let mut rig = Rig {
+            fish,
+            links,
+            client,
+            bridge_session,
+            keys: Keys::default(),
+            sim_stop,
+            bridge_stop: CancellationToken::new(),
+            bridge: None,
+            _dir: dir,
+        };
+        rig.start_bridge(timing);
+        rig
+    }
+}
+
+/// A twin service running on a session of the rig, until stopped.
+pub struct TwinService {
+    stop: CancellationToken,
+    task: Option<JoinHandle<()>>,
+}
+
+impl TwinService {
+    pub fn start(config: shoal_twin_service::TwinConfig, session: Session) -> TwinService {
+        let stop = CancellationToken::new();
+        let token = stop.clone();
+        let task = tokio::spawn(async move {
+            shoal_twin_service::run(config, session, token)
+                .await
+                .expect("twin service runs");
+        });
+        TwinService {
+            stop,
+            task: Some(task),
+        }
+    }
+
+    /// Stop it (as Ctrl-C would) and wait until it has finished.
+    pub async fn stop(mut self) {
+        self.stop.cancel();
+        if let Some(t) = self.task.take() {
+            let _ = t.await;
+        }
+    }
+}
+
+/// Everything arriving on `keys` of `session`, in arrival order, as (key, bytes):
+/// one channel for all keys, filled by callbacks as the twin service's are.
+pub async fn capture(
+    session: &Session,
+    keys: &[String],
+) -> (
+    Vec<zenoh::pubsub::Subscriber<()>>,
+    tokio::sync::mpsc::UnboundedReceiver<(String, Vec<u8>)>,
+) {
+    let (tx, rx) = tokio::sync::mpsc::unbounded_channel();
+    let mut subs = Vec::new();
+    for key in keys {
+        let tx = tx.clone();
+        subs.push(
+            session
+                .declare_subscriber(key.clone())
+                .callback(move |s| {
+                    let _ = tx.send((
+                        s.key_expr().as_str().to_string(),
+                        s.payload().to_bytes().to_vec(),
+                    ));
+                })
+                .await
+                .expect("capture subscriber"),
+        );
+    }
+    (subs, rx)
+}

@@ -346,7 +346,9 @@ pub async fn run(
     // One channel for every input, filled by callbacks in arrival order.
     let (tx, mut rx) = mpsc::unbounded_channel::<Input>();
     let mut subscribers = Vec::new();
-    for topic in [Topic::Servo, Topic::Telemetry, Topic::Observed] {
+    // Servo last: when the first batch arrives, telemetry is already subscribed,
+    // so a replay from that batch on sees what the service saw.
+    for topic in [Topic::Telemetry, Topic::Observed, Topic::Servo] {
         let tx = tx.clone();
         let sub = session
             .declare_subscriber(keys.every_fish(topic))

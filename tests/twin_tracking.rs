@@ -1,0 +1,357 @@
+//! The twin service end to end: simulated fish with physics and an overhead
+//! tracker on PTYs, the real bridge, the twin service on another Zenoh peer.
+
+use std::time::Duration;
+
+use serde_json::json;
+use shoal_e2e::{capture, wait_for, Rig, TwinService};
+use shoal_proto::messages::{
+    CmdState, LinkState, LinkStatus, ObservedPose, ServoBatch, Telemetry, TwinResidual,
+    TwinSnapshot, TwinSource,
+};
+use shoal_proto::{FishId, Topic};
+use shoal_sim::{ChannelConfig, Control};
+use shoal_twin_service::{Lockstep, ServiceCheckpoint, TwinConfig};
+use tokio::time::Instant;
+
+const SECOND: Duration = Duration::from_secs(1);
+
+/// Faster than the fish can swim: the prototype's best is 2.15 BL/s = 0.67 m/s
+/// (3 Hz, 60 deg). Bounds every jump of the twin's published pose.
+const V_MAX_M_S: f64 = 1.0;
+
+fn dist(a: (f64, f64), b: (f64, f64)) -> f64 {
+    (a.0 - b.0).hypot(a.1 - b.1)
+}
+
+async fn swim(rig: &Rig, frequency_hz: f64, amplitude_deg: f64) {
+    let o = rig
+        .command(
+            1,
+            json!({"kind": "swim", "frequency_hz": frequency_hz, "amplitude_deg": amplitude_deg}),
+            5 * SECOND,
+        )
+        .await;
+    assert_eq!(o.state, CmdState::Acked, "{o:?}");
+}
+
+async fn stop(rig: &Rig) {
+    let o = rig.command(1, json!({"kind": "stop"}), 5 * SECOND).await;
+    assert_eq!(o.state, CmdState::Acked, "{o:?}");
+}
+
+async fn link_up(rig: &Rig) {
+    let link = rig.subscribe(1, Topic::Link).await;
+    wait_for::<LinkStatus>(&link, 5 * SECOND, |l| l.state == LinkState::Up).await;
+}
+
+/// Everything on `sub` so far, decoded, without waiting.
+fn drain<T: serde::de::DeserializeOwned>(sub: &shoal_e2e::Sub) -> Vec<T> {
+    let mut v = Vec::new();
+    while let Ok(Some(s)) = sub.try_recv() {
+        if let Ok(t) = serde_json::from_slice(&s.payload().to_bytes()) {
+            v.push(t);
+        }
+    }
+    v
+}
+
+/// (a) The twin (default parameters) tracks a fish whose drag is 4-5% higher and
+/// whose tail is 4% softer, with servo noise. Speed goes roughly as the square
+/// root of thrust over drag, so these differences make the fish ~2-5% slower
+/// than the twin; the tolerance, 12% of the distance plus 3 cm (tracker noise,
+/// heading drift from servo noise), leaves room for that and no more than about
+/// twice it.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_swim_moves_the_twin_about_as_far_as_the_fish_swam() {
+    let rig = Rig::start_tracked(1, ChannelConfig::default(), shoal_e2e::timing()).await;
+    let twin = TwinService::start(TwinConfig::default(), rig.client.clone());
+    let twin_sub = rig.subscribe(1, Topic::Twin).await;
+    let observed = rig.subscribe(1, Topic::Observed).await;
+    let residual = rig
+        .client
+        .declare_subscriber(rig.keys.twin_residual(FishId::new(1).unwrap()))
+        .await
+        .unwrap();
+    link_up(&rig).await;
+    let t0 = wait_for::<TwinSnapshot>(&twin_sub, 5 * SECOND, |_| true).await;
+    let o0 = wait_for::<ObservedPose>(&observed, 5 * SECOND, |_| true).await;
+
+    swim(&rig, 2.0, 40.0).await;
+    tokio::time::sleep(6 * SECOND).await;
+    stop(&rig).await;
+    // Coast to rest (the speed decays in well under 2 s).
+    tokio::time::sleep(Duration::from_millis(2000)).await;
+
+    let t1 = drain::<TwinSnapshot>(&twin_sub).pop().expect("twin states");
+    let o1 = drain::<ObservedPose>(&observed)
+        .pop()
+        .expect("observations");
+    let truth = rig.fish(1).status().pose;
+    let d_twin = dist((t0.x_m, t0.y_m), (t1.x_m, t1.y_m));
+    let d_obs = dist((o0.x_m, o0.y_m), (o1.x_m, o1.y_m));
+    let residuals = drain::<TwinResidual>(&residual);
+    let max_res = residuals
+        .iter()
+        .map(|r| r.position_error_m)
+        .fold(0.0, f64::max);
+    println!(
+        "twin swam {d_twin:.3} m, the fish (observed) {d_obs:.3} m (true end {:.3}, {:.3}); \
+         twin end {:.3}, {:.3}; {} residuals, largest {max_res:.3} m",
+        truth.x_m,
+        truth.y_m,
+        t1.x_m,
+        t1.y_m,
+        residuals.len()
+    );
+    assert_eq!(t1.source, TwinSource::Confirmed);
+    assert!(d_obs > 0.5, "the fish swam: {d_obs} m");
+    assert!(
+        (d_twin - d_obs).abs() <= 0.12 * d_obs + 0.03,
+        "twin {d_twin} m vs observed {d_obs} m"
+    );
+    assert!(
+        residuals.len() > 100,
+        "residuals published: {}",
+        residuals.len()
+    );
+    twin.stop().await;
+    rig.shutdown().await;
+}
+
+/// (b) Re-running the recorded servo and telemetry stream (captured from Zenoh in
+/// arrival order, with 3% byte loss for a while so some reports are lost and
+/// filled) through a fresh lockstep reproduces the published confirmed states
+/// byte for byte.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn twin_states_recomputed_from_the_servo_stream_are_bit_identical() {
+    let rig = Rig::start_tracked(1, ChannelConfig::default(), shoal_e2e::timing()).await;
+    let dir = tempfile::tempdir().unwrap();
+    let servo_key = rig.keys.every_fish(Topic::Servo);
+    let telemetry_key = rig.keys.every_fish(Topic::Telemetry);
+    let twin_key = rig.keys.every_fish(Topic::Twin);
+    let (_subs, mut rx) = capture(
+        &rig.client,
+        &[telemetry_key.clone(), servo_key.clone(), twin_key.clone()],
+    )
+    .await;
+    let config = TwinConfig {
+        state_dir: Some(dir.path().to_path_buf()),
+        ..TwinConfig::default()
+    };
+    let twin = TwinService::start(config.clone(), rig.client.clone());
+    link_up(&rig).await;
+    swim(&rig, 2.0, 30.0).await;
+    tokio::time::sleep(1500 * Duration::from_millis(1)).await;
+    let lossy = ChannelConfig {
+        loss: 0.03,
+        ..ChannelConfig::default()
+    };
+    rig.fish(1).control(Control::SetChannel(lossy));
+    tokio::time::sleep(2 * SECOND).await;
+    rig.fish(1)
+        .control(Control::SetChannel(ChannelConfig::default()));
+    tokio::time::sleep(SECOND).await;
+    twin.stop().await;
+
+    let saved: ServiceCheckpoint =
+        serde_json::from_slice(&std::fs::read(dir.path().join("fish-1.json")).unwrap()).unwrap();
+    let service = Lockstep::restore(saved.checkpoint).unwrap();
+    let origin = service.origin_tick().expect("the service stepped samples");
+
+    let mut replay = Lockstep::with_options(
+        FishId::new(1).unwrap(),
+        config.params.clone(),
+        config.default_start,
+        config.options,
+    )
+    .unwrap();
+    let mut started = false;
+    let mut replayed = Vec::new();
+    let mut published = Vec::new();
+    while let Ok((key, bytes)) = rx.try_recv() {
+        if key.ends_with("/servo") {
+            let b: ServoBatch = serde_json::from_slice(&bytes).unwrap();
+            started |= b.first_tick == origin;
+            if started {
+                for s in replay.on_servo(&b).unwrap() {
+                    replayed.push(serde_json::to_vec(&s).unwrap());
+                }
+            }
+        } else if key.ends_with("/telemetry") {
+            if started {
+                replay.on_telemetry(&serde_json::from_slice::<Telemetry>(&bytes).unwrap());
+            }
+        } else {
+            let s: TwinSnapshot = serde_json::from_slice(&bytes).unwrap();
+            if s.source == TwinSource::Confirmed {
+                published.push(bytes);
+            }
+        }
+    }
+    let (_, filled) = service.samples();
+    println!(
+        "{} confirmed states published, {} replayed; {filled} samples filled in gaps",
+        published.len(),
+        replayed.len()
+    );
+    assert!(published.len() > 80, "published {}", published.len());
+    assert!(replayed.len() >= published.len());
+    for (i, (p, r)) in published.iter().zip(&replayed).enumerate() {
+        assert!(
+            p == r,
+            "state {i} differs:\npublished {}\nreplayed  {}",
+            String::from_utf8_lossy(p),
+            String::from_utf8_lossy(r)
+        );
+    }
+    rig.shutdown().await;
+}
+
+/// A stand-in for a Zenoh storage (zenohd's storage manager): keeps the last
+/// sample of every twin checkpoint and answers queries with them.
+fn storage(session: zenoh::Session, key: String) -> tokio::task::JoinHandle<()> {
+    tokio::spawn(async move {
+        let sub = session.declare_subscriber(&key).await.unwrap();
+        let q = session.declare_queryable(&key).await.unwrap();
+        let mut latest = std::collections::BTreeMap::new();
+        loop {
+            tokio::select! {
+                s = sub.recv_async() => {
+                    let Ok(s) = s else { break };
+                    latest.insert(s.key_expr().as_str().to_string(), s.payload().to_bytes().to_vec());
+                }
+                query = q.recv_async() => {
+                    let Ok(query) = query else { break };
+                    for (k, v) in &latest {
+                        let _ = query.reply(k.clone(), v.clone()).await;
+                    }
+                }
+            }
+        }
+    })
+}
+
+/// (c) A restarted twin service resumes each fish from its last state: first
+/// from its state directory, then (a service with no state directory) from a
+/// Zenoh storage. It resumes where the last one stopped, bridged by the gait
+/// generator over the downtime: never back at the start pose, and never further
+/// than the fish could swim while no service ran.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_restarted_twin_service_resumes_from_its_last_state() {
+    let rig = Rig::start_tracked(1, ChannelConfig::default(), shoal_e2e::timing()).await;
+    let store = storage(rig.bridge_session.clone(), rig.keys.every_twin_checkpoint());
+    let dir = tempfile::tempdir().unwrap();
+    let with_dir = TwinConfig {
+        state_dir: Some(dir.path().to_path_buf()),
+        ..TwinConfig::default()
+    };
+    let twin_sub = rig.subscribe(1, Topic::Twin).await;
+    let mut twin = TwinService::start(with_dir.clone(), rig.client.clone());
+    link_up(&rig).await;
+    swim(&rig, 2.0, 40.0).await;
+    tokio::time::sleep(3 * SECOND).await;
+
+    for (how, config) in [
+        ("its state directory", with_dir.clone()),
+        ("a Zenoh storage", TwinConfig::default()),
+    ] {
+        twin.stop().await;
+        let stopped = Instant::now();
+        let last = drain::<TwinSnapshot>(&twin_sub)
+            .into_iter()
+            .rfind(|s| s.source == TwinSource::Confirmed)
+            .expect("states before the restart");
+        tokio::time::sleep(Duration::from_millis(500)).await;
+        twin = TwinService::start(config, rig.client.clone());
+        let first = wait_for::<TwinSnapshot>(&twin_sub, 5 * SECOND, |_| true).await;
+        let down_s = stopped.elapsed().as_secs_f64();
+        let moved = dist((last.x_m, last.y_m), (first.x_m, first.y_m));
+        println!(
+            "resumed from {how}: last x {:.3} m at {:.2} s, first x {:.3} m at {:.2} s ({moved:.3} m in {down_s:.2} s down)",
+            last.x_m, last.t_s, first.x_m, first.t_s
+        );
+        assert!(first.t_s > last.t_s, "twin time goes on ({how})");
+        assert!(
+            first.x_m > 0.3 + 0.2,
+            "resumed from {how}, not from the start pose: x = {}",
+            first.x_m
+        );
+        assert!(
+            moved <= V_MAX_M_S * (down_s + 0.2),
+            "moved {moved} m in {down_s} s ({how})"
+        );
+    }
+    twin.stop().await;
+    store.abort();
+    rig.shutdown().await;
+}
+
+/// (d) When the fish's radio goes silent, the twin publishes predicted states;
+/// when it comes back (the fish has meanwhile straightened its tail in its
+/// failsafe), the states are confirmed again, and no step of the published pose
+/// is larger than the fish could have swum in the time between.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn when_telemetry_stops_the_twin_predicts_and_resyncs_without_a_jump() {
+    let rig = Rig::start_tracked(1, ChannelConfig::default(), shoal_e2e::timing()).await;
+    let twin_sub = rig.subscribe(1, Topic::Twin).await;
+    let twin = TwinService::start(TwinConfig::default(), rig.client.clone());
+    link_up(&rig).await;
+    swim(&rig, 2.0, 40.0).await;
+    tokio::time::sleep(2 * SECOND).await;
+    drain::<TwinSnapshot>(&twin_sub);
+    rig.fish(1).control(Control::Silence(true));
+    tokio::time::sleep(2 * SECOND).await;
+    rig.fish(1).control(Control::Silence(false));
+    // The fish hears the ground again, says hello and reports.
+    tokio::time::sleep(2 * SECOND).await;
+
+    let states = drain::<TwinSnapshot>(&twin_sub);
+    let predicted = states
+        .iter()
+        .filter(|s| s.source == TwinSource::Predicted)
+        .count();
+    assert!(
+        predicted > 20,
+        "predicted states during 2 s of silence: {predicted}"
+    );
+    assert_eq!(
+        states.last().map(|s| s.source),
+        Some(TwinSource::Confirmed),
+        "confirmed again after the silence"
+    );
+    // Every step of what was published, predicted or confirmed.
+    let mut switch_jump = 0.0f64;
+    for w in states.windows(2) {
+        let (a, b) = (&w[0], &w[1]);
+        let jump = dist((a.x_m, a.y_m), (b.x_m, b.y_m));
+        let dt = (b.t_s - a.t_s).abs();
+        if a.source != b.source {
+            switch_jump = switch_jump.max(jump);
+            println!(
+                "{:?} -> {:?}: {jump:.4} m in {dt:.3} s of twin time",
+                a.source, b.source
+            );
+        }
+        assert!(
+            jump <= V_MAX_M_S * dt + 0.01,
+            "jump of {jump} m in {dt} s: {a:?} -> {b:?}"
+        );
+    }
+    // The confirmed lineage alone (the gap bridged sample by sample).
+    let confirmed: Vec<_> = states
+        .iter()
+        .filter(|s| s.source == TwinSource::Confirmed)
+        .collect();
+    for w in confirmed.windows(2) {
+        let jump = dist((w[0].x_m, w[0].y_m), (w[1].x_m, w[1].y_m));
+        let dt = w[1].t_s - w[0].t_s;
+        assert!(
+            dt > 0.0 && jump <= V_MAX_M_S * dt,
+            "confirmed {jump} m in {dt} s"
+        );
+    }
+    println!("{predicted} predicted states; largest jump at a switch {switch_jump:.4} m");
+    twin.stop().await;
+    rig.shutdown().await;
+}
