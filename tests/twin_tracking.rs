@@ -56,12 +56,13 @@ fn drain<T: serde::de::DeserializeOwned>(sub: &shoal_e2e::Sub) -> Vec<T> {
     v
 }
 
-/// (a) The twin (default parameters) tracks a fish whose drag is 4-5% higher and
-/// whose tail is 4% softer, with servo noise. Speed goes roughly as the square
-/// root of thrust over drag, so these differences make the fish ~2-5% slower
-/// than the twin; the tolerance, 12% of the distance plus 3 cm (tracker noise,
-/// heading drift from servo noise), leaves room for that and no more than about
-/// twice it.
+/// (a) The twin (default parameters) tracks a fish with 5% more surge drag, 4%
+/// more cross-flow drag, a 4% stiffer tail and servo noise: with the same servo
+/// stream that fish swims 3.8% less far (`shoal_sim::physics` unit test). The
+/// tolerance, 10% of the distance plus 3 cm (tracker noise, heading drift from
+/// the servo noise), is about 2.5 times that model error: a twin that did not
+/// track (a lost gait, a wrong gap fill, a 20% speed error) fails it.
+/// 4.5 s at 2 Hz, 40 deg is ~1.5 m: the fish stays inside the 2 m tank.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_swim_moves_the_twin_about_as_far_as_the_fish_swam() {
     let rig = Rig::start_tracked(1, ChannelConfig::default(), shoal_e2e::timing()).await;
@@ -78,7 +79,7 @@ async fn a_swim_moves_the_twin_about_as_far_as_the_fish_swam() {
     let o0 = wait_for::<ObservedPose>(&observed, 5 * SECOND, |_| true).await;
 
     swim(&rig, 2.0, 40.0).await;
-    tokio::time::sleep(6 * SECOND).await;
+    tokio::time::sleep(Duration::from_millis(4500)).await;
     stop(&rig).await;
     // Coast to rest (the speed decays in well under 2 s).
     tokio::time::sleep(Duration::from_millis(2000)).await;
@@ -107,7 +108,7 @@ async fn a_swim_moves_the_twin_about_as_far_as_the_fish_swam() {
     assert_eq!(t1.source, TwinSource::Confirmed);
     assert!(d_obs > 0.5, "the fish swam: {d_obs} m");
     assert!(
-        (d_twin - d_obs).abs() <= 0.12 * d_obs + 0.03,
+        (d_twin - d_obs).abs() <= 0.10 * d_obs + 0.03,
         "twin {d_twin} m vs observed {d_obs} m"
     );
     assert!(

@@ -29,13 +29,13 @@ pub struct PhysicsConfig {
 
 impl Default for PhysicsConfig {
     /// The twin's calibrated fish with 5% more surge drag, 4% more cross-flow
-    /// drag, a 4% softer tail (silicone modulus), 0.2 deg servo noise; a camera
+    /// drag, a 4% stiffer tail (silicone modulus), 0.2 deg servo noise; a camera
     /// at 30 Hz with 2 mm and 1 deg noise.
     fn default() -> Self {
         let mut params = FishParams::default();
         params.hydro.surge_drag_coefficient *= 1.05;
         params.hydro.crossflow_drag_coefficient *= 1.04;
-        params.tail.youngs_modulus_pa *= 0.96;
+        params.tail.youngs_modulus_pa *= 1.04;
         Self {
             params,
             servo_noise_deg: 0.2,
@@ -122,3 +122,43 @@ impl Physics {
 
 /// Separates the physics' random stream from the channel's for the same seed.
 const PHYSICS_SEED_SALT: u64 = 0x0f15_0b0d_1e5e_ed01;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use shoal_twin::gait::GaitGenerator;
+    use shoal_twin::Gait;
+
+    /// 5 s at 2 Hz, 40 deg from rest, one servo sample at a time.
+    fn swim_5s(physics: &mut dyn FnMut(f64)) {
+        let mut g = GaitGenerator::new(shoal_twin::ActiveBodyParams::default());
+        g.set(Gait::Swim {
+            frequency_hz: 2.0,
+            amplitude_deg: 40.0,
+            bias_deg: 0.0,
+        });
+        for _ in 0..250 {
+            physics(g.next_servo_deg());
+        }
+    }
+
+    #[test]
+    fn the_simulated_fish_is_not_the_twin() {
+        let mut fish = Physics::new(PhysicsConfig::default(), 7).unwrap();
+        swim_5s(&mut |s| fish.step(s, 0.02));
+        let mut twin = Twin::new(FishParams::default()).unwrap();
+        twin.set_pose(0.3, 0.5, 0.0);
+        swim_5s(&mut |s| {
+            twin.step(s, 0.02);
+        });
+        let d_fish = fish.pose().x_m - 0.3;
+        let d_twin = twin.state().x_m - 0.3;
+        let ratio = d_fish / d_twin;
+        println!("fish {d_fish:.4} m, twin {d_twin:.4} m, ratio {ratio:.4}");
+        // 5% more surge drag alone costs ~2%; a 4% stiffer tail ~2% more.
+        assert!(
+            (0.93..0.99).contains(&ratio),
+            "the fish swims a few % slower than the twin: {ratio}"
+        );
+    }
+}
