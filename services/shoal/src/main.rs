@@ -8,6 +8,7 @@ mod cmd_missions;
 mod cmd_model;
 mod cmd_router;
 mod cmd_sim;
+mod cmd_twin;
 mod zenoh_args;
 
 use std::process::ExitCode;
@@ -38,6 +39,8 @@ enum Command {
     Router(cmd_router::RouterArgs),
     /// Provision fish: fleet file entries with fresh keys, firmware key headers.
     Fleet(cmd_fleet::FleetArgs),
+    /// One twin per fish, stepped by its servo samples on Zenoh.
+    Twin(cmd_twin::TwinArgs),
     /// The twin's model on its own: the paper's figures (JSON on the last line).
     Model(cmd_model::ModelArgs),
     /// Measure the running stack (see BENCHMARKS.md).
@@ -102,6 +105,7 @@ fn run_service(command: Command) -> anyhow::Result<()> {
         match command {
             Command::Sim(args) => cmd_sim::run(args, shutdown).await,
             Command::Bridge(args) => cmd_bridge::run(args, shutdown).await,
+            Command::Twin(args) => cmd_twin::run(args, shutdown).await,
             Command::Missions(args) => cmd_missions::run(args, shutdown).await,
             Command::Router(args) => cmd_router::run(args, shutdown).await,
             Command::Bench(args) => cmd_bench::run(args, shutdown).await,
