@@ -259,3 +259,107 @@ async fn bad_requests_are_refused_by_name_and_a_new_mission_replaces_the_running
     missions.stop().await;
     rig.shutdown().await;
 }
+
+/// Closed-loop missions on a simulated fish with its own (perturbed) physics,
+/// seen by the overhead tracker; the twin service supplies the fallback pose.
+mod closed_loop {
+    use super::*;
+    use shoal_e2e::TwinService;
+    use shoal_proto::messages::ObservedPose;
+    use shoal_twin_service::TwinConfig;
+
+    fn wrap(a: f64) -> f64 {
+        (a + 180.0).rem_euclid(360.0) - 180.0
+    }
+
+    /// The latest observed pose (drain what is queued, then one more).
+    async fn latest(sub: &shoal_e2e::Sub) -> ObservedPose {
+        while let Ok(Some(_)) = sub.try_recv() {}
+        wait_for::<ObservedPose>(sub, 2 * SECOND, |_| true).await
+    }
+
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn a_90_degree_turn_ends_within_10_degrees_on_the_observed_heading() {
+        // A left turn carries the fish ~0.5 m forward and ~0.8 m to its left
+        // (each beat and restore is also a power stroke; see the README's limits):
+        // start near the top-left wall heading down, so the turn ends mid-tank.
+        let physics = shoal_sim::PhysicsConfig {
+            start_x_m: 0.3,
+            start_y_m: 0.9,
+            start_heading_deg: -90.0,
+            ..Default::default()
+        };
+        let rig =
+            Rig::start_tracked_with(1, ChannelConfig::default(), shoal_e2e::timing(), physics)
+                .await;
+        let twin = TwinService::start(TwinConfig::default(), rig.client.clone());
+        let missions = rig.start_missions().await;
+        all_up(&rig, 1).await;
+        let observed = rig.subscribe(1, Topic::Observed).await;
+        let status = rig.subscribe(1, Topic::Mission).await;
+        let start = latest(&observed).await;
+
+        let m = rig
+            .submit(
+                &[1],
+                json!({"kind": "turn", "direction": "left", "angle_deg": 90.0}),
+            )
+            .await
+            .unwrap();
+        let done = wait_for::<Mission>(&status, 30 * SECOND, |s| {
+            s.id == m[0].id && s.state.is_final()
+        })
+        .await;
+        assert_eq!(done.state, MissionState::Succeeded, "{done:?}");
+        tokio::time::sleep(SECOND).await;
+        let end = latest(&observed).await;
+        let turned = wrap(end.heading_deg - start.heading_deg);
+        eprintln!(
+            "turn: observed {:.1} deg in {:.1} s",
+            turned,
+            done.ended_s.unwrap() - done.started_s.unwrap()
+        );
+        assert!((turned - 90.0).abs() <= 10.0, "turned {turned:.1} deg");
+        missions.stop().await;
+        twin.stop().await;
+        rig.shutdown().await;
+    }
+
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn goto_brings_the_fish_to_a_tank_point() {
+        let rig = Rig::start_tracked(1, ChannelConfig::default(), shoal_e2e::timing()).await;
+        let twin = TwinService::start(TwinConfig::default(), rig.client.clone());
+        let missions = rig.start_missions().await;
+        all_up(&rig, 1).await;
+        let observed = rig.subscribe(1, Topic::Observed).await;
+        let status = rig.subscribe(1, Topic::Mission).await;
+        let start = latest(&observed).await;
+        let (tx, ty) = (1.2, 0.7);
+
+        let m = rig
+            .submit(&[1], json!({"kind": "goto", "x_m": tx, "y_m": ty}))
+            .await
+            .unwrap();
+        let done = wait_for::<Mission>(&status, 60 * SECOND, |s| {
+            s.id == m[0].id && s.state.is_final()
+        })
+        .await;
+        assert_eq!(done.state, MissionState::Succeeded, "{done:?}");
+        let end = latest(&observed).await;
+        let miss = (end.x_m - tx).hypot(end.y_m - ty);
+        eprintln!(
+            "goto: ({:.2}, {:.2}) -> ({:.2}, {:.2}) for ({tx}, {ty}), {:.2} m off, {:.1} s",
+            start.x_m,
+            start.y_m,
+            end.x_m,
+            end.y_m,
+            miss,
+            done.ended_s.unwrap() - done.started_s.unwrap()
+        );
+        // Arrival is 8 cm on the controller's pose; the glide after the stop adds some.
+        assert!(miss < 0.25, "ended {miss:.2} m from the target");
+        missions.stop().await;
+        twin.stop().await;
+        rig.shutdown().await;
+    }
+}

@@ -345,6 +345,16 @@ impl Rig {
     /// As [`Rig::start`], but every simulated fish has its physics and an
     /// overhead tracker publishing `observed` on the bridge's Zenoh session.
     pub async fn start_tracked(n: u8, channel: ChannelConfig, timing: LinkTiming) -> Rig {
+        Self::start_tracked_with(n, channel, timing, shoal_sim::PhysicsConfig::default()).await
+    }
+
+    /// As [`Rig::start_tracked`], with the fish's physics (start pose, ...) given.
+    pub async fn start_tracked_with(
+        n: u8,
+        channel: ChannelConfig,
+        timing: LinkTiming,
+        physics: shoal_sim::PhysicsConfig,
+    ) -> Rig {
         init_logs();
         let dir = tempfile::tempdir().expect("temp dir");
         let sim_stop = CancellationToken::new();
@@ -370,7 +380,7 @@ impl Rig {
             fish.push(
                 shoal_sim::fish::spawn_with_tracker(
                     cfg,
-                    shoal_sim::PhysicsConfig::default(),
+                    physics.clone(),
                     Some(tracker),
                     sim_stop.child_token(),
                 )

@@ -44,6 +44,12 @@ pub struct ControlParams {
     pub goto_arrive_m: f64,
     /// Goto: do not resend a steering change smaller than this (radio airtime).
     pub goto_bias_step_deg: f64,
+    /// Goto: at most one steering change per this period. Each new gait restarts
+    /// the stroke's blend, so steering faster than a stroke stalls the fish.
+    pub goto_steer_period_s: f64,
+    /// Goto: closer than this, never turn on the spot (the bearing swings wildly
+    /// near the target); swim through and come back instead.
+    pub goto_near_m: f64,
 }
 
 impl Default for ControlParams {
@@ -51,9 +57,9 @@ impl Default for ControlParams {
         Self {
             turn_coarse_above_deg: 90.0,
             turn_tolerance_deg: 5.0,
-            settle_band_deg: 3.0,
-            settle_window_s: 0.5,
-            settle_max_s: 2.5,
+            settle_band_deg: 4.0,
+            settle_window_s: 0.3,
+            settle_max_s: 1.2,
             max_beats: 5,
             goto_frequency_hz: 1.5,
             goto_amplitude_deg: 40.0,
@@ -62,6 +68,8 @@ impl Default for ControlParams {
             goto_turn_above_deg: 75.0,
             goto_arrive_m: 0.08,
             goto_bias_step_deg: 3.0,
+            goto_steer_period_s: 0.6,
+            goto_near_m: 0.25,
         }
     }
 }
@@ -170,6 +178,10 @@ pub struct Controller {
     beats: u32,
     /// Last gait asked for, to avoid resending near-identical steering.
     last_gait: Option<Gait>,
+    /// Goto: heading low-passed over about a stroke (the head yaws +-15 deg
+    /// with every tail beat), and when the steering last changed.
+    heading_lp: Option<(f64, f64)>,
+    last_steer_s: Option<f64>,
 }
 
 impl Controller {
@@ -185,6 +197,8 @@ impl Controller {
             turn: TurnPhase::Start,
             beats: 0,
             last_gait: None,
+            heading_lp: None,
+            last_steer_s: None,
         }
     }
 
@@ -282,7 +296,10 @@ impl Controller {
                 Some(h) => self.turn_step(now_s, h, direction, angle_deg),
             },
             MissionRequest::Goto { x_m, y_m } => match (pose, heading) {
-                (Some(p), Some(h)) => self.goto_step(p, h, x_m, y_m),
+                (Some(p), Some(h)) => {
+                    let h = self.low_pass_heading(now_s, h);
+                    self.goto_step(now_s, p, h, x_m, y_m)
+                }
                 _ => Step::Run(None),
             },
         }
@@ -394,15 +411,36 @@ impl Controller {
         Step::Run(Some(gait))
     }
 
-    fn goto_step(&mut self, p: Pose, heading: f64, x_m: f64, y_m: f64) -> Step {
+    /// First-order low pass of the unwrapped heading, time constant one stroke.
+    fn low_pass_heading(&mut self, now_s: f64, heading: f64) -> f64 {
+        let tau = 1.0 / self.params.goto_frequency_hz.max(0.1);
+        let h = match self.heading_lp {
+            Some((t, h)) => {
+                let a = ((now_s - t) / tau).clamp(0.0, 1.0);
+                h + a * (heading - h)
+            }
+            None => heading,
+        };
+        self.heading_lp = Some((now_s, h));
+        h
+    }
+
+    fn goto_step(&mut self, now_s: f64, p: Pose, heading: f64, x_m: f64, y_m: f64) -> Step {
         let c = self.params;
         let (dx, dy) = (x_m - p.x_m, y_m - p.y_m);
-        if dx.hypot(dy) <= c.goto_arrive_m {
+        let distance = dx.hypot(dy);
+        if distance <= c.goto_arrive_m {
             return Step::Done(Gait::Stop);
+        }
+        if self
+            .last_steer_s
+            .is_some_and(|t| now_s - t < c.goto_steer_period_s)
+        {
+            return Step::Run(None);
         }
         let bearing = dy.atan2(dx).to_degrees();
         let error = wrap_deg(bearing - heading);
-        let gait = if error.abs() > c.goto_turn_above_deg {
+        let gait = if error.abs() > c.goto_turn_above_deg && distance > c.goto_near_m {
             let dir = if error > 0.0 {
                 TurnDirection::Left
             } else {
@@ -419,13 +457,20 @@ impl Controller {
                     return Step::Run(None);
                 }
             }
-            let amplitude = c.goto_amplitude_deg.min(80.0 - bias.abs());
+            // Slow down on the approach: the fish glides on after the stop.
+            let approach = (distance / (2.0 * c.goto_near_m)).clamp(0.5, 1.0);
+            let amplitude = (c.goto_amplitude_deg * approach)
+                .round()
+                .min(80.0 - bias.abs());
             Gait::Swim {
                 frequency_hz: c.goto_frequency_hz,
                 amplitude_deg: amplitude,
                 bias_deg: bias,
             }
         };
+        if self.last_gait != Some(gait) {
+            self.last_steer_s = Some(now_s);
+        }
         Step::Run(Some(gait))
     }
 }
