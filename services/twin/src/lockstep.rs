@@ -223,7 +223,7 @@ impl Lockstep {
     /// the last sample into the gait, as the fish does on a new command). When the
     /// gap is longer than the failsafe time, it also tries "the fish's failsafe
     /// fired": the gait for `failsafe_s`, then a ramp to straight; it keeps the
-    /// candidate whose next sample is closer to the batch's first sample.
+    /// candidate whose continuation is closer to the batch's samples.
     pub fn on_servo(&mut self, batch: &ServoBatch) -> Result<Vec<TwinSnapshot>, LockstepError> {
         if batch.fish != self.id {
             return Err(LockstepError::WrongFish {
@@ -269,8 +269,7 @@ impl Lockstep {
             return Ok(Vec::new());
         }
         if gap > 0 {
-            let first = batch.servo_deg[skip];
-            self.fill_gap(gap, Some(first));
+            self.fill_gap(gap, &batch.servo_deg[skip..]);
         }
         let first_tick = batch.first_tick + skip as u64;
         if self.origin_tick.is_none() {
@@ -294,20 +293,26 @@ impl Lockstep {
         self.recent_servo_deg = [self.recent_servo_deg[1], Some(servo_deg)];
     }
 
-    /// Fill `gap` ticks with the gait generator; `next` is the first real sample
-    /// after the gap, when known (it picks between "swimming on" and "failsafe").
-    fn fill_gap(&mut self, gap: u64, next: Option<f64>) {
+    /// Fill `gap` ticks with the gait generator; `next` are the real samples
+    /// after the gap (they pick between "swimming on" and "failsafe").
+    fn fill_gap(&mut self, gap: u64, next: &[f64]) {
         let n = gap.min(self.options.max_fill_ticks);
         let failsafe_ticks = (self.options.failsafe_s / self.period_s).round() as u64;
         let mut filler = self.filler(false);
-        if let Some(next) = next.filter(|_| n >= failsafe_ticks) {
+        if n >= failsafe_ticks && !next.is_empty() {
             let mut on = filler.clone();
             let mut fs = self.filler(true);
             for _ in 0..n {
                 on.next();
                 fs.next();
             }
-            if (fs.next() - next).abs() < (on.next() - next).abs() {
+            // Distance of each candidate's continuation from the real samples.
+            let (mut d_on, mut d_fs) = (0.0, 0.0);
+            for &real in next {
+                d_on += (on.next() - real).abs();
+                d_fs += (fs.next() - real).abs();
+            }
+            if d_fs < d_on {
                 filler = self.filler(true);
             }
         }
@@ -619,6 +624,37 @@ mod tests {
         assert_eq!(a.tick, g.tick);
         // In phase, the filler reproduces the lost samples exactly.
         assert_eq!(a.x_m, g.x_m);
+    }
+
+    #[test]
+    fn a_long_gap_in_which_the_fish_failsafed_is_filled_with_the_failsafe() {
+        // The fish swims 3 s, loses the link at tick 150, and its failsafe
+        // straightens the tail 1 s later; reports resume at tick 300.
+        let body = shoal_twin::ActiveBodyParams::default();
+        let mut g = GaitGenerator::new(body);
+        g.set(swim());
+        let samples: Vec<f64> = (0..400)
+            .map(|k| {
+                if k == 200 {
+                    g.set_with_blend(Gait::Stop, 0.5);
+                }
+                g.next_servo_deg()
+            })
+            .collect();
+        let batch = |b: usize| ServoBatch {
+            fish: id(),
+            first_tick: b as u64 * 5,
+            period_s: 0.02,
+            servo_deg: samples[b * 5..b * 5 + 5].to_vec(),
+            gap_ticks: 0,
+        };
+        let mut full = Lockstep::new(id(), FishParams::default(), Pose::default()).unwrap();
+        let mut gappy = full.clone();
+        let all = run(&mut full, &(0..80).map(batch).collect::<Vec<_>>());
+        let kept: Vec<_> = (0..30).chain(60..80).map(batch).collect();
+        let out = run(&mut gappy, &kept);
+        assert_eq!(gappy.samples(), (400, 150));
+        assert_eq!(all.last(), out.last());
     }
 
     #[test]
