@@ -20,6 +20,15 @@ pub enum BenchCommand {
         #[arg(long, default_value_t = 20.0)]
         seconds: f64,
     },
+    /// N swimming simulated fish with bridge, twin service and missions: CPU per
+    /// service, twin cost per servo sample, command latency (Zenoh cmd -> first
+    /// byte on the fish's PTY).
+    Fleet {
+        #[arg(long, default_value_t = 10)]
+        fish: u8,
+        #[arg(long, default_value_t = 20.0)]
+        seconds: f64,
+    },
 }
 
 #[derive(Debug, clap::Args)]
@@ -47,6 +56,9 @@ pub async fn private_session() -> anyhow::Result<zenoh::Session> {
 pub async fn run(args: BenchArgs, shutdown: CancellationToken) -> anyhow::Result<()> {
     match args.command {
         BenchCommand::Link { seconds } => link(seconds, shutdown).await,
+        BenchCommand::Fleet { fish, seconds } => {
+            crate::bench_fleet::fleet(fish, seconds, shutdown).await
+        }
     }
 }
 

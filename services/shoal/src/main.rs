@@ -1,6 +1,7 @@
 //! `shoal`: the fleet controller's one binary. Each subcommand runs one service
 //! library; this file only parses arguments, sets up logging and shutdown.
 
+mod bench_fleet;
 mod cmd_bench;
 mod cmd_bridge;
 mod cmd_fleet;

@@ -57,6 +57,9 @@ pub enum Control {
 /// What a simulated fish shows of itself.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct SimStatus {
+    /// When the last read longer than a heartbeat arrived from the port: the
+    /// moment a command's first bytes reached the fish's serial port.
+    pub last_command_bytes_at: Option<Instant>,
     pub firmware: FirmwareStatus,
     pub plugged: bool,
     pub silenced: bool,
@@ -71,6 +74,9 @@ pub struct SimStatus {
     /// before noise.
     pub pose: TruePose,
 }
+
+/// A heartbeat frame on the wire (docs/protocol.md); commands are longer.
+const HEARTBEAT_WIRE_BYTES: usize = 18;
 
 pub struct SimFishHandle {
     pub id: FishId,
@@ -233,8 +239,14 @@ async fn run(
             }
             r = read_port(pty.as_ref(), &mut buf) => match r {
                 Ok(n) if n > 0 => {
+                    let now = Instant::now();
                     if !silenced {
-                        down.push(Instant::now(), &buf[..n]);
+                        down.push(now, &buf[..n]);
+                    }
+                    // Anything longer than a heartbeat is a command: note when it
+                    // reached the port (for end-to-end latency measurements).
+                    if n > HEARTBEAT_WIRE_BYTES {
+                        status.send_modify(|s| s.last_command_bytes_at = Some(now));
                     }
                 }
                 // EOF or an error on the master: nothing to read until replugged.
