@@ -8,6 +8,8 @@
 //!   crate formats a key string by hand.
 //! - [`messages`]: the JSON payloads on Zenoh (`cmd`, `servo`, `telemetry`, `link`),
 //!   with units in field names.
+//! - `schemas` (feature `schemas`): JSON Schemas of the messages, for MCAP files
+//!   and any other reader that wants to check a payload.
 //! - [`secret`]: [`FishKey`], a per-fish secret that cannot be printed or serialised.
 //! - [`wire`]: the radio wire format (docs/protocol.md): framing, CRC, MAC, replay
 //!   counter, message payloads, and the codec.
@@ -16,6 +18,8 @@ pub mod fleet;
 pub mod ids;
 pub mod keys;
 pub mod messages;
+#[cfg(feature = "schemas")]
+pub mod schemas;
 pub mod secret;
 pub mod wire;
 

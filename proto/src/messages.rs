@@ -10,6 +10,7 @@ use crate::wire::{AckCode, GaitKind};
 /// `shoal/fish/{id}/servo`: the servo angles a fish commanded, in order, as the
 /// fish reported them. The twin is stepped by exactly these samples.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemas", derive(schemars::JsonSchema))]
 pub struct ServoBatch {
     pub fish: FishId,
     /// The fish's servo tick (count of servo frames since its boot) of `servo_deg[0]`.
@@ -24,6 +25,7 @@ pub struct ServoBatch {
 
 /// `shoal/fish/{id}/telemetry`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemas", derive(schemars::JsonSchema))]
 pub struct Telemetry {
     pub fish: FishId,
     /// When the bridge received it.
@@ -32,6 +34,7 @@ pub struct Telemetry {
     pub tick: u64,
     pub gait: GaitKind,
     /// The last gait the fish acknowledged, as it runs it (rounded to radio units).
+    #[cfg_attr(feature = "schemas", schemars(schema_with = "crate::schemas::gait_or_null"))]
     pub acked_gait: Option<Gait>,
     pub failsafe: bool,
     pub battery_v: f64,
@@ -45,6 +48,7 @@ pub struct Telemetry {
 
 /// Radio link state.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemas", derive(schemars::JsonSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum LinkState {
     /// A valid frame was heard within the link timeout.
@@ -55,6 +59,7 @@ pub enum LinkState {
 
 /// `shoal/fish/{id}/link`: published on every change and once a second.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemas", derive(schemars::JsonSchema))]
 pub struct LinkStatus {
     pub fish: FishId,
     pub state: LinkState,
@@ -87,6 +92,7 @@ pub struct LinkStatus {
 
 /// The reply to a `cmd` query: what became of the command.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemas", derive(schemars::JsonSchema))]
 pub struct CmdOutcome {
     pub fish: FishId,
     /// The command id used on the radio.
@@ -97,12 +103,14 @@ pub struct CmdOutcome {
     /// Radio attempts made (1 = no retry).
     pub attempts: u32,
     /// The gait as the fish runs it (after rounding to radio units).
+    #[cfg_attr(feature = "schemas", schemars(schema_with = "crate::schemas::gait"))]
     pub gait: Gait,
     /// Why it failed, in words, when it did.
     pub error: Option<String>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemas", derive(schemars::JsonSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum CmdState {
     /// The fish acknowledged it with code ok.
@@ -118,6 +126,7 @@ pub enum CmdState {
 /// `shoal/fleet/estop` payload (any payload, even empty, triggers the e-stop; this
 /// is what shoal's own services send).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[cfg_attr(feature = "schemas", derive(schemars::JsonSchema))]
 pub struct Estop {
     /// Who pulled it, for the log.
     pub source: String,
@@ -135,6 +144,7 @@ pub fn parse_cmd(payload: &[u8], body: &shoal_twin::ActiveBodyParams) -> Result<
 
 /// Where a twin state comes from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemas", derive(schemars::JsonSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum TwinSource {
     /// Stepped by servo samples the fish reported.
@@ -146,6 +156,7 @@ pub enum TwinSource {
 /// `shoal/fish/{id}/twin` (contract: the top-level fields below are relied on by
 /// the REST API, the dashboard and users). SI units; angles in degrees.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemas", derive(schemars::JsonSchema))]
 pub struct TwinSnapshot {
     pub id: FishId,
     /// Twin time: seconds of fish time (servo ticks x period) since the twin started.
@@ -177,6 +188,7 @@ pub struct TwinSnapshot {
 
 /// `shoal/fish/{id}/observed`: a pose seen from outside (an overhead camera).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemas", derive(schemars::JsonSchema))]
 pub struct ObservedPose {
     pub id: FishId,
     /// When the pose was taken.
@@ -190,6 +202,7 @@ pub struct ObservedPose {
 
 /// `shoal/fish/{id}/twin/residual`: twin minus observation.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemas", derive(schemars::JsonSchema))]
 pub struct TwinResidual {
     pub id: FishId,
     pub t_s: f64,
@@ -200,6 +213,7 @@ pub struct TwinResidual {
 
 /// What a mission asks a fish to do (REST and Zenoh; contract).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemas", derive(schemars::JsonSchema))]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum MissionRequest {
     /// Swim for a duration or a distance (one of them; neither: until replaced).
@@ -215,6 +229,10 @@ pub enum MissionRequest {
     },
     /// Turn by an angle, closed on the heading.
     Turn {
+        #[cfg_attr(
+            feature = "schemas",
+            schemars(schema_with = "crate::schemas::turn_direction")
+        )]
         direction: shoal_twin::TurnDirection,
         angle_deg: f64,
     },
@@ -225,6 +243,7 @@ pub enum MissionRequest {
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemas", derive(schemars::JsonSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum MissionState {
     Queued,
@@ -245,6 +264,7 @@ impl MissionState {
 
 /// A mission and its state (contract: `shoal/fish/{id}/mission`, the REST API).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemas", derive(schemars::JsonSchema))]
 pub struct Mission {
     pub id: String,
     pub fish: FishId,
@@ -265,6 +285,7 @@ pub struct Mission {
 
 /// `shoal/missions/new` query payload.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemas", derive(schemars::JsonSchema))]
 #[serde(deny_unknown_fields)]
 pub struct MissionSubmit {
     /// One fish, or several started together (a fleet mission).

@@ -70,6 +70,7 @@ pub enum WireGait {
 
 /// The fish's verdict on a command.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemas", derive(schemars::JsonSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum AckCode {
     Ok,
@@ -83,6 +84,7 @@ pub enum AckCode {
 
 /// Which waveform the fish runs (telemetry `state` bits 0-2).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemas", derive(schemars::JsonSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum GaitKind {
     Stop,
