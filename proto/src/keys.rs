@@ -140,6 +140,12 @@ impl Keys {
         format!("{}/fish/{}/twin/residual", self.root, id)
     }
 
+    /// `{root}/recorder/status`: the recorder's state, counters and last error
+    /// (JSON), published on every change and every few seconds.
+    pub fn recorder_status(&self) -> String {
+        format!("{}/recorder/status", self.root)
+    }
+
     /// `{root}/**`: everything the fleet says (what the recorder records).
     pub fn everything(&self) -> String {
         format!("{}/**", self.root)

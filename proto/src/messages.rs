@@ -34,7 +34,10 @@ pub struct Telemetry {
     pub tick: u64,
     pub gait: GaitKind,
     /// The last gait the fish acknowledged, as it runs it (rounded to radio units).
-    #[cfg_attr(feature = "schemas", schemars(schema_with = "crate::schemas::gait_or_null"))]
+    #[cfg_attr(
+        feature = "schemas",
+        schemars(schema_with = "crate::schemas::gait_or_null")
+    )]
     pub acked_gait: Option<Gait>,
     pub failsafe: bool,
     pub battery_v: f64,

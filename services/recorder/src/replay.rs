@@ -1,0 +1,393 @@
+//! Logs back onto Zenoh with their original timing, and the twin re-run from a
+//! log's servo samples.
+//!
+//! Republishing: files are read in the order given (rotated files of one
+//! recording sort by name in time order), each in file order, on a blocking
+//! thread; each message is put on its channel's topic when its log time, relative
+//! to the first message's, has elapsed (divided by `speed`). A message whose log
+//! time is before its predecessor's is sent at once.
+//!
+//! Re-running the twin ([`rerun_twin`]): the log's `servo` and `telemetry`
+//! messages are fed, in log order, to one [`FishTwin`] per fish, and every twin
+//! state it computes is compared with the logged `twin` state of the same fish
+//! and tick, number by number, bit for bit (`f64::to_bits`).
+
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+use std::time::Duration;
+
+use serde::Serialize;
+use serde_json::Value;
+use shoal_proto::messages::{ServoBatch, Telemetry, TwinSnapshot};
+use shoal_proto::{FishId, Keys, Topic};
+use tokio::sync::mpsc;
+use tokio::time::Instant;
+use tokio_util::sync::CancellationToken;
+use zenoh::bytes::Encoding;
+use zenoh::Session;
+
+use crate::catalog::JSON;
+use crate::read::{for_each_message, ReadError};
+
+#[derive(Debug, Clone)]
+pub struct ReplayConfig {
+    pub files: Vec<PathBuf>,
+    /// Playback speed (2.0: twice as fast); None: as fast as possible.
+    pub speed: Option<f64>,
+}
+
+/// What a replay did.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct ReplayReport {
+    pub messages: u64,
+    /// Log time covered, seconds.
+    pub log_s: f64,
+    /// Wall time taken, seconds.
+    pub wall_s: f64,
+    /// Files that ended early (cut by a crash): what stopped them.
+    pub cut: Vec<String>,
+    /// Puts Zenoh refused.
+    pub put_errors: u64,
+    /// True when stopped by the shutdown token before the end.
+    pub interrupted: bool,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum ReplayError {
+    #[error(transparent)]
+    Read(#[from] ReadError),
+    #[error("--speed {0} must be a positive number")]
+    Speed(f64),
+    #[error("the file reader thread failed: {0}")]
+    Thread(String),
+}
+
+struct Out {
+    topic: String,
+    encoding: Encoding,
+    data: Vec<u8>,
+    log_time: u64,
+}
+
+/// The Zenoh encoding to replay a channel's messages with.
+fn encoding_of(channel: &mcap::Channel<'_>) -> Encoding {
+    if channel.message_encoding == JSON {
+        return Encoding::APPLICATION_JSON;
+    }
+    match channel.metadata.get("zenoh_encoding") {
+        Some(e) if !e.is_empty() => Encoding::from(e.as_str()),
+        _ => Encoding::from(channel.message_encoding.as_str()),
+    }
+}
+
+/// Republish `config.files` on `session`; `progress(messages sent)` after each.
+pub async fn replay(
+    config: ReplayConfig,
+    session: Session,
+    shutdown: CancellationToken,
+    mut progress: impl FnMut(u64),
+) -> Result<ReplayReport, ReplayError> {
+    if let Some(s) = config.speed {
+        if !(s > 0.0 && s.is_finite()) {
+            return Err(ReplayError::Speed(s));
+        }
+    }
+    let (tx, mut rx) = mpsc::channel::<Out>(4096);
+    let files = config.files.clone();
+    let stop = shutdown.clone();
+    let reader = tokio::task::spawn_blocking(move || -> Result<Vec<String>, ReadError> {
+        let mut cut = Vec::new();
+        for f in &files {
+            let mut closed = false;
+            let err = for_each_message(f, |m| {
+                if closed || stop.is_cancelled() {
+                    return;
+                }
+                let out = Out {
+                    topic: m.channel.topic.clone(),
+                    encoding: encoding_of(&m.channel),
+                    data: m.data.into_owned(),
+                    log_time: m.log_time,
+                };
+                closed = tx.blocking_send(out).is_err();
+            })?;
+            if let Some(e) = err {
+                cut.push(format!("{}: {e}", f.display()));
+            }
+        }
+        Ok(cut)
+    });
+
+    let wall0 = Instant::now();
+    let mut first: Option<u64> = None;
+    let mut last = 0u64;
+    let mut report = ReplayReport {
+        messages: 0,
+        log_s: 0.0,
+        wall_s: 0.0,
+        cut: vec![],
+        put_errors: 0,
+        interrupted: false,
+    };
+    loop {
+        let m = tokio::select! {
+            m = rx.recv() => m,
+            _ = shutdown.cancelled() => { report.interrupted = true; None }
+        };
+        let Some(m) = m else { break };
+        let t0 = *first.get_or_insert(m.log_time);
+        last = last.max(m.log_time);
+        if let Some(speed) = config.speed {
+            let rel = Duration::from_nanos(m.log_time.saturating_sub(t0)).div_f64(speed);
+            let due = wall0 + rel;
+            if due > Instant::now() {
+                tokio::select! {
+                    _ = tokio::time::sleep_until(due) => {}
+                    _ = shutdown.cancelled() => { report.interrupted = true; break; }
+                }
+            }
+        }
+        if session
+            .put(&m.topic, m.data)
+            .encoding(m.encoding)
+            .await
+            .is_err()
+        {
+            report.put_errors += 1;
+        }
+        report.messages += 1;
+        progress(report.messages);
+    }
+    drop(rx);
+    report.cut = reader
+        .await
+        .map_err(|e| ReplayError::Thread(e.to_string()))??;
+    report.log_s = first.map_or(0.0, |f| (last - f) as f64 * 1e-9);
+    report.wall_s = wall0.elapsed().as_secs_f64();
+    Ok(report)
+}
+
+/// One fish's twin, re-run from its logged servo samples (the twin service's
+/// lockstep model implements this; see the crate README).
+pub trait FishTwin {
+    /// A telemetry message of this fish, in log order.
+    fn on_telemetry(&mut self, telemetry: &Telemetry);
+    /// A servo batch of this fish, in log order: the twin states it yields.
+    fn on_servo(&mut self, batch: &ServoBatch) -> Vec<TwinSnapshot>;
+}
+
+/// Where one fish's re-run first differs from its log.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct Mismatch {
+    pub tick: u64,
+    /// JSON pointer of the first differing value, e.g. `/x_m`.
+    pub field: String,
+    pub logged: Value,
+    pub recomputed: Value,
+}
+
+/// One fish's verdict.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct FishVerdict {
+    pub fish: FishId,
+    pub logged_states: u64,
+    pub recomputed_states: u64,
+    /// Logged states that had a recomputed state of the same tick.
+    pub compared: u64,
+    pub identical: u64,
+    pub first_mismatch: Option<Mismatch>,
+    /// True when every logged state was recomputed, bit for bit.
+    pub reproduced: bool,
+}
+
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct TwinReport {
+    pub fish: Vec<FishVerdict>,
+    /// True when every fish with logged twin states reproduced them all.
+    pub reproduced: bool,
+    /// Messages that could not be parsed (named by topic), skipped.
+    pub unreadable: u64,
+    pub cut: Vec<String>,
+}
+
+/// Re-run the twin of every fish in `files` with twins from `make` (called
+/// once per fish, at its first servo or telemetry message) and compare with the
+/// logged twin states. The logged twin states are read as JSON, so a field the
+/// re-run does not produce counts as a mismatch.
+pub fn rerun_twin(
+    files: &[PathBuf],
+    keys: &Keys,
+    mut make: impl FnMut(FishId) -> Box<dyn FishTwin>,
+) -> Result<TwinReport, ReadError> {
+    let mut twins: BTreeMap<FishId, Box<dyn FishTwin>> = BTreeMap::new();
+    let mut recomputed: BTreeMap<FishId, BTreeMap<u64, Value>> = BTreeMap::new();
+    let mut logged: BTreeMap<FishId, Vec<(u64, Value)>> = BTreeMap::new();
+    let mut unreadable = 0u64;
+    let mut cut = Vec::new();
+    for f in files {
+        let err = for_each_message(f, |m| {
+            let Some((fish, topic)) = keys.parse_fish_key(&m.channel.topic) else {
+                return;
+            };
+            match topic {
+                Topic::Servo | Topic::Telemetry => {
+                    let twin = twins.entry(fish).or_insert_with(|| make(fish));
+                    if topic == Topic::Telemetry {
+                        match serde_json::from_slice::<Telemetry>(&m.data) {
+                            Ok(t) => twin.on_telemetry(&t),
+                            Err(_) => unreadable += 1,
+                        }
+                    } else {
+                        match serde_json::from_slice::<ServoBatch>(&m.data) {
+                            Ok(b) => {
+                                let out = recomputed.entry(fish).or_default();
+                                for s in twin.on_servo(&b) {
+                                    if let Ok(v) = serde_json::to_value(&s) {
+                                        out.insert(s.tick, v);
+                                    }
+                                }
+                            }
+                            Err(_) => unreadable += 1,
+                        }
+                    }
+                }
+                Topic::Twin => match serde_json::from_slice::<Value>(&m.data) {
+                    Ok(v) => {
+                        let tick = v.get("tick").and_then(Value::as_u64);
+                        match tick {
+                            Some(t) => logged.entry(fish).or_default().push((t, v)),
+                            None => unreadable += 1,
+                        }
+                    }
+                    Err(_) => unreadable += 1,
+                },
+                _ => {}
+            }
+        })?;
+        if let Some(e) = err {
+            cut.push(format!("{}: {e}", f.display()));
+        }
+    }
+    let mut fish = Vec::new();
+    let ids: std::collections::BTreeSet<FishId> =
+        logged.keys().chain(recomputed.keys()).copied().collect();
+    for id in ids {
+        let log = logged.remove(&id).unwrap_or_default();
+        let re = recomputed.remove(&id).unwrap_or_default();
+        let mut v = FishVerdict {
+            fish: id,
+            logged_states: log.len() as u64,
+            recomputed_states: re.len() as u64,
+            compared: 0,
+            identical: 0,
+            first_mismatch: None,
+            reproduced: false,
+        };
+        for (tick, state) in &log {
+            let Some(r) = re.get(tick) else {
+                if v.first_mismatch.is_none() {
+                    v.first_mismatch = Some(Mismatch {
+                        tick: *tick,
+                        field: String::new(),
+                        logged: Value::String("a twin state".into()),
+                        recomputed: Value::Null,
+                    });
+                }
+                continue;
+            };
+            v.compared += 1;
+            match first_difference(state, r, String::new()) {
+                None => v.identical += 1,
+                Some((field, a, b)) => {
+                    if v.first_mismatch.is_none() {
+                        v.first_mismatch = Some(Mismatch {
+                            tick: *tick,
+                            field,
+                            logged: a,
+                            recomputed: b,
+                        });
+                    }
+                }
+            }
+        }
+        v.reproduced = v.logged_states > 0 && v.identical == v.logged_states;
+        fish.push(v);
+    }
+    let reproduced = !fish.is_empty()
+        && fish
+            .iter()
+            .filter(|f| f.logged_states > 0)
+            .all(|f| f.reproduced)
+        && fish.iter().any(|f| f.logged_states > 0);
+    Ok(TwinReport {
+        fish,
+        reproduced,
+        unreadable,
+        cut,
+    })
+}
+
+/// The first place two JSON values differ, numbers compared bit for bit.
+fn first_difference(a: &Value, b: &Value, at: String) -> Option<(String, Value, Value)> {
+    let differ = || Some((at.clone(), a.clone(), b.clone()));
+    match (a, b) {
+        (Value::Number(x), Value::Number(y)) => {
+            let same = match (x.as_u64(), y.as_u64(), x.as_i64(), y.as_i64()) {
+                (Some(p), Some(q), ..) => p == q,
+                (_, _, Some(p), Some(q)) => p == q,
+                _ => match (x.as_f64(), y.as_f64()) {
+                    (Some(p), Some(q)) => p.to_bits() == q.to_bits(),
+                    _ => false,
+                },
+            };
+            if same {
+                None
+            } else {
+                differ()
+            }
+        }
+        (Value::Array(x), Value::Array(y)) => {
+            if x.len() != y.len() {
+                return differ();
+            }
+            x.iter()
+                .zip(y)
+                .enumerate()
+                .find_map(|(i, (p, q))| first_difference(p, q, format!("{at}/{i}")))
+        }
+        (Value::Object(x), Value::Object(y)) => {
+            for (k, p) in x {
+                match y.get(k) {
+                    Some(q) => {
+                        if let Some(d) = first_difference(p, q, format!("{at}/{k}")) {
+                            return Some(d);
+                        }
+                    }
+                    None => return Some((format!("{at}/{k}"), p.clone(), Value::Null)),
+                }
+            }
+            y.keys()
+                .find(|k| !x.contains_key(*k))
+                .map(|k| (format!("{at}/{k}"), Value::Null, y[k].clone()))
+        }
+        _ if a == b => None,
+        _ => differ(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use serde_json::json;
+
+    #[test]
+    fn numbers_are_compared_bit_for_bit() {
+        let a = json!({"x_m": 0.1, "midline_m": [[0.0, 1.0]], "tick": 5});
+        assert_eq!(first_difference(&a, &a.clone(), String::new()), None);
+        let b = json!({"x_m": 0.1 + 1e-18, "midline_m": [[0.0, 1.0]], "tick": 5});
+        assert_eq!(first_difference(&a, &b, String::new()), None, "same f64");
+        let c = json!({"x_m": 0.1, "midline_m": [[0.0, 1.0000000000000002]], "tick": 5});
+        let d = first_difference(&a, &c, String::new()).unwrap();
+        assert_eq!(d.0, "/midline_m/0/1");
+    }
+}

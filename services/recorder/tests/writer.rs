@@ -1,0 +1,186 @@
+//! The MCAP writer on its own (no Zenoh): rotation, sequence numbers, failures.
+
+use std::io::{self, Seek, SeekFrom, Write};
+use std::path::Path;
+use std::sync::atomic::AtomicU64;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use shoal_recorder::read::{for_each_message, info};
+use shoal_recorder::writer::{Incoming, WriteSeek, Writer};
+use shoal_recorder::{RecorderConfig, RecorderState, RecorderStatus};
+use zenoh::bytes::Encoding;
+
+fn sample<'a>(key: &'a str, enc: &'a Encoding, payload: &'a [u8], t: u64) -> Incoming<'a> {
+    Incoming {
+        key,
+        encoding: enc,
+        payload,
+        timestamp_ns: Some(t),
+        received_ns: t + 1,
+    }
+}
+
+fn collect_reports() -> (
+    shoal_recorder::writer::Report,
+    Arc<Mutex<Vec<RecorderStatus>>>,
+) {
+    let seen = Arc::new(Mutex::new(Vec::new()));
+    let s = Arc::clone(&seen);
+    (
+        Box::new(move |st: &RecorderStatus| s.lock().unwrap().push(st.clone())),
+        seen,
+    )
+}
+
+fn mcap_files(dir: &Path) -> Vec<std::path::PathBuf> {
+    let mut v: Vec<_> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "mcap"))
+        .collect();
+    v.sort();
+    v
+}
+
+#[test]
+fn rotation_by_size_splits_without_gap_or_duplicate() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut cfg = RecorderConfig::new(dir.path());
+    cfg.rotate_bytes = Some(20_000);
+    cfg.chunk_bytes = 4096;
+    let (report, _) = collect_reports();
+    let mut w = Writer::new(
+        cfg,
+        shoal_recorder::open_file(),
+        report,
+        Arc::new(AtomicU64::new(0)),
+    );
+    let json = Encoding::APPLICATION_JSON;
+    let raw = Encoding::APPLICATION_OCTET_STREAM;
+    let now = Instant::now();
+    let n = 3000u64;
+    for i in 0..n {
+        // Varied payloads, so zstd cannot squash them to nothing.
+        let telemetry = format!(
+            r#"{{"i":{i},"h":"{:x}"}}"#,
+            i.wrapping_mul(0x9E37_79B9_7F4A_7C15)
+        );
+        w.on_sample(
+            sample("shoal/fish/1/servo", &json, telemetry.as_bytes(), 1_000 + i),
+            now,
+        );
+        let frame = i.wrapping_mul(0x2545_F491_4F6C_DD1D).to_le_bytes();
+        w.on_sample(
+            sample("shoal/fish/1/radio/rx", &raw, &frame, 1_000 + i),
+            now,
+        );
+    }
+    let status = w.finish();
+    assert_eq!(status.messages_written, 2 * n);
+    assert_eq!(status.state, RecorderState::Stopped);
+    let files = mcap_files(dir.path());
+    assert!(files.len() >= 3, "rotated into {} files", files.len());
+    assert_eq!(status.files, files.len() as u64);
+
+    // Across the files, in name order, each channel's sequence runs 1, 2, 3, ...
+    let mut next = std::collections::HashMap::<String, u32>::new();
+    let mut total = 0;
+    for f in &files {
+        let i = info(f).unwrap();
+        assert!(i.complete, "{f:?} was finished: {:?}", i.error);
+        let cut = for_each_message(f, |m| {
+            let e = next.entry(m.channel.topic.clone()).or_insert(1);
+            assert_eq!(m.sequence, *e, "{} in {f:?}", m.channel.topic);
+            *e += 1;
+            total += 1;
+        })
+        .unwrap();
+        assert_eq!(cut, None);
+    }
+    assert_eq!(total, 2 * n);
+    assert_eq!(next["shoal/fish/1/servo"], n as u32 + 1);
+}
+
+/// A file that takes `room` bytes and then fails as a full disk does.
+struct Full {
+    room: usize,
+    pos: u64,
+}
+
+impl Write for Full {
+    fn write(&mut self, buf: &[u8]) -> io::Result<usize> {
+        if buf.len() > self.room {
+            return Err(io::Error::from_raw_os_error(28)); // ENOSPC
+        }
+        self.room -= buf.len();
+        self.pos += buf.len() as u64;
+        Ok(buf.len())
+    }
+    fn flush(&mut self) -> io::Result<()> {
+        Ok(())
+    }
+}
+
+impl Seek for Full {
+    fn seek(&mut self, to: SeekFrom) -> io::Result<u64> {
+        if let SeekFrom::Start(p) = to {
+            self.pos = p;
+        }
+        Ok(self.pos)
+    }
+}
+
+#[test]
+fn a_full_disk_is_reported_and_the_recorder_recovers() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut cfg = RecorderConfig::new(dir.path());
+    cfg.flush_every = Duration::from_millis(10);
+    cfg.chunk_bytes = 512;
+    let opens = Arc::new(AtomicU64::new(0));
+    let o = Arc::clone(&opens);
+    let open: shoal_recorder::OpenFile = Box::new(move |path: &Path| {
+        let n = o.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        if n == 0 {
+            Ok(Box::new(Full { room: 2000, pos: 0 }) as Box<dyn WriteSeek>)
+        } else {
+            (shoal_recorder::open_file())(path)
+        }
+    });
+    let (report, seen) = collect_reports();
+    let mut w = Writer::new(cfg, open, report, Arc::new(AtomicU64::new(0)));
+    let json = Encoding::APPLICATION_JSON;
+    let t0 = Instant::now();
+    let payload =
+        br#"{"fish":1,"first_tick":0,"period_s":0.02,"servo_deg":[1,2,3,4,5],"gap_ticks":0}"#;
+    let mut i = 0;
+    while seen
+        .lock()
+        .unwrap()
+        .iter()
+        .all(|s| s.state != RecorderState::Error)
+    {
+        w.on_sample(sample("shoal/fish/1/servo", &json, payload, i), t0);
+        i += 1;
+        assert!(i < 10_000, "the full disk was never reported");
+    }
+    let err = seen.lock().unwrap().last().unwrap().clone();
+    assert!(
+        err.error
+            .as_deref()
+            .unwrap_or("")
+            .contains("No space left on device"),
+        "{err:?}"
+    );
+    assert!(err.lost_write_error >= 1);
+    // After the retry interval a new file opens and recording resumes.
+    let later = t0 + Duration::from_millis(20);
+    w.tick(later);
+    w.on_sample(sample("shoal/fish/1/servo", &json, payload, i), later);
+    let status = w.finish();
+    assert_eq!(status.files, 2);
+    assert!(status.error.is_some(), "the last error is kept");
+    let files = mcap_files(dir.path());
+    assert_eq!(files.len(), 1, "the full 'disk' was not a real file");
+    assert_eq!(info(&files[0]).unwrap().messages, 1);
+}
