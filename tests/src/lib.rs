@@ -267,3 +267,32 @@ pub async fn wait_fish(
         ),
     }
 }
+
+/// A Zenoh peer connected to a peer listening on `tcp/127.0.0.1:{port}`:
+/// loopback, multicast and gossip off, listening nowhere. With `timestamping`,
+/// Zenoh stamps every sample that reaches it (what the recorder's session does).
+pub async fn peer_connected_to(port: u16, timestamping: bool) -> Session {
+    let mut c = loopback_config(None, Some(port));
+    if timestamping {
+        c.insert_json5("timestamping/enabled", "true").unwrap();
+    }
+    zenoh::open(c).await.expect("zenoh session")
+}
+
+impl Rig {
+    /// As [`Rig::start`], with the bridge's session listening on a port the
+    /// caller knows (`Rig::port`), so a third session can join it.
+    pub async fn start_listening(n: u8, channel: ChannelConfig, timing: LinkTiming) -> (Rig, u16) {
+        let mut rig = Self::start(n, channel, timing).await;
+        rig.stop_bridge().await;
+        let _ = rig.client.close().await;
+        let _ = rig.bridge_session.close().await;
+        let port = free_port();
+        rig.bridge_session = zenoh::open(loopback_config(Some(port), None))
+            .await
+            .expect("zenoh session");
+        rig.client = peer_connected_to(port, false).await;
+        rig.start_bridge(timing);
+        (rig, port)
+    }
+}

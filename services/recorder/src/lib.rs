@@ -144,9 +144,17 @@ pub struct RecorderHandle {
     subscriber: Option<zenoh::pubsub::Subscriber<()>>,
     thread: Option<std::thread::JoinHandle<RecorderStatus>>,
     publisher: Option<JoinHandle<()>>,
+    received: Arc<AtomicU64>,
 }
 
 impl RecorderHandle {
+    /// Samples the Zenoh callback has received so far (queued or dropped), not
+    /// counting the recorder's own status: a caller sees when the recorder hears
+    /// the network.
+    pub fn received(&self) -> u64 {
+        self.received.load(Ordering::Relaxed)
+    }
+
     /// Stop recording: finish the file, publish the final status, return it.
     pub async fn stop(mut self) -> Result<RecorderStatus, RecorderError> {
         if let Some(sub) = self.subscriber.take() {
@@ -154,7 +162,7 @@ impl RecorderHandle {
         }
         // Blocks only while the queue is full, which the writer is draining.
         let queue = self.queue.clone();
-        let _ = tokio::task::spawn_blocking(move || queue.send(Msg::Stop)).await;
+        let _ = tokio::task::spawn_blocking(move || queue.send(Msg::Stop).is_ok()).await;
         let thread = self.thread.take();
         let status = tokio::task::spawn_blocking(move || match thread {
             Some(t) => t
@@ -258,11 +266,17 @@ pub async fn start_with(
 
     let queue = tx.clone();
     let drops = Arc::clone(&dropped);
+    let received = Arc::new(AtomicU64::new(0));
+    let count = Arc::clone(&received);
+    let own_status = config.keys.recorder_status();
     let subscriber = session
         .declare_subscriber(config.keys.everything())
         .callback(move |sample: Sample| {
-            let received = unix_ns(SystemTime::now());
-            match queue.try_send(Msg::Sample(sample, received)) {
+            let now = unix_ns(SystemTime::now());
+            if sample.key_expr().as_str() != own_status {
+                count.fetch_add(1, Ordering::Relaxed);
+            }
+            match queue.try_send(Msg::Sample(sample, now)) {
                 Ok(()) => {}
                 Err(TrySendError::Full(_)) => {
                     // Counted here, reported in the status (a log line per drop
@@ -279,6 +293,7 @@ pub async fn start_with(
         subscriber: Some(subscriber),
         thread: Some(thread),
         publisher: Some(publisher),
+        received,
     })
 }
 

@@ -64,7 +64,23 @@ pub fn for_each_message(
             Err(e) => return Ok(Some(describe(&e))),
         }
     }
+    // A file cut at a record boundary reads cleanly to its end: only the
+    // closing magic tells a finished file.
+    if !ends_with_magic(path) {
+        return Ok(Some(
+            "the file ends without its summary and footer (the recorder did not finish it)".into(),
+        ));
+    }
     Ok(None)
+}
+
+fn ends_with_magic(path: &Path) -> bool {
+    use std::io::{Read, Seek, SeekFrom};
+    let Ok(mut f) = File::open(path) else {
+        return false;
+    };
+    let mut tail = [0u8; 8];
+    f.seek(SeekFrom::End(-8)).is_ok() && f.read_exact(&mut tail).is_ok() && tail == mcap::MAGIC[..8]
 }
 
 fn describe(e: &mcap::McapError) -> String {

@@ -192,6 +192,9 @@ pub struct FishVerdict {
     pub fish: FishId,
     pub logged_states: u64,
     pub recomputed_states: u64,
+    /// Logged states with `source: predicted` (stepped by the service's clock,
+    /// not by samples), which a re-run cannot reproduce and does not compare.
+    pub predicted_skipped: u64,
     /// Logged states that had a recomputed state of the same tick.
     pub compared: u64,
     pub identical: u64,
@@ -222,6 +225,7 @@ pub fn rerun_twin(
     let mut twins: BTreeMap<FishId, Box<dyn FishTwin>> = BTreeMap::new();
     let mut recomputed: BTreeMap<FishId, BTreeMap<u64, Value>> = BTreeMap::new();
     let mut logged: BTreeMap<FishId, Vec<(u64, Value)>> = BTreeMap::new();
+    let mut predicted: BTreeMap<FishId, u64> = BTreeMap::new();
     let mut unreadable = 0u64;
     let mut cut = Vec::new();
     for f in files {
@@ -252,6 +256,11 @@ pub fn rerun_twin(
                     }
                 }
                 Topic::Twin => match serde_json::from_slice::<Value>(&m.data) {
+                    // Predicted states come from the twin service's clock while
+                    // samples are missing: not a function of the log.
+                    Ok(v) if v.get("source").and_then(Value::as_str) == Some("predicted") => {
+                        *predicted.entry(fish).or_default() += 1;
+                    }
                     Ok(v) => {
                         let tick = v.get("tick").and_then(Value::as_u64);
                         match tick {
@@ -278,6 +287,7 @@ pub fn rerun_twin(
             fish: id,
             logged_states: log.len() as u64,
             recomputed_states: re.len() as u64,
+            predicted_skipped: predicted.get(&id).copied().unwrap_or(0),
             compared: 0,
             identical: 0,
             first_mismatch: None,

@@ -3,7 +3,10 @@
 
 mod cmd_bench;
 mod cmd_bridge;
+mod cmd_log;
 mod cmd_model;
+mod cmd_record;
+mod cmd_replay;
 mod cmd_sim;
 mod zenoh_args;
 
@@ -33,6 +36,12 @@ enum Command {
     Model(cmd_model::ModelArgs),
     /// Measure the running stack (see BENCHMARKS.md).
     Bench(cmd_bench::BenchArgs),
+    /// Record everything under the key root into MCAP files.
+    Record(cmd_record::RecordArgs),
+    /// Inspect or repair MCAP logs (JSON on the last line of `info`).
+    Log(cmd_log::LogArgs),
+    /// Republish MCAP logs on Zenoh with their original timing; re-run the twin.
+    Replay(cmd_replay::ReplayArgs),
 }
 
 /// Cancel `token` on Ctrl-C or SIGTERM.
@@ -69,6 +78,16 @@ fn main() -> ExitCode {
             }
         };
     }
+    // Reading files needs no runtime either.
+    if let Command::Log(args) = cli.command {
+        return match cmd_log::run(args) {
+            Ok(code) => code,
+            Err(e) => {
+                eprintln!("error: {e:#}");
+                ExitCode::FAILURE
+            }
+        };
+    }
     tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env()
@@ -93,7 +112,11 @@ fn main() -> ExitCode {
             Command::Sim(args) => cmd_sim::run(args, shutdown).await,
             Command::Bridge(args) => cmd_bridge::run(args, shutdown).await,
             Command::Bench(args) => cmd_bench::run(args, shutdown).await,
-            Command::Model(_) => unreachable!("handled before the runtime starts"),
+            Command::Record(args) => cmd_record::run(args, shutdown).await,
+            Command::Replay(args) => cmd_replay::run(args, shutdown).await,
+            Command::Model(_) | Command::Log(_) => {
+                unreachable!("handled before the runtime starts")
+            }
         }
     });
     match result {
