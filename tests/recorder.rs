@@ -323,10 +323,11 @@ async fn recorder_process(dir: &Path, flush_s: f64) -> (Child, Session) {
             return (child, s);
         }
         let _ = s.close().await;
-        assert!(
-            Instant::now() < deadline,
-            "the recorder process never reported"
-        );
+        if Instant::now() >= deadline {
+            let _ = child.kill();
+            let _ = child.wait();
+            panic!("the recorder process never reported");
+        }
     }
 }
 
