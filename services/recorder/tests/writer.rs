@@ -184,3 +184,134 @@ fn a_full_disk_is_reported_and_the_recorder_recovers() {
     assert_eq!(files.len(), 1, "the full 'disk' was not a real file");
     assert_eq!(info(&files[0]).unwrap().messages, 1);
 }
+
+/// A stand-in for the twin service's lockstep model: a deterministic function
+/// of the servo samples (the real one is hooked up in `shoal replay --twin`).
+struct FakeTwin {
+    id: shoal_proto::FishId,
+    x_m: f64,
+    bias: f64,
+    telemetry_seen: u64,
+}
+
+fn fake_state(id: shoal_proto::FishId, tick: u64, x_m: f64) -> shoal_proto::messages::TwinSnapshot {
+    shoal_proto::messages::TwinSnapshot {
+        id,
+        t_s: tick as f64 * 0.02,
+        tick,
+        x_m,
+        y_m: 0.5,
+        heading_deg: 0.0,
+        speed_m_s: 0.0,
+        speed_bl_s: 0.0,
+        yaw_rate_deg_s: 0.0,
+        servo_deg: 0.0,
+        phi_deg: 0.0,
+        theta_deg: [0.0; 3],
+        midline_m: vec![[0.0, 0.5]],
+        strouhal: 0.0,
+        reynolds: 0.0,
+        froude_efficiency: 0.0,
+        tail_amplitude_pp_m: 0.0,
+        source: shoal_proto::messages::TwinSource::Confirmed,
+    }
+}
+
+impl shoal_recorder::replay::FishTwin for FakeTwin {
+    fn on_telemetry(&mut self, _: &shoal_proto::messages::Telemetry) {
+        self.telemetry_seen += 1;
+    }
+    fn on_servo(
+        &mut self,
+        b: &shoal_proto::messages::ServoBatch,
+    ) -> Vec<shoal_proto::messages::TwinSnapshot> {
+        for s in &b.servo_deg {
+            self.x_m += s.to_radians().sin() * 1e-3 + self.bias;
+        }
+        vec![fake_state(self.id, b.first_tick + 4, self.x_m)]
+    }
+}
+
+#[test]
+fn the_twin_rerun_compares_bit_for_bit_fish_by_fish() {
+    use shoal_proto::messages::ServoBatch;
+    use shoal_proto::{FishId, Keys, Topic};
+    use shoal_recorder::replay::{rerun_twin, FishTwin};
+
+    // A log as the live system would write it: servo batches and the twin
+    // states computed from them, for two fish.
+    let dir = tempfile::tempdir().unwrap();
+    let (report, _) = collect_reports();
+    let mut w = Writer::new(
+        RecorderConfig::new(dir.path()),
+        shoal_recorder::open_file(),
+        report,
+        Arc::new(AtomicU64::new(0)),
+    );
+    let keys = Keys::default();
+    let json = Encoding::APPLICATION_JSON;
+    let now = Instant::now();
+    let mut live: Vec<FakeTwin> = (1..=2)
+        .map(|i| FakeTwin {
+            id: FishId::new(i).unwrap(),
+            x_m: 0.0,
+            bias: 0.0,
+            telemetry_seen: 0,
+        })
+        .collect();
+    let mut t = 1u64;
+    for k in 0..50u64 {
+        for twin in live.iter_mut() {
+            let batch = ServoBatch {
+                fish: twin.id,
+                first_tick: 5 * k,
+                period_s: 0.02,
+                servo_deg: (0..5)
+                    .map(|j| ((5 * k + j) as f64 * 0.7).sin() * 20.0)
+                    .collect(),
+                gap_ticks: 0,
+            };
+            let b = serde_json::to_vec(&batch).unwrap();
+            w.on_sample(sample(&keys.fish(twin.id, Topic::Servo), &json, &b, t), now);
+            t += 1;
+            for s in twin.on_servo(&batch) {
+                let p = serde_json::to_vec(&s).unwrap();
+                w.on_sample(sample(&keys.fish(twin.id, Topic::Twin), &json, &p, t), now);
+                t += 1;
+            }
+        }
+    }
+    w.finish();
+    let files = mcap_files(dir.path());
+
+    let same = rerun_twin(&files, &keys, |id| {
+        Box::new(FakeTwin {
+            id,
+            x_m: 0.0,
+            bias: 0.0,
+            telemetry_seen: 0,
+        }) as Box<dyn FishTwin>
+    })
+    .unwrap();
+    assert!(same.reproduced, "{same:#?}");
+    assert_eq!(same.fish.len(), 2);
+    assert!(same
+        .fish
+        .iter()
+        .all(|f| f.identical == 50 && f.logged_states == 50));
+
+    // One ulp of difference per step in fish 2 is found, and named.
+    let off = rerun_twin(&files, &keys, |id| {
+        Box::new(FakeTwin {
+            id,
+            x_m: 0.0,
+            bias: if id.get() == 2 { 1e-19 } else { 0.0 },
+            telemetry_seen: 0,
+        }) as Box<dyn FishTwin>
+    })
+    .unwrap();
+    assert!(!off.reproduced);
+    assert!(off.fish[0].reproduced, "fish 1 is unaffected");
+    let m = off.fish[1].first_mismatch.as_ref().expect("fish 2 differs");
+    assert_eq!(m.field, "/x_m");
+}
