@@ -235,6 +235,30 @@ pub async fn start_with(
     let report: writer::Report = Box::new(move |s: &RecorderStatus| {
         let _ = status_tx.send(s.clone());
     });
+    // Subscribe first, so the writer's first status (file opened) is on record.
+    let queue = tx.clone();
+    let drops = Arc::clone(&dropped);
+    let received = Arc::new(AtomicU64::new(0));
+    let count = Arc::clone(&received);
+    let own_status = config.keys.recorder_status();
+    let subscriber = session
+        .declare_subscriber(config.keys.everything())
+        .callback(move |sample: Sample| {
+            let now = unix_ns(SystemTime::now());
+            if sample.key_expr().as_str() != own_status {
+                count.fetch_add(1, Ordering::Relaxed);
+            }
+            match queue.try_send(Msg::Sample(sample, now)) {
+                Ok(()) => {}
+                Err(TrySendError::Full(_)) => {
+                    // Counted here, reported in the status (a log line per drop
+                    // would make a slow disk slower).
+                    drops.fetch_add(1, Ordering::Relaxed);
+                }
+                Err(TrySendError::Disconnected(_)) => {}
+            }
+        })
+        .await?;
     let mut w = writer::Writer::new(config.clone(), open, report, Arc::clone(&dropped));
     let thread = std::thread::Builder::new()
         .name("shoal-recorder".into())
@@ -264,29 +288,6 @@ pub async fn start_with(
         })
         .map_err(|e| RecorderError::Thread(format!("cannot start it: {e}")))?;
 
-    let queue = tx.clone();
-    let drops = Arc::clone(&dropped);
-    let received = Arc::new(AtomicU64::new(0));
-    let count = Arc::clone(&received);
-    let own_status = config.keys.recorder_status();
-    let subscriber = session
-        .declare_subscriber(config.keys.everything())
-        .callback(move |sample: Sample| {
-            let now = unix_ns(SystemTime::now());
-            if sample.key_expr().as_str() != own_status {
-                count.fetch_add(1, Ordering::Relaxed);
-            }
-            match queue.try_send(Msg::Sample(sample, now)) {
-                Ok(()) => {}
-                Err(TrySendError::Full(_)) => {
-                    // Counted here, reported in the status (a log line per drop
-                    // would make a slow disk slower).
-                    drops.fetch_add(1, Ordering::Relaxed);
-                }
-                Err(TrySendError::Disconnected(_)) => {}
-            }
-        })
-        .await?;
     Ok(RecorderHandle {
         status: watch_rx,
         queue: tx,
