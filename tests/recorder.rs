@@ -299,7 +299,9 @@ async fn connect_to(port: u16) -> Session {
 }
 
 /// The recorder as a child process, and a session connected to it that has
-/// seen its first status (so it is up and its subscriber declared).
+/// seen its first status (so it is up and its subscriber declared). The caller
+/// waits for the child.
+#[allow(clippy::zombie_processes)]
 async fn recorder_process(dir: &Path, flush_s: f64) -> (Child, Session) {
     let port = free_port();
     let mut child = Command::new(env!("CARGO_BIN_EXE_shoal-test-record"))
