@@ -172,8 +172,9 @@ pub async fn replay(
 pub trait FishTwin {
     /// A telemetry message of this fish, in log order.
     fn on_telemetry(&mut self, telemetry: &Telemetry);
-    /// A servo batch of this fish, in log order: the twin states it yields.
-    fn on_servo(&mut self, batch: &ServoBatch) -> Vec<TwinSnapshot>;
+    /// A servo batch of this fish, in log order: the twin states it yields, or
+    /// why it refused the batch (reported, and the re-run goes on).
+    fn on_servo(&mut self, batch: &ServoBatch) -> Result<Vec<TwinSnapshot>, String>;
 }
 
 /// Where one fish's re-run first differs from its log.
@@ -199,6 +200,9 @@ pub struct FishVerdict {
     pub compared: u64,
     pub identical: u64,
     pub first_mismatch: Option<Mismatch>,
+    /// The first error of the re-run (the twin could not be made, or refused
+    /// a batch), if any.
+    pub error: Option<String>,
     /// True when every logged state was recomputed, bit for bit.
     pub reproduced: bool,
 }
@@ -220,9 +224,10 @@ pub struct TwinReport {
 pub fn rerun_twin(
     files: &[PathBuf],
     keys: &Keys,
-    mut make: impl FnMut(FishId) -> Box<dyn FishTwin>,
+    mut make: impl FnMut(FishId) -> Result<Box<dyn FishTwin>, String>,
 ) -> Result<TwinReport, ReadError> {
     let mut twins: BTreeMap<FishId, Box<dyn FishTwin>> = BTreeMap::new();
+    let mut errors: BTreeMap<FishId, String> = BTreeMap::new();
     let mut recomputed: BTreeMap<FishId, BTreeMap<u64, Value>> = BTreeMap::new();
     let mut logged: BTreeMap<FishId, Vec<(u64, Value)>> = BTreeMap::new();
     let mut predicted: BTreeMap<FishId, u64> = BTreeMap::new();
@@ -235,7 +240,23 @@ pub fn rerun_twin(
             };
             match topic {
                 Topic::Servo | Topic::Telemetry => {
-                    let twin = twins.entry(fish).or_insert_with(|| make(fish));
+                    if errors.contains_key(&fish) && !twins.contains_key(&fish) {
+                        return; // its twin could not be made
+                    }
+                    if !twins.contains_key(&fish) {
+                        match make(fish) {
+                            Ok(t) => {
+                                twins.insert(fish, t);
+                            }
+                            Err(e) => {
+                                errors.insert(fish, format!("cannot make its twin: {e}"));
+                                return;
+                            }
+                        }
+                    }
+                    let Some(twin) = twins.get_mut(&fish) else {
+                        return;
+                    };
                     if topic == Topic::Telemetry {
                         match serde_json::from_slice::<Telemetry>(&m.data) {
                             Ok(t) => twin.on_telemetry(&t),
@@ -243,14 +264,22 @@ pub fn rerun_twin(
                         }
                     } else {
                         match serde_json::from_slice::<ServoBatch>(&m.data) {
-                            Ok(b) => {
-                                let out = recomputed.entry(fish).or_default();
-                                for s in twin.on_servo(&b) {
-                                    if let Ok(v) = serde_json::to_value(&s) {
-                                        out.insert(s.tick, v);
+                            Ok(b) => match twin.on_servo(&b) {
+                                Ok(states) => {
+                                    let out = recomputed.entry(fish).or_default();
+                                    for s in states {
+                                        if let Ok(v) = serde_json::to_value(&s) {
+                                            out.insert(s.tick, v);
+                                        }
                                     }
                                 }
-                            }
+                                Err(e) => {
+                                    errors.entry(fish).or_insert(format!(
+                                        "servo batch at tick {}: {e}",
+                                        b.first_tick
+                                    ));
+                                }
+                            },
                             Err(_) => unreadable += 1,
                         }
                     }
@@ -278,8 +307,12 @@ pub fn rerun_twin(
         }
     }
     let mut fish = Vec::new();
-    let ids: std::collections::BTreeSet<FishId> =
-        logged.keys().chain(recomputed.keys()).copied().collect();
+    let ids: std::collections::BTreeSet<FishId> = logged
+        .keys()
+        .chain(recomputed.keys())
+        .chain(errors.keys())
+        .copied()
+        .collect();
     for id in ids {
         let log = logged.remove(&id).unwrap_or_default();
         let re = recomputed.remove(&id).unwrap_or_default();
@@ -291,6 +324,7 @@ pub fn rerun_twin(
             compared: 0,
             identical: 0,
             first_mismatch: None,
+            error: errors.remove(&id),
             reproduced: false,
         };
         for (tick, state) in &log {
@@ -320,7 +354,7 @@ pub fn rerun_twin(
                 }
             }
         }
-        v.reproduced = v.logged_states > 0 && v.identical == v.logged_states;
+        v.reproduced = v.error.is_none() && v.logged_states > 0 && v.identical == v.logged_states;
         fish.push(v);
     }
     let reproduced = !fish.is_empty()

@@ -224,11 +224,11 @@ impl shoal_recorder::replay::FishTwin for FakeTwin {
     fn on_servo(
         &mut self,
         b: &shoal_proto::messages::ServoBatch,
-    ) -> Vec<shoal_proto::messages::TwinSnapshot> {
+    ) -> Result<Vec<shoal_proto::messages::TwinSnapshot>, String> {
         for s in &b.servo_deg {
             self.x_m += s.to_radians().sin() * 1e-3 + self.bias;
         }
-        vec![fake_state(self.id, b.first_tick + 4, self.x_m)]
+        Ok(vec![fake_state(self.id, b.first_tick + 4, self.x_m)])
     }
 }
 
@@ -274,7 +274,7 @@ fn the_twin_rerun_compares_bit_for_bit_fish_by_fish() {
             let b = serde_json::to_vec(&batch).unwrap();
             w.on_sample(sample(&keys.fish(twin.id, Topic::Servo), &json, &b, t), now);
             t += 1;
-            for s in twin.on_servo(&batch) {
+            for s in twin.on_servo(&batch).unwrap() {
                 let p = serde_json::to_vec(&s).unwrap();
                 w.on_sample(sample(&keys.fish(twin.id, Topic::Twin), &json, &p, t), now);
                 t += 1;
@@ -285,12 +285,12 @@ fn the_twin_rerun_compares_bit_for_bit_fish_by_fish() {
     let files = mcap_files(dir.path());
 
     let same = rerun_twin(&files, &keys, |id| {
-        Box::new(FakeTwin {
+        Ok(Box::new(FakeTwin {
             id,
             x_m: 0.0,
             bias: 0.0,
             telemetry_seen: 0,
-        }) as Box<dyn FishTwin>
+        }) as Box<dyn FishTwin>)
     })
     .unwrap();
     assert!(same.reproduced, "{same:#?}");
@@ -302,16 +302,38 @@ fn the_twin_rerun_compares_bit_for_bit_fish_by_fish() {
 
     // One ulp of difference per step in fish 2 is found, and named.
     let off = rerun_twin(&files, &keys, |id| {
-        Box::new(FakeTwin {
+        Ok(Box::new(FakeTwin {
             id,
             x_m: 0.0,
             bias: if id.get() == 2 { 1e-19 } else { 0.0 },
             telemetry_seen: 0,
-        }) as Box<dyn FishTwin>
+        }) as Box<dyn FishTwin>)
     })
     .unwrap();
     assert!(!off.reproduced);
     assert!(off.fish[0].reproduced, "fish 1 is unaffected");
     let m = off.fish[1].first_mismatch.as_ref().expect("fish 2 differs");
     assert_eq!(m.field, "/x_m");
+
+    // A twin that cannot be made is reported for its fish, not a panic.
+    let broken = rerun_twin(&files, &keys, |id| {
+        if id.get() == 1 {
+            Err("no parameters".to_string())
+        } else {
+            Ok(Box::new(FakeTwin {
+                id,
+                x_m: 0.0,
+                bias: 0.0,
+                telemetry_seen: 0,
+            }) as Box<dyn FishTwin>)
+        }
+    })
+    .unwrap();
+    assert!(!broken.reproduced);
+    assert!(broken.fish[0]
+        .error
+        .as_deref()
+        .unwrap()
+        .contains("no parameters"));
+    assert!(broken.fish[1].reproduced);
 }

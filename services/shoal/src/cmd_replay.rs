@@ -96,6 +96,9 @@ pub async fn run(args: ReplayArgs, shutdown: CancellationToken) -> anyhow::Resul
 fn twin(files: &[PathBuf], keys: &Keys) -> anyhow::Result<()> {
     let report: TwinReport = rerun(files, keys)?;
     for f in &report.fish {
+        if let Some(e) = &f.error {
+            eprintln!("fish {}: {e}", f.fish);
+        }
         match &f.first_mismatch {
             None if f.reproduced => eprintln!(
                 "fish {}: reproduced, {} twin states bit for bit",
@@ -123,21 +126,24 @@ fn twin(files: &[PathBuf], keys: &Keys) -> anyhow::Result<()> {
 /// with
 ///
 /// ```ignore
-/// struct Rerun(shoal_twin_service::lockstep::Lockstep);
+/// use shoal_twin_service::lockstep::{Lockstep, Pose};
+/// struct Rerun(Lockstep);
 /// impl shoal_recorder::replay::FishTwin for Rerun {
 ///     fn on_telemetry(&mut self, t: &Telemetry) { self.0.on_telemetry(t) }
-///     fn on_servo(&mut self, b: &ServoBatch) -> Vec<TwinSnapshot> {
-///         self.0.on_servo(b).unwrap_or_default()
+///     fn on_servo(&mut self, b: &ServoBatch) -> Result<Vec<TwinSnapshot>, String> {
+///         self.0.on_servo(b).map_err(|e| e.to_string())
 ///     }
 /// }
-/// shoal_recorder::replay::rerun_twin(files, keys, |id| {
-///     // The same parameters and start pose as the live twin service.
-///     Box::new(Rerun(Lockstep::new(id, FishParams::default(), Pose::default()).expect("...")))
-/// })
+/// Ok(shoal_recorder::replay::rerun_twin(files, keys, |id| {
+///     // The same parameters, start pose and LockstepOptions as the live service.
+///     Lockstep::new(id, FishParams::default(), Pose::default())
+///         .map(|l| Box::new(Rerun(l)) as Box<dyn FishTwin>)
+///         .map_err(|e| e.to_string())
+/// })?)
 /// ```
 ///
-/// (make `make` fallible rather than `expect` if `Lockstep::new` can fail on
-/// default parameters).
+/// If the live service resumed a fish from a checkpoint, the re-run must start
+/// from that checkpoint too (`Lockstep::restore_json`), or it will differ.
 fn rerun(files: &[PathBuf], keys: &Keys) -> anyhow::Result<TwinReport> {
     let _ = (files, keys);
     anyhow::bail!(
