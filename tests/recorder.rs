@@ -554,3 +554,48 @@ async fn replay_republishes_with_the_original_timing() {
     let _ = a.close().await;
     let _ = b.close().await;
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_write_error_is_reported_on_zenoh() {
+    let (a, b) = zenoh_pair().await;
+    let status = b.declare_subscriber("shoal/recorder/status").await.unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let mut cfg = RecorderConfig::new(dir.path());
+    cfg.flush_every = Duration::from_millis(200);
+    // Every file open fails as on a full disk.
+    let open: shoal_recorder::OpenFile =
+        Box::new(|_: &Path| Err(std::io::Error::from_raw_os_error(28)));
+    let rec = shoal_recorder::start_with(cfg, a.clone(), open)
+        .await
+        .unwrap();
+    let deadline = Instant::now() + 10 * SECOND;
+    let report = loop {
+        let left = deadline.saturating_duration_since(Instant::now());
+        let s = tokio::time::timeout(left, status.recv_async())
+            .await
+            .expect("an error status on Zenoh")
+            .unwrap();
+        let st: shoal_recorder::RecorderStatus =
+            serde_json::from_slice(&s.payload().to_bytes()).unwrap();
+        if st.state == shoal_recorder::RecorderState::Error {
+            break st;
+        }
+    };
+    let e = report.error.unwrap();
+    assert!(e.contains("No space left on device"), "{e}");
+    assert!(
+        e.contains(&dir.path().display().to_string()),
+        "names the file: {e}"
+    );
+    // Samples that cannot be written are counted, not silently dropped.
+    for _ in 0..20 {
+        b.put("shoal/test/seq", "{}").await.unwrap();
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let last = rec.stop().await.unwrap();
+    assert_eq!(last.state, shoal_recorder::RecorderState::Error);
+    assert!(last.lost_write_error > 0, "{last:?}");
+    let _ = a.close().await;
+    let _ = b.close().await;
+}
