@@ -5,8 +5,11 @@ mod bench_fleet;
 mod cmd_bench;
 mod cmd_bridge;
 mod cmd_fleet;
+mod cmd_log;
 mod cmd_missions;
 mod cmd_model;
+mod cmd_record;
+mod cmd_replay;
 mod cmd_router;
 mod cmd_sim;
 mod cmd_twin;
@@ -46,6 +49,12 @@ enum Command {
     Model(cmd_model::ModelArgs),
     /// Measure the running stack (see BENCHMARKS.md).
     Bench(cmd_bench::BenchArgs),
+    /// Record everything under the key root into MCAP files.
+    Record(cmd_record::RecordArgs),
+    /// Inspect or repair MCAP logs (JSON on the last line of `info`).
+    Log(cmd_log::LogArgs),
+    /// Republish MCAP logs on Zenoh with their original timing; re-run the twin.
+    Replay(cmd_replay::ReplayArgs),
 }
 
 /// Cancel `token` on Ctrl-C or SIGTERM.
@@ -73,13 +82,14 @@ fn cancel_on_signals(token: CancellationToken) {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
-        // The model and provisioning need no runtime, network or logging setup.
-        Command::Model(args) => cmd_model::run(args),
-        Command::Fleet(args) => cmd_fleet::run(args),
-        service => run_service(service),
+        // The model, provisioning and reading files need no runtime, network or logging.
+        Command::Model(args) => cmd_model::run(args).map(|()| ExitCode::SUCCESS),
+        Command::Fleet(args) => cmd_fleet::run(args).map(|()| ExitCode::SUCCESS),
+        Command::Log(args) => cmd_log::run(args),
+        service => run_service(service).map(|()| ExitCode::SUCCESS),
     };
     match result {
-        Ok(()) => ExitCode::SUCCESS,
+        Ok(code) => code,
         Err(e) => {
             eprintln!("error: {e:#}");
             ExitCode::FAILURE
@@ -110,7 +120,11 @@ fn run_service(command: Command) -> anyhow::Result<()> {
             Command::Missions(args) => cmd_missions::run(args, shutdown).await,
             Command::Router(args) => cmd_router::run(args, shutdown).await,
             Command::Bench(args) => cmd_bench::run(args, shutdown).await,
-            Command::Model(_) | Command::Fleet(_) => unreachable!("run without a runtime"),
+            Command::Record(args) => cmd_record::run(args, shutdown).await,
+            Command::Replay(args) => cmd_replay::run(args, shutdown).await,
+            Command::Model(_) | Command::Fleet(_) | Command::Log(_) => {
+                unreachable!("run without a runtime")
+            }
         }
     })
 }
