@@ -8,6 +8,8 @@
 //!   crate formats a key string by hand.
 //! - [`messages`]: the JSON payloads on Zenoh (`cmd`, `servo`, `telemetry`, `link`),
 //!   with units in field names.
+//! - `openapi` (feature `openapi`): OpenAPI schemas for the types the REST API
+//!   shows that live outside this crate (fish ids, turn directions).
 //! - [`secret`]: [`FishKey`], a per-fish secret that cannot be printed or serialised.
 //! - [`wire`]: the radio wire format (docs/protocol.md): framing, CRC, MAC, replay
 //!   counter, message payloads, and the codec.
@@ -16,6 +18,8 @@ pub mod fleet;
 pub mod ids;
 pub mod keys;
 pub mod messages;
+#[cfg(feature = "openapi")]
+pub mod openapi;
 pub mod secret;
 pub mod wire;
 

@@ -23,6 +23,7 @@ pub struct ServoBatch {
 }
 
 /// `shoal/fish/{id}/telemetry`.
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Telemetry {
     pub fish: FishId,
@@ -32,6 +33,7 @@ pub struct Telemetry {
     pub tick: u64,
     pub gait: GaitKind,
     /// The last gait the fish acknowledged, as it runs it (rounded to radio units).
+    #[cfg_attr(feature = "openapi", schema(value_type = Option<Object>))]
     pub acked_gait: Option<Gait>,
     pub failsafe: bool,
     pub battery_v: f64,
@@ -44,6 +46,7 @@ pub struct Telemetry {
 }
 
 /// Radio link state.
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum LinkState {
@@ -54,6 +57,7 @@ pub enum LinkState {
 }
 
 /// `shoal/fish/{id}/link`: published on every change and once a second.
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct LinkStatus {
     pub fish: FishId,
@@ -117,6 +121,7 @@ pub enum CmdState {
 
 /// `shoal/fleet/estop` payload (any payload, even empty, triggers the e-stop; this
 /// is what shoal's own services send).
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
 pub struct Estop {
     /// Who pulled it, for the log.
@@ -134,6 +139,7 @@ pub fn parse_cmd(payload: &[u8], body: &shoal_twin::ActiveBodyParams) -> Result<
 }
 
 /// Where a twin state comes from.
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum TwinSource {
@@ -145,6 +151,7 @@ pub enum TwinSource {
 
 /// `shoal/fish/{id}/twin` (contract: the top-level fields below are relied on by
 /// the REST API, the dashboard and users). SI units; angles in degrees.
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TwinSnapshot {
     pub id: FishId,
@@ -176,6 +183,7 @@ pub struct TwinSnapshot {
 }
 
 /// `shoal/fish/{id}/observed`: a pose seen from outside (an overhead camera).
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ObservedPose {
     pub id: FishId,
@@ -199,6 +207,7 @@ pub struct TwinResidual {
 }
 
 /// What a mission asks a fish to do (REST and Zenoh; contract).
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum MissionRequest {
@@ -215,6 +224,7 @@ pub enum MissionRequest {
     },
     /// Turn by an angle, closed on the heading.
     Turn {
+        #[cfg_attr(feature = "openapi", schema(value_type = crate::openapi::TurnDirection))]
         direction: shoal_twin::TurnDirection,
         angle_deg: f64,
     },
@@ -224,6 +234,7 @@ pub enum MissionRequest {
     Stop,
 }
 
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum MissionState {
@@ -244,6 +255,7 @@ impl MissionState {
 }
 
 /// A mission and its state (contract: `shoal/fish/{id}/mission`, the REST API).
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Mission {
     pub id: String,
@@ -264,6 +276,7 @@ pub struct Mission {
 }
 
 /// `shoal/missions/new` query payload.
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct MissionSubmit {

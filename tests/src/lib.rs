@@ -267,3 +267,6 @@ pub async fn wait_fish(
         ),
     }
 }
+
+/// Samples and stand-in services for the gateway and browser tests.
+pub mod gateway_support;

@@ -82,6 +82,7 @@ pub enum AckCode {
 }
 
 /// Which waveform the fish runs (telemetry `state` bits 0-2).
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum GaitKind {

@@ -1,1 +1,288 @@
-//! shoal-gateway: The operator surface: axum REST API, WebSocket stream, dashboard. (Being built.)
+//! shoal-gateway: the operator surface. An axum REST API (DESIGN §6), a WebSocket
+//! stream of twin, link and mission events, Prometheus metrics, and the dashboard
+//! (web-ui/, embedded), all fed from Zenoh.
+//!
+//! The gateway holds no fleet state of its own beyond a cache of the latest sample
+//! of each key: twin states come from the twin service (`{root}/fish/*/twin`), link
+//! and telemetry from the bridges, observed poses from a tank tracker, missions
+//! from the missions service (its queryables `{root}/missions/{new,list,abort}` and
+//! status changes on `{root}/fish/*/mission`). The e-stop is a put on
+//! `{root}/fleet/estop`.
+//!
+//! # Layout
+//! - [`run`] / [`serve`]: the service: Zenoh ingest, HTTP server, graceful shutdown.
+//! - [`app`]: the router (tests call `app(state).oneshot(request)`).
+//! - `api`: the REST handlers and their types; `openapi`: the document.
+//! - `auth`: bearer tokens, compared in constant time.
+//! - `fleet`: the cache of the latest samples per fish, and the event stream.
+//! - `missions`: the missions service's queryables, seen from here.
+//! - `validate`: request checks done before anything reaches Zenoh.
+//! - `stream`: the WebSocket; `metrics`: `/metrics`; `ui`: the dashboard files.
+//!
+//! # Known limitations
+//! - Mission reads (`GET /api/missions...`) ask the missions service each time; when
+//!   it is down they answer 503 rather than from the gateway's cache.
+//! - `GET /api/missions/{id}` lists every mission and picks one (the contract has no
+//!   by-id query).
+//! - The twin step time is not in the twin state; `/metrics` shows the interval
+//!   between twin states as received instead.
+
+pub mod api;
+pub mod auth;
+pub mod fleet;
+mod metrics;
+mod missions;
+pub mod openapi;
+pub mod problem;
+mod stream;
+mod ui;
+pub mod validate;
+
+use std::net::SocketAddr;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use axum::http::StatusCode;
+use axum::response::IntoResponse;
+use axum::routing::{delete, get, post};
+use axum::Router;
+use shoal_proto::{Keys, Topic};
+use tokio::net::TcpListener;
+use tokio_util::sync::CancellationToken;
+use zenoh::Session;
+
+pub use auth::Token;
+pub use fleet::Fleet;
+pub use problem::Problem;
+
+/// Who may read and write.
+#[derive(Debug, Clone)]
+pub struct AuthConfig {
+    /// Needed for every write (missions, abort, e-stop).
+    pub operator: Token,
+    /// May read when reads need a token; refused (403) for writes.
+    pub viewer: Option<Token>,
+    /// Reads need the viewer (or operator) token; otherwise reads are open.
+    pub reads_need_token: bool,
+}
+
+#[derive(Debug, Clone)]
+pub struct GatewayConfig {
+    /// Where the HTTP server listens.
+    pub http: SocketAddr,
+    pub auth: AuthConfig,
+    /// The fleet's key root.
+    pub keys: Keys,
+    /// How long to wait for the missions service before answering 503.
+    pub missions_timeout: Duration,
+    /// A fish whose link status is older than this counts as lost (the bridge
+    /// reports every second).
+    pub link_stale: Duration,
+}
+
+impl GatewayConfig {
+    pub fn new(http: SocketAddr, operator: Token) -> Self {
+        GatewayConfig {
+            http,
+            auth: AuthConfig {
+                operator,
+                viewer: None,
+                reads_need_token: false,
+            },
+            keys: Keys::default(),
+            missions_timeout: Duration::from_secs(3),
+            link_stale: Duration::from_secs(3),
+        }
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum GatewayError {
+    #[error("cannot listen on {addr}: {source}")]
+    Bind {
+        addr: SocketAddr,
+        source: std::io::Error,
+    },
+    #[error("the HTTP server failed: {0}")]
+    Serve(std::io::Error),
+    #[error("zenoh: {0}")]
+    Zenoh(zenoh::Error),
+}
+
+/// Everything a handler needs; cheap to clone.
+#[derive(Clone)]
+pub struct AppState {
+    inner: Arc<Inner>,
+}
+
+struct Inner {
+    config: GatewayConfig,
+    session: Session,
+    fleet: Arc<Fleet>,
+    http: metrics::HttpMetrics,
+    started: Instant,
+    /// Ends WebSocket streams (graceful shutdown waits for them).
+    shutdown: CancellationToken,
+}
+
+impl AppState {
+    /// State fed from `session`: declares the subscribers and starts the ingest
+    /// tasks (they stop with `shutdown`), and asks the twin service and the missions
+    /// service for what they already know, so a gateway started late is not blank.
+    pub async fn connect(
+        config: GatewayConfig,
+        session: Session,
+        shutdown: CancellationToken,
+    ) -> Result<AppState, GatewayError> {
+        let fleet = Arc::new(Fleet::new(config.link_stale));
+        for topic in [
+            Topic::Twin,
+            Topic::Link,
+            Topic::Telemetry,
+            Topic::Observed,
+            Topic::Mission,
+        ] {
+            let sub = session
+                .declare_subscriber(config.keys.every_fish(topic))
+                .await
+                .map_err(GatewayError::Zenoh)?;
+            let fleet = fleet.clone();
+            let keys = config.keys.clone();
+            let stop = shutdown.clone();
+            tokio::spawn(async move {
+                loop {
+                    tokio::select! {
+                        _ = stop.cancelled() => break,
+                        s = sub.recv_async() => {
+                            let Ok(s) = s else { break };
+                            if let Some((id, t)) = keys.parse_fish_key(s.key_expr().as_str()) {
+                                if t == topic {
+                                    fleet.ingest(id, t, &s.payload().to_bytes());
+                                }
+                            }
+                        }
+                    }
+                }
+            });
+        }
+        let state = AppState {
+            inner: Arc::new(Inner {
+                config,
+                session,
+                fleet,
+                http: metrics::HttpMetrics::default(),
+                started: Instant::now(),
+                shutdown,
+            }),
+        };
+        tokio::spawn(state.clone().catch_up());
+        Ok(state)
+    }
+
+    /// Late joiner: the latest twin of every fish, and every known mission.
+    async fn catch_up(self) {
+        let inner = &self.inner;
+        let twins = inner.config.keys.every_fish(Topic::Twin);
+        if let Ok(replies) = inner
+            .session
+            .get(&twins)
+            .timeout(Duration::from_secs(2))
+            .await
+        {
+            while let Ok(reply) = replies.recv_async().await {
+                if let Ok(s) = reply.result() {
+                    if let Some((id, Topic::Twin)) =
+                        inner.config.keys.parse_fish_key(s.key_expr().as_str())
+                    {
+                        inner.fleet.ingest(id, Topic::Twin, &s.payload().to_bytes());
+                    }
+                }
+            }
+        }
+        if let Ok(ms) = missions::list(
+            &inner.session,
+            &inner.config.keys.missions_list(),
+            Duration::from_secs(2),
+        )
+        .await
+        {
+            inner.fleet.remember_missions(&ms);
+        }
+    }
+
+    pub fn fleet(&self) -> &Fleet {
+        &self.inner.fleet
+    }
+}
+
+async fn not_found() -> axum::response::Response {
+    Problem::not_found("no such route: see /api/openapi.json for the routes").into_response()
+}
+
+async fn method_not_allowed() -> axum::response::Response {
+    Problem::new(
+        StatusCode::METHOD_NOT_ALLOWED,
+        "this route does not take that method: see /api/openapi.json",
+    )
+    .into_response()
+}
+
+/// The router: exactly the routes of DESIGN §6, and the dashboard's files.
+pub fn app(state: AppState) -> Router {
+    Router::new()
+        .route("/api/health", get(api::health))
+        .route("/api/fish", get(api::list_fish))
+        .route("/api/fish/{id}", get(api::get_fish))
+        .route("/api/fish/{id}/twin", get(api::get_twin))
+        .route("/api/fish/{id}/missions", post(api::post_fish_mission))
+        .route("/api/missions", get(api::list_missions))
+        .route(
+            "/api/missions/{mission_id}",
+            get(api::get_mission).merge(delete(api::abort_mission)),
+        )
+        .route("/api/fleet/missions", post(api::post_fleet_mission))
+        .route("/api/fleet/estop", post(api::estop))
+        .route("/api/stream", get(stream::stream))
+        .route("/api/openapi.json", get(api::openapi))
+        .route("/metrics", get(metrics::metrics))
+        .route("/", get(ui::index))
+        .route("/index.html", get(ui::index))
+        .route("/app.js", get(ui::app_js))
+        .route("/style.css", get(ui::style_css))
+        .fallback(not_found)
+        .method_not_allowed_fallback(method_not_allowed)
+        .layer(axum::middleware::from_fn_with_state(
+            state.clone(),
+            metrics::track,
+        ))
+        .with_state(state)
+}
+
+/// Serve on `listener` until `shutdown`; WebSocket streams close first.
+pub async fn serve(
+    state: AppState,
+    listener: TcpListener,
+    shutdown: CancellationToken,
+) -> Result<(), GatewayError> {
+    let router = app(state);
+    axum::serve(listener, router)
+        .with_graceful_shutdown(shutdown.cancelled_owned())
+        .await
+        .map_err(GatewayError::Serve)
+}
+
+/// Run the gateway until `shutdown` is cancelled.
+pub async fn run(
+    config: GatewayConfig,
+    session: Session,
+    shutdown: CancellationToken,
+) -> Result<(), GatewayError> {
+    let addr = config.http;
+    let listener = TcpListener::bind(addr)
+        .await
+        .map_err(|source| GatewayError::Bind { addr, source })?;
+    let local = listener.local_addr().unwrap_or(addr);
+    let state = AppState::connect(config, session, shutdown.clone()).await?;
+    tracing::info!("gateway listening on http://{local}/");
+    serve(state, listener, shutdown).await
+}

@@ -3,6 +3,7 @@
 
 mod cmd_bench;
 mod cmd_bridge;
+mod cmd_gateway;
 mod cmd_model;
 mod cmd_sim;
 mod zenoh_args;
@@ -29,6 +30,8 @@ enum Command {
     Sim(cmd_sim::SimArgs),
     /// Link each fish's radio serial port to Zenoh.
     Bridge(cmd_bridge::BridgeArgs),
+    /// The REST API, WebSocket stream and dashboard (token: SHOAL_OPERATOR_TOKEN).
+    Gateway(cmd_gateway::GatewayArgs),
     /// The twin's model on its own: the paper's figures (JSON on the last line).
     Model(cmd_model::ModelArgs),
     /// Measure the running stack (see BENCHMARKS.md).
@@ -92,6 +95,7 @@ fn main() -> ExitCode {
         match cli.command {
             Command::Sim(args) => cmd_sim::run(args, shutdown).await,
             Command::Bridge(args) => cmd_bridge::run(args, shutdown).await,
+            Command::Gateway(args) => cmd_gateway::run(args, shutdown).await,
             Command::Bench(args) => cmd_bench::run(args, shutdown).await,
             Command::Model(_) => unreachable!("handled before the runtime starts"),
         }

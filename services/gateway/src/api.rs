@@ -1,0 +1,619 @@
+//! The REST routes of DESIGN §6, their request and response types, and their
+//! OpenAPI description (each handler's `#[utoipa::path]`).
+
+use axum::body::{Body, Bytes};
+use axum::extract::{Path, RawQuery, State};
+use axum::http::{header, HeaderValue, StatusCode};
+use axum::response::{IntoResponse, Response};
+use axum::Json;
+use serde::{Deserialize, Serialize};
+use shoal_proto::messages::{
+    Estop, LinkState, Mission, MissionState, MissionSubmit, ObservedPose, TwinSource,
+};
+use shoal_proto::FishId;
+
+use crate::auth::{Operator, Reader};
+use crate::fleet::now_s;
+use crate::problem::Problem;
+use crate::validate;
+use crate::AppState;
+
+/// `GET /api/health`.
+#[derive(Debug, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct Health {
+    /// "ok" while the gateway serves.
+    pub status: String,
+    pub version: String,
+    /// Fish seen so far.
+    pub fish: usize,
+    pub uptime_s: f64,
+    /// WebSocket clients connected to /api/stream.
+    pub stream_clients: usize,
+}
+
+/// The radio link of a fish as the gateway sees it.
+#[derive(Debug, Clone, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct LinkSummary {
+    /// "lost" also when the bridge has stopped reporting the fish.
+    pub state: LinkState,
+    /// Why the link is lost, in words.
+    pub reason: Option<String>,
+    /// The fish's serial port, once a bridge has reported it.
+    pub port: Option<String>,
+    pub frames_rx: u64,
+    pub frames_tx: u64,
+    /// Frames the fish sent that never arrived.
+    pub frames_lost: u64,
+    /// frames_lost / (frames_rx + frames_lost), 0..1.
+    pub packet_loss: f64,
+    pub framing_errors: u64,
+    pub crc_errors: u64,
+    pub mac_rejects: u64,
+    pub replay_rejects: u64,
+    pub malformed: u64,
+    pub cmds_sent: u64,
+    pub cmds_acked: u64,
+    pub cmds_failed: u64,
+    pub retries: u64,
+    /// When the bridge last heard a valid frame (seconds since the UNIX epoch).
+    pub last_heard_s: Option<f64>,
+    /// Seconds since then.
+    pub heard_ago_s: Option<f64>,
+}
+
+impl LinkSummary {
+    pub fn never_heard() -> Self {
+        LinkSummary {
+            state: LinkState::Lost,
+            reason: Some("no bridge has reported this fish's link yet".into()),
+            port: None,
+            frames_rx: 0,
+            frames_tx: 0,
+            frames_lost: 0,
+            packet_loss: 0.0,
+            framing_errors: 0,
+            crc_errors: 0,
+            mac_rejects: 0,
+            replay_rejects: 0,
+            malformed: 0,
+            cmds_sent: 0,
+            cmds_acked: 0,
+            cmds_failed: 0,
+            retries: 0,
+            last_heard_s: None,
+            heard_ago_s: None,
+        }
+    }
+}
+
+/// The headline numbers of a twin state (the full state: `/api/fish/{id}/twin`).
+#[derive(Debug, Clone, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct TwinSummary {
+    pub t_s: f64,
+    pub x_m: f64,
+    pub y_m: f64,
+    pub heading_deg: f64,
+    pub speed_m_s: f64,
+    pub speed_bl_s: f64,
+    pub servo_deg: f64,
+    pub phi_deg: f64,
+    pub source: TwinSource,
+    /// Seconds since the gateway received this state.
+    pub age_s: f64,
+}
+
+/// One fish of `GET /api/fish`.
+#[derive(Debug, Clone, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct FishSummary {
+    pub id: FishId,
+    /// "Fish N", as the dashboard labels it.
+    pub name: String,
+    pub link: LinkSummary,
+    /// From the fish's telemetry, once heard.
+    pub battery_v: Option<f64>,
+    pub failsafe: Option<bool>,
+    /// The mission running (or queued) on this fish, or null.
+    pub mission: Option<Mission>,
+    pub twin: Option<TwinSummary>,
+    /// The pose a tank tracker saw, when there is one.
+    pub observed: Option<ObservedPose>,
+}
+
+/// `POST /api/fleet/missions`: one mission for several fish, started together.
+#[derive(Debug, Clone, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct FleetMissionRequest {
+    pub fish: Vec<FishId>,
+    pub mission: shoal_proto::messages::MissionRequest,
+}
+
+/// `POST /api/fleet/estop` body (optional).
+#[derive(Debug, Clone, Default, Serialize, Deserialize, utoipa::ToSchema)]
+#[serde(deny_unknown_fields)]
+pub struct EstopRequest {
+    /// Why, for the log.
+    #[serde(default)]
+    pub reason: Option<String>,
+}
+
+/// `POST /api/fleet/estop` answer.
+#[derive(Debug, Clone, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct EstopResponse {
+    /// The key the e-stop was published on.
+    pub key: String,
+    /// Fish the gateway knows of, all of which the bridges stop.
+    pub fish: Vec<FishId>,
+    pub t_s: f64,
+}
+
+fn json_response(status: StatusCode, body: &impl Serialize) -> Response {
+    match serde_json::to_vec(body) {
+        Ok(b) => (
+            status,
+            [(
+                header::CONTENT_TYPE,
+                HeaderValue::from_static("application/json"),
+            )],
+            b,
+        )
+            .into_response(),
+        Err(e) => Problem::new(
+            StatusCode::INTERNAL_SERVER_ERROR,
+            format!("cannot encode the answer: {e}"),
+        )
+        .into_response(),
+    }
+}
+
+/// A fish id from the path that the gateway has seen, or 400 / 404.
+fn known_fish(state: &AppState, raw: &str) -> Result<FishId, Problem> {
+    let id = validate::fish_id(raw, "id")?;
+    if state.inner.fleet.is_known(id) {
+        Ok(id)
+    } else {
+        Err(Problem::not_found(format!(
+            "fish {id} is unknown: no bridge, twin or mission has mentioned it (known fish: {})",
+            list_ids(&state.inner.fleet.ids())
+        ))
+        .field("id")
+        .value(id.get()))
+    }
+}
+
+fn list_ids(ids: &[FishId]) -> String {
+    if ids.is_empty() {
+        "none yet".into()
+    } else {
+        ids.iter()
+            .map(|i| i.to_string())
+            .collect::<Vec<_>>()
+            .join(", ")
+    }
+}
+
+#[utoipa::path(get, path = "/api/health", tag = "fleet",
+    responses((status = 200, description = "The gateway is serving", body = Health)))]
+pub async fn health(State(state): State<AppState>) -> Response {
+    json_response(
+        StatusCode::OK,
+        &Health {
+            status: "ok".into(),
+            version: env!("CARGO_PKG_VERSION").into(),
+            fish: state.inner.fleet.ids().len(),
+            uptime_s: state.inner.started.elapsed().as_secs_f64(),
+            stream_clients: state.inner.fleet.clients(),
+        },
+    )
+}
+
+#[utoipa::path(get, path = "/api/fish", tag = "fleet",
+    responses(
+        (status = 200, description = "Every fish seen, by id", body = [FishSummary]),
+        (status = 401, description = "Reads need a token here", body = Problem, content_type = "application/problem+json"),
+    ))]
+pub async fn list_fish(_: Reader, State(state): State<AppState>) -> Response {
+    json_response(StatusCode::OK, &state.inner.fleet.summaries())
+}
+
+#[utoipa::path(get, path = "/api/fish/{id}", tag = "fleet",
+    params(("id" = u8, Path, description = "Fish id, 1..=250")),
+    responses(
+        (status = 200, body = FishSummary),
+        (status = 400, description = "Not a fish id", body = Problem, content_type = "application/problem+json"),
+        (status = 404, description = "Fish never seen", body = Problem, content_type = "application/problem+json"),
+    ))]
+pub async fn get_fish(
+    _: Reader,
+    State(state): State<AppState>,
+    Path(id): Path<String>,
+) -> Response {
+    match known_fish(&state, &id).and_then(|id| {
+        state
+            .inner
+            .fleet
+            .summary(id)
+            .ok_or_else(|| Problem::not_found(format!("fish {id} is unknown")))
+    }) {
+        Ok(s) => json_response(StatusCode::OK, &s),
+        Err(p) => p.into_response(),
+    }
+}
+
+#[utoipa::path(get, path = "/api/fish/{id}/twin", tag = "fleet",
+    params(("id" = u8, Path, description = "Fish id, 1..=250")),
+    responses(
+        (status = 200, description = "The twin's latest state, as the twin service published it", body = shoal_proto::messages::TwinSnapshot),
+        (status = 404, description = "Fish never seen, or no twin state yet", body = Problem, content_type = "application/problem+json"),
+    ))]
+pub async fn get_twin(
+    _: Reader,
+    State(state): State<AppState>,
+    Path(id): Path<String>,
+) -> Response {
+    let id = match known_fish(&state, &id) {
+        Ok(id) => id,
+        Err(p) => return p.into_response(),
+    };
+    match state.inner.fleet.twin_json(id).flatten() {
+        Some(bytes) => (
+            StatusCode::OK,
+            [(
+                header::CONTENT_TYPE,
+                HeaderValue::from_static("application/json"),
+            )],
+            Body::from(bytes),
+        )
+            .into_response(),
+        None => Problem::not_found(format!(
+            "fish {id} has no twin state yet: is the twin service running?"
+        ))
+        .field("id")
+        .value(id.get())
+        .into_response(),
+    }
+}
+
+/// Send a mission submission, remember what was created.
+async fn submit(state: &AppState, sub: MissionSubmit) -> Result<Vec<Mission>, Problem> {
+    let inner = &state.inner;
+    let created = crate::missions::submit(
+        &inner.session,
+        &inner.config.keys.missions_new(),
+        &sub,
+        inner.config.missions_timeout,
+    )
+    .await?;
+    inner.fleet.remember_missions(&created);
+    tracing::info!(
+        fish = %list_ids(&sub.fish),
+        missions = %created.iter().map(|m| m.id.as_str()).collect::<Vec<_>>().join(","),
+        "mission submitted"
+    );
+    Ok(created)
+}
+
+#[utoipa::path(post, path = "/api/fish/{id}/missions", tag = "missions",
+    params(("id" = u8, Path, description = "Fish id, 1..=250")),
+    request_body(content = shoal_proto::messages::MissionRequest, description = "What the fish should do",
+        example = json!({"kind":"swim","frequency_hz":2,"amplitude_deg":40,"duration_s":10})),
+    security(("operator" = [])),
+    responses(
+        (status = 201, description = "The mission, as the missions service created it", body = Mission),
+        (status = 400, description = "Malformed or out of range; names the field and value", body = Problem, content_type = "application/problem+json"),
+        (status = 401, description = "No or a wrong token", body = Problem, content_type = "application/problem+json"),
+        (status = 403, description = "A viewer token", body = Problem, content_type = "application/problem+json"),
+        (status = 404, description = "Fish never seen", body = Problem, content_type = "application/problem+json"),
+        (status = 409, description = "Refused by the missions service (e.g. link lost)", body = Problem, content_type = "application/problem+json"),
+        (status = 503, description = "The missions service is not answering", body = Problem, content_type = "application/problem+json"),
+    ))]
+pub async fn post_fish_mission(
+    _: Operator,
+    State(state): State<AppState>,
+    Path(id): Path<String>,
+    body: Bytes,
+) -> Response {
+    let result = async {
+        let id = known_fish(&state, &id)?;
+        let v = validate::json_body(&body)?;
+        let mission = validate::mission(&v, "")?;
+        let mut created = submit(
+            &state,
+            MissionSubmit {
+                fish: vec![id],
+                mission,
+            },
+        )
+        .await?;
+        created.pop().ok_or_else(|| {
+            Problem::new(
+                StatusCode::BAD_GATEWAY,
+                "the missions service answered with no mission",
+            )
+        })
+    }
+    .await;
+    match result {
+        Ok(m) => {
+            let mut r = json_response(StatusCode::CREATED, &m);
+            if let Ok(loc) = HeaderValue::from_str(&format!("/api/missions/{}", m.id)) {
+                r.headers_mut().insert(header::LOCATION, loc);
+            }
+            r
+        }
+        Err(p) => p.into_response(),
+    }
+}
+
+#[utoipa::path(post, path = "/api/fleet/missions", tag = "missions",
+    request_body(content = FleetMissionRequest,
+        example = json!({"fish":[1,2,3],"mission":{"kind":"swim","frequency_hz":2,"amplitude_deg":40}})),
+    security(("operator" = [])),
+    responses(
+        (status = 201, description = "One mission per fish, sharing a group id", body = [Mission]),
+        (status = 400, body = Problem, content_type = "application/problem+json"),
+        (status = 401, body = Problem, content_type = "application/problem+json"),
+        (status = 403, body = Problem, content_type = "application/problem+json"),
+        (status = 404, description = "A fish never seen", body = Problem, content_type = "application/problem+json"),
+        (status = 503, body = Problem, content_type = "application/problem+json"),
+    ))]
+pub async fn post_fleet_mission(
+    _: Operator,
+    State(state): State<AppState>,
+    body: Bytes,
+) -> Response {
+    let result = async {
+        let v = validate::json_body(&body)?;
+        let obj = v.as_object().ok_or_else(|| {
+            Problem::bad_request(
+                "the body must be a JSON object {\"fish\": [ids], \"mission\": {...}}",
+            )
+        })?;
+        if let Some(extra) = obj.keys().find(|k| *k != "fish" && *k != "mission") {
+            return Err(Problem::bad_request(format!(
+                "{extra} is not a field of a fleet mission: its fields are fish, mission"
+            ))
+            .field(extra.clone()));
+        }
+        let fish_v = obj.get("fish").ok_or_else(|| {
+            Problem::bad_request("fish is missing: a list of fish ids, e.g. [1, 2, 3]")
+                .field("fish")
+        })?;
+        let list = fish_v.as_array().filter(|a| !a.is_empty()).ok_or_else(|| {
+            Problem::bad_request(format!(
+                "fish = {fish_v} is not valid: it must be a non-empty list of fish ids"
+            ))
+            .field("fish")
+            .value(fish_v.clone())
+        })?;
+        let mut fish = Vec::with_capacity(list.len());
+        for (i, f) in list.iter().enumerate() {
+            let field = format!("fish[{i}]");
+            let id = validate::fish_id(&f.to_string(), &field)?;
+            if fish.contains(&id) {
+                return Err(
+                    Problem::bad_request(format!("{field} = {id} is listed twice"))
+                        .field(field)
+                        .value(id.get()),
+                );
+            }
+            if !state.inner.fleet.is_known(id) {
+                return Err(Problem::not_found(format!(
+                    "{field} = {id}: fish {id} is unknown (known fish: {})",
+                    list_ids(&state.inner.fleet.ids())
+                ))
+                .field(field)
+                .value(id.get()));
+            }
+            fish.push(id);
+        }
+        let mission_v = obj.get("mission").ok_or_else(|| {
+            Problem::bad_request("mission is missing: e.g. {\"kind\":\"stop\"}").field("mission")
+        })?;
+        let mission = validate::mission(mission_v, "mission.")?;
+        submit(&state, MissionSubmit { fish, mission }).await
+    }
+    .await;
+    match result {
+        Ok(ms) => json_response(StatusCode::CREATED, &ms),
+        Err(p) => p.into_response(),
+    }
+}
+
+#[utoipa::path(get, path = "/api/missions", tag = "missions",
+    params(
+        ("fish" = Option<u8>, Query, description = "Only this fish's missions"),
+        ("state" = Option<MissionState>, Query, description = "Only missions in this state"),
+    ),
+    responses(
+        (status = 200, body = [Mission]),
+        (status = 400, description = "A bad filter", body = Problem, content_type = "application/problem+json"),
+        (status = 503, body = Problem, content_type = "application/problem+json"),
+    ))]
+pub async fn list_missions(
+    _: Reader,
+    State(state): State<AppState>,
+    RawQuery(query): RawQuery,
+) -> Response {
+    let result = async {
+        let mut params = Vec::new();
+        for pair in query.as_deref().unwrap_or("").split('&').filter(|p| !p.is_empty()) {
+            let (k, v) = pair.split_once('=').unwrap_or((pair, ""));
+            match k {
+                "fish" => {
+                    let id = validate::fish_id(v, "fish")?;
+                    params.push(format!("fish={id}"));
+                }
+                "state" => {
+                    let s: MissionState = serde_json::from_value(serde_json::Value::String(v.into()))
+                        .map_err(|_| {
+                            Problem::bad_request(format!(
+                                "state = \"{}\" is not a mission state: it must be one of queued, running, succeeded, failed, aborted",
+                                v.chars().take(40).collect::<String>()
+                            ))
+                            .field("state")
+                            .value(v.chars().take(40).collect::<String>())
+                        })?;
+                    let name = serde_json::to_value(s).ok().and_then(|v| v.as_str().map(String::from)).unwrap_or_default();
+                    params.push(format!("state={name}"));
+                }
+                other => {
+                    return Err(Problem::bad_request(format!(
+                        "{} is not a filter of /api/missions: use fish= or state=",
+                        other.chars().take(40).collect::<String>()
+                    ))
+                    .field(other.chars().take(40).collect::<String>()))
+                }
+            }
+        }
+        let mut selector = state.inner.config.keys.missions_list();
+        if !params.is_empty() {
+            selector.push('?');
+            selector.push_str(&params.join(";"));
+        }
+        let ms = crate::missions::list(&state.inner.session, &selector, state.inner.config.missions_timeout).await?;
+        state.inner.fleet.remember_missions(&ms);
+        Ok(ms)
+    }
+    .await;
+    match result {
+        Ok(ms) => json_response(StatusCode::OK, &ms),
+        Err(p) => p.into_response(),
+    }
+}
+
+#[utoipa::path(get, path = "/api/missions/{mission_id}", tag = "missions",
+    params(("mission_id" = String, Path)),
+    responses(
+        (status = 200, body = Mission),
+        (status = 404, body = Problem, content_type = "application/problem+json"),
+        (status = 503, body = Problem, content_type = "application/problem+json"),
+    ))]
+pub async fn get_mission(
+    _: Reader,
+    State(state): State<AppState>,
+    Path(mission_id): Path<String>,
+) -> Response {
+    let result = async {
+        let id = validate::mission_id(&mission_id)?;
+        let ms = crate::missions::list(
+            &state.inner.session,
+            &state.inner.config.keys.missions_list(),
+            state.inner.config.missions_timeout,
+        )
+        .await?;
+        ms.into_iter().find(|m| m.id == id).ok_or_else(|| {
+            Problem::not_found(format!("mission {id} is unknown to the missions service"))
+                .field("mission_id")
+                .value(id)
+        })
+    }
+    .await;
+    match result {
+        Ok(m) => json_response(StatusCode::OK, &m),
+        Err(p) => p.into_response(),
+    }
+}
+
+#[utoipa::path(delete, path = "/api/missions/{mission_id}", tag = "missions",
+    params(("mission_id" = String, Path)),
+    security(("operator" = [])),
+    responses(
+        (status = 200, description = "The mission, aborted (or as it ended)", body = Mission),
+        (status = 401, body = Problem, content_type = "application/problem+json"),
+        (status = 403, body = Problem, content_type = "application/problem+json"),
+        (status = 404, body = Problem, content_type = "application/problem+json"),
+        (status = 503, body = Problem, content_type = "application/problem+json"),
+    ))]
+pub async fn abort_mission(
+    _: Operator,
+    State(state): State<AppState>,
+    Path(mission_id): Path<String>,
+) -> Response {
+    let result = async {
+        let id = validate::mission_id(&mission_id)?;
+        let m = crate::missions::abort(
+            &state.inner.session,
+            &state.inner.config.keys.missions_abort(),
+            id,
+            state.inner.config.missions_timeout,
+        )
+        .await
+        .map_err(|p| {
+            if p.status == 404 && p.field.is_none() {
+                p.field("mission_id").value(id)
+            } else {
+                p
+            }
+        })?;
+        state
+            .inner
+            .fleet
+            .remember_missions(std::slice::from_ref(&m));
+        tracing::info!(mission = %m.id, "mission abort requested");
+        Ok::<_, Problem>(m)
+    }
+    .await;
+    match result {
+        Ok(m) => json_response(StatusCode::OK, &m),
+        Err(p) => p.into_response(),
+    }
+}
+
+#[utoipa::path(post, path = "/api/fleet/estop", tag = "fleet",
+    request_body(content = Option<EstopRequest>, description = "Optional: why"),
+    security(("operator" = [])),
+    responses(
+        (status = 202, description = "Published: every bridge stops its fish, running missions abort", body = EstopResponse),
+        (status = 400, body = Problem, content_type = "application/problem+json"),
+        (status = 401, body = Problem, content_type = "application/problem+json"),
+        (status = 403, body = Problem, content_type = "application/problem+json"),
+        (status = 502, description = "Zenoh refused the publication", body = Problem, content_type = "application/problem+json"),
+    ))]
+pub async fn estop(_: Operator, State(state): State<AppState>, body: Bytes) -> Response {
+    let req = if body.iter().all(|b| b.is_ascii_whitespace()) {
+        EstopRequest::default()
+    } else {
+        match serde_json::from_slice::<EstopRequest>(&body) {
+            Ok(r) => r,
+            Err(e) => {
+                return Problem::bad_request(format!(
+                    "the e-stop body must be empty or {{\"reason\": \"...\"}}: {e}"
+                ))
+                .into_response()
+            }
+        }
+    };
+    let reason = req.reason.map(|r| r.chars().take(200).collect::<String>());
+    let payload = Estop {
+        source: "gateway".into(),
+        reason: Some(reason.unwrap_or_else(|| "e-stop from the REST API".into())),
+    };
+    let key = state.inner.config.keys.estop();
+    let put = state
+        .inner
+        .session
+        .put(&key, serde_json::to_vec(&payload).unwrap_or_default())
+        .encoding(zenoh::bytes::Encoding::APPLICATION_JSON)
+        .await;
+    if let Err(e) = put {
+        return Problem::new(
+            StatusCode::BAD_GATEWAY,
+            format!("cannot publish the e-stop on {key}: {e}"),
+        )
+        .into_response();
+    }
+    tracing::warn!(reason = ?payload.reason, "E-STOP published on {key}");
+    json_response(
+        StatusCode::ACCEPTED,
+        &EstopResponse {
+            key,
+            fish: state.inner.fleet.ids(),
+            t_s: now_s(),
+        },
+    )
+}
+
+#[utoipa::path(get, path = "/api/openapi.json", tag = "fleet",
+    responses((status = 200, description = "This document")))]
+pub async fn openapi() -> impl IntoResponse {
+    Json(crate::openapi::document())
+}

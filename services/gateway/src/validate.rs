@@ -1,0 +1,291 @@
+//! Request checks done in the gateway, before anything reaches Zenoh, so that a
+//! bad request gets an answer that names the field and the value even when the
+//! missions service is down. The hardware limits are shoal-twin's
+//! ([`shoal_twin::Gait::validate`]): amplitude 0-80 deg, frequency 0-3.5 Hz; never
+//! clamped.
+
+use serde_json::{Map, Value};
+use shoal_proto::messages::MissionRequest;
+use shoal_proto::FishId;
+use shoal_twin::{ActiveBodyParams, Gait};
+
+use crate::problem::Problem;
+
+/// Tank size (DESIGN §4: 2 m x 1 m), the bounds of a goto.
+pub const TANK_X_M: f64 = 2.0;
+pub const TANK_Y_M: f64 = 1.0;
+
+const KINDS: &str = "swim, turn, goto, stop";
+
+#[derive(Clone, Copy, PartialEq)]
+enum Ty {
+    Number,
+    Direction,
+}
+
+/// The fields of each kind: (name, type, required).
+fn fields(kind: &str) -> Option<&'static [(&'static str, Ty, bool)]> {
+    Some(match kind {
+        "swim" => &[
+            ("frequency_hz", Ty::Number, true),
+            ("amplitude_deg", Ty::Number, true),
+            ("bias_deg", Ty::Number, false),
+            ("duration_s", Ty::Number, false),
+            ("distance_m", Ty::Number, false),
+        ],
+        "turn" => &[
+            ("direction", Ty::Direction, true),
+            ("angle_deg", Ty::Number, true),
+        ],
+        "goto" => &[("x_m", Ty::Number, true), ("y_m", Ty::Number, true)],
+        "stop" => &[],
+        _ => return None,
+    })
+}
+
+/// Parse a JSON body, or a 400 that says why.
+pub fn json_body(body: &[u8]) -> Result<Value, Problem> {
+    if body.iter().all(|b| b.is_ascii_whitespace()) {
+        return Err(Problem::bad_request(
+            "the request body is empty: it must be a JSON object",
+        ));
+    }
+    serde_json::from_slice(body)
+        .map_err(|e| Problem::bad_request(format!("the request body is not valid JSON: {e}")))
+}
+
+/// A mission request object (the body of `POST /api/fish/{id}/missions`, the
+/// `mission` of a fleet mission). `at` prefixes field names ("mission.").
+pub fn mission(v: &Value, at: &str) -> Result<MissionRequest, Problem> {
+    let obj: &Map<String, Value> = v.as_object().ok_or_else(|| {
+        Problem::bad_request(format!(
+            "{} must be a JSON object with a \"kind\" ({KINDS})",
+            if at.is_empty() {
+                "the body"
+            } else {
+                at.trim_end_matches('.')
+            }
+        ))
+        .field(at.trim_end_matches('.').to_string())
+    })?;
+    let kind_field = format!("{at}kind");
+    let kind = match obj.get("kind") {
+        None => {
+            return Err(Problem::bad_request(format!(
+                "{kind_field} is missing: it must be one of {KINDS}"
+            ))
+            .field(kind_field))
+        }
+        Some(Value::String(k)) => k.as_str(),
+        Some(other) => {
+            return Err(Problem::bad_request(format!(
+                "{kind_field} = {other} is not a mission kind: it must be one of {KINDS}"
+            ))
+            .field(kind_field)
+            .value(other.clone()))
+        }
+    };
+    let Some(spec) = fields(kind) else {
+        return Err(Problem::bad_request(format!(
+            "{kind_field} = \"{kind}\" is not a mission kind: it must be one of {KINDS}"
+        ))
+        .field(kind_field)
+        .value(kind));
+    };
+    for (name, value) in obj {
+        if name == "kind" {
+            continue;
+        }
+        let Some((_, ty, _)) = spec.iter().find(|(n, _, _)| n == name) else {
+            let known: Vec<&str> = spec.iter().map(|(n, _, _)| *n).collect();
+            return Err(Problem::bad_request(format!(
+                "{at}{name} is not a field of a {kind} mission{}",
+                if known.is_empty() {
+                    " (it takes no fields)".to_string()
+                } else {
+                    format!(": its fields are {}", known.join(", "))
+                }
+            ))
+            .field(format!("{at}{name}"))
+            .value(value.clone()));
+        };
+        let ok = match ty {
+            Ty::Number => value.is_number(),
+            Ty::Direction => matches!(value.as_str(), Some("left" | "right")),
+        };
+        if !ok {
+            let want = match ty {
+                Ty::Number => "a number",
+                Ty::Direction => "\"left\" or \"right\"",
+            };
+            return Err(Problem::bad_request(format!(
+                "{at}{name} = {value} is not valid: it must be {want}"
+            ))
+            .field(format!("{at}{name}"))
+            .value(value.clone()));
+        }
+    }
+    for (name, _, required) in spec {
+        if *required && !obj.contains_key(*name) {
+            return Err(Problem::bad_request(format!(
+                "{at}{name} is missing: a {kind} mission needs it"
+            ))
+            .field(format!("{at}{name}")));
+        }
+    }
+    let req: MissionRequest = serde_json::from_value(v.clone())
+        .map_err(|e| Problem::bad_request(format!("the {kind} mission is not valid: {e}")))?;
+    check_ranges(&req, at)?;
+    Ok(req)
+}
+
+fn range(at: &str, field: &str, value: f64, ok: bool, rule: &str) -> Result<(), Problem> {
+    if ok {
+        Ok(())
+    } else {
+        Err(
+            Problem::bad_request(format!("{at}{field} = {value} is out of range: {rule}"))
+                .field(format!("{at}{field}"))
+                .value(value),
+        )
+    }
+}
+
+fn check_ranges(req: &MissionRequest, at: &str) -> Result<(), Problem> {
+    match *req {
+        MissionRequest::Swim {
+            frequency_hz,
+            amplitude_deg,
+            bias_deg,
+            duration_s,
+            distance_m,
+        } => {
+            let gait = Gait::Swim {
+                frequency_hz,
+                amplitude_deg,
+                bias_deg,
+            };
+            if let Err(e) = gait.validate(&ActiveBodyParams::default()) {
+                return Err(Problem::bad_request(format!("{at}{e}"))
+                    .field(format!("{at}{}", e.field))
+                    .value(e.value));
+            }
+            if let Some(d) = duration_s {
+                range(at, "duration_s", d, d > 0.0, "it must be more than 0 s")?;
+            }
+            if let Some(d) = distance_m {
+                range(at, "distance_m", d, d > 0.0, "it must be more than 0 m")?;
+            }
+            if duration_s.is_some() && distance_m.is_some() {
+                return Err(Problem::bad_request(format!(
+                    "{at}duration_s and {at}distance_m are both given: a swim ends after one of them, give only one"
+                ))
+                .field(format!("{at}distance_m")));
+            }
+            Ok(())
+        }
+        MissionRequest::Turn { angle_deg, .. } => range(
+            at,
+            "angle_deg",
+            angle_deg,
+            angle_deg > 0.0 && angle_deg <= 360.0,
+            "it must be within 0..=360 deg, and more than 0",
+        ),
+        MissionRequest::Goto { x_m, y_m } => {
+            range(
+                at,
+                "x_m",
+                x_m,
+                (0.0..=TANK_X_M).contains(&x_m),
+                &format!("it must be within 0..={TANK_X_M} m (inside the tank)"),
+            )?;
+            range(
+                at,
+                "y_m",
+                y_m,
+                (0.0..=TANK_Y_M).contains(&y_m),
+                &format!("it must be within 0..={TANK_Y_M} m (inside the tank)"),
+            )
+        }
+        MissionRequest::Stop => Ok(()),
+    }
+}
+
+/// A fish id from a path segment or a query parameter.
+pub fn fish_id(s: &str, field: &str) -> Result<FishId, Problem> {
+    s.parse::<FishId>().map_err(|_| {
+        Problem::bad_request(format!(
+            "{field} = \"{}\" is not a fish id: it must be a whole number within 1..=250",
+            s.chars().take(40).collect::<String>()
+        ))
+        .field(field.to_string())
+        .value(s.chars().take(40).collect::<String>())
+    })
+}
+
+/// A mission id from a path segment: what the missions service hands out
+/// (letters, digits, `-`, `_`, `.`, up to 128).
+pub fn mission_id(s: &str) -> Result<&str, Problem> {
+    if !s.is_empty()
+        && s.len() <= 128
+        && s.bytes()
+            .all(|b| b.is_ascii_alphanumeric() || matches!(b, b'-' | b'_' | b'.'))
+    {
+        Ok(s)
+    } else {
+        Err(Problem::bad_request(format!(
+            "mission_id = \"{}\" is not a mission id: letters, digits, '-', '_' and '.', up to 128",
+            s.chars().take(40).collect::<String>()
+        ))
+        .field("mission_id"))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use serde_json::json;
+
+    #[test]
+    fn limits_name_field_and_value() {
+        let e = mission(
+            &json!({"kind":"swim","frequency_hz":2,"amplitude_deg":120}),
+            "",
+        )
+        .unwrap_err();
+        assert_eq!(e.field.as_deref(), Some("amplitude_deg"));
+        assert!(
+            e.detail.contains("120") && e.detail.contains("80"),
+            "{}",
+            e.detail
+        );
+        let e = mission(
+            &json!({"kind":"swim","frequency_hz":5,"amplitude_deg":20}),
+            "mission.",
+        )
+        .unwrap_err();
+        assert_eq!(e.field.as_deref(), Some("mission.frequency_hz"));
+        assert!(e.detail.contains("3.5"), "{}", e.detail);
+    }
+
+    #[test]
+    fn kinds_and_shapes() {
+        let e = mission(&json!({"kind":"dance"}), "").unwrap_err();
+        assert_eq!(e.field.as_deref(), Some("kind"));
+        assert!(e.detail.contains("dance"));
+        assert!(mission(&json!({"kind":"stop"}), "").is_ok());
+        assert!(mission(
+            &json!({"kind":"turn","direction":"left","angle_deg":90}),
+            ""
+        )
+        .is_ok());
+        let e = mission(&json!({"kind":"turn","direction":"up","angle_deg":90}), "").unwrap_err();
+        assert_eq!(e.field.as_deref(), Some("direction"));
+        let e = mission(&json!({"kind":"goto","x_m":2.5,"y_m":0.5}), "").unwrap_err();
+        assert_eq!(e.field.as_deref(), Some("x_m"));
+        let e = mission(&json!({"kind":"swim","amplitude_deg":20}), "").unwrap_err();
+        assert_eq!(e.field.as_deref(), Some("frequency_hz"));
+        let e = mission(&json!({"kind":"stop","speed":1}), "").unwrap_err();
+        assert_eq!(e.field.as_deref(), Some("speed"));
+    }
+}

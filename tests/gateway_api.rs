@@ -1,0 +1,929 @@
+//! The REST API through `app(state).oneshot(request)`, every route with good and
+//! bad input and auth. The gateway's state is fed through a real Zenoh session on
+//! loopback: the test publishes link and twin samples as a bridge and the twin
+//! service would. Mission routes talk to `StandInMissions`, an in-test stand-in
+//! for the missions service (its Zenoh contract), until that service is merged.
+//! The WebSocket test runs a real HTTP server on 127.0.0.1:0.
+
+use std::time::Duration;
+
+use axum::body::Body;
+use axum::http::{header, Method, Request, StatusCode};
+use futures::{SinkExt, StreamExt};
+use http_body_util::BodyExt;
+use serde_json::{json, Value};
+use shoal_e2e::gateway_support::{link_status, put_json, twin_snapshot, StandInMissions};
+use shoal_e2e::zenoh_pair;
+use shoal_gateway::{app, AppState, GatewayConfig, Token};
+use shoal_proto::messages::{Estop, Mission, MissionRequest, MissionState, TwinSnapshot};
+use shoal_proto::{FishId, Keys, Topic};
+use tokio_util::sync::CancellationToken;
+use tower::ServiceExt;
+use zenoh::Session;
+
+const OPERATOR: &str = "operator-token-0123456789";
+const VIEWER: &str = "viewer-token-0123456789ab";
+
+struct Harness {
+    state: AppState,
+    feeder: Session,
+    keys: Keys,
+    missions: Option<StandInMissions>,
+    shutdown: CancellationToken,
+}
+
+struct Reply {
+    status: StatusCode,
+    headers: axum::http::HeaderMap,
+    body: Value,
+    text: String,
+}
+
+impl Harness {
+    /// A gateway fed by three fish (links for 1-3, twins for 1-2), with the
+    /// stand-in missions service when `missions`.
+    async fn start(missions: bool, reads_need_token: bool) -> Harness {
+        shoal_e2e::init_logs();
+        let (gw, feeder) = zenoh_pair().await;
+        let mut config = GatewayConfig::new(
+            "127.0.0.1:0".parse().unwrap(),
+            Token::new(OPERATOR).unwrap(),
+        );
+        config.auth.viewer = Some(Token::new(VIEWER).unwrap());
+        config.auth.reads_need_token = reads_need_token;
+        config.missions_timeout = Duration::from_secs(2);
+        let shutdown = CancellationToken::new();
+        let state = AppState::connect(config, gw, shutdown.clone())
+            .await
+            .unwrap();
+        let keys = Keys::default();
+        let missions = if missions {
+            // Fish 3's link is "lost" for the missions service: it refuses.
+            Some(StandInMissions::start(feeder.clone(), keys.clone(), vec![3]).await)
+        } else {
+            None
+        };
+        let h = Harness {
+            state,
+            feeder,
+            keys,
+            missions,
+            shutdown,
+        };
+        // Declarations spread asynchronously: publish until the gateway has all three.
+        let deadline = tokio::time::Instant::now() + Duration::from_secs(10);
+        loop {
+            h.feed().await;
+            if h.state.fleet().ids().len() == 3
+                && h.state.fleet().twin_json(fid(2)).flatten().is_some()
+            {
+                break;
+            }
+            assert!(
+                tokio::time::Instant::now() < deadline,
+                "gateway never saw the fish"
+            );
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+        if h.missions.is_some() {
+            // ... and until the stand-in's queryables are reachable.
+            loop {
+                let r = h
+                    .call(Method::GET, "/api/missions", Some(OPERATOR), None)
+                    .await;
+                if r.status == StatusCode::OK {
+                    break;
+                }
+                assert!(
+                    tokio::time::Instant::now() < deadline,
+                    "missions never answered: {}",
+                    r.text
+                );
+                tokio::time::sleep(Duration::from_millis(50)).await;
+            }
+        }
+        h
+    }
+
+    async fn feed(&self) {
+        for id in 1..=3u8 {
+            put_json(
+                &self.feeder,
+                &self.keys.fish(fid(id), Topic::Link),
+                &link_status(id),
+            )
+            .await;
+        }
+        for id in 1..=2u8 {
+            let t = twin_snapshot(id, 0.5 * f64::from(id), 0.5, 90.0);
+            put_json(&self.feeder, &self.keys.fish(fid(id), Topic::Twin), &t).await;
+        }
+    }
+
+    async fn call(
+        &self,
+        method: Method,
+        uri: &str,
+        token: Option<&str>,
+        body: Option<&str>,
+    ) -> Reply {
+        let mut req = Request::builder().method(method).uri(uri);
+        if let Some(t) = token {
+            req = req.header(header::AUTHORIZATION, format!("Bearer {t}"));
+        }
+        let req = match body {
+            Some(b) => req
+                .header(header::CONTENT_TYPE, "application/json")
+                .body(Body::from(b.to_string())),
+            None => req.body(Body::empty()),
+        }
+        .unwrap();
+        let resp = app(self.state.clone()).oneshot(req).await.unwrap();
+        let status = resp.status();
+        let headers = resp.headers().clone();
+        let bytes = resp.into_body().collect().await.unwrap().to_bytes();
+        let text = String::from_utf8_lossy(&bytes).to_string();
+        let body = serde_json::from_slice(&bytes).unwrap_or(Value::Null);
+        Reply {
+            status,
+            headers,
+            body,
+            text,
+        }
+    }
+
+    async fn post(&self, uri: &str, token: Option<&str>, body: &str) -> Reply {
+        self.call(Method::POST, uri, token, Some(body)).await
+    }
+
+    async fn get(&self, uri: &str) -> Reply {
+        self.call(Method::GET, uri, None, None).await
+    }
+}
+
+impl Drop for Harness {
+    fn drop(&mut self) {
+        self.shutdown.cancel();
+    }
+}
+
+fn fid(id: u8) -> FishId {
+    FishId::new(id).unwrap()
+}
+
+/// A problem+json answer with this status naming this field.
+#[track_caller]
+fn problem(r: &Reply, status: StatusCode, field: Option<&str>) {
+    assert_eq!(r.status, status, "{}", r.text);
+    assert_eq!(
+        r.headers
+            .get(header::CONTENT_TYPE)
+            .and_then(|v| v.to_str().ok()),
+        Some("application/problem+json"),
+        "{}",
+        r.text
+    );
+    assert_eq!(r.body["status"], status.as_u16(), "{}", r.text);
+    assert!(
+        !r.body["detail"].as_str().unwrap_or("").is_empty(),
+        "{}",
+        r.text
+    );
+    if let Some(f) = field {
+        assert_eq!(r.body["field"], f, "{}", r.text);
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn health_fleet_and_twin_reads() {
+    let h = Harness::start(false, false).await;
+    let r = h.get("/api/health").await;
+    assert_eq!(r.status, StatusCode::OK);
+    assert_eq!(r.body["status"], "ok");
+    assert_eq!(r.body["fish"], 3);
+
+    let r = h.get("/api/fish").await;
+    assert_eq!(r.status, StatusCode::OK, "{}", r.text);
+    let fish = r.body.as_array().unwrap();
+    assert_eq!(fish.len(), 3);
+    for (i, f) in fish.iter().enumerate() {
+        let id = i as u64 + 1;
+        assert_eq!(f["id"], id);
+        assert_eq!(f["name"], format!("Fish {id}"));
+        assert_eq!(f["link"]["state"], "up", "{f}");
+        assert_eq!(f["link"]["frames_rx"], 100);
+        assert_eq!(f["link"]["crc_errors"], 2);
+        assert_eq!(f["link"]["frames_lost"], 5);
+        assert!((f["link"]["packet_loss"].as_f64().unwrap() - 5.0 / 105.0).abs() < 1e-9);
+        assert!(f["link"]["last_heard_s"].as_f64().unwrap() > 1e9);
+        assert!(f["mission"].is_null());
+    }
+    assert_eq!(fish[0]["twin"]["x_m"], 0.5);
+    assert_eq!(fish[1]["twin"]["heading_deg"], 90.0);
+    assert!(fish[2]["twin"].is_null(), "fish 3 has no twin: {}", fish[2]);
+
+    let r = h.get("/api/fish/2").await;
+    assert_eq!(r.status, StatusCode::OK);
+    assert_eq!(r.body["id"], 2);
+    problem(
+        &h.get("/api/fish/9").await,
+        StatusCode::NOT_FOUND,
+        Some("id"),
+    );
+    let r = h.get("/api/fish/0").await;
+    problem(&r, StatusCode::BAD_REQUEST, Some("id"));
+    assert!(
+        r.body["detail"].as_str().unwrap().contains("1..=250"),
+        "{}",
+        r.text
+    );
+    problem(
+        &h.get("/api/fish/abc").await,
+        StatusCode::BAD_REQUEST,
+        Some("id"),
+    );
+
+    let r = h.get("/api/fish/1/twin").await;
+    assert_eq!(r.status, StatusCode::OK);
+    let twin: TwinSnapshot = serde_json::from_value(r.body.clone()).unwrap();
+    assert_eq!(twin, twin_snapshot(1, 0.5, 0.5, 90.0));
+    let r = h.get("/api/fish/3/twin").await;
+    problem(&r, StatusCode::NOT_FOUND, Some("id"));
+    assert!(
+        r.body["detail"].as_str().unwrap().contains("twin"),
+        "{}",
+        r.text
+    );
+    problem(
+        &h.get("/api/fish/77/twin").await,
+        StatusCode::NOT_FOUND,
+        Some("id"),
+    );
+
+    // Unknown routes and methods are problems too.
+    problem(&h.get("/api/nope").await, StatusCode::NOT_FOUND, None);
+    problem(
+        &h.call(Method::PUT, "/api/fish", Some(OPERATOR), Some("{}"))
+            .await,
+        StatusCode::METHOD_NOT_ALLOWED,
+        None,
+    );
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn fish_missions_validate_authorise_and_reach_the_missions_service() {
+    let h = Harness::start(true, false).await;
+    let swim = r#"{"kind":"swim","frequency_hz":2,"amplitude_deg":40,"duration_s":10}"#;
+
+    // Auth: 401 without a token (and says how), 401 with a wrong one, 403 for a viewer.
+    let r = h.post("/api/fish/1/missions", None, swim).await;
+    problem(&r, StatusCode::UNAUTHORIZED, Some("Authorization"));
+    assert!(r.headers.contains_key(header::WWW_AUTHENTICATE));
+    problem(
+        &h.post(
+            "/api/fish/1/missions",
+            Some("not-the-token-0123456789"),
+            swim,
+        )
+        .await,
+        StatusCode::UNAUTHORIZED,
+        Some("Authorization"),
+    );
+    problem(
+        &h.post("/api/fish/1/missions", Some(VIEWER), swim).await,
+        StatusCode::FORBIDDEN,
+        Some("Authorization"),
+    );
+    assert!(h
+        .missions
+        .as_ref()
+        .unwrap()
+        .submissions
+        .lock()
+        .unwrap()
+        .is_empty());
+
+    // Good: 201, the mission as the missions service created it.
+    let r = h.post("/api/fish/1/missions", Some(OPERATOR), swim).await;
+    assert_eq!(r.status, StatusCode::CREATED, "{}", r.text);
+    let m: Mission = serde_json::from_value(r.body.clone()).unwrap();
+    assert_eq!(m.fish, fid(1));
+    assert_eq!(m.state, MissionState::Running);
+    assert_eq!(r.body["kind"], "swim");
+    assert_eq!(r.body["amplitude_deg"], 40.0);
+    assert_eq!(
+        r.headers.get(header::LOCATION).unwrap().to_str().unwrap(),
+        format!("/api/missions/{}", m.id)
+    );
+    {
+        let subs = h.missions.as_ref().unwrap().submissions.lock().unwrap();
+        assert_eq!(subs.len(), 1);
+        assert_eq!(subs[0].fish, vec![fid(1)]);
+        assert_eq!(
+            subs[0].mission,
+            serde_json::from_str::<MissionRequest>(swim).unwrap()
+        );
+    }
+    // The fleet shows it as fish 1's current mission.
+    let r = h.get("/api/fish/1").await;
+    assert_eq!(r.body["mission"]["id"], m.id.as_str(), "{}", r.text);
+
+    for (body, field, words) in [
+        (
+            r#"{"kind":"swim","frequency_hz":2,"amplitude_deg":120}"#,
+            "amplitude_deg",
+            vec!["120", "80"],
+        ),
+        (
+            r#"{"kind":"swim","frequency_hz":5,"amplitude_deg":30}"#,
+            "frequency_hz",
+            vec!["5", "3.5"],
+        ),
+        (
+            r#"{"kind":"swim","frequency_hz":-1,"amplitude_deg":30}"#,
+            "frequency_hz",
+            vec!["-1"],
+        ),
+        (
+            r#"{"kind":"swim","frequency_hz":"fast","amplitude_deg":30}"#,
+            "frequency_hz",
+            vec!["fast", "number"],
+        ),
+        (
+            r#"{"kind":"swim","amplitude_deg":30}"#,
+            "frequency_hz",
+            vec!["missing"],
+        ),
+        (
+            r#"{"kind":"swim","frequency_hz":1,"amplitude_deg":30,"duration_s":-2}"#,
+            "duration_s",
+            vec!["-2"],
+        ),
+        (
+            r#"{"kind":"dance"}"#,
+            "kind",
+            vec!["dance", "swim, turn, goto, stop"],
+        ),
+        (r#"{"frequency_hz":1}"#, "kind", vec!["missing"]),
+        (
+            r#"{"kind":"turn","direction":"up","angle_deg":90}"#,
+            "direction",
+            vec!["up", "left"],
+        ),
+        (
+            r#"{"kind":"turn","direction":"left","angle_deg":720}"#,
+            "angle_deg",
+            vec!["720", "360"],
+        ),
+        (
+            r#"{"kind":"goto","x_m":2.5,"y_m":0.5}"#,
+            "x_m",
+            vec!["2.5", "tank"],
+        ),
+        (r#"{"kind":"goto","x_m":1,"y_m":-0.1}"#, "y_m", vec!["-0.1"]),
+        (
+            r#"{"kind":"stop","speed":3}"#,
+            "speed",
+            vec!["speed", "stop"],
+        ),
+    ] {
+        let r = h.post("/api/fish/1/missions", Some(OPERATOR), body).await;
+        problem(&r, StatusCode::BAD_REQUEST, Some(field));
+        let detail = r.body["detail"].as_str().unwrap();
+        for w in words {
+            assert!(detail.contains(w), "{body}: {detail:?} should say {w:?}");
+        }
+    }
+    // Malformed JSON, an empty body, a JSON array.
+    for body in ["{\"kind\":\"swim\",", "", "[1,2]"] {
+        problem(
+            &h.post("/api/fish/1/missions", Some(OPERATOR), body).await,
+            StatusCode::BAD_REQUEST,
+            None,
+        );
+    }
+    // Unknown fish: 404 naming it; a bad id: 400.
+    let r = h.post("/api/fish/9/missions", Some(OPERATOR), swim).await;
+    problem(&r, StatusCode::NOT_FOUND, Some("id"));
+    assert!(
+        r.body["detail"].as_str().unwrap().contains("fish 9"),
+        "{}",
+        r.text
+    );
+    problem(
+        &h.post("/api/fish/300/missions", Some(OPERATOR), swim).await,
+        StatusCode::BAD_REQUEST,
+        Some("id"),
+    );
+    // Nothing invalid reached the missions service.
+    assert_eq!(
+        h.missions
+            .as_ref()
+            .unwrap()
+            .submissions
+            .lock()
+            .unwrap()
+            .len(),
+        1
+    );
+
+    // A refusal by the missions service comes back with its status and words.
+    let r = h.post("/api/fish/3/missions", Some(OPERATOR), swim).await;
+    problem(&r, StatusCode::CONFLICT, Some("fish"));
+    assert!(
+        r.body["detail"].as_str().unwrap().contains("link is lost"),
+        "{}",
+        r.text
+    );
+
+    // Turn, goto and stop are accepted.
+    for body in [
+        r#"{"kind":"turn","direction":"left","angle_deg":90}"#,
+        r#"{"kind":"goto","x_m":1.5,"y_m":0.5}"#,
+        r#"{"kind":"stop"}"#,
+    ] {
+        let r = h.post("/api/fish/2/missions", Some(OPERATOR), body).await;
+        assert_eq!(r.status, StatusCode::CREATED, "{body}: {}", r.text);
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn mission_list_get_abort_and_fleet_missions() {
+    let h = Harness::start(true, false).await;
+    let swim = r#"{"kind":"swim","frequency_hz":1.5,"amplitude_deg":30}"#;
+    let r = h.post("/api/fish/1/missions", Some(OPERATOR), swim).await;
+    assert_eq!(r.status, StatusCode::CREATED, "{}", r.text);
+    let m1 = r.body["id"].as_str().unwrap().to_string();
+
+    // Fleet mission: one per fish, one group.
+    let fleet = r#"{"fish":[1,2],"mission":{"kind":"swim","frequency_hz":2,"amplitude_deg":40}}"#;
+    problem(
+        &h.post("/api/fleet/missions", None, fleet).await,
+        StatusCode::UNAUTHORIZED,
+        None,
+    );
+    problem(
+        &h.post("/api/fleet/missions", Some(VIEWER), fleet).await,
+        StatusCode::FORBIDDEN,
+        None,
+    );
+    let r = h.post("/api/fleet/missions", Some(OPERATOR), fleet).await;
+    assert_eq!(r.status, StatusCode::CREATED, "{}", r.text);
+    let ms: Vec<Mission> = serde_json::from_value(r.body.clone()).unwrap();
+    assert_eq!(
+        ms.iter().map(|m| m.fish).collect::<Vec<_>>(),
+        vec![fid(1), fid(2)]
+    );
+    assert!(ms[0].group.is_some() && ms[0].group == ms[1].group);
+    for (body, status, field) in [
+        (
+            r#"{"fish":[],"mission":{"kind":"stop"}}"#,
+            StatusCode::BAD_REQUEST,
+            "fish",
+        ),
+        (
+            r#"{"fish":[1,1],"mission":{"kind":"stop"}}"#,
+            StatusCode::BAD_REQUEST,
+            "fish[1]",
+        ),
+        (
+            r#"{"fish":[1,"x"],"mission":{"kind":"stop"}}"#,
+            StatusCode::BAD_REQUEST,
+            "fish[1]",
+        ),
+        (
+            r#"{"fish":[1,9],"mission":{"kind":"stop"}}"#,
+            StatusCode::NOT_FOUND,
+            "fish[1]",
+        ),
+        (r#"{"fish":[1]}"#, StatusCode::BAD_REQUEST, "mission"),
+        (
+            r#"{"fish":[1],"mission":{"kind":"swim","frequency_hz":1,"amplitude_deg":99}}"#,
+            StatusCode::BAD_REQUEST,
+            "mission.amplitude_deg",
+        ),
+        (
+            r#"{"fish":[1],"mission":{"kind":"stop"},"when":"now"}"#,
+            StatusCode::BAD_REQUEST,
+            "when",
+        ),
+    ] {
+        problem(
+            &h.post("/api/fleet/missions", Some(OPERATOR), body).await,
+            status,
+            Some(field),
+        );
+    }
+    problem(
+        &h.post("/api/fleet/missions", Some(OPERATOR), "not json")
+            .await,
+        StatusCode::BAD_REQUEST,
+        None,
+    );
+
+    // The list, filtered by fish and state (the stand-in superseded mission m1).
+    let r = h.get("/api/missions").await;
+    assert_eq!(r.status, StatusCode::OK, "{}", r.text);
+    assert_eq!(r.body.as_array().unwrap().len(), 3);
+    let r = h.get("/api/missions?fish=2").await;
+    assert_eq!(r.body.as_array().unwrap().len(), 1, "{}", r.text);
+    let r = h.get("/api/missions?fish=1&state=running").await;
+    let running = r.body.as_array().unwrap();
+    assert_eq!(running.len(), 1, "{}", r.text);
+    assert_eq!(running[0]["id"], ms[0].id.as_str());
+    problem(
+        &h.get("/api/missions?state=bogus").await,
+        StatusCode::BAD_REQUEST,
+        Some("state"),
+    );
+    problem(
+        &h.get("/api/missions?fish=0").await,
+        StatusCode::BAD_REQUEST,
+        Some("fish"),
+    );
+    problem(
+        &h.get("/api/missions?colour=red").await,
+        StatusCode::BAD_REQUEST,
+        Some("colour"),
+    );
+
+    // One mission.
+    let r = h.get(&format!("/api/missions/{m1}")).await;
+    assert_eq!(r.status, StatusCode::OK, "{}", r.text);
+    assert_eq!(r.body["state"], "aborted");
+    problem(
+        &h.get("/api/missions/nope").await,
+        StatusCode::NOT_FOUND,
+        Some("mission_id"),
+    );
+    problem(
+        &h.get("/api/missions/a%20b").await,
+        StatusCode::BAD_REQUEST,
+        Some("mission_id"),
+    );
+
+    // Abort.
+    let path = format!("/api/missions/{}", ms[1].id);
+    problem(
+        &h.call(Method::DELETE, &path, None, None).await,
+        StatusCode::UNAUTHORIZED,
+        None,
+    );
+    problem(
+        &h.call(Method::DELETE, &path, Some(VIEWER), None).await,
+        StatusCode::FORBIDDEN,
+        None,
+    );
+    let r = h.call(Method::DELETE, &path, Some(OPERATOR), None).await;
+    assert_eq!(r.status, StatusCode::OK, "{}", r.text);
+    assert_eq!(r.body["state"], "aborted");
+    problem(
+        &h.call(Method::DELETE, "/api/missions/m999", Some(OPERATOR), None)
+            .await,
+        StatusCode::NOT_FOUND,
+        Some("mission_id"),
+    );
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn estop_reaches_zenoh_and_needs_the_operator() {
+    let h = Harness::start(true, false).await;
+    let sub = h.feeder.declare_subscriber(h.keys.estop()).await.unwrap();
+    let r = h
+        .post(
+            "/api/fish/1/missions",
+            Some(OPERATOR),
+            r#"{"kind":"swim","frequency_hz":1,"amplitude_deg":20}"#,
+        )
+        .await;
+    assert_eq!(r.status, StatusCode::CREATED, "{}", r.text);
+
+    problem(
+        &h.post("/api/fleet/estop", None, "").await,
+        StatusCode::UNAUTHORIZED,
+        None,
+    );
+    problem(
+        &h.post("/api/fleet/estop", Some(VIEWER), "").await,
+        StatusCode::FORBIDDEN,
+        None,
+    );
+    problem(
+        &h.post("/api/fleet/estop", Some(OPERATOR), r#"{"why":1}"#)
+            .await,
+        StatusCode::BAD_REQUEST,
+        None,
+    );
+    let r = h
+        .post("/api/fleet/estop", Some(OPERATOR), r#"{"reason":"test"}"#)
+        .await;
+    assert_eq!(r.status, StatusCode::ACCEPTED, "{}", r.text);
+    assert_eq!(r.body["key"], "shoal/fleet/estop");
+    assert_eq!(r.body["fish"], json!([1, 2, 3]));
+    let s = tokio::time::timeout(Duration::from_secs(5), sub.recv_async())
+        .await
+        .expect("the e-stop reaches Zenoh")
+        .unwrap();
+    let e: Estop = serde_json::from_slice(&s.payload().to_bytes()).unwrap();
+    assert_eq!(e.source, "gateway");
+    assert_eq!(e.reason.as_deref(), Some("test"));
+    // With no body at all, too.
+    let r = h.post("/api/fleet/estop", Some(OPERATOR), "").await;
+    assert_eq!(r.status, StatusCode::ACCEPTED, "{}", r.text);
+    // The missions service aborted the running mission; the gateway heard it.
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(5);
+    loop {
+        let r = h.get("/api/fish/1").await;
+        if r.body["mission"].is_null() {
+            break;
+        }
+        assert!(
+            tokio::time::Instant::now() < deadline,
+            "mission still current: {}",
+            r.text
+        );
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn missions_service_down_gives_503_but_validation_still_answers() {
+    let h = Harness::start(false, false).await;
+    let r = h
+        .post("/api/fish/1/missions", Some(OPERATOR), r#"{"kind":"stop"}"#)
+        .await;
+    problem(&r, StatusCode::SERVICE_UNAVAILABLE, None);
+    assert!(
+        r.body["detail"]
+            .as_str()
+            .unwrap()
+            .contains("missions service"),
+        "{}",
+        r.text
+    );
+    let r = h
+        .post(
+            "/api/fish/1/missions",
+            Some(OPERATOR),
+            r#"{"kind":"swim","frequency_hz":1,"amplitude_deg":120}"#,
+        )
+        .await;
+    problem(&r, StatusCode::BAD_REQUEST, Some("amplitude_deg"));
+    problem(
+        &h.get("/api/missions").await,
+        StatusCode::SERVICE_UNAVAILABLE,
+        None,
+    );
+    problem(
+        &h.get("/api/missions/m1").await,
+        StatusCode::SERVICE_UNAVAILABLE,
+        None,
+    );
+    problem(
+        &h.call(Method::DELETE, "/api/missions/m1", Some(OPERATOR), None)
+            .await,
+        StatusCode::SERVICE_UNAVAILABLE,
+        None,
+    );
+    problem(
+        &h.post(
+            "/api/fleet/missions",
+            Some(OPERATOR),
+            r#"{"fish":[1,2],"mission":{"kind":"stop"}}"#,
+        )
+        .await,
+        StatusCode::SERVICE_UNAVAILABLE,
+        None,
+    );
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn reads_can_need_a_viewer_token() {
+    let h = Harness::start(false, true).await;
+    for uri in [
+        "/api/fish",
+        "/api/fish/1",
+        "/api/fish/1/twin",
+        "/api/missions",
+        "/metrics",
+    ] {
+        problem(
+            &h.get(uri).await,
+            StatusCode::UNAUTHORIZED,
+            Some("Authorization"),
+        );
+        let r = h
+            .call(Method::GET, uri, Some("wrong-token-0123456789"), None)
+            .await;
+        problem(&r, StatusCode::UNAUTHORIZED, Some("Authorization"));
+    }
+    for t in [VIEWER, OPERATOR] {
+        assert_eq!(
+            h.call(Method::GET, "/api/fish", Some(t), None).await.status,
+            StatusCode::OK
+        );
+        assert_eq!(
+            h.call(Method::GET, "/api/fish/1/twin", Some(t), None)
+                .await
+                .status,
+            StatusCode::OK
+        );
+    }
+    // Health, the dashboard and the API document stay open (they hold no fleet data).
+    assert_eq!(h.get("/api/health").await.status, StatusCode::OK);
+    assert_eq!(h.get("/").await.status, StatusCode::OK);
+    assert_eq!(h.get("/api/openapi.json").await.status, StatusCode::OK);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn openapi_metrics_and_dashboard_files() {
+    let h = Harness::start(true, false).await;
+    let r = h
+        .post("/api/fish/2/missions", Some(OPERATOR), r#"{"kind":"stop"}"#)
+        .await;
+    assert_eq!(r.status, StatusCode::CREATED, "{}", r.text);
+
+    let r = h.get("/api/openapi.json").await;
+    assert_eq!(r.status, StatusCode::OK);
+    assert!(
+        r.body["openapi"].as_str().unwrap().starts_with("3."),
+        "{}",
+        r.text
+    );
+    let paths = r.body["paths"].as_object().unwrap();
+    for (p, methods) in [
+        ("/api/health", vec!["get"]),
+        ("/api/fish", vec!["get"]),
+        ("/api/fish/{id}", vec!["get"]),
+        ("/api/fish/{id}/twin", vec!["get"]),
+        ("/api/fish/{id}/missions", vec!["post"]),
+        ("/api/missions", vec!["get"]),
+        ("/api/missions/{mission_id}", vec!["get", "delete"]),
+        ("/api/fleet/missions", vec!["post"]),
+        ("/api/fleet/estop", vec!["post"]),
+    ] {
+        for m in methods {
+            assert!(
+                paths.get(p).and_then(|x| x.get(m)).is_some(),
+                "{m} {p} missing from the OpenAPI document"
+            );
+        }
+    }
+    let schemas = r.body["components"]["schemas"].as_object().unwrap();
+    for s in [
+        "TwinSnapshot",
+        "Mission",
+        "MissionRequest",
+        "FishSummary",
+        "Problem",
+        "LinkSummary",
+    ] {
+        assert!(schemas.contains_key(s), "schema {s} missing");
+    }
+    assert!(schemas["TwinSnapshot"]["properties"]
+        .get("midline_m")
+        .is_some());
+    assert!(r.body["components"]["securitySchemes"]
+        .get("operator")
+        .is_some());
+
+    let r = h.get("/metrics").await;
+    assert_eq!(r.status, StatusCode::OK);
+    assert!(r.headers[header::CONTENT_TYPE]
+        .to_str()
+        .unwrap()
+        .starts_with("text/plain"));
+    for line in [
+        "shoal_fish_known 3",
+        "shoal_link_up{fish=\"1\"} 1",
+        "shoal_link_frames_rx_total{fish=\"1\"} 100",
+        "shoal_link_crc_errors_total{fish=\"3\"} 2",
+        "shoal_missions{state=\"running\"} 1",
+        "shoal_stream_clients 0",
+    ] {
+        assert!(
+            r.text.lines().any(|l| l == line),
+            "/metrics lacks {line:?}:\n{}",
+            r.text
+        );
+    }
+    assert!(r.text.contains("shoal_http_request_duration_seconds_bucket{method=\"POST\",route=\"/api/fish/{id}/missions\",status=\"201\",le=\"+Inf\"} 1"), "{}", r.text);
+    assert!(r
+        .text
+        .lines()
+        .filter(|l| !l.starts_with('#') && !l.is_empty())
+        .all(|l| l.starts_with("shoal_")));
+
+    let r = h.get("/").await;
+    assert_eq!(r.status, StatusCode::OK);
+    assert!(r.headers[header::CONTENT_TYPE]
+        .to_str()
+        .unwrap()
+        .starts_with("text/html"));
+    assert!(r.headers.contains_key(header::CONTENT_SECURITY_POLICY));
+    assert!(r.text.contains("app.js") && r.text.contains("style.css"));
+    assert!(
+        !r.text.contains("http://") && !r.text.contains("https://"),
+        "the dashboard loads nothing from outside"
+    );
+    let r = h.get("/app.js").await;
+    assert_eq!(r.status, StatusCode::OK);
+    assert!(r.headers[header::CONTENT_TYPE]
+        .to_str()
+        .unwrap()
+        .contains("javascript"));
+    assert_eq!(h.get("/style.css").await.status, StatusCode::OK);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn websocket_streams_events_and_closes_on_shutdown() {
+    let h = Harness::start(true, false).await;
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let addr = listener.local_addr().unwrap();
+    let server_stop = h.shutdown.clone();
+    let server = tokio::spawn(shoal_gateway::serve(h.state.clone(), listener, server_stop));
+
+    let (mut ws, _) = tokio_tungstenite::connect_async(format!("ws://{addr}/api/stream"))
+        .await
+        .expect("websocket connects");
+    let mut next = async || -> Value {
+        loop {
+            let m = tokio::time::timeout(Duration::from_secs(5), ws.next())
+                .await
+                .expect("an event within 5 s")
+                .expect("stream open")
+                .expect("frame");
+            if let tokio_tungstenite::tungstenite::Message::Text(t) = m {
+                return serde_json::from_str(&t).unwrap();
+            }
+        }
+    };
+    let hello = next().await;
+    assert_eq!(hello["type"], "hello");
+    assert_eq!(hello["fish"].as_array().unwrap().len(), 3);
+    // The latest twins follow at once.
+    let first = next().await;
+    assert_eq!(first["type"], "twin", "{first}");
+
+    // A twin state, a link status and a mission, as published on Zenoh, arrive.
+    let t = twin_snapshot(2, 1.25, 0.75, -45.0);
+    put_json(&h.feeder, &h.keys.fish(fid(2), Topic::Twin), &t).await;
+    let r = h
+        .post("/api/fish/1/missions", Some(OPERATOR), r#"{"kind":"stop"}"#)
+        .await;
+    assert_eq!(r.status, StatusCode::CREATED);
+    let (mut twin, mut link, mut mission) = (false, false, false);
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(10);
+    while !(twin && link && mission) {
+        assert!(
+            tokio::time::Instant::now() < deadline,
+            "twin {twin} link {link} mission {mission}"
+        );
+        h.feed_link().await;
+        let ev = next().await;
+        match ev["type"].as_str().unwrap() {
+            "twin" if ev["fish"] == 2 && ev["data"]["x_m"] == 1.25 => twin = true,
+            "link" => {
+                assert_eq!(ev["data"]["state"], "up");
+                link = true
+            }
+            "mission" if ev["fish"] == 1 && ev["data"]["kind"] == "stop" => mission = true,
+            _ => {}
+        }
+    }
+    let _ = ws
+        .send(tokio_tungstenite::tungstenite::Message::Ping(
+            vec![1].into(),
+        ))
+        .await;
+
+    // Shutdown: a Close frame (1001), and the server finishes promptly.
+    h.shutdown.cancel();
+    let closed = tokio::time::timeout(Duration::from_secs(5), async {
+        while let Some(m) = ws.next().await {
+            if let Ok(tokio_tungstenite::tungstenite::Message::Close(Some(f))) = m {
+                return Some(u16::from(f.code));
+            }
+        }
+        None
+    })
+    .await
+    .expect("the stream closes on shutdown");
+    assert_eq!(closed, Some(1001));
+    tokio::time::timeout(Duration::from_secs(5), server)
+        .await
+        .expect("graceful shutdown finishes")
+        .unwrap()
+        .unwrap();
+}
+
+impl Harness {
+    async fn feed_link(&self) {
+        put_json(
+            &self.feeder,
+            &self.keys.fish(fid(3), Topic::Link),
+            &link_status(3),
+        )
+        .await;
+    }
+}
