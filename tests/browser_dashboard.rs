@@ -1,0 +1,324 @@
+//! The dashboard in headless Chromium (fantoccini + /usr/bin/chromedriver), served
+//! by the real gateway over a real HTTP server on 127.0.0.1:0, fed by three real
+//! simulated fish on PTYs and the real bridge (`Rig::start(3, ...)`).
+//!
+//! Stand-ins, until those services are merged: `StandInTwin` steps a real
+//! shoal-twin model from the bridge's servo samples and publishes the twin state;
+//! `StandInMissions` answers the missions contract and forwards gaits to the bridge.
+//!
+//! The test opens the dashboard with the operator token in the URL fragment, sees
+//! three fish, shows an API error in words, starts a swim for all fish from the
+//! form (the fish really swim: the simulated firmware runs the gait), sees the
+//! missions running, presses E-STOP and sees the fish stop (the bridge stops them:
+//! the simulated servos return to 0). Screenshots go to tests/artifacts/.
+//!
+//! Without /usr/bin/chromedriver it skips with a loud message, except under CI
+//! (CI set), where it fails: scripts/test installs chromium and chromium-driver.
+
+use std::path::{Path, PathBuf};
+use std::process::Stdio;
+use std::time::Duration;
+
+use fantoccini::{ClientBuilder, Locator};
+use serde_json::json;
+use shoal_e2e::gateway_support::{StandInMissions, StandInTwin};
+use shoal_e2e::{free_port, wait_fish, Rig};
+use shoal_gateway::{AppState, GatewayConfig, Token};
+use shoal_proto::Gait;
+use shoal_sim::ChannelConfig;
+use tokio::time::Instant;
+use tokio_util::sync::CancellationToken;
+
+const CHROMEDRIVER: &str = "/usr/bin/chromedriver";
+const CHROMIUM: &str = "/usr/bin/chromium";
+const OPERATOR: &str = "browser-test-operator-token-42";
+
+fn artifacts() -> PathBuf {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("artifacts");
+    std::fs::create_dir_all(&dir).expect("tests/artifacts");
+    dir
+}
+
+/// Poll `f` until it returns Some, within `within`, or fail saying `what`.
+async fn eventually<T, F, Fut>(within: Duration, what: &str, mut f: F) -> T
+where
+    F: FnMut() -> Fut,
+    Fut: std::future::Future<Output = Option<T>>,
+{
+    let deadline = Instant::now() + within;
+    loop {
+        if let Some(v) = f().await {
+            return v;
+        }
+        assert!(Instant::now() < deadline, "not within {within:?}: {what}");
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn dashboard_swims_and_estops_three_fish() {
+    if !Path::new(CHROMEDRIVER).exists() {
+        let msg = format!(
+            "\n\n!!!!!!!! BROWSER TEST SKIPPED: {CHROMEDRIVER} is missing. \
+             Run scripts/test (it installs chromium and chromium-driver). !!!!!!!!\n"
+        );
+        if std::env::var_os("CI").is_some() {
+            panic!("{msg} In CI the browser test must run.");
+        }
+        eprintln!("{msg}");
+        return;
+    }
+
+    let _ = rustls::crypto::aws_lc_rs::default_provider().install_default();
+    // Three simulated fish, the bridge, and the stand-in twin and missions services.
+    let rig = Rig::start(3, ChannelConfig::default(), shoal_e2e::timing()).await;
+    let twin = StandInTwin::start(rig.bridge_session.clone(), rig.keys.clone(), &[1, 2, 3]).await;
+    let missions =
+        StandInMissions::start(rig.bridge_session.clone(), rig.keys.clone(), vec![]).await;
+
+    // The real gateway on a real socket, on the other Zenoh session.
+    let stop = CancellationToken::new();
+    let config = GatewayConfig::new(
+        "127.0.0.1:0".parse().unwrap(),
+        Token::new(OPERATOR).unwrap(),
+    );
+    let state = AppState::connect(config, rig.client.clone(), stop.clone())
+        .await
+        .unwrap();
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let addr = listener.local_addr().unwrap();
+    let server = tokio::spawn(shoal_gateway::serve(state.clone(), listener, stop.clone()));
+
+    // chromedriver, and a headless Chromium with a fresh profile.
+    let port = free_port();
+    let driver = Driver(
+        std::process::Command::new(CHROMEDRIVER)
+            .arg(format!("--port={port}"))
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .expect("chromedriver starts"),
+    );
+    let profile = tempfile::tempdir().unwrap();
+    let caps = json!({
+        "browserName": "chrome",
+        "goog:chromeOptions": {
+            "binary": CHROMIUM,
+            "args": [
+                "--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage",
+                "--disable-background-networking", "--disable-component-update", "--disable-sync",
+                "--no-first-run", "--window-size=1400,1000",
+                format!("--user-data-dir={}", profile.path().display()),
+            ]
+        }
+    });
+    let caps = caps.as_object().unwrap().clone();
+    let webdriver = format!("http://127.0.0.1:{port}");
+    let client = eventually(
+        Duration::from_secs(20),
+        "chromedriver accepts a session",
+        || {
+            let mut b = ClientBuilder::rustls().expect("rustls");
+            b.capabilities(caps.clone());
+            let url = webdriver.clone();
+            async move { b.connect(&url).await.ok() }
+        },
+    )
+    .await;
+
+    let result = run_dashboard(&client, &rig, &missions, &format!("http://{addr}")).await;
+    // Screenshot whatever the outcome, then clean up, then report.
+    if let Ok(png) = client.screenshot().await {
+        let _ = std::fs::write(artifacts().join("dashboard-final.png"), png);
+    }
+    let _ = client.close().await;
+    drop(driver);
+    stop.cancel();
+    let _ = tokio::time::timeout(Duration::from_secs(5), server).await;
+    drop(twin);
+    drop(missions);
+    rig.shutdown().await;
+    if let Err(e) = result {
+        panic!("{e}");
+    }
+}
+
+/// chromedriver, ended (by its own pid) when the test ends, even by a panic.
+struct Driver(std::process::Child);
+
+impl Drop for Driver {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+type R = Result<(), String>;
+
+async fn count(client: &fantoccini::Client, css: &str) -> usize {
+    client
+        .find_all(Locator::Css(css))
+        .await
+        .map(|v| v.len())
+        .unwrap_or(0)
+}
+
+async fn text(client: &fantoccini::Client, css: &str) -> String {
+    match client.find(Locator::Css(css)).await {
+        Ok(e) => e.text().await.unwrap_or_default(),
+        Err(_) => String::new(),
+    }
+}
+
+async fn set(client: &fantoccini::Client, css: &str, value: &str) -> R {
+    let e = client
+        .find(Locator::Css(css))
+        .await
+        .map_err(|e| format!("{css}: {e}"))?;
+    e.clear().await.map_err(|e| format!("clear {css}: {e}"))?;
+    e.send_keys(value)
+        .await
+        .map_err(|e| format!("type in {css}: {e}"))
+}
+
+async fn click(client: &fantoccini::Client, css: &str) -> R {
+    client
+        .find(Locator::Css(css))
+        .await
+        .map_err(|e| format!("{css}: {e}"))?
+        .click()
+        .await
+        .map_err(|e| format!("click {css}: {e}"))
+}
+
+async fn run_dashboard(
+    client: &fantoccini::Client,
+    rig: &Rig,
+    missions: &StandInMissions,
+    base: &str,
+) -> R {
+    client
+        .goto(&format!("{base}/#token={OPERATOR}"))
+        .await
+        .map_err(|e| format!("open the dashboard: {e}"))?;
+
+    // Three fish, labelled "Fish N", links up, drawn from their twins.
+    eventually(
+        Duration::from_secs(20),
+        "three fish with links up in the fleet list",
+        || async { (count(client, "#fleet li[data-link=up]").await == 3).then_some(()) },
+    )
+    .await;
+    for i in 1..=3 {
+        let t = text(client, &format!("#fleet li[data-fish=\"{i}\"] .name")).await;
+        if t != format!("Fish {i}") {
+            return Err(format!("fleet list entry {i} is labelled {t:?}"));
+        }
+    }
+    eventually(
+        Duration::from_secs(10),
+        "the live stream connects",
+        || async { (text(client, "#conn").await == "live").then_some(()) },
+    )
+    .await;
+    let auth = text(client, "#auth").await;
+    if auth != "operator" {
+        return Err(format!(
+            "the token from #token= was not picked up: {auth:?}"
+        ));
+    }
+    // The token left the address bar.
+    let url = client.current_url().await.map_err(|e| e.to_string())?;
+    if url.as_str().contains("token") {
+        return Err(format!("the token is still in the URL: {url}"));
+    }
+
+    // An API error is shown in words: amplitude beyond the 80 deg limit.
+    set(client, "#swim-frequency", "2").await?;
+    set(client, "#swim-amplitude", "120").await?;
+    set(client, "#swim-duration", "").await?;
+    click(client, "#swim-submit").await?;
+    let msg = eventually(
+        Duration::from_secs(5),
+        "an error message for amplitude 120",
+        || async {
+            let t = text(client, "#message").await;
+            t.contains("amplitude_deg").then_some(t)
+        },
+    )
+    .await;
+    if !(msg.contains("120") && msg.contains("80")) {
+        return Err(format!("the error does not say what was wrong: {msg:?}"));
+    }
+    if !missions.submissions.lock().unwrap().is_empty() {
+        return Err("an out-of-range mission reached the missions service".into());
+    }
+
+    // Swim, all fish, until stopped.
+    set(client, "#swim-amplitude", "40").await?;
+    click(client, "#swim-submit").await?;
+    eventually(
+        Duration::from_secs(10),
+        "three running missions in the history",
+        || async {
+            (count(client, "#missions tbody tr[data-state=running]").await == 3).then_some(())
+        },
+    )
+    .await;
+    {
+        let subs = missions.submissions.lock().unwrap();
+        let last = subs.last().ok_or("no submission reached Zenoh")?;
+        if last.fish.len() != 3 {
+            return Err(format!(
+                "the swim went to {:?}, not all three fish",
+                last.fish
+            ));
+        }
+    }
+    for i in 1..=3u8 {
+        let fish = rig.fish(i);
+        wait_fish(fish, Duration::from_secs(10), "swimming", |s| {
+            matches!(s.firmware.gait, Some(Gait::Swim { .. })) && s.firmware.servo_deg.abs() > 1.0
+        })
+        .await;
+    }
+    let current = text(client, "#fleet li[data-fish=\"1\"] .mission").await;
+    if !current.starts_with("running: Swim 2 Hz, 40°") {
+        return Err(format!("fish 1's current mission reads {current:?}"));
+    }
+    // Let the twins swim a little, for the picture.
+    tokio::time::sleep(Duration::from_secs(2)).await;
+    let png = client.screenshot().await.map_err(|e| e.to_string())?;
+    std::fs::write(artifacts().join("dashboard-swimming.png"), png).map_err(|e| e.to_string())?;
+
+    // E-STOP: the bridge stops every fish; the missions abort.
+    click(client, "#estop").await?;
+    for i in 1..=3u8 {
+        wait_fish(
+            rig.fish(i),
+            Duration::from_secs(5),
+            "stopped by the e-stop",
+            |s| s.firmware.gait == Some(Gait::Stop) && s.firmware.servo_deg.abs() < 0.05,
+        )
+        .await;
+    }
+    eventually(
+        Duration::from_secs(10),
+        "the e-stop confirmed and missions aborted",
+        || async {
+            let aborted = count(client, "#missions tbody tr[data-state=aborted]").await;
+            let msg = text(client, "#message").await;
+            (aborted == 3 && msg.contains("E-STOP sent")).then_some(())
+        },
+    )
+    .await;
+    let current = text(client, "#fleet li[data-fish=\"2\"] .mission").await;
+    if current != "no mission" {
+        return Err(format!(
+            "fish 2 still shows a mission after the e-stop: {current:?}"
+        ));
+    }
+    let png = client.screenshot().await.map_err(|e| e.to_string())?;
+    std::fs::write(artifacts().join("dashboard-estop.png"), png).map_err(|e| e.to_string())?;
+    Ok(())
+}
