@@ -20,6 +20,28 @@ pub enum BenchCommand {
         #[arg(long, default_value_t = 20.0)]
         seconds: f64,
     },
+    /// Gateway: GET /api/fish/{id}/twin throughput and latency (cmd_bench_http.rs).
+    Http {
+        #[arg(long, default_value_t = 10.0)]
+        seconds: f64,
+        /// Keep-alive connections issuing requests back to back.
+        #[arg(long, default_value_t = 32)]
+        connections: usize,
+        #[arg(long, default_value_t = 3)]
+        fish: u8,
+    },
+    /// Gateway: WebSocket fan-out of twin states to many clients (cmd_bench_http.rs).
+    Ws {
+        #[arg(long, default_value_t = 10.0)]
+        seconds: f64,
+        #[arg(long, default_value_t = 20)]
+        clients: usize,
+        #[arg(long, default_value_t = 3)]
+        fish: u8,
+        /// Twin states per second per fish.
+        #[arg(long, default_value_t = 50.0)]
+        rate_hz: f64,
+    },
 }
 
 #[derive(Debug, clap::Args)]
@@ -47,6 +69,17 @@ pub async fn private_session() -> anyhow::Result<zenoh::Session> {
 pub async fn run(args: BenchArgs, shutdown: CancellationToken) -> anyhow::Result<()> {
     match args.command {
         BenchCommand::Link { seconds } => link(seconds, shutdown).await,
+        BenchCommand::Http {
+            seconds,
+            connections,
+            fish,
+        } => crate::cmd_bench_http::http(seconds, connections, fish, shutdown).await,
+        BenchCommand::Ws {
+            seconds,
+            clients,
+            fish,
+            rate_hz,
+        } => crate::cmd_bench_http::ws(seconds, clients, fish, rate_hz, shutdown).await,
     }
 }
 
