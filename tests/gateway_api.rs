@@ -927,3 +927,47 @@ impl Harness {
         .await;
     }
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn websocket_token_rides_in_a_subprotocol_when_reads_need_one() {
+    use tokio_tungstenite::tungstenite::client::IntoClientRequest;
+    let h = Harness::start(false, true).await;
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let addr = listener.local_addr().unwrap();
+    let server = tokio::spawn(shoal_gateway::serve(
+        h.state.clone(),
+        listener,
+        h.shutdown.clone(),
+    ));
+    let url = format!("ws://{addr}/api/stream");
+
+    let refused = tokio_tungstenite::connect_async(&url).await;
+    match refused {
+        Err(tokio_tungstenite::tungstenite::Error::Http(resp)) => {
+            assert_eq!(resp.status(), StatusCode::UNAUTHORIZED)
+        }
+        other => panic!("a stream without a token must be refused: {other:?}"),
+    }
+    let mut req = url.as_str().into_client_request().unwrap();
+    req.headers_mut().insert(
+        header::SEC_WEBSOCKET_PROTOCOL,
+        format!("shoal, shoal.bearer.{VIEWER}").parse().unwrap(),
+    );
+    let (mut ws, resp) = tokio_tungstenite::connect_async(req)
+        .await
+        .expect("viewer token accepted");
+    assert_eq!(resp.headers()[header::SEC_WEBSOCKET_PROTOCOL], "shoal");
+    let first = tokio::time::timeout(Duration::from_secs(5), ws.next())
+        .await
+        .unwrap()
+        .unwrap()
+        .unwrap();
+    let v: Value = serde_json::from_str(first.to_text().unwrap()).unwrap();
+    assert_eq!(v["type"], "hello");
+    h.shutdown.cancel();
+    tokio::time::timeout(Duration::from_secs(5), server)
+        .await
+        .unwrap()
+        .unwrap()
+        .unwrap();
+}

@@ -280,7 +280,12 @@ async function loadFleet() {
 let backoff = 500;
 function connect() {
   const proto = location.protocol === "https:" ? "wss:" : "ws:";
-  const ws = new WebSocket(proto + "//" + location.host + "/api/stream");
+  const url = proto + "//" + location.host + "/api/stream";
+  // The token rides in a subprotocol (browsers cannot set headers on a
+  // WebSocket, and a token in the URL would end up in logs).
+  let ws;
+  try { ws = token ? new WebSocket(url, ["shoal", "shoal.bearer." + token]) : new WebSocket(url); }
+  catch (_) { ws = new WebSocket(url); }
   ws.onopen = () => { $("conn").textContent = "live"; $("conn").className = "pill pill-ok"; backoff = 500; };
   ws.onclose = () => {
     $("conn").textContent = "reconnecting…"; $("conn").className = "pill pill-bad";

@@ -37,6 +37,15 @@ impl Token {
         bool::from(self.0.as_bytes().ct_eq(presented))
     }
 
+    /// A fresh random token (128 bits from the OS, as 32 hex digits), for
+    /// `shoal up` to print in the dashboard URL.
+    pub fn random() -> Token {
+        use rand::RngCore;
+        let mut b = [0u8; 16];
+        rand::rngs::OsRng.fill_bytes(&mut b);
+        Token(b.iter().map(|x| format!("{x:02x}")).collect())
+    }
+
     /// The token itself, to print a dashboard URL once at startup.
     pub fn expose(&self) -> &str {
         &self.0
@@ -56,9 +65,14 @@ pub enum Role {
     Operator,
 }
 
-/// The token a request presents: `Authorization: Bearer T`, or (for WebSocket
-/// clients, which cannot set headers from a browser) the `access_token` query
-/// parameter.
+/// The WebSocket subprotocol that carries a token from a browser, which cannot
+/// set headers on a WebSocket: `new WebSocket(url, ["shoal", "shoal.bearer." + token])`.
+/// The server answers with plain `shoal`. Tokens never go in URLs, where proxies
+/// and logs would keep them.
+pub const WS_BEARER_PREFIX: &str = "shoal.bearer.";
+
+/// The token a request presents: `Authorization: Bearer T`, or the WebSocket
+/// subprotocol `shoal.bearer.T`.
 fn presented(parts: &Parts) -> Result<Option<Vec<u8>>, Problem> {
     if let Some(h) = parts.headers.get(header::AUTHORIZATION) {
         let v = h.as_bytes();
@@ -71,9 +85,10 @@ fn presented(parts: &Parts) -> Result<Option<Vec<u8>>, Problem> {
         }
         return Ok(Some(v[7..].trim_ascii().to_vec()));
     }
-    if let Some(q) = parts.uri.query() {
-        for pair in q.split('&') {
-            if let Some(t) = pair.strip_prefix("access_token=") {
+    for h in parts.headers.get_all(header::SEC_WEBSOCKET_PROTOCOL) {
+        let Ok(list) = h.to_str() else { continue };
+        for p in list.split(',') {
+            if let Some(t) = p.trim().strip_prefix(WS_BEARER_PREFIX) {
                 return Ok(Some(t.as_bytes().to_vec()));
             }
         }

@@ -15,7 +15,9 @@ use crate::auth::Reader;
 use crate::AppState;
 
 pub async fn stream(_: Reader, State(state): State<AppState>, ws: WebSocketUpgrade) -> Response {
-    ws.on_upgrade(move |socket| serve(socket, state))
+    // Answer the browser's subprotocol list (see auth::WS_BEARER_PREFIX) with "shoal".
+    ws.protocols(["shoal"])
+        .on_upgrade(move |socket| serve(socket, state))
 }
 
 async fn serve(mut socket: WebSocket, state: AppState) {
