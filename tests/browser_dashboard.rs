@@ -155,19 +155,30 @@ impl Drop for Driver {
 
 type R = Result<(), String>;
 
+// Read the DOM in one script: the fleet list and the mission table are re-rendered
+// a few times a second, so an element found now may be replaced before it is read.
 async fn count(client: &fantoccini::Client, css: &str) -> usize {
     client
-        .find_all(Locator::Css(css))
+        .execute(
+            "return document.querySelectorAll(arguments[0]).length",
+            vec![json!(css)],
+        )
         .await
-        .map(|v| v.len())
-        .unwrap_or(0)
+        .ok()
+        .and_then(|v| v.as_u64())
+        .unwrap_or(0) as usize
 }
 
 async fn text(client: &fantoccini::Client, css: &str) -> String {
-    match client.find(Locator::Css(css)).await {
-        Ok(e) => e.text().await.unwrap_or_default(),
-        Err(_) => String::new(),
-    }
+    client
+        .execute(
+            "const e = document.querySelector(arguments[0]); return e ? e.textContent : ''",
+            vec![json!(css)],
+        )
+        .await
+        .ok()
+        .and_then(|v| v.as_str().map(String::from))
+        .unwrap_or_default()
 }
 
 async fn set(client: &fantoccini::Client, css: &str, value: &str) -> R {
