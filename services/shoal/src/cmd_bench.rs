@@ -29,6 +29,9 @@ pub enum BenchCommand {
         connections: usize,
         #[arg(long, default_value_t = 3)]
         fish: u8,
+        /// Load with wrk (Debian's `wrk`, at this path) instead of the built-in client.
+        #[arg(long, value_name = "PATH")]
+        wrk: Option<std::path::PathBuf>,
     },
     /// Gateway: WebSocket fan-out of twin states to many clients (cmd_bench_http.rs).
     Ws {
@@ -73,7 +76,8 @@ pub async fn run(args: BenchArgs, shutdown: CancellationToken) -> anyhow::Result
             seconds,
             connections,
             fish,
-        } => crate::cmd_bench_http::http(seconds, connections, fish, shutdown).await,
+            wrk,
+        } => crate::cmd_bench_http::http(seconds, connections, fish, wrk, shutdown).await,
         BenchCommand::Ws {
             seconds,
             clients,

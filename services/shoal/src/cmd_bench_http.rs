@@ -179,6 +179,7 @@ pub async fn http(
     seconds: f64,
     connections: usize,
     fish: u8,
+    wrk: Option<std::path::PathBuf>,
     shutdown: CancellationToken,
 ) -> anyhow::Result<()> {
     anyhow::ensure!(
@@ -195,6 +196,29 @@ pub async fn http(
     );
     let served = serve_gateway(&shutdown).await?;
     publish_twins(&served, fish).await?;
+    if let Some(wrk) = wrk {
+        // wrk drives one URL: fish 1's twin. Its report goes to stdout as is.
+        let url = format!("http://{}/api/fish/1/twin", served.addr);
+        let args = vec![
+            "-t2".to_string(),
+            format!("-c{connections}"),
+            format!("-d{}s", seconds.ceil()),
+            "--latency".to_string(),
+            url,
+        ];
+        let out = tokio::task::spawn_blocking(move || {
+            std::process::Command::new(&wrk).args(&args).output()
+        })
+        .await?
+        .context("running wrk")?;
+        print!("{}", String::from_utf8_lossy(&out.stdout));
+        eprint!("{}", String::from_utf8_lossy(&out.stderr));
+        served.stop.cancel();
+        let _ = served.server.await;
+        let _ = served.session.close().await;
+        anyhow::ensure!(out.status.success(), "wrk failed: {}", out.status);
+        return Ok(());
+    }
     // Warm up for half a second, then measure.
     let warm = Instant::now() + Duration::from_millis(500);
     let _ = http_client(served.addr, fish, warm).await?;
@@ -259,6 +283,8 @@ pub async fn ws(
     publish_twins(&served, fish).await?;
     let url = format!("ws://{}/api/stream", served.addr);
     let until = Instant::now() + Duration::from_secs_f64(seconds + 1.0);
+    // Count only states published from here on (not the catch-up ones on connect).
+    let measure_start = now_s();
     let mut readers = Vec::new();
     for _ in 0..clients {
         let (mut ws, _) = tokio_tungstenite::connect_async(&url)
@@ -279,7 +305,7 @@ pub async fn ws(
                 match v["type"].as_str() {
                     Some("twin") => {
                         if let Some(sent) = v["data"]["t_s"].as_f64() {
-                            if sent > 1e9 {
+                            if sent >= measure_start {
                                 got += 1;
                                 lat.push(((now_s() - sent) * 1e6).clamp(0.0, 4e9) as u32);
                             }
