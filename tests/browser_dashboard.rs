@@ -181,6 +181,18 @@ async fn text(client: &fantoccini::Client, css: &str) -> String {
         .unwrap_or_default()
 }
 
+async fn text_value(client: &fantoccini::Client, css: &str) -> f64 {
+    client
+        .execute(
+            "return Number(document.querySelector(arguments[0]).value)",
+            vec![json!(css)],
+        )
+        .await
+        .ok()
+        .and_then(|v| v.as_f64())
+        .unwrap_or(f64::NAN)
+}
+
 async fn set(client: &fantoccini::Client, css: &str, value: &str) -> R {
     let e = client
         .find(Locator::Css(css))
@@ -331,5 +343,40 @@ async fn run_dashboard(
     }
     let png = client.screenshot().await.map_err(|e| e.to_string())?;
     std::fs::write(artifacts().join("dashboard-estop.png"), png).map_err(|e| e.to_string())?;
+
+    // Goto: a click in the tank picks the point (the canvas centre is (1, 0.5) m).
+    click(client, "#tank").await?;
+    let (x, y) = (
+        text_value(client, "#goto-x").await,
+        text_value(client, "#goto-y").await,
+    );
+    if (x - 1.0).abs() > 0.02 || (y - 0.5).abs() > 0.02 {
+        return Err(format!("a click at the tank's centre picked ({x}, {y}) m"));
+    }
+
+    // A tablet in portrait: one column, the E-STOP still on screen.
+    client
+        .set_window_size(820, 1180)
+        .await
+        .map_err(|e| format!("resize: {e}"))?;
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    let layout = client
+        .execute(
+            "const e = document.getElementById('estop').getBoundingClientRect();
+             const t = document.getElementById('tank').getBoundingClientRect();
+             const f = document.getElementById('fleet').getBoundingClientRect();
+             return [e.top >= 0 && e.bottom <= innerHeight && e.right <= innerWidth,
+                     t.width <= innerWidth, f.top > t.bottom];",
+            vec![],
+        )
+        .await
+        .map_err(|e| e.to_string())?;
+    if layout != json!([true, true, true]) {
+        return Err(format!(
+            "tablet layout (estop visible, tank fits, fleet below tank): {layout}"
+        ));
+    }
+    let png = client.screenshot().await.map_err(|e| e.to_string())?;
+    std::fs::write(artifacts().join("dashboard-tablet.png"), png).map_err(|e| e.to_string())?;
     Ok(())
 }

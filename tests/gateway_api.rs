@@ -15,7 +15,10 @@ use serde_json::{json, Value};
 use shoal_e2e::gateway_support::{link_status, put_json, twin_snapshot, StandInMissions};
 use shoal_e2e::zenoh_pair;
 use shoal_gateway::{app, AppState, GatewayConfig, Token};
-use shoal_proto::messages::{Estop, Mission, MissionRequest, MissionState, TwinSnapshot};
+use shoal_proto::messages::{
+    Estop, Mission, MissionRequest, MissionState, ObservedPose, Telemetry, TwinSnapshot,
+};
+use shoal_proto::wire::GaitKind;
 use shoal_proto::{FishId, Keys, Topic};
 use tokio_util::sync::CancellationToken;
 use tower::ServiceExt;
@@ -76,6 +79,9 @@ impl Harness {
             h.feed().await;
             if h.state.fleet().ids().len() == 3
                 && h.state.fleet().twin_json(fid(2)).flatten().is_some()
+                && h.state.fleet().summary(fid(1)).is_some_and(|s| {
+                    s.observed.is_some() && s.battery_v.is_some() && s.twin.is_some()
+                })
             {
                 break;
             }
@@ -114,6 +120,41 @@ impl Harness {
             )
             .await;
         }
+        // Fish 1's telemetry and observed pose, before the twins (one session's
+        // puts arrive in order, and start() waits for the last twin).
+        let telemetry = Telemetry {
+            fish: fid(1),
+            received_s: 1.0,
+            tick: 50,
+            gait: GaitKind::Stop,
+            acked_gait: None,
+            failsafe: false,
+            battery_v: 7.92,
+            fish_crc_errors: 0,
+            fish_mac_rejects: 0,
+            fish_replay_rejects: 0,
+            servo_deg: vec![0.0; 5],
+        };
+        put_json(
+            &self.feeder,
+            &self.keys.fish(fid(1), Topic::Telemetry),
+            &telemetry,
+        )
+        .await;
+        let observed = ObservedPose {
+            id: fid(1),
+            t_s: 1.0,
+            x_m: 0.52,
+            y_m: 0.49,
+            heading_deg: 88.0,
+            source: "overhead-camera".into(),
+        };
+        put_json(
+            &self.feeder,
+            &self.keys.fish(fid(1), Topic::Observed),
+            &observed,
+        )
+        .await;
         for id in 1..=2u8 {
             let t = twin_snapshot(id, 0.5 * f64::from(id), 0.5, 90.0);
             put_json(&self.feeder, &self.keys.fish(fid(id), Topic::Twin), &t).await;
@@ -219,6 +260,10 @@ async fn health_fleet_and_twin_reads() {
         assert!(f["mission"].is_null());
     }
     assert_eq!(fish[0]["twin"]["x_m"], 0.5);
+    assert_eq!(fish[0]["battery_v"], 7.92);
+    assert_eq!(fish[0]["failsafe"], false);
+    assert_eq!(fish[0]["observed"]["source"], "overhead-camera");
+    assert!(fish[1]["observed"].is_null() && fish[1]["battery_v"].is_null());
     assert_eq!(fish[1]["twin"]["heading_deg"], 90.0);
     assert!(fish[2]["twin"].is_null(), "fish 3 has no twin: {}", fish[2]);
 
@@ -900,16 +945,21 @@ async fn websocket_streams_events_and_closes_on_shutdown() {
     // Shutdown: a Close frame (1001), and the server finishes promptly.
     h.shutdown.cancel();
     let closed = tokio::time::timeout(Duration::from_secs(5), async {
+        let mut seen = Vec::new();
         while let Some(m) = ws.next().await {
-            if let Ok(tokio_tungstenite::tungstenite::Message::Close(Some(f))) = m {
-                return Some(u16::from(f.code));
+            match m {
+                Ok(tokio_tungstenite::tungstenite::Message::Close(Some(f))) => {
+                    return Ok(u16::from(f.code))
+                }
+                Ok(tokio_tungstenite::tungstenite::Message::Text(_)) => {}
+                other => seen.push(format!("{other:?}")),
             }
         }
-        None
+        Err(seen)
     })
     .await
     .expect("the stream closes on shutdown");
-    assert_eq!(closed, Some(1001));
+    assert_eq!(closed, Ok(1001));
     tokio::time::timeout(Duration::from_secs(5), server)
         .await
         .expect("graceful shutdown finishes")

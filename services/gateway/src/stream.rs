@@ -14,6 +14,9 @@ use tokio::sync::broadcast::error::RecvError;
 use crate::auth::Reader;
 use crate::AppState;
 
+/// How long shutdown waits for a client to answer our Close frame.
+const CLOSE_WAIT: std::time::Duration = std::time::Duration::from_secs(1);
+
 pub async fn stream(_: Reader, State(state): State<AppState>, ws: WebSocketUpgrade) -> Response {
     // Answer the browser's subprotocol list (see auth::WS_BEARER_PREFIX) with "shoal".
     ws.protocols(["shoal"])
@@ -49,6 +52,17 @@ async fn serve(mut socket: WebSocket, state: AppState) {
                         reason: Utf8Bytes::from_static("the gateway is shutting down"),
                     })))
                     .await;
+                // The closing handshake: wait (briefly) for the client's Close, so
+                // the socket is not dropped under unread data (the kernel would
+                // answer with a reset that can destroy our Close in flight).
+                let _ = tokio::time::timeout(CLOSE_WAIT, async {
+                    while let Some(Ok(m)) = socket.recv().await {
+                        if matches!(m, Message::Close(_)) {
+                            break;
+                        }
+                    }
+                })
+                .await;
                 break;
             }
             ev = events.recv() => match ev {
