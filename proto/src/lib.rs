@@ -10,6 +10,8 @@
 //!   with units in field names.
 //! - `schemas` (feature `schemas`): JSON Schemas of the messages, for MCAP files
 //!   and any other reader that wants to check a payload.
+//! - `openapi` (feature `openapi`): OpenAPI schemas for the types the REST API
+//!   shows that live outside this crate (fish ids, turn directions).
 //! - [`secret`]: [`FishKey`], a per-fish secret that cannot be printed or serialised.
 //! - [`wire`]: the radio wire format (docs/protocol.md): framing, CRC, MAC, replay
 //!   counter, message payloads, and the codec.
@@ -18,6 +20,8 @@ pub mod fleet;
 pub mod ids;
 pub mod keys;
 pub mod messages;
+#[cfg(feature = "openapi")]
+pub mod openapi;
 #[cfg(feature = "schemas")]
 pub mod schemas;
 pub mod secret;

@@ -24,6 +24,7 @@ pub struct ServoBatch {
 }
 
 /// `shoal/fish/{id}/telemetry`.
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "schemas", derive(schemars::JsonSchema))]
 pub struct Telemetry {
@@ -38,6 +39,7 @@ pub struct Telemetry {
         feature = "schemas",
         schemars(schema_with = "crate::schemas::gait_or_null")
     )]
+    #[cfg_attr(feature = "openapi", schema(value_type = Option<Object>))]
     pub acked_gait: Option<Gait>,
     pub failsafe: bool,
     pub battery_v: f64,
@@ -50,6 +52,7 @@ pub struct Telemetry {
 }
 
 /// Radio link state.
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[cfg_attr(feature = "schemas", derive(schemars::JsonSchema))]
 #[serde(rename_all = "snake_case")]
@@ -61,6 +64,7 @@ pub enum LinkState {
 }
 
 /// `shoal/fish/{id}/link`: published on every change and once a second.
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "schemas", derive(schemars::JsonSchema))]
 pub struct LinkStatus {
@@ -128,6 +132,7 @@ pub enum CmdState {
 
 /// `shoal/fleet/estop` payload (any payload, even empty, triggers the e-stop; this
 /// is what shoal's own services send).
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
 #[cfg_attr(feature = "schemas", derive(schemars::JsonSchema))]
 pub struct Estop {
@@ -146,6 +151,7 @@ pub fn parse_cmd(payload: &[u8], body: &shoal_twin::ActiveBodyParams) -> Result<
 }
 
 /// Where a twin state comes from.
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[cfg_attr(feature = "schemas", derive(schemars::JsonSchema))]
 #[serde(rename_all = "snake_case")]
@@ -158,6 +164,7 @@ pub enum TwinSource {
 
 /// `shoal/fish/{id}/twin` (contract: the top-level fields below are relied on by
 /// the REST API, the dashboard and users). SI units; angles in degrees.
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "schemas", derive(schemars::JsonSchema))]
 pub struct TwinSnapshot {
@@ -190,6 +197,7 @@ pub struct TwinSnapshot {
 }
 
 /// `shoal/fish/{id}/observed`: a pose seen from outside (an overhead camera).
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "schemas", derive(schemars::JsonSchema))]
 pub struct ObservedPose {
@@ -215,6 +223,7 @@ pub struct TwinResidual {
 }
 
 /// What a mission asks a fish to do (REST and Zenoh; contract).
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "schemas", derive(schemars::JsonSchema))]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
@@ -236,6 +245,7 @@ pub enum MissionRequest {
             feature = "schemas",
             schemars(schema_with = "crate::schemas::turn_direction")
         )]
+        #[cfg_attr(feature = "openapi", schema(value_type = crate::openapi::TurnDirection))]
         direction: shoal_twin::TurnDirection,
         angle_deg: f64,
     },
@@ -245,6 +255,7 @@ pub enum MissionRequest {
     Stop,
 }
 
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[cfg_attr(feature = "schemas", derive(schemars::JsonSchema))]
 #[serde(rename_all = "snake_case")]
@@ -266,6 +277,7 @@ impl MissionState {
 }
 
 /// A mission and its state (contract: `shoal/fish/{id}/mission`, the REST API).
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "schemas", derive(schemars::JsonSchema))]
 pub struct Mission {
@@ -287,6 +299,7 @@ pub struct Mission {
 }
 
 /// `shoal/missions/new` query payload.
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "schemas", derive(schemars::JsonSchema))]
 #[serde(deny_unknown_fields)]

@@ -495,3 +495,5 @@ impl Rig {
         (rig, port)
     }
 }
+/// Samples and stand-in services for the gateway and browser tests.
+pub mod gateway_support;

@@ -29,6 +29,31 @@ pub enum BenchCommand {
         #[arg(long, default_value_t = 20.0)]
         seconds: f64,
     },
+    /// Gateway: GET /api/fish/{id}/twin throughput and latency (cmd_bench_http.rs).
+    Http {
+        #[arg(long, default_value_t = 10.0)]
+        seconds: f64,
+        /// Keep-alive connections issuing requests back to back.
+        #[arg(long, default_value_t = 32)]
+        connections: usize,
+        #[arg(long, default_value_t = 3)]
+        fish: u8,
+        /// Load with wrk (Debian's `wrk`, at this path) instead of the built-in client.
+        #[arg(long, value_name = "PATH")]
+        wrk: Option<std::path::PathBuf>,
+    },
+    /// Gateway: WebSocket fan-out of twin states to many clients (cmd_bench_http.rs).
+    Ws {
+        #[arg(long, default_value_t = 10.0)]
+        seconds: f64,
+        #[arg(long, default_value_t = 20)]
+        clients: usize,
+        #[arg(long, default_value_t = 3)]
+        fish: u8,
+        /// Twin states per second per fish.
+        #[arg(long, default_value_t = 50.0)]
+        rate_hz: f64,
+    },
 }
 
 #[derive(Debug, clap::Args)]
@@ -59,6 +84,18 @@ pub async fn run(args: BenchArgs, shutdown: CancellationToken) -> anyhow::Result
         BenchCommand::Fleet { fish, seconds } => {
             crate::bench_fleet::fleet(fish, seconds, shutdown).await
         }
+        BenchCommand::Http {
+            seconds,
+            connections,
+            fish,
+            wrk,
+        } => crate::cmd_bench_http::http(seconds, connections, fish, wrk, shutdown).await,
+        BenchCommand::Ws {
+            seconds,
+            clients,
+            fish,
+            rate_hz,
+        } => crate::cmd_bench_http::ws(seconds, clients, fish, rate_hz, shutdown).await,
     }
 }
 

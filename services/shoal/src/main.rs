@@ -3,8 +3,10 @@
 
 mod bench_fleet;
 mod cmd_bench;
+mod cmd_bench_http;
 mod cmd_bridge;
 mod cmd_fleet;
+mod cmd_gateway;
 mod cmd_log;
 mod cmd_missions;
 mod cmd_model;
@@ -13,6 +15,7 @@ mod cmd_replay;
 mod cmd_router;
 mod cmd_sim;
 mod cmd_twin;
+mod cmd_up;
 mod zenoh_args;
 
 use std::process::ExitCode;
@@ -33,6 +36,9 @@ struct Cli {
 
 #[derive(Debug, Subcommand)]
 enum Command {
+    /// Everything in one process: simulated fish, bridge, twin, missions, the
+    /// dashboard (and the recorder with --record). The README's run command.
+    Up(cmd_up::UpArgs),
     /// Simulated fish behind pseudo-terminals; writes a fleet file.
     Sim(cmd_sim::SimArgs),
     /// Link each fish's radio serial port to Zenoh.
@@ -45,6 +51,8 @@ enum Command {
     Fleet(cmd_fleet::FleetArgs),
     /// One twin per fish, stepped by its servo samples on Zenoh.
     Twin(cmd_twin::TwinArgs),
+    /// The REST API, WebSocket stream and dashboard (token: SHOAL_OPERATOR_TOKEN).
+    Gateway(cmd_gateway::GatewayArgs),
     /// The twin's model on its own: the paper's figures (JSON on the last line).
     Model(cmd_model::ModelArgs),
     /// Measure the running stack (see BENCHMARKS.md).
@@ -114,11 +122,13 @@ fn run_service(command: Command) -> anyhow::Result<()> {
         let shutdown = CancellationToken::new();
         cancel_on_signals(shutdown.clone());
         match command {
+            Command::Up(args) => cmd_up::run(args, shutdown).await,
             Command::Sim(args) => cmd_sim::run(args, shutdown).await,
             Command::Bridge(args) => cmd_bridge::run(args, shutdown).await,
             Command::Twin(args) => cmd_twin::run(args, shutdown).await,
             Command::Missions(args) => cmd_missions::run(args, shutdown).await,
             Command::Router(args) => cmd_router::run(args, shutdown).await,
+            Command::Gateway(args) => cmd_gateway::run(args, shutdown).await,
             Command::Bench(args) => cmd_bench::run(args, shutdown).await,
             Command::Record(args) => cmd_record::run(args, shutdown).await,
             Command::Replay(args) => cmd_replay::run(args, shutdown).await,

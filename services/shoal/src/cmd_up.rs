@@ -1,0 +1,172 @@
+//! `shoal up`: the whole system in one process, the README's run command.
+//!
+//! One in-process Zenoh session (listening on loopback only, or nowhere, unless
+//! asked; multicast scouting off, so nobody on the network can publish `cmd`
+//! around the REST API's tokens), N simulated fish on PTYs with their fleet file
+//! in a private temp dir, the bridge, the twin service, the missions service, the
+//! gateway with a fresh random operator token, and the recorder if asked. Ctrl-C
+//! stops everything cleanly.
+
+use std::net::SocketAddr;
+use std::path::PathBuf;
+
+use anyhow::Context;
+use shoal_bridge::{load_fleet_file, BridgeConfig};
+use shoal_gateway::{GatewayConfig, Token};
+use shoal_missions::MissionsConfig;
+use shoal_proto::Keys;
+use shoal_recorder::RecorderConfig;
+use shoal_sim::{ChannelConfig, FirmwareConfig, SimConfig};
+use shoal_twin_service::TwinConfig;
+use tokio::task::JoinSet;
+use tokio_util::sync::CancellationToken;
+
+#[derive(Debug, clap::Args)]
+pub struct UpArgs {
+    /// Simulated fish to start (ids 1..=N).
+    #[arg(long, default_value_t = 3)]
+    pub sim: u8,
+    /// Where the dashboard and REST API listen.
+    #[arg(long, default_value = "127.0.0.1:8080")]
+    pub http: SocketAddr,
+    /// Record everything to MCAP files in this directory.
+    #[arg(long, value_name = "DIR")]
+    pub record: Option<PathBuf>,
+    /// Zenoh endpoint for other processes (Python, `shoal replay`, a second
+    /// gateway); loopback by default.
+    #[arg(long, value_name = "ENDPOINT", default_value = "tcp/127.0.0.1:7447")]
+    pub zenoh_listen: Vec<String>,
+    /// Do not listen for Zenoh sessions at all.
+    #[arg(long, conflicts_with = "zenoh_listen")]
+    pub no_zenoh_listen: bool,
+    /// Probability that the simulated radios lose a byte.
+    #[arg(long, default_value_t = 0.0)]
+    pub loss: f64,
+}
+
+pub async fn run(args: UpArgs, shutdown: CancellationToken) -> anyhow::Result<()> {
+    anyhow::ensure!(
+        (1..=250).contains(&args.sim),
+        "--sim {} is out of range: it must be within 1..=250",
+        args.sim
+    );
+    anyhow::ensure!(
+        (0.0..=1.0).contains(&args.loss),
+        "--loss {} is out of range: a probability is within 0..=1",
+        args.loss
+    );
+
+    // The session: loopback (or nothing), never the network, unless asked.
+    let mut c = zenoh::Config::default();
+    let listen = if args.no_zenoh_listen {
+        Vec::new()
+    } else {
+        args.zenoh_listen.clone()
+    };
+    for (k, v) in [
+        ("mode", r#""peer""#.to_string()),
+        ("listen/endpoints", serde_json::to_string(&listen)?),
+        ("scouting/multicast/enabled", "false".into()),
+        ("scouting/gossip/enabled", "false".into()),
+        (
+            "timestamping/enabled",
+            r#"{"router": true, "peer": true, "client": true}"#.into(),
+        ),
+    ] {
+        c.insert_json5(k, &v)
+            .map_err(|e| anyhow::anyhow!("zenoh config {k}: {e}"))?;
+    }
+    let session = zenoh::open(c)
+        .await
+        .map_err(|e| anyhow::anyhow!("cannot open the Zenoh session: {e}"))?;
+
+    // Simulated fish and their fleet file, in a directory only we can read.
+    let run_dir = std::env::temp_dir().join(format!("shoal-up-{}", std::process::id()));
+    std::fs::create_dir_all(&run_dir).with_context(|| format!("creating {}", run_dir.display()))?;
+    std::fs::set_permissions(
+        &run_dir,
+        std::os::unix::fs::PermissionsExt::from_mode(0o700),
+    )?;
+    let sim = SimConfig {
+        count: args.sim,
+        fleet_file: run_dir.join("fleet.toml"),
+        port_dir: run_dir.join("ports"),
+        channel: ChannelConfig {
+            loss: args.loss,
+            ..ChannelConfig::default()
+        },
+        firmware: FirmwareConfig::default(),
+        seed: 1,
+    };
+    let fish = shoal_sim::start(&sim, Some(&session), &shutdown)?;
+    let links = load_fleet_file(&sim.fleet_file)?;
+    let ids: Vec<_> = links.iter().map(|l| l.id).collect();
+
+    let token = Token::random();
+    let url = format!("http://{}/#token={}", args.http, token.expose());
+    let keys = Keys::default();
+    let mut tasks: JoinSet<anyhow::Result<()>> = JoinSet::new();
+    let s = session.clone();
+    let stop = shutdown.clone();
+    tasks.spawn(async move { Ok(shoal_bridge::run(BridgeConfig::new(links), s, stop).await?) });
+    let s = session.clone();
+    let stop = shutdown.clone();
+    tasks.spawn(async move { Ok(shoal_twin_service::run(TwinConfig::default(), s, stop).await?) });
+    let missions = MissionsConfig {
+        fleet: Some(ids),
+        keys: keys.clone(),
+        ..MissionsConfig::default()
+    };
+    let s = session.clone();
+    let stop = shutdown.clone();
+    tasks.spawn(async move { Ok(shoal_missions::run(missions, s, stop).await?) });
+    let gateway = GatewayConfig::new(args.http, token);
+    let s = session.clone();
+    let stop = shutdown.clone();
+    tasks.spawn(async move { Ok(shoal_gateway::run(gateway, s, stop).await?) });
+    if let Some(dir) = &args.record {
+        let config = RecorderConfig::new(dir.clone());
+        let s = session.clone();
+        let stop = shutdown.clone();
+        tasks.spawn(async move {
+            shoal_recorder::run(config, s, stop).await?;
+            Ok(())
+        });
+    }
+
+    for f in &fish {
+        println!("fish {} on {}", f.id, f.port_link.display());
+    }
+    if !listen.is_empty() {
+        println!("zenoh: {}", listen.join(", "));
+    }
+    if let Some(dir) = &args.record {
+        println!("recording to {}", dir.display());
+    }
+    println!("dashboard: {url}");
+
+    // Run until Ctrl-C, or until a service fails (then stop the rest).
+    let mut result = Ok(());
+    tokio::select! {
+        _ = shutdown.cancelled() => {}
+        Some(r) = tasks.join_next() => {
+            result = match r {
+                Ok(Ok(())) => Ok(()),
+                Ok(Err(e)) => Err(e),
+                Err(e) => Err(anyhow::anyhow!("a service panicked: {e}")),
+            };
+            shutdown.cancel();
+        }
+    }
+    while let Some(r) = tasks.join_next().await {
+        if let Ok(Err(e)) = r {
+            tracing::error!("while stopping: {e:#}");
+        }
+    }
+    for f in fish {
+        f.join().await;
+    }
+    let _ = session.close().await;
+    let _ = std::fs::remove_dir_all(&run_dir);
+    result
+}
