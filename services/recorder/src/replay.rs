@@ -435,3 +435,65 @@ mod tests {
         assert_eq!(d.0, "/midline_m/0/1");
     }
 }
+
+/// Re-run every fish's twin with the twin service's lockstep model, from the
+/// logged servo samples and telemetry, in log order.
+///
+/// The live service made each fish's twin at the first servo batch *it* heard,
+/// which may come after the first one the recorder heard (the service asks for
+/// checkpoints before it listens). So each fish's re-run starts at the batch
+/// holding the tick of its first logged confirmed state; earlier batches are
+/// skipped. The re-run uses the service's defaults (calibrated parameters,
+/// start pose, options); a fish the live service resumed from a checkpoint
+/// cannot be reproduced from its start (its first state will differ).
+pub fn rerun_twin_service(files: &[PathBuf], keys: &Keys) -> Result<TwinReport, ReadError> {
+    use shoal_proto::messages::{ServoBatch, Telemetry, TwinSnapshot, TwinSource};
+    use shoal_proto::{FishId, Topic};
+    use shoal_twin_service::lockstep::{Lockstep, Pose};
+    use std::collections::BTreeMap;
+
+    // Pass 1: the first confirmed tick of every fish's logged twin.
+    let mut first_tick: BTreeMap<FishId, u64> = BTreeMap::new();
+    for f in files {
+        crate::read::for_each_message(f, |m| {
+            if let Some((fish, Topic::Twin)) = keys.parse_fish_key(&m.channel.topic) {
+                if let Ok(t) = serde_json::from_slice::<TwinSnapshot>(&m.data) {
+                    if t.source == TwinSource::Confirmed {
+                        let e = first_tick.entry(fish).or_insert(t.tick);
+                        *e = (*e).min(t.tick);
+                    }
+                }
+            }
+        })?;
+    }
+
+    struct Rerun {
+        lockstep: Lockstep,
+        /// Skip batches until the one holding this tick (the service's first).
+        start_at: Option<u64>,
+    }
+    impl FishTwin for Rerun {
+        fn on_telemetry(&mut self, t: &Telemetry) {
+            self.lockstep.on_telemetry(t)
+        }
+        fn on_servo(&mut self, b: &ServoBatch) -> Result<Vec<TwinSnapshot>, String> {
+            if let Some(start) = self.start_at {
+                if b.first_tick + (b.servo_deg.len() as u64) <= start {
+                    return Ok(Vec::new());
+                }
+                self.start_at = None;
+            }
+            self.lockstep.on_servo(b).map_err(|e| e.to_string())
+        }
+    }
+    rerun_twin(files, keys, |id| {
+        Lockstep::new(id, shoal_twin::FishParams::default(), Pose::default())
+            .map(|lockstep| {
+                Box::new(Rerun {
+                    lockstep,
+                    start_at: first_tick.get(&id).copied(),
+                }) as Box<dyn FishTwin>
+            })
+            .map_err(|e| e.to_string())
+    })
+}

@@ -1,0 +1,94 @@
+//! `shoal replay --twin`: a recorded session of simulated fish, the real bridge
+//! and the real twin service, re-run from its logged servo samples, reproduces
+//! every logged confirmed twin state bit for bit, fish by fish.
+
+use std::time::Duration;
+
+use serde_json::json;
+use shoal_e2e::{wait_for, Rig, TwinService};
+use shoal_proto::messages::{CmdState, LinkState, LinkStatus, TwinSnapshot};
+use shoal_proto::Topic;
+use shoal_recorder::RecorderConfig;
+use shoal_sim::ChannelConfig;
+use shoal_twin_service::TwinConfig;
+
+const SECOND: Duration = Duration::from_secs(1);
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn replay_twin_reproduces_the_recorded_twin_bit_for_bit() {
+    let dir = tempfile::tempdir().unwrap();
+    // 2% byte loss: some telemetry frames are lost, so the re-run must fill the
+    // same gaps the same way.
+    let rig = Rig::start_tracked(
+        2,
+        ChannelConfig {
+            loss: 0.02,
+            ..ChannelConfig::default()
+        },
+        shoal_e2e::timing(),
+    )
+    .await;
+    let recorder = shoal_recorder::start(RecorderConfig::new(dir.path()), rig.client.clone())
+        .await
+        .unwrap();
+    let twin = TwinService::start(TwinConfig::default(), rig.client.clone());
+    for id in 1..=2 {
+        let link = rig.subscribe(id, Topic::Link).await;
+        wait_for::<LinkStatus>(&link, 10 * SECOND, |l| l.state == LinkState::Up).await;
+    }
+    let twin_states = rig.subscribe(1, Topic::Twin).await;
+    wait_for::<TwinSnapshot>(&twin_states, 5 * SECOND, |_| true).await;
+
+    let swim = rig
+        .command(
+            1,
+            json!({"kind": "swim", "frequency_hz": 2.0, "amplitude_deg": 40.0}),
+            10 * SECOND,
+        )
+        .await;
+    let turn = rig
+        .command(
+            2,
+            json!({"kind": "turn", "direction": "right"}),
+            10 * SECOND,
+        )
+        .await;
+    assert!([swim.state, turn.state]
+        .iter()
+        .all(|s| *s != CmdState::Refused));
+    tokio::time::sleep(4 * SECOND).await;
+
+    twin.stop().await;
+    let status = recorder.stop().await.unwrap();
+    assert!(
+        status.messages_written > 100 && status.dropped_queue_full == 0,
+        "{status:?}"
+    );
+    let mut files: Vec<_> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| p.extension().is_some_and(|x| x == "mcap"))
+        .collect();
+    files.sort();
+    assert!(!files.is_empty());
+
+    let report = shoal_recorder::replay::rerun_twin_service(&files, &rig.keys).unwrap();
+    for f in &report.fish {
+        eprintln!(
+            "fish {}: {} logged, {} compared, {} identical, {} predicted skipped, first mismatch {:?}",
+            f.fish, f.logged_states, f.compared, f.identical, f.predicted_skipped, f.first_mismatch
+        );
+    }
+    assert_eq!(report.fish.len(), 2, "{report:?}");
+    for f in &report.fish {
+        assert!(
+            f.compared > 50,
+            "fish {}: too few states compared: {f:?}",
+            f.fish
+        );
+        assert_eq!(f.identical, f.compared, "fish {}: {f:?}", f.fish);
+    }
+    assert!(report.reproduced, "{report:?}");
+    rig.shutdown().await;
+}
