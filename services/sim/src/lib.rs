@@ -85,6 +85,14 @@ pub fn random_key() -> FishKey {
     FishKey::from_bytes(k)
 }
 
+/// Where fish `n` of `count` starts: spread across the width of the 2 m x 1 m
+/// tank at x = 0.3 m, heading along +x, so a fleet does not start on one spot.
+/// `shoal up` gives the twin service the same poses.
+pub fn start_position(n: u8, count: u8) -> (f64, f64) {
+    let width_m = 1.0;
+    (0.3, width_m * f64::from(n) / (f64::from(count) + 1.0))
+}
+
 /// Write a fleet file readable by its owner only (0600), atomically.
 pub fn write_fleet_file(path: &Path, fleet: &FleetFile) -> std::io::Result<()> {
     let tmp = path.with_extension("tmp-0600");
@@ -134,9 +142,11 @@ pub fn start(
             session: s.clone(),
             keys: shoal_proto::Keys::default(),
         });
+        let (start_x_m, start_y_m) = start_position(n, config.count);
+        let physics = PhysicsConfig { start_x_m, start_y_m, ..PhysicsConfig::default() };
         let handle = fish::spawn_with_tracker(
             fish,
-            PhysicsConfig::default(),
+            physics,
             tracker,
             shutdown.child_token(),
         )
