@@ -114,7 +114,14 @@ pub async fn run(args: UpArgs, shutdown: CancellationToken) -> anyhow::Result<()
     let mut twin = TwinConfig::default();
     for id in &ids {
         let (x_m, y_m) = shoal_sim::start_position(id.get(), args.sim);
-        twin.start_poses.insert(*id, shoal_twin_service::lockstep::Pose { x_m, y_m, heading_deg: 0.0 });
+        twin.start_poses.insert(
+            *id,
+            shoal_twin_service::lockstep::Pose {
+                x_m,
+                y_m,
+                heading_deg: 0.0,
+            },
+        );
     }
     tasks.spawn(async move { Ok(shoal_twin_service::run(twin, s, stop).await?) });
     let missions = MissionsConfig {

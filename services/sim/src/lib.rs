@@ -143,18 +143,17 @@ pub fn start(
             keys: shoal_proto::Keys::default(),
         });
         let (start_x_m, start_y_m) = start_position(n, config.count);
-        let physics = PhysicsConfig { start_x_m, start_y_m, ..PhysicsConfig::default() };
-        let handle = fish::spawn_with_tracker(
-            fish,
-            physics,
-            tracker,
-            shutdown.child_token(),
-        )
-        .map_err(|source| SimError::Port {
-            id,
-            path: port_link.clone(),
-            source,
-        })?;
+        let physics = PhysicsConfig {
+            start_x_m,
+            start_y_m,
+            ..PhysicsConfig::default()
+        };
+        let handle = fish::spawn_with_tracker(fish, physics, tracker, shutdown.child_token())
+            .map_err(|source| SimError::Port {
+                id,
+                path: port_link.clone(),
+                source,
+            })?;
         handles.push(handle);
         fleet.fish.push(FleetEntry {
             id,

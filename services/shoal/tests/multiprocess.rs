@@ -1,0 +1,348 @@
+//! shoal as separate processes joined by a Zenoh router, on loopback, the way a
+//! tank is deployed: router, sim, bridge, twin, missions, gateway and recorder.
+//! A mission runs end to end through REST; the twin process is SIGKILLed and
+//! restarted and resumes every fish from its last state; the gateway is killed
+//! and the mission goes on, a new gateway shows it; the recorder's file holds
+//! the whole run.
+
+use std::io::{Read, Write};
+use std::net::{TcpListener, TcpStream};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use serde_json::Value;
+
+const TOKEN: &str = "multiprocess-test-operator-token";
+
+fn free_port() -> u16 {
+    TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+/// Every child is killed when the test ends, however it ends.
+struct Procs(Vec<(String, Child)>);
+
+impl Drop for Procs {
+    fn drop(&mut self) {
+        for (_, c) in &mut self.0 {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+impl Procs {
+    fn spawn(&mut self, name: &str, args: &[&str], router: u16, log: &Path) {
+        let mut cmd = Command::new(env!("CARGO_BIN_EXE_shoal"));
+        cmd.args(args);
+        if name != "router" {
+            cmd.args([
+                "--mode",
+                "client",
+                "--connect",
+                &format!("tcp/127.0.0.1:{router}"),
+                "--no-multicast-scouting",
+            ]);
+        }
+        let out = std::fs::File::create(log.join(format!("{name}.log"))).unwrap();
+        let child = cmd
+            .env("RUST_LOG", "info,zenoh=warn")
+            .env("SHOAL_OPERATOR_TOKEN", TOKEN)
+            .stdout(Stdio::null())
+            .stderr(out)
+            .spawn()
+            .unwrap_or_else(|e| panic!("start {name}: {e}"));
+        self.0.push((name.to_string(), child));
+    }
+
+    fn take(&mut self, name: &str) -> Child {
+        let i = self
+            .0
+            .iter()
+            .position(|(n, _)| n == name)
+            .expect("a process of that name");
+        self.0.remove(i).1
+    }
+}
+
+/// A blocking HTTP/1.1 request; the status and the body.
+fn http(port: u16, method: &str, path: &str, body: Option<&Value>, token: bool) -> (u16, String) {
+    let Ok(mut s) = TcpStream::connect(("127.0.0.1", port)) else {
+        return (0, String::new());
+    };
+    s.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
+    let body = body.map(|b| b.to_string()).unwrap_or_default();
+    let auth = if token {
+        format!("Authorization: Bearer {TOKEN}\r\n")
+    } else {
+        String::new()
+    };
+    let req = format!(
+        "{method} {path} HTTP/1.1\r\nHost: 127.0.0.1\r\nConnection: close\r\n{auth}Content-Type: application/json\r\nContent-Length: {}\r\n\r\n{body}",
+        body.len()
+    );
+    if s.write_all(req.as_bytes()).is_err() {
+        return (0, String::new());
+    }
+    let mut raw = String::new();
+    let _ = s.read_to_string(&mut raw);
+    let status = raw
+        .split_whitespace()
+        .nth(1)
+        .and_then(|c| c.parse().ok())
+        .unwrap_or(0);
+    let body = raw
+        .split_once("\r\n\r\n")
+        .map(|(_, b)| b.to_string())
+        .unwrap_or_default();
+    (status, body)
+}
+
+fn get_json(port: u16, path: &str) -> Option<Value> {
+    let (status, body) = http(port, "GET", path, None, false);
+    if status == 200 {
+        serde_json::from_str(&body).ok()
+    } else {
+        None
+    }
+}
+
+/// Poll `f` every 100 ms until it gives Some, or panic after `within`.
+fn until<T>(within: Duration, what: &str, mut f: impl FnMut() -> Option<T>) -> T {
+    let end = Instant::now() + within;
+    loop {
+        if let Some(v) = f() {
+            return v;
+        }
+        assert!(Instant::now() < end, "timed out waiting for {what}");
+        std::thread::sleep(Duration::from_millis(100));
+    }
+}
+
+fn twin(port: u16, fish: u32) -> Option<Value> {
+    get_json(port, &format!("/api/fish/{fish}/twin"))
+}
+
+#[test]
+fn the_system_as_separate_processes_survives_a_twin_crash_and_a_gateway_restart() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let s = |p: PathBuf| p.display().to_string();
+    let (router, http_a, http_b) = (free_port(), free_port(), free_port());
+    let fleet = s(d.join("fleet.toml"));
+    let ports = s(d.join("ports"));
+    let twin_state = s(d.join("twin"));
+    let logs = d.join("logs");
+    let mut p = Procs(Vec::new());
+
+    p.spawn(
+        "router",
+        &[
+            "router",
+            "--listen",
+            &format!("tcp/127.0.0.1:{router}"),
+            "--no-multicast-scouting",
+        ],
+        router,
+        d,
+    );
+    std::thread::sleep(Duration::from_millis(500));
+    p.spawn(
+        "recorder",
+        &["record", "--dir", &s(logs.clone())],
+        router,
+        d,
+    );
+    p.spawn(
+        "sim",
+        &[
+            "sim",
+            "--fish",
+            "2",
+            "--fleet-file",
+            &fleet,
+            "--port-dir",
+            &ports,
+            "--seed",
+            "7",
+        ],
+        router,
+        d,
+    );
+    until(Duration::from_secs(10), "the fleet file", || {
+        d.join("fleet.toml").exists().then_some(())
+    });
+    p.spawn("bridge", &["bridge", "--fleet-file", &fleet], router, d);
+    p.spawn("twin", &["twin", "--state-dir", &twin_state], router, d);
+    p.spawn("missions", &["missions"], router, d);
+    p.spawn(
+        "gateway-a",
+        &["gateway", "--http", &format!("127.0.0.1:{http_a}")],
+        router,
+        d,
+    );
+
+    // Both fish up, with twins.
+    until(
+        Duration::from_secs(30),
+        "two fish with links up and twins",
+        || {
+            let fish = get_json(http_a, "/api/fish")?;
+            let fish = fish.as_array()?;
+            (fish.len() == 2
+                && fish
+                    .iter()
+                    .all(|f| f["link"]["state"] == "up" && !f["twin"].is_null()))
+            .then_some(())
+        },
+    );
+
+    // A mission through REST.
+    let (status, _) = http(
+        http_a,
+        "POST",
+        "/api/fish/1/missions",
+        Some(&serde_json::json!({"kind": "stop"})),
+        false,
+    );
+    assert_eq!(status, 401, "writes need the operator token");
+    // ~0.2 m/s for 6 s: about 1.2 m from x = 0.3, inside the 2 m tank.
+    let swim = serde_json::json!({"kind": "swim", "frequency_hz": 1.5, "amplitude_deg": 30.0, "duration_s": 6.0});
+    let (status, body) = http(http_a, "POST", "/api/fish/1/missions", Some(&swim), true);
+    assert_eq!(status, 201, "{body}");
+    let mission: Value = serde_json::from_str(&body).unwrap();
+    let id = mission["id"].as_str().unwrap().to_string();
+    let start = twin(http_a, 1).unwrap();
+    let moving = until(Duration::from_secs(10), "the twin to move", || {
+        let t = twin(http_a, 1)?;
+        let dx = t["x_m"].as_f64()? - start["x_m"].as_f64()?;
+        (dx > 0.1).then_some(t)
+    });
+
+    // SIGKILL the twin, start it again: it resumes from its last state, not the origin.
+    let mut killed = p.take("twin");
+    killed.kill().unwrap();
+    killed.wait().unwrap();
+    let before = twin(http_a, 1).unwrap();
+    std::thread::sleep(Duration::from_millis(300));
+    let restarted = Instant::now();
+    p.spawn("twin", &["twin", "--state-dir", &twin_state], router, d);
+    let resumed = until(
+        Duration::from_secs(10),
+        "the restarted twin's first state",
+        || {
+            let t = twin(http_a, 1)?;
+            (t["t_s"].as_f64()? > before["t_s"].as_f64()?).then_some(t)
+        },
+    );
+    let took = restarted.elapsed();
+    eprintln!(
+        "twin resumed {took:?} after restart: x {:.3} -> {:.3} m",
+        before["x_m"], resumed["x_m"]
+    );
+    assert!(
+        took < Duration::from_secs(3),
+        "the twin took {took:?} to come back (process start included)"
+    );
+    let x = resumed["x_m"].as_f64().unwrap();
+    assert!(
+        x >= moving["x_m"].as_f64().unwrap() - 0.05,
+        "resumed from its last state, not the origin: x = {x}"
+    );
+
+    // Kill the gateway: the mission goes on; a new gateway shows it.
+    let mut gw = p.take("gateway-a");
+    let gateway_killed_s = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap()
+        .as_secs_f64();
+    gw.kill().unwrap();
+    gw.wait().unwrap();
+    std::thread::sleep(Duration::from_secs(1));
+    p.spawn(
+        "gateway-b",
+        &["gateway", "--http", &format!("127.0.0.1:{http_b}")],
+        router,
+        d,
+    );
+    let m = until(
+        Duration::from_secs(15),
+        "the new gateway to show the mission",
+        || {
+            let m = get_json(http_b, &format!("/api/missions/{id}"))?;
+            (m["id"] == id.as_str()).then_some(m)
+        },
+    );
+    assert!(m["state"] == "running" || m["state"] == "succeeded", "{m}");
+    let done = until(Duration::from_secs(20), "the mission to end", || {
+        let m = get_json(http_b, &format!("/api/missions/{id}"))?;
+        (m["state"] != "running" && m["state"] != "queued").then_some(m)
+    });
+    assert_eq!(done["state"], "succeeded", "{done}");
+    assert!(
+        done["ended_s"].as_f64().unwrap() > gateway_killed_s,
+        "the mission ran on while no gateway was up: {done}"
+    );
+
+    // Stop the recorder cleanly; its file holds the whole run.
+    let mut rec = p.take("recorder");
+    Command::new("kill")
+        .args(["-TERM", &rec.id().to_string()])
+        .status()
+        .unwrap();
+    let status = rec.wait().unwrap();
+    assert!(
+        status.success(),
+        "the recorder finished its file: {status:?}"
+    );
+    let file = std::fs::read_dir(&logs)
+        .unwrap()
+        .flatten()
+        .map(|e| e.path())
+        .find(|p| p.extension().is_some_and(|x| x == "mcap"))
+        .unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_shoal"))
+        .args(["log", "info", &s(file)])
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let info: Value = serde_json::from_str(stdout.lines().last().unwrap()).unwrap();
+    let text = info.to_string();
+    // (Commands travel as Zenoh queries, which the recorder does not see: their
+    // effect is on record in `mission`, `servo` and `radio/tx`.)
+    for topic in [
+        "shoal/fish/1/servo",
+        "shoal/fish/1/twin",
+        "shoal/fish/1/mission",
+        "shoal/fish/1/radio/tx",
+        "shoal/fish/2/telemetry",
+    ] {
+        assert!(text.contains(topic), "{topic} is not in the log: {text}");
+    }
+    assert_eq!(info["complete"], true);
+    let (start_s, end_s) = (
+        info["start_ns"].as_f64().unwrap() / 1e9,
+        info["end_ns"].as_f64().unwrap() / 1e9,
+    );
+    let (created, ended) = (
+        done["created_s"].as_f64().unwrap(),
+        done["ended_s"].as_f64().unwrap(),
+    );
+    assert!(
+        start_s < created && end_s > ended,
+        "the log ({start_s}..{end_s}) covers the mission ({created}..{ended})"
+    );
+    eprintln!("recorded: {}", &text[..text.len().min(600)]);
+
+    // Whatever happened, no process died on its own.
+    for (name, c) in &mut p.0 {
+        assert!(
+            c.try_wait().unwrap().is_none(),
+            "{name} exited early (see its log in the temp dir)"
+        );
+    }
+}
