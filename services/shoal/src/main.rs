@@ -16,6 +16,7 @@ mod cmd_router;
 mod cmd_sim;
 mod cmd_twin;
 mod cmd_up;
+mod config;
 mod zenoh_args;
 
 use std::process::ExitCode;
@@ -27,7 +28,8 @@ use tokio_util::sync::CancellationToken;
 #[command(
     name = "shoal",
     version,
-    about = "Fleet controller and digital twin for wire-driven robot fish"
+    about = "Fleet controller and digital twin for wire-driven robot fish",
+    after_help = "Global option: --config FILE (before the subcommand, or SHOAL_CONFIG): one TOML file of settings for every service; flags and SHOAL_* environment variables override it (see README, Configuration)."
 )]
 struct Cli {
     #[command(subcommand)]
@@ -88,7 +90,15 @@ fn cancel_on_signals(token: CancellationToken) {
 }
 
 fn main() -> ExitCode {
-    let cli = Cli::parse();
+    // `--config FILE` (before the subcommand) fills in flags the user did not give.
+    let argv = match config::apply(std::env::args_os().collect()) {
+        Ok(a) => a,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            return ExitCode::FAILURE;
+        }
+    };
+    let cli = Cli::parse_from(argv);
     let result = match cli.command {
         // The model, provisioning and reading files need no runtime, network or logging.
         Command::Model(args) => cmd_model::run(args).map(|()| ExitCode::SUCCESS),

@@ -227,3 +227,70 @@ fn fleet_add_writes_private_files_and_refuses_duplicates() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("chmod 600"));
 }
+
+#[test]
+fn one_config_file_feeds_every_service_and_flags_override_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let write = |name: &str, text: &str, mode: u32| {
+        let p = dir.path().join(name);
+        std::fs::write(&p, text).unwrap();
+        std::fs::set_permissions(&p, std::fs::Permissions::from_mode(mode)).unwrap();
+        p.to_str().unwrap().to_string()
+    };
+    let run = |args: &[&str]| {
+        let out = shoal(args);
+        (
+            out.status.success(),
+            String::from_utf8_lossy(&out.stderr).to_string(),
+        )
+    };
+
+    // A value from the file is checked as the flag it stands for, and named so.
+    let c = write("tank.toml", "[tank]\nlength_m = -1\n", 0o644);
+    let (ok, err) = run(&["--config", &c, "missions"]);
+    assert!(!ok && err.contains("--tank-length-m -1"), "{err}");
+
+    // An unknown setting is named, with what was expected.
+    let c = write("typo.toml", "[tank]\nlenght_m = 2\n", 0o644);
+    let (ok, err) = run(&["--config", &c, "missions"]);
+    assert!(
+        !ok && err.contains("lenght_m") && err.contains("length_m"),
+        "{err}"
+    );
+
+    // The bridge takes its fleet file from the config; a flag overrides it.
+    let public = write("public-fleet.toml", "", 0o644);
+    let c = write(
+        "bridge.toml",
+        &format!("[bridge]\nfleet_file = {public:?}\n"),
+        0o644,
+    );
+    let (ok, err) = run(&["--config", &c, "bridge"]);
+    assert!(
+        !ok && err.contains("public-fleet.toml") && err.contains("chmod 600"),
+        "{err}"
+    );
+    let (ok, err) = run(&[
+        "--config",
+        &c,
+        "bridge",
+        "--fleet-file",
+        "/nonexistent/fleet.toml",
+    ]);
+    assert!(
+        !ok && err.contains("/nonexistent/fleet.toml") && !err.contains("public-fleet"),
+        "{err}"
+    );
+
+    // A config holding a token must be private; its token is never echoed.
+    let c = write(
+        "token.toml",
+        "[gateway]\noperator_token = \"abcdefabcdefabcdef12\"\n",
+        0o644,
+    );
+    let (ok, err) = run(&["--config", &c, "gateway"]);
+    assert!(
+        !ok && err.contains("chmod 600") && !err.contains("abcdefabcdef"),
+        "{err}"
+    );
+}

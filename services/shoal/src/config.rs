@@ -1,0 +1,280 @@
+//! One shoal config file for every service (TOML), with environment overrides.
+//!
+//! Precedence: a flag on the command line, then the environment
+//! (`SHOAL_OPERATOR_TOKEN`, `SHOAL_VIEWER_TOKEN`, `SHOAL_KEY_ROOT`,
+//! `SHOAL_FLEET_FILE`), then the config file (`--config FILE` before the
+//! subcommand, or `SHOAL_CONFIG`), then the built-in defaults. The file is turned
+//! into the flags it stands for and placed before the user's own, skipping any
+//! flag the user gave, so `--help` documents every setting and clap checks every
+//! value the same way whatever its source.
+//!
+//! ```toml
+//! key_root = "shoal"
+//! [zenoh]                      # every service
+//! mode = "client"
+//! connect = ["tls/router.tank.lan:7447"]
+//! multicast_scouting = false
+//! config_file = "/etc/shoal/zenoh-client.json5"
+//! [bridge]
+//! fleet_file = "/etc/shoal/fleet.toml"
+//! [tank]                       # missions: the geofence
+//! length_m = 2.0
+//! width_m = 1.0
+//! margin_m = 0.03
+//! [gateway]
+//! http = "0.0.0.0:8080"
+//! operator_token = "..."       # a file holding a token must be mode 0600
+//! reads_need_token = false
+//! [twin]
+//! state_dir = "/var/lib/shoal/twin"
+//! [recorder]
+//! dir = "/var/lib/shoal/logs"
+//! rotate_mb = 512
+//! ```
+
+use std::ffi::OsString;
+use std::os::unix::fs::PermissionsExt;
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context};
+use serde::Deserialize;
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ShoalConfig {
+    pub key_root: Option<String>,
+    pub zenoh: ZenohSection,
+    pub bridge: BridgeSection,
+    pub tank: TankSection,
+    pub gateway: GatewaySection,
+    pub twin: TwinSection,
+    pub recorder: RecorderSection,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ZenohSection {
+    pub mode: Option<String>,
+    pub listen: Vec<String>,
+    pub connect: Vec<String>,
+    pub multicast_scouting: Option<bool>,
+    pub config_file: Option<PathBuf>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct BridgeSection {
+    pub fleet_file: Option<PathBuf>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TankSection {
+    pub length_m: Option<f64>,
+    pub width_m: Option<f64>,
+    pub margin_m: Option<f64>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct GatewaySection {
+    pub http: Option<String>,
+    pub operator_token: Option<String>,
+    pub viewer_token: Option<String>,
+    pub reads_need_token: Option<bool>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TwinSection {
+    pub state_dir: Option<PathBuf>,
+    pub params: Option<PathBuf>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RecorderSection {
+    pub dir: Option<PathBuf>,
+    pub rotate_mb: Option<u64>,
+    pub rotate_s: Option<u64>,
+    pub flush_s: Option<f64>,
+}
+
+impl ShoalConfig {
+    pub fn load(path: &Path) -> anyhow::Result<ShoalConfig> {
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("reading config {}", path.display()))?;
+        let config: ShoalConfig = toml::from_str(&text).map_err(|e| {
+            // toml's message quotes the line, which could be a token: give the field only.
+            let line = e
+                .span()
+                .map(|s| text[..s.start].matches('\n').count() + 1)
+                .unwrap_or(0);
+            anyhow::anyhow!("config {} line {line}: {}", path.display(), e.message())
+        })?;
+        let holds_secret =
+            config.gateway.operator_token.is_some() || config.gateway.viewer_token.is_some();
+        let mode = std::fs::metadata(path)?.permissions().mode() & 0o777;
+        if holds_secret && mode & 0o077 != 0 {
+            bail!("config {} holds a token but others can read it (mode {mode:04o}); run `chmod 600 {}`", path.display(), path.display());
+        }
+        Ok(config)
+    }
+
+    /// The flags this config stands for, for `subcommand`.
+    fn flags_for(&self, subcommand: &str) -> Vec<(String, Vec<String>)> {
+        let mut f: Vec<(String, Vec<String>)> = Vec::new();
+        let mut one = |flag: &str, v: String| f.push((flag.to_string(), vec![v]));
+        let zenoh_services = [
+            "sim", "bridge", "twin", "missions", "gateway", "record", "replay",
+        ];
+        let keyed = ["bridge", "twin", "missions", "gateway", "record", "replay"];
+        let key_root = std::env::var("SHOAL_KEY_ROOT")
+            .ok()
+            .or_else(|| self.key_root.clone());
+        if keyed.contains(&subcommand) {
+            if let Some(k) = key_root {
+                one("--key-root", k);
+            }
+        }
+        if zenoh_services.contains(&subcommand) {
+            let z = &self.zenoh;
+            if let Some(m) = &z.mode {
+                one("--mode", m.clone());
+            }
+            if let Some(c) = &z.config_file {
+                one("--zenoh-config", c.display().to_string());
+            }
+            if z.multicast_scouting == Some(false) {
+                f.push(("--no-multicast-scouting".into(), vec![]));
+            }
+            if !z.listen.is_empty() {
+                f.push(("--listen".into(), z.listen.clone()));
+            }
+            if !z.connect.is_empty() {
+                f.push(("--connect".into(), z.connect.clone()));
+            }
+        }
+        let mut one = |flag: &str, v: String| f.push((flag.to_string(), vec![v]));
+        match subcommand {
+            "bridge" => {
+                let fleet = std::env::var_os("SHOAL_FLEET_FILE")
+                    .map(PathBuf::from)
+                    .or_else(|| self.bridge.fleet_file.clone());
+                if let Some(p) = fleet {
+                    one("--fleet-file", p.display().to_string());
+                }
+            }
+            "missions" => {
+                let t = &self.tank;
+                for (flag, v) in [
+                    ("--tank-length-m", t.length_m),
+                    ("--tank-width-m", t.width_m),
+                    ("--tank-margin-m", t.margin_m),
+                ] {
+                    if let Some(v) = v {
+                        one(flag, v.to_string());
+                    }
+                }
+            }
+            "gateway" | "up" => {
+                if let Some(h) = &self.gateway.http {
+                    one("--http", h.clone());
+                }
+                if subcommand == "gateway" && self.gateway.reads_need_token == Some(true) {
+                    f.push(("--reads-need-token".into(), vec![]));
+                }
+            }
+            "twin" => {
+                if let Some(d) = &self.twin.state_dir {
+                    one("--state-dir", d.display().to_string());
+                }
+                if let Some(p) = &self.twin.params {
+                    one("--params", p.display().to_string());
+                }
+            }
+            "record" => {
+                let r = &self.recorder;
+                if let Some(d) = &r.dir {
+                    one("--dir", d.display().to_string());
+                }
+                if let Some(v) = r.rotate_mb {
+                    one("--rotate-mb", v.to_string());
+                }
+                if let Some(v) = r.rotate_s {
+                    one("--rotate-s", v.to_string());
+                }
+                if let Some(v) = r.flush_s {
+                    one("--flush-s", v.to_string());
+                }
+            }
+            _ => {}
+        }
+        f
+    }
+}
+
+/// Take `--config FILE` (or `SHOAL_CONFIG`) out of `argv` and put the flags the
+/// file stands for after the subcommand, before the user's own flags, leaving
+/// out every flag the user gave. Tokens go to the environment (where the gateway
+/// reads them) unless the environment already has them.
+pub fn apply(argv: Vec<OsString>) -> anyhow::Result<Vec<OsString>> {
+    let mut args: Vec<OsString> = Vec::with_capacity(argv.len());
+    let mut config_path = std::env::var_os("SHOAL_CONFIG").map(PathBuf::from);
+    let mut it = argv.into_iter();
+    args.extend(it.next()); // the program
+                            // Global options come before the subcommand.
+    let mut rest: Vec<OsString> = Vec::new();
+    while let Some(a) = it.next() {
+        if a == "--config" {
+            let Some(p) = it.next() else {
+                bail!("--config needs a FILE")
+            };
+            config_path = Some(PathBuf::from(p));
+        } else if let Some(p) = a.to_str().and_then(|s| s.strip_prefix("--config=")) {
+            config_path = Some(PathBuf::from(p));
+        } else {
+            rest.push(a);
+            rest.extend(it.by_ref());
+            break;
+        }
+    }
+    let Some(path) = config_path else {
+        args.extend(rest);
+        return Ok(args);
+    };
+    let config = ShoalConfig::load(&path)?;
+    for (var, value) in [
+        ("SHOAL_OPERATOR_TOKEN", &config.gateway.operator_token),
+        ("SHOAL_VIEWER_TOKEN", &config.gateway.viewer_token),
+    ] {
+        if let (Some(v), None) = (value, std::env::var_os(var)) {
+            // Still single-threaded: no runtime has started yet.
+            std::env::set_var(var, v);
+        }
+    }
+    let Some(sub) = rest.first().and_then(|s| s.to_str()).map(str::to_string) else {
+        args.extend(rest);
+        return Ok(args);
+    };
+    let given: Vec<String> = rest
+        .iter()
+        .filter_map(|a| a.to_str())
+        .map(|a| a.split('=').next().unwrap_or(a).to_string())
+        .collect();
+    args.push(rest.remove(0));
+    for (flag, values) in config.flags_for(&sub) {
+        if given.contains(&flag) {
+            continue;
+        }
+        if values.is_empty() {
+            args.push(flag.clone().into());
+        }
+        // `--flag=value`: a value such as -1 must not read as a flag.
+        for v in values {
+            args.push(format!("{flag}={v}").into());
+        }
+    }
+    args.extend(rest);
+    Ok(args)
+}
