@@ -1,10 +1,8 @@
 //! The dashboard in headless Chromium (fantoccini + /usr/bin/chromedriver), served
 //! by the real gateway over a real HTTP server on 127.0.0.1:0, fed by three real
-//! simulated fish on PTYs and the real bridge (`Rig::start(3, ...)`).
-//!
-//! Stand-ins, until those services are merged: `StandInTwin` steps a real
-//! shoal-twin model from the bridge's servo samples and publishes the twin state;
-//! `StandInMissions` answers the missions contract and forwards gaits to the bridge.
+//! simulated fish on PTYs with physics and an overhead tracker, the real bridge
+//! (`Rig::start_tracked(3, ...)`), the real twin service and the real missions
+//! service: every part is the one `shoal up` runs.
 //!
 //! The test opens the dashboard with the operator token in the URL fragment, sees
 //! three fish, shows an API error in words, starts a swim for all fish from the
@@ -21,9 +19,9 @@ use std::time::Duration;
 
 use fantoccini::{ClientBuilder, Locator};
 use serde_json::json;
-use shoal_e2e::gateway_support::{StandInMissions, StandInTwin};
-use shoal_e2e::{free_port, wait_fish, Rig};
+use shoal_e2e::{free_port, wait_fish, Rig, TwinService};
 use shoal_gateway::{AppState, GatewayConfig, Token};
+use shoal_proto::messages::MissionState;
 use shoal_proto::Gait;
 use shoal_sim::ChannelConfig;
 use tokio::time::Instant;
@@ -70,11 +68,14 @@ async fn dashboard_swims_and_estops_three_fish() {
     }
 
     let _ = rustls::crypto::aws_lc_rs::default_provider().install_default();
-    // Three simulated fish, the bridge, and the stand-in twin and missions services.
-    let rig = Rig::start(3, ChannelConfig::default(), shoal_e2e::timing()).await;
-    let twin = StandInTwin::start(rig.bridge_session.clone(), rig.keys.clone(), &[1, 2, 3]).await;
-    let missions =
-        StandInMissions::start(rig.bridge_session.clone(), rig.keys.clone(), vec![]).await;
+    // Three simulated fish (physics, overhead tracker), the bridge, and the real
+    // twin and missions services.
+    let rig = Rig::start_tracked(3, ChannelConfig::default(), shoal_e2e::timing()).await;
+    let twin = TwinService::start(
+        shoal_twin_service::TwinConfig::default(),
+        rig.client.clone(),
+    );
+    let missions = rig.start_missions().await;
 
     // The real gateway on a real socket, on the other Zenoh session.
     let stop = CancellationToken::new();
@@ -126,7 +127,7 @@ async fn dashboard_swims_and_estops_three_fish() {
     )
     .await;
 
-    let result = run_dashboard(&client, &rig, &missions, &format!("http://{addr}")).await;
+    let result = run_dashboard(&client, &rig, &format!("http://{addr}")).await;
     // Screenshot whatever the outcome, then clean up, then report.
     if let Ok(png) = client.screenshot().await {
         let _ = std::fs::write(artifacts().join("dashboard-final.png"), png);
@@ -135,8 +136,8 @@ async fn dashboard_swims_and_estops_three_fish() {
     drop(driver);
     stop.cancel();
     let _ = tokio::time::timeout(Duration::from_secs(5), server).await;
-    drop(twin);
-    drop(missions);
+    twin.stop().await;
+    missions.stop().await;
     rig.shutdown().await;
     if let Err(e) = result {
         panic!("{e}");
@@ -217,7 +218,6 @@ async fn click(client: &fantoccini::Client, css: &str) -> R {
 async fn run_dashboard(
     client: &fantoccini::Client,
     rig: &Rig,
-    missions: &StandInMissions,
     base: &str,
 ) -> R {
     client
@@ -273,8 +273,11 @@ async fn run_dashboard(
     if !(msg.contains("120") && msg.contains("80")) {
         return Err(format!("the error does not say what was wrong: {msg:?}"));
     }
-    if !missions.submissions.lock().unwrap().is_empty() {
-        return Err("an out-of-range mission reached the missions service".into());
+    let known = rig.missions().await;
+    if !known.is_empty() {
+        return Err(format!(
+            "an out-of-range mission reached the missions service: {known:?}"
+        ));
     }
 
     // Swim, all fish, until stopped.
@@ -289,12 +292,16 @@ async fn run_dashboard(
     )
     .await;
     {
-        let subs = missions.submissions.lock().unwrap();
-        let last = subs.last().ok_or("no submission reached Zenoh")?;
-        if last.fish.len() != 3 {
+        // One fleet mission for all three fish, running (the bridge acked each).
+        let known = rig.missions().await;
+        let fish: Vec<u8> = known.iter().map(|m| m.fish.get()).collect();
+        if fish != [1, 2, 3]
+            || known.iter().any(|m| m.state != MissionState::Running)
+            || known[0].group.is_none()
+            || known.iter().any(|m| m.group != known[0].group)
+        {
             return Err(format!(
-                "the swim went to {:?}, not all three fish",
-                last.fish
+                "the swim is not one running fleet mission for fish 1-3: {known:?}"
             ));
         }
     }

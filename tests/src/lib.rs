@@ -497,3 +497,28 @@ impl Rig {
 }
 /// Samples and stand-in services for the gateway and browser tests.
 pub mod gateway_support;
+
+impl Rig {
+    /// Every mission the missions service knows, asked on its list queryable from
+    /// the client session (retried while no queryable answers yet).
+    pub async fn missions(&self) -> Vec<shoal_proto::messages::Mission> {
+        let deadline = Instant::now() + Duration::from_secs(5);
+        loop {
+            let replies = self
+                .client
+                .get(self.keys.missions_list())
+                .timeout(Duration::from_secs(2))
+                .await
+                .expect("get");
+            if let Ok(reply) = replies.recv_async().await {
+                let s = reply.result().expect("the missions service lists");
+                return serde_json::from_slice(&s.payload().to_bytes()).expect("missions");
+            }
+            assert!(
+                Instant::now() < deadline,
+                "the missions service never answered"
+            );
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+    }
+}
