@@ -215,11 +215,7 @@ async fn click(client: &fantoccini::Client, css: &str) -> R {
         .map_err(|e| format!("click {css}: {e}"))
 }
 
-async fn run_dashboard(
-    client: &fantoccini::Client,
-    rig: &Rig,
-    base: &str,
-) -> R {
+async fn run_dashboard(client: &fantoccini::Client, rig: &Rig, base: &str) -> R {
     client
         .goto(&format!("{base}/#token={OPERATOR}"))
         .await

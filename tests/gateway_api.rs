@@ -1,9 +1,18 @@
 //! The REST API through `app(state).oneshot(request)`, every route with good and
-//! bad input and auth. The gateway's state is fed through a real Zenoh session on
-//! loopback: the test publishes link and twin samples as a bridge and the twin
-//! service would. Mission routes talk to `StandInMissions`, an in-test stand-in
-//! for the missions service (its Zenoh contract), until that service is merged.
-//! The WebSocket test runs a real HTTP server on 127.0.0.1:0.
+//! bad input and auth. Two harnesses:
+//!
+//! - [`Harness::start`], for the gateway's read path: the gateway's state is fed
+//!   through a real Zenoh session on loopback, the test publishing link, telemetry,
+//!   observed and twin samples exactly as the bridge, the tracker and the twin
+//!   service would (so the values it reads back are known). No missions service:
+//!   mission routes answer 503.
+//! - [`Harness::live`], for the mission routes and the event stream: everything
+//!   real. Three simulated fish with physics and an overhead tracker on PTYs, the
+//!   bridge, the twin service and the missions service (its fleet fish 1 and 2
+//!   only, so that fish 3, which the gateway sees, is refused by the missions
+//!   service itself), all on the rig's Zenoh sessions.
+//!
+//! The WebSocket tests run a real HTTP server on 127.0.0.1:0.
 
 use std::time::Duration;
 
@@ -12,14 +21,15 @@ use axum::http::{header, Method, Request, StatusCode};
 use futures::{SinkExt, StreamExt};
 use http_body_util::BodyExt;
 use serde_json::{json, Value};
-use shoal_e2e::gateway_support::{link_status, put_json, twin_snapshot, StandInMissions};
-use shoal_e2e::zenoh_pair;
+use shoal_e2e::gateway_support::{link_status, put_json, twin_snapshot};
+use shoal_e2e::{wait_fish, zenoh_pair, Rig, TwinService};
 use shoal_gateway::{app, AppState, GatewayConfig, Token};
 use shoal_proto::messages::{
     Estop, Mission, MissionRequest, MissionState, ObservedPose, Telemetry, TwinSnapshot,
 };
 use shoal_proto::wire::GaitKind;
-use shoal_proto::{FishId, Keys, Topic};
+use shoal_proto::{FishId, Gait, Keys, Topic};
+use shoal_sim::ChannelConfig;
 use tokio_util::sync::CancellationToken;
 use tower::ServiceExt;
 use zenoh::Session;
@@ -31,7 +41,9 @@ struct Harness {
     state: AppState,
     feeder: Session,
     keys: Keys,
-    missions: Option<StandInMissions>,
+    /// The live system ([`Harness::live`]): sim fish, bridge, twin service.
+    rig: Option<Rig>,
+    twin: Option<TwinService>,
     shutdown: CancellationToken,
 }
 
@@ -42,35 +54,33 @@ struct Reply {
     text: String,
 }
 
+fn gateway_config(reads_need_token: bool) -> GatewayConfig {
+    let mut config = GatewayConfig::new(
+        "127.0.0.1:0".parse().unwrap(),
+        Token::new(OPERATOR).unwrap(),
+    );
+    config.auth.viewer = Some(Token::new(VIEWER).unwrap());
+    config.auth.reads_need_token = reads_need_token;
+    config.missions_timeout = Duration::from_secs(2);
+    config
+}
+
 impl Harness {
-    /// A gateway fed by three fish (links for 1-3, twins for 1-2), with the
-    /// stand-in missions service when `missions`.
-    async fn start(missions: bool, reads_need_token: bool) -> Harness {
+    /// A gateway fed by three fish as the test publishes them (links for 1-3,
+    /// twins for 1-2, telemetry and observed pose for 1), no missions service.
+    async fn start(reads_need_token: bool) -> Harness {
         shoal_e2e::init_logs();
         let (gw, feeder) = zenoh_pair().await;
-        let mut config = GatewayConfig::new(
-            "127.0.0.1:0".parse().unwrap(),
-            Token::new(OPERATOR).unwrap(),
-        );
-        config.auth.viewer = Some(Token::new(VIEWER).unwrap());
-        config.auth.reads_need_token = reads_need_token;
-        config.missions_timeout = Duration::from_secs(2);
         let shutdown = CancellationToken::new();
-        let state = AppState::connect(config, gw, shutdown.clone())
+        let state = AppState::connect(gateway_config(reads_need_token), gw, shutdown.clone())
             .await
             .unwrap();
-        let keys = Keys::default();
-        let missions = if missions {
-            // Fish 3's link is "lost" for the missions service: it refuses.
-            Some(StandInMissions::start(feeder.clone(), keys.clone(), vec![3]).await)
-        } else {
-            None
-        };
         let h = Harness {
             state,
             feeder,
-            keys,
-            missions,
+            keys: Keys::default(),
+            rig: None,
+            twin: None,
             shutdown,
         };
         // Declarations spread asynchronously: publish until the gateway has all three.
@@ -91,24 +101,111 @@ impl Harness {
             );
             tokio::time::sleep(Duration::from_millis(50)).await;
         }
-        if h.missions.is_some() {
-            // ... and until the stand-in's queryables are reachable.
-            loop {
-                let r = h
-                    .call(Method::GET, "/api/missions", Some(OPERATOR), None)
-                    .await;
-                if r.status == StatusCode::OK {
-                    break;
-                }
-                assert!(
-                    tokio::time::Instant::now() < deadline,
-                    "missions never answered: {}",
-                    r.text
-                );
-                tokio::time::sleep(Duration::from_millis(50)).await;
+        h
+    }
+
+    /// The gateway in front of the real system: three tracked sim fish, the
+    /// bridge, the twin service, and the missions service with fleet [1, 2].
+    async fn live() -> Harness {
+        let rig = Rig::start_tracked(3, ChannelConfig::default(), shoal_e2e::timing()).await;
+        let shutdown = CancellationToken::new();
+        let twin = TwinService::start(
+            shoal_twin_service::TwinConfig::default(),
+            rig.bridge_session.clone(),
+        );
+        let config = shoal_missions::MissionsConfig {
+            fleet: Some(vec![fid(1), fid(2)]),
+            ..Default::default()
+        };
+        let (session, stop) = (rig.bridge_session.clone(), shutdown.child_token());
+        tokio::spawn(async move {
+            shoal_missions::run(config, session, stop)
+                .await
+                .expect("missions service runs");
+        });
+        let state = AppState::connect(gateway_config(false), rig.client.clone(), shutdown.clone())
+            .await
+            .unwrap();
+        let h = Harness {
+            state,
+            feeder: rig.bridge_session.clone(),
+            keys: rig.keys.clone(),
+            rig: Some(rig),
+            twin: Some(twin),
+            shutdown,
+        };
+        let deadline = tokio::time::Instant::now() + Duration::from_secs(20);
+        loop {
+            let fleet = h.state.fleet();
+            if fleet.ids().len() == 3
+                && (1..=3).all(|i| {
+                    fleet.summary(fid(i)).is_some_and(|s| {
+                        s.observed.is_some() && s.battery_v.is_some() && s.twin.is_some()
+                    })
+                })
+            {
+                break;
             }
+            assert!(
+                tokio::time::Instant::now() < deadline,
+                "the gateway never saw three fish with twins, telemetry and observed poses"
+            );
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+        // ... and until the missions service's queryables are reachable.
+        loop {
+            let r = h
+                .call(Method::GET, "/api/missions", Some(OPERATOR), None)
+                .await;
+            if r.status == StatusCode::OK {
+                break;
+            }
+            assert!(
+                tokio::time::Instant::now() < deadline,
+                "missions never answered: {}",
+                r.text
+            );
+            tokio::time::sleep(Duration::from_millis(50)).await;
         }
         h
+    }
+
+    fn rig(&self) -> &Rig {
+        self.rig.as_ref().expect("a live harness")
+    }
+
+    /// Every mission the missions service holds, asked on Zenoh (not the gateway).
+    async fn missions_known(&self) -> Vec<Mission> {
+        self.rig().missions().await
+    }
+
+    /// Poll GET `uri` until `pred` holds on its body, within 10 s.
+    async fn get_until(&self, uri: &str, what: &str, pred: impl Fn(&Value) -> bool) -> Value {
+        let deadline = tokio::time::Instant::now() + Duration::from_secs(10);
+        loop {
+            let r = self.get(uri).await;
+            if r.status == StatusCode::OK && pred(&r.body) {
+                return r.body;
+            }
+            assert!(
+                tokio::time::Instant::now() < deadline,
+                "GET {uri}: not {what} within 10 s: {} {}",
+                r.status,
+                r.text
+            );
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
+    }
+
+    /// Stop the live system (the gateway, missions and twin by the token).
+    async fn close(mut self) {
+        self.shutdown.cancel();
+        if let Some(t) = self.twin.take() {
+            t.stop().await;
+        }
+        if let Some(r) = self.rig.take() {
+            r.shutdown().await;
+        }
     }
 
     async fn feed(&self) {
@@ -237,7 +334,7 @@ fn problem(r: &Reply, status: StatusCode, field: Option<&str>) {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn health_fleet_and_twin_reads() {
-    let h = Harness::start(false, false).await;
+    let h = Harness::start(false).await;
     let r = h.get("/api/health").await;
     assert_eq!(r.status, StatusCode::OK);
     assert_eq!(r.body["status"], "ok");
@@ -317,7 +414,7 @@ async fn health_fleet_and_twin_reads() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn fish_missions_validate_authorise_and_reach_the_missions_service() {
-    let h = Harness::start(true, false).await;
+    let h = Harness::live().await;
     let swim = r#"{"kind":"swim","frequency_hz":2,"amplitude_deg":40,"duration_s":10}"#;
 
     // Auth: 401 without a token (and says how), 401 with a wrong one, 403 for a viewer.
@@ -339,39 +436,42 @@ async fn fish_missions_validate_authorise_and_reach_the_missions_service() {
         StatusCode::FORBIDDEN,
         Some("Authorization"),
     );
-    assert!(h
-        .missions
-        .as_ref()
-        .unwrap()
-        .submissions
-        .lock()
-        .unwrap()
-        .is_empty());
+    assert!(h.missions_known().await.is_empty());
 
-    // Good: 201, the mission as the missions service created it.
+    // Good: 201, the mission as the missions service created it: queued until
+    // the bridge has the fish's ack, then running, and the fish swims.
     let r = h.post("/api/fish/1/missions", Some(OPERATOR), swim).await;
     assert_eq!(r.status, StatusCode::CREATED, "{}", r.text);
     let m: Mission = serde_json::from_value(r.body.clone()).unwrap();
     assert_eq!(m.fish, fid(1));
-    assert_eq!(m.state, MissionState::Running);
+    assert_eq!(m.state, MissionState::Queued, "{}", r.text);
     assert_eq!(r.body["kind"], "swim");
     assert_eq!(r.body["amplitude_deg"], 40.0);
     assert_eq!(
         r.headers.get(header::LOCATION).unwrap().to_str().unwrap(),
         format!("/api/missions/{}", m.id)
     );
-    {
-        let subs = h.missions.as_ref().unwrap().submissions.lock().unwrap();
-        assert_eq!(subs.len(), 1);
-        assert_eq!(subs[0].fish, vec![fid(1)]);
-        assert_eq!(
-            subs[0].mission,
-            serde_json::from_str::<MissionRequest>(swim).unwrap()
-        );
-    }
+    let known = h.missions_known().await;
+    assert_eq!(known.len(), 1, "{known:?}");
+    assert_eq!(known[0].id, m.id);
+    assert_eq!(known[0].fish, fid(1));
+    assert_eq!(
+        known[0].request,
+        serde_json::from_str::<MissionRequest>(swim).unwrap()
+    );
+    h.get_until(&format!("/api/missions/{}", m.id), "running", |b| {
+        b["state"] == "running"
+    })
+    .await;
+    wait_fish(h.rig().fish(1), Duration::from_secs(10), "swimming", |s| {
+        matches!(s.firmware.gait, Some(Gait::Swim { .. }))
+    })
+    .await;
     // The fleet shows it as fish 1's current mission.
-    let r = h.get("/api/fish/1").await;
-    assert_eq!(r.body["mission"]["id"], m.id.as_str(), "{}", r.text);
+    h.get_until("/api/fish/1", "showing the mission", |b| {
+        b["mission"]["id"] == m.id.as_str() && b["mission"]["state"] == "running"
+    })
+    .await;
 
     for (body, field, words) in [
         (
@@ -460,26 +560,22 @@ async fn fish_missions_validate_authorise_and_reach_the_missions_service() {
         StatusCode::BAD_REQUEST,
         Some("id"),
     );
-    // Nothing invalid reached the missions service.
-    assert_eq!(
-        h.missions
-            .as_ref()
-            .unwrap()
-            .submissions
-            .lock()
-            .unwrap()
-            .len(),
-        1
-    );
+    // Nothing invalid became a mission.
+    assert_eq!(h.missions_known().await.len(), 1);
 
-    // A refusal by the missions service comes back with its status and words.
+    // A refusal by the missions service comes back with its status, field and
+    // words: fish 3 is heard by the gateway but not in the missions service's fleet.
     let r = h.post("/api/fish/3/missions", Some(OPERATOR), swim).await;
-    problem(&r, StatusCode::CONFLICT, Some("fish"));
+    problem(&r, StatusCode::NOT_FOUND, Some("fish"));
     assert!(
-        r.body["detail"].as_str().unwrap().contains("link is lost"),
+        r.body["detail"]
+            .as_str()
+            .unwrap()
+            .contains("fish 3 is unknown"),
         "{}",
         r.text
     );
+    assert_eq!(h.missions_known().await.len(), 1);
 
     // Turn, goto and stop are accepted.
     for body in [
@@ -489,12 +585,25 @@ async fn fish_missions_validate_authorise_and_reach_the_missions_service() {
     ] {
         let r = h.post("/api/fish/2/missions", Some(OPERATOR), body).await;
         assert_eq!(r.status, StatusCode::CREATED, "{body}: {}", r.text);
+        assert_eq!(r.body["fish"], 2, "{}", r.text);
     }
+    // The stop replaced the goto, which replaced the turn; it ends at once.
+    h.get_until("/api/missions?fish=2", "turn, goto, stop ended", |b| {
+        let states: Vec<&str> = b
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|m| m["state"].as_str().unwrap())
+            .collect();
+        states == ["aborted", "aborted", "succeeded"]
+    })
+    .await;
+    h.close().await;
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn mission_list_get_abort_and_fleet_missions() {
-    let h = Harness::start(true, false).await;
+    let h = Harness::live().await;
     let swim = r#"{"kind":"swim","frequency_hz":1.5,"amplitude_deg":30}"#;
     let r = h.post("/api/fish/1/missions", Some(OPERATOR), swim).await;
     assert_eq!(r.status, StatusCode::CREATED, "{}", r.text);
@@ -566,16 +675,46 @@ async fn mission_list_get_abort_and_fleet_missions() {
         None,
     );
 
-    // The list, filtered by fish and state (the stand-in superseded mission m1).
+    // The list, filtered by fish and state (the fleet mission replaced m1).
     let r = h.get("/api/missions").await;
     assert_eq!(r.status, StatusCode::OK, "{}", r.text);
     assert_eq!(r.body.as_array().unwrap().len(), 3);
     let r = h.get("/api/missions?fish=2").await;
     assert_eq!(r.body.as_array().unwrap().len(), 1, "{}", r.text);
-    let r = h.get("/api/missions?fish=1&state=running").await;
-    let running = r.body.as_array().unwrap();
-    assert_eq!(running.len(), 1, "{}", r.text);
+    // Running once the bridge has both acks.
+    let running = h
+        .get_until("/api/missions?fish=1&state=running", "one running", |b| {
+            b.as_array().unwrap().len() == 1
+        })
+        .await;
     assert_eq!(running[0]["id"], ms[0].id.as_str());
+    h.get_until("/api/missions?state=running", "two running", |b| {
+        b.as_array().unwrap().len() == 2
+    })
+    .await;
+    // The gateway's metrics count them (from the mission samples it heard), and
+    // time the one 201 of the per-fish route.
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(5);
+    loop {
+        let r = h.get("/metrics").await;
+        assert_eq!(r.status, StatusCode::OK);
+        if r.text
+            .lines()
+            .any(|l| l == "shoal_missions{state=\"running\"} 2")
+            && r.text
+                .lines()
+                .any(|l| l == "shoal_missions{state=\"aborted\"} 1")
+        {
+            assert!(r.text.contains("shoal_http_request_duration_seconds_bucket{method=\"POST\",route=\"/api/fish/{id}/missions\",status=\"201\",le=\"+Inf\"} 1"), "{}", r.text);
+            break;
+        }
+        assert!(
+            tokio::time::Instant::now() < deadline,
+            "/metrics does not count the missions:\n{}",
+            r.text
+        );
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
     problem(
         &h.get("/api/missions?state=bogus").await,
         StatusCode::BAD_REQUEST,
@@ -622,17 +761,28 @@ async fn mission_list_get_abort_and_fleet_missions() {
     let r = h.call(Method::DELETE, &path, Some(OPERATOR), None).await;
     assert_eq!(r.status, StatusCode::OK, "{}", r.text);
     assert_eq!(r.body["state"], "aborted");
-    problem(
-        &h.call(Method::DELETE, "/api/missions/m999", Some(OPERATOR), None)
-            .await,
-        StatusCode::NOT_FOUND,
-        Some("mission_id"),
+    assert_eq!(r.body["reason"], "aborted by the operator", "{}", r.text);
+    // The missions service stops the fish of an aborted mission.
+    wait_fish(h.rig().fish(2), Duration::from_secs(10), "stopped", |s| {
+        s.firmware.gait == Some(Gait::Stop)
+    })
+    .await;
+    // An unknown mission: the missions service's 404 and words, as the route's field.
+    let r = h
+        .call(Method::DELETE, "/api/missions/m999", Some(OPERATOR), None)
+        .await;
+    problem(&r, StatusCode::NOT_FOUND, Some("mission_id"));
+    assert!(
+        r.body["detail"].as_str().unwrap().contains("m999"),
+        "{}",
+        r.text
     );
+    h.close().await;
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn estop_reaches_zenoh_and_needs_the_operator() {
-    let h = Harness::start(true, false).await;
+    let h = Harness::live().await;
     let sub = h.feeder.declare_subscriber(h.keys.estop()).await.unwrap();
     let r = h
         .post(
@@ -642,6 +792,11 @@ async fn estop_reaches_zenoh_and_needs_the_operator() {
         )
         .await;
     assert_eq!(r.status, StatusCode::CREATED, "{}", r.text);
+    let id = r.body["id"].as_str().unwrap().to_string();
+    h.get_until("/api/fish/1", "running its mission", |b| {
+        b["mission"]["id"] == id.as_str() && b["mission"]["state"] == "running"
+    })
+    .await;
 
     problem(
         &h.post("/api/fleet/estop", None, "").await,
@@ -676,24 +831,28 @@ async fn estop_reaches_zenoh_and_needs_the_operator() {
     let r = h.post("/api/fleet/estop", Some(OPERATOR), "").await;
     assert_eq!(r.status, StatusCode::ACCEPTED, "{}", r.text);
     // The missions service aborted the running mission; the gateway heard it.
-    let deadline = tokio::time::Instant::now() + Duration::from_secs(5);
-    loop {
-        let r = h.get("/api/fish/1").await;
-        if r.body["mission"].is_null() {
-            break;
-        }
-        assert!(
-            tokio::time::Instant::now() < deadline,
-            "mission still current: {}",
-            r.text
-        );
-        tokio::time::sleep(Duration::from_millis(50)).await;
-    }
+    h.get_until("/api/fish/1", "without a current mission", |b| {
+        b["mission"].is_null()
+    })
+    .await;
+    let r = h.get(&format!("/api/missions/{id}")).await;
+    assert_eq!(r.body["state"], "aborted", "{}", r.text);
+    assert!(
+        r.body["reason"].as_str().unwrap().contains("e-stop"),
+        "{}",
+        r.text
+    );
+    // ... and the bridge stopped the fish.
+    wait_fish(h.rig().fish(1), Duration::from_secs(5), "stopped", |s| {
+        s.firmware.gait == Some(Gait::Stop)
+    })
+    .await;
+    h.close().await;
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn missions_service_down_gives_503_but_validation_still_answers() {
-    let h = Harness::start(false, false).await;
+    let h = Harness::start(false).await;
     let r = h
         .post("/api/fish/1/missions", Some(OPERATOR), r#"{"kind":"stop"}"#)
         .await;
@@ -744,7 +903,7 @@ async fn missions_service_down_gives_503_but_validation_still_answers() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn reads_can_need_a_viewer_token() {
-    let h = Harness::start(false, true).await;
+    let h = Harness::start(true).await;
     for uri in [
         "/api/fish",
         "/api/fish/1",
@@ -782,11 +941,14 @@ async fn reads_can_need_a_viewer_token() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn openapi_metrics_and_dashboard_files() {
-    let h = Harness::start(true, false).await;
+    // The fed harness: the link counters the metrics must show are known.
+    // (Mission gauges are checked against the real missions service in
+    // mission_list_get_abort_and_fleet_missions.)
+    let h = Harness::start(false).await;
     let r = h
         .post("/api/fish/2/missions", Some(OPERATOR), r#"{"kind":"stop"}"#)
         .await;
-    assert_eq!(r.status, StatusCode::CREATED, "{}", r.text);
+    assert_eq!(r.status, StatusCode::SERVICE_UNAVAILABLE, "{}", r.text);
 
     let r = h.get("/api/openapi.json").await;
     assert_eq!(r.status, StatusCode::OK);
@@ -843,7 +1005,6 @@ async fn openapi_metrics_and_dashboard_files() {
         "shoal_link_up{fish=\"1\"} 1",
         "shoal_link_frames_rx_total{fish=\"1\"} 100",
         "shoal_link_crc_errors_total{fish=\"3\"} 2",
-        "shoal_missions{state=\"running\"} 1",
         "shoal_stream_clients 0",
     ] {
         assert!(
@@ -852,7 +1013,7 @@ async fn openapi_metrics_and_dashboard_files() {
             r.text
         );
     }
-    assert!(r.text.contains("shoal_http_request_duration_seconds_bucket{method=\"POST\",route=\"/api/fish/{id}/missions\",status=\"201\",le=\"+Inf\"} 1"), "{}", r.text);
+    assert!(r.text.contains("shoal_http_request_duration_seconds_bucket{method=\"POST\",route=\"/api/fish/{id}/missions\",status=\"503\",le=\"+Inf\"} 1"), "{}", r.text);
     assert!(r
         .text
         .lines()
@@ -882,7 +1043,7 @@ async fn openapi_metrics_and_dashboard_files() {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn websocket_streams_events_and_closes_on_shutdown() {
-    let h = Harness::start(true, false).await;
+    let h = Harness::live().await;
     let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
     let addr = listener.local_addr().unwrap();
     let server_stop = h.shutdown.clone();
@@ -910,28 +1071,33 @@ async fn websocket_streams_events_and_closes_on_shutdown() {
     let first = next().await;
     assert_eq!(first["type"], "twin", "{first}");
 
-    // A twin state, a link status and a mission, as published on Zenoh, arrive.
-    let t = twin_snapshot(2, 1.25, 0.75, -45.0);
-    put_json(&h.feeder, &h.keys.fish(fid(2), Topic::Twin), &t).await;
+    // Twin states (the twin service's), link statuses (the bridge's), telemetry,
+    // observed poses (the tracker's) and a mission (the missions service's) arrive.
     let r = h
         .post("/api/fish/1/missions", Some(OPERATOR), r#"{"kind":"stop"}"#)
         .await;
     assert_eq!(r.status, StatusCode::CREATED);
-    let (mut twin, mut link, mut mission) = (false, false, false);
+    let (mut twin, mut link, mut telemetry, mut observed, mut mission) =
+        (false, false, false, false, false);
     let deadline = tokio::time::Instant::now() + Duration::from_secs(10);
-    while !(twin && link && mission) {
+    while !(twin && link && telemetry && observed && mission) {
         assert!(
             tokio::time::Instant::now() < deadline,
-            "twin {twin} link {link} mission {mission}"
+            "twin {twin} link {link} telemetry {telemetry} observed {observed} mission {mission}"
         );
-        h.feed_link().await;
         let ev = next().await;
         match ev["type"].as_str().unwrap() {
-            "twin" if ev["fish"] == 2 && ev["data"]["x_m"] == 1.25 => twin = true,
+            "twin" if ev["fish"] == 2 => {
+                let t: TwinSnapshot = serde_json::from_value(ev["data"].clone()).unwrap();
+                assert_eq!(t.id, fid(2));
+                twin = true
+            }
             "link" => {
                 assert_eq!(ev["data"]["state"], "up");
                 link = true
             }
+            "telemetry" if ev["data"]["battery_v"].as_f64().is_some() => telemetry = true,
+            "observed" if ev["data"]["x_m"].as_f64().is_some() => observed = true,
             "mission" if ev["fish"] == 1 && ev["data"]["kind"] == "stop" => mission = true,
             _ => {}
         }
@@ -965,23 +1131,13 @@ async fn websocket_streams_events_and_closes_on_shutdown() {
         .expect("graceful shutdown finishes")
         .unwrap()
         .unwrap();
-}
-
-impl Harness {
-    async fn feed_link(&self) {
-        put_json(
-            &self.feeder,
-            &self.keys.fish(fid(3), Topic::Link),
-            &link_status(3),
-        )
-        .await;
-    }
+    h.close().await;
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn websocket_token_rides_in_a_subprotocol_when_reads_need_one() {
     use tokio_tungstenite::tungstenite::client::IntoClientRequest;
-    let h = Harness::start(false, true).await;
+    let h = Harness::start(true).await;
     let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
     let addr = listener.local_addr().unwrap();
     let server = tokio::spawn(shoal_gateway::serve(

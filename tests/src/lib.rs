@@ -495,7 +495,7 @@ impl Rig {
         (rig, port)
     }
 }
-/// Samples and stand-in services for the gateway and browser tests.
+/// Synthetic samples for the gateway read-path tests.
 pub mod gateway_support;
 
 impl Rig {

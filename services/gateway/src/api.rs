@@ -538,7 +538,9 @@ pub async fn abort_mission(
         )
         .await
         .map_err(|p| {
-            if p.status == 404 && p.field.is_none() {
+            // The missions service names its payload's field ("id", or none):
+            // on this route that is the path's mission_id.
+            if p.status == 404 && p.field.as_deref().is_none_or(|f| f == "id") {
                 p.field("mission_id").value(id)
             } else {
                 p
