@@ -1,0 +1,262 @@
+//! `shoal up` as a user runs it: the real binary as a child process, three
+//! simulated fish, and everything else in it; the test talks to it only over its
+//! HTTP port (raw HTTP/1.1 on a TcpStream, and the WebSocket stream), then stops
+//! it with SIGINT, as Ctrl-C would.
+
+use std::process::Stdio;
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use futures::StreamExt;
+use serde_json::Value;
+use tokio::io::{AsyncBufReadExt, AsyncReadExt, AsyncWriteExt, BufReader};
+use tokio::net::TcpStream;
+use tokio::process::{Child, Command};
+use tokio::time::{timeout, Instant};
+
+/// The child, killed (SIGKILL, by tokio's kill_on_drop) if the test ends without
+/// stopping it; its stderr is printed if the test fails.
+struct Up {
+    child: Child,
+    stderr: Arc<Mutex<String>>,
+}
+
+impl Drop for Up {
+    fn drop(&mut self) {
+        if std::thread::panicking() {
+            eprintln!("---- shoal up stderr ----\n{}", self.stderr.lock().unwrap());
+        }
+        let _ = self.child.start_kill();
+    }
+}
+
+struct Reply {
+    status: u16,
+    body: Value,
+    text: String,
+}
+
+/// One HTTP/1.1 request (Connection: close), the whole answer read.
+async fn http(
+    addr: &str,
+    method: &str,
+    path: &str,
+    token: Option<&str>,
+    body: Option<&str>,
+) -> std::io::Result<Reply> {
+    let mut s = TcpStream::connect(addr).await?;
+    let mut req = format!("{method} {path} HTTP/1.1\r\nHost: {addr}\r\nConnection: close\r\n");
+    if let Some(t) = token {
+        req.push_str(&format!("Authorization: Bearer {t}\r\n"));
+    }
+    let body = body.unwrap_or("");
+    if !body.is_empty() {
+        req.push_str("Content-Type: application/json\r\n");
+    }
+    req.push_str(&format!("Content-Length: {}\r\n\r\n{body}", body.len()));
+    s.write_all(req.as_bytes()).await?;
+    let mut raw = Vec::new();
+    s.read_to_end(&mut raw).await?;
+    let raw = String::from_utf8_lossy(&raw).to_string();
+    let (head, rest) = raw
+        .split_once("\r\n\r\n")
+        .ok_or_else(|| std::io::Error::other(format!("no HTTP head in {raw:?}")))?;
+    let status = head
+        .split(' ')
+        .nth(1)
+        .and_then(|s| s.parse().ok())
+        .ok_or_else(|| std::io::Error::other(format!("no status in {head:?}")))?;
+    let chunked = head
+        .lines()
+        .any(|l| l.to_ascii_lowercase() == "transfer-encoding: chunked");
+    let text = if chunked {
+        dechunk(rest)
+    } else {
+        rest.to_string()
+    };
+    let body = serde_json::from_str(&text).unwrap_or(Value::Null);
+    Ok(Reply { status, body, text })
+}
+
+fn dechunk(mut s: &str) -> String {
+    let mut out = String::new();
+    while let Some((size, rest)) = s.split_once("\r\n") {
+        let n = usize::from_str_radix(size.trim(), 16).unwrap_or(0);
+        if n == 0 || rest.len() < n {
+            break;
+        }
+        out.push_str(&rest[..n]);
+        s = rest[n..].trim_start_matches("\r\n");
+    }
+    out
+}
+
+fn moved(a: &Value, b: &Value) -> f64 {
+    let d = |k: &str| b[k].as_f64().unwrap() - a[k].as_f64().unwrap();
+    d("x_m").hypot(d("y_m"))
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn up_serves_three_sim_fish_that_swim_and_stops_on_sigint() {
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .unwrap()
+        .port();
+    let addr = format!("127.0.0.1:{port}");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_shoal"))
+        .args(["up", "--sim", "3", "--http", &addr, "--no-zenoh-listen"])
+        .env("RUST_LOG", "warn")
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .kill_on_drop(true)
+        .spawn()
+        .expect("shoal up starts");
+    let stdout = child.stdout.take().unwrap();
+    let stderr_pipe = child.stderr.take().unwrap();
+    let stderr = Arc::new(Mutex::new(String::new()));
+    let up = Up {
+        child,
+        stderr: stderr.clone(),
+    };
+    tokio::spawn(async move {
+        let mut lines = BufReader::new(stderr_pipe).lines();
+        while let Ok(Some(l)) = lines.next_line().await {
+            let mut s = stderr.lock().unwrap();
+            s.push_str(&l);
+            s.push('\n');
+        }
+    });
+
+    // The dashboard line carries the operator token.
+    let mut lines = BufReader::new(stdout).lines();
+    let token = timeout(Duration::from_secs(30), async {
+        while let Some(l) = lines.next_line().await.expect("stdout") {
+            if let Some(url) = l.strip_prefix("dashboard: ") {
+                assert!(url.starts_with(&format!("http://{addr}/")), "{l}");
+                let (_, t) = url.split_once("#token=").expect("a token in the URL");
+                return t.to_string();
+            }
+        }
+        panic!("shoal up ended its stdout without a dashboard line");
+    })
+    .await
+    .expect("a dashboard line within 30 s");
+    assert!(token.len() >= 16, "{token:?}");
+    // Keep draining stdout, so the child never blocks on a full pipe.
+    tokio::spawn(async move { while let Ok(Some(_)) = lines.next_line().await {} });
+
+    // Three fish, links up.
+    let deadline = Instant::now() + Duration::from_secs(20);
+    loop {
+        if let Ok(r) = http(&addr, "GET", "/api/fish", None, None).await {
+            let up_links = r
+                .body
+                .as_array()
+                .map(|a| a.iter().filter(|f| f["link"]["state"] == "up").count())
+                .unwrap_or(0);
+            if r.status == 200 && up_links == 3 {
+                break;
+            }
+        }
+        assert!(Instant::now() < deadline, "no three fish with links up");
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+    // The twin of fish 1, before it swims.
+    let deadline = Instant::now() + Duration::from_secs(10);
+    let before = loop {
+        let r = http(&addr, "GET", "/api/fish/1/twin", None, None)
+            .await
+            .unwrap();
+        if r.status == 200 {
+            break r.body;
+        }
+        assert!(Instant::now() < deadline, "no twin for fish 1: {}", r.text);
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    };
+
+    // The event stream, the token as the subprotocol.
+    use tokio_tungstenite::tungstenite::client::IntoClientRequest;
+    let mut req = format!("ws://{addr}/api/stream")
+        .into_client_request()
+        .unwrap();
+    req.headers_mut().insert(
+        "Sec-WebSocket-Protocol",
+        format!("shoal, shoal.bearer.{token}").parse().unwrap(),
+    );
+    let (mut ws, resp) = tokio_tungstenite::connect_async(req)
+        .await
+        .expect("the stream connects");
+    assert_eq!(resp.headers()["Sec-WebSocket-Protocol"], "shoal");
+
+    // Writes need the token.
+    let swim = r#"{"kind":"swim","frequency_hz":2,"amplitude_deg":40,"duration_s":3}"#;
+    let r = http(&addr, "POST", "/api/fish/1/missions", None, Some(swim))
+        .await
+        .unwrap();
+    assert_eq!(r.status, 401, "{}", r.text);
+    let r = http(
+        &addr,
+        "POST",
+        "/api/fish/1/missions",
+        Some(&token),
+        Some(swim),
+    )
+    .await
+    .unwrap();
+    assert_eq!(r.status, 201, "{}", r.text);
+    assert_eq!(r.body["fish"], 1, "{}", r.text);
+    assert_eq!(r.body["kind"], "swim", "{}", r.text);
+
+    // Over the stream: fish 1's twin moves more than 5 cm.
+    timeout(Duration::from_secs(15), async {
+        let mut first: Option<Value> = None;
+        loop {
+            let m = ws.next().await.expect("stream open").expect("a frame");
+            let Ok(t) = m.to_text() else { continue };
+            let Ok(ev) = serde_json::from_str::<Value>(t) else {
+                continue;
+            };
+            if ev["type"] != "twin" || ev["fish"] != 1 {
+                continue;
+            }
+            match &first {
+                None => first = Some(ev["data"].clone()),
+                Some(f) if moved(f, &ev["data"]) > 0.05 => return,
+                Some(_) => {}
+            }
+        }
+    })
+    .await
+    .expect("fish 1's twin moves over the stream within 15 s");
+
+    // Over REST, too.
+    let deadline = Instant::now() + Duration::from_secs(10);
+    loop {
+        let r = http(&addr, "GET", "/api/fish/1/twin", None, None)
+            .await
+            .unwrap();
+        assert_eq!(r.status, 200, "{}", r.text);
+        if moved(&before, &r.body) > 0.05 {
+            break;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "fish 1's twin did not move: {before} -> {}",
+            r.body
+        );
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+    drop(ws);
+
+    // Ctrl-C: a clean exit, within 10 s.
+    let mut up = up;
+    let pid = up.child.id().expect("still running") as i32;
+    nix::sys::signal::kill(nix::unistd::Pid::from_raw(pid), nix::sys::signal::SIGINT)
+        .expect("SIGINT");
+    let status = timeout(Duration::from_secs(10), up.child.wait())
+        .await
+        .expect("shoal up exits within 10 s of SIGINT")
+        .expect("wait");
+    assert!(status.success(), "shoal up exited with {status}");
+}
