@@ -23,6 +23,20 @@ services:
     ports:
       - "7447:7447"
 
+  # Between machines: the router with mutual TLS and access control
+  # (deploy/zenoh-router.json5; put ca.pem, router.pem, router.key in deploy/tls/).
+  # Services on other hosts then connect with deploy/zenoh-client.json5 and their
+  # own certificate (CN = their role). `docker-compose --profile tls up router-tls`.
+  router-tls:
+    <<: *shoal
+    volumes:
+      - "./deploy/zenoh-router.json5:/etc/shoal/zenoh-router.json5:ro"
+      - "./deploy/tls:/etc/shoal/tls:ro"
+    command: ["router", "--listen", "tls/0.0.0.0:7447", "--zenoh-config", "/etc/shoal/zenoh-router.json5"]
+    ports:
+      - "7447:7447"
+    profiles: ["tls"]
+
   bridge:
     <<: *shoal
     # The radio: the APC220's USB adapter. A stable path from udev

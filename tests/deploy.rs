@@ -24,7 +24,7 @@ fn compose(args: &[&str]) -> std::process::Output {
 
 #[test]
 fn compose_file_is_valid_for_every_profile() {
-    for profile in [None, Some("sim"), Some("radio")] {
+    for profile in [None, Some("sim"), Some("radio"), Some("tls")] {
         let mut args = Vec::new();
         if let Some(p) = profile {
             args.extend(["--profile", p]);
