@@ -101,9 +101,22 @@ impl Rig {
         timing: LinkTiming,
         alter: impl FnOnce(&mut Vec<FishLinkConfig>),
     ) -> Rig {
+        Self::build(n, channel, timing, None, alter).await
+    }
+
+    /// The rig: `n` simulated fish (with physics and a tracker when `physics`
+    /// is given), two Zenoh sessions, and the bridge.
+    async fn build(
+        n: u8,
+        channel: ChannelConfig,
+        timing: LinkTiming,
+        physics: Option<shoal_sim::PhysicsConfig>,
+        alter: impl FnOnce(&mut Vec<FishLinkConfig>),
+    ) -> Rig {
         init_logs();
         let dir = tempfile::tempdir().expect("temp dir");
         let sim_stop = CancellationToken::new();
+        let (bridge_session, client) = zenoh_pair().await;
         let mut fish = Vec::new();
         let mut links = Vec::new();
         for i in 1..=n {
@@ -118,7 +131,22 @@ impl Rig {
                 firmware: FirmwareConfig::default(),
                 seed: 1000 + u64::from(i),
             };
-            fish.push(shoal_sim::fish::spawn(cfg, sim_stop.child_token()).expect("sim fish"));
+            let handle = match &physics {
+                None => shoal_sim::fish::spawn(cfg, sim_stop.child_token()),
+                Some(physics) => {
+                    let tracker = shoal_sim::Tracker {
+                        session: bridge_session.clone(),
+                        keys: Keys::default(),
+                    };
+                    shoal_sim::fish::spawn_with_tracker(
+                        cfg,
+                        physics.clone(),
+                        Some(tracker),
+                        sim_stop.child_token(),
+                    )
+                }
+            };
+            fish.push(handle.expect("sim fish"));
             links.push(FishLinkConfig {
                 id,
                 port: port_link.display().to_string(),
@@ -127,7 +155,6 @@ impl Rig {
             });
         }
         alter(&mut links);
-        let (bridge_session, client) = zenoh_pair().await;
         let mut rig = Rig {
             fish,
             links,
@@ -355,57 +382,7 @@ impl Rig {
         timing: LinkTiming,
         physics: shoal_sim::PhysicsConfig,
     ) -> Rig {
-        init_logs();
-        let dir = tempfile::tempdir().expect("temp dir");
-        let sim_stop = CancellationToken::new();
-        let (bridge_session, client) = zenoh_pair().await;
-        let mut fish = Vec::new();
-        let mut links = Vec::new();
-        for i in 1..=n {
-            let id = FishId::new(i).unwrap();
-            let key = shoal_sim::random_key();
-            let port_link = dir.path().join(format!("fish-{i}"));
-            let cfg = SimFishConfig {
-                id,
-                key: key.clone(),
-                port_link: port_link.clone(),
-                channel,
-                firmware: FirmwareConfig::default(),
-                seed: 1000 + u64::from(i),
-            };
-            let tracker = shoal_sim::Tracker {
-                session: bridge_session.clone(),
-                keys: Keys::default(),
-            };
-            fish.push(
-                shoal_sim::fish::spawn_with_tracker(
-                    cfg,
-                    physics.clone(),
-                    Some(tracker),
-                    sim_stop.child_token(),
-                )
-                .expect("sim fish"),
-            );
-            links.push(FishLinkConfig {
-                id,
-                port: port_link.display().to_string(),
-                baud: 9600,
-                key,
-            });
-        }
-        let mut rig = Rig {
-            fish,
-            links,
-            client,
-            bridge_session,
-            keys: Keys::default(),
-            sim_stop,
-            bridge_stop: CancellationToken::new(),
-            bridge: None,
-            _dir: dir,
-        };
-        rig.start_bridge(timing);
-        rig
+        Self::build(n, channel, timing, Some(physics), |_| {}).await
     }
 }
 
