@@ -1,19 +1,16 @@
 //! Request checks done in the gateway, before anything reaches Zenoh, so that a
 //! bad request gets an answer that names the field and the value even when the
-//! missions service is down. The hardware limits are shoal-twin's
-//! ([`shoal_twin::Gait::validate`]): amplitude 0-80 deg, frequency 0-3.5 Hz; never
-//! clamped.
+//! missions service is down. The ranges are the missions service's own checks
+//! (`shoal_missions::validate`): the hardware limits of shoal-twin (amplitude 0-80
+//! deg, frequency 0-3.5 Hz), turns up to 360 deg, gotos inside the tank's
+//! geofence; never clamped. This module adds the structural checks (kind, field
+//! names and types) that give a REST client a precise answer.
 
 use serde_json::{Map, Value};
 use shoal_proto::messages::MissionRequest;
 use shoal_proto::FishId;
-use shoal_twin::{ActiveBodyParams, Gait};
 
 use crate::problem::Problem;
-
-/// Tank size (DESIGN §4: 2 m x 1 m), the bounds of a goto.
-pub const TANK_X_M: f64 = 2.0;
-pub const TANK_Y_M: f64 = 1.0;
 
 const KINDS: &str = "swim, turn, goto, stop";
 
@@ -139,76 +136,16 @@ pub fn mission(v: &Value, at: &str) -> Result<MissionRequest, Problem> {
     Ok(req)
 }
 
-fn range(at: &str, field: &str, value: f64, ok: bool, rule: &str) -> Result<(), Problem> {
-    if ok {
-        Ok(())
-    } else {
-        Err(
-            Problem::bad_request(format!("{at}{field} = {value} is out of range: {rule}"))
-                .field(format!("{at}{field}"))
-                .value(value),
-        )
-    }
-}
-
+/// The ranges are the missions service's own checks (one source of truth): the
+/// hardware limits of shoal-twin, and the default tank with its geofence margin.
 fn check_ranges(req: &MissionRequest, at: &str) -> Result<(), Problem> {
-    match *req {
-        MissionRequest::Swim {
-            frequency_hz,
-            amplitude_deg,
-            bias_deg,
-            duration_s,
-            distance_m,
-        } => {
-            let gait = Gait::Swim {
-                frequency_hz,
-                amplitude_deg,
-                bias_deg,
-            };
-            if let Err(e) = gait.validate(&ActiveBodyParams::default()) {
-                return Err(Problem::bad_request(format!("{at}{e}"))
-                    .field(format!("{at}{}", e.field))
-                    .value(e.value));
-            }
-            if let Some(d) = duration_s {
-                range(at, "duration_s", d, d > 0.0, "it must be more than 0 s")?;
-            }
-            if let Some(d) = distance_m {
-                range(at, "distance_m", d, d > 0.0, "it must be more than 0 m")?;
-            }
-            if duration_s.is_some() && distance_m.is_some() {
-                return Err(Problem::bad_request(format!(
-                    "{at}duration_s and {at}distance_m are both given: a swim ends after one of them, give only one"
-                ))
-                .field(format!("{at}distance_m")));
-            }
-            Ok(())
+    shoal_missions::validate::validate(req, &shoal_missions::Tank::default()).map_err(|e| {
+        let problem = Problem::bad_request(format!("{at}{}", e.error));
+        match e.field {
+            Some(f) => problem.field(format!("{at}{f}")),
+            None => problem,
         }
-        MissionRequest::Turn { angle_deg, .. } => range(
-            at,
-            "angle_deg",
-            angle_deg,
-            angle_deg > 0.0 && angle_deg <= 360.0,
-            "it must be within 0..=360 deg, and more than 0",
-        ),
-        MissionRequest::Goto { x_m, y_m } => {
-            range(
-                at,
-                "x_m",
-                x_m,
-                (0.0..=TANK_X_M).contains(&x_m),
-                &format!("it must be within 0..={TANK_X_M} m (inside the tank)"),
-            )?;
-            range(
-                at,
-                "y_m",
-                y_m,
-                (0.0..=TANK_Y_M).contains(&y_m),
-                &format!("it must be within 0..={TANK_Y_M} m (inside the tank)"),
-            )
-        }
-        MissionRequest::Stop => Ok(()),
-    }
+    })
 }
 
 /// A fish id from a path segment or a query parameter.

@@ -106,7 +106,7 @@ pub fn validate(req: &MissionRequest, tank: &Tank) -> Result<(), MissionError> {
             }
             Ok(())
         }
-        MissionRequest::Turn { angle_deg, .. } => range("angle_deg", angle_deg, 0.0, 720.0, "deg"),
+        MissionRequest::Turn { angle_deg, .. } => range("angle_deg", angle_deg, 0.0, 360.0, "deg"),
         MissionRequest::Goto { x_m, y_m } => {
             let m = tank.margin_m;
             for (field, v, max) in [
