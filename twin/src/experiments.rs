@@ -3,6 +3,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::cycle::{self, CycleSample};
 use crate::gait::{Gait, GaitGenerator, TurnDirection, SERVO_RATE_HZ};
 use crate::params::{FishParams, Mode, StiffnessModel};
 use crate::prbm::{self, PointLoad, SU_2009_GAMMA};
@@ -79,9 +80,19 @@ pub fn beam(load: BeamLoad, value: f64, stiffness: StiffnessModel) -> BeamResult
 pub struct SwimResult {
     pub speed_bl_s: f64,
     pub speed_m_s: f64,
+    /// f A / U with A half the peak-to-peak excursion (the paper's convention).
     pub strouhal: f64,
+    /// f A_pp / U (the wake-width convention): twice `strouhal`.
+    pub strouhal_peak_to_peak: f64,
     pub reynolds: f64,
+    /// Lighthill's small-amplitude elongated-body estimate (1 + U/V) / 2, with V
+    /// the body wave speed measured on the twin (the paper's 0.86).
     pub froude_efficiency: f64,
+    /// Thrust power / (thrust power + wake energy flux) at the trailing edge,
+    /// from the large-amplitude reactive forces the twin swims with.
+    pub froude_efficiency_wake: f64,
+    /// Phase speed of the body wave from the tail base to the trailing edge.
+    pub body_wave_speed_m_s: f64,
     pub tail_amplitude_pp_m: f64,
 }
 
@@ -127,66 +138,48 @@ pub fn swim(
     };
     let window = window.min(total).max(1);
     let start = total - window;
-    let mut te: Vec<[f64; 2]> = Vec::with_capacity(window + 1);
+    // The midline over the window (whole cycles), for the per-cycle figures.
+    let base_index = p.active_body.vertebrae as usize + 1;
+    let sample = |st: &crate::TwinState| CycleSample {
+        t_s: st.t_s,
+        head_m: [st.x_m, st.y_m],
+        base_m: st.midline_m[base_index],
+        trailing_edge_m: *st.midline_m.last().unwrap(),
+    };
+    let mut samples: Vec<CycleSample> = Vec::with_capacity(window + 1);
     let mut s0 = twin.state().clone();
     for i in 0..total {
         if i == start {
             s0 = twin.state().clone();
-            te.push(*s0.midline_m.last().unwrap());
+            samples.push(sample(&s0));
         }
         let st = twin.step(g.next_servo_deg(), dt);
         if i >= start {
-            te.push(*st.midline_m.last().unwrap());
+            samples.push(sample(st));
         }
     }
     let s1 = twin.state();
     let t = s1.t_s - s0.t_s;
-    let d = [s1.x_m - s0.x_m, s1.y_m - s0.y_m];
-    let dist = (d[0] * d[0] + d[1] * d[1]).sqrt();
-    let u = dist / t;
-    // Trailing-edge excursion across the mean path, per cycle.
-    let dir = if dist > 1e-9 {
-        [d[0] / dist, d[1] / dist]
-    } else {
-        [1.0, 0.0]
-    };
-    let lat: Vec<f64> = te
-        .iter()
-        .enumerate()
-        .map(|(i, p)| {
-            let f = i as f64 / (te.len() - 1).max(1) as f64;
-            let on = [s0.x_m + f * d[0], s0.y_m + f * d[1]];
-            (p[0] - on[0]) * -dir[1] + (p[1] - on[1]) * dir[0]
-        })
-        .collect();
-    let per = (lat.len() as f64 / cycles).max(1.0) as usize;
-    let pp_sum: f64 = lat
-        .chunks(per)
-        .filter(|c| c.len() == per)
-        .map(|c| {
-            let (lo, hi) = c
-                .iter()
-                .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &x| {
-                    (a.min(x), b.max(x))
-                });
-            hi - lo
-        })
-        .sum();
-    let n = lat.chunks(per).filter(|c| c.len() == per).count().max(1);
-    let pp = pp_sum / n as f64;
+    let fig = cycle::figures(&samples, cycles as u32).unwrap_or_default();
+    let u = fig.speed_m_s;
+    let pp = fig.tail_amplitude_pp_m;
     let thrust = (s1.thrust_impulse_n_s - s0.thrust_impulse_n_s) / t;
     let wake = (s1.wake_energy_j - s0.wake_energy_j) / t;
     let useful = thrust * u;
+    let st_pp = if u > 1e-6 { frequency_hz * pp / u } else { 0.0 };
     SwimResult {
         speed_bl_s: u / bl,
         speed_m_s: u,
-        strouhal: if u > 1e-6 { frequency_hz * pp / u } else { 0.0 },
+        strouhal: 0.5 * st_pp,
+        strouhal_peak_to_peak: st_pp,
         reynolds: u * bl / nu,
-        froude_efficiency: if useful > 0.0 {
+        froude_efficiency: cycle::elongated_body_efficiency(u, fig.body_wave_speed_m_s),
+        froude_efficiency_wake: if useful > 0.0 {
             useful / (useful + wake)
         } else {
             0.0
         },
+        body_wave_speed_m_s: fig.body_wave_speed_m_s,
         tail_amplitude_pp_m: pp,
     }
 }
@@ -197,8 +190,11 @@ impl SwimResult {
             speed_bl_s: f64::NAN,
             speed_m_s: f64::NAN,
             strouhal: f64::NAN,
+            strouhal_peak_to_peak: f64::NAN,
             reynolds: f64::NAN,
             froude_efficiency: f64::NAN,
+            froude_efficiency_wake: f64::NAN,
+            body_wave_speed_m_s: f64::NAN,
             tail_amplitude_pp_m: f64::NAN,
         }
     }

@@ -16,10 +16,12 @@
 //! - [`tail`]: the compliant tail under the load of eq. (6): eq. (10)
 //!   quasi-statically, or with inertia in time.
 //! - [`twin`]: [`Twin`], the whole pipeline and swimming (Lighthill).
+//! - [`cycle`]: per-cycle figures (tail amplitude, body wave speed, efficiency).
 //! - [`experiments`]: the figures of the paper, for `shoal model`.
 //! - [`design`]: the tail design procedure, Steps 1-3 of Section II.
 
 pub mod active;
+pub mod cycle;
 pub mod design;
 pub mod experiments;
 pub mod gait;

@@ -126,8 +126,8 @@ impl Default for TailParams {
             peduncle_height_m: 0.025,
             peduncle_position: 0.55,
             tip_height_m: 0.065,
-            base_thickness_m: 0.065,
-            tip_thickness_m: 0.032,
+            base_thickness_m: 0.068,
+            tip_thickness_m: 0.034,
             strips_per_link: 3,
         }
     }
@@ -192,9 +192,10 @@ impl TailParams {
 #[serde(deny_unknown_fields, default)]
 pub struct ServoParams {
     /// Largest servo speed under load. Not in the paper; the data sheet's no-load
-    /// speed is ~0.1 s/60 deg (600 deg/s); calibrated to 480 deg/s so that, as in
-    /// Fig. 14, speed stops growing above ~2.5 Hz at 60 deg (a 60 deg flap needs a
-    /// peak servo speed of 2 pi f 30 deg = 471 deg/s at 2.5 Hz).
+    /// speed is ~0.1 s/60 deg (600 deg/s); calibrated to 350 deg/s so that, as in
+    /// Fig. 14, speed grows about linearly to 2.5 Hz at 60 deg and at less than
+    /// half that rate above (a 60 deg flap needs a peak servo speed of
+    /// 2 pi f 30 deg = 377 deg/s at 2 Hz, 471 deg/s at 2.5 Hz).
     pub rate_limit_deg_s: f64,
     /// Time constant of each of the servo's two cascaded lags (position loop and
     /// horn inertia, see `servo.rs`). Assumed 12 ms: a step settles in ~60 ms,
@@ -205,7 +206,7 @@ pub struct ServoParams {
 impl Default for ServoParams {
     fn default() -> Self {
         Self {
-            rate_limit_deg_s: 400.0,
+            rate_limit_deg_s: 350.0,
             lag_time_constant_s: 0.012,
         }
     }
@@ -247,10 +248,18 @@ pub struct HydroParams {
     /// spheroid has 0.06; more with the fins).
     pub surge_added_mass_ratio: f64,
     /// Linear yaw damping (N m s/rad), for the boundary layer and the pectoral
-    /// fins that cross-flow drag alone does not model.
+    /// fins that cross-flow drag alone does not model. Calibrated to 0.01 so a
+    /// turn keeps the paper's ~38 deg per beat + restore cycle: without it the
+    /// head coasts on through the restore (58 deg per cycle).
     pub yaw_damping_n_m_s: f64,
+    /// Yaw damping per unit forward speed (N m s/rad per m/s): the pectoral
+    /// fins (Section II: "a pair of mechanical pectoral fins") resist yaw with a
+    /// lift proportional to the speed they move at.
+    pub fin_yaw_damping_n_s2: f64,
     /// Kelvin-Voigt time constant of the silicone: joint damping c_i = K_i t_d.
-    /// A loss factor of ~0.1 at 3 Hz gives 0.1 / (2 pi 3) ~ 5 ms.
+    /// 8 ms is a loss factor of 2 pi 3 Hz t_d = 0.15 at 3 Hz, within the 0.1-0.3
+    /// of cast silicone rubbers; the upper half of that range lets the tail lag
+    /// enough to give the paper's Strouhal number.
     pub structural_damping_s: f64,
 }
 
@@ -258,11 +267,12 @@ impl Default for HydroParams {
     fn default() -> Self {
         Self {
             added_mass_tau: 1.0,
-            surge_drag_coefficient: 3.0,
+            surge_drag_coefficient: 2.52,
             crossflow_drag_coefficient: 2.0,
             surge_added_mass_ratio: 0.1,
-            yaw_damping_n_m_s: 0.0,
-            structural_damping_s: 0.005,
+            yaw_damping_n_m_s: 0.01,
+            fin_yaw_damping_n_s2: 0.0,
+            structural_damping_s: 0.008,
         }
     }
 }

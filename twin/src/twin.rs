@@ -19,6 +19,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::active;
+use crate::cycle::{self, CycleFigures, CycleSample};
 use crate::params::{FishParams, Mode, ParamsError};
 use crate::reel;
 use crate::servo::Servo;
@@ -67,12 +68,30 @@ pub struct TwinState {
     /// Peak-to-peak lateral excursion of the trailing edge over the last cycle,
     /// across the (smoothed) swimming direction.
     pub tail_amplitude_pp_m: f64,
-    /// St = f A_pp / U.
+    /// St = f A / U with A the single (half peak-to-peak) amplitude: the paper's
+    /// convention (its 0.39 at 0.667 m/s and 3 Hz is A = 87 mm, which is less than
+    /// any peak-to-peak excursion a 60 deg flap can give; see twin/README.md).
     pub strouhal: f64,
+    /// St = f A_pp / U, the wake-width convention (Triantafyllou): twice `strouhal`.
+    #[serde(default)]
+    pub strouhal_peak_to_peak: f64,
     /// Re = U BL / nu.
     pub reynolds: f64,
-    /// Froude efficiency, thrust power / (thrust power + wake energy flux), smoothed.
+    /// Phase speed V of the body wave from the tail base O to the trailing edge,
+    /// along the swimming path (first harmonic of the lateral excursions over the
+    /// last cycle of Phi). Positive: the wave runs towards the tail.
+    #[serde(default)]
+    pub body_wave_speed_m_s: f64,
+    /// Froude efficiency of Lighthill's (small-amplitude) elongated-body theory,
+    /// (1 + U/V) / 2, with the body wave speed V measured on the twin's own
+    /// midline: the estimate the paper's 0.86 is (it matches its U at V = f BL).
     pub froude_efficiency: f64,
+    /// Froude efficiency from the large-amplitude energy balance at the trailing
+    /// edge: thrust power / (thrust power + wake energy flux), smoothed over 0.5 s.
+    /// Lower than `froude_efficiency` because the twin's large-amplitude trailing
+    /// edge sheds lateral momentum the small-amplitude theory neglects.
+    #[serde(default)]
+    pub froude_efficiency_wake: f64,
     /// Instantaneous reactive force of the trailing edge along the body axis.
     pub thrust_n: f64,
     /// Running integrals of the trailing-edge thrust (N s) and of the wake energy
@@ -108,12 +127,10 @@ pub struct Twin {
     nu: [f64; 3],
     /// Pose in the tank frame (x, y, heading rad, unwrapped).
     pose: [f64; 3],
-    /// Smoothed heading and position, for the tail amplitude.
-    heading_avg: f64,
-    pos_avg: [f64; 2],
-    /// Current cycle's extremes of the trailing edge's lateral offset.
-    cycle_min: f64,
-    cycle_max: f64,
+    /// The current cycle of Phi so far (from its upward zero crossing), for the
+    /// per-cycle figures of `cycle.rs`. Bounded by `MAX_CYCLE_SAMPLES`.
+    #[serde(default)]
+    cycle: Vec<CycleSample>,
     last_crossing_t: Option<f64>,
     prev_phi_sign: bool,
     /// Smoothed thrust (N) and wake power (W) for the Froude efficiency.
@@ -123,6 +140,10 @@ pub struct Twin {
 }
 
 const SMOOTHING_S: f64 = 0.5;
+
+/// A cycle of Phi longer than this many samples (40 s at 50 Hz) is not swimming;
+/// the bound keeps a twin's state small whatever it is fed.
+const MAX_CYCLE_SAMPLES: usize = 2000;
 
 #[inline]
 fn dot(a: [f64; 2], b: [f64; 2]) -> f64 {
@@ -173,10 +194,7 @@ impl Twin {
             momentum: [0.0; 3],
             nu: [0.0; 3],
             pose: [0.0; 3],
-            heading_avg: 0.0,
-            pos_avg: [0.0; 2],
-            cycle_min: f64::INFINITY,
-            cycle_max: f64::NEG_INFINITY,
+            cycle: Vec::new(),
             last_crossing_t: None,
             prev_phi_sign: false,
             power_thrust_avg: 0.0,
@@ -190,8 +208,9 @@ impl Twin {
     /// Place the fish (before or between steps), e.g. at its observed pose.
     pub fn set_pose(&mut self, x_m: f64, y_m: f64, heading_deg: f64) {
         self.pose = [x_m, y_m, heading_deg.to_radians()];
-        self.heading_avg = self.pose[2];
-        self.pos_avg = [x_m, y_m];
+        // A jump is not swimming: start the cycle figures afresh.
+        self.cycle.clear();
+        self.last_crossing_t = None;
         self.update_state(0.0);
     }
 
@@ -384,7 +403,10 @@ impl Twin {
             * front
             * nu[0]
             * nu[0].abs();
-        f[2] -= self.params.hydro.yaw_damping_n_m_s * nu[2];
+        // Yaw damping: a constant part, and the pectoral fins' part, whose lift
+        // grows with the speed the fish carries them through the water at.
+        let hy = &self.params.hydro;
+        f[2] -= (hy.yaw_damping_n_m_s + hy.fin_yaw_damping_n_s2 * nu[0].abs()) * nu[2];
 
         // energy bookkeeping (Lighthill: useful = thrust x speed, lost = wake energy flux)
         let p_wake = 0.5 * m_te * w * w * u_t.max(0.0);
@@ -482,6 +504,7 @@ impl Twin {
         let mut mid = std::mem::take(&mut self.state.midline_m);
         self.midline(&mut mid);
         let te = *mid.last().unwrap();
+        let base = mid[self.params.active_body.vertebrae as usize + 1];
         let st = &mut self.state;
         st.midline_m = mid;
         st.t_s += dt_s;
@@ -503,36 +526,45 @@ impl Twin {
         if dt_s > 0.0 {
             let a = dt_s / (SMOOTHING_S + dt_s);
             st.speed_m_s += a * (self.nu[0] - st.speed_m_s);
-            self.heading_avg += a * (self.pose[2] - self.heading_avg);
-            self.pos_avg[0] += a * (self.pose[0] - self.pos_avg[0]);
-            self.pos_avg[1] += a * (self.pose[1] - self.pos_avg[1]);
         }
         st.speed_bl_s = st.speed_m_s / bl;
         st.reynolds = st.speed_m_s.abs() * bl / self.params.fluid.kinematic_viscosity_m2_s;
         let useful = self.power_thrust_avg * st.speed_m_s;
         let total = useful + self.power_wake_avg;
-        st.froude_efficiency = if useful > 0.0 && total > 0.0 {
+        st.froude_efficiency_wake = if useful > 0.0 && total > 0.0 {
             useful / total
         } else {
             0.0
         };
-        // tail amplitude across the smoothed swimming direction, per cycle of Phi
-        let (s, c) = self.heading_avg.sin_cos();
-        let lat = (te[0] - self.pos_avg[0]) * -s + (te[1] - self.pos_avg[1]) * c;
-        self.cycle_min = self.cycle_min.min(lat);
-        self.cycle_max = self.cycle_max.max(lat);
+        // Tail amplitude and body wave over the last whole cycle of Phi (from
+        // one upward zero crossing to the next).
+        let sample = CycleSample {
+            t_s: st.t_s,
+            head_m: [self.pose[0], self.pose[1]],
+            base_m: base,
+            trailing_edge_m: te,
+        };
+        if self.last_crossing_t.is_some() && self.cycle.len() < MAX_CYCLE_SAMPLES {
+            self.cycle.push(sample);
+        }
         let sign = self.phi > 0.0;
         if sign && !self.prev_phi_sign {
             if let Some(t0) = self.last_crossing_t {
                 let period = st.t_s - t0;
                 if period > 0.05 {
                     st.flapping_frequency_hz = 1.0 / period;
-                    st.tail_amplitude_pp_m = self.cycle_max - self.cycle_min;
+                    let fig = if self.cycle.len() < MAX_CYCLE_SAMPLES {
+                        cycle::figures(&self.cycle, 1).unwrap_or_default()
+                    } else {
+                        CycleFigures::default() // a cycle too long to be swimming
+                    };
+                    st.tail_amplitude_pp_m = fig.tail_amplitude_pp_m;
+                    st.body_wave_speed_m_s = fig.body_wave_speed_m_s;
                 }
             }
             self.last_crossing_t = Some(st.t_s);
-            self.cycle_min = lat;
-            self.cycle_max = lat;
+            self.cycle.clear();
+            self.cycle.push(sample);
         }
         self.prev_phi_sign = sign;
         if let Some(t0) = self.last_crossing_t {
@@ -540,12 +572,17 @@ impl Twin {
                 // no flapping for 2 s
                 st.flapping_frequency_hz = 0.0;
                 st.tail_amplitude_pp_m = 0.0;
+                st.body_wave_speed_m_s = 0.0;
             }
         }
-        st.strouhal = if st.speed_m_s > 1e-3 {
+        let moving = st.speed_m_s > 1e-3;
+        st.strouhal_peak_to_peak = if moving {
             st.flapping_frequency_hz * st.tail_amplitude_pp_m / st.speed_m_s
         } else {
             0.0
         };
+        st.strouhal = 0.5 * st.strouhal_peak_to_peak;
+        st.froude_efficiency =
+            cycle::elongated_body_efficiency(st.speed_m_s, st.body_wave_speed_m_s);
     }
 }

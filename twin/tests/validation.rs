@@ -130,16 +130,71 @@ fn calibrated_speed_at_3_hz_60_deg_is_2_15_bl_s() {
     assert!((r.speed_bl_s - 2.15).abs() < 0.215, "{r:?}");
     // Re = U BL / nu: paper 2.1e5, within 10%.
     assert!((r.reynolds - 2.1e5).abs() < 2.1e4, "{r:?}");
-    // St = f A_pp / U: paper 0.39 without saying which amplitude. The twin's
-    // trailing edge swings ~0.19 m peak to peak across the path (its single
-    // amplitude gives St ~ 0.43); asserted in a band around the twin's value.
-    assert!(r.strouhal > 0.6 && r.strouhal < 1.1, "{r:?}");
-    assert!(r.strouhal / 2.0 > 0.3 && r.strouhal / 2.0 < 0.55, "{r:?}");
-    // Froude efficiency: paper 0.86 (small-amplitude EBT estimate); the twin's
-    // large-amplitude wake energy gives much less. Asserted as a band.
+    // St = f A / U with A the single amplitude (the paper's convention; README):
+    // paper 0.39, within 15%. The wake-width convention is exactly twice it.
+    assert!((r.strouhal - 0.39).abs() < 0.15 * 0.39, "{r:?}");
+    assert!((r.strouhal_peak_to_peak - 2.0 * r.strouhal).abs() < 1e-12);
+    // The trailing edge swings further than the tail base alone (~0.11 m pp).
     assert!(
-        r.froude_efficiency > 0.15 && r.froude_efficiency < 0.6,
+        r.tail_amplitude_pp_m > 0.12 && r.tail_amplitude_pp_m < 0.22,
         "{r:?}"
+    );
+}
+
+#[test]
+fn froude_efficiency_at_3_hz_60_deg_is_the_papers_elongated_body_estimate() {
+    let r = experiments::swim(&calibrated(), 3.0, 60.0, 12.0, Mode::Dynamic);
+    // The paper's 0.86 is (1 + U/V) / 2 with a body wave of one body length per
+    // cycle (V = 3 Hz x 0.31 m = 0.93 m/s at U = 0.667 m/s gives 0.8585). The
+    // twin measures V on its own midline: a tailward wave, faster than the fish.
+    assert!(
+        r.body_wave_speed_m_s > r.speed_m_s && r.body_wave_speed_m_s < 2.0,
+        "{r:?}"
+    );
+    let eta = 0.5 * (1.0 + r.speed_m_s / r.body_wave_speed_m_s);
+    assert!((r.froude_efficiency - eta).abs() < 1e-12, "{r:?}");
+    assert!((r.froude_efficiency - 0.86).abs() < 0.12 * 0.86, "{r:?}");
+    // The large-amplitude energy balance at the trailing edge is the twin's own
+    // figure: positive, and well below the small-amplitude estimate (README).
+    assert!(
+        r.froude_efficiency_wake > 0.15 && r.froude_efficiency_wake < r.froude_efficiency,
+        "{r:?}"
+    );
+}
+
+#[test]
+fn the_live_state_reports_what_the_steady_state_analysis_finds() {
+    let p = calibrated();
+    let r = experiments::swim(&p, 3.0, 60.0, 12.0, Mode::Dynamic);
+    let mut twin = Twin::new(p.clone()).unwrap();
+    let mut g = GaitGenerator::new(p.active_body);
+    g.set_with_blend(
+        Gait::Swim {
+            frequency_hz: 3.0,
+            amplitude_deg: 60.0,
+            bias_deg: 0.0,
+        },
+        0.0,
+    );
+    for _ in 0..600 {
+        twin.step(g.next_servo_deg(), 0.02);
+    }
+    let s = twin.state();
+    // One cycle against 18: the same to a few per cent.
+    let near = |a: f64, b: f64, tol: f64| (a - b).abs() < tol * b.abs();
+    assert!(near(s.flapping_frequency_hz, 3.0, 0.1), "{s:?}");
+    assert!(
+        near(s.tail_amplitude_pp_m, r.tail_amplitude_pp_m, 0.05),
+        "{s:?} {r:?}"
+    );
+    assert!(
+        near(s.body_wave_speed_m_s, r.body_wave_speed_m_s, 0.05),
+        "{s:?} {r:?}"
+    );
+    assert!(near(s.strouhal, r.strouhal, 0.1), "{s:?} {r:?}");
+    assert!(
+        near(s.froude_efficiency, r.froude_efficiency, 0.05),
+        "{s:?} {r:?}"
     );
 }
 
@@ -160,12 +215,13 @@ fn speed_linear_below_2_5_hz_and_flat_above_at_60_deg() {
         .iter()
         .fold((f64::MAX, f64::MIN), |(a, b), &x| (a.min(x), b.max(x)));
     assert!(hi / lo < 1.6, "slopes {slopes:?} from {v:?}");
-    // above 2.5 Hz: the servo saturates (400 deg/s): the slope drops below a third
+    // above 2.5 Hz the servo saturates (350 deg/s): speed grows at less than half
+    // its rate below.
+    let below = (v[3] - v[0]) / 1.5;
     let above = (v[4] - v[3]) / 1.0;
     assert!(
-        above < slopes[2] / 3.0,
-        "slope above 2.5 Hz {above} vs {:?}; {v:?}",
-        slopes
+        above > 0.0 && above < below / 2.0,
+        "slope above 2.5 Hz {above} vs {below} below; {v:?}"
     );
 }
 
@@ -191,12 +247,12 @@ fn left_turn_increases_heading_and_turns_like_fig_15() {
         (l.beat_yaw_rate_deg_s - 269.0).abs() < 0.15 * 269.0,
         "{l:?}"
     );
-    // Paper: 38 deg per 708 ms cycle (54 deg/s). The twin keeps more of the
-    // beat through the restore than the prototype (see README): band 30..65 deg.
+    // Paper: 38 deg per 708 ms cycle (54 deg/s); within 15%.
     assert!(
-        l.cycle_heading_change_deg > 30.0 && l.cycle_heading_change_deg < 65.0,
+        (l.cycle_heading_change_deg - 38.0).abs() < 0.15 * 38.0,
         "{l:?}"
     );
+    assert!((l.mean_yaw_rate_deg_s - 54.0).abs() < 0.15 * 54.0, "{l:?}");
     assert!(l.peak_yaw_rate_deg_s > l.beat_yaw_rate_deg_s, "{l:?}");
 }
 
@@ -329,8 +385,11 @@ fn twin_state_has_the_published_fields() {
         "theta_deg",
         "midline_m",
         "strouhal",
+        "strouhal_peak_to_peak",
         "reynolds",
+        "body_wave_speed_m_s",
         "froude_efficiency",
+        "froude_efficiency_wake",
         "tail_amplitude_pp_m",
     ] {
         assert!(v.get(k).is_some(), "missing {k}");

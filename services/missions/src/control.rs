@@ -33,23 +33,32 @@ pub struct ControlParams {
     pub settle_max_s: f64,
     /// Sized beats allowed beyond what the angle needs.
     pub max_beats: u32,
-    /// Goto: swim gait, and the bias per degree of heading error (steering).
+    /// Goto: swim gait, and steering: the bias that swims a path of curvature
+    /// 1/m is `goto_bias_deg_m` deg (measured on the calibrated twin at 1.5 Hz:
+    /// radius 0.54 m at 25 deg, 0.37 m at 40, 0.17 m at 60; `cargo run -p
+    /// shoal-twin --example steering`). The controller steers on the arc through
+    /// the target (pure pursuit), curvature 2 sin(error) / distance.
     pub goto_frequency_hz: f64,
     pub goto_amplitude_deg: f64,
-    pub goto_bias_per_deg: f64,
+    pub goto_bias_deg_m: f64,
     pub goto_max_bias_deg: f64,
     /// Goto: heading error beyond which the fish turns on the spot first.
     pub goto_turn_above_deg: f64,
-    /// Goto: arrived within this distance.
+    /// Goto: arrived within this distance: half a body length, the acceptance
+    /// circle a fish whose tightest steady turn is ~0.2 m across can hit without
+    /// circling back (marine practice is one to two lengths).
     pub goto_arrive_m: f64,
     /// Goto: do not resend a steering change smaller than this (radio airtime).
     pub goto_bias_step_deg: f64,
     /// Goto: at most one steering change per this period. Each new gait restarts
     /// the stroke's blend, so steering faster than a stroke stalls the fish.
     pub goto_steer_period_s: f64,
-    /// Goto: closer than this, never turn on the spot (the bearing swings wildly
-    /// near the target); swim through and come back instead.
+    /// Goto: closer than this, slow down (the fish glides on after the stop).
     pub goto_near_m: f64,
+    /// Goto: a turn cycle travels ~0.3 m while it turns 40 deg, so a fish that
+    /// turns with the target closer than this orbits it. Facing away from a
+    /// target this close, it swims straight on to open the distance, then turns.
+    pub goto_turn_room_m: f64,
 }
 
 impl Default for ControlParams {
@@ -63,13 +72,14 @@ impl Default for ControlParams {
             max_beats: 5,
             goto_frequency_hz: 1.5,
             goto_amplitude_deg: 40.0,
-            goto_bias_per_deg: 0.5,
-            goto_max_bias_deg: 25.0,
+            goto_bias_deg_m: 14.0,
+            goto_max_bias_deg: 60.0,
             goto_turn_above_deg: 75.0,
-            goto_arrive_m: 0.08,
+            goto_arrive_m: 0.15,
             goto_bias_step_deg: 3.0,
             goto_steer_period_s: 0.6,
             goto_near_m: 0.25,
+            goto_turn_room_m: 0.6,
         }
     }
 }
@@ -81,13 +91,13 @@ const PAPER_CYCLE_S: f64 = 0.708;
 /// by beat angle (deg), with the paper's 167 ms beat and 541 ms restore, on the
 /// calibrated twin (`cargo run -p shoal-missions --example turn_gain`).
 const TURN_GAIN_TABLE: [(f64, f64); 7] = [
-    (10.0, 1.2),
-    (15.0, 3.5),
-    (20.0, 5.6),
-    (30.0, 9.1),
-    (40.0, 13.0),
-    (60.0, 24.3),
-    (80.0, 44.4),
+    (10.0, 1.0),
+    (15.0, 2.1),
+    (20.0, 3.6),
+    (30.0, 6.7),
+    (40.0, 10.1),
+    (60.0, 19.4),
+    (80.0, 32.2),
 ];
 
 /// The beat angle whose cycle turns by about `want_deg` (clamped to the table).
@@ -440,7 +450,17 @@ impl Controller {
         }
         let bearing = dy.atan2(dx).to_degrees();
         let error = wrap_deg(bearing - heading);
-        let gait = if error.abs() > c.goto_turn_above_deg && distance > c.goto_near_m {
+        let gait = if error.abs() > c.goto_turn_above_deg
+            && distance > c.goto_near_m
+            && distance <= c.goto_turn_room_m
+        {
+            // Too close to turn round onto the target: open the distance first.
+            Gait::Swim {
+                frequency_hz: c.goto_frequency_hz,
+                amplitude_deg: c.goto_amplitude_deg,
+                bias_deg: 0.0,
+            }
+        } else if error.abs() > c.goto_turn_above_deg {
             let dir = if error > 0.0 {
                 TurnDirection::Left
             } else {
@@ -448,8 +468,9 @@ impl Controller {
             };
             Gait::paper_turn(dir)
         } else {
+            let curvature = 2.0 * error.to_radians().sin() / distance;
             let bias =
-                (c.goto_bias_per_deg * error).clamp(-c.goto_max_bias_deg, c.goto_max_bias_deg);
+                (c.goto_bias_deg_m * curvature).clamp(-c.goto_max_bias_deg, c.goto_max_bias_deg);
             let bias = (bias * 10.0).round() / 10.0;
             // Keep the previous steering if the change is too small to be worth airtime.
             if let Some(Gait::Swim { bias_deg, .. }) = self.last_gait {
@@ -559,10 +580,11 @@ mod tests {
 
     #[test]
     fn beat_angles_invert_the_gain_table() {
-        assert_eq!(beat_angle_for(44.4), 80.0);
+        assert_eq!(beat_angle_for(32.2), 80.0);
         assert_eq!(beat_angle_for(100.0), 80.0);
         assert_eq!(beat_angle_for(0.5), 10.0);
-        assert_eq!(beat_angle_for(9.1), 30.0);
+        assert_eq!(beat_angle_for(6.7), 30.0);
+        assert_eq!(beat_angle_for(8.4), 35.0);
     }
 
     #[test]
