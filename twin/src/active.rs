@@ -22,8 +22,10 @@ pub struct ActiveShape {
     pub joints: [[f64; 2]; MAX_VERTEBRAE + 1],
     /// Joint velocities (d/dt of eq. 5).
     pub joint_vel: [[f64; 2]; MAX_VERTEBRAE + 1],
-    /// Direction angle of vertebra i (1-based): i Phi / N (rad).
-    pub seg_angle: [f64; MAX_VERTEBRAE + 1],
+    /// (cos, sin) of the direction angle i Phi / N of vertebra i (1-based);
+    /// `seg_cs[n]` is (cos, sin) Phi. Kept from the rotation recurrence that
+    /// builds the joints, so users need no trigonometry of their own.
+    pub seg_cs: [[f64; 2]; MAX_VERTEBRAE + 1],
     /// d^2 O / dPhi^2 (for the tail base acceleration).
     pub base_d2: [f64; 2],
     /// dO / dPhi.
@@ -39,7 +41,7 @@ pub fn shape(body: &crate::params::ActiveBodyParams, phi_rad: f64, phi_dot: f64)
         n,
         joints: [[0.0; 2]; MAX_VERTEBRAE + 1],
         joint_vel: [[0.0; 2]; MAX_VERTEBRAE + 1],
-        seg_angle: [0.0; MAX_VERTEBRAE + 1],
+        seg_cs: [[1.0, 0.0]; MAX_VERTEBRAE + 1],
         base_d2: [0.0; 2],
         base_d1: [0.0; 2],
     };
@@ -63,7 +65,7 @@ pub fn shape(body: &crate::params::ActiveBodyParams, phi_rad: f64, phi_dot: f64)
         vy = d1y * phi_dot;
         s.joints[j] = [x, y];
         s.joint_vel[j] = [vx, vy];
-        s.seg_angle[j] = j as f64 * phi_rad / nf;
+        s.seg_cs[j] = [c, sn];
     }
     let _ = (vx, vy);
     s.base_d1 = [d1x, d1y];

@@ -26,8 +26,23 @@ pub struct Servo {
 impl Servo {
     /// Advance by `h_s` towards `cmd_deg`.
     pub fn advance(&mut self, p: &ServoParams, cmd_deg: f64, h_s: f64) {
+        self.advance_with_decay(p, cmd_deg, h_s, Self::decay(p, h_s));
+    }
+
+    /// The lag's factor e^{-h/T} over a substep `h_s`: the same for every
+    /// substep of a step, so a caller taking many can compute it once.
+    pub fn decay(p: &ServoParams, h_s: f64) -> f64 {
         let t = p.lag_time_constant_s;
-        let decay = if t > 0.0 { (-h_s / t).exp() } else { 0.0 };
+        if t > 0.0 {
+            (-h_s / t).exp()
+        } else {
+            0.0
+        }
+    }
+
+    /// [`Servo::advance`] with `decay` = [`Servo::decay`]`(p, h_s)`.
+    pub fn advance_with_decay(&mut self, p: &ServoParams, cmd_deg: f64, h_s: f64, decay: f64) {
+        let t = p.lag_time_constant_s;
         let sp0 = self.setpoint_deg;
         self.setpoint_deg = cmd_deg + (sp0 - cmd_deg) * decay;
         // Second lag driven by the (linearly interpolated) set point, exact for a ramp.

@@ -112,18 +112,20 @@ impl TailModel {
 }
 
 /// Kinematics of the tail at one instant, paper frame, relative to the body.
+///
+/// Only the per-link values are stored; a strip's point, velocity and
+/// acceleration are two multiply-adds away from its link's, so they are computed
+/// where they are used ([`TailKin::strip`]) rather than filled into fixed
+/// `MAX_STRIPS` arrays (and zeroed) every substep.
 #[derive(Debug, Clone, Copy)]
 pub struct TailKin {
-    pub n: usize,
-    /// Strip centres.
-    pub p: [[f64; 2]; MAX_STRIPS],
-    /// Strip velocities relative to the body frame.
-    pub v: [[f64; 2]; MAX_STRIPS],
-    /// Strip accelerations with theta_ddot = 0 (relative to the body frame).
-    pub a0: [[f64; 2]; MAX_STRIPS],
+    /// Phi_ddot, for the strip accelerations.
+    pub phi_ddot: f64,
     /// Start points of links 0..3 and the trailing edge (index 4).
     pub link_start: [[f64; 2]; 5],
     pub link_start_vel: [[f64; 2]; 5],
+    /// Accelerations of the link starts with theta_ddot = 0.
+    pub link_start_acc: [[f64; 2]; 4],
     /// Absolute link angles phi_l and rates.
     pub link_angle: [f64; 4],
     pub link_rate: [f64; 4],
@@ -131,7 +133,40 @@ pub struct TailKin {
     pub link_cs: [[f64; 2]; 4],
 }
 
-/// Compute [`TailKin`] for the base `shape` at Phi and joint angles theta.
+/// A strip centre's kinematics, relative to the body frame.
+#[derive(Debug, Clone, Copy)]
+pub struct StripKin {
+    pub p: [f64; 2],
+    pub v: [f64; 2],
+    /// Acceleration with theta_ddot = 0.
+    pub a0: [f64; 2],
+}
+
+impl TailKin {
+    /// Point, velocity and acceleration (theta_ddot = 0) of the centre of `st`.
+    #[inline(always)]
+    pub fn strip(&self, st: &Strip) -> StripKin {
+        let l = st.link;
+        let [c, sn] = self.link_cs[l];
+        let r = self.link_rate[l];
+        let b = self.link_start[l];
+        let bv = self.link_start_vel[l];
+        let ba = self.link_start_acc[l];
+        let d = st.offset_m;
+        let phi_ddot = self.phi_ddot;
+        StripKin {
+            p: [b[0] + d * c, b[1] + d * sn],
+            v: [bv[0] - d * r * sn, bv[1] + d * r * c],
+            a0: [
+                ba[0] + d * (-phi_ddot * sn - r * r * c),
+                ba[1] + d * (phi_ddot * c - r * r * sn),
+            ],
+        }
+    }
+}
+
+/// Compute [`TailKin`] for the base `shape` at Phi (`shape` must be for the same
+/// Phi) and joint angles theta.
 #[allow(clippy::too_many_arguments)]
 pub fn kinematics(
     m: &TailModel,
@@ -143,12 +178,10 @@ pub fn kinematics(
     theta_dot: [f64; 3],
 ) -> TailKin {
     let mut k = TailKin {
-        n: m.strips.len(),
-        p: [[0.0; 2]; MAX_STRIPS],
-        v: [[0.0; 2]; MAX_STRIPS],
-        a0: [[0.0; 2]; MAX_STRIPS],
+        phi_ddot,
         link_start: [[0.0; 2]; 5],
         link_start_vel: [[0.0; 2]; 5],
+        link_start_acc: [[0.0; 2]; 4],
         link_angle: [0.0; 4],
         link_rate: [0.0; 4],
         link_cs: [[0.0; 2]; 4],
@@ -164,19 +197,23 @@ pub fn kinematics(
     let mut s = o;
     let mut sv = od;
     let mut sa = odd;
-    let mut link_acc = [[0.0; 2]; 4];
     for l in 0..4 {
-        if l > 0 {
+        let (sn, c) = if l == 0 {
+            // Link 0 is clamped along the last vertebra: its direction is Phi,
+            // whose (cos, sin) the active body's rotation recurrence already has.
+            let [c, sn] = shape.seg_cs[shape.n];
+            (sn, c)
+        } else {
             ang += theta[l - 1];
             rate += theta_dot[l - 1];
-        }
-        let (sn, c) = ang.sin_cos();
+            ang.sin_cos()
+        };
         k.link_angle[l] = ang;
         k.link_rate[l] = rate;
         k.link_cs[l] = [c, sn];
         k.link_start[l] = s;
         k.link_start_vel[l] = sv;
-        link_acc[l] = sa;
+        k.link_start_acc[l] = sa;
         let len = m.gamma[l] * m.length_m;
         // advance to the next link start
         s = [s[0] + len * c, s[1] + len * sn];
@@ -188,21 +225,6 @@ pub fn kinematics(
     }
     k.link_start[4] = s;
     k.link_start_vel[4] = sv;
-    for (i, st) in m.strips.iter().enumerate() {
-        let l = st.link;
-        let [c, sn] = k.link_cs[l];
-        let r = k.link_rate[l];
-        let b = k.link_start[l];
-        let bv = k.link_start_vel[l];
-        let ba = link_acc[l];
-        let d = st.offset_m;
-        k.p[i] = [b[0] + d * c, b[1] + d * sn];
-        k.v[i] = [bv[0] - d * r * sn, bv[1] + d * r * c];
-        k.a0[i] = [
-            ba[0] + d * (-phi_ddot * sn - r * r * c),
-            ba[1] + d * (phi_ddot * c - r * r * sn),
-        ];
-    }
     k
 }
 
@@ -229,6 +251,56 @@ fn dot(a: [f64; 2], b: [f64; 2]) -> f64 {
     a[0] * b[0] + a[1] * b[1]
 }
 
+/// What one strip adds to the joint-space sums of [`step_dynamic`].
+struct StripLoad {
+    p: [f64; 2],
+    n: [f64; 2],
+    /// Explicit load on the strip.
+    f: [f64; 2],
+    /// Strip mass and added mass.
+    mu: f64,
+    ma: f64,
+    /// Tangential flow U.
+    u: f64,
+    /// d(drag)/dw = 2 dr |w|.
+    drag_rate: f64,
+}
+
+/// Generalised mass, linearised damping and load of the tail joints.
+#[derive(Default)]
+struct JointSums {
+    mass: [[f64; 3]; 3],
+    damp: [[f64; 3]; 3],
+    q: [f64; 3],
+}
+
+impl JointSums {
+    /// Add a strip on link `L` (1..=3), felt by joints 1..=L.
+    #[inline(always)]
+    fn add_strip<const L: usize>(&mut self, link_start: &[[f64; 2]; 5], s: &StripLoad) {
+        let (p, n, f) = (s.p, s.n, s.f);
+        // Jacobian columns: z x (p - joint j), j = 1..=L
+        let mut jc = [[0.0; 2]; L];
+        let mut jn = [0.0; L];
+        for j in 1..=L {
+            let piv = link_start[j];
+            jc[j - 1] = [-(p[1] - piv[1]), p[0] - piv[0]];
+            jn[j - 1] = dot(jc[j - 1], n);
+        }
+        for a in 0..L {
+            self.q[a] += dot(jc[a], f);
+            for b in 0..L {
+                self.mass[a][b] += s.mu * dot(jc[a], jc[b]) + s.ma * jn[a] * jn[b];
+                self.damp[a][b] += s.drag_rate * jn[a] * jn[b];
+            }
+            // d(2 m U omega)/d theta_dot_b = 2 m U for b <= l
+            for b in 0..L {
+                self.damp[a][b] += jn[a] * 2.0 * s.ma * s.u;
+            }
+        }
+    }
+}
+
 /// One dynamic step of the tail (semi-implicit: springs, joint damping and the
 /// velocity-proportional hydrodynamic terms implicit, the rest explicit).
 pub fn step_dynamic(
@@ -240,10 +312,8 @@ pub fn step_dynamic(
     h: f64,
 ) {
     let _ = phi_ddot;
-    let mut mass = [[0.0; 3]; 3];
-    let mut damp = [[0.0; 3]; 3];
-    let mut q = [0.0; 3];
-    for (i, s) in m.strips.iter().enumerate() {
+    let mut sums = JointSums::default();
+    for s in &m.strips {
         let l = s.link;
         if l == 0 {
             continue; // link 0 is clamped: no joint feels its load
@@ -251,38 +321,37 @@ pub fn step_dynamic(
         let [c, sn] = kin.link_cs[l];
         let n = [-sn, c];
         let e = [c, sn];
-        let p = kin.p[i];
+        let sk = kin.strip(s);
+        let p = sk.p;
         let bp = body_point_velocity(nu, p);
-        let vw = [kin.v[i][0] + bp[0], kin.v[i][1] + bp[1]];
+        let vw = [sk.v[0] + bp[0], sk.v[1] + bp[1]];
         let w = dot(vw, n);
         let u = -dot(vw, e);
         let omega = kin.link_rate[l] - nu[2];
         let ma = s.added_mass_kg_m * s.ds_m;
         let mu = s.mass_kg_m * s.ds_m;
         let dr = s.drag_kg_m2 * s.ds_m;
-        let a0 = kin.a0[i];
+        let a0 = sk.a0;
         let fn_ = -ma * (dot(a0, n) + 2.0 * u * omega) - dr * w.abs() * w;
         let f = [fn_ * n[0] - mu * a0[0], fn_ * n[1] - mu * a0[1]];
-        // Jacobian columns: z x (p - joint j), j = 1..=l
-        let mut jc = [[0.0; 2]; 3];
-        let mut jn = [0.0; 3];
-        for j in 1..=l {
-            let piv = kin.link_start[j];
-            jc[j - 1] = [-(p[1] - piv[1]), p[0] - piv[0]];
-            jn[j - 1] = dot(jc[j - 1], n);
-        }
-        for a in 0..l {
-            q[a] += dot(jc[a], f);
-            for b in 0..l {
-                mass[a][b] += mu * dot(jc[a], jc[b]) + ma * jn[a] * jn[b];
-                damp[a][b] += 2.0 * dr * w.abs() * jn[a] * jn[b];
-            }
-            // d(2 m U omega)/d theta_dot_b = 2 m U for b <= l
-            for row in damp[a].iter_mut().take(l) {
-                *row += jn[a] * 2.0 * ma * u;
-            }
+        let load = StripLoad {
+            p,
+            n,
+            f,
+            mu,
+            ma,
+            u,
+            drag_rate: 2.0 * dr * w.abs(),
+        };
+        // Dispatch on the link so the loops over the joints that feel the strip
+        // have a constant trip count and unroll.
+        match l {
+            1 => sums.add_strip::<1>(&kin.link_start, &load),
+            2 => sums.add_strip::<2>(&kin.link_start, &load),
+            _ => sums.add_strip::<3>(&kin.link_start, &load),
         }
     }
+    let JointSums { mass, damp, mut q } = sums;
     // The U^2 curvature term of eq. (6), concentrated where the slope jumps.
     for j in 1..=3 {
         let piv = kin.link_start[j];
@@ -345,11 +414,12 @@ pub fn solve_quasi_static(
             let e = [c, sn];
             let omega = phi_dot - nu[2];
             for (i, s) in m.strips.iter().enumerate() {
-                let bp = body_point_velocity(nu, kin.p[i]);
-                let vw = [kin.v[i][0] + bp[0], kin.v[i][1] + bp[1]];
+                let sk = kin.strip(s);
+                let bp = body_point_velocity(nu, sk.p);
+                let vw = [sk.v[0] + bp[0], sk.v[1] + bp[1]];
                 let w = dot(vw, n);
                 let u = -dot(vw, e);
-                let an = dot(kin.a0[i], n);
+                let an = dot(sk.a0, n);
                 f[i] = -s.added_mass_kg_m * s.ds_m * (an + 2.0 * u * omega)
                     - s.mass_kg_m * s.ds_m * an
                     - s.drag_kg_m2 * s.ds_m * w.abs() * w;

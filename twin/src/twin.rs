@@ -122,6 +122,34 @@ pub struct Twin {
     state: TwinState,
 }
 
+/// One section of the fish in the body frame, as the momentum and force sums
+/// of a substep see it.
+#[derive(Clone, Copy)]
+struct Node {
+    r: [f64; 2],
+    /// Velocity from the body's change of shape.
+    rd: [f64; 2],
+    /// Unit normal.
+    n: [f64; 2],
+    mass: f64,
+    added: f64,
+    drag: f64,
+}
+
+/// Mass, added mass and cross-flow drag factor of one vertebra section.
+struct ActiveSection {
+    mass_kg: f64,
+    added_mass_kg: f64,
+    drag_kg_m: f64,
+}
+
+/// See [`Twin::substep_consts`].
+struct SubstepConsts {
+    h: f64,
+    servo_decay: f64,
+    active: ActiveSection,
+}
+
 const SMOOTHING_S: f64 = 0.5;
 
 #[inline]
@@ -129,8 +157,6 @@ fn dot(a: [f64; 2], b: [f64; 2]) -> f64 {
     a[0] * b[0] + a[1] * b[1]
 }
 
-/// Fixed capacity of the node arrays: head + active body + tail strips.
-const MAX_NODES: usize = 4 + active::MAX_VERTEBRAE + 32;
 const HEAD_NODES: usize = 4;
 
 impl Twin {
@@ -215,9 +241,9 @@ impl Twin {
             let n = (dt_s / self.params.model.internal_dt_s - 1e-9)
                 .ceil()
                 .max(1.0) as usize;
-            let h = dt_s / n as f64;
+            let c = self.substep_consts(dt_s / n as f64);
             for _ in 0..n {
-                self.substep(servo_deg, h);
+                self.substep(servo_deg, &c);
             }
         }
         if dt_s > 0.0 && dt_s.is_finite() {
@@ -231,7 +257,8 @@ impl Twin {
         &self.state
     }
 
-    fn substep(&mut self, cmd_deg: f64, h: f64) {
+    fn substep(&mut self, cmd_deg: f64, c: &SubstepConsts) {
+        let h = c.h;
         let ab = self.params.active_body;
         let head_fixed = self.params.model.head_fixed;
         let shape = active::shape(&ab, self.phi, self.phi_dot);
@@ -246,66 +273,15 @@ impl Twin {
             self.tail.theta_dot,
         );
 
-        // --- nodes in the body frame: position, shape velocity, normal, masses
-        let mut r = [[0.0; 2]; MAX_NODES];
-        let mut rd = [[0.0; 2]; MAX_NODES];
-        let mut nrm = [[0.0; 2]; MAX_NODES];
-        let mut mass = [0.0; MAX_NODES];
-        let mut added = [0.0; MAX_NODES];
-        let mut drag = [0.0; MAX_NODES];
-        let mut k = 0;
-        for hn in &self.head {
-            r[k] = [hn.x_m, 0.0];
-            nrm[k] = [0.0, 1.0];
-            mass[k] = hn.mass_kg;
-            added[k] = hn.added_mass_kg;
-            drag[k] = hn.drag_kg_m;
-            k += 1;
-        }
-        let seg = ab.vertebra_length_m + ab.gap_m;
-        let ma_active =
-            tail::added_mass_kg_m(&self.params, self.params.body.active_body_height_m) * seg;
-        let dr_active = 0.5
-            * self.params.fluid.density_kg_m3
-            * self.params.hydro.crossflow_drag_coefficient
-            * self.params.body.active_body_height_m
-            * seg;
-        let m_vert = self.params.body.active_body_mass_kg / shape.n as f64;
-        for j in 1..=shape.n {
-            let a = shape.joints[j - 1];
-            let b = shape.joints[j];
-            let va = shape.joint_vel[j - 1];
-            let vb = shape.joint_vel[j];
-            let (s, c) = shape.seg_angle[j].sin_cos();
-            r[k] = [-(a[0] + b[0]) * 0.5, (a[1] + b[1]) * 0.5];
-            rd[k] = [-(va[0] + vb[0]) * 0.5, (va[1] + vb[1]) * 0.5];
-            nrm[k] = [s, c]; // paper (-sin, cos) -> body (sin, cos)
-            mass[k] = m_vert;
-            added[k] = ma_active;
-            drag[k] = dr_active;
-            k += 1;
-        }
-        for (i, st) in self.tail_model.strips.iter().enumerate() {
-            let [c, s] = kin.link_cs[st.link];
-            r[k] = [-kin.p[i][0], kin.p[i][1]];
-            rd[k] = [-kin.v[i][0], kin.v[i][1]];
-            nrm[k] = [s, c];
-            mass[k] = st.mass_kg_m * st.ds_m;
-            added[k] = st.added_mass_kg_m * st.ds_m;
-            drag[k] = st.drag_kg_m2 * st.ds_m;
-            k += 1;
-        }
-        let nodes = k;
-
         // --- generalised mass matrix and shape momentum
         let mut mm = [[0.0; 3]; 3];
         let mut hs = [0.0; 3];
-        for i in 0..nodes {
-            let [x, y] = r[i];
-            let [nx, ny] = nrm[i];
-            let a11 = mass[i] + added[i] * nx * nx;
-            let a12 = added[i] * nx * ny;
-            let a22 = mass[i] + added[i] * ny * ny;
+        self.for_each_node(&shape, &kin, &c.active, |nd| {
+            let [x, y] = nd.r;
+            let [nx, ny] = nd.n;
+            let a11 = nd.mass + nd.added * nx * nx;
+            let a12 = nd.added * nx * ny;
+            let a22 = nd.mass + nd.added * ny * ny;
             let c0 = -a11 * y + a12 * x;
             let c1 = -a12 * y + a22 * x;
             mm[0][0] += a11;
@@ -314,12 +290,12 @@ impl Twin {
             mm[0][2] += c0;
             mm[1][2] += c1;
             mm[2][2] += -y * c0 + x * c1;
-            let g0 = a11 * rd[i][0] + a12 * rd[i][1];
-            let g1 = a12 * rd[i][0] + a22 * rd[i][1];
+            let g0 = a11 * nd.rd[0] + a12 * nd.rd[1];
+            let g1 = a12 * nd.rd[0] + a22 * nd.rd[1];
             hs[0] += g0;
             hs[1] += g1;
             hs[2] += -y * g0 + x * g1;
-        }
+        });
         mm[0][0] += self.params.hydro.surge_added_mass_ratio * self.params.body.mass_kg;
         mm[1][0] = mm[0][1];
         mm[2][0] = mm[0][2];
@@ -341,17 +317,17 @@ impl Twin {
 
         // --- external forces: cross-flow drag, trailing edge, surge drag, yaw damping
         let mut f = [0.0; 3];
-        for i in 0..nodes {
-            let [x, y] = r[i];
-            let v = [nu[0] - nu[2] * y + rd[i][0], nu[1] + nu[2] * x + rd[i][1]];
-            let w = dot(v, nrm[i]);
-            let fm = -drag[i] * w.abs() * w;
-            let fx = fm * nrm[i][0];
-            let fy = fm * nrm[i][1];
+        self.for_each_node(&shape, &kin, &c.active, |nd| {
+            let [x, y] = nd.r;
+            let v = [nu[0] - nu[2] * y + nd.rd[0], nu[1] + nu[2] * x + nd.rd[1]];
+            let w = dot(v, nd.n);
+            let fm = -nd.drag * w.abs() * w;
+            let fx = fm * nd.n[0];
+            let fy = fm * nd.n[1];
             f[0] += fx;
             f[1] += fy;
             f[2] += x * fy - y * fx;
-        }
+        });
         // trailing edge (end of link 3)
         let te = kin.link_start[4];
         let tev = kin.link_start_vel[4];
@@ -409,7 +385,8 @@ impl Twin {
         }
 
         // --- servo and reel to the next instant
-        self.servo.advance(&self.params.servo, cmd_deg, h);
+        self.servo
+            .advance_with_decay(&self.params.servo, cmd_deg, h, c.servo_decay);
         let phi_new = reel::phi_deg_from_servo_deg(&ab, self.servo.angle_deg).to_radians();
         self.phi_dot_prev = self.phi_dot;
         self.phi_dot = (phi_new - self.phi) / h;
@@ -444,6 +421,78 @@ impl Twin {
                 }
                 self.tail.theta = th;
             }
+        }
+    }
+
+    /// What every substep of one step shares: the substep, the servo's lag
+    /// factor for it, and the constant masses of the active-body sections.
+    fn substep_consts(&self, h: f64) -> SubstepConsts {
+        let p = &self.params;
+        let seg = p.active_body.vertebra_length_m + p.active_body.gap_m;
+        SubstepConsts {
+            h,
+            servo_decay: Servo::decay(&p.servo, h),
+            active: ActiveSection {
+                mass_kg: p.body.active_body_mass_kg / p.active_body.vertebrae as f64,
+                added_mass_kg: tail::added_mass_kg_m(p, p.body.active_body_height_m) * seg,
+                drag_kg_m: 0.5
+                    * p.fluid.density_kg_m3
+                    * p.hydro.crossflow_drag_coefficient
+                    * p.body.active_body_height_m
+                    * seg,
+            },
+        }
+    }
+
+    /// Call `f` on every section of the fish in the body frame, head to trailing
+    /// edge: the rigid head nodes, the N vertebrae, the tail strips. The sections
+    /// are rebuilt from `shape` and `kin` on each call (a few multiply-adds each)
+    /// rather than stored in fixed-capacity arrays that would have to be
+    /// zero-filled every substep.
+    #[inline(always)]
+    fn for_each_node(
+        &self,
+        shape: &active::ActiveShape,
+        kin: &tail::TailKin,
+        act: &ActiveSection,
+        mut f: impl FnMut(Node),
+    ) {
+        for hn in &self.head {
+            f(Node {
+                r: [hn.x_m, 0.0],
+                rd: [0.0, 0.0],
+                n: [0.0, 1.0],
+                mass: hn.mass_kg,
+                added: hn.added_mass_kg,
+                drag: hn.drag_kg_m,
+            });
+        }
+        for j in 1..=shape.n {
+            let a = shape.joints[j - 1];
+            let b = shape.joints[j];
+            let va = shape.joint_vel[j - 1];
+            let vb = shape.joint_vel[j];
+            let [c, s] = shape.seg_cs[j];
+            f(Node {
+                r: [-(a[0] + b[0]) * 0.5, (a[1] + b[1]) * 0.5],
+                rd: [-(va[0] + vb[0]) * 0.5, (va[1] + vb[1]) * 0.5],
+                n: [s, c], // paper (-sin, cos) -> body (sin, cos)
+                mass: act.mass_kg,
+                added: act.added_mass_kg,
+                drag: act.drag_kg_m,
+            });
+        }
+        for st in &self.tail_model.strips {
+            let [c, s] = kin.link_cs[st.link];
+            let sk = kin.strip(st);
+            f(Node {
+                r: [-sk.p[0], sk.p[1]],
+                rd: [-sk.v[0], sk.v[1]],
+                n: [s, c],
+                mass: st.mass_kg_m * st.ds_m,
+                added: st.added_mass_kg_m * st.ds_m,
+                drag: st.drag_kg_m2 * st.ds_m,
+            });
         }
     }
 
