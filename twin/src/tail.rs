@@ -275,29 +275,50 @@ struct JointSums {
 }
 
 impl JointSums {
-    /// Add a strip on link `L` (1..=3), felt by joints 1..=L.
+    /// Add a strip on link `L` (1..=3), felt by joints 1..=L. With J the
+    /// strip's Jacobian columns jc_a = z x (p - P_a) and n its normal:
+    ///   mass += J^T (mu I + ma n n^T) J,   damp_ab += jn_a (2 dr |w| jn_b + 2 ma U),
+    ///   q += J^T f,
+    /// with jn_a = jc_a . n. `L` is a constant so the loops unroll; only the
+    /// upper triangle of the (symmetric) mass is summed, see [`Self::mass`].
     #[inline(always)]
     fn add_strip<const L: usize>(&mut self, link_start: &[[f64; 2]; 5], s: &StripLoad) {
         let (p, n, f) = (s.p, s.n, s.f);
-        // Jacobian columns: z x (p - joint j), j = 1..=L
         let mut jc = [[0.0; 2]; L];
         let mut jn = [0.0; L];
-        for j in 1..=L {
-            let piv = link_start[j];
-            jc[j - 1] = [-(p[1] - piv[1]), p[0] - piv[0]];
-            jn[j - 1] = dot(jc[j - 1], n);
+        // (mu I + ma n n^T) jc_a, and the damping row factor of column b
+        let mut mj = [[0.0; 2]; L];
+        let mut t = [0.0; L];
+        // d(2 m U omega)/d theta_dot_b = 2 m U for b <= l
+        let two_ma_u = 2.0 * s.ma * s.u;
+        for j in 0..L {
+            let piv = link_start[j + 1];
+            jc[j] = [-(p[1] - piv[1]), p[0] - piv[0]];
+            jn[j] = dot(jc[j], n);
+            let an = s.ma * jn[j];
+            mj[j] = [s.mu * jc[j][0] + an * n[0], s.mu * jc[j][1] + an * n[1]];
+            t[j] = s.drag_rate * jn[j] + two_ma_u;
         }
         for a in 0..L {
             self.q[a] += dot(jc[a], f);
-            for b in 0..L {
-                self.mass[a][b] += s.mu * dot(jc[a], jc[b]) + s.ma * jn[a] * jn[b];
-                self.damp[a][b] += s.drag_rate * jn[a] * jn[b];
+            for b in a..L {
+                self.mass[a][b] += dot(mj[a], jc[b]);
             }
-            // d(2 m U omega)/d theta_dot_b = 2 m U for b <= l
             for b in 0..L {
-                self.damp[a][b] += jn[a] * 2.0 * s.ma * s.u;
+                self.damp[a][b] += jn[a] * t[b];
             }
         }
+    }
+
+    /// The generalised mass, its lower triangle filled from the upper.
+    fn mass(&self) -> [[f64; 3]; 3] {
+        let mut m = self.mass;
+        for a in 0..3 {
+            for b in 0..a {
+                m[a][b] = m[b][a];
+            }
+        }
+        m
     }
 }
 
@@ -351,7 +372,8 @@ pub fn step_dynamic(
             _ => sums.add_strip::<3>(&kin.link_start, &load),
         }
     }
-    let JointSums { mass, damp, mut q } = sums;
+    let mass = sums.mass();
+    let JointSums { damp, mut q, .. } = sums;
     // The U^2 curvature term of eq. (6), concentrated where the slope jumps.
     for j in 1..=3 {
         let piv = kin.link_start[j];

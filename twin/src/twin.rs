@@ -33,6 +33,21 @@ struct HeadNode {
     drag_kg_m: f64,
 }
 
+impl HeadNode {
+    /// The node as a section of the fish: on the body axis, normal to it, rigid.
+    #[inline(always)]
+    fn node(&self) -> Node {
+        Node {
+            r: [self.x_m, 0.0],
+            rd: [0.0, 0.0],
+            n: [0.0, 1.0],
+            mass: self.mass_kg,
+            added: self.added_mass_kg,
+            drag: self.drag_kg_m,
+        }
+    }
+}
+
 /// What the twin publishes. SI units, angles in degrees, units in the names.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 pub struct TwinState {
@@ -148,6 +163,40 @@ struct SubstepConsts {
     h: f64,
     servo_decay: f64,
     active: ActiveSection,
+    head_mass: MassSums,
+}
+
+/// Generalised mass matrix (upper triangle) and shape momentum, summed over
+/// sections.
+#[derive(Clone, Copy, Default)]
+struct MassSums {
+    mm: [[f64; 3]; 3],
+    hs: [f64; 3],
+}
+
+impl MassSums {
+    #[inline(always)]
+    fn add(&mut self, nd: &Node) {
+        let [x, y] = nd.r;
+        let [nx, ny] = nd.n;
+        let a11 = nd.mass + nd.added * nx * nx;
+        let a12 = nd.added * nx * ny;
+        let a22 = nd.mass + nd.added * ny * ny;
+        let c0 = -a11 * y + a12 * x;
+        let c1 = -a12 * y + a22 * x;
+        let mm = &mut self.mm;
+        mm[0][0] += a11;
+        mm[0][1] += a12;
+        mm[1][1] += a22;
+        mm[0][2] += c0;
+        mm[1][2] += c1;
+        mm[2][2] += -y * c0 + x * c1;
+        let g0 = a11 * nd.rd[0] + a12 * nd.rd[1];
+        let g1 = a12 * nd.rd[0] + a22 * nd.rd[1];
+        self.hs[0] += g0;
+        self.hs[1] += g1;
+        self.hs[2] += -y * g0 + x * g1;
+    }
 }
 
 const SMOOTHING_S: f64 = 0.5;
@@ -273,29 +322,11 @@ impl Twin {
             self.tail.theta_dot,
         );
 
-        // --- generalised mass matrix and shape momentum
-        let mut mm = [[0.0; 3]; 3];
-        let mut hs = [0.0; 3];
-        self.for_each_node(&shape, &kin, &c.active, |nd| {
-            let [x, y] = nd.r;
-            let [nx, ny] = nd.n;
-            let a11 = nd.mass + nd.added * nx * nx;
-            let a12 = nd.added * nx * ny;
-            let a22 = nd.mass + nd.added * ny * ny;
-            let c0 = -a11 * y + a12 * x;
-            let c1 = -a12 * y + a22 * x;
-            mm[0][0] += a11;
-            mm[0][1] += a12;
-            mm[1][1] += a22;
-            mm[0][2] += c0;
-            mm[1][2] += c1;
-            mm[2][2] += -y * c0 + x * c1;
-            let g0 = a11 * nd.rd[0] + a12 * nd.rd[1];
-            let g1 = a12 * nd.rd[0] + a22 * nd.rd[1];
-            hs[0] += g0;
-            hs[1] += g1;
-            hs[2] += -y * g0 + x * g1;
-        });
+        // --- generalised mass matrix and shape momentum (the head's share is
+        // the same every substep: start from it)
+        let mut sums = c.head_mass;
+        self.for_each_moving_node(&shape, &kin, &c.active, |nd| sums.add(&nd));
+        let MassSums { mut mm, hs } = sums;
         mm[0][0] += self.params.hydro.surge_added_mass_ratio * self.params.body.mass_kg;
         mm[1][0] = mm[0][1];
         mm[2][0] = mm[0][2];
@@ -317,7 +348,7 @@ impl Twin {
 
         // --- external forces: cross-flow drag, trailing edge, surge drag, yaw damping
         let mut f = [0.0; 3];
-        self.for_each_node(&shape, &kin, &c.active, |nd| {
+        let mut add_drag = |nd: Node| {
             let [x, y] = nd.r;
             let v = [nu[0] - nu[2] * y + nd.rd[0], nu[1] + nu[2] * x + nd.rd[1]];
             let w = dot(v, nd.n);
@@ -327,7 +358,11 @@ impl Twin {
             f[0] += fx;
             f[1] += fy;
             f[2] += x * fy - y * fx;
-        });
+        };
+        for hn in &self.head {
+            add_drag(hn.node());
+        }
+        self.for_each_moving_node(&shape, &kin, &c.active, add_drag);
         // trailing edge (end of link 3)
         let te = kin.link_start[4];
         let tev = kin.link_start_vel[4];
@@ -425,13 +460,19 @@ impl Twin {
     }
 
     /// What every substep of one step shares: the substep, the servo's lag
-    /// factor for it, and the constant masses of the active-body sections.
+    /// factor for it, the constant masses of the active-body sections, and the
+    /// rigid head's share of the mass matrix.
     fn substep_consts(&self, h: f64) -> SubstepConsts {
         let p = &self.params;
         let seg = p.active_body.vertebra_length_m + p.active_body.gap_m;
+        let mut head_mass = MassSums::default();
+        for hn in &self.head {
+            head_mass.add(&hn.node());
+        }
         SubstepConsts {
             h,
             servo_decay: Servo::decay(&p.servo, h),
+            head_mass,
             active: ActiveSection {
                 mass_kg: p.body.active_body_mass_kg / p.active_body.vertebrae as f64,
                 added_mass_kg: tail::added_mass_kg_m(p, p.body.active_body_height_m) * seg,
@@ -444,29 +485,20 @@ impl Twin {
         }
     }
 
-    /// Call `f` on every section of the fish in the body frame, head to trailing
-    /// edge: the rigid head nodes, the N vertebrae, the tail strips. The sections
-    /// are rebuilt from `shape` and `kin` on each call (a few multiply-adds each)
+    /// Call `f` on every section of the fish in the body frame that moves with
+    /// the shape, from head to trailing edge: the N vertebrae, then the tail
+    /// strips (the rigid head nodes are [`HeadNode::node`]). The sections are
+    /// rebuilt from `shape` and `kin` on each call (a few multiply-adds each)
     /// rather than stored in fixed-capacity arrays that would have to be
     /// zero-filled every substep.
     #[inline(always)]
-    fn for_each_node(
+    fn for_each_moving_node(
         &self,
         shape: &active::ActiveShape,
         kin: &tail::TailKin,
         act: &ActiveSection,
         mut f: impl FnMut(Node),
     ) {
-        for hn in &self.head {
-            f(Node {
-                r: [hn.x_m, 0.0],
-                rd: [0.0, 0.0],
-                n: [0.0, 1.0],
-                mass: hn.mass_kg,
-                added: hn.added_mass_kg,
-                drag: hn.drag_kg_m,
-            });
-        }
         for j in 1..=shape.n {
             let a = shape.joints[j - 1];
             let b = shape.joints[j];
