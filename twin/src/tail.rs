@@ -282,6 +282,7 @@ impl JointSums {
     /// with jn_a = jc_a . n. `L` is a constant so the loops unroll; only the
     /// upper triangle of the (symmetric) mass is summed, see [`Self::mass`].
     #[inline(always)]
+    #[allow(clippy::needless_range_loop)] // matrix indices read clearer here
     fn add_strip<const L: usize>(&mut self, link_start: &[[f64; 2]; 5], s: &StripLoad) {
         let (p, n, f) = (s.p, s.n, s.f);
         let mut jc = [[0.0; 2]; L];
@@ -313,11 +314,9 @@ impl JointSums {
     /// The generalised mass, its lower triangle filled from the upper.
     fn mass(&self) -> [[f64; 3]; 3] {
         let mut m = self.mass;
-        for a in 0..3 {
-            for b in 0..a {
-                m[a][b] = m[b][a];
-            }
-        }
+        m[1][0] = m[0][1];
+        m[2][0] = m[0][2];
+        m[2][1] = m[1][2];
         m
     }
 }
