@@ -152,6 +152,22 @@ pub struct Twin {
     power_thrust_avg: f64,
     power_wake_avg: f64,
     state: TwinState,
+    /// Per-substep scratch (not state: not serialised, not compared).
+    #[serde(skip)]
+    scratch: DragRows,
+}
+
+/// What the cross-flow drag of one moving section needs once the body velocity
+/// nu is known: the normal velocity is w = n.(nu_lin + rd) = nu0 n0 + nu1 n1 +
+/// nu2 (x n1 - y n0) + n.rd, so the mass-matrix pass stores (n0, n1, x n1 - y n0,
+/// n.rd, drag) and the drag pass does not walk the tail's kinematics again.
+#[derive(Debug, Clone, Default)]
+struct DragRows(Vec<[f64; 5]>);
+
+impl PartialEq for DragRows {
+    fn eq(&self, _: &Self) -> bool {
+        true // scratch: its contents never outlive a substep
+    }
 }
 
 /// One section of the fish in the body frame, as the momentum and force sums
@@ -275,6 +291,7 @@ impl Twin {
             power_thrust_avg: 0.0,
             power_wake_avg: 0.0,
             state: TwinState::default(),
+            scratch: DragRows::default(),
         };
         t.update_state(0.0);
         Ok(t)
@@ -344,7 +361,14 @@ impl Twin {
         // --- generalised mass matrix and shape momentum (the head's share is
         // the same every substep: start from it)
         let mut sums = c.head_mass;
-        self.for_each_moving_node(&shape, &kin, &c.active, |nd| sums.add(&nd));
+        let mut rows = std::mem::take(&mut self.scratch.0);
+        rows.clear();
+        self.for_each_moving_node(&shape, &kin, &c.active, |nd| {
+            sums.add(&nd);
+            let [x, y] = nd.r;
+            let [n0, n1] = nd.n;
+            rows.push([n0, n1, x * n1 - y * n0, dot(nd.rd, nd.n), nd.drag]);
+        });
         let MassSums { mut mm, hs } = sums;
         mm[0][0] += self.params.hydro.surge_added_mass_ratio * self.params.body.mass_kg;
         mm[1][0] = mm[0][1];
@@ -367,21 +391,21 @@ impl Twin {
 
         // --- external forces: cross-flow drag, trailing edge, surge drag, yaw damping
         let mut f = [0.0; 3];
-        let mut add_drag = |nd: Node| {
-            let [x, y] = nd.r;
-            let v = [nu[0] - nu[2] * y + nd.rd[0], nu[1] + nu[2] * x + nd.rd[1]];
-            let w = dot(v, nd.n);
-            let fm = -nd.drag * w.abs() * w;
-            let fx = fm * nd.n[0];
-            let fy = fm * nd.n[1];
-            f[0] += fx;
-            f[1] += fy;
-            f[2] += x * fy - y * fx;
+        let mut add_drag = |[n0, n1, m, a, drag]: [f64; 5]| {
+            let w = nu[0] * n0 + nu[1] * n1 + nu[2] * m + a;
+            let fm = -drag * w.abs() * w;
+            f[0] += fm * n0;
+            f[1] += fm * n1;
+            f[2] += fm * m;
         };
         for hn in &self.head {
-            add_drag(hn.node());
+            // On the axis, normal to it, rigid: n = (0, 1), x n1 - y n0 = x.
+            add_drag([0.0, 1.0, hn.x_m, 0.0, hn.drag_kg_m]);
         }
-        self.for_each_moving_node(&shape, &kin, &c.active, add_drag);
+        for &row in &rows {
+            add_drag(row);
+        }
+        self.scratch.0 = rows;
         // trailing edge (end of link 3)
         let te = kin.link_start[4];
         let tev = kin.link_start_vel[4];
