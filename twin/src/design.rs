@@ -68,6 +68,11 @@ pub struct DesignResult {
     /// Step 2: fitted spring constants (N m/rad). Negative means the curve cannot
     /// be produced passively by that joint at this speed and frequency.
     pub k_n_m_per_rad: [f64; 3],
+    /// How well a linear spring at each joint reproduces the curve's torques over
+    /// the cycle: RMS(tau - k theta) / RMS(tau). 0 is a perfect passive tail; near
+    /// 1 the torque is out of phase with the bending (the curve needs an actuated
+    /// or damped joint there, which a silicone tail cannot be).
+    pub fit_residual: [f64; 3],
     /// Step 3 with eq. (12) and with Su 2009.
     pub ei_paper_n_m2: [f64; 3],
     pub ei_su2009_n_m2: [f64; 3],
@@ -113,6 +118,7 @@ pub fn design(input: &DesignInput) -> DesignResult {
     let xj = [1, 2, 3].map(|j| t.joint_position_m(j));
     let phases = input.phases.max(1);
     let mut thetas = Vec::new();
+    let mut torques: Vec<[f64; 3]> = Vec::new();
     let (mut num, mut den) = ([0.0; 3], [0.0; 3]);
     for p in 0..phases {
         let time = f64::from(p) / f64::from(phases) / input.frequency_hz;
@@ -171,8 +177,22 @@ pub fn design(input: &DesignInput) -> DesignResult {
             num[j] += tau[j] * th[j];
             den[j] += th[j] * th[j];
         }
+        torques.push(tau);
     }
     let k = [0, 1, 2].map(|j| if den[j] > 0.0 { num[j] / den[j] } else { 0.0 });
+    let fit_residual = [0, 1, 2].map(|j| {
+        let (mut miss, mut all) = (0.0, 0.0);
+        for (tau, th) in torques.iter().zip(&thetas) {
+            let r = tau[j] - k[j] * th[j].to_radians();
+            miss += r * r;
+            all += tau[j] * tau[j];
+        }
+        if all > 0.0 {
+            (miss / all).sqrt()
+        } else {
+            0.0
+        }
+    });
     let ei_paper = [0, 1, 2].map(|j| k[j] * l / (std::f64::consts::PI * g[j + 1] * g[j + 1]));
     let ei_su = [0, 1, 2].map(|j| k[j] * l / SU_2009_K[j]);
     let thick = |ei: [f64; 3]| {
@@ -185,6 +205,7 @@ pub fn design(input: &DesignInput) -> DesignResult {
         joint_x_m: xj,
         theta_deg: thetas,
         k_n_m_per_rad: k,
+        fit_residual,
         ei_paper_n_m2: ei_paper,
         ei_su2009_n_m2: ei_su,
         thickness_paper_m: thick(ei_paper),
@@ -223,6 +244,38 @@ mod tests {
                 .all(|t| t.is_finite() && *t > 0.0),
             "{r:?}"
         );
+    }
+
+    #[test]
+    fn a_standing_wave_in_still_water_is_a_perfect_passive_tail() {
+        // U = 0 and k -> 0: h = a(x) sin(-w t), so the load m h_tt and every
+        // joint's bending are in phase all cycle: tau = k theta exactly, with
+        // k > 0 (the water's inertia bends the tail the way it is driven).
+        let r = design(&DesignInput {
+            wavelength_m: 1e9,
+            speed_m_s: 0.0,
+            c1: 0.05,
+            c2_per_m: 1.0,
+            ..DesignInput::default()
+        });
+        for j in 0..3 {
+            assert!(r.k_n_m_per_rad[j] > 0.0, "{r:?}");
+            assert!(r.fit_residual[j] < 0.02, "{r:?}");
+        }
+    }
+
+    #[test]
+    fn the_default_body_wave_can_be_made_by_springs_and_reports_how_well() {
+        let r = design(&DesignInput::default());
+        for j in 0..3 {
+            assert!(
+                r.fit_residual[j].is_finite() && (0.0..=1.0).contains(&r.fit_residual[j]),
+                "{r:?}"
+            );
+        }
+        // A travelling wave puts the torque partly out of phase with the
+        // bending: not a perfect spring load, unlike the standing wave.
+        assert!(r.fit_residual.iter().any(|&x| x > 0.05), "{r:?}");
     }
 
     fn r_gamma(j: usize) -> f64 {

@@ -7,6 +7,7 @@ use crate::cycle::{self, CycleSample};
 use crate::gait::{Gait, GaitGenerator, TurnDirection, SERVO_RATE_HZ};
 use crate::params::{FishParams, Mode, StiffnessModel};
 use crate::prbm::{self, PointLoad, SU_2009_GAMMA};
+use crate::spline;
 use crate::twin::Twin;
 
 /// Load on the straight uniform cantilever of [`beam`].
@@ -311,6 +312,9 @@ pub struct MidlinePhase {
     /// Midline in the paper's frame X'O'Y' (head fixed, X' towards the tail):
     /// O', the N active-body joints, then the PRBM points P_0..P_3.
     pub points_m: Vec<[f64; 2]>,
+    /// Fig. 9(b): the tail as a smooth curve instead of four rigid links, the
+    /// spline through the tail base O and P_0..P_3 (`spline.rs`), 8 points a link.
+    pub tail_spline_m: Vec<[f64; 2]>,
 }
 
 /// Fig. 9 / Fig. 11: midlines with the head held still (as in the paper's
@@ -351,9 +355,14 @@ pub fn midline(
     let mut out = Vec::new();
     for k in 0..phases {
         let st = twin.state();
+        let points_m: Vec<[f64; 2]> = st.midline_m[1..].iter().map(|q| [-q[0], q[1]]).collect();
+        // The tail: its base O (joint N) and the four PRBM points after it.
+        let tail = &points_m[points_m.len() - 5..];
+        let base_dir = [tail[1][0] - tail[0][0], tail[1][1] - tail[0][1]];
         out.push(MidlinePhase {
             phase: f64::from(k) / f64::from(phases),
-            points_m: st.midline_m[1..].iter().map(|q| [-q[0], q[1]]).collect(),
+            tail_spline_m: spline::tail_midline(tail, base_dir, 8),
+            points_m,
         });
         for _ in 0..per_phase as usize {
             twin.step(g.next_servo_deg(), dt);

@@ -19,6 +19,7 @@
 //! - [`cycle`]: per-cycle figures (tail amplitude, body wave speed, efficiency).
 //! - [`experiments`]: the figures of the paper, for `shoal model`.
 //! - [`design`]: the tail design procedure, Steps 1-3 of Section II.
+//! - [`spline`]: the smooth tail midline of Fig. 9(b).
 
 pub mod active;
 pub mod cycle;
@@ -30,6 +31,7 @@ pub mod params;
 pub mod prbm;
 pub mod reel;
 pub mod servo;
+pub mod spline;
 pub mod tail;
 pub mod twin;
 

@@ -419,4 +419,28 @@ fn paper_configuration_runs_the_fig_9_kinematics() {
         let end = ph.points_m[5];
         assert!(tip[0] > end[0], "{ph:?}");
     }
+    // Fig. 9(b): the smooth tail runs from the tail base O through every PRBM
+    // point to the trailing edge, and is no shorter than the chain of links
+    // (a curve through points is at least as long as its chords) nor much
+    // longer (the tail is 110 mm; its links are inextensible).
+    for ph in c.iter().chain(&m) {
+        let tail = &ph.points_m[5..];
+        let sp = &ph.tail_spline_m;
+        assert_eq!(sp.len(), 4 * 8 + 1);
+        for (k, p) in tail.iter().enumerate() {
+            let q = sp[k * 8];
+            assert!((q[0] - p[0]).abs() < 1e-12 && (q[1] - p[1]).abs() < 1e-12);
+        }
+        let len = |pts: &[[f64; 2]]| -> f64 {
+            pts.windows(2)
+                .map(|w| (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1]))
+                .sum()
+        };
+        let (chain, smooth) = (len(tail), len(sp));
+        assert!((chain - 0.110).abs() < 1e-9, "links {chain}");
+        assert!(
+            smooth >= chain - 1e-12 && smooth < 1.03 * chain,
+            "{smooth} vs {chain}"
+        );
+    }
 }
