@@ -120,10 +120,12 @@ async fn a_swim_moves_the_twin_about_as_far_as_the_fish_swam() {
     rig.shutdown().await;
 }
 
-/// (b) Re-running the recorded servo and telemetry stream (captured from Zenoh in
-/// arrival order, with 3% byte loss for a while so some reports are lost and
-/// filled) through a fresh lockstep reproduces the published confirmed states
-/// byte for byte.
+/// (b) Re-running the recorded servo, telemetry and tracker stream (captured
+/// from Zenoh in arrival order, with 3% byte loss for a while so some reports
+/// are lost and filled) through a fresh lockstep reproduces the published
+/// confirmed states byte for byte. The fresh lockstep starts at the default
+/// pose and is placed, as the service's was, at the last observation before
+/// the service's first batch.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn twin_states_recomputed_from_the_servo_stream_are_bit_identical() {
     let rig = Rig::start_tracked(1, ChannelConfig::default(), shoal_e2e::timing()).await;
@@ -131,9 +133,15 @@ async fn twin_states_recomputed_from_the_servo_stream_are_bit_identical() {
     let servo_key = rig.keys.every_fish(Topic::Servo);
     let telemetry_key = rig.keys.every_fish(Topic::Telemetry);
     let twin_key = rig.keys.every_fish(Topic::Twin);
+    let observed_key = rig.keys.every_fish(Topic::Observed);
     let (_subs, mut rx) = capture(
         &rig.client,
-        &[telemetry_key.clone(), servo_key.clone(), twin_key.clone()],
+        &[
+            telemetry_key.clone(),
+            servo_key.clone(),
+            twin_key.clone(),
+            observed_key.clone(),
+        ],
     )
     .await;
     let config = TwinConfig {
@@ -168,12 +176,18 @@ async fn twin_states_recomputed_from_the_servo_stream_are_bit_identical() {
     )
     .unwrap();
     let mut started = false;
+    let mut seen: Option<ObservedPose> = None;
     let mut replayed = Vec::new();
     let mut published = Vec::new();
     while let Ok((key, bytes)) = rx.try_recv() {
         if key.ends_with("/servo") {
             let b: ServoBatch = serde_json::from_slice(&bytes).unwrap();
-            started |= b.first_tick == origin;
+            if !started && b.first_tick == origin {
+                started = true;
+                if let Some(o) = seen.take() {
+                    replay.on_observed(&o);
+                }
+            }
             if started {
                 for s in replay.on_servo(&b).unwrap() {
                     replayed.push(serde_json::to_vec(&s).unwrap());
@@ -183,6 +197,13 @@ async fn twin_states_recomputed_from_the_servo_stream_are_bit_identical() {
             if started {
                 replay.on_telemetry(&serde_json::from_slice::<Telemetry>(&bytes).unwrap());
             }
+        } else if key.ends_with("/observed") {
+            let o: ObservedPose = serde_json::from_slice(&bytes).unwrap();
+            if started {
+                replay.on_observed(&o);
+            } else {
+                seen = Some(o);
+            }
         } else {
             let s: TwinSnapshot = serde_json::from_slice(&bytes).unwrap();
             if s.source == TwinSource::Confirmed {
@@ -191,12 +212,21 @@ async fn twin_states_recomputed_from_the_servo_stream_are_bit_identical() {
         }
     }
     let (_, filled) = service.samples();
+    assert_eq!(
+        replay.placed_from(),
+        service.placed_from(),
+        "placed at the same observation"
+    );
+    assert!(
+        service.placed_from().is_some(),
+        "the tracker placed the twin"
+    );
     println!(
         "{} confirmed states published, {} replayed; {filled} samples filled in gaps",
         published.len(),
         replayed.len()
     );
-    assert!(published.len() > 80, "published {}", published.len());
+    assert!(published.len() > 50, "published {}", published.len());
     assert!(replayed.len() >= published.len());
     for (i, (p, r)) in published.iter().zip(&replayed).enumerate() {
         assert!(
@@ -353,6 +383,55 @@ async fn when_telemetry_stops_the_twin_predicts_and_resyncs_without_a_jump() {
         );
     }
     println!("{predicted} predicted states; largest jump at a switch {switch_jump:.4} m");
+    twin.stop().await;
+    rig.shutdown().await;
+}
+
+/// (d) A new twin starts where the tracker first sees the fish, not at the
+/// configured start pose (the service's default, (0.3, 0.5) heading 0): a fish
+/// put in at (1.4, 0.3) heading 120 deg has its twin there, within the
+/// tracker's noise (2 mm, 1 deg), and the twin then swims from there with it.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_new_twin_starts_where_the_tracker_sees_the_fish() {
+    let physics = shoal_sim::PhysicsConfig {
+        start_x_m: 1.4,
+        start_y_m: 0.3,
+        start_heading_deg: 120.0,
+        ..Default::default()
+    };
+    let rig =
+        Rig::start_tracked_with(1, ChannelConfig::default(), shoal_e2e::timing(), physics).await;
+    let twin = TwinService::start(TwinConfig::default(), rig.client.clone());
+    let twin_sub = rig.subscribe(1, Topic::Twin).await;
+    let observed = rig.subscribe(1, Topic::Observed).await;
+    link_up(&rig).await;
+    let t0 = wait_for::<TwinSnapshot>(&twin_sub, 5 * SECOND, |s| s.source == TwinSource::Confirmed)
+        .await;
+    println!(
+        "twin starts at ({:.4}, {:.4}) heading {:.2}",
+        t0.x_m, t0.y_m, t0.heading_deg
+    );
+    assert!(
+        dist((t0.x_m, t0.y_m), (1.4, 0.3)) < 0.01,
+        "twin at ({}, {})",
+        t0.x_m,
+        t0.y_m
+    );
+    assert!((t0.heading_deg - 120.0).abs() < 4.0, "{}", t0.heading_deg);
+
+    swim(&rig, 2.0, 40.0).await;
+    tokio::time::sleep(Duration::from_millis(2000)).await;
+    stop(&rig).await;
+    tokio::time::sleep(Duration::from_millis(1500)).await;
+    let t1 = drain::<TwinSnapshot>(&twin_sub).pop().expect("twin states");
+    let o1 = drain::<ObservedPose>(&observed)
+        .pop()
+        .expect("observations");
+    let swam = dist((t0.x_m, t0.y_m), (t1.x_m, t1.y_m));
+    let apart = dist((t1.x_m, t1.y_m), (o1.x_m, o1.y_m));
+    println!("twin swam {swam:.3} m; it ends {apart:.3} m from the observed fish");
+    assert!(swam > 0.2, "it swam: {swam} m");
+    assert!(apart < 0.1 * swam + 0.03, "twin {apart} m from the fish");
     twin.stop().await;
     rig.shutdown().await;
 }

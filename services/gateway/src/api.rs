@@ -302,8 +302,7 @@ async fn submit(state: &AppState, sub: MissionSubmit) -> Result<Vec<Mission>, Pr
         (status = 401, description = "No or a wrong token", body = Problem, content_type = "application/problem+json"),
         (status = 403, description = "A viewer token", body = Problem, content_type = "application/problem+json"),
         (status = 404, description = "Fish never seen", body = Problem, content_type = "application/problem+json"),
-        (status = 409, description = "Refused by the missions service (e.g. link lost)", body = Problem, content_type = "application/problem+json"),
-        (status = 503, description = "The missions service is not answering", body = Problem, content_type = "application/problem+json"),
+        (status = 503, description = "The missions service is not answering, or is stopping", body = Problem, content_type = "application/problem+json"),
     ))]
 pub async fn post_fish_mission(
     _: Operator,

@@ -18,7 +18,7 @@ use std::time::Duration;
 
 use serde::Serialize;
 use serde_json::Value;
-use shoal_proto::messages::{ServoBatch, Telemetry, TwinSnapshot};
+use shoal_proto::messages::{ObservedPose, ServoBatch, Telemetry, TwinSnapshot};
 use shoal_proto::{FishId, Keys, Topic};
 use tokio::sync::mpsc;
 use tokio::time::Instant;
@@ -175,6 +175,9 @@ pub trait FishTwin {
     /// A servo batch of this fish, in log order: the twin states it yields, or
     /// why it refused the batch (reported, and the re-run goes on).
     fn on_servo(&mut self, batch: &ServoBatch) -> Result<Vec<TwinSnapshot>, String>;
+    /// A tracker's observation of this fish, in log order (the twin service
+    /// starts a twin where the fish is first seen). Ignored unless overridden.
+    fn on_observed(&mut self, _observed: &ObservedPose) {}
 }
 
 /// Where one fish's re-run first differs from its log.
@@ -233,6 +236,8 @@ pub fn rerun_twin(
     let mut predicted: BTreeMap<FishId, u64> = BTreeMap::new();
     let mut unreadable = 0u64;
     let mut cut = Vec::new();
+    // As in the twin service: the latest observation of a fish not yet twinned.
+    let mut seen: BTreeMap<FishId, ObservedPose> = BTreeMap::new();
     for f in files {
         let err = for_each_message(f, |m| {
             let Some((fish, topic)) = keys.parse_fish_key(&m.channel.topic) else {
@@ -245,7 +250,10 @@ pub fn rerun_twin(
                     }
                     if !twins.contains_key(&fish) {
                         match make(fish) {
-                            Ok(t) => {
+                            Ok(mut t) => {
+                                if let Some(o) = seen.remove(&fish) {
+                                    t.on_observed(&o);
+                                }
                                 twins.insert(fish, t);
                             }
                             Err(e) => {
@@ -284,6 +292,15 @@ pub fn rerun_twin(
                         }
                     }
                 }
+                Topic::Observed => match serde_json::from_slice::<ObservedPose>(&m.data) {
+                    Ok(o) => match twins.get_mut(&fish) {
+                        Some(t) => t.on_observed(&o),
+                        None => {
+                            seen.insert(fish, o);
+                        }
+                    },
+                    Err(_) => unreadable += 1,
+                },
                 Topic::Twin => match serde_json::from_slice::<Value>(&m.data) {
                     // Predicted states come from the twin service's clock while
                     // samples are missing: not a function of the log.
@@ -471,10 +488,20 @@ pub fn rerun_twin_service(files: &[PathBuf], keys: &Keys) -> Result<TwinReport, 
         lockstep: Lockstep,
         /// Skip batches until the one holding this tick (the service's first).
         start_at: Option<u64>,
+        /// The latest observation before then: the service placed its new twin
+        /// there (if it was running).
+        seen: Option<ObservedPose>,
     }
     impl FishTwin for Rerun {
         fn on_telemetry(&mut self, t: &Telemetry) {
             self.lockstep.on_telemetry(t)
+        }
+        fn on_observed(&mut self, o: &ObservedPose) {
+            if self.start_at.is_some() {
+                self.seen = Some(o.clone());
+            } else {
+                self.lockstep.on_observed(o);
+            }
         }
         fn on_servo(&mut self, b: &ServoBatch) -> Result<Vec<TwinSnapshot>, String> {
             if let Some(start) = self.start_at {
@@ -482,6 +509,9 @@ pub fn rerun_twin_service(files: &[PathBuf], keys: &Keys) -> Result<TwinReport, 
                     return Ok(Vec::new());
                 }
                 self.start_at = None;
+                if let Some(o) = self.seen.take() {
+                    self.lockstep.on_observed(&o);
+                }
             }
             self.lockstep.on_servo(b).map_err(|e| e.to_string())
         }
@@ -492,6 +522,7 @@ pub fn rerun_twin_service(files: &[PathBuf], keys: &Keys) -> Result<TwinReport, 
                 Box::new(Rerun {
                     lockstep,
                     start_at: first_tick.get(&id).copied(),
+                    seen: None,
                 }) as Box<dyn FishTwin>
             })
             .map_err(|e| e.to_string())

@@ -25,6 +25,10 @@ pub struct TwinArgs {
     /// Root of the Zenoh keys.
     #[arg(long, default_value = "shoal")]
     pub key_root: String,
+    /// Keep each new twin at the configured start pose even when a tracker
+    /// (`shoal/fish/{id}/observed`) sees the fish before it swims.
+    #[arg(long)]
+    pub no_start_from_observed: bool,
     #[command(flatten)]
     pub zenoh: ZenohArgs,
 }
@@ -49,6 +53,7 @@ pub async fn run(args: TwinArgs, shutdown: CancellationToken) -> anyhow::Result<
         state_dir: args.state_dir.clone(),
         ..TwinConfig::default()
     };
+    config.options.start_from_observed = !args.no_start_from_observed;
     if let Some(path) = &args.params {
         config.params = load_params(path)?;
     }

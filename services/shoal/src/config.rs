@@ -27,6 +27,7 @@
 //! reads_need_token = false
 //! [twin]
 //! state_dir = "/var/lib/shoal/twin"
+//! start_from_observed = true  # a new twin starts where the tracker sees the fish
 //! [recorder]
 //! dir = "/var/lib/shoal/logs"
 //! rotate_mb = 512
@@ -89,6 +90,9 @@ pub struct GatewaySection {
 pub struct TwinSection {
     pub state_dir: Option<PathBuf>,
     pub params: Option<PathBuf>,
+    /// false: new twins stay at the configured start pose even when a tracker
+    /// sees the fish (`--no-start-from-observed`).
+    pub start_from_observed: Option<bool>,
 }
 
 #[derive(Debug, Default, Deserialize)]
@@ -191,6 +195,9 @@ impl ShoalConfig {
                 }
                 if let Some(p) = &self.twin.params {
                     one("--params", p.display().to_string());
+                }
+                if self.twin.start_from_observed == Some(false) {
+                    f.push(("--no-start-from-observed".into(), vec![]));
                 }
             }
             "record" => {

@@ -24,7 +24,7 @@
 //! its failsafe).
 
 use serde::{Deserialize, Serialize};
-use shoal_proto::messages::{ServoBatch, Telemetry, TwinSnapshot, TwinSource};
+use shoal_proto::messages::{ObservedPose, ServoBatch, Telemetry, TwinSnapshot, TwinSource};
 use shoal_proto::FishId;
 use shoal_twin::gait::{GaitGenerator, DEFAULT_BLEND_S};
 use shoal_twin::{FishParams, Gait, Twin};
@@ -69,6 +69,9 @@ pub struct LockstepOptions {
     /// duplicate or stale (its old samples are dropped); further back, the fish
     /// restarted its count (a reboot) and the stream continues from it unfilled.
     pub stale_window_ticks: u64,
+    /// Place the twin where the tracker first sees the fish, if the fish has
+    /// not swum yet (its twin is still at the configured start pose).
+    pub start_from_observed: bool,
 }
 
 impl Default for LockstepOptions {
@@ -79,6 +82,7 @@ impl Default for LockstepOptions {
             failsafe_ramp_s: 0.5,
             max_fill_ticks: 15_000,
             stale_window_ticks: 250,
+            start_from_observed: true,
         }
     }
 }
@@ -135,6 +139,13 @@ pub struct Lockstep {
     /// The acked gait of the latest telemetry (by tick), and that tick.
     gait: Option<Gait>,
     gait_tick: Option<u64>,
+    /// Every servo angle stepped so far was exactly 0: the twin is at rest at
+    /// its start pose, so moving it there changes nothing else about it.
+    #[serde(default)]
+    at_start: bool,
+    /// Where the twin was placed from an observation, once.
+    #[serde(default)]
+    placed_from: Option<ObservedPose>,
 }
 
 impl Lockstep {
@@ -166,6 +177,8 @@ impl Lockstep {
             period_s: 1.0 / f64::from(shoal_twin::gait::SERVO_RATE_HZ),
             gait: None,
             gait_tick: None,
+            at_start: true,
+            placed_from: None,
         })
     }
 
@@ -210,6 +223,31 @@ impl Lockstep {
                 self.gait_tick = Some(t.tick);
             }
         }
+    }
+
+    /// The tracker saw the fish: if the twin has not moved from its start pose
+    /// yet (every servo angle so far 0, so it is exactly at rest there) and has
+    /// not been placed before, put it where the fish is. Returns whether it did.
+    /// A twin at rest steps the same wherever it is, so this gives the same
+    /// states whether the observation comes before or between idle batches.
+    pub fn on_observed(&mut self, o: &ObservedPose) -> bool {
+        let finite = o.x_m.is_finite() && o.y_m.is_finite() && o.heading_deg.is_finite();
+        if o.id != self.id
+            || !self.options.start_from_observed
+            || !self.at_start
+            || self.placed_from.is_some()
+            || !finite
+        {
+            return false;
+        }
+        self.twin.set_pose(o.x_m, o.y_m, o.heading_deg);
+        self.placed_from = Some(o.clone());
+        true
+    }
+
+    /// The observation the twin was placed at, if it was.
+    pub fn placed_from(&self) -> Option<&ObservedPose> {
+        self.placed_from.as_ref()
     }
 
     /// Step the twin by a batch of servo samples, first filling any gap before it.
@@ -288,6 +326,9 @@ impl Lockstep {
     }
 
     fn step(&mut self, servo_deg: f64) {
+        if servo_deg != 0.0 {
+            self.at_start = false;
+        }
         self.twin.step(servo_deg, self.period_s);
         self.samples += 1;
         self.recent_servo_deg = [self.recent_servo_deg[1], Some(servo_deg)];
@@ -593,6 +634,63 @@ mod tests {
         assert!(out[124].x_m > 0.35, "it swam: {}", out[124].x_m);
         let mut b = Lockstep::new(id(), FishParams::default(), Pose::default()).unwrap();
         assert_eq!(run(&mut b, &batches), out);
+    }
+
+    fn seen(x_m: f64, y_m: f64, heading_deg: f64) -> ObservedPose {
+        ObservedPose {
+            id: id(),
+            t_s: 0.0,
+            x_m,
+            y_m,
+            heading_deg,
+            source: "camera".into(),
+        }
+    }
+
+    #[test]
+    fn a_twin_at_rest_is_placed_once_where_the_fish_is_seen() {
+        let idle = stream(Gait::Stop, 10);
+        let batches = stream(swim(), 50);
+        // Placed before any sample, or after idle batches: the same states.
+        let mut a = Lockstep::new(id(), FishParams::default(), Pose::default()).unwrap();
+        assert!(a.on_observed(&seen(1.2, 0.4, 90.0)));
+        assert_eq!(a.latest().x_m, 1.2);
+        assert!(!a.on_observed(&seen(1.3, 0.4, 90.0)), "only once");
+        let mut b = Lockstep::new(id(), FishParams::default(), Pose::default()).unwrap();
+        let rest = run(&mut b, &idle);
+        assert!(rest.iter().all(|s| s.x_m == 0.3 && s.y_m == 0.5));
+        assert!(b.on_observed(&seen(1.2, 0.4, 90.0)));
+        let mut a_out = run(&mut a, &idle);
+        a_out.extend(run(&mut a, &batches[10..]));
+        let b_out = run(&mut b, &batches[10..]);
+        assert_eq!(&a_out[a_out.len() - b_out.len()..], &b_out[..]);
+        assert!(
+            b_out.last().unwrap().y_m > 0.45,
+            "it swam from there, heading 90"
+        );
+        // A twin that has swum stays where its model put it.
+        let mut c = Lockstep::new(id(), FishParams::default(), Pose::default()).unwrap();
+        run(&mut c, &batches[..10]);
+        assert!(!c.on_observed(&seen(1.2, 0.4, 90.0)));
+        // Off, another fish's pose, or a non-finite pose: never.
+        let mut d = Lockstep::with_options(
+            id(),
+            FishParams::default(),
+            Pose::default(),
+            LockstepOptions {
+                start_from_observed: false,
+                ..LockstepOptions::default()
+            },
+        )
+        .unwrap();
+        assert!(!d.on_observed(&seen(1.2, 0.4, 90.0)));
+        let mut e = Lockstep::new(id(), FishParams::default(), Pose::default()).unwrap();
+        assert!(!e.on_observed(&ObservedPose {
+            id: FishId::new(9).unwrap(),
+            ..seen(1.2, 0.4, 90.0)
+        }));
+        assert!(!e.on_observed(&seen(f64::NAN, 0.4, 90.0)));
+        assert_eq!(e.latest().x_m, 0.3);
     }
 
     #[test]

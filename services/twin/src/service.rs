@@ -163,6 +163,24 @@ fn wrap_deg(d: f64) -> f64 {
 }
 
 impl Fish {
+    /// Start the twin where the tracker sees the fish, if it has not swum yet.
+    /// The states before the move are at the old pose: drop them from the
+    /// residual history, and show the new pose at once.
+    fn place_from_observation(&mut self, o: &ObservedPose) {
+        if self.lockstep.on_observed(o) {
+            tracing::info!(
+                fish = %o.id,
+                "twin placed where {} sees the fish: ({:.3}, {:.3}) m, {:.1} deg",
+                o.source,
+                o.x_m,
+                o.y_m,
+                o.heading_deg
+            );
+            self.history.clear();
+            self.latest = self.lockstep.latest();
+        }
+    }
+
     /// Publish a state: twin, scene (every `scene_every`), and residuals.
     async fn publish(&mut self, s: TwinSnapshot, wall_s: f64, scene_every: u64) {
         put(&self.twin_pub, &s).await;
@@ -388,6 +406,9 @@ pub async fn run(
         .await?;
 
     let mut fleet: BTreeMap<FishId, Fish> = BTreeMap::new();
+    // The latest observation of each fish that has no twin yet: where its twin
+    // starts (`LockstepOptions::start_from_observed`).
+    let mut seen: BTreeMap<FishId, ObservedPose> = BTreeMap::new();
     let mut predict = tokio::time::interval(config.predict_period);
     predict.set_missed_tick_behavior(MissedTickBehavior::Skip);
     let mut checkpoint = tokio::time::interval(config.checkpoint_period);
@@ -398,7 +419,7 @@ pub async fn run(
             _ = shutdown.cancelled() => break,
             input = rx.recv() => {
                 let Some(input) = input else { break };
-                on_input(input, &config, &session, &mut fleet, &mut resume).await;
+                on_input(input, &config, &session, &mut fleet, &mut resume, &mut seen).await;
             }
             _ = predict.tick() => {
                 for fish in fleet.values_mut() {
@@ -470,6 +491,7 @@ async fn on_input(
     session: &Session,
     fleet: &mut BTreeMap<FishId, Fish>,
     resume: &mut BTreeMap<FishId, ServiceCheckpoint>,
+    seen: &mut BTreeMap<FishId, ObservedPose>,
 ) {
     match input {
         Input::Servo(bytes) => {
@@ -483,7 +505,10 @@ async fn on_input(
             let id = batch.fish;
             if !fleet.contains_key(&id) {
                 match new_fish(id, config, session, resume.remove(&id)).await {
-                    Ok(f) => {
+                    Ok(mut f) => {
+                        if let Some(o) = seen.remove(&id) {
+                            f.place_from_observation(&o);
+                        }
                         fleet.insert(id, f);
                     }
                     Err(e) => {
@@ -529,8 +554,14 @@ async fn on_input(
         Input::Observed(bytes) => match serde_json::from_slice::<ObservedPose>(&bytes) {
             Ok(o) => {
                 if let Some(fish) = fleet.get_mut(&o.id) {
+                    fish.place_from_observation(&o);
                     fish.pending_obs.push_back(o);
                     fish.residuals().await;
+                } else if let Some(c) = resume.get_mut(&o.id) {
+                    // Resumed but not started: it moves only if it never swam.
+                    c.checkpoint.lockstep.on_observed(&o);
+                } else {
+                    seen.insert(o.id, o);
                 }
             }
             Err(e) => tracing::warn!("observed pose refused: {e}"),
