@@ -157,6 +157,9 @@ async fn link(seconds: f64, shutdown: CancellationToken) -> anyhow::Result<()> {
     let down = (end.downlink.bytes_in - start.downlink.bytes_in) as f64 / elapsed;
     let up = (end.uplink.bytes_in - start.uplink.bytes_in) as f64 / elapsed;
     let capacity = 960.0;
+    // The air both directions share: bytes plus the turnarounds between them.
+    let air = (end.air_busy_s - start.air_busy_s) / elapsed;
+    let turns = (end.air_turnarounds - start.air_turnarounds) as f64 / elapsed;
     println!("radio link, one fish swimming, default rates, {elapsed:.1} s:");
     println!(
         "  ground -> fish: {down:7.1} B/s  {:5.1}% of {capacity} B/s",
@@ -167,8 +170,10 @@ async fn link(seconds: f64, shutdown: CancellationToken) -> anyhow::Result<()> {
         100.0 * up / capacity
     );
     println!(
-        "  both (half duplex air): {:5.1}%",
-        100.0 * (down + up) / capacity
+        "  both (half duplex air): {:5.1}% of the bytes it carries, {:5.1}% of the time \
+         with {turns:.1} turnarounds/s",
+        100.0 * (down + up) / capacity,
+        100.0 * air
     );
     println!(
         "{}",
@@ -179,6 +184,8 @@ async fn link(seconds: f64, shutdown: CancellationToken) -> anyhow::Result<()> {
             "ground_to_fish_utilisation": down / capacity,
             "fish_to_ground_utilisation": up / capacity,
             "half_duplex_utilisation": (down + up) / capacity,
+            "air_busy_fraction": air,
+            "turnarounds_per_s": turns,
         })
     );
     Ok(())

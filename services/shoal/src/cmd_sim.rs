@@ -32,6 +32,10 @@ pub struct SimArgs {
     /// Radio UART rate.
     #[arg(long, default_value_t = 9600)]
     pub baud: u32,
+    /// Give each direction its own line (the APC220 is half duplex: both
+    /// directions share one frequency, and take turns on it).
+    #[arg(long)]
+    pub full_duplex: bool,
     /// Bursts of loss: mean seconds between bursts (enables bursts).
     #[arg(long, value_name = "S")]
     pub burst_every_s: Option<f64>,
@@ -85,6 +89,8 @@ pub async fn run(args: SimArgs, shutdown: CancellationToken) -> anyhow::Result<(
         loss: probability("loss", args.loss)?,
         flip: probability("flip", args.flip)?,
         burst,
+        half_duplex: !args.full_duplex,
+        ..ChannelConfig::default()
     };
     let port_dir = args
         .port_dir

@@ -1,8 +1,13 @@
 //! The radio channel emulator: what the APC220 pair does to bytes between the
-//! ground's UART and the fish's UART, one direction per [`Channel`].
+//! ground's UART and the fish's UART, one direction per [`Channel`], both over
+//! one [`Air`].
 //!
 //! - pacing: a byte takes 10 bit times on the UART (8N1), 1/960 s at 9600 baud, and
 //!   bytes queue behind each other;
+//! - half duplex: the two radios share one frequency and cannot send and receive
+//!   at once, so a byte waits for the other direction's bytes on the air, plus a
+//!   turnaround when the direction changes (listen before talk: the radios do
+//!   not collide). `half_duplex: false` gives each direction its own line;
 //! - latency: a fixed air delay on top;
 //! - loss and bit flips: each byte is lost with probability `loss`, each bit of a
 //!   surviving byte flipped with probability `flip`;
@@ -37,6 +42,12 @@ pub struct ChannelConfig {
     pub loss: f64,
     pub flip: f64,
     pub burst: Option<Burst>,
+    /// One frequency for both directions (the APC220), or one line each.
+    pub half_duplex: bool,
+    /// Half duplex: the air idle between the last byte one way and the first
+    /// byte the other way (the radios switching between receive and transmit).
+    /// Assumed 2 ms; the APC220's data sheet gives no figure.
+    pub turnaround: Duration,
 }
 
 impl Default for ChannelConfig {
@@ -47,6 +58,54 @@ impl Default for ChannelConfig {
             loss: 0.0,
             flip: 0.0,
             burst: None,
+            half_duplex: true,
+            turnaround: Duration::from_millis(2),
+        }
+    }
+}
+
+/// Which way a byte goes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Direction {
+    /// Fish to ground.
+    Up,
+    /// Ground to fish.
+    Down,
+}
+
+/// The frequency both directions of a half-duplex pair share: when it is free,
+/// and which way the last byte on it went.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Air {
+    free_at: Option<Instant>,
+    last: Option<Direction>,
+    busy: Duration,
+    turnarounds: u64,
+}
+
+impl Air {
+    /// Time the air has carried bytes or switched direction, in all.
+    pub fn busy(&self) -> Duration {
+        self.busy
+    }
+
+    /// Direction changes so far.
+    pub fn turnarounds(&self) -> u64 {
+        self.turnarounds
+    }
+
+    /// Nothing on the air any more (the radios lost power); the counts stay.
+    pub fn clear(&mut self) {
+        self.free_at = None;
+        self.last = None;
+    }
+
+    /// When a byte going `dir` handed over at `now` can start, given the air.
+    fn start(&self, now: Instant, dir: Direction, turnaround: Duration) -> Instant {
+        match (self.free_at, self.last) {
+            (Some(t), Some(last)) if last != dir => (t + turnaround).max(now),
+            (Some(t), _) => t.max(now),
+            _ => now,
         }
     }
 }
@@ -70,6 +129,7 @@ pub struct ChannelStats {
 
 pub struct Channel {
     config: ChannelConfig,
+    direction: Direction,
     rng: StdRng,
     /// Bytes in flight with their arrival times, in order.
     in_flight: VecDeque<(Instant, u8)>,
@@ -81,9 +141,10 @@ pub struct Channel {
 }
 
 impl Channel {
-    pub fn new(config: ChannelConfig, seed: u64) -> Self {
+    pub fn new(config: ChannelConfig, direction: Direction, seed: u64) -> Self {
         Self {
             config,
+            direction,
             rng: StdRng::seed_from_u64(seed),
             in_flight: VecDeque::new(),
             line_free_at: None,
@@ -104,8 +165,9 @@ impl Channel {
         self.stats
     }
 
-    /// Bytes handed to the radio at `now`.
-    pub fn push(&mut self, now: Instant, bytes: &[u8]) {
+    /// Bytes handed to the radio at `now`, sent over `air` (shared with the
+    /// other direction when the pair is half duplex).
+    pub fn push(&mut self, air: &mut Air, now: Instant, bytes: &[u8]) {
         let byte_time = self.config.byte_time();
         for &b in bytes {
             self.stats.bytes_in += 1;
@@ -113,9 +175,23 @@ impl Channel {
                 self.stats.bytes_overflowed += 1;
                 continue;
             }
-            let start = self.line_free_at.map_or(now, |t| t.max(now));
+            let own = self.line_free_at.map_or(now, |t| t.max(now));
+            let start = if self.config.half_duplex {
+                own.max(air.start(now, self.direction, self.config.turnaround))
+            } else {
+                own
+            };
             let done = start + byte_time;
             self.line_free_at = Some(done);
+            if self.config.half_duplex {
+                air.busy += byte_time;
+                if air.last.is_some_and(|d| d != self.direction) {
+                    air.busy += self.config.turnaround;
+                    air.turnarounds += 1;
+                }
+                air.free_at = Some(done);
+                air.last = Some(self.direction);
+            }
             if self.lose_byte(byte_time) {
                 self.stats.bytes_lost += 1;
                 continue;
@@ -193,9 +269,10 @@ mod tests {
                 latency: Duration::ZERO,
                 ..Default::default()
             },
+            Direction::Up,
             1,
         );
-        ch.push(t0, &[1; 96]);
+        ch.push(&mut Air::default(), t0, &[1; 96]);
         // 96 bytes at 960 B/s: 100 ms.
         // Byte k arrives at k * 1.0417 ms.
         assert_eq!(ch.take_arrived(t0 + Duration::from_millis(51)).len(), 48);
@@ -210,10 +287,12 @@ mod tests {
                 loss: 0.1,
                 ..Default::default()
             },
+            Direction::Up,
             7,
         );
+        let mut air = Air::default();
         for _ in 0..100 {
-            ch.push(t0, &[0; 100]);
+            ch.push(&mut air, t0, &[0; 100]);
             ch.take_arrived(t0 + Duration::from_secs(3600));
         }
         let lost = ch.stats().bytes_lost as f64 / 10_000.0;
@@ -223,8 +302,48 @@ mod tests {
     #[test]
     fn the_radio_buffer_overflows_at_256_bytes() {
         let t0 = Instant::now();
-        let mut ch = Channel::new(ChannelConfig::default(), 1);
-        ch.push(t0, &[0; 300]);
+        let mut ch = Channel::new(ChannelConfig::default(), Direction::Down, 1);
+        ch.push(&mut Air::default(), t0, &[0; 300]);
         assert_eq!(ch.stats().bytes_overflowed, 44);
+    }
+
+    #[test]
+    fn half_duplex_directions_take_turns_on_the_air() {
+        let t0 = Instant::now();
+        let cfg = ChannelConfig {
+            latency: Duration::ZERO,
+            ..Default::default()
+        };
+        let byte = cfg.byte_time();
+        let mut air = Air::default();
+        let mut up = Channel::new(cfg, Direction::Up, 1);
+        let mut down = Channel::new(cfg, Direction::Down, 2);
+        // 31 bytes up, then (handed over at the same instant) 10 bytes down: the
+        // downlink waits for the uplink's last byte and the turnaround.
+        up.push(&mut air, t0, &[1; 31]);
+        down.push(&mut air, t0, &[2; 10]);
+        let up_done = t0 + byte * 31;
+        assert_eq!(up.take_arrived(up_done).len(), 31);
+        let down_first = up_done + cfg.turnaround + byte;
+        assert_eq!(
+            down.take_arrived(down_first - Duration::from_micros(1))
+                .len(),
+            0
+        );
+        assert_eq!(down.take_arrived(down_first).len(), 1);
+        assert_eq!(down.take_arrived(down_first + byte * 9).len(), 9);
+        assert_eq!(air.turnarounds(), 1);
+        assert_eq!(air.busy(), byte * 41 + cfg.turnaround);
+        // Full duplex: each direction has its own line.
+        let full = ChannelConfig {
+            half_duplex: false,
+            ..cfg
+        };
+        let mut air = Air::default();
+        let mut up = Channel::new(full, Direction::Up, 1);
+        let mut down = Channel::new(full, Direction::Down, 2);
+        up.push(&mut air, t0, &[1; 31]);
+        down.push(&mut air, t0, &[2; 10]);
+        assert_eq!(down.take_arrived(t0 + byte * 10).len(), 10);
     }
 }

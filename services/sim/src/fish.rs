@@ -10,7 +10,7 @@ use tokio::task::JoinHandle;
 use tokio::time::{Instant, MissedTickBehavior};
 use tokio_util::sync::CancellationToken;
 
-use crate::channel::{Channel, ChannelConfig, ChannelStats};
+use crate::channel::{Air, Channel, ChannelConfig, ChannelStats, Direction};
 use crate::firmware::{Eeprom, Firmware, FirmwareConfig, FirmwareStatus};
 use crate::physics::{Physics, PhysicsConfig, TruePose};
 use crate::pty::Pty;
@@ -69,6 +69,10 @@ pub struct SimStatus {
     pub uplink: ChannelStats,
     /// Ground -> fish channel.
     pub downlink: ChannelStats,
+    /// Time the shared (half-duplex) air carried bytes or turned around, in all,
+    /// and how often it turned around.
+    pub air_busy_s: f64,
+    pub air_turnarounds: u64,
     pub boots: u32,
     /// The fish's true pose in the tank (its physics), what the tracker sees
     /// before noise.
@@ -186,11 +190,13 @@ async fn run(
         &mut eeprom,
         config.firmware.clone(),
     );
-    let mut up = Channel::new(config.channel, config.seed);
-    let mut down = Channel::new(config.channel, config.seed ^ 0x5eed);
+    let mut up = Channel::new(config.channel, Direction::Up, config.seed);
+    let mut down = Channel::new(config.channel, Direction::Down, config.seed ^ 0x5eed);
+    // The one frequency both directions share (half duplex).
+    let mut air = Air::default();
     let mut pty = Some(pty);
     let mut silenced = false;
-    up.push(Instant::now(), &hello);
+    up.push(&mut air, Instant::now(), &hello);
 
     let mut ticker = tokio::time::interval(Duration::from_millis(20));
     // A late tick is caught up, so the fish's servo ticks keep to real time.
@@ -228,20 +234,22 @@ async fn run(
                 let (servo, bytes) = firmware.tick();
                 physics.step(servo, 0.02);
                 if !silenced {
-                    up.push(Instant::now(), &bytes);
+                    up.push(&mut air, Instant::now(), &bytes);
                 }
                 status.send_modify(|s| {
                     s.pose = physics.pose();
                     s.firmware = firmware.status().clone();
                     s.uplink = up.stats();
                     s.downlink = down.stats();
+                    s.air_busy_s = air.busy().as_secs_f64();
+                    s.air_turnarounds = air.turnarounds();
                 });
             }
             r = read_port(pty.as_ref(), &mut buf) => match r {
                 Ok(n) if n > 0 => {
                     let now = Instant::now();
                     if !silenced {
-                        down.push(now, &buf[..n]);
+                        down.push(&mut air, now, &buf[..n]);
                     }
                     // Anything longer than a heartbeat is a command: note when it
                     // reached the port (for end-to-end latency measurements).
@@ -258,7 +266,7 @@ async fn run(
             _ = arrival(next_down) => {
                 let bytes = down.take_arrived(Instant::now());
                 let reply = firmware.receive(&bytes);
-                up.push(Instant::now(), &reply);
+                up.push(&mut air, Instant::now(), &reply);
             }
             _ = arrival(next_up) => {
                 let bytes = up.take_arrived(Instant::now());
@@ -290,6 +298,7 @@ async fn run(
                         if let Some(p) = pty.take() { p.close(); }
                         up.clear();
                         down.clear();
+                        air.clear();
                     }
                     Control::Replug => {
                         if pty.is_none() {
@@ -302,15 +311,15 @@ async fn run(
                     Control::Reboot => {
                         let (fw, hello) = Firmware::boot(config.id, config.key.clone(), &mut eeprom, config.firmware.clone());
                         firmware = fw;
-                        up.push(Instant::now(), &hello);
+                        up.push(&mut air, Instant::now(), &hello);
                     }
                     Control::SetChannel(c) => {
                         up.set_config(c);
                         down.set_config(c);
                     }
                     Control::Silence(on) => silenced = on,
-                    Control::Inject { to_ground: true, bytes } => up.push(Instant::now(), &bytes),
-                    Control::Inject { to_ground: false, bytes } => down.push(Instant::now(), &bytes),
+                    Control::Inject { to_ground: true, bytes } => up.push(&mut air, Instant::now(), &bytes),
+                    Control::Inject { to_ground: false, bytes } => down.push(&mut air, Instant::now(), &bytes),
                 }
                 status.send_modify(|s| {
                     s.plugged = pty.is_some();

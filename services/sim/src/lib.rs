@@ -19,8 +19,10 @@
 //! # Known limitations
 //! - The tank has no walls: a simulated fish swims through them (missions'
 //!   geofence stops it first).
-//! - The two directions of the channel are paced independently; the real APC220
-//!   is half duplex, so under heavy two-way traffic a real link is slower.
+//! - The channel is half duplex like the APC220 (the directions take turns on
+//!   one frequency, 2 ms to turn round, an assumption), but the radios never
+//!   collide: each listens before it talks. A real pair can garble two frames
+//!   sent at once.
 
 pub mod channel;
 pub mod firmware;
