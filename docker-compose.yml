@@ -62,7 +62,10 @@ services:
 
   missions:
     <<: *shoal
-    command: ["missions", "--mode", "client", "--connect", "tcp/router:7447", "--no-multicast-scouting"]
+    volumes:
+      - "missions-state:/var/lib/shoal/missions"
+    command: ["missions", "--state-dir", "/var/lib/shoal/missions",
+              "--mode", "client", "--connect", "tcp/router:7447", "--no-multicast-scouting"]
     depends_on: [router]
 
   gateway:
@@ -102,3 +105,4 @@ services:
 volumes:
   logs: {}
   twin-state: {}
+  missions-state: {}

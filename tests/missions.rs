@@ -363,3 +363,96 @@ mod closed_loop {
         rig.shutdown().await;
     }
 }
+
+/// The missions' list after the service restarts on the same state directory.
+async fn list(rig: &Rig) -> Vec<Mission> {
+    let deadline = Instant::now() + 5 * SECOND;
+    loop {
+        let replies = rig.client.get(rig.keys.missions_list()).await.unwrap();
+        if let Ok(reply) = replies.recv_async().await {
+            if let Ok(sample) = reply.result() {
+                return serde_json::from_slice(&sample.payload().to_bytes()).unwrap();
+            }
+        }
+        assert!(Instant::now() < deadline, "no missions service answered");
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+}
+
+/// A missions service that crashes while a fish is on a mission leaves that
+/// fish swimming with nobody watching the walls. Restarted on the same state
+/// directory, it lists every mission it had, fails the one left running (saying
+/// why) and stops the fish; a finished mission keeps its verdict.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_restarted_missions_service_keeps_its_list_and_stops_what_a_crash_left_running() {
+    let rig = Rig::start(1, ChannelConfig::default(), shoal_e2e::timing()).await;
+    let dir = tempfile::tempdir().unwrap();
+    let missions = rig.start_missions_in(Some(dir.path().to_path_buf())).await;
+    all_up(&rig, 1).await;
+    let status = rig.subscribe(1, Topic::Mission).await;
+
+    let done = rig.submit(&[1], json!({"kind": "stop"})).await.unwrap();
+    wait_for::<Mission>(&status, 3 * SECOND, |m| {
+        m.id == done[0].id && m.state == MissionState::Succeeded
+    })
+    .await;
+    let swim = rig
+        .submit(
+            &[1],
+            json!({"kind": "swim", "frequency_hz": 1.5, "amplitude_deg": 40.0}),
+        )
+        .await
+        .unwrap();
+    wait_for::<Mission>(&status, 3 * SECOND, |m| {
+        m.id == swim[0].id && m.state == MissionState::Running
+    })
+    .await;
+    wait_fish(rig.fish(1), 3 * SECOND, "swimming", |s| {
+        s.firmware.servo_deg.abs() > 5.0
+    })
+    .await;
+    // A control tick writes the journal (every 40 ms).
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    missions.crash().await;
+    // Nobody stops the fish: its tail keeps flapping (the bridge's heartbeats
+    // keep its failsafe away).
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    wait_fish(rig.fish(1), SECOND, "still swimming", |s| {
+        s.firmware.servo_deg.abs() > 5.0
+    })
+    .await;
+
+    let missions = rig.start_missions_in(Some(dir.path().to_path_buf())).await;
+    let failed = wait_for::<Mission>(&status, 5 * SECOND, |m| {
+        m.id == swim[0].id && m.state.is_final()
+    })
+    .await;
+    assert_eq!(failed.state, MissionState::Failed, "{failed:?}");
+    let reason = failed.reason.clone().unwrap_or_default();
+    assert!(
+        reason.contains("restarted") && reason.contains("running"),
+        "{reason}"
+    );
+    let stopped = Instant::now();
+    wait_fish(rig.fish(1), 3 * SECOND, "stopped", |s| {
+        s.firmware.servo_deg == 0.0
+    })
+    .await;
+    eprintln!(
+        "restart: the fish a crash left swimming stopped after {:?}",
+        stopped.elapsed()
+    );
+    let list = list(&rig).await;
+    let verdict = |id: &str| list.iter().find(|m| m.id == id).map(|m| m.state);
+    assert_eq!(
+        verdict(&done[0].id),
+        Some(MissionState::Succeeded),
+        "{list:?}"
+    );
+    assert_eq!(verdict(&swim[0].id), Some(MissionState::Failed), "{list:?}");
+    // New missions get new ids, and go on as usual.
+    let next = rig.submit(&[1], json!({"kind": "stop"})).await.unwrap();
+    assert!(list.iter().all(|m| m.id != next[0].id));
+    missions.stop().await;
+    rig.shutdown().await;
+}

@@ -308,13 +308,26 @@ impl MissionsHandle {
         self.stop.cancel();
         let _ = self.task.await;
     }
+
+    /// End the service as a crash would: its task is dropped mid-loop, so none
+    /// of its shutdown path runs (its Zenoh endpoints go with it).
+    pub async fn crash(self) {
+        self.task.abort();
+        let _ = self.task.await;
+    }
 }
 
 impl Rig {
     /// Start the missions service (fleet = the rig's fish) beside the bridge.
     pub async fn start_missions(&self) -> MissionsHandle {
+        self.start_missions_in(None).await
+    }
+
+    /// As [`Rig::start_missions`], keeping its journal in `state_dir`.
+    pub async fn start_missions_in(&self, state_dir: Option<std::path::PathBuf>) -> MissionsHandle {
         let mut config = shoal_missions::MissionsConfig::default();
         config.fleet = Some(self.links.iter().map(|l| l.id).collect());
+        config.state_dir = state_dir;
         // The missions service shares the bridge's session (one process, as in
         // `shoal up`); the test talks to it from the client session.
         let session = self.bridge_session.clone();

@@ -19,14 +19,20 @@
 //! - [`control`]: pure controllers, tested in closed loop against the twin.
 //! - [`validate`]: limits and the tank; errors that name the field.
 //! - [`service`]: the executor and its Zenoh endpoints; `run(config, session, shutdown)`.
+//! - [`journal`]: the missions on disk, for restarts.
 //!
 //! # Known limitations
-//! - Mission state lives in memory: a restarted missions service forgets its
-//!   missions (the fish keep their last gait until told otherwise or e-stopped).
+//! - Without a state directory, mission state lives in memory: a restarted
+//!   missions service forgets its missions (the fish keep their last gait until
+//!   told otherwise or e-stopped). With one (`--state-dir`), it keeps them in
+//!   `missions.json`; a mission a crash left running is failed at the restart
+//!   and its fish stopped. A running mission is not resumed: its controller's
+//!   state (beats, settling) is not journalled.
 //! - Turn corrections use a gain table measured on the calibrated twin; a real
 //!   fish that turns very differently needs more corrective beats (up to 5 extra).
 
 pub mod control;
+pub mod journal;
 pub mod service;
 pub mod validate;
 

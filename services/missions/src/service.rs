@@ -6,6 +6,7 @@
 //! queryables are thin tasks that turn samples and queries into events.
 
 use std::collections::BTreeMap;
+use std::path::PathBuf;
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
 use shoal_proto::messages::{
@@ -20,6 +21,7 @@ use zenoh::bytes::Encoding;
 use zenoh::Session;
 
 use crate::control::{ControlParams, Controller, Pose, Step};
+use crate::journal::{Journal, JournalError};
 use crate::validate::{validate, MissionError, Tank};
 
 #[derive(Debug, Clone)]
@@ -37,6 +39,9 @@ pub struct MissionsConfig {
     pub cmd_timeout: Duration,
     /// Finished missions kept for the list.
     pub history: usize,
+    /// Keep the missions here (`missions.json`), so a restart still lists them
+    /// and stops the fish a crash left on a mission. None: in memory only.
+    pub state_dir: Option<PathBuf>,
 }
 
 impl Default for MissionsConfig {
@@ -50,6 +55,7 @@ impl Default for MissionsConfig {
             pose_max_age: Duration::from_millis(600),
             cmd_timeout: Duration::from_secs(8),
             history: 1000,
+            state_dir: None,
         }
     }
 }
@@ -58,6 +64,8 @@ impl Default for MissionsConfig {
 pub enum MissionsServiceError {
     #[error("zenoh: {0}")]
     Zenoh(#[from] zenoh::Error),
+    #[error(transparent)]
+    Journal(#[from] JournalError),
 }
 
 /// Everything the executor reacts to.
@@ -118,6 +126,10 @@ struct Executor {
     active: BTreeMap<String, Active>,
     next_id: u64,
     id_prefix: String,
+    journal: Option<Journal>,
+    /// Missions changed since the journal was last written (written on the
+    /// next control tick, so a burst of fleet changes is one write).
+    dirty: bool,
 }
 
 /// Run the missions service until `shutdown`.
@@ -170,6 +182,19 @@ pub async fn run(
     ));
 
     let id_prefix = format!("{:x}", (now_s() as u64) & 0xff_ffff);
+    let journal = config.state_dir.as_deref().map(Journal::open).transpose()?;
+    let recovered = match &journal {
+        Some(j) => match j.load() {
+            Ok(m) => m,
+            // Moved aside and named: start with an empty journal, lose nothing.
+            Err(e @ JournalError::Unreadable { .. }) => {
+                tracing::error!("{e}");
+                Vec::new()
+            }
+            Err(e) => return Err(e.into()),
+        },
+        None => Vec::new(),
+    };
     let mut ex = Executor {
         config,
         session,
@@ -180,13 +205,19 @@ pub async fn run(
         active: BTreeMap::new(),
         next_id: 1,
         id_prefix,
+        journal,
+        dirty: false,
     };
+    ex.recover(recovered).await;
     let mut tick = tokio::time::interval(ex.config.control_period);
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
     loop {
         tokio::select! {
             _ = shutdown.cancelled() => break,
-            _ = tick.tick() => ex.step_all().await,
+            _ = tick.tick() => {
+                ex.step_all().await;
+                ex.save_journal();
+            }
             Some(ev) = rx.recv() => ex.handle(ev).await,
         }
     }
@@ -202,6 +233,7 @@ pub async fn run(
         )
         .await;
     }
+    ex.save_journal();
     tasks.abort_all();
     Ok(())
 }
@@ -316,6 +348,72 @@ async fn serve_queries(
 }
 
 impl Executor {
+    /// Take back the missions of the journal. Any still queued or running was
+    /// left so by a crash: its fish has been swimming its last gait with nobody
+    /// watching the walls, so fail the mission, say why, and stop the fish.
+    async fn recover(&mut self, missions: Vec<Mission>) {
+        let now = now_s();
+        let mut left = 0;
+        for mut m in missions {
+            if self.missions.contains_key(&m.id) {
+                continue;
+            }
+            if !m.state.is_final() {
+                left += 1;
+                let was = format!("{:?}", m.state).to_lowercase();
+                m.state = MissionState::Failed;
+                m.reason = Some(format!(
+                    "the missions service restarted while this mission was {was}; \
+                     its fish was told to stop"
+                ));
+                m.ended_s = Some(now);
+                self.publish(&m).await;
+                // Not an active mission: the stop's outcome is only logged.
+                self.send(&m.id, m.fish, Gait::Stop, false);
+            }
+            self.order.push(m.id.clone());
+            self.missions.insert(m.id.clone(), m);
+        }
+        if !self.missions.is_empty() {
+            tracing::info!(
+                "{} missions from the journal; {left} left unfinished by the last run were failed and their fish stopped",
+                self.missions.len()
+            );
+        }
+        // New ids never repeat a recovered one (a restart in the same second).
+        while self
+            .missions
+            .contains_key(&format!("m{}-{}", self.id_prefix, self.next_id))
+            || self
+                .missions
+                .contains_key(&format!("g{}-{}", self.id_prefix, self.next_id))
+        {
+            self.next_id += 1;
+        }
+        self.dirty = left > 0;
+        self.save_journal();
+    }
+
+    /// Write the journal if anything changed since the last write.
+    fn save_journal(&mut self) {
+        let Some(j) = &self.journal else {
+            return;
+        };
+        if !self.dirty {
+            return;
+        }
+        let list: Vec<&Mission> = self
+            .order
+            .iter()
+            .filter_map(|id| self.missions.get(id))
+            .collect();
+        match j.save(&list) {
+            Ok(()) => self.dirty = false,
+            // Kept dirty: the next tick tries again.
+            Err(e) => tracing::warn!("{e}"),
+        }
+    }
+
     fn known(&self, id: FishId) -> bool {
         match &self.config.fleet {
             Some(fleet) => fleet.contains(&id),
@@ -487,7 +585,9 @@ impl Executor {
         self.publish(&mission).await;
     }
 
-    async fn publish(&self, m: &Mission) {
+    /// Publish a mission's new state (and note it for the journal).
+    async fn publish(&mut self, m: &Mission) {
+        self.dirty = true;
         let key = self.config.keys.fish(m.fish, Topic::Mission);
         match serde_json::to_vec(m) {
             Ok(json) => {

@@ -20,6 +20,10 @@ pub struct MissionsArgs {
     /// Geofence margin inside the walls, m.
     #[arg(long, default_value_t = 0.03)]
     pub tank_margin_m: f64,
+    /// Keep the missions journal here (`missions.json`): a restart still lists
+    /// the missions, and stops the fish a crash left on one.
+    #[arg(long, value_name = "DIR")]
+    pub state_dir: Option<std::path::PathBuf>,
     /// Root of the Zenoh keys.
     #[arg(long, default_value = "shoal")]
     pub key_root: String,
@@ -50,6 +54,7 @@ pub async fn run(args: MissionsArgs, shutdown: CancellationToken) -> anyhow::Res
         keys: Keys::new(&args.key_root)?,
         tank: tank(args.tank_length_m, args.tank_width_m, args.tank_margin_m)?,
         fleet: (!args.fish.is_empty()).then_some(args.fish),
+        state_dir: args.state_dir,
         ..MissionsConfig::default()
     };
     let session = args.zenoh.open().await?;

@@ -25,6 +25,8 @@
 //! http = "0.0.0.0:8080"
 //! operator_token = "..."       # a file holding a token must be mode 0600
 //! reads_need_token = false
+//! [missions]
+//! state_dir = "/var/lib/shoal/missions"  # the journal: a restart keeps the list
 //! [twin]
 //! state_dir = "/var/lib/shoal/twin"
 //! start_from_observed = true  # a new twin starts where the tracker sees the fish
@@ -49,7 +51,15 @@ pub struct ShoalConfig {
     pub tank: TankSection,
     pub gateway: GatewaySection,
     pub twin: TwinSection,
+    pub missions: MissionsSection,
     pub recorder: RecorderSection,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MissionsSection {
+    /// Where the missions journal lives (`--state-dir`).
+    pub state_dir: Option<PathBuf>,
 }
 
 #[derive(Debug, Default, Deserialize)]
@@ -179,6 +189,9 @@ impl ShoalConfig {
                     if let Some(v) = v {
                         one(flag, v.to_string());
                     }
+                }
+                if let Some(d) = &self.missions.state_dir {
+                    one("--state-dir", d.display().to_string());
                 }
             }
             "gateway" | "up" => {
