@@ -234,8 +234,12 @@ impl MassSums {
 
 const SMOOTHING_S: f64 = 0.5;
 
-/// A cycle of Phi longer than this many samples (40 s at 50 Hz) is not swimming;
-/// the bound keeps a twin's state small whatever it is fed.
+/// A cycle of Phi longer than this is not flapping (the slowest gait of Fig. 14
+/// is 0.5 Hz, a 2 s cycle).
+const NO_FLAPPING_S: f64 = 2.5;
+
+/// A cycle of more samples than this (2.5 s at 800 Hz) is not kept whole; the
+/// bound keeps a twin's state small whatever sample rate it is fed.
 const MAX_CYCLE_SAMPLES: usize = 2000;
 
 #[inline]
@@ -673,11 +677,14 @@ impl Twin {
         }
         self.prev_phi_sign = sign;
         if let Some(t0) = self.last_crossing_t {
-            if st.t_s - t0 > 2.0 {
-                // no flapping for 2 s
+            if st.t_s - t0 > NO_FLAPPING_S {
+                // Not flapping: no figures, and no samples kept for them (the
+                // cycle is part of every checkpoint).
                 st.flapping_frequency_hz = 0.0;
                 st.tail_amplitude_pp_m = 0.0;
                 st.body_wave_speed_m_s = 0.0;
+                self.last_crossing_t = None;
+                self.cycle.clear();
             }
         }
         let moving = st.speed_m_s > 1e-3;

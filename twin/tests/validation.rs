@@ -444,3 +444,36 @@ fn paper_configuration_runs_the_fig_9_kinematics() {
         );
     }
 }
+
+#[test]
+fn an_idle_twin_keeps_no_cycle_samples_in_its_state() {
+    // The per-cycle figures keep the samples of the current cycle, and the cycle
+    // is part of every checkpoint: once the tail stops, none may pile up.
+    let p = FishParams::default();
+    let mut twin = Twin::new(p.clone()).unwrap();
+    let mut g = GaitGenerator::new(p.active_body);
+    g.set(Gait::Swim {
+        frequency_hz: 3.0,
+        amplitude_deg: 60.0,
+        bias_deg: 0.0,
+    });
+    let samples = |t: &Twin| {
+        serde_json::to_value(t).unwrap()["cycle"]
+            .as_array()
+            .map_or(0, Vec::len)
+    };
+    for _ in 0..150 {
+        twin.step(g.next_servo_deg(), 0.02);
+    }
+    let swimming = samples(&twin);
+    assert!(
+        (1..=20).contains(&swimming),
+        "{swimming} samples in a 3 Hz cycle"
+    );
+    g.set(Gait::Stop);
+    for _ in 0..250 {
+        twin.step(g.next_servo_deg(), 0.02);
+    }
+    assert_eq!(samples(&twin), 0);
+    assert_eq!(twin.state().flapping_frequency_hz, 0.0);
+}
