@@ -6,8 +6,8 @@ use std::time::Duration;
 use serde_json::json;
 use shoal_e2e::{capture, wait_for, Rig, TwinService};
 use shoal_proto::messages::{
-    CmdState, LinkState, LinkStatus, ObservedPose, ServoBatch, Telemetry, TwinResidual,
-    TwinSnapshot, TwinSource,
+    CmdState, LinkState, LinkStatus, ObservedPose, ServoBatch, Telemetry, TwinPlacement,
+    TwinResidual, TwinSnapshot, TwinSource,
 };
 use shoal_proto::{FishId, Topic};
 use shoal_sim::{ChannelConfig, Control};
@@ -120,12 +120,12 @@ async fn a_swim_moves_the_twin_about_as_far_as_the_fish_swam() {
     rig.shutdown().await;
 }
 
-/// (b) Re-running the recorded servo, telemetry and tracker stream (captured
-/// from Zenoh in arrival order, with 3% byte loss for a while so some reports
-/// are lost and filled) through a fresh lockstep reproduces the published
-/// confirmed states byte for byte. The fresh lockstep starts at the default
-/// pose and is placed, as the service's was, at the last observation before
-/// the service's first batch.
+/// (b) Re-running the recorded servo and telemetry stream (captured from Zenoh
+/// in arrival order, with 3% byte loss for a while so some reports are lost and
+/// filled) through a fresh lockstep reproduces the published confirmed states
+/// byte for byte. The fresh lockstep starts at the default pose and applies the
+/// placement the service published (it put the twin where the tracker saw the
+/// fish) before the batch it preceded, as `shoal replay --twin` does.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn twin_states_recomputed_from_the_servo_stream_are_bit_identical() {
     let rig = Rig::start_tracked(1, ChannelConfig::default(), shoal_e2e::timing()).await;
@@ -133,14 +133,14 @@ async fn twin_states_recomputed_from_the_servo_stream_are_bit_identical() {
     let servo_key = rig.keys.every_fish(Topic::Servo);
     let telemetry_key = rig.keys.every_fish(Topic::Telemetry);
     let twin_key = rig.keys.every_fish(Topic::Twin);
-    let observed_key = rig.keys.every_fish(Topic::Observed);
+    let placed_key = rig.keys.twin_placed(FishId::new(1).unwrap());
     let (_subs, mut rx) = capture(
         &rig.client,
         &[
             telemetry_key.clone(),
             servo_key.clone(),
             twin_key.clone(),
-            observed_key.clone(),
+            placed_key.clone(),
         ],
     )
     .await;
@@ -175,20 +175,29 @@ async fn twin_states_recomputed_from_the_servo_stream_are_bit_identical() {
         config.options,
     )
     .unwrap();
+    // The placements first (a replay reads them from the whole log).
+    let captured: Vec<(String, Vec<u8>)> = std::iter::from_fn(|| rx.try_recv().ok()).collect();
+    let mut placements: std::collections::VecDeque<TwinPlacement> = captured
+        .iter()
+        .filter(|(k, _)| *k == placed_key)
+        .map(|(_, b)| serde_json::from_slice(b).unwrap())
+        .collect();
+    assert!(!placements.is_empty(), "the tracker placed the twin");
     let mut started = false;
-    let mut seen: Option<ObservedPose> = None;
     let mut replayed = Vec::new();
     let mut published = Vec::new();
-    while let Ok((key, bytes)) = rx.try_recv() {
+    for (key, bytes) in captured {
         if key.ends_with("/servo") {
             let b: ServoBatch = serde_json::from_slice(&bytes).unwrap();
-            if !started && b.first_tick == origin {
-                started = true;
-                if let Some(o) = seen.take() {
-                    replay.on_observed(&o);
-                }
-            }
+            started |= b.first_tick == origin;
             if started {
+                let end = b.first_tick + b.servo_deg.len() as u64;
+                while placements
+                    .front()
+                    .is_some_and(|p| p.before_tick.is_none_or(|t| t < end))
+                {
+                    replay.apply_placement(&placements.pop_front().unwrap());
+                }
                 for s in replay.on_servo(&b).unwrap() {
                     replayed.push(serde_json::to_vec(&s).unwrap());
                 }
@@ -197,13 +206,8 @@ async fn twin_states_recomputed_from_the_servo_stream_are_bit_identical() {
             if started {
                 replay.on_telemetry(&serde_json::from_slice::<Telemetry>(&bytes).unwrap());
             }
-        } else if key.ends_with("/observed") {
-            let o: ObservedPose = serde_json::from_slice(&bytes).unwrap();
-            if started {
-                replay.on_observed(&o);
-            } else {
-                seen = Some(o);
-            }
+        } else if key == placed_key {
+            // applied at its tick, above
         } else {
             let s: TwinSnapshot = serde_json::from_slice(&bytes).unwrap();
             if s.source == TwinSource::Confirmed {
@@ -212,20 +216,14 @@ async fn twin_states_recomputed_from_the_servo_stream_are_bit_identical() {
         }
     }
     let (_, filled) = service.samples();
-    assert_eq!(
-        replay.placed_from(),
-        service.placed_from(),
-        "placed at the same observation"
-    );
-    assert!(
-        service.placed_from().is_some(),
-        "the tracker placed the twin"
-    );
+    assert_eq!(replay.placed(), service.placed(), "placed at the same pose");
     println!(
         "{} confirmed states published, {} replayed; {filled} samples filled in gaps",
         published.len(),
         replayed.len()
     );
+    // 4.5 s at 25 Hz, less what the lossy second drops and the start-up: ~80.
+    // 50 keeps the comparison meaningful without depending on timing.
     assert!(published.len() > 50, "published {}", published.len());
     assert!(replayed.len() >= published.len());
     for (i, (p, r)) in published.iter().zip(&replayed).enumerate() {

@@ -135,6 +135,18 @@ impl Keys {
         format!("{}/missions/abort", self.root)
     }
 
+    /// `{root}/fish/{id}/twin/placed`: where the twin service placed a new twin
+    /// from a tracker's observation (`TwinPlacement`).
+    pub fn twin_placed(&self, id: FishId) -> String {
+        format!("{}/fish/{}/twin/placed", self.root, id)
+    }
+
+    /// The fish of a `twin/placed` key.
+    pub fn parse_twin_placed(&self, key: &str) -> Option<FishId> {
+        let id = self.fish_id_of(key)?;
+        (self.twin_placed(id) == key).then_some(id)
+    }
+
     /// `{root}/fish/{id}/twin/residual`: twin minus observed pose.
     pub fn twin_residual(&self, id: FishId) -> String {
         format!("{}/fish/{}/twin/residual", self.root, id)

@@ -189,8 +189,12 @@ pub struct TwinSnapshot {
     pub theta_deg: [f64; 3],
     /// Midline in the tank frame: head, active-body joints, tail points.
     pub midline_m: Vec<[f64; 2]>,
+    /// f A / U with A half the trailing edge's peak-to-peak excursion (the
+    /// paper's convention; shoal before 2026-12 logged f A_pp / U here).
     pub strouhal: f64,
     pub reynolds: f64,
+    /// Lighthill's elongated-body estimate (1 + U/V) / 2, V the body wave speed
+    /// measured on the twin (before 2026-12: the large-amplitude wake balance).
     pub froude_efficiency: f64,
     pub tail_amplitude_pp_m: f64,
     pub source: TwinSource,
@@ -209,6 +213,20 @@ pub struct ObservedPose {
     pub heading_deg: f64,
     /// Which tracker saw it.
     pub source: String,
+}
+
+/// `shoal/fish/{id}/twin/placed`: the twin service moved a twin that had not
+/// swum yet to where a tracker saw the fish. An input of the twin, like its
+/// servo samples: a replay applies the recorded placement at its tick instead
+/// of guessing it again from the tracker's stream.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemas", derive(schemars::JsonSchema))]
+pub struct TwinPlacement {
+    pub fish: FishId,
+    /// The twin took the pose before stepping this servo tick (None: before
+    /// its first sample).
+    pub before_tick: Option<u64>,
+    pub observed: ObservedPose,
 }
 
 /// `shoal/fish/{id}/twin/residual`: twin minus observation.

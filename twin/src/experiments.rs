@@ -161,9 +161,23 @@ pub fn swim(
     }
     let s1 = twin.state();
     let t = s1.t_s - s0.t_s;
+    // Speed and wave speed over the whole window; the excursion per cycle (each
+    // on its own mean path, as the live twin measures it), averaged.
     let fig = cycle::figures(&samples, cycles as u32).unwrap_or_default();
     let u = fig.speed_m_s;
-    let pp = fig.tail_amplitude_pp_m;
+    let n = cycles as usize;
+    let last = samples.len().saturating_sub(1);
+    let per_cycle: Vec<f64> = (0..n)
+        .filter_map(|k| {
+            let (a, b) = ((k * last) / n, ((k + 1) * last) / n);
+            cycle::figures(&samples[a..=b], 1).map(|f| f.tail_amplitude_pp_m)
+        })
+        .collect();
+    let pp = if per_cycle.is_empty() {
+        fig.tail_amplitude_pp_m
+    } else {
+        per_cycle.iter().sum::<f64>() / per_cycle.len() as f64
+    };
     let thrust = (s1.thrust_impulse_n_s - s0.thrust_impulse_n_s) / t;
     let wake = (s1.wake_energy_j - s0.wake_energy_j) / t;
     let useful = thrust * u;

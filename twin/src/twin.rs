@@ -81,7 +81,7 @@ pub struct TwinState {
     /// Flapping frequency measured from the last full cycle of Phi.
     pub flapping_frequency_hz: f64,
     /// Peak-to-peak lateral excursion of the trailing edge over the last cycle,
-    /// across the (smoothed) swimming direction.
+    /// across that cycle's mean path (`cycle.rs`).
     pub tail_amplitude_pp_m: f64,
     /// St = f A / U with A the single (half peak-to-peak) amplitude: the paper's
     /// convention (its 0.39 at 0.667 m/s and 3 Hz is A = 87 mm, which is less than
@@ -161,8 +161,16 @@ pub struct Twin {
 /// nu is known: the normal velocity is w = n.(nu_lin + rd) = nu0 n0 + nu1 n1 +
 /// nu2 (x n1 - y n0) + n.rd, so the mass-matrix pass stores (n0, n1, x n1 - y n0,
 /// n.rd, drag) and the drag pass does not walk the tail's kinematics again.
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Default)]
 struct DragRows(Vec<[f64; 5]>);
+
+impl Clone for DragRows {
+    /// A clone (a prediction's twin) gets its own empty scratch: nothing in it
+    /// outlives a substep, so there is nothing to copy.
+    fn clone(&self) -> Self {
+        Self::default()
+    }
+}
 
 impl PartialEq for DragRows {
     fn eq(&self, _: &Self) -> bool {

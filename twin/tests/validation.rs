@@ -134,7 +134,7 @@ fn calibrated_speed_at_3_hz_60_deg_is_2_15_bl_s() {
     // paper 0.39, within 15%. The wake-width convention is exactly twice it.
     assert!((r.strouhal - 0.39).abs() < 0.15 * 0.39, "{r:?}");
     assert!((r.strouhal_peak_to_peak - 2.0 * r.strouhal).abs() < 1e-12);
-    // The trailing edge swings further than the tail base alone (~0.11 m pp).
+    // The trailing edge swings further than the tail base alone (~0.09 m pp).
     assert!(
         r.tail_amplitude_pp_m > 0.12 && r.tail_amplitude_pp_m < 0.22,
         "{r:?}"

@@ -45,15 +45,16 @@ pub struct ControlParams {
     /// Goto: heading error beyond which the fish turns on the spot first.
     pub goto_turn_above_deg: f64,
     /// Goto: arrived within this distance: half a body length, the acceptance
-    /// circle a fish whose tightest steady turn is ~0.2 m across can hit without
-    /// circling back (marine practice is one to two lengths).
+    /// circle a fish whose tightest steady turn has a radius of ~0.17 m can hit
+    /// without circling back (marine practice is one to two lengths).
     pub goto_arrive_m: f64,
     /// Goto: do not resend a steering change smaller than this (radio airtime).
     pub goto_bias_step_deg: f64,
     /// Goto: at most one steering change per this period. Each new gait restarts
     /// the stroke's blend, so steering faster than a stroke stalls the fish.
     pub goto_steer_period_s: f64,
-    /// Goto: closer than this, slow down (the fish glides on after the stop).
+    /// Goto: closer than this, slow down (the fish glides on after the stop),
+    /// and never turn on the spot (the bearing swings wildly): only steer.
     pub goto_near_m: f64,
     /// Goto: a turn cycle travels ~0.3 m while it turns 40 deg, so a fish that
     /// turns with the target closer than this orbits it. Facing away from a
@@ -450,17 +451,16 @@ impl Controller {
         }
         let bearing = dy.atan2(dx).to_degrees();
         let error = wrap_deg(bearing - heading);
-        let gait = if error.abs() > c.goto_turn_above_deg
-            && distance > c.goto_near_m
-            && distance <= c.goto_turn_room_m
-        {
+        let facing_away = error.abs() > c.goto_turn_above_deg;
+        // Near the target the bearing swings wildly: only steer (below).
+        let gait = if facing_away && distance > c.goto_near_m && distance <= c.goto_turn_room_m {
             // Too close to turn round onto the target: open the distance first.
             Gait::Swim {
                 frequency_hz: c.goto_frequency_hz,
                 amplitude_deg: c.goto_amplitude_deg,
                 bias_deg: 0.0,
             }
-        } else if error.abs() > c.goto_turn_above_deg {
+        } else if facing_away && distance > c.goto_turn_room_m {
             let dir = if error > 0.0 {
                 TurnDirection::Left
             } else {

@@ -66,11 +66,19 @@ impl Journal {
         serde_json::from_slice(&bytes).or_else(|e| {
             let stamp = std::time::SystemTime::now()
                 .duration_since(std::time::UNIX_EPOCH)
-                .map(|d| d.as_secs())
+                .map(|d| d.as_millis())
                 .unwrap_or(0);
-            let moved_to = self
+            // Never over an earlier unreadable journal.
+            let mut moved_to = self
                 .path
                 .with_file_name(format!("{FILE_NAME}.unreadable-{stamp}"));
+            let mut n = 1;
+            while moved_to.exists() {
+                moved_to = self
+                    .path
+                    .with_file_name(format!("{FILE_NAME}.unreadable-{stamp}-{n}"));
+                n += 1;
+            }
             std::fs::rename(&self.path, &moved_to).map_err(|source| JournalError::Io {
                 path: self.path.clone(),
                 source,
@@ -83,7 +91,10 @@ impl Journal {
         })
     }
 
-    /// Replace the journal with `missions`, atomically.
+    /// Replace the journal with `missions`, atomically and durably: the data is
+    /// synced before the rename, and the directory after it, so a power cut
+    /// leaves either the old journal or the new one. (Blocking, on the caller's
+    /// thread: a journal of 1000 missions is a few hundred kB.)
     pub fn save(&self, missions: &[&Mission]) -> Result<(), JournalError> {
         let io = |source| JournalError::Io {
             path: self.path.clone(),
@@ -94,7 +105,13 @@ impl Journal {
         let mut f = std::fs::File::create(&tmp).map_err(io)?;
         f.write_all(&json).map_err(io)?;
         f.sync_all().map_err(io)?;
-        std::fs::rename(&tmp, &self.path).map_err(io)
+        std::fs::rename(&tmp, &self.path).map_err(io)?;
+        if let Some(dir) = self.path.parent() {
+            std::fs::File::open(dir)
+                .and_then(|d| d.sync_all())
+                .map_err(io)?;
+        }
+        Ok(())
     }
 }
 

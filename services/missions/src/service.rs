@@ -380,15 +380,27 @@ impl Executor {
                 self.missions.len()
             );
         }
-        // New ids never repeat a recovered one (a restart in the same second).
-        while self
+        // New ids never repeat a recovered one: the prefix (24 bits of the start
+        // second) can recur, so start past the highest number under it.
+        let prefix = self.id_prefix.clone();
+        let under_prefix = |id: &str| -> Option<u64> {
+            let rest = id.strip_prefix('m').or_else(|| id.strip_prefix('g'))?;
+            let (p, n) = rest.rsplit_once('-')?;
+            if p == prefix {
+                n.parse().ok()
+            } else {
+                None
+            }
+        };
+        let highest = self
             .missions
-            .contains_key(&format!("m{}-{}", self.id_prefix, self.next_id))
-            || self
-                .missions
-                .contains_key(&format!("g{}-{}", self.id_prefix, self.next_id))
-        {
-            self.next_id += 1;
+            .values()
+            .flat_map(|m| [Some(m.id.as_str()), m.group.as_deref()])
+            .flatten()
+            .filter_map(under_prefix)
+            .max();
+        if let Some(n) = highest {
+            self.next_id = self.next_id.max(n + 1);
         }
         self.dirty = left > 0;
         self.save_journal();
@@ -525,6 +537,7 @@ impl Executor {
             (submit.fish.len() > 1).then(|| format!("g{}-{}", self.id_prefix, self.next_id));
         let now = now_s();
         let mut created = Vec::new();
+        let mut first_commands = Vec::new();
         for &fish in &submit.fish {
             let id = format!("m{}-{}", self.id_prefix, self.next_id);
             self.next_id += 1;
@@ -560,8 +573,14 @@ impl Executor {
             self.fish.entry(fish).or_default().active = Some(id.clone());
             self.insert(mission.clone()).await;
             created.push(mission);
-            // All fish of a fleet mission get their command at once, in parallel.
-            self.send(&id, fish, first, true);
+            first_commands.push((id, fish, first));
+        }
+        // On disk before any fish moves: a crash from here on leaves a journal
+        // that tells the next run which fish to stop.
+        self.save_journal();
+        // All fish of a fleet mission get their command at once, in parallel.
+        for (id, fish, gait) in first_commands {
+            self.send(&id, fish, gait, true);
         }
         Ok(created)
     }

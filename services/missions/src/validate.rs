@@ -43,7 +43,7 @@ pub struct MissionError {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub field: Option<String>,
     /// The HTTP status it maps to: 400 bad value, 404 unknown fish or mission,
-    /// 409 conflict, 503 not available.
+    /// 503 not available (the service stopping).
     pub status: u16,
 }
 

@@ -2,7 +2,7 @@
 //! shoal-proto types), and its message encoding.
 //!
 //! - Known JSON keys (`cmd`, `servo`, `telemetry`, `link`, `twin`, `observed`,
-//!   `mission`, `twin/residual`, `fleet/estop`, `recorder/status`): message
+//!   `mission`, `twin/residual`, `twin/placed`, `fleet/estop`, `recorder/status`): message
 //!   encoding `json`, a `jsonschema` schema named `shoal.<Type>`.
 //! - `scene`: message encoding `json`, schema `foxglove.SceneUpdate` (encoding
 //!   `jsonschema`), which is the name Foxglove's 3D panel looks for.
@@ -25,7 +25,8 @@ use std::sync::Arc;
 
 use schemars::Schema;
 use shoal_proto::messages::{
-    Estop, LinkStatus, Mission, ObservedPose, ServoBatch, Telemetry, TwinResidual, TwinSnapshot,
+    Estop, LinkStatus, Mission, ObservedPose, ServoBatch, Telemetry, TwinPlacement, TwinResidual,
+    TwinSnapshot,
 };
 use shoal_proto::schemas;
 use shoal_proto::{Keys, Topic};
@@ -72,6 +73,7 @@ pub struct Catalog {
     mission: SchemaSpec,
     scene: SchemaSpec,
     residual: SchemaSpec,
+    placement: SchemaSpec,
     estop: SchemaSpec,
     status: SchemaSpec,
     status_key: String,
@@ -107,6 +109,7 @@ impl Catalog {
                 ),
             },
             residual: spec("shoal.TwinResidual", &schemas::root::<TwinResidual>()),
+            placement: spec("shoal.TwinPlacement", &schemas::root::<TwinPlacement>()),
             estop: spec("shoal.Estop", &schemas::root::<Estop>()),
             status: spec("shoal.RecorderStatus", &schemas::root::<RecorderStatus>()),
             status_key: keys.recorder_status(),
@@ -140,6 +143,9 @@ impl Catalog {
         if self.is_residual(key) {
             return KeyClass::Json(self.residual.clone());
         }
+        if self.keys.parse_twin_placed(key).is_some() {
+            return KeyClass::Json(self.placement.clone());
+        }
         untyped(encoding)
     }
 
@@ -162,6 +168,7 @@ impl Catalog {
             &self.mission,
             &self.scene,
             &self.residual,
+            &self.placement,
             &self.estop,
             &self.status,
         ]

@@ -18,7 +18,7 @@ use std::time::Duration;
 
 use serde::Serialize;
 use serde_json::Value;
-use shoal_proto::messages::{ObservedPose, ServoBatch, Telemetry, TwinSnapshot};
+use shoal_proto::messages::{ServoBatch, Telemetry, TwinSnapshot};
 use shoal_proto::{FishId, Keys, Topic};
 use tokio::sync::mpsc;
 use tokio::time::Instant;
@@ -175,9 +175,6 @@ pub trait FishTwin {
     /// A servo batch of this fish, in log order: the twin states it yields, or
     /// why it refused the batch (reported, and the re-run goes on).
     fn on_servo(&mut self, batch: &ServoBatch) -> Result<Vec<TwinSnapshot>, String>;
-    /// A tracker's observation of this fish, in log order (the twin service
-    /// starts a twin where the fish is first seen). Ignored unless overridden.
-    fn on_observed(&mut self, _observed: &ObservedPose) {}
 }
 
 /// Where one fish's re-run first differs from its log.
@@ -236,8 +233,6 @@ pub fn rerun_twin(
     let mut predicted: BTreeMap<FishId, u64> = BTreeMap::new();
     let mut unreadable = 0u64;
     let mut cut = Vec::new();
-    // As in the twin service: the latest observation of a fish not yet twinned.
-    let mut seen: BTreeMap<FishId, ObservedPose> = BTreeMap::new();
     for f in files {
         let err = for_each_message(f, |m| {
             let Some((fish, topic)) = keys.parse_fish_key(&m.channel.topic) else {
@@ -250,10 +245,7 @@ pub fn rerun_twin(
                     }
                     if !twins.contains_key(&fish) {
                         match make(fish) {
-                            Ok(mut t) => {
-                                if let Some(o) = seen.remove(&fish) {
-                                    t.on_observed(&o);
-                                }
+                            Ok(t) => {
                                 twins.insert(fish, t);
                             }
                             Err(e) => {
@@ -292,15 +284,6 @@ pub fn rerun_twin(
                         }
                     }
                 }
-                Topic::Observed => match serde_json::from_slice::<ObservedPose>(&m.data) {
-                    Ok(o) => match twins.get_mut(&fish) {
-                        Some(t) => t.on_observed(&o),
-                        None => {
-                            seen.insert(fish, o);
-                        }
-                    },
-                    Err(_) => unreadable += 1,
-                },
                 Topic::Twin => match serde_json::from_slice::<Value>(&m.data) {
                     // Predicted states come from the twin service's clock while
                     // samples are missing: not a function of the log.
@@ -461,16 +444,20 @@ mod tests {
 /// checkpoints before it listens). So each fish's re-run starts at the batch
 /// holding the tick of its first logged confirmed state; earlier batches are
 /// skipped. The re-run uses the service's defaults (calibrated parameters,
-/// start pose, options); a fish the live service resumed from a checkpoint
-/// cannot be reproduced from its start (its first state will differ).
+/// start pose, options) and applies the placements the service recorded on
+/// `twin/placed` (a twin moved to where the tracker first saw its fish) before
+/// the batch whose ticks they preceded; a fish the live service resumed from a
+/// checkpoint cannot be reproduced from its start (its first state will differ).
 pub fn rerun_twin_service(files: &[PathBuf], keys: &Keys) -> Result<TwinReport, ReadError> {
-    use shoal_proto::messages::{ServoBatch, Telemetry, TwinSnapshot, TwinSource};
+    use shoal_proto::messages::{ServoBatch, Telemetry, TwinPlacement, TwinSnapshot, TwinSource};
     use shoal_proto::{FishId, Topic};
     use shoal_twin_service::lockstep::{Lockstep, Pose};
-    use std::collections::BTreeMap;
+    use std::collections::{BTreeMap, VecDeque};
 
-    // Pass 1: the first confirmed tick of every fish's logged twin.
+    // Pass 1: the first confirmed tick of every fish's logged twin, and the
+    // placements the service made (inputs of the twin, applied at their ticks).
     let mut first_tick: BTreeMap<FishId, u64> = BTreeMap::new();
+    let mut placements: BTreeMap<FishId, VecDeque<TwinPlacement>> = BTreeMap::new();
     for f in files {
         crate::read::for_each_message(f, |m| {
             if let Some((fish, Topic::Twin)) = keys.parse_fish_key(&m.channel.topic) {
@@ -480,6 +467,10 @@ pub fn rerun_twin_service(files: &[PathBuf], keys: &Keys) -> Result<TwinReport, 
                         *e = (*e).min(t.tick);
                     }
                 }
+            } else if let Some(fish) = keys.parse_twin_placed(&m.channel.topic) {
+                if let Ok(p) = serde_json::from_slice::<TwinPlacement>(&m.data) {
+                    placements.entry(fish).or_default().push_back(p);
+                }
             }
         })?;
     }
@@ -488,20 +479,26 @@ pub fn rerun_twin_service(files: &[PathBuf], keys: &Keys) -> Result<TwinReport, 
         lockstep: Lockstep,
         /// Skip batches until the one holding this tick (the service's first).
         start_at: Option<u64>,
-        /// The latest observation before then: the service placed its new twin
-        /// there (if it was running).
-        seen: Option<ObservedPose>,
+        /// The service's placements still to apply, in order.
+        placements: VecDeque<TwinPlacement>,
+    }
+    impl Rerun {
+        /// Apply the placements the service made before it stepped batch `b`:
+        /// those taken before any sample, or before a tick `b` steps.
+        fn place_before(&mut self, b: &ServoBatch) {
+            let end = b.first_tick + b.servo_deg.len() as u64;
+            while let Some(p) = self.placements.front() {
+                if p.before_tick.is_some_and(|t| t >= end) {
+                    break;
+                }
+                self.lockstep.apply_placement(p);
+                self.placements.pop_front();
+            }
+        }
     }
     impl FishTwin for Rerun {
         fn on_telemetry(&mut self, t: &Telemetry) {
             self.lockstep.on_telemetry(t)
-        }
-        fn on_observed(&mut self, o: &ObservedPose) {
-            if self.start_at.is_some() {
-                self.seen = Some(o.clone());
-            } else {
-                self.lockstep.on_observed(o);
-            }
         }
         fn on_servo(&mut self, b: &ServoBatch) -> Result<Vec<TwinSnapshot>, String> {
             if let Some(start) = self.start_at {
@@ -509,10 +506,8 @@ pub fn rerun_twin_service(files: &[PathBuf], keys: &Keys) -> Result<TwinReport, 
                     return Ok(Vec::new());
                 }
                 self.start_at = None;
-                if let Some(o) = self.seen.take() {
-                    self.lockstep.on_observed(&o);
-                }
             }
+            self.place_before(b);
             self.lockstep.on_servo(b).map_err(|e| e.to_string())
         }
     }
@@ -522,7 +517,7 @@ pub fn rerun_twin_service(files: &[PathBuf], keys: &Keys) -> Result<TwinReport, 
                 Box::new(Rerun {
                     lockstep,
                     start_at: first_tick.get(&id).copied(),
-                    seen: None,
+                    placements: placements.remove(&id).unwrap_or_default(),
                 }) as Box<dyn FishTwin>
             })
             .map_err(|e| e.to_string())

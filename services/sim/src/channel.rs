@@ -84,7 +84,10 @@ pub struct Air {
 }
 
 impl Air {
-    /// Time the air has carried bytes or switched direction, in all.
+    /// Time the air has carried bytes or switched direction, in all. Every
+    /// direction change counts its turnaround, also when the air was idle long
+    /// enough that it delayed nothing: this is the air's time budget, what a
+    /// fuller link would have to pay.
     pub fn busy(&self) -> Duration {
         self.busy
     }

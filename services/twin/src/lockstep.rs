@@ -24,12 +24,16 @@
 //! its failsafe).
 
 use serde::{Deserialize, Serialize};
-use shoal_proto::messages::{ObservedPose, ServoBatch, Telemetry, TwinSnapshot, TwinSource};
+use shoal_proto::messages::{
+    ObservedPose, ServoBatch, Telemetry, TwinPlacement, TwinSnapshot, TwinSource,
+};
 use shoal_proto::FishId;
 use shoal_twin::gait::{GaitGenerator, DEFAULT_BLEND_S};
 use shoal_twin::{FishParams, Gait, Twin};
 
-/// Format of [`Checkpoint`]; bumped when `Lockstep`'s serialised form changes.
+/// Format of [`Checkpoint`]; bumped when a checkpoint of the previous format can
+/// no longer be read. Fields added with serde defaults (as `at_start` and
+/// `placed` were) keep the format: older checkpoints still load.
 pub const CHECKPOINT_FORMAT: u32 = 1;
 
 /// Where a fish starts when no checkpoint says otherwise.
@@ -143,10 +147,16 @@ pub struct Lockstep {
     /// its start pose, so moving it there changes nothing else about it.
     #[serde(default)]
     at_start: bool,
-    /// Where the twin was placed from an observation, once.
+    /// The last placement from an observation, if any.
     #[serde(default)]
-    placed_from: Option<ObservedPose>,
+    placed: Option<TwinPlacement>,
 }
+
+/// An observation this far (or this many degrees of heading) from where a twin
+/// was placed means the fish was moved by hand before it swam: place it again.
+/// Closer, it is the tracker's noise (millimetres, a degree).
+const REPLACE_BEYOND_M: f64 = 0.05;
+const REPLACE_BEYOND_DEG: f64 = 10.0;
 
 impl Lockstep {
     /// A twin of fish `id` at rest at `start`, with default options.
@@ -178,7 +188,7 @@ impl Lockstep {
             gait: None,
             gait_tick: None,
             at_start: true,
-            placed_from: None,
+            placed: None,
         })
     }
 
@@ -225,29 +235,60 @@ impl Lockstep {
         }
     }
 
-    /// The tracker saw the fish: if the twin has not moved from its start pose
-    /// yet (every servo angle so far 0, so it is exactly at rest there) and has
-    /// not been placed before, put it where the fish is. Returns whether it did.
-    /// A twin at rest steps the same wherever it is, so this gives the same
-    /// states whether the observation comes before or between idle batches.
-    pub fn on_observed(&mut self, o: &ObservedPose) -> bool {
+    /// The tracker saw the fish. If the twin has not moved from its start pose
+    /// yet (every servo angle so far 0, so it is exactly at rest there), put it
+    /// where the fish is: the first time, and again if the fish was moved (an
+    /// observation `REPLACE_BEYOND_M` or `REPLACE_BEYOND_DEG` from the last
+    /// placement). Returns the placement made, for the record: a replay must
+    /// apply it ([`Lockstep::apply_placement`]) rather than re-derive it, since
+    /// another subscriber may see observations and servo batches interleaved
+    /// differently.
+    pub fn on_observed(&mut self, o: &ObservedPose) -> Option<TwinPlacement> {
         let finite = o.x_m.is_finite() && o.y_m.is_finite() && o.heading_deg.is_finite();
-        if o.id != self.id
-            || !self.options.start_from_observed
-            || !self.at_start
-            || self.placed_from.is_some()
-            || !finite
+        if o.id != self.id || !self.options.start_from_observed || !self.at_start || !finite {
+            return None;
+        }
+        if let Some(p) = &self.placed {
+            let q = &p.observed;
+            let moved = (o.x_m - q.x_m).hypot(o.y_m - q.y_m) > REPLACE_BEYOND_M;
+            let turned = (o.heading_deg - q.heading_deg + 540.0).rem_euclid(360.0) - 180.0;
+            if !moved && turned.abs() <= REPLACE_BEYOND_DEG {
+                return None;
+            }
+        }
+        let placement = TwinPlacement {
+            fish: self.id,
+            before_tick: self.next_tick,
+            observed: o.clone(),
+        };
+        self.apply_placement(&placement);
+        Some(placement)
+    }
+
+    /// Apply a recorded placement (a replay): move the twin to its pose, as the
+    /// service did before stepping `before_tick`. Refused for another fish or a
+    /// non-finite pose.
+    pub fn apply_placement(&mut self, p: &TwinPlacement) -> bool {
+        let o = &p.observed;
+        if p.fish != self.id
+            || !(o.x_m.is_finite() && o.y_m.is_finite() && o.heading_deg.is_finite())
         {
             return false;
         }
         self.twin.set_pose(o.x_m, o.y_m, o.heading_deg);
-        self.placed_from = Some(o.clone());
+        self.placed = Some(p.clone());
         true
     }
 
-    /// The observation the twin was placed at, if it was.
-    pub fn placed_from(&self) -> Option<&ObservedPose> {
-        self.placed_from.as_ref()
+    /// The last placement from an observation, if any.
+    pub fn placed(&self) -> Option<&TwinPlacement> {
+        self.placed.as_ref()
+    }
+
+    /// Turn placement from observations on or off (a resumed twin keeps the
+    /// option of its checkpoint unless the service says otherwise).
+    pub fn set_start_from_observed(&mut self, on: bool) {
+        self.options.start_from_observed = on;
     }
 
     /// Step the twin by a batch of servo samples, first filling any gap before it.
@@ -648,18 +689,22 @@ mod tests {
     }
 
     #[test]
-    fn a_twin_at_rest_is_placed_once_where_the_fish_is_seen() {
+    fn a_twin_at_rest_is_placed_where_the_fish_is_seen() {
         let idle = stream(Gait::Stop, 10);
         let batches = stream(swim(), 50);
         // Placed before any sample, or after idle batches: the same states.
         let mut a = Lockstep::new(id(), FishParams::default(), Pose::default()).unwrap();
-        assert!(a.on_observed(&seen(1.2, 0.4, 90.0)));
+        let p = a.on_observed(&seen(1.2, 0.4, 90.0)).expect("placed");
+        assert_eq!(p.before_tick, None);
         assert_eq!(a.latest().x_m, 1.2);
-        assert!(!a.on_observed(&seen(1.3, 0.4, 90.0)), "only once");
+        // Tracker noise does not move it again; a fish moved by hand does.
+        assert!(a.on_observed(&seen(1.203, 0.401, 91.0)).is_none());
         let mut b = Lockstep::new(id(), FishParams::default(), Pose::default()).unwrap();
         let rest = run(&mut b, &idle);
         assert!(rest.iter().all(|s| s.x_m == 0.3 && s.y_m == 0.5));
-        assert!(b.on_observed(&seen(1.2, 0.4, 90.0)));
+        assert!(b.on_observed(&seen(0.9, 0.7, 0.0)).is_some());
+        let moved = b.on_observed(&seen(1.2, 0.4, 90.0)).expect("moved by hand");
+        assert_eq!(moved.before_tick, Some(50));
         let mut a_out = run(&mut a, &idle);
         a_out.extend(run(&mut a, &batches[10..]));
         let b_out = run(&mut b, &batches[10..]);
@@ -668,10 +713,15 @@ mod tests {
             b_out.last().unwrap().y_m > 0.45,
             "it swam from there, heading 90"
         );
+        // A replay applying the recorded placement gets the same states.
+        let mut r = Lockstep::new(id(), FishParams::default(), Pose::default()).unwrap();
+        run(&mut r, &idle);
+        assert!(r.apply_placement(&moved));
+        assert_eq!(run(&mut r, &batches[10..]), b_out);
         // A twin that has swum stays where its model put it.
         let mut c = Lockstep::new(id(), FishParams::default(), Pose::default()).unwrap();
         run(&mut c, &batches[..10]);
-        assert!(!c.on_observed(&seen(1.2, 0.4, 90.0)));
+        assert!(c.on_observed(&seen(1.2, 0.4, 90.0)).is_none());
         // Off, another fish's pose, or a non-finite pose: never.
         let mut d = Lockstep::with_options(
             id(),
@@ -683,13 +733,15 @@ mod tests {
             },
         )
         .unwrap();
-        assert!(!d.on_observed(&seen(1.2, 0.4, 90.0)));
+        assert!(d.on_observed(&seen(1.2, 0.4, 90.0)).is_none());
         let mut e = Lockstep::new(id(), FishParams::default(), Pose::default()).unwrap();
-        assert!(!e.on_observed(&ObservedPose {
-            id: FishId::new(9).unwrap(),
-            ..seen(1.2, 0.4, 90.0)
-        }));
-        assert!(!e.on_observed(&seen(f64::NAN, 0.4, 90.0)));
+        assert!(e
+            .on_observed(&ObservedPose {
+                id: FishId::new(9).unwrap(),
+                ..seen(1.2, 0.4, 90.0)
+            })
+            .is_none());
+        assert!(e.on_observed(&seen(f64::NAN, 0.4, 90.0)).is_none());
         assert_eq!(e.latest().x_m, 0.3);
     }
 

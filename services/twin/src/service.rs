@@ -133,6 +133,7 @@ struct Fish {
     scene_pub: Publisher<'static>,
     residual_pub: Publisher<'static>,
     checkpoint_pub: Publisher<'static>,
+    placed_pub: Publisher<'static>,
 }
 
 async fn json_publisher(session: &Session, key: String) -> Result<Publisher<'static>, TwinError> {
@@ -163,11 +164,12 @@ fn wrap_deg(d: f64) -> f64 {
 }
 
 impl Fish {
-    /// Start the twin where the tracker sees the fish, if it has not swum yet.
-    /// The states before the move are at the old pose: drop them from the
-    /// residual history, and show the new pose at once.
-    fn place_from_observation(&mut self, o: &ObservedPose) {
-        if self.lockstep.on_observed(o) {
+    /// Start the twin where the tracker sees the fish, if it has not swum yet,
+    /// and publish the placement: it is an input of the twin, recorded so a
+    /// replay applies it. The states before the move are at the old pose: drop
+    /// them from the residual history, and show the new pose at once.
+    async fn place_from_observation(&mut self, o: &ObservedPose) {
+        if let Some(p) = self.lockstep.on_observed(o) {
             tracing::info!(
                 fish = %o.id,
                 "twin placed where {} sees the fish: ({:.3}, {:.3}) m, {:.1} deg",
@@ -176,6 +178,7 @@ impl Fish {
                 o.y_m,
                 o.heading_deg
             );
+            put(&self.placed_pub, &p).await;
             self.history.clear();
             self.latest = self.lockstep.latest();
         }
@@ -507,7 +510,7 @@ async fn on_input(
                 match new_fish(id, config, session, resume.remove(&id)).await {
                     Ok(mut f) => {
                         if let Some(o) = seen.remove(&id) {
-                            f.place_from_observation(&o);
+                            f.place_from_observation(&o).await;
                         }
                         fleet.insert(id, f);
                     }
@@ -554,13 +557,11 @@ async fn on_input(
         Input::Observed(bytes) => match serde_json::from_slice::<ObservedPose>(&bytes) {
             Ok(o) => {
                 if let Some(fish) = fleet.get_mut(&o.id) {
-                    fish.place_from_observation(&o);
+                    fish.place_from_observation(&o).await;
                     fish.pending_obs.push_back(o);
                     fish.residuals().await;
-                } else if let Some(c) = resume.get_mut(&o.id) {
-                    // Resumed but not started: it moves only if it never swam.
-                    c.checkpoint.lockstep.on_observed(&o);
                 } else {
+                    // No twin yet (resumed or new): it starts from the latest.
                     seen.insert(o.id, o);
                 }
             }
@@ -576,8 +577,10 @@ async fn new_fish(
     resume: Option<ServiceCheckpoint>,
 ) -> Result<Fish, TwinError> {
     let lockstep = match resume.map(|c| Lockstep::restore(c.checkpoint)) {
-        Some(Ok(l)) => {
+        Some(Ok(mut l)) => {
             tracing::info!(fish = %id, "twin resumed from its checkpoint");
+            // This service's say, not the checkpoint's.
+            l.set_start_from_observed(config.options.start_from_observed);
             l
         }
         other => {
@@ -606,5 +609,6 @@ async fn new_fish(
         scene_pub: json_publisher(session, keys.fish(id, Topic::Scene)).await?,
         residual_pub: json_publisher(session, keys.twin_residual(id)).await?,
         checkpoint_pub: json_publisher(session, keys.twin_checkpoint(id)).await?,
+        placed_pub: json_publisher(session, keys.twin_placed(id)).await?,
     })
 }
