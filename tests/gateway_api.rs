@@ -415,7 +415,9 @@ async fn health_fleet_and_twin_reads() {
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn fish_missions_validate_authorise_and_reach_the_missions_service() {
     let h = Harness::live().await;
-    let swim = r#"{"kind":"swim","frequency_hz":2,"amplitude_deg":40,"duration_s":10}"#;
+    // Slow enough that 10 s of it stays in the tank (the missions service flies
+    // it on the twin first, and refuses a mission that would hit a wall).
+    let swim = r#"{"kind":"swim","frequency_hz":1,"amplitude_deg":30,"duration_s":10}"#;
 
     // Auth: 401 without a token (and says how), 401 with a wrong one, 403 for a viewer.
     let r = h.post("/api/fish/1/missions", None, swim).await;
@@ -446,7 +448,7 @@ async fn fish_missions_validate_authorise_and_reach_the_missions_service() {
     assert_eq!(m.fish, fid(1));
     assert_eq!(m.state, MissionState::Queued, "{}", r.text);
     assert_eq!(r.body["kind"], "swim");
-    assert_eq!(r.body["amplitude_deg"], 40.0);
+    assert_eq!(r.body["amplitude_deg"], 30.0);
     assert_eq!(
         r.headers.get(header::LOCATION).unwrap().to_str().unwrap(),
         format!("/api/missions/{}", m.id)
@@ -577,9 +579,10 @@ async fn fish_missions_validate_authorise_and_reach_the_missions_service() {
     );
     assert_eq!(h.missions_known().await.len(), 1);
 
-    // Turn, goto and stop are accepted.
+    // Turn, goto and stop are accepted (a 30 deg turn: from (0.3, 0.5) m a 90
+    // deg one would reach the wall, and the missions service refuses it).
     for body in [
-        r#"{"kind":"turn","direction":"left","angle_deg":90}"#,
+        r#"{"kind":"turn","direction":"left","angle_deg":30}"#,
         r#"{"kind":"goto","x_m":1.5,"y_m":0.5}"#,
         r#"{"kind":"stop"}"#,
     ] {

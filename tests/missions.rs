@@ -456,3 +456,53 @@ async fn a_restarted_missions_service_keeps_its_list_and_stops_what_a_crash_left
     missions.stop().await;
     rig.shutdown().await;
 }
+
+/// The missions service flies a turn on the twin before it starts it: a right
+/// turn heading along the bottom wall 0.2 m from it would hit the wall, so it is
+/// refused (409, saying where); a left turn, away from the wall, is run.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_turn_the_twin_says_would_hit_the_wall_is_refused() {
+    let physics = shoal_sim::PhysicsConfig {
+        start_x_m: 0.5,
+        start_y_m: 0.2,
+        start_heading_deg: 0.0,
+        ..Default::default()
+    };
+    let rig =
+        Rig::start_tracked_with(1, ChannelConfig::default(), shoal_e2e::timing(), physics).await;
+    let missions = rig.start_missions().await;
+    all_up(&rig, 1).await;
+    let observed = rig.subscribe(1, Topic::Observed).await;
+    wait_for::<shoal_proto::messages::ObservedPose>(&observed, 2 * SECOND, |_| true).await;
+    // The missions service has its own subscription: give it a few poses too.
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let refused = rig
+        .submit(
+            &[1],
+            json!({"kind": "turn", "direction": "right", "angle_deg": 90.0}),
+        )
+        .await
+        .expect_err("a turn into the wall is refused");
+    eprintln!("refused: {refused}");
+    assert_eq!(refused["status"], 409, "{refused}");
+    assert_eq!(refused["field"], "fish", "{refused}");
+    let why = refused["error"].as_str().unwrap_or_default();
+    assert!(why.contains("wall") && why.contains("fish 1"), "{why}");
+    // Nothing was sent: the fish is still straight.
+    assert_eq!(rig.fish(1).status().firmware.commands_applied, 0);
+    let status = rig.subscribe(1, Topic::Mission).await;
+    // (A 90 deg left turn reaches the far wall: it travels ~0.8 m sideways.)
+    let away = rig
+        .submit(
+            &[1],
+            json!({"kind": "turn", "direction": "left", "angle_deg": 45.0}),
+        )
+        .await
+        .unwrap_or_else(|e| panic!("a turn away from the wall is run: {e}"));
+    wait_for::<Mission>(&status, 3 * SECOND, |m| {
+        m.id == away[0].id && m.state == MissionState::Running
+    })
+    .await;
+    missions.stop().await;
+    rig.shutdown().await;
+}

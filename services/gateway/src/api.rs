@@ -302,6 +302,7 @@ async fn submit(state: &AppState, sub: MissionSubmit) -> Result<Vec<Mission>, Pr
         (status = 401, description = "No or a wrong token", body = Problem, content_type = "application/problem+json"),
         (status = 403, description = "A viewer token", body = Problem, content_type = "application/problem+json"),
         (status = 404, description = "Fish never seen", body = Problem, content_type = "application/problem+json"),
+        (status = 409, description = "The twin predicts the mission would take the fish into a wall; says where", body = Problem, content_type = "application/problem+json"),
         (status = 503, description = "The missions service is not answering, or is stopping", body = Problem, content_type = "application/problem+json"),
     ))]
 pub async fn post_fish_mission(
@@ -352,6 +353,7 @@ pub async fn post_fish_mission(
         (status = 401, body = Problem, content_type = "application/problem+json"),
         (status = 403, body = Problem, content_type = "application/problem+json"),
         (status = 404, description = "A fish never seen", body = Problem, content_type = "application/problem+json"),
+        (status = 409, description = "The twin predicts the mission would take one of the fish into a wall", body = Problem, content_type = "application/problem+json"),
         (status = 503, body = Problem, content_type = "application/problem+json"),
     ))]
 pub async fn post_fleet_mission(

@@ -499,56 +499,20 @@ impl Controller {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use shoal_twin::gait::{GaitGenerator, SERVO_RATE_HZ};
     use shoal_twin::{FishParams, Twin};
 
-    /// Closed loop against the calibrated twin: servo at 50 Hz, controller at
-    /// 20 Hz, each new gait applied at once (a perfect radio).
+    /// Closed loop against the calibrated twin (`predict::fly`).
     fn fly(request: MissionRequest, start: Pose, max_s: f64) -> (Step, Twin, f64) {
-        let params = FishParams::default();
-        let mut twin = Twin::new(params.clone()).unwrap();
-        twin.set_pose(start.x_m, start.y_m, start.heading_deg);
-        let mut gen = GaitGenerator::new(params.active_body);
-        let mut ctl = Controller::new(request, ControlParams::default());
-        gen.set(ctl.first_gait());
-        ctl.started_with(ctl.first_gait());
-        let dt = 1.0 / f64::from(SERVO_RATE_HZ);
-        let mut t = 0.0;
-        let mut n = 0u64;
-        while t < max_s {
-            let s = twin.step(gen.next_servo_deg(), dt).clone();
-            t += dt;
-            n += 1;
-            // Controller at 25 Hz (every other servo frame).
-            if n % 2 == 0 {
-                if std::env::var("TRACE").is_ok() && n % 10 == 0 {
-                    eprintln!(
-                        "t={t:.2} h={:.1} phase={:?} beats={}",
-                        s.heading_unwrapped_deg, ctl.turn, ctl.beats
-                    );
-                }
-                let pose = Pose {
-                    x_m: s.x_m,
-                    y_m: s.y_m,
-                    heading_deg: s.heading_deg,
-                };
-                match ctl.step(t, Some(pose)) {
-                    Step::Run(Some(g)) => gen.set(g),
-                    Step::Run(None) => {}
-                    done => {
-                        if let Step::Done(g) = &done {
-                            gen.set(*g);
-                        }
-                        // Let the fish come to rest, then report.
-                        for _ in 0..100 {
-                            twin.step(gen.next_servo_deg(), dt);
-                        }
-                        return (done, twin, t);
-                    }
-                }
-            }
-        }
-        (Step::Fail("test ran out of time".into()), twin, t)
+        let f = crate::predict::fly(
+            request,
+            start,
+            ControlParams::default(),
+            &FishParams::default(),
+            max_s,
+            |_, _| {},
+        )
+        .unwrap();
+        (f.end, f.twin, f.t_s)
     }
 
     #[test]

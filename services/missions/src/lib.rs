@@ -7,7 +7,9 @@
 //! queued -> running -> succeeded | failed | aborted, with a reason. A new mission
 //! for a fish replaces (aborts) its running one. Link loss and the geofence (the
 //! tank walls) fail a mission and stop the fish. Out-of-range requests are refused
-//! with an error naming the field and the limit.
+//! with an error naming the field and the limit; a turn, goto or bounded swim
+//! the twin predicts would take the fish into a wall is refused (409) before
+//! any command goes out (`predict`).
 //!
 //! On Zenoh: queryables `shoal/missions/new` (payload `MissionSubmit`, reply the
 //! created missions or an error `{"error","field","status"}`), `shoal/missions/list`
@@ -20,6 +22,8 @@
 //! - [`validate`]: limits and the tank; errors that name the field.
 //! - [`service`]: the executor and its Zenoh endpoints; `run(config, session, shutdown)`.
 //! - [`journal`]: the missions on disk, for restarts.
+//! - [`predict`]: a mission flown ahead on the twin (closed loop), to refuse
+//!   one that would drive the fish into a wall.
 //!
 //! # Known limitations
 //! - Without a state directory, mission state lives in memory: a restarted
@@ -33,6 +37,7 @@
 
 pub mod control;
 pub mod journal;
+pub mod predict;
 pub mod service;
 pub mod validate;
 

@@ -10,8 +10,8 @@ use std::path::PathBuf;
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
 use shoal_proto::messages::{
-    CmdOutcome, CmdState, Estop, LinkState, LinkStatus, Mission, MissionState, MissionSubmit,
-    ObservedPose, TwinSnapshot,
+    CmdOutcome, CmdState, Estop, LinkState, LinkStatus, Mission, MissionRequest, MissionState,
+    MissionSubmit, ObservedPose, TwinSnapshot,
 };
 use shoal_proto::{FishId, Gait, Keys, Topic};
 use tokio::sync::{mpsc, oneshot};
@@ -22,6 +22,7 @@ use zenoh::Session;
 
 use crate::control::{ControlParams, Controller, Pose, Step};
 use crate::journal::{Journal, JournalError};
+use crate::predict;
 use crate::validate::{validate, MissionError, Tank};
 
 #[derive(Debug, Clone)]
@@ -42,6 +43,10 @@ pub struct MissionsConfig {
     /// Keep the missions here (`missions.json`), so a restart still lists them
     /// and stops the fish a crash left on a mission. None: in memory only.
     pub state_dir: Option<PathBuf>,
+    /// Fly each turn, goto and bounded swim on the twin first (`predict.rs`),
+    /// from rest at the fish's pose, and refuse it (409) if the twin's head or
+    /// nose would pass a wall by more than this. None: no prediction.
+    pub refuse_beyond_wall_m: Option<f64>,
 }
 
 impl Default for MissionsConfig {
@@ -56,6 +61,7 @@ impl Default for MissionsConfig {
             cmd_timeout: Duration::from_secs(8),
             history: 1000,
             state_dir: None,
+            refuse_beyond_wall_m: Some(0.02),
         }
     }
 }
@@ -533,6 +539,7 @@ impl Executor {
                 ));
             }
         }
+        self.predict_walls(&submit)?;
         let group =
             (submit.fish.len() > 1).then(|| format!("g{}-{}", self.id_prefix, self.next_id));
         let now = now_s();
@@ -583,6 +590,65 @@ impl Executor {
             self.send(&id, fish, gait, true);
         }
         Ok(created)
+    }
+
+    /// Refuse a mission the twin says would take a fish into a wall: fly it
+    /// ahead, from rest at the fish's freshest pose (a fish with none is not
+    /// checked), with the executor's own controller.
+    fn predict_walls(&self, submit: &MissionSubmit) -> Result<(), MissionError> {
+        let Some(tolerance) = self.config.refuse_beyond_wall_m else {
+            return Ok(());
+        };
+        let max_s = match submit.mission {
+            MissionRequest::Turn { .. } => 30.0,
+            MissionRequest::Goto { .. } => 60.0,
+            MissionRequest::Swim {
+                duration_s: Some(d),
+                ..
+            } => d + 1.0,
+            MissionRequest::Swim {
+                distance_m: Some(_),
+                ..
+            } => 60.0,
+            // Open-ended swims and stops: nothing to fly ahead.
+            _ => return Ok(()),
+        };
+        let params = shoal_twin::FishParams::default();
+        let tank = (self.config.tank.length_m, self.config.tank.width_m);
+        for &fish in &submit.fish {
+            let Some(start) = self.pose(fish) else {
+                continue;
+            };
+            let exit = predict::first_exit(
+                submit.mission,
+                start,
+                self.config.control,
+                &params,
+                tank,
+                tolerance,
+                max_s,
+            )
+            .map_err(|e| MissionError::bad("mission", format!("cannot fly it on the twin: {e}")))?;
+            if let Some(e) = exit {
+                return Err(MissionError::conflict(
+                    "fish",
+                    format!(
+                        "the twin predicts fish {fish} would reach the wall at ({:.2}, {:.2}) m \
+                         {:.1} s into this mission, from ({:.2}, {:.2}) m heading {:.0} deg \
+                         (the tank is {} x {} m); move it away from the wall first",
+                        e.x_m,
+                        e.y_m,
+                        e.t_s,
+                        start.x_m,
+                        start.y_m,
+                        start.heading_deg,
+                        tank.0,
+                        tank.1
+                    ),
+                ));
+            }
+        }
+        Ok(())
     }
 
     async fn insert(&mut self, mission: Mission) {

@@ -43,7 +43,8 @@ pub struct MissionError {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub field: Option<String>,
     /// The HTTP status it maps to: 400 bad value, 404 unknown fish or mission,
-    /// 503 not available (the service stopping).
+    /// 409 the fish's situation forbids it (the twin predicts a wall), 503 not
+    /// available (the service stopping).
     pub status: u16,
 }
 
@@ -60,6 +61,13 @@ impl MissionError {
             error,
             field: Some(field.to_string()),
             status: 404,
+        }
+    }
+    pub fn conflict(field: &str, error: String) -> Self {
+        Self {
+            error,
+            field: Some(field.to_string()),
+            status: 409,
         }
     }
 }
