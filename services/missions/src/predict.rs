@@ -94,8 +94,9 @@ pub struct Exit {
 }
 
 /// Fly `request` and report the first instant the fish's head (O') or nose
-/// goes beyond `[0, length] x [0, width]` widened by `tolerance_m` (the model's
-/// error: a twin is not the fish), or None if it stays inside.
+/// goes beyond `[0, length] x [0, width]` by more than `tolerance_m` (the
+/// model's error: a twin is not the fish) and further than it was at the start
+/// (a fish already nosing a wall may still be turned away from it), or None.
 pub fn first_exit(
     request: MissionRequest,
     start: Pose,
@@ -106,26 +107,29 @@ pub fn first_exit(
     max_s: f64,
 ) -> Result<Option<Exit>, String> {
     let (length, width) = tank;
-    let outside = |p: [f64; 2]| {
-        p[0] < -tolerance_m
-            || p[1] < -tolerance_m
-            || p[0] > length + tolerance_m
-            || p[1] > width + tolerance_m
-    };
+    // How far a point is beyond the nearest wall (negative: inside).
+    let beyond = |p: [f64; 2]| (-p[0]).max(p[0] - length).max(-p[1]).max(p[1] - width);
+    let mut allowed: Option<f64> = None;
     let mut exit = None;
     fly(request, start, control, params, max_s, |t, s| {
-        if exit.is_none() {
-            let nose = s.midline_m.first().copied().unwrap_or([s.x_m, s.y_m]);
-            for p in [[s.x_m, s.y_m], nose] {
-                if outside(p) {
-                    exit = Some(Exit {
-                        t_s: t,
-                        x_m: p[0],
-                        y_m: p[1],
-                    });
-                    break;
-                }
-            }
+        if exit.is_some() {
+            return;
+        }
+        let head = [s.x_m, s.y_m];
+        let nose = s.midline_m.first().copied().unwrap_or(head);
+        let worst = beyond(head).max(beyond(nose));
+        let allowed = *allowed.get_or_insert(worst.max(0.0) + tolerance_m);
+        if worst > allowed {
+            let p = if beyond(head) >= beyond(nose) {
+                head
+            } else {
+                nose
+            };
+            exit = Some(Exit {
+                t_s: t,
+                x_m: p[0],
+                y_m: p[1],
+            });
         }
     })?;
     Ok(exit)
@@ -183,6 +187,24 @@ mod tests {
         )
         .unwrap();
         assert_eq!(none, None);
+        // Only going further out counts: a fish whose nose is already 7 cm past
+        // the end wall (the twin knows no walls) and stays put is not refused.
+        let at_wall = Pose {
+            x_m: 1.95,
+            y_m: 0.5,
+            heading_deg: 0.0,
+        };
+        let stay = first_exit(MissionRequest::Stop, at_wall, c, &p, (2.0, 1.0), 0.02, 5.0);
+        assert_eq!(stay.unwrap(), None);
+        let on = MissionRequest::Swim {
+            frequency_hz: 1.5,
+            amplitude_deg: 30.0,
+            bias_deg: 0.0,
+            duration_s: Some(2.0),
+            distance_m: None,
+        };
+        let further = first_exit(on, at_wall, c, &p, (2.0, 1.0), 0.02, 5.0).unwrap();
+        assert!(further.is_some_and(|e| e.x_m > 2.09), "{further:?}");
     }
 
     #[test]
