@@ -36,7 +36,7 @@ fn main() {
         100.0,
         |t, s| {
             n += 1;
-            if n % 25 == 0 {
+            if n.is_multiple_of(25) {
                 println!(
                     "t={t:5.2} x={:.2} y={:.2} h={:7.1} v={:.2}",
                     s.x_m, s.y_m, s.heading_unwrapped_deg, s.speed_m_s

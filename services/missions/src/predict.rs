@@ -51,7 +51,7 @@ pub fn fly(
         t += dt;
         n += 1;
         on_state(t, s);
-        if n % 2 != 0 {
+        if !n.is_multiple_of(2) {
             continue;
         }
         let pose = Pose {

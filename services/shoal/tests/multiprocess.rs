@@ -212,7 +212,17 @@ fn the_system_as_separate_processes_survives_a_twin_crash_and_a_gateway_restart(
     assert_eq!(status, 401, "writes need the operator token");
     // ~0.2 m/s for 6 s: about 1.2 m from x = 0.3, inside the 2 m tank.
     let swim = serde_json::json!({"kind": "swim", "frequency_hz": 1.5, "amplitude_deg": 30.0, "duration_s": 6.0});
-    let (status, body) = http(http_a, "POST", "/api/fish/1/missions", Some(&swim), true);
+    // The missions process learns of a fish from the bridge's link status (1 Hz),
+    // on its own subscription: it may not know fish 1 yet although the gateway
+    // does (404 "no bridge has reported it"). Anything else is a failure.
+    let (status, body) = until(
+        Duration::from_secs(5),
+        "the missions service to know fish 1",
+        || {
+            let (status, body) = http(http_a, "POST", "/api/fish/1/missions", Some(&swim), true);
+            (status != 404 || !body.contains("no bridge has reported it")).then_some((status, body))
+        },
+    );
     assert_eq!(status, 201, "{body}");
     let mission: Value = serde_json::from_str(&body).unwrap();
     let id = mission["id"].as_str().unwrap().to_string();
