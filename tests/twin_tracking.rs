@@ -403,8 +403,12 @@ async fn a_new_twin_starts_where_the_tracker_sees_the_fish() {
     let twin_sub = rig.subscribe(1, Topic::Twin).await;
     let observed = rig.subscribe(1, Topic::Observed).await;
     link_up(&rig).await;
-    let t0 = wait_for::<TwinSnapshot>(&twin_sub, 5 * SECOND, |s| s.source == TwinSource::Confirmed)
-        .await;
+    // The twin starts at the default pose; the tracker's first sighting (at
+    // 30 Hz, usually before the twin's first batch) moves it.
+    let t0 = wait_for::<TwinSnapshot>(&twin_sub, 5 * SECOND, |s| {
+        s.source == TwinSource::Confirmed && dist((s.x_m, s.y_m), (0.3, 0.5)) > 0.5
+    })
+    .await;
     println!(
         "twin starts at ({:.4}, {:.4}) heading {:.2}",
         t0.x_m, t0.y_m, t0.heading_deg
