@@ -10,8 +10,8 @@ use std::time::Duration;
 use serde_json::{json, Value};
 use shoal_e2e::{free_port, peer_connected_to, zenoh_pair, Rig};
 use shoal_proto::messages::{
-    Estop, Mission, MissionRequest, MissionState, ObservedPose, TwinResidual, TwinSnapshot,
-    TwinSource,
+    CmdState, Estop, Mission, MissionRequest, MissionState, ObservedPose, TwinResidual,
+    TwinSnapshot, TwinSource,
 };
 use shoal_proto::{FishId, Topic};
 use shoal_recorder::read::{for_each_message, info, recover};
@@ -169,6 +169,10 @@ async fn a_recorded_multi_fish_session_holds_every_published_message() {
             .await
             .unwrap();
     }
+    // A command sent as a query (the missions service's way): its reply reaches
+    // only the asker, but the bridge also puts the outcome, for the log.
+    let asked = rig.command(2, json!({"kind": "stop"}), 5 * SECOND).await;
+    assert_eq!(asked.state, CmdState::Acked, "{asked:?}");
     for i in 0..300 {
         put_json(&rig.bridge_session, "shoal/test/seq", &json!({"i": i})).await;
     }
@@ -250,6 +254,14 @@ async fn a_recorded_multi_fish_session_holds_every_published_message() {
         }
     }
     assert_eq!(recorded["shoal/test/seq"], 300);
+    // Fish 2's outcomes: its swim (a put), superseded or acked, and the stop
+    // asked as a query, acked; both on record with the CmdOutcome schema.
+    assert!(
+        recorded
+            .get("shoal/fish/2/cmd/outcome")
+            .is_some_and(|n| *n >= 2),
+        "{recorded:?}"
+    );
 
     // Schemas validate the messages they describe, for every type.
     assert!(invalid.is_empty(), "{invalid:#?}");
@@ -264,6 +276,7 @@ async fn a_recorded_multi_fish_session_holds_every_published_message() {
         "shoal.Mission",
         "shoal.Estop",
         "shoal.RecorderStatus",
+        "shoal.CmdOutcome",
         "foxglove.SceneUpdate",
     ] {
         assert!(

@@ -135,6 +135,19 @@ impl Keys {
         format!("{}/missions/abort", self.root)
     }
 
+    /// `{root}/fish/{id}/cmd/outcome`: what became of every command the bridge
+    /// took for this fish, as a put or as a query (`CmdOutcome`). Queries are not
+    /// recorded; this is how a log holds the missions' commands.
+    pub fn cmd_outcome(&self, id: FishId) -> String {
+        format!("{}/fish/{}/cmd/outcome", self.root, id)
+    }
+
+    /// The fish of a `cmd/outcome` key.
+    pub fn parse_cmd_outcome(&self, key: &str) -> Option<FishId> {
+        let id = self.fish_id_of(key)?;
+        (self.cmd_outcome(id) == key).then_some(id)
+    }
+
     /// `{root}/fish/{id}/twin/placed`: where the twin service placed a new twin
     /// from a tracker's observation (`TwinPlacement`).
     pub fn twin_placed(&self, id: FishId) -> String {

@@ -49,6 +49,8 @@ struct Outputs {
     link: Publisher<'static>,
     radio_rx: Publisher<'static>,
     radio_tx: Publisher<'static>,
+    /// Every command's outcome (a query's reply is not recorded; this is).
+    cmd_outcome: Publisher<'static>,
 }
 
 pub(crate) struct Link {
@@ -118,6 +120,10 @@ impl Link {
             link: json(Topic::Link).await?,
             radio_rx: bin(Topic::RadioRx).await?,
             radio_tx: bin(Topic::RadioTx).await?,
+            cmd_outcome: session
+                .declare_publisher(keys.cmd_outcome(id))
+                .encoding(Encoding::APPLICATION_JSON)
+                .await?,
         };
         // The ground's epoch is the UNIX time: a restarted bridge numbers its frames
         // above any frame a previous run sent (docs/protocol.md, replay protection).
@@ -192,7 +198,7 @@ impl Link {
                         PortEnd::Shutdown => break,
                         PortEnd::Lost(why) => {
                             tracing::warn!(fish = %id, port = %self.cfg.port, "port lost: {why}");
-                            self.fail_pending("the serial port went away");
+                            self.fail_pending("the serial port went away").await;
                             self.set_lost(format!("port lost: {why}")).await;
                         }
                     }
@@ -220,7 +226,7 @@ impl Link {
                         return;
                     }
                     _ = tokio::time::sleep_until(wake) => break,
-                    Some(req) = cmds.recv() => self.refuse(req, "the serial port is not open"),
+                    Some(req) = cmds.recv() => self.refuse(req, "the serial port is not open").await,
                 }
             }
         }
@@ -228,7 +234,7 @@ impl Link {
     }
 
     async fn shutdown(&mut self) {
-        self.fail_pending("the bridge is shutting down");
+        self.fail_pending("the bridge is shutting down").await;
         self.set_lost("bridge stopped".into()).await;
     }
 
@@ -327,7 +333,8 @@ impl Link {
                 CmdState::Superseded,
                 None,
                 Some("a newer command replaced it".into()),
-            );
+            )
+            .await;
         }
         let cmd_id = self.next_cmd_id;
         self.next_cmd_id = self.next_cmd_id.wrapping_add(1);
@@ -360,7 +367,7 @@ impl Link {
                 self.cfg.id, p.attempts
             );
             tracing::warn!(fish = %self.cfg.id, cmd_id = p.cmd_id, "{why}");
-            self.finish(p, CmdState::Failed, None, Some(why));
+            self.finish(p, CmdState::Failed, None, Some(why)).await;
             return Ok(());
         }
         p.attempts += 1;
@@ -371,7 +378,7 @@ impl Link {
         self.send(wr, msg).await
     }
 
-    fn finish(
+    async fn finish(
         &mut self,
         p: Pending,
         state: CmdState,
@@ -383,39 +390,55 @@ impl Link {
             CmdState::Failed | CmdState::Refused => self.status.cmds_failed += 1,
             CmdState::Superseded => {}
         }
+        let outcome = CmdOutcome {
+            fish: self.cfg.id,
+            cmd_id: p.cmd_id,
+            state,
+            code,
+            attempts: p.attempts,
+            gait: p.gait,
+            error,
+        };
+        self.publish_outcome(&outcome).await;
         if let Some(reply) = p.reply {
-            let outcome = CmdOutcome {
-                fish: self.cfg.id,
-                cmd_id: p.cmd_id,
-                state,
-                code,
-                attempts: p.attempts,
-                gait: p.gait,
-                error,
-            };
             let _ = reply.send(outcome);
         }
     }
 
-    fn fail_pending(&mut self, why: &str) {
-        if let Some(p) = self.pending.take() {
-            self.finish(p, CmdState::Failed, None, Some(why.to_string()));
+    /// On `cmd/outcome`, for the log: a query's reply reaches only its asker.
+    async fn publish_outcome(&self, outcome: &CmdOutcome) {
+        match serde_json::to_vec(outcome) {
+            Ok(json) => {
+                if let Err(e) = self.out.cmd_outcome.put(json).await {
+                    tracing::warn!(fish = %self.cfg.id, "cannot publish a command outcome: {e}");
+                }
+            }
+            Err(e) => tracing::error!("cannot encode a command outcome: {e}"),
         }
     }
 
-    fn refuse(&mut self, req: CmdRequest, why: &str) {
+    async fn fail_pending(&mut self, why: &str) {
+        if let Some(p) = self.pending.take() {
+            self.finish(p, CmdState::Failed, None, Some(why.to_string()))
+                .await;
+        }
+    }
+
+    async fn refuse(&mut self, req: CmdRequest, why: &str) {
         self.status.cmds_failed += 1;
+        let message = Message::command(0, &req.gait);
+        let outcome = CmdOutcome {
+            fish: self.cfg.id,
+            cmd_id: 0,
+            state: CmdState::Failed,
+            code: None,
+            attempts: 0,
+            gait: message.commanded_gait().unwrap_or(req.gait),
+            error: Some(why.to_string()),
+        };
+        self.publish_outcome(&outcome).await;
         if let Some(reply) = req.reply {
-            let message = Message::command(0, &req.gait);
-            let _ = reply.send(CmdOutcome {
-                fish: self.cfg.id,
-                cmd_id: 0,
-                state: CmdState::Failed,
-                code: None,
-                attempts: 0,
-                gait: message.commanded_gait().unwrap_or(req.gait),
-                error: Some(why.to_string()),
-            });
+            let _ = reply.send(outcome);
         }
     }
 
@@ -455,10 +478,11 @@ impl Link {
                     if let Some(p) = self.pending.take() {
                         if code == AckCode::Ok {
                             self.acked_gait = Some(p.gait);
-                            self.finish(p, CmdState::Acked, Some(code), None);
+                            self.finish(p, CmdState::Acked, Some(code), None).await;
                         } else {
                             let why = format!("fish {} refused the command: {code:?}", self.cfg.id);
-                            self.finish(p, CmdState::Refused, Some(code), Some(why));
+                            self.finish(p, CmdState::Refused, Some(code), Some(why))
+                                .await;
                         }
                     }
                 }

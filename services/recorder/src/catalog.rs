@@ -2,7 +2,8 @@
 //! shoal-proto types), and its message encoding.
 //!
 //! - Known JSON keys (`cmd`, `servo`, `telemetry`, `link`, `twin`, `observed`,
-//!   `mission`, `twin/residual`, `twin/placed`, `fleet/estop`, `recorder/status`): message
+//!   `mission`, `twin/residual`, `twin/placed`, `cmd/outcome`, `fleet/estop`,
+//!   `recorder/status`): message
 //!   encoding `json`, a `jsonschema` schema named `shoal.<Type>`.
 //! - `scene`: message encoding `json`, schema `foxglove.SceneUpdate` (encoding
 //!   `jsonschema`), which is the name Foxglove's 3D panel looks for.
@@ -25,8 +26,8 @@ use std::sync::Arc;
 
 use schemars::Schema;
 use shoal_proto::messages::{
-    Estop, LinkStatus, Mission, ObservedPose, ServoBatch, Telemetry, TwinPlacement, TwinResidual,
-    TwinSnapshot,
+    CmdOutcome, Estop, LinkStatus, Mission, ObservedPose, ServoBatch, Telemetry, TwinPlacement,
+    TwinResidual, TwinSnapshot,
 };
 use shoal_proto::schemas;
 use shoal_proto::{Keys, Topic};
@@ -74,6 +75,7 @@ pub struct Catalog {
     scene: SchemaSpec,
     residual: SchemaSpec,
     placement: SchemaSpec,
+    outcome: SchemaSpec,
     estop: SchemaSpec,
     status: SchemaSpec,
     status_key: String,
@@ -110,6 +112,7 @@ impl Catalog {
             },
             residual: spec("shoal.TwinResidual", &schemas::root::<TwinResidual>()),
             placement: spec("shoal.TwinPlacement", &schemas::root::<TwinPlacement>()),
+            outcome: spec("shoal.CmdOutcome", &schemas::root::<CmdOutcome>()),
             estop: spec("shoal.Estop", &schemas::root::<Estop>()),
             status: spec("shoal.RecorderStatus", &schemas::root::<RecorderStatus>()),
             status_key: keys.recorder_status(),
@@ -146,6 +149,9 @@ impl Catalog {
         if self.keys.parse_twin_placed(key).is_some() {
             return KeyClass::Json(self.placement.clone());
         }
+        if self.keys.parse_cmd_outcome(key).is_some() {
+            return KeyClass::Json(self.outcome.clone());
+        }
         untyped(encoding)
     }
 
@@ -169,6 +175,7 @@ impl Catalog {
             &self.scene,
             &self.residual,
             &self.placement,
+            &self.outcome,
             &self.estop,
             &self.status,
         ]
