@@ -191,13 +191,7 @@ async fn twin_states_recomputed_from_the_servo_stream_are_bit_identical() {
             let b: ServoBatch = serde_json::from_slice(&bytes).unwrap();
             started |= b.first_tick == origin;
             if started {
-                let end = b.first_tick + b.servo_deg.len() as u64;
-                while placements
-                    .front()
-                    .is_some_and(|p| p.before_tick.is_none_or(|t| t < end))
-                {
-                    replay.apply_placement(&placements.pop_front().unwrap());
-                }
+                replay.apply_placements_before(&mut placements, &b);
                 for s in replay.on_servo(&b).unwrap() {
                     replayed.push(serde_json::to_vec(&s).unwrap());
                 }

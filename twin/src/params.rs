@@ -252,10 +252,6 @@ pub struct HydroParams {
     /// turn keeps the paper's ~38 deg per beat + restore cycle: without it the
     /// head coasts on through the restore (58 deg per cycle).
     pub yaw_damping_n_m_s: f64,
-    /// Yaw damping per unit forward speed (N m s/rad per m/s): the pectoral
-    /// fins (Section II: "a pair of mechanical pectoral fins") resist yaw with a
-    /// lift proportional to the speed they move at.
-    pub fin_yaw_damping_n_s2: f64,
     /// Kelvin-Voigt time constant of the silicone: joint damping c_i = K_i t_d.
     /// 8 ms is a loss factor of 2 pi 3 Hz t_d = 0.15 at 3 Hz, within the 0.1-0.3
     /// of cast silicone rubbers; the upper half of that range lets the tail lag
@@ -271,7 +267,6 @@ impl Default for HydroParams {
             crossflow_drag_coefficient: 2.0,
             surge_added_mass_ratio: 0.1,
             yaw_damping_n_m_s: 0.01,
-            fin_yaw_damping_n_s2: 0.0,
             structural_damping_s: 0.008,
         }
     }

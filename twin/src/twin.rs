@@ -450,10 +450,7 @@ impl Twin {
             * front
             * nu[0]
             * nu[0].abs();
-        // Yaw damping: a constant part, and the pectoral fins' part, whose lift
-        // grows with the speed the fish carries them through the water at.
-        let hy = &self.params.hydro;
-        f[2] -= (hy.yaw_damping_n_m_s + hy.fin_yaw_damping_n_s2 * nu[0].abs()) * nu[2];
+        f[2] -= self.params.hydro.yaw_damping_n_m_s * nu[2];
 
         // energy bookkeeping (Lighthill: useful = thrust x speed, lost = wake energy flux)
         let p_wake = 0.5 * m_te * w * w * u_t.max(0.0);

@@ -482,20 +482,6 @@ pub fn rerun_twin_service(files: &[PathBuf], keys: &Keys) -> Result<TwinReport, 
         /// The service's placements still to apply, in order.
         placements: VecDeque<TwinPlacement>,
     }
-    impl Rerun {
-        /// Apply the placements the service made before it stepped batch `b`:
-        /// those taken before any sample, or before a tick `b` steps.
-        fn place_before(&mut self, b: &ServoBatch) {
-            let end = b.first_tick + b.servo_deg.len() as u64;
-            while let Some(p) = self.placements.front() {
-                if p.before_tick.is_some_and(|t| t >= end) {
-                    break;
-                }
-                self.lockstep.apply_placement(p);
-                self.placements.pop_front();
-            }
-        }
-    }
     impl FishTwin for Rerun {
         fn on_telemetry(&mut self, t: &Telemetry) {
             self.lockstep.on_telemetry(t)
@@ -507,7 +493,8 @@ pub fn rerun_twin_service(files: &[PathBuf], keys: &Keys) -> Result<TwinReport, 
                 }
                 self.start_at = None;
             }
-            self.place_before(b);
+            self.lockstep
+                .apply_placements_before(&mut self.placements, b);
             self.lockstep.on_servo(b).map_err(|e| e.to_string())
         }
     }

@@ -280,6 +280,24 @@ impl Lockstep {
         true
     }
 
+    /// Replay: apply, from the front of `placements` (the service's, recorded in
+    /// order), those it made before stepping `batch`: taken before any sample,
+    /// or before a tick the batch steps. Call before [`Lockstep::on_servo`].
+    pub fn apply_placements_before(
+        &mut self,
+        placements: &mut std::collections::VecDeque<TwinPlacement>,
+        batch: &ServoBatch,
+    ) {
+        let end = batch.first_tick + batch.servo_deg.len() as u64;
+        while let Some(p) = placements.front() {
+            if p.before_tick.is_some_and(|t| t >= end) {
+                break;
+            }
+            self.apply_placement(p);
+            placements.pop_front();
+        }
+    }
+
     /// The last placement from an observation, if any.
     pub fn placed(&self) -> Option<&TwinPlacement> {
         self.placed.as_ref()
