@@ -811,12 +811,18 @@ async fn estop_reaches_zenoh_and_needs_the_operator() {
         StatusCode::FORBIDDEN,
         None,
     );
-    problem(
-        &h.post("/api/fleet/estop", Some(OPERATOR), r#"{"why":1}"#)
-            .await,
-        StatusCode::BAD_REQUEST,
-        None,
-    );
+    // An odd body never stops the stop: it is ignored, and the answer says so.
+    let r = h
+        .post("/api/fleet/estop", Some(OPERATOR), r#"{"why":1}"#)
+        .await;
+    assert_eq!(r.status, StatusCode::ACCEPTED, "{}", r.text);
+    assert!(r.body["body_ignored"].is_string(), "{}", r.text);
+    let s = tokio::time::timeout(Duration::from_secs(5), sub.recv_async())
+        .await
+        .expect("the e-stop with an odd body reaches Zenoh")
+        .unwrap();
+    let e: Estop = serde_json::from_slice(&s.payload().to_bytes()).unwrap();
+    assert_eq!(e.reason.as_deref(), Some("e-stop from the REST API"));
     let r = h
         .post("/api/fleet/estop", Some(OPERATOR), r#"{"reason":"test"}"#)
         .await;
@@ -846,6 +852,110 @@ async fn estop_reaches_zenoh_and_needs_the_operator() {
         r.text
     );
     // ... and the bridge stopped the fish.
+    wait_fish(h.rig().fish(1), Duration::from_secs(5), "stopped", |s| {
+        s.firmware.gait == Some(Gait::Stop)
+    })
+    .await;
+    h.close().await;
+}
+
+/// Raw HTTP/1.1 over a socket that the client closes (or half-closes) right after
+/// sending, without reading the answer: what a panic button or `curl ... &` does.
+async fn send_and_hang_up(addr: std::net::SocketAddr, request: &str, half_close: bool) {
+    use tokio::io::AsyncWriteExt;
+    let mut s = tokio::net::TcpStream::connect(addr).await.unwrap();
+    s.write_all(request.as_bytes()).await.unwrap();
+    if half_close {
+        s.shutdown().await.unwrap();
+    }
+    drop(s);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_estop_or_abort_from_a_client_that_hangs_up_at_once_is_still_carried_out() {
+    let h = Harness::live().await;
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let addr = listener.local_addr().unwrap();
+    tokio::spawn(shoal_gateway::serve(
+        h.state.clone(),
+        listener,
+        h.shutdown.child_token(),
+    ));
+    let auth = format!("Authorization: Bearer {OPERATOR}\r\n");
+
+    // An abort sent by a client that closes at once still aborts the mission.
+    let r = h
+        .post(
+            "/api/fish/1/missions",
+            Some(OPERATOR),
+            r#"{"kind":"swim","frequency_hz":1,"amplitude_deg":20}"#,
+        )
+        .await;
+    assert_eq!(r.status, StatusCode::CREATED, "{}", r.text);
+    let id = r.body["id"].as_str().unwrap().to_string();
+    h.get_until("/api/fish/1", "running its mission", |b| {
+        b["mission"]["id"] == id.as_str() && b["mission"]["state"] == "running"
+    })
+    .await;
+    send_and_hang_up(
+        addr,
+        &format!("DELETE /api/missions/{id} HTTP/1.1\r\nHost: x\r\n{auth}\r\n"),
+        true,
+    )
+    .await;
+    h.get_until(&format!("/api/missions/{id}"), "aborted", |b| {
+        b["state"] == "aborted"
+    })
+    .await;
+
+    // Every e-stop is published, whatever its body and however the client leaves.
+    let sub = h.feeder.declare_subscriber(h.keys.estop()).await.unwrap();
+    let bodies = [
+        "",
+        "null",
+        r#"{"reason":5}"#,
+        r#"{"why":"x"}"#,
+        r#""stop""#,
+        "pump failure",
+        "reason=x",
+        "[]",
+        r#"["fire"]"#,
+        r#"{"reason":"raw socket"}"#,
+        "\u{1}\u{2}not json",
+    ];
+    let mut sent = 0;
+    for round in 0..3 {
+        for body in bodies {
+            let request = format!(
+                "POST /api/fleet/estop HTTP/1.1\r\nHost: x\r\n{auth}\
+                 Content-Type: text/plain\r\nContent-Length: {}\r\n\r\n{body}",
+                body.len()
+            );
+            send_and_hang_up(addr, &request, round % 2 == 1).await;
+            sent += 1;
+        }
+    }
+    // A body that is announced but never comes does not hold the stop either.
+    send_and_hang_up(
+        addr,
+        &format!(
+            "POST /api/fleet/estop HTTP/1.1\r\nHost: x\r\n{auth}Content-Length: 100\r\n\r\n{{"
+        ),
+        false,
+    )
+    .await;
+    sent += 1;
+    let mut heard = 0;
+    while heard < sent {
+        match tokio::time::timeout(Duration::from_secs(5), sub.recv_async()).await {
+            Ok(Ok(_)) => heard += 1,
+            _ => break,
+        }
+    }
+    assert_eq!(
+        heard, sent,
+        "e-stops lost when their clients hung up at once"
+    );
     wait_fish(h.rig().fish(1), Duration::from_secs(5), "stopped", |s| {
         s.firmware.gait == Some(Gait::Stop)
     })

@@ -6,11 +6,8 @@
 use std::path::Path;
 use std::time::Duration;
 
-use rcgen::{
-    BasicConstraints, CertificateParams, CertifiedIssuer, DnType, ExtendedKeyUsagePurpose, IsCa,
-    KeyPair, KeyUsagePurpose,
-};
 use shoal_bridge::{BridgeConfig, FishLinkConfig};
+use shoal_e2e::tls::make_certs;
 use shoal_e2e::{free_port, init_logs, wait_fish};
 use shoal_proto::messages::{CmdOutcome, CmdState, Telemetry};
 use shoal_proto::{FishId, Keys, Topic};
@@ -18,37 +15,6 @@ use shoal_sim::{ChannelConfig, FirmwareConfig, SimFishConfig};
 use tokio_util::sync::CancellationToken;
 
 const SECOND: Duration = Duration::from_secs(1);
-
-/// A CA, the router's certificate, and one client certificate per common name.
-fn make_certs(dir: &Path, clients: &[&str]) {
-    let mut ca = CertificateParams::new(Vec::<String>::new()).unwrap();
-    ca.is_ca = IsCa::Ca(BasicConstraints::Unconstrained);
-    ca.key_usages = vec![
-        KeyUsagePurpose::KeyCertSign,
-        KeyUsagePurpose::CrlSign,
-        KeyUsagePurpose::DigitalSignature,
-    ];
-    ca.distinguished_name
-        .push(DnType::CommonName, "shoal test CA");
-    let ca = CertifiedIssuer::self_signed(ca, KeyPair::generate().unwrap()).unwrap();
-    std::fs::write(dir.join("ca.pem"), ca.pem()).unwrap();
-    let leaf = |cn: &str, file: &str| {
-        let mut p = CertificateParams::new(vec!["localhost".to_string()]).unwrap();
-        p.distinguished_name.push(DnType::CommonName, cn);
-        p.extended_key_usages = vec![
-            ExtendedKeyUsagePurpose::ServerAuth,
-            ExtendedKeyUsagePurpose::ClientAuth,
-        ];
-        let key = KeyPair::generate().unwrap();
-        let cert = p.signed_by(&key, &ca).unwrap();
-        std::fs::write(dir.join(format!("{file}.pem")), cert.pem()).unwrap();
-        std::fs::write(dir.join(format!("{file}.key")), key.serialize_pem()).unwrap();
-    };
-    leaf("router", "router");
-    for cn in clients {
-        leaf(cn, cn);
-    }
-}
 
 fn set(c: &mut zenoh::Config, key: &str, value: &str) {
     c.insert_json5(key, value)

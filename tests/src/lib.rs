@@ -487,6 +487,7 @@ impl Rig {
 }
 /// Synthetic samples for the gateway read-path tests.
 pub mod gateway_support;
+pub mod tls;
 
 impl Rig {
     /// Every mission the missions service knows, asked on its list queryable from

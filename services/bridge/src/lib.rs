@@ -24,6 +24,7 @@
 
 pub mod config;
 mod link;
+pub mod port_lock;
 
 use std::collections::BTreeMap;
 

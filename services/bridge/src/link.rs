@@ -204,6 +204,7 @@ impl Link {
                     }
                 }
                 Err(e) => {
+                    let e = crate::port_lock::explain_open_error(&self.cfg.port, &e);
                     failures += 1;
                     // One line per failure, thinning out while the port stays away.
                     if failures <= 3 || failures % 50 == 0 {

@@ -1,6 +1,8 @@
 //! The REST routes of DESIGN §6, their request and response types, and their
 //! OpenAPI description (each handler's `#[utoipa::path]`).
 
+use std::time::Duration;
+
 use axum::body::{Body, Bytes};
 use axum::extract::{Path, RawQuery, State};
 use axum::http::{header, HeaderValue, StatusCode};
@@ -126,9 +128,10 @@ pub struct FleetMissionRequest {
     pub mission: shoal_proto::messages::MissionRequest,
 }
 
-/// `POST /api/fleet/estop` body (optional).
+/// `POST /api/fleet/estop` body (optional). The e-stop never depends on it: any
+/// body, or none, or one that cannot be read, stops the fleet; a `reason` string
+/// is kept for the log when the body carries one.
 #[derive(Debug, Clone, Default, Serialize, Deserialize, utoipa::ToSchema)]
-#[serde(deny_unknown_fields)]
 pub struct EstopRequest {
     /// Why, for the log.
     #[serde(default)]
@@ -143,6 +146,12 @@ pub struct EstopResponse {
     /// Fish the gateway knows of, all of which the bridges stop.
     pub fish: Vec<FishId>,
     pub t_s: f64,
+    /// The reason recorded with the stop.
+    pub reason: String,
+    /// What the gateway made of the body when it was not `{"reason": "..."}`
+    /// (the stop went out all the same).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub body_ignored: Option<String>,
 }
 
 fn json_response(status: StatusCode, body: &impl Serialize) -> Response {
@@ -529,7 +538,8 @@ pub async fn abort_mission(
     State(state): State<AppState>,
     Path(mission_id): Path<String>,
 ) -> Response {
-    let result = async {
+    // Like the e-stop, an abort is not cancelled with the client's connection.
+    let result = tokio::spawn(async move {
         let id = validate::mission_id(&mission_id)?;
         let m = crate::missions::abort(
             &state.inner.session,
@@ -553,66 +563,125 @@ pub async fn abort_mission(
             .remember_missions(std::slice::from_ref(&m));
         tracing::info!(mission = %m.id, "mission abort requested");
         Ok::<_, Problem>(m)
-    }
+    })
     .await;
     match result {
-        Ok(m) => json_response(StatusCode::OK, &m),
-        Err(p) => p.into_response(),
+        Ok(Ok(m)) => json_response(StatusCode::OK, &m),
+        Ok(Err(p)) => p.into_response(),
+        Err(e) => Problem::new(
+            StatusCode::INTERNAL_SERVER_ERROR,
+            format!("the abort task failed: {e}"),
+        )
+        .into_response(),
     }
 }
 
 #[utoipa::path(post, path = "/api/fleet/estop", tag = "fleet",
-    request_body(content = Option<EstopRequest>, description = "Optional: why"),
+    request_body(content = Option<EstopRequest>, description = "Optional: why. Never refused: \
+        any body (or none, or one that cannot be read) stops the fleet; a body that is not \
+        {\"reason\": \"...\"} is ignored and the answer's body_ignored says so. Plain text reads as the reason."),
     security(("operator" = [])),
     responses(
-        (status = 202, description = "Published: every bridge stops its fish, running missions abort", body = EstopResponse),
-        (status = 400, body = Problem, content_type = "application/problem+json"),
+        (status = 202, description = "Published: every bridge stops its fish, running missions abort. \
+            Once the token is read the stop goes out whatever the client does next (it may close at once).", body = EstopResponse),
         (status = 401, body = Problem, content_type = "application/problem+json"),
         (status = 403, body = Problem, content_type = "application/problem+json"),
         (status = 502, description = "Zenoh refused the publication", body = Problem, content_type = "application/problem+json"),
     ))]
-pub async fn estop(_: Operator, State(state): State<AppState>, body: Bytes) -> Response {
-    let req = if body.iter().all(|b| b.is_ascii_whitespace()) {
-        EstopRequest::default()
-    } else {
-        match serde_json::from_slice::<EstopRequest>(&body) {
-            Ok(r) => r,
-            Err(e) => {
-                return Problem::bad_request(format!(
-                    "the e-stop body must be empty or {{\"reason\": \"...\"}}: {e}"
-                ))
-                .into_response()
-            }
-        }
-    };
-    let reason = req.reason.map(|r| r.chars().take(200).collect::<String>());
+pub async fn estop(_: Operator, State(state): State<AppState>, body: Body) -> Response {
+    // The stop runs in a task of its own: a client that closes its socket right
+    // after sending (a panic button, a shell one-liner) drops this handler's
+    // future, and must not take the e-stop with it.
+    let stop = tokio::spawn(publish_estop(state, body));
+    match stop.await {
+        Ok(Ok(answer)) => json_response(StatusCode::ACCEPTED, &answer),
+        Ok(Err(p)) => p.into_response(),
+        Err(e) => Problem::new(
+            StatusCode::INTERNAL_SERVER_ERROR,
+            format!("the e-stop task failed: {e}"),
+        )
+        .into_response(),
+    }
+}
+
+/// How long the e-stop waits for its optional body before it goes out anyway.
+const ESTOP_BODY_WAIT: Duration = Duration::from_millis(50);
+/// The most of an e-stop body read for its reason.
+const ESTOP_BODY_MAX: usize = 4096;
+
+/// Read the reason (briefly, leniently), then publish the e-stop on Zenoh.
+async fn publish_estop(state: AppState, body: Body) -> Result<EstopResponse, Problem> {
+    let (reason, body_ignored) =
+        match tokio::time::timeout(ESTOP_BODY_WAIT, axum::body::to_bytes(body, ESTOP_BODY_MAX))
+            .await
+        {
+            Ok(Ok(bytes)) => estop_reason(&bytes),
+            Ok(Err(e)) => (None, Some(format!("the body could not be read ({e})"))),
+            Err(_) => (
+                None,
+                Some(format!(
+                    "the body had not arrived {} ms after the headers",
+                    ESTOP_BODY_WAIT.as_millis()
+                )),
+            ),
+        };
+    let reason = reason.unwrap_or_else(|| "e-stop from the REST API".into());
     let payload = Estop {
         source: "gateway".into(),
-        reason: Some(reason.unwrap_or_else(|| "e-stop from the REST API".into())),
+        reason: Some(reason.clone()),
     };
     let key = state.inner.config.keys.estop();
-    let put = state
+    state
         .inner
         .session
         .put(&key, serde_json::to_vec(&payload).unwrap_or_default())
         .encoding(zenoh::bytes::Encoding::APPLICATION_JSON)
-        .await;
-    if let Err(e) = put {
-        return Problem::new(
-            StatusCode::BAD_GATEWAY,
-            format!("cannot publish the e-stop on {key}: {e}"),
-        )
-        .into_response();
+        .await
+        .map_err(|e| {
+            Problem::new(
+                StatusCode::BAD_GATEWAY,
+                format!("cannot publish the e-stop on {key}: {e}"),
+            )
+        })?;
+    tracing::warn!(reason = %reason, "E-STOP published on {key}");
+    Ok(EstopResponse {
+        key,
+        fish: state.inner.fleet.ids(),
+        t_s: now_s(),
+        reason,
+        body_ignored,
+    })
+}
+
+/// The reason an e-stop body gives, and a note when the body was not the
+/// documented `{"reason": "..."}` (empty, `null` and `{}` are documented too).
+fn estop_reason(body: &[u8]) -> (Option<String>, Option<String>) {
+    let clip = |r: &str| r.chars().take(200).collect::<String>();
+    if body.iter().all(|b| b.is_ascii_whitespace()) {
+        return (None, None);
     }
-    tracing::warn!(reason = ?payload.reason, "E-STOP published on {key}");
-    json_response(
-        StatusCode::ACCEPTED,
-        &EstopResponse {
-            key,
-            fish: state.inner.fleet.ids(),
-            t_s: now_s(),
+    match serde_json::from_slice::<serde_json::Value>(body) {
+        Ok(serde_json::Value::Null) => (None, None),
+        Ok(serde_json::Value::Object(m)) => match (m.get("reason"), m.len()) {
+            (Some(serde_json::Value::String(r)), 1) => (Some(clip(r)), None),
+            (Some(serde_json::Value::String(r)), _) => (
+                Some(clip(r)),
+                Some("fields other than \"reason\" were ignored".into()),
+            ),
+            (None, 0) | (Some(serde_json::Value::Null), 1) => (None, None),
+            _ => (
+                None,
+                Some("the body is not {\"reason\": \"...\"} with a string reason".into()),
+            ),
         },
-    )
+        Ok(serde_json::Value::String(r)) => (Some(clip(&r)), None),
+        Ok(_) => (None, Some("the body is not a JSON object".into())),
+        Err(_) => match std::str::from_utf8(body) {
+            // Plain text (curl -d "pump failure") reads as the reason.
+            Ok(t) if !t.trim().is_empty() => (Some(clip(t.trim())), None),
+            _ => (None, Some("the body is neither JSON nor text".into())),
+        },
+    }
 }
 
 #[utoipa::path(get, path = "/api/openapi.json", tag = "fleet",

@@ -11,6 +11,8 @@
 //!
 //! # Layout
 //! - [`run`] / [`serve`]: the service: Zenoh ingest, HTTP server, graceful shutdown.
+//! - `server`: hyper's HTTP/1.1 driver with timeouts, half-close and a
+//!   connection limit; `tls`: rustls, when a certificate is configured.
 //! - [`app`]: the router (tests call `app(state).oneshot(request)`).
 //! - `api`: the REST handlers and their types; `openapi`: the document.
 //! - `auth`: bearer tokens, compared in constant time.
@@ -34,7 +36,9 @@ mod metrics;
 mod missions;
 pub mod openapi;
 pub mod problem;
+pub mod server;
 mod stream;
+pub mod tls;
 mod ui;
 pub mod validate;
 
@@ -78,6 +82,11 @@ pub struct GatewayConfig {
     /// A fish whose link status is older than this counts as lost (the bridge
     /// reports every second).
     pub link_stale: Duration,
+    /// Timeouts and limits of the HTTP server.
+    pub limits: server::ServerLimits,
+    /// Serve HTTPS with this certificate and key (None: plain HTTP, for
+    /// loopback or behind a TLS reverse proxy).
+    pub tls: Option<tls::TlsFiles>,
 }
 
 impl GatewayConfig {
@@ -92,6 +101,8 @@ impl GatewayConfig {
             keys: Keys::default(),
             missions_timeout: Duration::from_secs(3),
             link_stale: Duration::from_secs(3),
+            limits: server::ServerLimits::default(),
+            tls: None,
         }
     }
 }
@@ -107,6 +118,8 @@ pub enum GatewayError {
     Serve(std::io::Error),
     #[error("zenoh: {0}")]
     Zenoh(zenoh::Error),
+    #[error("{0}")]
+    Tls(String),
 }
 
 /// Everything a handler needs; cheap to clone.
@@ -252,6 +265,10 @@ pub fn app(state: AppState) -> Router {
         .fallback(not_found)
         .method_not_allowed_fallback(method_not_allowed)
         .layer(axum::middleware::from_fn_with_state(
+            state.inner.config.limits,
+            server::buffer_bodies,
+        ))
+        .layer(axum::middleware::from_fn_with_state(
             state.clone(),
             metrics::track,
         ))
@@ -264,11 +281,29 @@ pub async fn serve(
     listener: TcpListener,
     shutdown: CancellationToken,
 ) -> Result<(), GatewayError> {
+    let limits = state.inner.config.limits;
+    let tls = match &state.inner.config.tls {
+        Some(files) => Some(tls::acceptor(files).map_err(GatewayError::Tls)?),
+        None => None,
+    };
     let router = app(state);
-    axum::serve(listener, router)
-        .with_graceful_shutdown(shutdown.cancelled_owned())
+    match tls {
+        None => server::serve(
+            router,
+            listener,
+            limits,
+            shutdown,
+            |tcp| async move { Ok(tcp) },
+        )
         .await
-        .map_err(GatewayError::Serve)
+        .map_err(GatewayError::Serve),
+        Some(acceptor) => server::serve(router, listener, limits, shutdown, move |tcp| {
+            let acceptor = acceptor.clone();
+            async move { acceptor.accept(tcp).await }
+        })
+        .await
+        .map_err(GatewayError::Serve),
+    }
 }
 
 /// Run the gateway until `shutdown` is cancelled.
@@ -282,7 +317,16 @@ pub async fn run(
         .await
         .map_err(|source| GatewayError::Bind { addr, source })?;
     let local = listener.local_addr().unwrap_or(addr);
+    // A bad certificate is found before the service starts, not at the first client.
+    if let Some(files) = &config.tls {
+        tls::acceptor(files).map_err(GatewayError::Tls)?;
+    }
+    let scheme = if config.tls.is_some() {
+        "https"
+    } else {
+        "http"
+    };
     let state = AppState::connect(config, session, shutdown.clone()).await?;
-    tracing::info!("gateway listening on http://{local}/");
+    tracing::info!("gateway listening on {scheme}://{local}/");
     serve(state, listener, shutdown).await
 }

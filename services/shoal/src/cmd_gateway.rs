@@ -26,7 +26,29 @@ pub struct GatewayArgs {
     #[arg(long, default_value = "shoal")]
     pub key_root: String,
     #[command(flatten)]
+    pub tls: TlsArgs,
+    #[command(flatten)]
     pub zenoh: ZenohArgs,
+}
+
+/// HTTPS for the gateway, so the operator token never crosses a network in clear.
+#[derive(Debug, Clone, clap::Args)]
+pub struct TlsArgs {
+    /// Serve HTTPS with this PEM certificate chain (with --tls-key).
+    #[arg(long, value_name = "PEM", requires = "tls_key")]
+    pub tls_cert: Option<std::path::PathBuf>,
+    /// The certificate's PEM private key (mode 0600).
+    #[arg(long, value_name = "PEM", requires = "tls_cert")]
+    pub tls_key: Option<std::path::PathBuf>,
+}
+
+impl TlsArgs {
+    pub fn files(&self) -> Option<shoal_gateway::tls::TlsFiles> {
+        Some(shoal_gateway::tls::TlsFiles {
+            cert: self.tls_cert.clone()?,
+            key: self.tls_key.clone()?,
+        })
+    }
 }
 
 fn token_from_env(var: &str) -> anyhow::Result<Option<Token>> {
@@ -47,6 +69,7 @@ pub async fn run(args: GatewayArgs, shutdown: CancellationToken) -> anyhow::Resu
     config.auth.viewer = token_from_env("SHOAL_VIEWER_TOKEN")?;
     config.auth.reads_need_token = args.reads_need_token;
     config.keys = Keys::new(&args.key_root)?;
+    config.tls = args.tls.files();
     let session = args.zenoh.open().await?;
     shoal_gateway::run(config, session.clone(), shutdown).await?;
     let _ = session.close().await;

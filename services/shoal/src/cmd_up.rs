@@ -42,6 +42,8 @@ pub struct UpArgs {
     /// Probability that the simulated radios lose a byte.
     #[arg(long, default_value_t = 0.0)]
     pub loss: f64,
+    #[command(flatten)]
+    pub tls: crate::cmd_gateway::TlsArgs,
 }
 
 pub async fn run(args: UpArgs, shutdown: CancellationToken) -> anyhow::Result<()> {
@@ -103,7 +105,12 @@ pub async fn run(args: UpArgs, shutdown: CancellationToken) -> anyhow::Result<()
     let ids: Vec<_> = links.iter().map(|l| l.id).collect();
 
     let token = Token::random();
-    let url = format!("http://{}/#token={}", args.http, token.expose());
+    let scheme = if args.tls.files().is_some() {
+        "https"
+    } else {
+        "http"
+    };
+    let url = format!("{scheme}://{}/#token={}", args.http, token.expose());
     let keys = Keys::default();
     let mut tasks: JoinSet<anyhow::Result<()>> = JoinSet::new();
     let s = session.clone();
@@ -132,7 +139,8 @@ pub async fn run(args: UpArgs, shutdown: CancellationToken) -> anyhow::Result<()
     let s = session.clone();
     let stop = shutdown.clone();
     tasks.spawn(async move { Ok(shoal_missions::run(missions, s, stop).await?) });
-    let gateway = GatewayConfig::new(args.http, token);
+    let mut gateway = GatewayConfig::new(args.http, token);
+    gateway.tls = args.tls.files();
     let s = session.clone();
     let stop = shutdown.clone();
     tasks.spawn(async move { Ok(shoal_gateway::run(gateway, s, stop).await?) });

@@ -25,6 +25,8 @@
 //! http = "0.0.0.0:8080"
 //! operator_token = "..."       # a file holding a token must be mode 0600
 //! reads_need_token = false
+//! tls_cert = "/etc/shoal/tls/gateway.pem"  # HTTPS: the token never crosses the LAN in clear
+//! tls_key = "/etc/shoal/tls/gateway.key"   # mode 0600
 //! [missions]
 //! state_dir = "/var/lib/shoal/missions"  # the journal: a restart keeps the list
 //! [twin]
@@ -93,6 +95,9 @@ pub struct GatewaySection {
     pub operator_token: Option<String>,
     pub viewer_token: Option<String>,
     pub reads_need_token: Option<bool>,
+    /// HTTPS: the PEM certificate chain and its key (`--tls-cert`, `--tls-key`).
+    pub tls_cert: Option<PathBuf>,
+    pub tls_key: Option<PathBuf>,
 }
 
 #[derive(Debug, Default, Deserialize)]
@@ -159,8 +164,10 @@ impl ShoalConfig {
             if let Some(c) = &z.config_file {
                 one("--zenoh-config", c.display().to_string());
             }
-            if z.multicast_scouting == Some(false) {
-                f.push(("--no-multicast-scouting".into(), vec![]));
+            match z.multicast_scouting {
+                Some(true) => f.push(("--multicast-scouting".into(), vec![])),
+                Some(false) => f.push(("--no-multicast-scouting".into(), vec![])),
+                None => {}
             }
             if !z.listen.is_empty() {
                 f.push(("--listen".into(), z.listen.clone()));
@@ -197,6 +204,12 @@ impl ShoalConfig {
             "gateway" | "up" => {
                 if let Some(h) = &self.gateway.http {
                     one("--http", h.clone());
+                }
+                if let Some(c) = &self.gateway.tls_cert {
+                    one("--tls-cert", c.display().to_string());
+                }
+                if let Some(k) = &self.gateway.tls_key {
+                    one("--tls-key", k.display().to_string());
                 }
                 if subcommand == "gateway" && self.gateway.reads_need_token == Some(true) {
                     f.push(("--reads-need-token".into(), vec![]));
@@ -284,7 +297,12 @@ pub fn apply(argv: Vec<OsString>) -> anyhow::Result<Vec<OsString>> {
         .collect();
     args.push(rest.remove(0));
     for (flag, values) in config.flags_for(&sub) {
-        if given.contains(&flag) {
+        // A switch and its `--no-` twin are one setting: the user's wins.
+        let twin = match flag.strip_prefix("--no-") {
+            Some(f) => format!("--{f}"),
+            None => format!("--no-{}", flag.trim_start_matches("--")),
+        };
+        if given.contains(&flag) || given.contains(&twin) {
             continue;
         }
         if values.is_empty() {

@@ -131,6 +131,28 @@ fn run_service(command: Command) -> anyhow::Result<()> {
     runtime.block_on(async {
         let shutdown = CancellationToken::new();
         cancel_on_signals(shutdown.clone());
+        // A service still starting (waiting for its Zenoh router, say) does not
+        // watch the token yet: give it a grace period after Ctrl-C, then go.
+        let stopped = shutdown.clone();
+        let deadline = async move {
+            stopped.cancelled().await;
+            tokio::time::sleep(SHUTDOWN_GRACE).await;
+        };
+        tokio::select! {
+            result = run_command(command, shutdown) => result,
+            () = deadline => Err(anyhow::anyhow!(
+                "did not stop within {} s of the signal; exiting anyway",
+                SHUTDOWN_GRACE.as_secs()
+            )),
+        }
+    })
+}
+
+/// How long a service may take to stop after Ctrl-C or SIGTERM.
+const SHUTDOWN_GRACE: std::time::Duration = std::time::Duration::from_secs(10);
+
+async fn run_command(command: Command, shutdown: CancellationToken) -> anyhow::Result<()> {
+    {
         match command {
             Command::Up(args) => cmd_up::run(args, shutdown).await,
             Command::Sim(args) => cmd_sim::run(args, shutdown).await,
@@ -146,5 +168,5 @@ fn run_service(command: Command) -> anyhow::Result<()> {
                 unreachable!("run without a runtime")
             }
         }
-    })
+    }
 }
