@@ -244,3 +244,21 @@ fn default_telemetry_frame_fits_the_link_budget() {
     let hb = sealer.seal(Message::Heartbeat).unwrap();
     assert_eq!(hb.len(), 18);
 }
+
+/// A single servo sample delta-coded (the first sample absolute, no deltas
+/// after it: two bytes) is a valid report, as an independent firmware may send it.
+#[test]
+fn a_single_sample_delta_report_is_read() {
+    use shoal_proto::wire::seal_raw;
+    let k = key(3);
+    // tick 7, state 0 (stop, delta-coded), battery 200, counters 0, sample -15.
+    let payload = [7, 0, 0, 200, 0, 0, 0, 0xF1, 0xFF];
+    let bytes = seal_raw(4, Direction::ToGround, fish(), 1 << 16, &payload, &k);
+    let mut opener = FrameOpener::new(k, fish(), Direction::ToGround);
+    let mut buf = BytesMut::from(&bytes[..]);
+    let inbound = opener.decode(&mut buf).unwrap().unwrap();
+    match inbound.verdict.expect("accepted").frame.message {
+        Message::Telemetry(t) => assert_eq!(t.servo_decideg, vec![-15]),
+        m => panic!("not telemetry: {m:?}"),
+    }
+}

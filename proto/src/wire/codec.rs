@@ -56,7 +56,16 @@ impl FrameOpener {
 
     /// Open one encoded frame and, if it is authentic, run the replay guard.
     pub fn open_frame(&mut self, encoded: &[u8]) -> Result<Accepted, FrameError> {
-        let frame = open_with(encoded, &self.key, self.fish, self.direction)?;
+        let frame = match open_with(encoded, &self.key, self.fish, self.direction) {
+            Ok(frame) => frame,
+            Err(e @ FrameError::Command { seq, .. }) => {
+                // Authentic: it is subject to, and moves, the replay window.
+                self.replay.check(seq)?;
+                self.replay.accept(seq);
+                return Err(e);
+            }
+            Err(e) => return Err(e),
+        };
         self.replay.check(frame.seq)?;
         let missed = self.replay.accept(frame.seq);
         Ok(Accepted { frame, missed })

@@ -54,9 +54,31 @@ pub enum FrameError {
     UnknownType(u8),
     #[error("message type {type_code}: {reason}")]
     Payload { type_code: u8, reason: &'static str },
+    /// An authenticated, fresh command whose payload cannot be applied: the
+    /// receiver knows its `cmd_id`, so it answers with an Ack of `code`
+    /// (Unsupported for a gait kind it does not know, Malformed for a payload it
+    /// cannot read) rather than staying silent while the ground retries.
+    #[error("command {cmd_id} (message type {type_code}): {reason}")]
+    Command {
+        type_code: u8,
+        cmd_id: u8,
+        code: super::message::AckCode,
+        reason: &'static str,
+        /// The frame's sequence number: it is authentic, so it moves the replay
+        /// window like an accepted frame (a replay of it is not answered again).
+        seq: u64,
+    },
 }
 
 impl FrameError {
+    /// The Ack a command that cannot be applied is answered with.
+    pub fn command_ack(&self) -> Option<(u8, super::message::AckCode)> {
+        match self {
+            FrameError::Command { cmd_id, code, .. } => Some((*cmd_id, *code)),
+            _ => None,
+        }
+    }
+
     /// The counter this rejection goes into.
     pub fn kind(&self) -> RejectKind {
         match self {
@@ -145,6 +167,33 @@ pub fn seal_with(frame: &Frame, key: &MacKey, out: &mut Vec<u8>) -> Result<(), F
     Ok(())
 }
 
+/// Seal a frame with any payload bytes under message type `type_code`: for test
+/// vectors of payloads the typed [`Message`] cannot express (an unknown gait
+/// kind, a short payload), as an independent implementation would send them.
+pub fn seal_raw(
+    type_code: u8,
+    direction: Direction,
+    fish: FishId,
+    seq: u64,
+    payload: &[u8],
+    key: &FishKey,
+) -> Vec<u8> {
+    let mut raw = Vec::with_capacity(MAX_FRAME_LEN);
+    raw.push((VERSION << 6) | (direction.bit() << 5) | (type_code & 0b1_1111));
+    raw.push(fish.get());
+    raw.extend_from_slice(&seq.to_le_bytes()[..6]);
+    raw.extend_from_slice(payload);
+    let tag = MacKey::new(key).tag(&raw);
+    raw.extend_from_slice(&tag);
+    let crc = CRC16.checksum(&raw);
+    raw.extend_from_slice(&crc.to_le_bytes());
+    let mut out = vec![0; cobs::max_encoding_length(raw.len())];
+    let n = cobs::encode(&raw, &mut out);
+    out.truncate(n);
+    out.push(0);
+    out
+}
+
 impl Frame {
     fn direction_bit(&self) -> u8 {
         self.direction.bit()
@@ -211,11 +260,28 @@ pub fn open_with(
     }
     let mut seq_bytes = [0u8; 8];
     seq_bytes[..6].copy_from_slice(&signed[2..HEADER_LEN]);
-    let message = Message::decode(control & 0b1_1111, &signed[HEADER_LEN..])?;
+    let seq = u64::from_le_bytes(seq_bytes);
+    let message =
+        Message::decode(control & 0b1_1111, &signed[HEADER_LEN..]).map_err(|e| match e {
+            FrameError::Command {
+                type_code,
+                cmd_id,
+                code,
+                reason,
+                ..
+            } => FrameError::Command {
+                type_code,
+                cmd_id,
+                code,
+                reason,
+                seq,
+            },
+            other => other,
+        })?;
     Ok(Frame {
         direction,
         fish,
-        seq: u64::from_le_bytes(seq_bytes),
+        seq,
         message,
     })
 }

@@ -385,10 +385,28 @@ impl Message {
         match type_code {
             T_HEARTBEAT => exact(0).map(|_| Message::Heartbeat),
             T_SET_GAIT => {
-                if p.len() < 2 {
+                if p.is_empty() {
                     return Err(bad("wrong payload length"));
                 }
                 let cmd_id = p[0];
+                // From here the command is known by its id: it is answered.
+                let bad = |code: AckCode, reason: &'static str| FrameError::Command {
+                    type_code,
+                    cmd_id,
+                    code,
+                    reason,
+                    seq: 0, // set by the frame opener, which knows it
+                };
+                let exact = |n: usize| {
+                    if p.len() == n {
+                        Ok(())
+                    } else {
+                        Err(bad(AckCode::Malformed, "wrong payload length"))
+                    }
+                };
+                if p.len() < 2 {
+                    return Err(bad(AckCode::Malformed, "wrong payload length"));
+                }
                 let gait = match p[1] {
                     0 => {
                         exact(2)?;
@@ -408,7 +426,10 @@ impl Message {
                             0 => TurnDirection::Left,
                             1 => TurnDirection::Right,
                             _ => {
-                                return Err(bad("turn direction is neither 0 (left) nor 1 (right)"))
+                                return Err(bad(
+                                    AckCode::Malformed,
+                                    "turn direction is neither 0 (left) nor 1 (right)",
+                                ))
                             }
                         };
                         WireGait::Turn {
@@ -418,12 +439,23 @@ impl Message {
                             restore_ms: u16_at(7),
                         }
                     }
-                    _ => return Err(bad("unknown gait kind")),
+                    _ => return Err(bad(AckCode::Unsupported, "unknown gait kind")),
                 };
                 Ok(Message::SetGait { cmd_id, gait })
             }
             T_SET_SERVO => {
-                exact(3)?;
+                if p.len() != 3 {
+                    return Err(match p.first() {
+                        Some(&cmd_id) => FrameError::Command {
+                            type_code,
+                            cmd_id,
+                            code: AckCode::Malformed,
+                            reason: "wrong payload length",
+                            seq: 0,
+                        },
+                        None => bad("wrong payload length"),
+                    });
+                }
                 Ok(Message::SetServo {
                     cmd_id: p[0],
                     servo_decideg: u16_at(1) as i16,
@@ -525,7 +557,9 @@ impl TelemetryReport {
         } else if samples.is_empty() {
             Vec::new()
         } else {
-            if samples.len() < 3 || samples.len() - 1 > MAX_SERVO_SAMPLES {
+            // The first sample absolute (2 bytes), then one byte per further
+            // sample: a single sample delta-coded is 2 bytes, and valid.
+            if samples.len() < 2 || samples.len() - 1 > MAX_SERVO_SAMPLES {
                 return Err("bad servo sample length");
             }
             let mut v = Vec::with_capacity(samples.len() - 1);

@@ -29,7 +29,9 @@ pub mod message;
 pub mod seq;
 
 pub use codec::{Accepted, FrameOpener, FrameSealer, Inbound, RadioCodec};
-pub use frame::{open, open_with, seal, seal_with, Frame, FrameError, MacKey, RejectKind};
+pub use frame::{
+    open, open_with, seal, seal_raw, seal_with, Frame, FrameError, MacKey, RejectKind,
+};
 pub use message::{AckCode, GaitKind, Hello, Message, TelemetryReport, WireGait};
 pub use seq::{ReplayGuard, SeqCounter};
 

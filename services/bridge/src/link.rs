@@ -194,6 +194,10 @@ impl Link {
                     failures = 0;
                     backoff = self.timing.reopen_min;
                     self.status.port_opens += 1;
+                    if self.status.state != LinkState::Up {
+                        self.status.reason =
+                            Some("port open; nothing heard from the fish yet".into());
+                    }
                     match self.serve_port(port, &mut cmds, &shutdown).await {
                         PortEnd::Shutdown => break,
                         PortEnd::Lost(why) => {
@@ -211,7 +215,10 @@ impl Link {
                         tracing::warn!(fish = %id, port = %self.cfg.port, attempt = failures, "cannot open port: {e}");
                     }
                     if self.status.state == LinkState::Up
-                        || self.status.reason.as_deref() == Some("not opened yet")
+                        || matches!(
+                            self.status.reason.as_deref(),
+                            Some("not opened yet" | "port open; nothing heard from the fish yet")
+                        )
                     {
                         self.set_lost(format!("cannot open port: {e}")).await;
                     }

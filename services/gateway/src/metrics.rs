@@ -54,7 +54,14 @@ impl HttpMetrics {
 /// ids and mission ids do not make one series each).
 pub async fn track(State(state): State<AppState>, req: Request, next: Next) -> Response {
     let start = Instant::now();
-    let method = req.method().as_str().to_owned();
+    // The method is a label: only the standard ones, so a client inventing
+    // methods cannot create series without limit (routes are templates already,
+    // statuses are three digits).
+    let method = match req.method().as_str() {
+        m @ ("GET" | "HEAD" | "POST" | "PUT" | "DELETE" | "PATCH" | "OPTIONS") => m,
+        _ => "other",
+    }
+    .to_owned();
     let route = req
         .extensions()
         .get::<MatchedPath>()

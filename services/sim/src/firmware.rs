@@ -150,6 +150,16 @@ impl Firmware {
         while let Ok(Some(inbound)) = self.opener.decode(&mut self.rx) {
             match inbound.verdict {
                 Ok(accepted) => self.on_frame(accepted.frame.message, &mut out),
+                // Authentic and fresh, but not something it can apply: it was
+                // heard (the link is alive), and it is answered by its cmd_id.
+                Err(e) if e.command_ack().is_some() => {
+                    self.status.malformed += 1;
+                    self.last_heard_tick = Some(self.gait.tick());
+                    if let Some((cmd_id, code)) = e.command_ack() {
+                        let ack = self.send(Message::Ack { cmd_id, code });
+                        out.extend(ack);
+                    }
+                }
                 Err(e) => match e.kind() {
                     RejectKind::Framing | RejectKind::Crc => self.status.crc_errors += 1,
                     RejectKind::Mac => self.status.mac_rejects += 1,
@@ -269,6 +279,46 @@ mod tests {
             v.push(i.verdict.unwrap().frame.message);
         }
         v
+    }
+
+    /// An authenticated command the fish cannot apply is answered (Ack 2 for a
+    /// gait kind it does not know, 3 for a payload it cannot read), applied
+    /// never, and a replay of it is not answered again.
+    #[test]
+    fn commands_it_cannot_apply_are_acked_unsupported_or_malformed() {
+        let (mut fw, _ground, mut opener) = setup();
+        let key = FishKey::from_bytes([4; 32]);
+        let id = FishId::new(2).unwrap();
+        let frame = |seq: u64, type_code: u8, payload: &[u8]| {
+            shoal_proto::wire::seal_raw(type_code, Direction::ToFish, id, seq, payload, &key)
+        };
+        let cases: [(u8, &[u8], AckCode); 5] = [
+            (1, &[21, 7], AckCode::Unsupported), // gait kind 7
+            (1, &[22, 2, 2, 0, 0, 0, 0, 0, 0], AckCode::Malformed), // turn direction 2
+            (1, &[23, 1, 100], AckCode::Malformed), // short swim
+            (1, &[24], AckCode::Malformed),      // no gait kind
+            (2, &[25, 1], AckCode::Malformed),   // short servo
+        ];
+        let mut seq = 1u64 << 16;
+        for (type_code, payload, code) in cases {
+            seq += 1;
+            let out = fw.receive(&frame(seq, type_code, payload));
+            let got = acks(&mut opener, out);
+            assert_eq!(
+                got,
+                vec![Message::Ack {
+                    cmd_id: payload[0],
+                    code
+                }],
+                "payload {payload:?}"
+            );
+        }
+        assert_eq!(fw.status().commands_applied, 0);
+        assert_eq!(fw.status().malformed, 5);
+        // The same frame again is a replay: rejected, not answered.
+        let out = fw.receive(&frame(seq, 2, &[25, 1]));
+        assert!(out.is_empty(), "a replayed bad command was answered");
+        assert_eq!(fw.status().replay_rejects, 1);
     }
 
     #[test]
