@@ -568,6 +568,106 @@ async fn replay_republishes_with_the_original_timing() {
     let _ = b.close().await;
 }
 
+/// A recorder on `session` that has heard its first sample from `from`.
+async fn recorder_hearing(
+    dir: &Path,
+    session: &Session,
+    from: &Session,
+) -> shoal_recorder::RecorderHandle {
+    let rec = shoal_recorder::start(RecorderConfig::new(dir), session.clone())
+        .await
+        .unwrap();
+    let deadline = Instant::now() + 10 * SECOND;
+    while rec.received() == 0 {
+        from.put("shoal/test/probe", "{}").await.unwrap();
+        assert!(
+            Instant::now() < deadline,
+            "the recorder never heard the other session"
+        );
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    rec
+}
+
+/// As fast as possible, a log of 12,000 messages arrives whole in a fresh
+/// recorder, every run (replay's puts block on congestion instead of dropping).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn replay_as_fast_as_possible_loses_nothing() {
+    let (a, b) = zenoh_pair().await;
+    let src = tempfile::tempdir().unwrap();
+    let rec = recorder_hearing(src.path(), &a, &b).await;
+    let n = 12_000u64;
+    for i in 0..n {
+        b.put(
+            "shoal/test/seq",
+            serde_json::to_vec(&json!({"i": i})).unwrap(),
+        )
+        .encoding(Encoding::APPLICATION_JSON)
+        .congestion_control(zenoh::qos::CongestionControl::Block)
+        .await
+        .unwrap();
+    }
+    let deadline = Instant::now() + 20 * SECOND;
+    while rec.received() < n + 1 {
+        assert!(
+            Instant::now() < deadline,
+            "the source log got {} of {n}",
+            rec.received()
+        );
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    rec.stop().await.unwrap();
+    let files = mcap_files(src.path());
+    let (logged, _) = seq_values(&files[0]);
+    assert_eq!(
+        logged,
+        (0..n).collect::<Vec<u64>>(),
+        "the source log is whole"
+    );
+
+    for run in 0..3 {
+        let dst = tempfile::tempdir().unwrap();
+        let rec = recorder_hearing(dst.path(), &b, &a).await;
+        let before = rec.received();
+        let report = replay(
+            ReplayConfig {
+                files: files.clone(),
+                speed: None,
+            },
+            a.clone(),
+            CancellationToken::new(),
+            |_| {},
+        )
+        .await
+        .unwrap();
+        assert_eq!(report.put_errors, 0, "{report:?}");
+        assert!(report.messages > n, "{report:?}");
+        // The log's own recorder status is replayed too; wait for the data.
+        let deadline = Instant::now() + 20 * SECOND;
+        while rec.received() < before + n {
+            assert!(
+                Instant::now() < deadline,
+                "run {run}: {} of {n} replayed messages arrived",
+                rec.received() - before
+            );
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+        tokio::time::sleep(Duration::from_millis(200)).await;
+        let status = rec.stop().await.unwrap();
+        assert_eq!(status.dropped_queue_full, 0, "{status:?}");
+        let (got, _) = seq_values(&mcap_files(dst.path())[0]);
+        assert_eq!(
+            got.len() as u64,
+            n,
+            "run {run}: replayed log has {} of {n}",
+            got.len()
+        );
+        assert_eq!(got, logged, "run {run}: in order, none lost");
+    }
+    let _ = a.close().await;
+    let _ = b.close().await;
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_write_error_is_reported_on_zenoh() {
     let (a, b) = zenoh_pair().await;

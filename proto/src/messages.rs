@@ -248,13 +248,21 @@ pub struct TwinResidual {
 pub enum MissionRequest {
     /// Swim for a duration or a distance (one of them; neither: until replaced).
     Swim {
+        /// Tail-beat frequency (the servo's limit is 3.5 Hz).
+        #[cfg_attr(feature = "openapi", schema(minimum = 0.0, maximum = 3.5))]
         frequency_hz: f64,
+        /// Bend amplitude of the active body, Phi.
+        #[cfg_attr(feature = "openapi", schema(minimum = 0.0, maximum = 80.0))]
         amplitude_deg: f64,
+        /// Steering offset of the bend: |bias_deg| + amplitude_deg <= 80.
         #[serde(default)]
+        #[cfg_attr(feature = "openapi", schema(minimum = -80.0, maximum = 80.0))]
         bias_deg: f64,
         #[serde(default, skip_serializing_if = "Option::is_none")]
+        #[cfg_attr(feature = "openapi", schema(exclusive_minimum = 0.0, maximum = 3600.0))]
         duration_s: Option<f64>,
         #[serde(default, skip_serializing_if = "Option::is_none")]
+        #[cfg_attr(feature = "openapi", schema(exclusive_minimum = 0.0, maximum = 100.0))]
         distance_m: Option<f64>,
     },
     /// Turn by an angle, closed on the heading.
@@ -265,9 +273,11 @@ pub enum MissionRequest {
         )]
         #[cfg_attr(feature = "openapi", schema(value_type = crate::openapi::TurnDirection))]
         direction: shoal_twin::TurnDirection,
+        #[cfg_attr(feature = "openapi", schema(exclusive_minimum = 0.0, maximum = 360.0))]
         angle_deg: f64,
     },
-    /// Swim to a point of the tank.
+    /// Swim to a point of the tank: x_m and y_m within the configured tank, less
+    /// its margin (2 m x 1 m with 0.03 m by default).
     Goto { x_m: f64, y_m: f64 },
     /// Stop the tail.
     Stop,

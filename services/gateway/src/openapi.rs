@@ -1,6 +1,7 @@
 //! The OpenAPI 3 document at `/api/openapi.json`, generated from the handlers'
 //! `#[utoipa::path]` attributes and the types' `ToSchema` derives.
 
+use serde_json::{json, Value};
 use utoipa::openapi::security::{HttpAuthScheme, HttpBuilder, SecurityScheme};
 use utoipa::{Modify, OpenApi};
 
@@ -74,7 +75,98 @@ impl Modify for Security {
     }
 }
 
-/// The document, as served.
-pub fn document() -> utoipa::openapi::OpenApi {
-    ApiDoc::openapi()
+/// The document, as served: the generated one, with what every route shares
+/// (the answers of the server layer, the id ranges) written in once here
+/// rather than on each handler.
+pub fn document() -> serde_json::Value {
+    let mut doc = serde_json::to_value(ApiDoc::openapi()).unwrap_or_default();
+    complete(&mut doc);
+    doc
+}
+
+fn problem_response(description: &str) -> Value {
+    json!({
+        "description": description,
+        "content": {"application/problem+json": {"schema": {"$ref": "#/components/schemas/Problem"}}}
+    })
+}
+
+/// Add to every operation the answers any route can give, the fish and mission
+/// id ranges, and type `Problem.value` as what it is: the refused value as sent.
+fn complete(doc: &mut Value) {
+    if let Some(value) = doc.pointer_mut("/components/schemas/Problem/properties/value") {
+        // No type: any JSON value (OpenAPI 3.1 schemas are JSON Schema).
+        *value = json!({"description": "The value refused, as sent (any JSON value)"});
+    }
+    let Some(paths) = doc.get_mut("paths").and_then(Value::as_object_mut) else {
+        return;
+    };
+    for (path, item) in paths.iter_mut() {
+        let Some(item) = item.as_object_mut() else {
+            continue;
+        };
+        for (method, op) in item.iter_mut() {
+            let Some(op) = op.as_object_mut() else {
+                continue;
+            };
+            let has_body = op.contains_key("requestBody");
+            let writes = method != "get";
+            if let Some(params) = op.get_mut("parameters").and_then(Value::as_array_mut) {
+                for p in params {
+                    match p.get("name").and_then(Value::as_str) {
+                        Some("id") => {
+                            p["schema"] = json!({"type": "integer", "minimum": 1, "maximum": 250});
+                        }
+                        Some("mission_id") => {
+                            p["schema"] = json!({"type": "string", "minLength": 1, "maxLength": 128, "pattern": "^[A-Za-z0-9._-]+$"});
+                        }
+                        _ => {}
+                    }
+                }
+            }
+            let responses = op
+                .entry("responses")
+                .or_insert_with(|| json!({}))
+                .as_object_mut();
+            let Some(responses) = responses else { continue };
+            let mut add = |status: &str, description: &str| {
+                responses
+                    .entry(status)
+                    .or_insert_with(|| problem_response(description));
+            };
+            if path.contains("{id}") {
+                add("400", "Not a fish id (an integer 1..=250)");
+                add("404", "Fish never seen");
+            }
+            if path.contains("{mission_id}") {
+                add("400", "Not a mission id");
+            }
+            if path != "/api/health" && path != "/api/openapi.json" {
+                add(
+                    "401",
+                    if writes {
+                        "No token, or a wrong one"
+                    } else {
+                        "This gateway needs a token for reads, or the one sent is wrong"
+                    },
+                );
+            }
+            if writes {
+                add("403", "A viewer token: writes need the operator token");
+            }
+            // The e-stop takes any body, or none, and is never refused for it.
+            if has_body && path != "/api/fleet/estop" {
+                add("408", "The request body did not arrive in time");
+                add("413", "The request body is too large");
+                add(
+                    "400",
+                    "The body is not the JSON this route takes; names the field",
+                );
+            }
+            add(
+                "503",
+                "The gateway is at its connection limit, or a service it needs is not answering",
+            );
+        }
+    }
 }

@@ -147,9 +147,12 @@ pub async fn replay(
                 }
             }
         }
+        // Block, never drop: as fast as possible outruns the network, and a
+        // replay that silently thins the log is worse than a slower one.
         if session
             .put(&m.topic, m.data)
             .encoding(m.encoding)
+            .congestion_control(zenoh::qos::CongestionControl::Block)
             .await
             .is_err()
         {
