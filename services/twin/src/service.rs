@@ -4,6 +4,8 @@
 
 use std::collections::{BTreeMap, VecDeque};
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
 use std::time::Duration;
 
 use serde::{Deserialize, Serialize};
@@ -18,6 +20,7 @@ use zenoh::key_expr::KeyExpr;
 use zenoh::pubsub::Publisher;
 use zenoh::Session;
 
+use crate::checkpoint_writer::{Batch, CheckpointWriter};
 use crate::lockstep::{Checkpoint, Lockstep, LockstepError, LockstepOptions, Pose, Predictor};
 use crate::scene::scene_update;
 
@@ -40,6 +43,9 @@ pub struct TwinConfig {
     pub predict_period: Duration,
     /// How often checkpoints go to Zenoh and disk.
     pub checkpoint_period: Duration,
+    /// Inputs (servo batches, telemetry, observations) waiting for the loop;
+    /// beyond, they are dropped and counted.
+    pub input_queue: usize,
     /// How long the start-up query for checkpoints waits for a storage.
     pub resume_timeout: Duration,
     /// Estimated age of a batch's last sample when it arrives: the fish sends
@@ -62,6 +68,8 @@ impl Default for TwinConfig {
             predict_after: Duration::from_millis(250),
             predict_period: Duration::from_millis(40),
             checkpoint_period: Duration::from_secs(1),
+            // 100 fish send ~5,000 inputs/s: over a second of slack.
+            input_queue: 8192,
             resume_timeout: Duration::from_secs(1),
             link_delay_s: 0.04,
             scene_every: 2,
@@ -257,23 +265,6 @@ impl Fish {
     }
 }
 
-fn checkpoint_path(dir: &Path, id: FishId) -> PathBuf {
-    dir.join(format!("fish-{id}.json"))
-}
-
-/// Write a checkpoint atomically: a temporary file, synced, renamed over.
-fn write_checkpoint(dir: &Path, id: FishId, json: &[u8]) -> std::io::Result<()> {
-    let path = checkpoint_path(dir, id);
-    let tmp = path.with_extension("json.tmp");
-    {
-        use std::io::Write as _;
-        let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(json)?;
-        f.sync_all()?;
-    }
-    std::fs::rename(&tmp, &path)
-}
-
 /// Checkpoints found in `dir`; unreadable ones are reported and skipped.
 fn read_state_dir(dir: &Path) -> BTreeMap<FishId, ServiceCheckpoint> {
     let mut out = BTreeMap::new();
@@ -364,22 +355,35 @@ pub async fn run(
         })?;
     }
 
-    // One channel for every input, filled by callbacks in arrival order.
-    let (tx, mut rx) = mpsc::unbounded_channel::<Input>();
+    // One channel for every input, filled by callbacks in arrival order. It is
+    // bounded: a loop that falls behind drops inputs (counted and logged)
+    // rather than growing without limit.
+    let (tx, mut rx) = mpsc::channel::<Input>(config.input_queue.max(1));
+    let dropped = Arc::new(AtomicU64::new(0));
     let mut subscribers = Vec::new();
     // Servo last: when the first batch arrives, telemetry is already subscribed,
     // so a replay from that batch on sees what the service saw.
     for topic in [Topic::Telemetry, Topic::Observed, Topic::Servo] {
         let tx = tx.clone();
+        let dropped = Arc::clone(&dropped);
         let sub = session
             .declare_subscriber(keys.every_fish(topic))
             .callback(move |sample| {
                 let bytes = sample.payload().to_bytes().to_vec();
-                let _ = tx.send(match topic {
+                let input = match topic {
                     Topic::Servo => Input::Servo(bytes),
                     Topic::Telemetry => Input::Telemetry(bytes),
                     _ => Input::Observed(bytes),
-                });
+                };
+                if let Err(mpsc::error::TrySendError::Full(_)) = tx.try_send(input) {
+                    let n = dropped.fetch_add(1, Ordering::Relaxed) + 1;
+                    if n.is_power_of_two() {
+                        tracing::warn!(
+                            "the twin service is behind: {n} inputs dropped so far (queue of {})",
+                            tx.max_capacity()
+                        );
+                    }
+                }
             })
             .await?;
         subscribers.push(sub);
@@ -417,6 +421,17 @@ pub async fn run(
     let mut checkpoint = tokio::time::interval(config.checkpoint_period);
     checkpoint.set_missed_tick_behavior(MissedTickBehavior::Skip);
 
+    let mut disk =
+        match &config.state_dir {
+            Some(dir) => Some(CheckpointWriter::start(dir.clone()).map_err(|source| {
+                TwinError::StateDir {
+                    path: dir.clone(),
+                    source,
+                }
+            })?),
+            None => None,
+        };
+
     loop {
         tokio::select! {
             _ = shutdown.cancelled() => break,
@@ -436,7 +451,7 @@ pub async fn run(
                     fish.publish(s, wall, config.scene_every).await;
                 }
             }
-            _ = checkpoint.tick() => save_checkpoints(&config, &fleet).await,
+            _ = checkpoint.tick() => save_checkpoints(disk.as_ref(), &fleet).await,
             query = twin_queryable.recv_async() => {
                 let Ok(query) = query else { break };
                 for (id, fish) in &fleet {
@@ -461,8 +476,23 @@ pub async fn run(
             }
         }
     }
-    // The last state, so a restart resumes exactly here.
-    save_checkpoints(&config, &fleet).await;
+    // The last state, so a restart resumes exactly here: written before exit.
+    save_checkpoints(disk.as_ref(), &fleet).await;
+    if let Some(w) = disk.take() {
+        let stats = tokio::task::spawn_blocking(move || w.finish())
+            .await
+            .unwrap_or_default();
+        tracing::info!(
+            "checkpoints: {} batches written, {} superseded by newer ones, {} write errors",
+            stats.written,
+            stats.superseded,
+            stats.errors
+        );
+    }
+    let dropped = dropped.load(Ordering::Relaxed);
+    if dropped > 0 {
+        tracing::warn!("{dropped} inputs were dropped because the twin service fell behind");
+    }
     drop(subscribers);
     Ok(())
 }
@@ -471,19 +501,21 @@ fn intersects(key: &str, query: &KeyExpr<'_>) -> bool {
     KeyExpr::try_from(key).is_ok_and(|k| k.intersects(query))
 }
 
-async fn save_checkpoints(config: &TwinConfig, fleet: &BTreeMap<FishId, Fish>) {
+/// Every fish's checkpoint: on Zenoh now, to disk by the writer thread.
+async fn save_checkpoints(disk: Option<&CheckpointWriter>, fleet: &BTreeMap<FishId, Fish>) {
+    let mut batch = Batch::new();
     for (id, fish) in fleet {
-        let c = fish.service_checkpoint();
-        let Ok(json) = serde_json::to_vec(&c) else {
+        let Ok(json) = serde_json::to_vec(&fish.service_checkpoint()) else {
             continue;
         };
-        if let Some(dir) = &config.state_dir {
-            if let Err(e) = write_checkpoint(dir, *id, &json) {
-                tracing::warn!(fish = %id, "cannot write checkpoint to {}: {e}", dir.display());
-            }
-        }
-        if let Err(e) = fish.checkpoint_pub.put(json).await {
+        if let Err(e) = fish.checkpoint_pub.put(json.clone()).await {
             tracing::warn!(fish = %id, "cannot publish checkpoint: {e}");
+        }
+        batch.insert(*id, json);
+    }
+    if let Some(w) = disk {
+        if !batch.is_empty() {
+            w.submit(batch);
         }
     }
 }
