@@ -98,6 +98,15 @@ fn complete(doc: &mut Value) {
         // No type: any JSON value (OpenAPI 3.1 schemas are JSON Schema).
         *value = json!({"description": "The value refused, as sent (any JSON value)"});
     }
+    if let Some(fish) = doc.pointer_mut("/components/schemas/FleetMissionRequest/properties/fish") {
+        *fish = json!({
+            "description": "The fish, each once (ids the gateway has seen)",
+            "type": "array",
+            "minItems": 1,
+            "uniqueItems": true,
+            "items": {"type": "integer", "minimum": 1, "maximum": 250}
+        });
+    }
     let Some(paths) = doc.get_mut("paths").and_then(Value::as_object_mut) else {
         return;
     };
