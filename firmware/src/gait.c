@@ -20,7 +20,7 @@ static const uint32_t COS_R[6] SHOAL_FLASH = {
 /* a * b for Q31 operands in [0, 1], rounded. */
 static uint32_t mulq31(uint32_t a, uint32_t b)
 {
-    return (uint32_t)(((uint64_t)a * b + (1u << 30)) >> 31);
+    return (uint32_t)(((uint64_t)a * b + (UINT64_C(1) << 30)) >> 31);
 }
 
 /* 1 - s/d1 (1 - s/d2 (...)): with s = u^2 this is sin(u)/u (5 terms, to u^11)
@@ -75,7 +75,7 @@ gait_angle gait_servo_from_phi(gait_angle phi)
     for (uint8_t i = 1; i < 5; i++) /* divisors 72, 42, 20, 6 */
         t = Q31_ONE - mulq31(mulq31(s, t), SHOAL_FLASH_U32(&SIN_R[i]));
     uint32_t sinx = mulq31(x, t);
-    int32_t a = (int32_t)(((uint64_t)sinx * A_C + (1u << 29)) >> 30);
+    int32_t a = (int32_t)(((uint64_t)sinx * A_C + (UINT64_C(1) << 29)) >> 30);
     return neg ? -a : a;
 }
 
@@ -153,9 +153,9 @@ static gait_angle eval(const gait_segment *s)
          * in Q31 that is 2^30 -/+ cos in Q30, with no rounding at all. */
         uint32_t bend;
         if (s->phase < g->beat_ms)
-            bend = (1u << 30) - (uint32_t)gait_trig_q30(s->phase, 2u * g->beat_ms, 1);
+            bend = (UINT32_C(1) << 30) - (uint32_t)gait_trig_q30(s->phase, 2u * g->beat_ms, 1);
         else
-            bend = (uint32_t)((int32_t)(1 << 30) +
+            bend = (uint32_t)(((int32_t)1 << 30) +
                               gait_trig_q30(s->phase - g->beat_ms, 2u * g->restore_ms, 1));
         gait_angle phi = shr_round((int64_t)g->amp_dd * bend, 31 - GAIT_Q);
         return gait_servo_from_phi(g->right ? -phi : phi);

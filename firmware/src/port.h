@@ -17,6 +17,26 @@
 #define SHOAL_FLASH_U32(p) (*(p))
 #endif
 
+/* Benchmark markers: on the AVR a write of an id to GPIOR0 (one `out`
+ * instruction, otherwise unused), which the simavr runner watches to time
+ * spans in cycles; nothing on a host. */
+#define SHOAL_MARK_OPEN_BEGIN 1u      /* a received frame: COBS, CRC, MAC, apply, ack */
+#define SHOAL_MARK_OPEN_END 2u
+#define SHOAL_MARK_SEAL_BEGIN 3u      /* sealing one outgoing frame: MAC, CRC, COBS */
+#define SHOAL_MARK_SEAL_END 4u
+#define SHOAL_MARK_TELEMETRY_BEGIN 5u /* building and sealing a telemetry frame */
+#define SHOAL_MARK_TELEMETRY_END 6u
+#define SHOAL_MARK_TICK_BEGIN 7u      /* one servo frame: gait, failsafe, telemetry */
+#define SHOAL_MARK_TICK_END 8u
+#define SHOAL_MARK_AWAKE 9u           /* main loop leaves sleep */
+#define SHOAL_MARK_SLEEP 10u          /* main loop goes to sleep */
+#ifdef __AVR__
+#include <avr/io.h>
+#define SHOAL_MARK(id) (GPIOR0 = (uint8_t)(id))
+#else
+#define SHOAL_MARK(id) ((void)0)
+#endif
+
 #ifdef __cplusplus
 #define SHOAL_EXTERN_C_BEGIN extern "C" {
 #define SHOAL_EXTERN_C_END }

@@ -1,0 +1,105 @@
+# The fish's firmware. `make -C firmware` builds build/shoal_fish.{elf,hex} for
+# the ATmega328P with Debian's gcc-avr + avr-libc and fails if the flash or
+# static RAM budget is exceeded.
+#
+#   make -C firmware                      firmware, dev key (fish 1, public!)
+#   make -C firmware KEY_HEADER=fish3.h   firmware with a real key header
+#   make -C firmware test                 host tests of the pure modules
+#   make -C firmware sim                  the simavr runner, build/shoal-simavr
+#   make -C firmware sketch               build/shoal_fish/: an Arduino sketch
+#   make -C firmware flash PORT=/dev/ttyUSB0
+#
+# Needs: apt-get install gcc-avr avr-libc (firmware), simavr libsimavr-dev
+# (sim), avrdude (flash).
+
+MCU      := atmega328p
+F_CPU    := 16000000UL
+BUILD    := build
+KEY_HEADER ?= src/shoal_key_dev.h
+
+# Budgets: 32 KiB flash less the 2 KiB bootloader, and 1.5 KiB of the 2 KiB
+# of RAM for static data (the rest is stack; its high water is measured in
+# the emulator, see BENCHMARKS-firmware.md).
+FLASH_BUDGET := 30720
+RAM_BUDGET   := 1536
+
+AVR_CC   := avr-gcc
+AVR_SIZE := avr-size
+AVR_OBJCOPY := avr-objcopy
+AVR_CFLAGS := -std=gnu11 -mmcu=$(MCU) -DF_CPU=$(F_CPU) -Os -g \
+	-Wall -Wextra -Werror -Wno-unused-parameter \
+	-ffunction-sections -fdata-sections -fshort-enums
+AVR_LDFLAGS := -mmcu=$(MCU) -Wl,--gc-sections
+
+PURE := crc16 cobs sha256 frame gait link persist
+SRCS := $(PURE) key main_avr
+OBJS := $(SRCS:%=$(BUILD)/avr/%.o)
+KEY_ABS := $(abspath $(KEY_HEADER))
+
+HOST_CC ?= cc
+HOST_CFLAGS := -std=gnu11 -O2 -Wall -Wextra -Werror -Wno-unused-parameter
+
+SIMAVR_CFLAGS := -std=gnu11 -O2 -Wall -Wextra -I/usr/include/simavr -I/usr/include/simavr/parts
+SIMAVR_LIBS := -lsimavr -lsimavrparts -lelf -lutil -lpthread
+
+.PHONY: all test sim sketch flash clean size
+all: $(BUILD)/shoal_fish.hex size
+
+$(BUILD)/avr/%.o: src/%.c src/*.h | $(BUILD)/avr
+	$(AVR_CC) $(AVR_CFLAGS) -c $< -o $@
+
+$(BUILD)/avr/key.o: src/key.c src/keys.h $(KEY_ABS) | $(BUILD)/avr
+	@if [ "$(KEY_ABS)" = "$(abspath src/shoal_key_dev.h)" ]; then \
+	  echo "NOTE: building with the public development key (fish 1); a real fish needs KEY_HEADER=... or an EEPROM key"; fi
+	$(AVR_CC) $(AVR_CFLAGS) -DSHOAL_KEY_HEADER='"$(KEY_ABS)"' -c $< -o $@
+
+$(BUILD)/shoal_fish.elf: $(OBJS)
+	$(AVR_CC) $(AVR_LDFLAGS) $^ -o $@
+
+$(BUILD)/shoal_fish.hex: $(BUILD)/shoal_fish.elf
+	$(AVR_OBJCOPY) -O ihex -R .eeprom $< $@
+
+# text + data is what goes to flash (data's initial values live there too);
+# data + bss is the static RAM.
+size: $(BUILD)/shoal_fish.elf
+	@$(AVR_SIZE) --format=berkeley $< | awk -v fb=$(FLASH_BUDGET) -v rb=$(RAM_BUDGET) \
+	  'NR==2 { flash=$$1+$$2; ram=$$2+$$3; \
+	    printf "flash %d / %d bytes (%.1f%%), static RAM %d / %d bytes (%.1f%%)\n", \
+	      flash, fb, 100*flash/fb, ram, rb, 100*ram/rb; \
+	    if (flash > fb) { print "FLASH BUDGET EXCEEDED"; exit 1 } \
+	    if (ram > rb) { print "RAM BUDGET EXCEEDED"; exit 1 } }'
+
+$(BUILD)/avr $(BUILD)/host:
+	mkdir -p $@
+
+# ---- host: the pure modules compiled with cc, and their tests ----
+$(BUILD)/host/test_pure: host/test_pure.c $(PURE:%=src/%.c) src/*.h | $(BUILD)/host
+	$(HOST_CC) $(HOST_CFLAGS) -o $@ host/test_pure.c $(PURE:%=src/%.c)
+
+$(BUILD)/host/gait_harness: host/gait_harness.c src/gait.c src/gait.h | $(BUILD)/host
+	$(HOST_CC) $(HOST_CFLAGS) -o $@ host/gait_harness.c src/gait.c
+
+test: $(BUILD)/host/test_pure $(BUILD)/host/gait_harness
+	$(BUILD)/host/test_pure
+
+# ---- the simavr runner ----
+sim: $(BUILD)/shoal-simavr $(BUILD)/shoal_fish.elf
+
+$(BUILD)/shoal-simavr: simavr/shoal_simavr.c src/persist.c src/crc16.c src/persist.h | $(BUILD)/host
+	$(HOST_CC) $(SIMAVR_CFLAGS) -o $@ simavr/shoal_simavr.c src/persist.c src/crc16.c $(SIMAVR_LIBS)
+
+# ---- an Arduino sketch folder with the same sources ----
+sketch:
+	rm -rf $(BUILD)/shoal_fish
+	mkdir -p $(BUILD)/shoal_fish/src
+	cp shoal_fish/shoal_fish.ino $(BUILD)/shoal_fish/
+	cp $(SRCS:%=src/%.c) src/*.h $(BUILD)/shoal_fish/src/
+	cp $(KEY_ABS) $(BUILD)/shoal_fish/src/shoal_key.h
+	@echo "sketch: $(BUILD)/shoal_fish (arduino-cli compile --fqbn arduino:avr:nano $(BUILD)/shoal_fish)"
+
+PORT ?= /dev/ttyUSB0
+flash: $(BUILD)/shoal_fish.hex
+	avrdude -p m328p -c arduino -P $(PORT) -b 115200 -U flash:w:$<:i
+
+clean:
+	rm -rf $(BUILD)
