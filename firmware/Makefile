@@ -40,7 +40,7 @@ HOST_CC ?= cc
 HOST_CFLAGS := -std=gnu11 -O2 -Wall -Wextra -Werror -Wno-unused-parameter
 
 SIMAVR_CFLAGS := -std=gnu11 -O2 -Wall -Wextra -I/usr/include/simavr -I/usr/include/simavr/parts
-SIMAVR_LIBS := -lsimavr -lsimavrparts -lelf -lutil -lpthread
+SIMAVR_LIBS := -lsimavr -lutil
 
 .PHONY: all test sim sketch flash clean size
 all: $(BUILD)/shoal_fish.hex size

@@ -150,6 +150,17 @@ static void ground_send(link_t *l, uint64_t seq, uint8_t type, const uint8_t *p,
     deliver(l, wire, w);
 }
 
+/* The links under test: their outboxes are sealed before looking at the wire. */
+static link_t *links[4];
+static int nlinks;
+static void track(link_t *l) { links[nlinks++] = l; }
+static void flush_all(void)
+{
+    for (int i = 0; i < nlinks; i++)
+        while (link_poll(links[i]))
+            ;
+}
+
 /* Decode everything the fish sent since the last call. */
 typedef struct {
     uint8_t type;
@@ -161,6 +172,7 @@ static int received(msg *out, int max)
 {
     int count = 0;
     unsigned start = 0;
+    flush_all();
     for (unsigned i = 0; i < sent_len; i++) {
         if (sent[i] != 0)
             continue;
@@ -206,6 +218,7 @@ static void test_link(void)
     hmac_key_init(&gkey, KEY, 32);
 
     link_init(&l, FISH, KEY, 5, 0);
+    track(&l);
     n = received(m, 64);
     CHECK(n == 1 && m[0].type == MSG_HELLO && m[0].len == 6 && m[0].seq == ((uint64_t)5 << 16));
     CHECK(m[0].p[2] == 50 && m[0].p[3] == 10 && m[0].p[4] == (1000 & 0xFF) && m[0].p[5] == (1000 >> 8));
@@ -275,8 +288,11 @@ static void test_link(void)
 
     /* the servo hold: 30 deg, then failsafe after 1 s of silence, smoothly */
     int16_t trace[150];
-    for (int i = 0; i < 150; i++)
+    for (int i = 0; i < 150; i++) {
         trace[i] = link_tick(&l);
+        while (link_poll(&l)) /* as the main loop: seal what the tick queued */
+            ;
+    }
     CHECK(trace[40] == 300);
     CHECK(l.failsafe);
     int straight = 0;
@@ -330,6 +346,7 @@ static void test_link(void)
     /* a reboot with the stored window refuses an old recorded command */
     link_t l2;
     link_init(&l2, FISH, KEY, 6, gseq >> 8);
+    track(&l2);
     received(m, 64);
     ground_send(&l2, (uint64_t)1000 << 16 | 3, MSG_SET_SERVO, p, 3);
     CHECK(l2.n.replay_rejects == 1 && l2.failsafe);
@@ -340,18 +357,21 @@ static void test_link(void)
     received(m, 64);
     link_t l3;
     link_init(&l3, FISH, KEY, 9, 0);
+    track(&l3);
+    CHECK(received(m, 64) == 1);
     l3.index = 0xFFFF;
     before = persists;
     for (int i = 0; i < 5; i++)
         link_tick(&l3);
     n = received(m, 64);
     CHECK(persists == before + 1 && last_persist.fish_epoch == 10 && l3.epoch == 10);
-    CHECK(n == 2 && m[1].seq == ((uint64_t)9 << 16 | 0xFFFF));
+    CHECK(n == 1 && m[0].seq == ((uint64_t)9 << 16 | 0xFFFF));
 
     /* a full TX queue drops frames whole */
     tx_full = 1;
     for (int i = 0; i < 5; i++)
         link_tick(&l3);
+    flush_all();
     tx_full = 0;
     CHECK(l3.n.tx_dropped == 1 && received(m, 64) == 0);
 
@@ -368,6 +388,8 @@ static void test_link(void)
         }
         if (trial % 97 == 0)
             link_tick(&l3);
+        if (trial % 13 == 0)
+            flush_all();
         sent_len = 0;
     }
 }

@@ -15,14 +15,39 @@ static uint64_t next_seq(link_t *l)
     return seq;
 }
 
+/* Queue a message for link_poll; dropped (and counted) if the outbox is full. */
 static void send(link_t *l, uint8_t type, const uint8_t *payload, uint8_t n)
 {
+    if (l->out_count >= LINK_OUTBOX || n > LINK_OUT_MAX_PAYLOAD) {
+        l->n.tx_dropped++;
+        return;
+    }
+    link_out *o = &l->out[(uint8_t)((l->out_head + l->out_count) % LINK_OUTBOX)];
+    o->type = type;
+    o->len = n;
+    memcpy(o->payload, payload, n);
+    l->out_count++;
+}
+
+uint8_t link_poll(link_t *l)
+{
+    if (l->out_count == 0)
+        return 0;
+    link_out *o = &l->out[l->out_head];
     uint8_t wire[FRAME_MAX_WIRE];
     SHOAL_MARK(SHOAL_MARK_SEAL_BEGIN);
-    uint8_t w = frame_seal(&l->key, l->fish, DIR_TO_GROUND, next_seq(l), type, payload, n, wire);
+    uint8_t w = frame_seal(&l->key, l->fish, DIR_TO_GROUND, next_seq(l), o->type, o->payload, o->len, wire);
     SHOAL_MARK(SHOAL_MARK_SEAL_END);
+    l->out_head = (uint8_t)((l->out_head + 1u) % LINK_OUTBOX);
+    l->out_count--;
     if (w == 0 || !link_port_send(wire, w))
         l->n.tx_dropped++;
+    return 1;
+}
+
+uint8_t link_rx_ready(const link_t *l)
+{
+    return l->out_count + 2u <= LINK_OUTBOX;
 }
 
 static void send_hello(link_t *l)
@@ -192,33 +217,34 @@ static void on_frame(link_t *l, const uint8_t *enc, uint8_t n)
     }
 }
 
-void link_rx(link_t *l, uint8_t byte)
+uint8_t link_rx(link_t *l, uint8_t byte)
 {
     if (byte != 0) {
         if (l->rx_discarding)
-            return;
+            return 0;
         if (l->rx_len >= FRAME_MAX_ENCODED) {
             /* More than 57 bytes without a delimiter: line noise. Count it once
              * and drop everything up to the next 0x00. */
             l->rx_discarding = 1;
             l->rx_len = 0;
             l->n.crc_errors++;
-            return;
+            return 0;
         }
         l->rx[l->rx_len++] = byte;
-        return;
+        return 0;
     }
     uint8_t n = l->rx_len;
     l->rx_len = 0;
     if (l->rx_discarding) {
         l->rx_discarding = 0; /* the tail of a run already counted */
-        return;
+        return 0;
     }
     if (n == 0)
-        return; /* back-to-back delimiters: idle line */
+        return 0; /* back-to-back delimiters: idle line */
     SHOAL_MARK(SHOAL_MARK_OPEN_BEGIN);
     on_frame(l, l->rx, n);
     SHOAL_MARK(SHOAL_MARK_OPEN_END);
+    return 1;
 }
 
 static void send_telemetry(link_t *l)
@@ -273,10 +299,7 @@ int16_t link_tick(link_t *l)
         l->pending_tick = (uint16_t)tick;
     if (l->n_pending < LINK_MAX_SAMPLES)
         l->pending[l->n_pending++] = servo;
-    if (l->n_pending >= LINK_TICKS_PER_TELEMETRY) {
-        SHOAL_MARK(SHOAL_MARK_TELEMETRY_BEGIN);
+    if (l->n_pending >= LINK_TICKS_PER_TELEMETRY)
         send_telemetry(l);
-        SHOAL_MARK(SHOAL_MARK_TELEMETRY_END);
-    }
     return servo;
 }

@@ -21,6 +21,10 @@ SHOAL_EXTERN_C_BEGIN
 #define LINK_FAILSAFE_MS 1000u
 #define LINK_FAILSAFE_TICKS ((uint32_t)LINK_FAILSAFE_MS * LINK_SERVO_RATE_HZ / 1000u)
 #define LINK_MAX_SAMPLES 10u
+/* Messages waiting to be sealed (a MAC costs ~8.5 ms on the AVR; the outbox
+ * lets the main loop seal one at a time between servo ticks). */
+#define LINK_OUTBOX 4u
+#define LINK_OUT_MAX_PAYLOAD (7u + 2u * LINK_MAX_SAMPLES)
 
 /* Message types. */
 #define MSG_HEARTBEAT 0u
@@ -47,6 +51,12 @@ typedef struct {
     uint16_t refused;        /* commands acked with a non-zero code */
     uint16_t tx_dropped;     /* frames the UART queue had no room for */
 } link_counters;
+
+typedef struct {
+    uint8_t type;
+    uint8_t len;
+    uint8_t payload[LINK_OUT_MAX_PAYLOAD];
+} link_out;
 
 typedef struct {
     hmac_key key;
@@ -81,17 +91,30 @@ typedef struct {
     uint16_t pending_tick;
     uint8_t battery_40mv;
 
+    /* outbox: a ring of LINK_OUTBOX messages, oldest at out_head */
+    link_out out[LINK_OUTBOX];
+    uint8_t out_head, out_count;
+
     gait_gen gait;
     link_counters n;
 } link_t;
 
 /* Boot. `epoch` is the boot counter already bumped and stored; `ground_block`
- * the persisted window (0: none, accept the ground's first frame). Sends Hello. */
+ * the persisted window (0: none, accept the ground's first frame). Queues Hello. */
 void link_init(link_t *l, uint8_t fish, const uint8_t key[32], uint32_t epoch,
                uint64_t ground_block);
-/* One byte from the UART. */
-void link_rx(link_t *l, uint8_t byte);
-/* One servo frame: returns the servo angle to command, in 0.1 deg. */
+/* One byte from the UART. Returns 1 if it ended a frame (which was then
+ * opened: one MAC computed), 0 otherwise. A frame's answers (Hello, Ack) are
+ * queued, not sealed here. */
+uint8_t link_rx(link_t *l, uint8_t byte);
+/* Room in the outbox for what one received frame may queue (Hello + Ack):
+ * feed link_rx only while this is true. */
+uint8_t link_rx_ready(const link_t *l);
+/* Seal and send the oldest queued message. Returns 1 if there was one. */
+uint8_t link_poll(link_t *l);
+/* One servo frame: returns the servo angle to command, in 0.1 deg. Every
+ * fifth queues a telemetry report (sealed by link_poll). No MAC in here, so a
+ * tick always fits its 20 ms. */
 int16_t link_tick(link_t *l);
 void link_set_battery(link_t *l, uint8_t battery_40mv);
 

@@ -203,12 +203,17 @@ void shoal_setup(void)
     cli();
 
     /* Servo first: a steady straight pulse from the earliest moment. */
+    /* TOP and the compare value first, the clock last: started with TOP
+     * still 0 the timer would overflow every count (simavr, which computes
+     * the period when the clock starts, then storms the overflow vector). */
     DDRB |= (uint8_t)(1u << PB1);
-    TCCR1A = (uint8_t)((1u << COM1A1) | (1u << WGM11));
-    TCCR1B = (uint8_t)((1u << WGM13) | (1u << WGM12) | (1u << CS11));
+    TCCR1B = 0;
     ICR1 = TIMER1_TOP;
     OCR1A = SERVO_CENTER_COUNTS;
+    TCCR1A = (uint8_t)((1u << COM1A1) | (1u << WGM11));
+    TIFR1 = (uint8_t)(1u << TOV1);
     TIMSK1 = (uint8_t)(1u << TOIE1);
+    TCCR1B = (uint8_t)((1u << WGM13) | (1u << WGM12) | (1u << CS11));
 
     UBRR0H = (uint8_t)(UBRR_VALUE >> 8);
     UBRR0L = (uint8_t)UBRR_VALUE;
@@ -229,8 +234,28 @@ void shoal_setup(void)
     sei();
 }
 
-/* One pass: servo ticks first (they are due at a fixed time), then the bytes
- * that arrived, then sleep until the next interrupt. */
+/* One MAC (~8.5 ms) per servo period at most: the slot is opened by each
+ * tick and used by opening one received frame or sealing one queued frame.
+ * So every 20 ms period keeps more than half its time idle, and a due tick
+ * never waits behind more than one MAC: its OCR1A write lands in time. At the
+ * default rates a second needs ~20 MACs (10 telemetry, 4 heartbeats heard,
+ * commands and their acks) of the 50 slots. */
+static uint8_t mac_slot;
+
+/* A MAC takes 135k cycles = 8.5 ms = 17,000 Timer1 counts (measured in
+ * simavr, BENCHMARKS-firmware.md). One is started only early enough in the
+ * period to end before the next overflow, with 1 ms to spare: a MAC never
+ * spills into the next period, never delays its tick. */
+#define MAC_COUNTS 17000u
+#define MAC_LATEST_START (TIMER1_TOP + 1u - MAC_COUNTS - 2000u)
+
+static uint8_t mac_may_start(void)
+{
+    return TCNT1 < MAC_LATEST_START;
+}
+
+/* One pass: servo ticks first (they are due at a fixed time), then the MAC
+ * slot, then sleep until the next interrupt. */
 void shoal_loop_once(void)
 {
     SHOAL_MARK(SHOAL_MARK_AWAKE);
@@ -243,16 +268,35 @@ void shoal_loop_once(void)
         servo_write(link_tick(&fish));
         battery_sample();
         ee_poll();
+        mac_slot = 1;
         SHOAL_MARK(SHOAL_MARK_TICK_END);
     }
-    /* Drain the RX ring, but give a due tick precedence after each frame. */
-    while (rx_tail != rx_head && !ticks_owed) {
-        uint8_t b = rx_buf[rx_tail];
-        rx_tail = (uint8_t)((rx_tail + 1u) & (RING - 1u));
-        link_rx(&fish, b);
+    if (mac_slot && !mac_may_start())
+        mac_slot = 0; /* too late in this period: the next tick reopens it */
+    if (mac_slot) {
+        uint8_t used = 0;
+        /* Listen first (a command waits for no telemetry), unless the outbox
+         * is backing up; a frame is opened only if its answers fit. */
+        if (fish.out_count < LINK_OUTBOX - 1u) {
+            while (rx_tail != rx_head && !ticks_owed && link_rx_ready(&fish)) {
+                uint8_t b = rx_buf[rx_tail];
+                rx_tail = (uint8_t)((rx_tail + 1u) & (RING - 1u));
+                if (link_rx(&fish, b)) {
+                    used = 1;
+                    break;
+                }
+            }
+        }
+        if (!used && !ticks_owed)
+            used = link_poll(&fish);
+        if (used)
+            mac_slot = 0;
     }
     cli();
-    if (!ticks_owed && rx_tail == rx_head) {
+    /* Sleep unless a tick is due, or the slot is open and there is work for
+     * it. Bytes left in the ring wait for the next slot (the ring holds 133 ms
+     * of line at 9600 baud; a slot comes every 20 ms). */
+    if (!ticks_owed && !(mac_slot && (fish.out_count != 0 || rx_tail != rx_head))) {
         SHOAL_MARK(SHOAL_MARK_SLEEP);
         sleep_enable();
         sei(); /* the instruction after sei runs before any interrupt: no lost wake-up */

@@ -24,9 +24,7 @@
 #define SHOAL_MARK_OPEN_END 2u
 #define SHOAL_MARK_SEAL_BEGIN 3u      /* sealing one outgoing frame: MAC, CRC, COBS */
 #define SHOAL_MARK_SEAL_END 4u
-#define SHOAL_MARK_TELEMETRY_BEGIN 5u /* building and sealing a telemetry frame */
-#define SHOAL_MARK_TELEMETRY_END 6u
-#define SHOAL_MARK_TICK_BEGIN 7u      /* one servo frame: gait, failsafe, telemetry */
+#define SHOAL_MARK_TICK_BEGIN 7u      /* one servo frame: failsafe, gait, servo, battery */
 #define SHOAL_MARK_TICK_END 8u
 #define SHOAL_MARK_AWAKE 9u           /* main loop leaves sleep */
 #define SHOAL_MARK_SLEEP 10u          /* main loop goes to sleep */
