@@ -6,6 +6,7 @@
 #   make -C firmware KEY_HEADER=fish3.h   firmware with a real key header
 #   make -C firmware test                 host tests of the pure modules
 #   make -C firmware sim                  the simavr runner, build/shoal-simavr
+#   make -C firmware simtest              the ELF in simavr, end to end (~12 s)
 #   make -C firmware sketch               build/shoal_fish/: an Arduino sketch
 #   make -C firmware flash PORT=/dev/ttyUSB0
 #
@@ -42,7 +43,7 @@ HOST_CFLAGS := -std=gnu11 -O2 -Wall -Wextra -Werror -Wno-unused-parameter
 SIMAVR_CFLAGS := -std=gnu11 -O2 -Wall -Wextra -I/usr/include/simavr -I/usr/include/simavr/parts
 SIMAVR_LIBS := -lsimavr -lutil
 
-.PHONY: all test sim sketch flash clean size
+.PHONY: all test sim simtest sketch flash clean size
 all: $(BUILD)/shoal_fish.hex size
 
 $(BUILD)/avr/%.o: src/%.c src/*.h | $(BUILD)/avr
@@ -103,3 +104,7 @@ flash: $(BUILD)/shoal_fish.hex
 
 clean:
 	rm -rf $(BUILD)
+
+# ---- the firmware ELF in simavr against an independent Python ground ----
+simtest: sim $(BUILD)/host/gait_harness
+	python3 simavr/simtest.py

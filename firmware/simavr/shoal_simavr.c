@@ -20,8 +20,9 @@
  *   servo_us <t> <pulse_us>          Timer1's OCR1A was written with a new value
  *                                    (pulse in us, 0.5 us steps; it takes effect
  *                                    at the start of the next 20 ms period)
- *   stack <t> <used_bytes> <free_bytes>  the stack's high water grew (bytes
- *                                    below RAMEND; free above .data+.bss);
+ *   stack <t> <used_bytes> <free_bytes> <pc>  the stack's high water grew
+ *                                    (bytes below RAMEND; free above
+ *                                    .data+.bss; pc where it was reached);
  *                                    checked every instruction, printed at
  *                                    most once an emulated second and at exit
  *   span <name> <t> <cycles>         with --spans: a marked span ended
@@ -78,6 +79,7 @@ static avr_irq_t *uart_in;
 static avr_irq_t *adc0;
 static int uart_xoff;
 static volatile sig_atomic_t stop_signal;
+static int reset_requested;
 static int fast, print_spans, profile;
 static unsigned long long *pc_hist; /* --profile: instructions executed per flash word */
 static uint32_t battery_mv = 8200;
@@ -85,6 +87,7 @@ static unsigned long long stop_at;
 static struct timespec wall0;
 static unsigned static_end; /* first address above .data + .bss */
 static unsigned long long stack_min_sp = RAMEND;
+static unsigned stack_min_pc; /* where it was reached, flash byte address */
 
 static void out(const char *fmt, ...)
 {
@@ -225,8 +228,7 @@ static void poll_stdin(void)
             battery_mv = mv;
             avr_raise_irq(adc0, battery_mv / 2);
         } else if (!strcmp(line, "reset")) {
-            avr_reset(avr);
-            avr_raise_irq(adc0, battery_mv / 2);
+            reset_requested = 1; /* not from inside a cycle timer: see main() */
         } else if (!strcmp(line, "quit")) {
             stop_signal = 1;
         } else {
@@ -248,8 +250,8 @@ static void report_stack(void)
     static unsigned long long reported = RAMEND;
     if (stack_min_sp < reported) {
         reported = stack_min_sp;
-        out("stack %llu %u %d", (unsigned long long)avr->cycle, (unsigned)(RAMEND - stack_min_sp),
-            (int)stack_min_sp - (int)static_end + 1);
+        out("stack %llu %u %d 0x%04x", (unsigned long long)avr->cycle, (unsigned)(RAMEND - stack_min_sp),
+            (int)stack_min_sp - (int)static_end + 1, stack_min_pc);
     }
 }
 
@@ -424,6 +426,16 @@ int main(int argc, char **argv)
     for (;;) {
         if (stop_signal)
             break;
+        if (reset_requested) {
+            /* A power cycle: registers and peripherals reset (simavr drops
+             * its cycle timers too, so ours is set again); EEPROM and the
+             * emulated clock run on. */
+            reset_requested = 0;
+            avr_reset(avr);
+            avr_cycle_timer_register(avr, F_HZ / 1000, every_ms, NULL);
+            avr_raise_irq(adc0, battery_mv / 2);
+            uart_xoff = 0;
+        }
         int sleeping = avr->state == cpu_Sleeping;
         unsigned long long c0 = avr->cycle;
         int state = avr_run(avr);
@@ -440,8 +452,10 @@ int main(int argc, char **argv)
             if (pc_hist && c0 < (1ull << 40))
                 pc_hist[(avr->pc >> 1) & 0x3FFF]++;
             unsigned sp = avr->data[R_SPL] | (avr->data[R_SPH] << 8);
-            if (sp < stack_min_sp && sp >= 0x100)
+            if (sp < stack_min_sp && sp >= 0x100) {
                 stack_min_sp = sp;
+                stack_min_pc = avr->pc;
+            }
         }
         if (state == cpu_Done || state == cpu_Crashed) {
             reason = state == cpu_Done ? "done" : "crashed";
