@@ -5,11 +5,12 @@ Python (hmac, hashlib), to check the firmware against something that is not
 its own C.
 
     ground.py PTY [--fish 1] [--key HEX64] [--epoch E] [--seconds 5]
-              [--cmd 'swim 100 300 0' | 'turn 0 800 167 541' | 'servo 300' | 'stop']
-              [--at 1.0] [--heartbeat-hz 4] [--quiet]
+              [--cmd 'swim 100 300 0' | 'turn 0 800 167 541' | 'servo 300' | 'stop'
+                     [@SECONDS]] ... [--at 1.0] [--heartbeat-hz 4] [--quiet]
 
 Sends heartbeats at 4 Hz (as the bridge does when it has nothing else to
-say), one command at --at seconds (retried every 150 ms until acked), and
+say), each command at its @SECONDS (default --at; retried every 150 ms until
+acked, cmd_id counting up from --cmd-id), and
 prints every frame from the fish, decoded. Exit status 0 if every frame from
 the fish passed COBS, CRC, MAC and the replay check and (if a command was
 sent) it was acked with code 0.
@@ -132,7 +133,7 @@ def main():
     ap.add_argument("--key", default=DEV_KEY.hex())
     ap.add_argument("--epoch", type=int, default=int(time.time()))
     ap.add_argument("--seconds", type=float, default=5)
-    ap.add_argument("--cmd")
+    ap.add_argument("--cmd", action="append", default=[])
     ap.add_argument("--cmd-id", type=int, default=1)
     ap.add_argument("--at", type=float, default=1.0)
     ap.add_argument("--heartbeat-hz", type=float, default=4)
@@ -145,13 +146,18 @@ def main():
     start = time.monotonic()
     last_sent = -1.0
     buf = bytearray()
-    acked = args.cmd is None
+    todo = []
+    for i, c in enumerate(args.cmd):
+        words, _, at = c.partition("@")
+        todo.append([float(at) if at else args.at, args.cmd_id + i, words.split(), False])
     last_cmd = -1.0
     counts = {}
     while time.monotonic() - start < args.seconds:
         now = time.monotonic() - start
-        if args.cmd and not acked and now >= args.at and now - last_cmd >= 0.15:
-            mtype, payload = command(args.cmd_id, args.cmd.split())
+        due = [c for c in todo if not c[3] and now >= c[0]]
+        if due and now - last_cmd >= 0.15:
+            at, cmd_id, words, _ = due[0]
+            mtype, payload = command(cmd_id, words)
             os.write(fd, link.seal(mtype, payload))
             last_cmd = last_sent = now
         elif args.heartbeat_hz > 0 and now - last_sent >= 1.0 / args.heartbeat_hz:
@@ -179,13 +185,16 @@ def main():
                 print(f"{now:7.3f} REJECTED {e}: {chunk.hex()}")
                 continue
             counts[mtype] = counts.get(mtype, 0) + 1
-            if mtype == 3 and p[0] == args.cmd_id and p[1] == 0:
-                acked = True
+            if mtype == 3:
+                for c in todo:
+                    if c[1] == p[0] and p[1] == 0:
+                        c[3] = True
             if not args.quiet or mtype != 4:
                 print(f"{now:7.3f} {describe(mtype, seq, p)}")
     names = {3: "ack", 4: "telemetry", 5: "hello"}
+    acked = all(c[3] for c in todo)
     print("received", ", ".join(f"{n} {names.get(t, t)}" for t, n in sorted(counts.items())),
-          f"rejected {link.errors}", "acked" if acked else "NOT ACKED")
+          f"rejected {link.errors}", "all acked" if acked else "NOT ALL ACKED")
     sys.exit(0 if link.errors == 0 and acked else 1)
 
 

@@ -242,11 +242,11 @@ void shoal_setup(void)
  * commands and their acks) of the 50 slots. */
 static uint8_t mac_slot;
 
-/* A MAC takes 135k cycles = 8.5 ms = 17,000 Timer1 counts (measured in
+/* A MAC takes at most ~111k cycles = 7.0 ms = 14,000 Timer1 counts (measured in
  * simavr, BENCHMARKS-firmware.md). One is started only early enough in the
  * period to end before the next overflow, with 1 ms to spare: a MAC never
  * spills into the next period, never delays its tick. */
-#define MAC_COUNTS 17000u
+#define MAC_COUNTS 14000u
 #define MAC_LATEST_START (TIMER1_TOP + 1u - MAC_COUNTS - 2000u)
 
 static uint8_t mac_may_start(void)

@@ -66,37 +66,45 @@ static uint32_t be32(const uint8_t *p)
     return ((uint32_t)p[0] << 24) | ((uint32_t)p[1] << 16) | ((uint32_t)p[2] << 8) | p[3];
 }
 
-static void compress(uint32_t h[8], const uint8_t block[64])
+/* One round, with the eight working variables renamed rather than moved
+ * (eight rounds per loop pass): on the AVR each move of a 32-bit variable is
+ * four loads and four stores, as the state does not fit the registers. */
+#define ROUND(a, b, c, d, e, f, g, h, i)                                                   \
+    do {                                                                               \
+        uint32_t wi;                                                                   \
+        if ((i) < 16) {                                                                \
+            wi = w[(i) & 15];                                                          \
+        } else {                                                                       \
+            uint32_t w15 = w[((i) + 1) & 15], w2 = w[((i) + 14) & 15];                 \
+            uint32_t s0 = ror(w15, 7) ^ ror(w15, 18) ^ (w15 >> 3);                     \
+            uint32_t s1 = ror(w2, 17) ^ ror(w2, 19) ^ (w2 >> 10);                      \
+            wi = w[(i) & 15] = w[(i) & 15] + s0 + w[((i) + 9) & 15] + s1;              \
+        }                                                                              \
+        uint32_t t1 = h + (ror(e, 6) ^ ror(e, 11) ^ ror(e, 25)) + ((e & f) ^ (~e & g)) + \
+                      SHOAL_FLASH_U32(&K[i]) + wi;                                     \
+        uint32_t t2 = (ror(a, 2) ^ ror(a, 13) ^ ror(a, 22)) + ((a & b) ^ (a & c) ^ (b & c)); \
+        d += t1;                                                                       \
+        h = t1 + t2;                                                                   \
+    } while (0)
+
+static void compress(uint32_t st[8], const uint8_t block[64])
 {
     uint32_t w[16];
-    uint32_t a = h[0], b = h[1], c = h[2], d = h[3], e = h[4], f = h[5], g = h[6], hh = h[7];
+    uint32_t a = st[0], b = st[1], c = st[2], d = st[3], e = st[4], f = st[5], g = st[6], h = st[7];
     for (uint8_t i = 0; i < 16; i++)
         w[i] = be32(block + 4 * i);
-    for (uint8_t i = 0; i < 64; i++) {
-        uint32_t wi;
-        if (i < 16) {
-            wi = w[i];
-        } else {
-            /* Rolling schedule: w[i & 15] holds W[i-16] and becomes W[i]. */
-            uint32_t w15 = w[(i + 1) & 15], w2 = w[(i + 14) & 15];
-            uint32_t s0 = ror(w15, 7) ^ ror(w15, 18) ^ (w15 >> 3);
-            uint32_t s1 = ror(w2, 17) ^ ror(w2, 19) ^ (w2 >> 10);
-            wi = w[i & 15] = w[i & 15] + s0 + w[(i + 9) & 15] + s1;
-        }
-        uint32_t t1 = hh + (ror(e, 6) ^ ror(e, 11) ^ ror(e, 25)) + ((e & f) ^ (~e & g)) +
-                      SHOAL_FLASH_U32(&K[i]) + wi;
-        uint32_t t2 = (ror(a, 2) ^ ror(a, 13) ^ ror(a, 22)) + ((a & b) ^ (a & c) ^ (b & c));
-        hh = g;
-        g = f;
-        f = e;
-        e = d + t1;
-        d = c;
-        c = b;
-        b = a;
-        a = t1 + t2;
+    for (uint8_t i = 0; i < 64; i += 8) {
+        ROUND(a, b, c, d, e, f, g, h, i);
+        ROUND(h, a, b, c, d, e, f, g, i + 1);
+        ROUND(g, h, a, b, c, d, e, f, i + 2);
+        ROUND(f, g, h, a, b, c, d, e, i + 3);
+        ROUND(e, f, g, h, a, b, c, d, i + 4);
+        ROUND(d, e, f, g, h, a, b, c, i + 5);
+        ROUND(c, d, e, f, g, h, a, b, i + 6);
+        ROUND(b, c, d, e, f, g, h, a, i + 7);
     }
-    h[0] += a; h[1] += b; h[2] += c; h[3] += d;
-    h[4] += e; h[5] += f; h[6] += g; h[7] += hh;
+    st[0] += a; st[1] += b; st[2] += c; st[3] += d;
+    st[4] += e; st[5] += f; st[6] += g; st[7] += h;
 }
 
 void sha256_init(sha256_ctx *c)
