@@ -112,6 +112,7 @@ struct span {
     int open;
 };
 static struct span spans[] = {
+    {"verify", SHOAL_MARK_VERIFY_BEGIN, SHOAL_MARK_VERIFY_END, 0, 0, 0, ~0ull, 0, 0},
     {"rx_frame", SHOAL_MARK_OPEN_BEGIN, SHOAL_MARK_OPEN_END, 0, 0, 0, ~0ull, 0, 0},
     {"seal", SHOAL_MARK_SEAL_BEGIN, SHOAL_MARK_SEAL_END, 0, 0, 0, ~0ull, 0, 0},
     {"tick", SHOAL_MARK_TICK_BEGIN, SHOAL_MARK_TICK_END, 0, 0, 0, ~0ull, 0, 0},

@@ -166,7 +166,10 @@ static void on_frame(link_t *l, const uint8_t *enc, uint8_t n)
 {
     uint8_t raw[FRAME_MAX_LEN];
     frame_view f;
-    switch (frame_open(&l->key, l->fish, DIR_TO_FISH, enc, n, raw, &f)) {
+    SHOAL_MARK(SHOAL_MARK_VERIFY_BEGIN);
+    frame_verdict v = frame_open(&l->key, l->fish, DIR_TO_FISH, enc, n, raw, &f);
+    SHOAL_MARK(SHOAL_MARK_VERIFY_END);
+    switch (v) {
     case FRAME_OK:
         break;
     case FRAME_FRAMING:

@@ -28,6 +28,8 @@
 #define SHOAL_MARK_TICK_END 8u
 #define SHOAL_MARK_AWAKE 9u           /* main loop leaves sleep */
 #define SHOAL_MARK_SLEEP 10u          /* main loop goes to sleep */
+#define SHOAL_MARK_VERIFY_BEGIN 11u   /* frame_open alone: COBS, CRC, header, MAC */
+#define SHOAL_MARK_VERIFY_END 12u
 #ifdef __AVR__
 #include <avr/io.h>
 #define SHOAL_MARK(id) (GPIOR0 = (uint8_t)(id))

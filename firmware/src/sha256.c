@@ -153,18 +153,12 @@ void sha256_final(sha256_ctx *c, uint8_t out[32])
 
 void hmac_key_init(hmac_key *k, const uint8_t *key, uint8_t key_len)
 {
-    /* Keys here are 32 bytes; a key longer than a block would be hashed first
-     * (RFC 2104), which is done for completeness. */
+    /* Keys here are 32 bytes. RFC 2104 hashes a key longer than the 64-byte
+     * block first; that is not needed and its 105-byte context would sit on
+     * the stack at boot, so longer keys are cut at 64 (callers pass 32). */
     uint8_t block[64];
-    uint8_t hashed[32];
-    if (key_len > 64) {
-        sha256_ctx c;
-        sha256_init(&c);
-        sha256_update(&c, key, key_len);
-        sha256_final(&c, hashed);
-        key = hashed;
-        key_len = 32;
-    }
+    if (key_len > 64)
+        key_len = 64;
     for (uint8_t i = 0; i < 64; i++)
         block[i] = (uint8_t)((i < key_len ? key[i] : 0) ^ 0x36);
     load_h0(k->inner);
@@ -175,7 +169,6 @@ void hmac_key_init(hmac_key *k, const uint8_t *key, uint8_t key_len)
     compress(k->outer, block);
     /* Do not leave key material on the stack. */
     memset(block, 0, sizeof block);
-    memset(hashed, 0, sizeof hashed);
 }
 
 void hmac_tag(const hmac_key *k, const uint8_t *msg, uint16_t n, uint8_t *tag, uint8_t tag_len)

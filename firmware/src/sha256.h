@@ -29,6 +29,7 @@ typedef struct {
     uint32_t outer[8];
 } hmac_key;
 
+/* key_len <= 64 (the fish's keys are 32 bytes). */
 void hmac_key_init(hmac_key *k, const uint8_t *key, uint8_t key_len);
 /* First `tag_len` (<= 32) bytes of HMAC-SHA256(key, msg). */
 void hmac_tag(const hmac_key *k, const uint8_t *msg, uint16_t n, uint8_t *tag, uint8_t tag_len);
