@@ -4,6 +4,7 @@
 #
 #   make -C firmware                      firmware, dev key (fish 1, public!)
 #   make -C firmware KEY_HEADER=fish3.h   firmware with a real key header
+#   make -C firmware WATCHDOG=0           without the watchdog (old Nano bootloader)
 #   make -C firmware test                 host tests of the pure modules
 #   make -C firmware sim                  the simavr runner, build/shoal-simavr
 #   make -C firmware simtest              the ELF in simavr, end to end (~12 s)
@@ -17,6 +18,7 @@ MCU      := atmega328p
 F_CPU    := 16000000UL
 BUILD    := build
 KEY_HEADER ?= src/shoal_key_dev.h
+WATCHDOG ?= 1
 
 # Budgets: 32 KiB flash less the 2 KiB bootloader, and 1.5 KiB of the 2 KiB
 # of RAM for static data (the rest is stack; its high water is measured in
@@ -29,7 +31,7 @@ AVR_SIZE := avr-size
 AVR_OBJCOPY := avr-objcopy
 AVR_CFLAGS := -std=gnu11 -mmcu=$(MCU) -DF_CPU=$(F_CPU) -Os -g \
 	-Wall -Wextra -Werror -Wno-unused-parameter \
-	-ffunction-sections -fdata-sections -fshort-enums
+	-ffunction-sections -fdata-sections -fshort-enums -DSHOAL_WATCHDOG=$(WATCHDOG)
 AVR_LDFLAGS := -mmcu=$(MCU) -Wl,--gc-sections
 
 PURE := crc16 cobs sha256 frame gait link persist

@@ -142,6 +142,10 @@ def main():
 
     fd = os.open(args.pty, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
     tty.setraw(fd)
+    # 9600 8N1 (a PTY ignores the speed; a USB serial adapter needs it)
+    attrs = termios.tcgetattr(fd)
+    attrs[4] = attrs[5] = termios.B9600
+    termios.tcsetattr(fd, termios.TCSANOW, attrs)
     link = Link(args.fish, bytes.fromhex(args.key), args.epoch)
     start = time.monotonic()
     last_sent = -1.0

@@ -10,7 +10,8 @@
  *   ADC0    A0, battery through a 10k/10k divider, AVcc reference.
  *   EEPROM  boot counter and ground replay window (persist.h), written one
  *           byte per servo tick so that no write ever stalls the loop.
- *   WDT     500 ms: a hung loop reboots (the boot counter moves on). */
+ *   WDT     500 ms: a hung loop reboots (the boot counter moves on);
+ *           SHOAL_WATCHDOG=0 leaves it off (old bootloaders). */
 #include <avr/eeprom.h>
 #include <avr/interrupt.h>
 #include <avr/io.h>
@@ -44,6 +45,13 @@
  * other resistors or a measured AVcc. */
 #ifndef BATTERY_FULL_SCALE_40MV
 #define BATTERY_FULL_SCALE_40MV 250UL
+#endif
+
+/* The watchdog needs a bootloader that survives a watchdog reset (Optiboot,
+ * the Nano's current one); the old Nano bootloader loops. WATCHDOG=0 builds
+ * without. */
+#ifndef SHOAL_WATCHDOG
+#define SHOAL_WATCHDOG 1
 #endif
 
 #define RING 128u /* both rings: a power of two, indices wrap by masking */
@@ -230,7 +238,9 @@ void shoal_setup(void)
     memset(key, 0, sizeof key);
 
     set_sleep_mode(SLEEP_MODE_IDLE);
+#if SHOAL_WATCHDOG
     wdt_enable(WDTO_500MS);
+#endif
     sei();
 }
 
