@@ -7,7 +7,8 @@
 #   make -C firmware WATCHDOG=0           without the watchdog (old Nano bootloader)
 #   make -C firmware test                 host tests of the pure modules
 #   make -C firmware sim                  the simavr runner, build/shoal-simavr
-#   make -C firmware simtest              the ELF in simavr, end to end (~12 s)
+#   make -C firmware simtest              the ELF in simavr, end to end (~25 s),
+#                                         after gait-selftest (gait.c on the AVR = on the host)
 #   make -C firmware sketch               build/shoal_fish/: an Arduino sketch
 #   make -C firmware flash PORT=/dev/ttyUSB0
 #
@@ -45,7 +46,7 @@ HOST_CFLAGS := -std=gnu11 -O2 -Wall -Wextra -Werror -Wno-unused-parameter
 SIMAVR_CFLAGS := -std=gnu11 -O2 -Wall -Wextra -I/usr/include/simavr -I/usr/include/simavr/parts
 SIMAVR_LIBS := -lsimavr -lutil
 
-.PHONY: all test sim simtest sketch flash clean size
+.PHONY: all test sim simtest sketch flash clean size gait-selftest
 all: $(BUILD)/shoal_fish.hex size
 
 $(BUILD)/avr/%.o: src/%.c src/*.h | $(BUILD)/avr
@@ -108,5 +109,17 @@ clean:
 	rm -rf $(BUILD)
 
 # ---- the firmware ELF in simavr against an independent Python ground ----
-simtest: sim $(BUILD)/host/gait_harness
+simtest: sim $(BUILD)/host/gait_harness gait-selftest
 	python3 simavr/simtest.py
+
+# ---- the gait generator computes the same on the AVR as on the host ----
+.PHONY: gait-selftest
+gait-selftest: $(BUILD)/shoal-simavr | $(BUILD)/host $(BUILD)/avr
+	$(HOST_CC) $(HOST_CFLAGS) -o $(BUILD)/host/gait_selftest host/gait_selftest.c src/gait.c src/crc16.c
+	$(AVR_CC) $(AVR_CFLAGS) $(AVR_LDFLAGS) -o $(BUILD)/gait_selftest.elf host/gait_selftest.c src/gait.c src/crc16.c
+	@rm -f $(BUILD)/gait_selftest.eep
+	@$(BUILD)/shoal-simavr --fast --eeprom $(BUILD)/gait_selftest.eep $(BUILD)/gait_selftest.elf > $(BUILD)/gait_selftest.out 2>/dev/null
+	@host=$$($(BUILD)/host/gait_selftest); \
+	avr=$$(python3 -c "import sys; b=open('$(BUILD)/gait_selftest.eep','rb').read(10); print('%04x %08x %d' % (int.from_bytes(b[0:2],'little'), int.from_bytes(b[2:6],'little'), int.from_bytes(b[6:10],'little')))"); \
+	echo "host: $$host"; echo "avr:  $$avr ($$(grep '^exit' $(BUILD)/gait_selftest.out))"; \
+	test "$$host" = "$$avr" && echo "gait-selftest: the AVR computes every sample as the host does"
