@@ -46,7 +46,7 @@ HOST_CFLAGS := -std=gnu11 -O2 -Wall -Wextra -Werror -Wno-unused-parameter
 SIMAVR_CFLAGS := -std=gnu11 -O2 -Wall -Wextra -I/usr/include/simavr -I/usr/include/simavr/parts
 SIMAVR_LIBS := -lsimavr -lutil
 
-.PHONY: all test sim simtest sketch flash clean size gait-selftest
+.PHONY: all test sim simtest sketch flash clean size gait-selftest sketch-check
 all: $(BUILD)/shoal_fish.hex size
 
 $(BUILD)/avr/%.o: src/%.c src/*.h | $(BUILD)/avr
@@ -123,3 +123,34 @@ gait-selftest: $(BUILD)/shoal-simavr | $(BUILD)/host $(BUILD)/avr
 	avr=$$(python3 -c "import sys; b=open('$(BUILD)/gait_selftest.eep','rb').read(10); print('%04x %08x %d' % (int.from_bytes(b[0:2],'little'), int.from_bytes(b[2:6],'little'), int.from_bytes(b[6:10],'little')))"); \
 	echo "host: $$host"; echo "avr:  $$avr ($$(grep '^exit' $(BUILD)/gait_selftest.out))"; \
 	test "$$host" = "$$avr" && echo "gait-selftest: the AVR computes every sample as the host does"
+
+# ---- the Arduino sketch, compiled against Debian's arduino-core-avr with
+# plain avr-gcc (what the IDE does, minus its preprocessor), to check that the
+# sketch links with the Arduino core (no ISR clashes) and fits. WString.cpp
+# is left out: it needs a newer avr-gcc than Debian's 5.4, and nothing uses it.
+ARDUINO_AVR ?= /usr/share/arduino/hardware/arduino/avr
+ARD_FLAGS := -mmcu=$(MCU) -DF_CPU=16000000L -DARDUINO=10807 -DARDUINO_AVR_NANO -DARDUINO_ARCH_AVR \
+	-Os -ffunction-sections -fdata-sections -I$(ARDUINO_AVR)/cores/arduino \
+	-I$(ARDUINO_AVR)/variants/eightanaloginputs
+.PHONY: sketch-check
+sketch-check: sketch
+	rm -rf $(BUILD)/arduino && mkdir -p $(BUILD)/arduino/core
+	for f in $(ARDUINO_AVR)/cores/arduino/*.c; do \
+	  $(AVR_CC) -std=gnu11 $(ARD_FLAGS) -c $$f -o $(BUILD)/arduino/core/$$(basename $$f).o || exit 1; done
+	for f in $(filter-out %/WString.cpp,$(wildcard $(ARDUINO_AVR)/cores/arduino/*.cpp)); do \
+	  avr-g++ -std=gnu++11 -fno-exceptions -fno-threadsafe-statics $(ARD_FLAGS) -c $$f \
+	    -o $(BUILD)/arduino/core/$$(basename $$f).o || exit 1; done
+	for f in $(ARDUINO_AVR)/cores/arduino/*.S; do \
+	  $(AVR_CC) $(ARD_FLAGS) -x assembler-with-cpp -c $$f -o $(BUILD)/arduino/core/$$(basename $$f).o || exit 1; done
+	avr-gcc-ar rcs $(BUILD)/arduino/core.a $(BUILD)/arduino/core/*.o
+	(echo '#include <Arduino.h>'; cat $(BUILD)/shoal_fish/shoal_fish.ino) > $(BUILD)/arduino/sketch.cpp
+	avr-g++ -std=gnu++11 -fno-exceptions $(ARD_FLAGS) -I$(BUILD)/shoal_fish -c $(BUILD)/arduino/sketch.cpp \
+	  -o $(BUILD)/arduino/sketch.o
+	for f in $(BUILD)/shoal_fish/src/*.c; do \
+	  $(AVR_CC) -std=gnu11 $(ARD_FLAGS) -Wall -Wextra -Werror -Wno-unused-parameter -c $$f \
+	    -o $(BUILD)/arduino/$$(basename $$f).o || exit 1; done
+	$(AVR_CC) -mmcu=$(MCU) -Os -Wl,--gc-sections -o $(BUILD)/arduino/shoal_fish_arduino.elf \
+	  $(BUILD)/arduino/sketch.o $(BUILD)/arduino/*.c.o $(BUILD)/arduino/core.a
+	@$(AVR_SIZE) --format=berkeley $(BUILD)/arduino/shoal_fish_arduino.elf | awk -v fb=$(FLASH_BUDGET) -v rb=$(RAM_BUDGET) \
+	  'NR==2 { printf "arduino sketch: flash %d / %d, static RAM %d / %d\n", $$1+$$2, fb, $$2+$$3, rb; \
+	    if ($$1+$$2 > fb || $$2+$$3 > rb) exit 1 }'
