@@ -25,9 +25,20 @@ const TIE_EPS_DD: f64 = 1e-5;
 
 #[derive(Debug, Clone, Copy)]
 enum Cmd {
-    Swim { centihz: u16, amp_dd: u16, bias_dd: i16 },
-    Turn { right: bool, beat_dd: u16, beat_ms: u16, restore_ms: u16 },
-    Servo { dd: i16 },
+    Swim {
+        centihz: u16,
+        amp_dd: u16,
+        bias_dd: i16,
+    },
+    Turn {
+        right: bool,
+        beat_dd: u16,
+        beat_ms: u16,
+        restore_ms: u16,
+    },
+    Servo {
+        dd: i16,
+    },
     Stop,
     Failsafe,
 }
@@ -35,8 +46,17 @@ enum Cmd {
 impl Cmd {
     fn script(&self) -> String {
         match *self {
-            Cmd::Swim { centihz, amp_dd, bias_dd } => format!("swim {centihz} {amp_dd} {bias_dd}"),
-            Cmd::Turn { right, beat_dd, beat_ms, restore_ms } => {
+            Cmd::Swim {
+                centihz,
+                amp_dd,
+                bias_dd,
+            } => format!("swim {centihz} {amp_dd} {bias_dd}"),
+            Cmd::Turn {
+                right,
+                beat_dd,
+                beat_ms,
+                restore_ms,
+            } => {
                 format!("turn {} {beat_dd} {beat_ms} {restore_ms}", u8::from(right))
             }
             Cmd::Servo { dd } => format!("servo {dd}"),
@@ -49,18 +69,33 @@ impl Cmd {
     /// shoal_proto::wire::WireGait::to_gait / Message::commanded_gait do).
     fn gait(&self) -> Gait {
         match *self {
-            Cmd::Swim { centihz, amp_dd, bias_dd } => Gait::Swim {
+            Cmd::Swim {
+                centihz,
+                amp_dd,
+                bias_dd,
+            } => Gait::Swim {
                 frequency_hz: f64::from(centihz) / 100.0,
                 amplitude_deg: f64::from(amp_dd) / 10.0,
                 bias_deg: f64::from(bias_dd) / 10.0,
             },
-            Cmd::Turn { right, beat_dd, beat_ms, restore_ms } => Gait::Turn {
-                direction: if right { TurnDirection::Right } else { TurnDirection::Left },
+            Cmd::Turn {
+                right,
+                beat_dd,
+                beat_ms,
+                restore_ms,
+            } => Gait::Turn {
+                direction: if right {
+                    TurnDirection::Right
+                } else {
+                    TurnDirection::Left
+                },
                 beat_angle_deg: f64::from(beat_dd) / 10.0,
                 beat_s: f64::from(beat_ms) / 1000.0,
                 restore_s: f64::from(restore_ms) / 1000.0,
             },
-            Cmd::Servo { dd } => Gait::Servo { servo_deg: f64::from(dd) / 10.0 },
+            Cmd::Servo { dd } => Gait::Servo {
+                servo_deg: f64::from(dd) / 10.0,
+            },
             Cmd::Stop | Cmd::Failsafe => Gait::Stop,
         }
     }
@@ -113,7 +148,11 @@ fn run_c(script: &str) -> Vec<(u64, i32, i64)> {
         .lines()
         .map(|l| {
             let mut it = l.split(' ').map(|x| x.parse::<i64>().unwrap());
-            (it.next().unwrap() as u64, it.next().unwrap() as i32, it.next().unwrap())
+            (
+                it.next().unwrap() as u64,
+                it.next().unwrap() as i32,
+                it.next().unwrap(),
+            )
         })
         .collect()
 }
@@ -174,15 +213,30 @@ fn compare(name: &str, cmds: &[(u64, Cmd)], ticks: u64, tally: &mut Tally) {
             *raw as f64 / RAW_PER_DD
         );
         tally.ties += 1;
-        eprintln!("{name}: tie at tick {i}: raw {:.9} dd", *raw as f64 / RAW_PER_DD);
+        eprintln!(
+            "{name}: tie at tick {i}: raw {:.9} dd",
+            *raw as f64 / RAW_PER_DD
+        );
     }
 }
 
+/// A named command sequence and how many ticks to run it.
+type Case = (&'static str, Vec<(u64, Cmd)>, u64);
+
 fn swim(centihz: u16, amp_dd: u16, bias_dd: i16) -> Cmd {
-    Cmd::Swim { centihz, amp_dd, bias_dd }
+    Cmd::Swim {
+        centihz,
+        amp_dd,
+        bias_dd,
+    }
 }
 fn turn(right: bool, beat_dd: u16, beat_ms: u16, restore_ms: u16) -> Cmd {
-    Cmd::Turn { right, beat_dd, beat_ms, restore_ms }
+    Cmd::Turn {
+        right,
+        beat_dd,
+        beat_ms,
+        restore_ms,
+    }
 }
 
 #[test]
@@ -191,20 +245,67 @@ fn every_gait_kind_and_transition() {
         return;
     }
     let mut tally = Tally::default();
-    let cases: Vec<(&str, Vec<(u64, Cmd)>, u64)> = vec![
+    let cases: Vec<Case> = vec![
         ("idle", vec![], 100),
         ("swim", vec![(0, swim(100, 300, 0))], 400),
         ("swim fastest widest", vec![(3, swim(350, 800, 0))], 400),
-        ("swim biased", vec![(0, swim(250, 500, 50)), (200, swim(137, 420, -380))], 600),
-        ("swim zero frequency", vec![(0, swim(0, 800, 0)), (40, swim(0, 0, -800))], 200),
-        ("paper turn left", vec![(0, turn(false, 800, 167, 541))], 600),
-        ("paper turn right", vec![(0, turn(true, 800, 167, 541))], 600),
-        ("turn extremes", vec![(0, turn(false, 800, 40, 40)), (300, turn(true, 1, 2000, 5000))], 1000),
-        ("servo holds", vec![(0, Cmd::Servo { dd: 398 }), (60, Cmd::Servo { dd: -398 }), (120, Cmd::Servo { dd: 0 })], 200),
-        ("stop from a swim mid-cycle", vec![(0, swim(200, 600, 0)), (37, Cmd::Stop)], 120),
-        ("failsafe from a swim crest", vec![(0, swim(100, 800, 0)), (113, Cmd::Failsafe)], 200),
-        ("failsafe from a turn beat", vec![(0, turn(true, 800, 167, 541)), (53, Cmd::Failsafe)], 200),
-        ("failsafe from a servo hold", vec![(0, Cmd::Servo { dd: 300 }), (50, Cmd::Failsafe)], 150),
+        (
+            "swim biased",
+            vec![(0, swim(250, 500, 50)), (200, swim(137, 420, -380))],
+            600,
+        ),
+        (
+            "swim zero frequency",
+            vec![(0, swim(0, 800, 0)), (40, swim(0, 0, -800))],
+            200,
+        ),
+        (
+            "paper turn left",
+            vec![(0, turn(false, 800, 167, 541))],
+            600,
+        ),
+        (
+            "paper turn right",
+            vec![(0, turn(true, 800, 167, 541))],
+            600,
+        ),
+        (
+            "turn extremes",
+            vec![
+                (0, turn(false, 800, 40, 40)),
+                (300, turn(true, 1, 2000, 5000)),
+            ],
+            1000,
+        ),
+        (
+            "servo holds",
+            vec![
+                (0, Cmd::Servo { dd: 398 }),
+                (60, Cmd::Servo { dd: -398 }),
+                (120, Cmd::Servo { dd: 0 }),
+            ],
+            200,
+        ),
+        (
+            "stop from a swim mid-cycle",
+            vec![(0, swim(200, 600, 0)), (37, Cmd::Stop)],
+            120,
+        ),
+        (
+            "failsafe from a swim crest",
+            vec![(0, swim(100, 800, 0)), (113, Cmd::Failsafe)],
+            200,
+        ),
+        (
+            "failsafe from a turn beat",
+            vec![(0, turn(true, 800, 167, 541)), (53, Cmd::Failsafe)],
+            200,
+        ),
+        (
+            "failsafe from a servo hold",
+            vec![(0, Cmd::Servo { dd: 300 }), (50, Cmd::Failsafe)],
+            150,
+        ),
         (
             "interrupted blends",
             vec![
@@ -217,7 +318,22 @@ fn every_gait_kind_and_transition() {
             ],
             500,
         ),
-        ("back to back commands", (0..40).map(|i| (i, if i % 2 == 0 { swim(300, 700, 0) } else { turn(i % 4 == 1, 700, 100, 200) })).collect(), 200),
+        (
+            "back to back commands",
+            (0..40)
+                .map(|i| {
+                    (
+                        i,
+                        if i % 2 == 0 {
+                            swim(300, 700, 0)
+                        } else {
+                            turn(i % 4 == 1, 700, 100, 200)
+                        },
+                    )
+                })
+                .collect(),
+            200,
+        ),
     ];
     for (name, cmds, ticks) in &cases {
         compare(name, cmds, *ticks, &mut tally);
@@ -235,7 +351,12 @@ fn long_runs_do_not_drift() {
     // degrees by now; the firmware's integer phase is exact.
     let mut tally = Tally::default();
     compare("long swim", &[(0, swim(349, 800, 0))], 300_000, &mut tally);
-    compare("long turn", &[(0, turn(false, 800, 167, 541))], 100_000, &mut tally);
+    compare(
+        "long turn",
+        &[(0, turn(false, 800, 167, 541))],
+        100_000,
+        &mut tally,
+    );
     eprintln!("long runs: {tally:?}");
     assert!(tally.ties * 1000 <= tally.samples, "{tally:?}");
 }
@@ -260,7 +381,11 @@ fn random_cmd(rng: &mut Rng) -> Cmd {
         0..=3 => {
             let amp = rng.range(0, 800);
             let room = 800 - amp;
-            swim(rng.range(0, 350) as u16, amp as u16, rng.range(-room, room) as i16)
+            swim(
+                rng.range(0, 350) as u16,
+                amp as u16,
+                rng.range(-room, room) as i16,
+            )
         }
         4..=6 => turn(
             rng.range(0, 1) == 1,
@@ -268,7 +393,9 @@ fn random_cmd(rng: &mut Rng) -> Cmd {
             rng.range(40, 2000) as u16,
             rng.range(40, 5000) as u16,
         ),
-        7 => Cmd::Servo { dd: rng.range(-398, 398) as i16 },
+        7 => Cmd::Servo {
+            dd: rng.range(-398, 398) as i16,
+        },
         8 => Cmd::Stop,
         _ => Cmd::Failsafe,
     }
@@ -320,9 +447,20 @@ fn range_checks_agree() {
     let mut cmds = Vec::new();
     for _ in 0..20_000 {
         let c = match rng.range(0, 2) {
-            0 => swim(rng.range(0, 400) as u16, rng.range(0, 900) as u16, rng.range(-900, 900) as i16),
-            1 => turn(rng.range(0, 1) == 1, rng.range(0, 900) as u16, rng.range(0, 2100) as u16, rng.range(0, 5100) as u16),
-            _ => Cmd::Servo { dd: rng.range(-420, 420) as i16 },
+            0 => swim(
+                rng.range(0, 400) as u16,
+                rng.range(0, 900) as u16,
+                rng.range(-900, 900) as i16,
+            ),
+            1 => turn(
+                rng.range(0, 1) == 1,
+                rng.range(0, 900) as u16,
+                rng.range(0, 2100) as u16,
+                rng.range(0, 5100) as u16,
+            ),
+            _ => Cmd::Servo {
+                dd: rng.range(-420, 420) as i16,
+            },
         };
         cmds.push(c);
     }
@@ -332,17 +470,32 @@ fn range_checks_agree() {
         cmds.extend([swim(350, amp, b), swim(351, amp, -b), swim(0, amp, b + 1)]);
     }
     for ms in [39u16, 40, 2000, 2001, 5000, 5001] {
-        cmds.extend([turn(false, 800, ms, 100), turn(true, 801, 100, ms), turn(true, 0, 100, ms)]);
+        cmds.extend([
+            turn(false, 800, ms, 100),
+            turn(true, 801, 100, ms),
+            turn(true, 0, 100, ms),
+        ]);
     }
     cmds.extend([398, 399, -398, -399].map(|dd| Cmd::Servo { dd }));
-    let script: String = cmds.iter().map(|c| format!("check {}\n", c.script())).collect();
+    let script: String = cmds
+        .iter()
+        .map(|c| format!("check {}\n", c.script()))
+        .collect();
     let exe = harness().unwrap();
-    let mut child = Command::new(exe).stdin(Stdio::piped()).stdout(Stdio::piped()).spawn().unwrap();
+    let mut child = Command::new(exe)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
     let mut stdin = child.stdin.take().unwrap();
     let w = std::thread::spawn(move || stdin.write_all(script.as_bytes()));
     let out = child.wait_with_output().unwrap();
     w.join().unwrap().unwrap();
-    let verdicts: Vec<String> = String::from_utf8(out.stdout).unwrap().lines().map(String::from).collect();
+    let verdicts: Vec<String> = String::from_utf8(out.stdout)
+        .unwrap()
+        .lines()
+        .map(String::from)
+        .collect();
     assert_eq!(verdicts.len(), cmds.len());
     let mut f64_boundary = 0;
     for (c, v) in cmds.iter().zip(&verdicts) {
@@ -352,8 +505,14 @@ fn range_checks_agree() {
             continue;
         }
         match *c {
-            Cmd::Swim { amp_dd, bias_dd, centihz } if c_ok && !rust_ok
-                && centihz <= 350 && u32::from(amp_dd) + u32::from(bias_dd.unsigned_abs()) == 800 =>
+            Cmd::Swim {
+                amp_dd,
+                bias_dd,
+                centihz,
+            } if c_ok
+                && !rust_ok
+                && centihz <= 350
+                && u32::from(amp_dd) + u32::from(bias_dd.unsigned_abs()) == 800 =>
             {
                 f64_boundary += 1
             }
