@@ -163,7 +163,8 @@ def main():
         tel = fish.take(4)
         by_tick = samples_by_tick(tel)
         ticks = sorted(by_tick)
-        check(len(ticks) >= 250, f"telemetry carries every sample ({len(ticks)} of ~300)")
+        check(len(ticks) >= 250 and ticks[-1] - ticks[0] + 1 == len(ticks),
+              f"telemetry carries every sample: {len(ticks)} consecutive ticks, no gap")
         check(all(telemetry(f[3])["kind"] == 1 for f in tel[-20:]), "telemetry says swim")
         # the chip's servo pulses are the samples: 1500 us + 1 us per 0.1 deg
         pulses = [us for _, us in fish.servo]
