@@ -42,6 +42,8 @@ KEY_ABS := $(abspath $(KEY_HEADER))
 
 HOST_CC ?= cc
 HOST_CFLAGS := -std=gnu11 -O2 -Wall -Wextra -Werror -Wno-unused-parameter
+# the host tests run under AddressSanitizer and UBSan: any overrun is an error
+HOST_TEST_CFLAGS := $(HOST_CFLAGS) -g -fsanitize=address,undefined -fno-sanitize-recover=all
 
 SIMAVR_CFLAGS := -std=gnu11 -O2 -Wall -Wextra -I/usr/include/simavr -I/usr/include/simavr/parts
 SIMAVR_LIBS := -lsimavr -lutil
@@ -78,7 +80,7 @@ $(BUILD)/avr $(BUILD)/host:
 
 # ---- host: the pure modules compiled with cc, and their tests ----
 $(BUILD)/host/test_pure: host/test_pure.c $(PURE:%=src/%.c) src/*.h | $(BUILD)/host
-	$(HOST_CC) $(HOST_CFLAGS) -o $@ host/test_pure.c $(PURE:%=src/%.c)
+	$(HOST_CC) $(HOST_TEST_CFLAGS) -o $@ host/test_pure.c $(PURE:%=src/%.c)
 
 $(BUILD)/host/gait_harness: host/gait_harness.c src/gait.c src/gait.h | $(BUILD)/host
 	$(HOST_CC) $(HOST_CFLAGS) -o $@ host/gait_harness.c src/gait.c

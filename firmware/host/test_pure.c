@@ -375,6 +375,30 @@ static void test_link(void)
     tx_full = 0;
     CHECK(l3.n.tx_dropped == 1 && received(m, 64) == 0);
 
+    /* fuzz: mutated authentic frames (bit flips, cuts, splices) never break it
+     * and are never accepted */
+    uint16_t applied_before = l3.n.applied;
+    for (int trial = 0; trial < 50000; trial++) {
+        uint8_t payload[40];
+        uint8_t plen = (uint8_t)(rand() % 41);
+        for (uint8_t i = 0; i < plen; i++)
+            payload[i] = (uint8_t)rand();
+        payload[0] = 200; /* a cmd_id never used, so an accepted one would show */
+        w = frame_seal(&gkey, FISH, DIR_TO_FISH, ++gseq, (uint8_t)(1 + rand() % 2), payload, plen, wire);
+        uint8_t flips = (uint8_t)(1 + rand() % 3);
+        for (uint8_t k = 0; k < flips; k++)
+            wire[rand() % (w - 1)] ^= (uint8_t)(1u << (rand() % 8));
+        uint8_t cut = (uint8_t)(rand() % 4 == 0 ? rand() % w : w);
+        deliver(&l3, wire, cut);
+        if (cut != w)
+            link_rx(&l3, 0);
+        if (trial % 5 == 0)
+            flush_all();
+        sent_len = 0;
+    }
+    /* A flipped bit that keeps the CRC (1 in 65536) still fails the MAC. */
+    CHECK(l3.n.applied == applied_before);
+
     /* fuzz: random bytes and mutated frames never break it */
     for (int trial = 0; trial < 200000; trial++) {
         uint8_t b = (uint8_t)rand();
