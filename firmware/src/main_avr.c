@@ -76,6 +76,8 @@ static uint16_t battery_filt; /* 16 x the ADC reading, exponentially smoothed */
 
 ISR(USART_RX_vect)
 {
+    /* A byte with a framing or overrun error (UCSR0A FE0/DOR0) is passed on
+     * as it is: the frame it belongs to fails its CRC and is counted there. */
     uint8_t b = UDR0;
     uint8_t next = (uint8_t)((rx_head + 1u) & (RING - 1u));
     if (next == rx_tail) {
@@ -244,7 +246,7 @@ void shoal_setup(void)
     sei();
 }
 
-/* One MAC (~8.5 ms) per servo period at most: the slot is opened by each
+/* One MAC (~7 ms) per servo period at most: the slot is opened by each
  * tick and used by opening one received frame or sealing one queued frame.
  * So every 20 ms period keeps more than half its time idle, and a due tick
  * never waits behind more than one MAC: its OCR1A write lands in time. At the
