@@ -13,6 +13,7 @@
  *     --fast                 do not pace to real time (benchmarks, tests)
  *     --spans                print every measured span (see below)
  *     --profile              at exit, instructions executed per flash address
+ *     --periods              a line at every 20 ms servo period (below)
  *
  * The UART is a PTY (9600 baud timing is simavr's). stdout, one line each,
  * flushed (t = emulated CPU cycles since power-up, 16 per microsecond):
@@ -20,6 +21,9 @@
  *   servo_us <t> <pulse_us>          Timer1's OCR1A was written with a new value
  *                                    (pulse in us, 0.5 us steps; it takes effect
  *                                    at the start of the next 20 ms period)
+ *   period <t> <pulse_us>            with --periods: a servo period starts (Timer1
+ *                                    overflow); this pulse is the one output
+ *                                    during it (OCR1A is double-buffered)
  *   stack <t> <used_bytes> <free_bytes> <pc>  the stack's high water grew
  *                                    (bytes below RAMEND; free above
  *                                    .data+.bss; pc where it was reached);
@@ -80,7 +84,7 @@ static avr_irq_t *adc0;
 static int uart_xoff;
 static volatile sig_atomic_t stop_signal;
 static int reset_requested;
-static int fast, print_spans, profile;
+static int fast, print_spans, profile, print_periods;
 static unsigned long long *pc_hist; /* --profile: instructions executed per flash word */
 static uint32_t battery_mv = 8200;
 static unsigned long long stop_at;
@@ -303,6 +307,7 @@ int main(int argc, char **argv)
         else if (!strcmp(a, "--fast")) fast = 1;
         else if (!strcmp(a, "--spans")) print_spans = 1;
         else if (!strcmp(a, "--profile")) profile = 1;
+        else if (!strcmp(a, "--periods")) print_periods = 1;
         else if (a[0] != '-' && !elf) elf = a;
         else {
             fprintf(stderr, "usage: %s [--fish N --key HEX64] [--eeprom FILE] [--battery-mv MV] "
@@ -464,6 +469,15 @@ int main(int argc, char **argv)
         }
         /* Servo periods: from one Timer1 overflow to the next, the busy share
          * of each. */
+        if (avr->pc == TIMER1_OVF_VECTOR_PC && avr->cycle != window_start && print_periods) {
+            /* The overflow is at TOP; at BOTTOM, a timer clock later, the
+             * double-buffered OCR1A takes the value written before now. */
+            int ocr = avr->data[OCR1AL_ADDR] | (avr->data[OCR1AH_ADDR] << 8);
+            if (ocr & 1)
+                out("period %llu %d.5", (unsigned long long)avr->cycle, ocr / 2);
+            else
+                out("period %llu %d", (unsigned long long)avr->cycle, ocr / 2);
+        }
         if (avr->pc == TIMER1_OVF_VECTOR_PC && avr->cycle != window_start) {
             unsigned long long len = avr->cycle - window_start;
             if (window_start && len > 0 && len < F_HZ) {
