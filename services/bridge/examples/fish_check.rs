@@ -32,7 +32,9 @@ async fn main() -> Result<(), Box<dyn std::error::Error + Send + Sync>> {
     config.insert_json5("scouting/multicast/enabled", "false")?;
     let session = zenoh::open(config).await?;
     let keys = Keys::new("shoal")?;
-    let link = session.declare_subscriber(keys.fish(fish, Topic::Link)).await?;
+    let link = session
+        .declare_subscriber(keys.fish(fish, Topic::Link))
+        .await?;
     let telemetry = session
         .declare_subscriber(keys.fish(fish, Topic::Telemetry))
         .await?;
@@ -49,8 +51,15 @@ async fn main() -> Result<(), Box<dyn std::error::Error + Send + Sync>> {
             .await?;
         if let Ok(reply) = replies.recv_async().await {
             match reply.result() {
-                Ok(sample) => break String::from_utf8_lossy(&sample.payload().to_bytes()).into_owned(),
-                Err(e) => break format!("error: {}", String::from_utf8_lossy(&e.payload().to_bytes())),
+                Ok(sample) => {
+                    break String::from_utf8_lossy(&sample.payload().to_bytes()).into_owned()
+                }
+                Err(e) => {
+                    break format!(
+                        "error: {}",
+                        String::from_utf8_lossy(&e.payload().to_bytes())
+                    )
+                }
             }
         }
         if Instant::now() > deadline {
