@@ -51,10 +51,19 @@ SIMAVR_LIBS := -lsimavr -lutil
 .PHONY: all test sim simtest sketch flash clean size gait-selftest sketch-check
 all: $(BUILD)/shoal_fish.hex size
 
-$(BUILD)/avr/%.o: src/%.c src/*.h | $(BUILD)/avr
+# What the objects were built with (flags, which key header and its content):
+# rewritten only when that changes, so switching KEY_HEADER or WATCHDOG always
+# rebuilds, even to an older header file.
+BUILD_CONFIG = $(AVR_CFLAGS) key=$(KEY_ABS) $(shell sha256sum $(KEY_ABS) 2>/dev/null | cut -c1-64)
+$(BUILD)/avr/config.txt: FORCE | $(BUILD)/avr
+	@echo '$(BUILD_CONFIG)' | cmp -s - $@ || echo '$(BUILD_CONFIG)' > $@
+.PHONY: FORCE
+FORCE:
+
+$(BUILD)/avr/%.o: src/%.c src/*.h $(BUILD)/avr/config.txt | $(BUILD)/avr
 	$(AVR_CC) $(AVR_CFLAGS) -c $< -o $@
 
-$(BUILD)/avr/key.o: src/key.c src/keys.h $(KEY_ABS) | $(BUILD)/avr
+$(BUILD)/avr/key.o: src/key.c src/keys.h $(KEY_ABS) $(BUILD)/avr/config.txt | $(BUILD)/avr
 	@if [ "$(KEY_ABS)" = "$(abspath src/shoal_key_dev.h)" ]; then \
 	  echo "NOTE: building with the public development key (fish 1); a real fish needs KEY_HEADER=... or an EEPROM key"; fi
 	$(AVR_CC) $(AVR_CFLAGS) -DSHOAL_KEY_HEADER='"$(KEY_ABS)"' -c $< -o $@
