@@ -56,9 +56,19 @@ async fn replay_twin_reproduces_the_recorded_twin_bit_for_bit() {
     assert!([swim.state, turn.state]
         .iter()
         .all(|s| *s != CmdState::Refused));
-    tokio::time::sleep(4 * SECOND).await;
+    tokio::time::sleep(2 * SECOND).await;
+    // A second recorder joins mid-run, rotating its files every 1.5 s: its log
+    // does not start with the system.
+    let late_dir = tempfile::tempdir().unwrap();
+    let mut late_config = RecorderConfig::new(late_dir.path());
+    late_config.rotate_after = Some(Duration::from_millis(1500));
+    let late = shoal_recorder::start(late_config, rig.client.clone())
+        .await
+        .unwrap();
+    tokio::time::sleep(5 * SECOND).await;
 
     twin.stop().await;
+    late.stop().await.unwrap();
     let status = recorder.stop().await.unwrap();
     assert!(
         status.messages_written > 100 && status.dropped_queue_full == 0,
@@ -90,5 +100,45 @@ async fn replay_twin_reproduces_the_recorded_twin_bit_for_bit() {
         assert_eq!(f.identical, f.compared, "fish {}: {f:?}", f.fish);
     }
     assert!(report.reproduced, "{report:?}");
+
+    // The late log, whole, and one rotated file of it on its own: each re-run
+    // from its first recorded checkpoint, bit for bit from there.
+    let late_files = mcap_files(late_dir.path());
+    assert!(late_files.len() >= 3, "{} rotated files", late_files.len());
+    for (what, files) in [
+        ("the late log", late_files.clone()),
+        ("one rotated file", vec![late_files[1].clone()]),
+    ] {
+        let report = shoal_recorder::replay::rerun_twin_service(&files, &rig.keys).unwrap();
+        assert_eq!(report.fish.len(), 2, "{what}: {report:?}");
+        for f in &report.fish {
+            eprintln!(
+                "{what}: fish {}: {} logged from the checkpoint, {} identical",
+                f.fish, f.logged_states, f.identical
+            );
+            assert!(
+                f.compared > 10,
+                "{what}, fish {}: too few compared: {f:?}",
+                f.fish
+            );
+            assert_eq!(
+                f.identical, f.logged_states,
+                "{what}, fish {}: {f:?}",
+                f.fish
+            );
+        }
+        assert!(report.reproduced, "{what}: {report:?}");
+    }
     rig.shutdown().await;
+}
+
+fn mcap_files(dir: &std::path::Path) -> Vec<std::path::PathBuf> {
+    let mut files: Vec<_> = std::fs::read_dir(dir)
+        .unwrap()
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| p.extension().is_some_and(|x| x == "mcap"))
+        .collect();
+    files.sort();
+    files
 }

@@ -171,6 +171,12 @@ impl Keys {
         format!("{}/fish/{}/twin/checkpoint", self.root, id)
     }
 
+    /// The fish of a `twin/checkpoint` key.
+    pub fn parse_twin_checkpoint(&self, key: &str) -> Option<FishId> {
+        let id = self.fish_id_of(key)?;
+        (self.twin_checkpoint(id) == key).then_some(id)
+    }
+
     /// `{root}/fish/*/twin/checkpoint`: the checkpoints of every fish.
     pub fn every_twin_checkpoint(&self) -> String {
         format!("{}/fish/*/twin/checkpoint", self.root)

@@ -178,6 +178,11 @@ pub trait FishTwin {
     /// A servo batch of this fish, in log order: the twin states it yields, or
     /// why it refused the batch (reported, and the re-run goes on).
     fn on_servo(&mut self, batch: &ServoBatch) -> Result<Vec<TwinSnapshot>, String>;
+    /// The first tick this re-run can reproduce (a re-run seeded from a
+    /// checkpoint cannot reproduce the states before it); None: all of them.
+    fn reproduces_from_tick(&self) -> Option<u64> {
+        None
+    }
 }
 
 /// Where one fish's re-run first differs from its log.
@@ -317,7 +322,11 @@ pub fn rerun_twin(
         .copied()
         .collect();
     for id in ids {
-        let log = logged.remove(&id).unwrap_or_default();
+        let from = twins.get(&id).and_then(|t| t.reproduces_from_tick());
+        let mut log = logged.remove(&id).unwrap_or_default();
+        if let Some(from) = from {
+            log.retain(|(tick, _)| *tick >= from);
+        }
         let re = recomputed.remove(&id).unwrap_or_default();
         let mut v = FishVerdict {
             fish: id,
@@ -442,28 +451,56 @@ mod tests {
 /// Re-run every fish's twin with the twin service's lockstep model, from the
 /// logged servo samples and telemetry, in log order.
 ///
-/// The live service made each fish's twin at the first servo batch *it* heard,
-/// which may come after the first one the recorder heard (the service asks for
-/// checkpoints before it listens). So each fish's re-run starts at the batch
-/// holding the tick of its first logged confirmed state; earlier batches are
-/// skipped. The re-run uses the service's defaults (calibrated parameters,
-/// start pose, options) and applies the placements the service recorded on
-/// `twin/placed` (a twin moved to where the tracker first saw its fish) before
-/// the batch whose ticks they preceded; a fish the live service resumed from a
-/// checkpoint cannot be reproduced from its start (its first state will differ).
+/// Where a fish's re-run starts:
+/// - **from its first sample**, when the log holds the servo batch with the
+///   twin's first tick ever (`origin_tick` in its checkpoints): a log that
+///   starts with the system. The live service made the twin at the first
+///   batch *it* heard, which may come after the first the recorder heard, so
+///   the re-run starts at the batch holding the tick of the first logged
+///   confirmed state; the service's defaults (calibrated parameters, start
+///   pose, options) and its recorded placements (`twin/placed`) are applied.
+/// - **from its first recorded checkpoint** (`twin/checkpoint`, ~1 Hz),
+///   otherwise: a log that starts mid-run, a single rotated file, a fish the
+///   service resumed. The checkpoint holds the twin's whole state and its own
+///   parameters; the re-run restores it, steps the batches after it, and is
+///   compared from the checkpoint's tick on.
+///
+/// A fish with neither is re-run from its first logged batch, and its states
+/// differ if the log does not hold its start.
 pub fn rerun_twin_service(files: &[PathBuf], keys: &Keys) -> Result<TwinReport, ReadError> {
     use shoal_proto::messages::{ServoBatch, Telemetry, TwinPlacement, TwinSnapshot, TwinSource};
     use shoal_proto::{FishId, Topic};
     use shoal_twin_service::lockstep::{Lockstep, Pose};
+    use shoal_twin_service::service::ServiceCheckpoint;
     use std::collections::{BTreeMap, VecDeque};
 
-    // Pass 1: the first confirmed tick of every fish's logged twin, and the
-    // placements the service made (inputs of the twin, applied at their ticks).
+    // Pass 1: the first confirmed tick of every fish's logged twin, the
+    // placements the service made (inputs of the twin, applied at their ticks),
+    // the first checkpoint, and the first logged servo tick.
     let mut first_tick: BTreeMap<FishId, u64> = BTreeMap::new();
     let mut placements: BTreeMap<FishId, VecDeque<TwinPlacement>> = BTreeMap::new();
+    let mut first_checkpoint: BTreeMap<FishId, Lockstep> = BTreeMap::new();
+    let mut first_servo_tick: BTreeMap<FishId, u64> = BTreeMap::new();
     for f in files {
         crate::read::for_each_message(f, |m| {
-            if let Some((fish, Topic::Twin)) = keys.parse_fish_key(&m.channel.topic) {
+            if let Some(fish) = keys.parse_twin_checkpoint(&m.channel.topic) {
+                if first_checkpoint.contains_key(&fish) {
+                    return;
+                }
+                let restored = serde_json::from_slice::<ServiceCheckpoint>(&m.data)
+                    .map_err(|e| e.to_string())
+                    .and_then(|c| Lockstep::restore(c.checkpoint).map_err(|e| e.to_string()));
+                if let Ok(l) = restored {
+                    if l.id() == fish && l.next_tick().is_some() {
+                        first_checkpoint.insert(fish, l);
+                    }
+                }
+            } else if let Some((fish, Topic::Servo)) = keys.parse_fish_key(&m.channel.topic) {
+                if let Ok(b) = serde_json::from_slice::<ServoBatch>(&m.data) {
+                    let e = first_servo_tick.entry(fish).or_insert(b.first_tick);
+                    *e = (*e).min(b.first_tick);
+                }
+            } else if let Some((fish, Topic::Twin)) = keys.parse_fish_key(&m.channel.topic) {
                 if let Ok(t) = serde_json::from_slice::<TwinSnapshot>(&m.data) {
                     if t.source == TwinSource::Confirmed {
                         let e = first_tick.entry(fish).or_insert(t.tick);
@@ -480,13 +517,18 @@ pub fn rerun_twin_service(files: &[PathBuf], keys: &Keys) -> Result<TwinReport, 
 
     struct Rerun {
         lockstep: Lockstep,
-        /// Skip batches until the one holding this tick (the service's first).
+        /// Skip batches until the one holding this tick (the service's first,
+        /// or the checkpoint's next).
         start_at: Option<u64>,
+        /// Seeded from a checkpoint: compare from this tick on.
+        seeded_at: Option<u64>,
         /// The service's placements still to apply, in order.
         placements: VecDeque<TwinPlacement>,
     }
     impl FishTwin for Rerun {
         fn on_telemetry(&mut self, t: &Telemetry) {
+            // Telemetry from before a checkpoint is older (by tick) than the
+            // gait the checkpoint holds; the lockstep keeps the newest.
             self.lockstep.on_telemetry(t)
         }
         fn on_servo(&mut self, b: &ServoBatch) -> Result<Vec<TwinSnapshot>, String> {
@@ -500,14 +542,37 @@ pub fn rerun_twin_service(files: &[PathBuf], keys: &Keys) -> Result<TwinReport, 
                 .apply_placements_before(&mut self.placements, b);
             self.lockstep.on_servo(b).map_err(|e| e.to_string())
         }
+        fn reproduces_from_tick(&self) -> Option<u64> {
+            self.seeded_at
+        }
     }
     rerun_twin(files, keys, |id| {
+        let mut placements = placements.remove(&id).unwrap_or_default();
+        let holds_the_start = match (first_checkpoint.get(&id), first_servo_tick.get(&id)) {
+            (Some(c), Some(first)) => c.origin_tick().is_some_and(|o| *first <= o),
+            (Some(_), None) => false,
+            (None, _) => true,
+        };
+        if !holds_the_start {
+            if let Some(lockstep) = first_checkpoint.remove(&id) {
+                let next = lockstep.next_tick();
+                // Placements before the checkpoint are in its state already.
+                placements.retain(|p| p.before_tick.is_some_and(|t| Some(t) >= next));
+                return Ok(Box::new(Rerun {
+                    lockstep,
+                    start_at: next,
+                    seeded_at: next,
+                    placements,
+                }) as Box<dyn FishTwin>);
+            }
+        }
         Lockstep::new(id, shoal_twin::FishParams::default(), Pose::default())
             .map(|lockstep| {
                 Box::new(Rerun {
                     lockstep,
                     start_at: first_tick.get(&id).copied(),
-                    placements: placements.remove(&id).unwrap_or_default(),
+                    seeded_at: None,
+                    placements,
                 }) as Box<dyn FishTwin>
             })
             .map_err(|e| e.to_string())
