@@ -112,6 +112,30 @@ async fn publish_the_other_types(s: &Session, id: FishId) {
         "triangles": [], "texts": [], "models": []
     }]});
     put_json(s, &keys.fish(id, Topic::Scene), &scene).await;
+    // A real checkpoint of a twin that has swum half a second.
+    let mut lockstep = shoal_twin_service::lockstep::Lockstep::new(
+        id,
+        shoal_twin_service::TwinConfig::default().params,
+        Default::default(),
+    )
+    .unwrap();
+    let servo_deg = (0..25)
+        .map(|i| 20.0 * (std::f64::consts::TAU * 2.0 * f64::from(i) * 0.02).sin())
+        .collect();
+    lockstep
+        .on_servo(&shoal_proto::messages::ServoBatch {
+            fish: id,
+            first_tick: 100,
+            period_s: 0.02,
+            servo_deg,
+            gap_ticks: 0,
+        })
+        .unwrap();
+    let checkpoint = shoal_twin_service::service::ServiceCheckpoint {
+        saved_s: 1.0,
+        checkpoint: lockstep.checkpoint(),
+    };
+    put_json(s, &keys.twin_checkpoint(id), &checkpoint).await;
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -277,6 +301,7 @@ async fn a_recorded_multi_fish_session_holds_every_published_message() {
         "shoal.Estop",
         "shoal.RecorderStatus",
         "shoal.CmdOutcome",
+        "shoal.TwinCheckpoint",
         "foxglove.SceneUpdate",
     ] {
         assert!(

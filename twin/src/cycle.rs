@@ -14,6 +14,7 @@ use serde::{Deserialize, Serialize};
 
 /// One sample of a cycle, tank frame.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemas", derive(schemars::JsonSchema))]
 pub struct CycleSample {
     pub t_s: f64,
     /// O' (the head / active body plate).

@@ -41,6 +41,7 @@ pub const DEFAULT_BLEND_S: f64 = 0.3;
 
 /// Which way to turn, seen from above with the fish's head forward.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemas", derive(schemars::JsonSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum TurnDirection {
     Left,
@@ -59,6 +60,7 @@ impl TurnDirection {
 
 /// What the tail should do.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemas", derive(schemars::JsonSchema))]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum Gait {
     /// Tail straight.
@@ -227,6 +229,7 @@ fn half_cosine(x: f64) -> f64 {
 
 /// A gait and the servo tick it started on.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemas", derive(schemars::JsonSchema))]
 struct Segment {
     gait: Gait,
     start_tick: u64,
@@ -235,6 +238,7 @@ struct Segment {
 /// Produces one quantised servo angle per servo frame. Deterministic: it counts
 /// ticks, it never reads a clock. Serialisable, so a twin can carry it in its state.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemas", derive(schemars::JsonSchema))]
 pub struct GaitGenerator {
     /// Geometry for eq. (4).
     body: ActiveBodyParams,

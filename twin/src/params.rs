@@ -17,6 +17,7 @@ use serde::{Deserialize, Serialize};
 
 /// The wire-driven active body (Fig. 1-2, Table 1).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemas", derive(schemars::JsonSchema))]
 #[serde(deny_unknown_fields, default)]
 pub struct ActiveBodyParams {
     /// N: number of vertebrae, and so of joints (paper: 5).
@@ -53,6 +54,7 @@ impl ActiveBodyParams {
 
 /// The whole fish: lengths, masses, cross-sections (Section IV.A).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemas", derive(schemars::JsonSchema))]
 #[serde(deny_unknown_fields, default)]
 pub struct BodyParams {
     /// Body length BL (Section IV.A: 310 mm). Speeds in BL/s divide by this.
@@ -86,6 +88,7 @@ impl Default for BodyParams {
 
 /// The cast silicone compliant tail (Fig. 3-5, Table 1) and its 3R PRBM.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemas", derive(schemars::JsonSchema))]
 #[serde(deny_unknown_fields, default)]
 pub struct TailParams {
     /// L_c (Section IV.A: 110 mm).
@@ -189,6 +192,7 @@ impl TailParams {
 /// The servo (KST DS1509MG) as the twin sees it: a first-order lag behind the
 /// commanded angle with a rate limit.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemas", derive(schemars::JsonSchema))]
 #[serde(deny_unknown_fields, default)]
 pub struct ServoParams {
     /// Largest servo speed under load. Not in the paper; the data sheet's no-load
@@ -214,6 +218,7 @@ impl Default for ServoParams {
 
 /// The water.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemas", derive(schemars::JsonSchema))]
 #[serde(deny_unknown_fields, default)]
 pub struct FluidParams {
     /// rho of fresh water at 20 C.
@@ -233,6 +238,7 @@ impl Default for FluidParams {
 
 /// Hydrodynamic coefficients the paper leaves open.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemas", derive(schemars::JsonSchema))]
 #[serde(deny_unknown_fields, default)]
 pub struct HydroParams {
     /// tau of eq. (6): m(x) = 0.25 pi S_c^2 rho tau ("close to 1").
@@ -274,6 +280,7 @@ impl Default for HydroParams {
 
 /// How the tail is solved.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemas", derive(schemars::JsonSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum Mode {
     /// Link inertia, added mass, springs and damping, integrated in time.
@@ -284,6 +291,7 @@ pub enum Mode {
 
 /// Spring constants of the 3R PRBM.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemas", derive(schemars::JsonSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum StiffnessModel {
     /// H.-J. Su 2009: K_i = k_i EI / L with k = 3.51, 2.99, 2.58 (load independent).
@@ -295,6 +303,7 @@ pub enum StiffnessModel {
 
 /// Where eq. (10) takes its lever arms.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemas", derive(schemars::JsonSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum LeverArms {
     /// From the deformed chain, load normal to the deformed links.
@@ -305,6 +314,7 @@ pub enum LeverArms {
 
 /// Which kinematics the quasi-static load of eq. (6) is evaluated on.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemas", derive(schemars::JsonSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum LoadModel {
     /// The paper's: lateral velocity from eq. (16)-(17), slope tan(Phi) along the
@@ -318,6 +328,7 @@ pub enum LoadModel {
 
 /// Numerical and modelling choices.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemas", derive(schemars::JsonSchema))]
 #[serde(deny_unknown_fields, default)]
 pub struct ModelParams {
     pub mode: Mode,
@@ -347,6 +358,7 @@ impl Default for ModelParams {
 
 /// Everything the twin needs to know about one fish.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[cfg_attr(feature = "schemas", derive(schemars::JsonSchema))]
 #[serde(deny_unknown_fields, default)]
 pub struct FishParams {
     pub active_body: ActiveBodyParams,

@@ -14,6 +14,7 @@ use crate::params::ServoParams;
 
 /// The horn's angle and speed.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemas", derive(schemars::JsonSchema))]
 pub struct Servo {
     /// Output of the first lag (the servo's internal set point).
     pub setpoint_deg: f64,

@@ -24,6 +24,7 @@ const MAX_STRIPS: usize = 4 * MAX_STRIPS_PER_LINK;
 
 /// One strip of the tail, precomputed from the parameters.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemas", derive(schemars::JsonSchema))]
 pub struct Strip {
     /// PRBM link (0..=3).
     pub link: usize,
@@ -42,6 +43,7 @@ pub struct Strip {
 
 /// The tail's precomputed geometry, springs and damping.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemas", derive(schemars::JsonSchema))]
 pub struct TailModel {
     pub strips: Vec<Strip>,
     pub gamma: [f64; 4],
@@ -237,6 +239,7 @@ pub fn body_point_velocity(nu: [f64; 3], p: [f64; 2]) -> [f64; 2] {
 
 /// The tail's joint state, integrated in the dynamic mode.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemas", derive(schemars::JsonSchema))]
 pub struct TailState {
     pub theta: [f64; 3],
     pub theta_dot: [f64; 3],

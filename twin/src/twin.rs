@@ -27,6 +27,7 @@ use crate::tail::{self, TailModel, TailState};
 
 /// A rigid section of the head, precomputed.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemas", derive(schemars::JsonSchema))]
 struct HeadNode {
     x_m: f64,
     mass_kg: f64,
@@ -51,6 +52,7 @@ impl HeadNode {
 
 /// What the twin publishes. SI units, angles in degrees, units in the names.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemas", derive(schemars::JsonSchema))]
 pub struct TwinState {
     /// Time since the twin started: the sum of the step periods it was given.
     pub t_s: f64,
@@ -119,6 +121,7 @@ pub struct TwinState {
 /// The digital twin of one fish. Clone it, serialise it, resume it: a
 /// deserialised twin steps bit for bit like the original.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemas", derive(schemars::JsonSchema))]
 pub struct Twin {
     params: FishParams,
     tail_model: TailModel,

@@ -78,6 +78,7 @@ pub struct Catalog {
     outcome: SchemaSpec,
     estop: SchemaSpec,
     status: SchemaSpec,
+    checkpoint: SchemaSpec,
     status_key: String,
     estop_key: String,
 }
@@ -115,6 +116,12 @@ impl Catalog {
             outcome: spec("shoal.CmdOutcome", &schemas::root::<CmdOutcome>()),
             estop: spec("shoal.Estop", &schemas::root::<Estop>()),
             status: spec("shoal.RecorderStatus", &schemas::root::<RecorderStatus>()),
+            // The twin service's whole state of one fish (its lockstep, the
+            // twin's parameters and state): `replay --twin` seeds from it.
+            checkpoint: spec(
+                "shoal.TwinCheckpoint",
+                &schemas::root::<shoal_twin_service::service::ServiceCheckpoint>(),
+            ),
             status_key: keys.recorder_status(),
             estop_key: keys.estop(),
         }
@@ -152,6 +159,9 @@ impl Catalog {
         if self.keys.parse_cmd_outcome(key).is_some() {
             return KeyClass::Json(self.outcome.clone());
         }
+        if self.keys.parse_twin_checkpoint(key).is_some() {
+            return KeyClass::Json(self.checkpoint.clone());
+        }
         untyped(encoding)
     }
 
@@ -178,6 +188,7 @@ impl Catalog {
             &self.outcome,
             &self.estop,
             &self.status,
+            &self.checkpoint,
         ]
     }
 }
@@ -228,6 +239,10 @@ mod tests {
             "shoal.TwinResidual"
         );
         assert_eq!(name("shoal/fleet/estop", ""), "shoal.Estop");
+        assert_eq!(
+            name("shoal/fish/2/twin/checkpoint", "application/json"),
+            "shoal.TwinCheckpoint"
+        );
         assert_eq!(name("shoal/recorder/status", ""), "shoal.RecorderStatus");
         assert_eq!(name("shoal/other/thing", "application/json"), "json");
         assert_eq!(name("shoal/other/thing", "text/plain"), "raw");

@@ -38,6 +38,7 @@ pub const CHECKPOINT_FORMAT: u32 = 1;
 
 /// Where a fish starts when no checkpoint says otherwise.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemas", derive(schemars::JsonSchema))]
 #[serde(deny_unknown_fields)]
 pub struct Pose {
     pub x_m: f64,
@@ -58,6 +59,7 @@ impl Default for Pose {
 
 /// Tunables of the lockstep. Part of the checkpoint, so a replay uses the same.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemas", derive(schemars::JsonSchema))]
 #[serde(deny_unknown_fields, default)]
 pub struct LockstepOptions {
     /// Emit a snapshot after every n-th sample (2: 25 Hz at the 50 Hz servo rate).
@@ -116,6 +118,7 @@ pub enum LockstepError {
 /// The serialised form of a [`Lockstep`] (JSON via serde; serde_json must have
 /// `float_roundtrip`, which the workspace enables).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemas", derive(schemars::JsonSchema))]
 pub struct Checkpoint {
     pub format: u32,
     pub lockstep: Lockstep,
@@ -123,6 +126,7 @@ pub struct Checkpoint {
 
 /// One fish's twin in lockstep with its servo stream.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemas", derive(schemars::JsonSchema))]
 pub struct Lockstep {
     id: FishId,
     options: LockstepOptions,

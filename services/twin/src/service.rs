@@ -93,6 +93,7 @@ pub enum TwinError {
 /// The payload of `twin/checkpoint` and of `fish-{id}.json`: a lockstep and when
 /// it was saved (the newest of disk and Zenoh wins at start).
 #[derive(Debug, Clone, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemas", derive(schemars::JsonSchema))]
 pub struct ServiceCheckpoint {
     /// UNIX seconds.
     pub saved_s: f64,
