@@ -23,7 +23,7 @@ WATCHDOG ?= 1
 
 # Budgets: 32 KiB flash less the 2 KiB bootloader, and 1.5 KiB of the 2 KiB
 # of RAM for static data (the rest is stack; its high water is measured in
-# the emulator, see BENCHMARKS-firmware.md).
+# the emulator, see BENCHMARKS.md, "Fish firmware on the chip").
 FLASH_BUDGET := 30720
 RAM_BUDGET   := 1536
 
