@@ -57,11 +57,11 @@ async fn replay_twin_reproduces_the_recorded_twin_bit_for_bit() {
         .iter()
         .all(|s| *s != CmdState::Refused));
     tokio::time::sleep(2 * SECOND).await;
-    // A second recorder joins mid-run, rotating its files every 1.5 s: its log
+    // A second recorder joins mid-run, rotating its files every 2 s: its log
     // does not start with the system.
     let late_dir = tempfile::tempdir().unwrap();
     let mut late_config = RecorderConfig::new(late_dir.path());
-    late_config.rotate_after = Some(Duration::from_millis(1500));
+    late_config.rotate_after = Some(2 * SECOND);
     let late = shoal_recorder::start(late_config, rig.client.clone())
         .await
         .unwrap();
@@ -104,10 +104,12 @@ async fn replay_twin_reproduces_the_recorded_twin_bit_for_bit() {
     // The late log, whole, and one rotated file of it on its own: each re-run
     // from its first recorded checkpoint, bit for bit from there.
     let late_files = mcap_files(late_dir.path());
-    assert!(late_files.len() >= 3, "{} rotated files", late_files.len());
-    for (what, files) in [
-        ("the late log", late_files.clone()),
-        ("one rotated file", vec![late_files[1].clone()]),
+    assert!(late_files.len() >= 2, "{} rotated files", late_files.len());
+    // The whole late log holds seconds of states after its first checkpoint;
+    // one 2 s file, at 1 Hz checkpoints, at least a few.
+    for (what, files, enough) in [
+        ("the late log", late_files.clone(), 20),
+        ("one rotated file", vec![late_files[1].clone()], 1),
     ] {
         let report = shoal_recorder::replay::rerun_twin_service(&files, &rig.keys).unwrap();
         assert_eq!(report.fish.len(), 2, "{what}: {report:?}");

@@ -1,6 +1,6 @@
 //! Zenoh between machines: TLS with client certificates and access control, with
-//! the router config shipped in deploy/zenoh-router.json5, on loopback with
-//! throw-away certificates. Only the missions service and the gateway may command
+//! the router and client configs shipped in deploy/ (zenoh-router.json5,
+//! zenoh-client.json5), on loopback with throw-away certificates. Only the missions service and the gateway may command
 //! fish: an unauthorised session's `cmd` never reaches a fish.
 
 use std::path::Path;
@@ -52,34 +52,32 @@ fn router_config(dir: &Path, port: u16) -> zenoh::Config {
     c
 }
 
-/// A client session holding the certificate of `cn` (or none).
+/// A client session as deployed: the shipped deploy/zenoh-client.json5, with
+/// this test's certificate paths and router port (and, for `cn: None`, without
+/// a client certificate at all). Nothing else in the file is changed.
 fn client_config(dir: &Path, port: u16, cn: Option<&str>) -> zenoh::Config {
-    let mut c = zenoh::Config::default();
-    set(&mut c, "mode", r#""client""#);
-    set(
-        &mut c,
-        "connect/endpoints",
-        &format!(r#"["tls/localhost:{port}"]"#),
-    );
-    set(&mut c, "scouting/multicast/enabled", "false");
-    set(
-        &mut c,
-        "transport/link/tls/root_ca_certificate",
-        &quoted(&dir.join("ca.pem")),
-    );
-    if let Some(cn) = cn {
-        set(&mut c, "transport/link/tls/enable_mtls", "true");
-        set(
-            &mut c,
-            "transport/link/tls/connect_certificate",
-            &quoted(&dir.join(format!("{cn}.pem"))),
-        );
-        set(
-            &mut c,
-            "transport/link/tls/connect_private_key",
-            &quoted(&dir.join(format!("{cn}.key"))),
-        );
+    let file = Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/zenoh-client.json5");
+    let tls = format!("{}/", dir.display());
+    let mut text = std::fs::read_to_string(&file)
+        .expect("deploy/zenoh-client.json5")
+        .replace(
+            "/etc/shoal/tls/service.",
+            &format!("{tls}{}.", cn.unwrap_or("none")),
+        )
+        .replace("/etc/shoal/tls/", &tls)
+        .replace("router.tank.lan:7447", &format!("localhost:{port}"));
+    if cn.is_none() {
+        text = text
+            .lines()
+            .filter(|l| !l.contains("connect_certificate") && !l.contains("connect_private_key"))
+            .collect::<Vec<_>>()
+            .join("\n");
     }
+    let out = dir.join(format!("client-{}.json5", cn.unwrap_or("none")));
+    std::fs::write(&out, text).unwrap();
+    let c = zenoh::Config::from_file(&out).expect("the shipped client config parses");
+    // The shipped file is a client that never listens and does not scout.
+    assert_eq!(c.get_json("mode").unwrap(), "\"client\"");
     c
 }
 

@@ -21,7 +21,15 @@ use tokio_util::sync::CancellationToken;
 
 use crate::cmd_bench::private_session;
 
-const GROUPS: [&str; 4] = ["shoal-sim", "shoal-bridge", "shoal-twin", "shoal-missions"];
+/// Thread name prefixes; "twin-checkpoints" is the twin service's disk writer
+/// (off its loop, so reported apart).
+const GROUPS: [&str; 5] = [
+    "shoal-sim",
+    "shoal-bridge",
+    "shoal-twin",
+    "shoal-missions",
+    "twin-checkpoints",
+];
 
 fn runtime(name: &str, threads: usize) -> anyhow::Result<Runtime> {
     tokio::runtime::Builder::new_multi_thread()
@@ -62,7 +70,12 @@ fn percentile(sorted: &[f64], p: f64) -> f64 {
     sorted[i.min(sorted.len() - 1)]
 }
 
-pub async fn fleet(n: u8, seconds: f64, shutdown: CancellationToken) -> anyhow::Result<()> {
+pub async fn fleet(
+    n: u8,
+    seconds: f64,
+    twin_state_dir: Option<std::path::PathBuf>,
+    shutdown: CancellationToken,
+) -> anyhow::Result<()> {
     anyhow::ensure!(
         (1..=250).contains(&n),
         "--fish {n} is out of range: 1..=250"
@@ -121,8 +134,12 @@ pub async fn fleet(n: u8, seconds: f64, shutdown: CancellationToken) -> anyhow::
         session.clone(),
         stop.clone(),
     ));
+    let twin_config = shoal_twin_service::TwinConfig {
+        state_dir: twin_state_dir,
+        ..Default::default()
+    };
     let twin = twin_rt.spawn(shoal_twin_service::run(
-        shoal_twin_service::TwinConfig::default(),
+        twin_config,
         session.clone(),
         stop.clone(),
     ));

@@ -28,6 +28,10 @@ pub enum BenchCommand {
         fish: u8,
         #[arg(long, default_value_t = 20.0)]
         seconds: f64,
+        /// Give the twin service a state directory (checkpoints to disk every
+        /// second), to measure what that costs the loop.
+        #[arg(long, value_name = "DIR")]
+        twin_state_dir: Option<std::path::PathBuf>,
     },
     /// Gateway: GET /api/fish/{id}/twin throughput and latency (cmd_bench_http.rs).
     Http {
@@ -81,9 +85,11 @@ pub async fn private_session() -> anyhow::Result<zenoh::Session> {
 pub async fn run(args: BenchArgs, shutdown: CancellationToken) -> anyhow::Result<()> {
     match args.command {
         BenchCommand::Link { seconds } => link(seconds, shutdown).await,
-        BenchCommand::Fleet { fish, seconds } => {
-            crate::bench_fleet::fleet(fish, seconds, shutdown).await
-        }
+        BenchCommand::Fleet {
+            fish,
+            seconds,
+            twin_state_dir,
+        } => crate::bench_fleet::fleet(fish, seconds, twin_state_dir, shutdown).await,
         BenchCommand::Http {
             seconds,
             connections,
