@@ -963,6 +963,92 @@ async fn an_estop_or_abort_from_a_client_that_hangs_up_at_once_is_still_carried_
     h.close().await;
 }
 
+/// The tank has one source: the missions service's configuration, latched on
+/// `shoal/config/tank`. The gateway serves it at /api/config and checks gotos
+/// against it, not against a default.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_configured_tank_is_served_and_checked_against() {
+    shoal_e2e::init_logs();
+    let (gw, other) = zenoh_pair().await;
+    let shutdown = CancellationToken::new();
+    // The gateway first, with no missions service: the default, said so.
+    let state = AppState::connect(gateway_config(false), gw.clone(), shutdown.clone())
+        .await
+        .unwrap();
+    let h = Harness {
+        state,
+        feeder: other.clone(),
+        keys: Keys::default(),
+        rig: None,
+        twin: None,
+        shutdown: shutdown.clone(),
+    };
+    let r = h.get("/api/config").await;
+    assert_eq!(r.status, StatusCode::OK, "{}", r.text);
+    assert_eq!(r.body["tank_source"], "default", "{}", r.text);
+    assert_eq!(r.body["tank"]["length_m"], 2.0);
+    assert_eq!(r.body["units"]["_deg"], "degree");
+    // A missions service with a 3 m x 1.5 m tank joins later: the gateway learns it.
+    let config = shoal_missions::MissionsConfig {
+        tank: shoal_proto::Tank {
+            length_m: 3.0,
+            width_m: 1.5,
+            margin_m: 0.05,
+        },
+        ..Default::default()
+    };
+    let stop = shutdown.child_token();
+    tokio::spawn(shoal_missions::run(config, other.clone(), stop));
+    let r = h
+        .get_until("/api/config", "the missions service's tank", |b| {
+            b["tank_source"] == "missions"
+        })
+        .await;
+    assert_eq!(
+        r["tank"],
+        json!({"length_m": 3.0, "width_m": 1.5, "margin_m": 0.05})
+    );
+    // A fish the gateway knows of (its bridge reports it).
+    let link = shoal_e2e::gateway_support::link_status(1);
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(10);
+    while h.get("/api/fish/1").await.status != StatusCode::OK {
+        put_json(&other, &h.keys.fish(fid(1), Topic::Link), &link).await;
+        assert!(
+            tokio::time::Instant::now() < deadline,
+            "the gateway never heard of fish 1"
+        );
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    // A goto at x = 2.5 m fits this tank (it would not fit the default): the
+    // gateway's own range check lets it through.
+    let r = h
+        .post(
+            "/api/fish/1/missions",
+            Some(OPERATOR),
+            r#"{"kind":"goto","x_m":2.5,"y_m":1.2}"#,
+        )
+        .await;
+    assert!(
+        !(r.status == StatusCode::BAD_REQUEST && r.text.contains("x_m")),
+        "a goto inside the configured tank was refused: {}",
+        r.text
+    );
+    let r = h
+        .post(
+            "/api/fish/1/missions",
+            Some(OPERATOR),
+            r#"{"kind":"goto","x_m":2.99,"y_m":1.2}"#,
+        )
+        .await;
+    assert_eq!(r.status, StatusCode::BAD_REQUEST, "{}", r.text);
+    assert!(
+        r.text.contains("2.95"),
+        "names the tank's limit: {}",
+        r.text
+    );
+    h.close().await;
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn missions_service_down_gives_503_but_validation_still_answers() {
     let h = Harness::start(false).await;
@@ -1081,6 +1167,7 @@ async fn openapi_metrics_and_dashboard_files() {
         ("/api/missions/{mission_id}", vec!["get", "delete"]),
         ("/api/fleet/missions", vec!["post"]),
         ("/api/fleet/estop", vec!["post"]),
+        ("/api/config", vec!["get"]),
     ] {
         for m in methods {
             assert!(

@@ -4,7 +4,8 @@
 // "Authorization: Bearer ..." on writes.
 "use strict";
 
-const TANK_X_M = 2.0, TANK_Y_M = 1.0;
+// The tank, until GET /api/config says what the missions service configured.
+let TANK_X_M = 2.0, TANK_Y_M = 1.0;
 const TRAIL_POINTS = 300;      // head positions kept per fish
 const PLOT_WINDOW_S = 10;      // seconds of live plots
 const $ = (id) => document.getElementById(id);
@@ -440,6 +441,19 @@ function frame(now) {
   requestAnimationFrame(frame);
 }
 
+// The configured tank: its size sets the drawing and the canvas's aspect.
+async function loadConfig() {
+  try {
+    const c = await api("GET", "/api/config");
+    if (c && c.tank && c.tank.length_m > 0 && c.tank.width_m > 0) {
+      TANK_X_M = c.tank.length_m;
+      TANK_Y_M = c.tank.width_m;
+      tank.height = Math.round(tank.width * TANK_Y_M / TANK_X_M);
+    }
+  } catch (_) { /* keep the default: the fleet view reports the gateway's state */ }
+}
+
+loadConfig();
 loadFleet();
 loadMissions();
 connect();

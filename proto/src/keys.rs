@@ -118,6 +118,14 @@ impl Keys {
         format!("{}/fleet/estop", self.root)
     }
 
+    /// `{root}/config/tank`: the configured tank and geofence margin
+    /// ([`crate::Tank`]), latched by the missions service (a put at start and a
+    /// queryable answering it), so the gateway, the dashboard and the simulated
+    /// world share one tank.
+    pub fn config_tank(&self) -> String {
+        format!("{}/config/tank", self.root)
+    }
+
     /// `{root}/missions/new`: queryable of the missions service; the query's
     /// payload is a [`crate::messages::MissionSubmit`], the replies the missions.
     pub fn missions_new(&self) -> String {

@@ -25,9 +25,11 @@ pub mod openapi;
 #[cfg(feature = "schemas")]
 pub mod schemas;
 pub mod secret;
+pub mod tank;
 pub mod wire;
 
 pub use ids::FishId;
 pub use keys::{Keys, Topic};
 pub use secret::FishKey;
 pub use shoal_twin::gait::{Gait, TurnDirection};
+pub use tank::Tank;

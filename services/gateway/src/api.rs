@@ -323,7 +323,7 @@ pub async fn post_fish_mission(
     let result = async {
         let id = known_fish(&state, &id)?;
         let v = validate::json_body(&body)?;
-        let mission = validate::mission(&v, "")?;
+        let mission = validate::mission(&v, "", &state.tank().0)?;
         let mut created = submit(
             &state,
             MissionSubmit {
@@ -418,7 +418,7 @@ pub async fn post_fleet_mission(
         let mission_v = obj.get("mission").ok_or_else(|| {
             Problem::bad_request("mission is missing: e.g. {\"kind\":\"stop\"}").field("mission")
         })?;
-        let mission = validate::mission(mission_v, "mission.")?;
+        let mission = validate::mission(mission_v, "mission.", &state.tank().0)?;
         submit(&state, MissionSubmit { fish, mission }).await
     }
     .await;
@@ -682,6 +682,50 @@ fn estop_reason(body: &[u8]) -> (Option<String>, Option<String>) {
             _ => (None, Some("the body is neither JSON nor text".into())),
         },
     }
+}
+
+/// `GET /api/config`: what the numbers mean.
+#[derive(Debug, Clone, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct ConfigResponse {
+    /// The tank missions keep the fish in, and the geofence margin.
+    pub tank: shoal_proto::Tank,
+    /// "missions": published by the missions service on `{root}/config/tank`;
+    /// "default": it has not said (yet), the paper's 2 m x 1 m with 0.03 m.
+    pub tank_source: String,
+    /// The frame: where x, y and heading are measured from.
+    pub frame: String,
+    /// Units of every field, by the suffix of its name.
+    pub units: std::collections::BTreeMap<String, String>,
+}
+
+#[utoipa::path(get, path = "/api/config", tag = "fleet",
+    responses((status = 200, description = "The tank, its frame and the units", body = ConfigResponse)))]
+pub async fn config(_: Reader, State(state): State<AppState>) -> Json<ConfigResponse> {
+    let (tank, from_missions) = state.tank();
+    let units = [
+        ("_m", "metre"),
+        ("_m_s", "metre per second"),
+        ("_deg", "degree"),
+        ("_deg_s", "degree per second"),
+        (
+            "_s",
+            "second (t_s, *_s: UNIX seconds or durations, as documented)",
+        ),
+        ("_hz", "hertz"),
+        ("_bl_s", "body lengths per second"),
+        ("_v", "volt"),
+    ]
+    .into_iter()
+    .map(|(k, v)| (k.to_string(), v.to_string()))
+    .collect();
+    Json(ConfigResponse {
+        tank,
+        tank_source: if from_missions { "missions" } else { "default" }.into(),
+        frame: "the tank frame, seen from above: x along the length from the wall at x = 0, \
+                y along the width from the wall at y = 0; heading from +x, counter-clockwise"
+            .into(),
+        units,
+    })
 }
 
 #[utoipa::path(get, path = "/api/openapi.json", tag = "fleet",

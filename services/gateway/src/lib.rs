@@ -136,6 +136,8 @@ struct Inner {
     started: Instant,
     /// Ends WebSocket streams (graceful shutdown waits for them).
     shutdown: CancellationToken,
+    /// The tank the missions service published (`{root}/config/tank`), once it has.
+    tank: std::sync::RwLock<Option<shoal_proto::Tank>>,
 }
 
 impl AppState {
@@ -186,15 +188,67 @@ impl AppState {
                 http: metrics::HttpMetrics::default(),
                 started: Instant::now(),
                 shutdown,
+                tank: std::sync::RwLock::new(None),
             }),
         };
+        // The tank: latched by the missions service (a put, and a queryable).
+        let tank_sub = state
+            .inner
+            .session
+            .declare_subscriber(state.inner.config.keys.config_tank())
+            .await
+            .map_err(GatewayError::Zenoh)?;
+        let (s2, stop) = (state.clone(), state.inner.shutdown.clone());
+        tokio::spawn(async move {
+            loop {
+                tokio::select! {
+                    _ = stop.cancelled() => break,
+                    sample = tank_sub.recv_async() => {
+                        let Ok(sample) = sample else { break };
+                        s2.learn_tank(&sample.payload().to_bytes());
+                    }
+                }
+            }
+        });
         tokio::spawn(state.clone().catch_up());
         Ok(state)
     }
 
-    /// Late joiner: the latest twin of every fish, and every known mission.
+    /// The tank to check missions against, and whether the missions service
+    /// said it (else the default).
+    pub fn tank(&self) -> (shoal_proto::Tank, bool) {
+        match *self.inner.tank.read().unwrap_or_else(|p| p.into_inner()) {
+            Some(t) => (t, true),
+            None => (shoal_proto::Tank::default(), false),
+        }
+    }
+
+    fn learn_tank(&self, json: &[u8]) {
+        match serde_json::from_slice::<shoal_proto::Tank>(json) {
+            Ok(t) if t.validate().is_ok() => {
+                *self.inner.tank.write().unwrap_or_else(|p| p.into_inner()) = Some(t);
+            }
+            Ok(t) => tracing::warn!("ignoring a published tank that is not one: {t:?}"),
+            Err(e) => tracing::warn!("ignoring an unreadable published tank: {e}"),
+        }
+    }
+
+    /// Late joiner: the tank, the latest twin of every fish, and every known
+    /// mission.
     async fn catch_up(self) {
         let inner = &self.inner;
+        if let Ok(replies) = inner
+            .session
+            .get(inner.config.keys.config_tank())
+            .timeout(Duration::from_secs(2))
+            .await
+        {
+            while let Ok(reply) = replies.recv_async().await {
+                if let Ok(s) = reply.result() {
+                    self.learn_tank(&s.payload().to_bytes());
+                }
+            }
+        }
         let twins = inner.config.keys.every_fish(Topic::Twin);
         if let Ok(replies) = inner
             .session
@@ -255,6 +309,7 @@ pub fn app(state: AppState) -> Router {
         )
         .route("/api/fleet/missions", post(api::post_fleet_mission))
         .route("/api/fleet/estop", post(api::estop))
+        .route("/api/config", get(api::config))
         .route("/api/stream", get(stream::stream))
         .route("/api/openapi.json", get(api::openapi))
         .route("/metrics", get(metrics::metrics))

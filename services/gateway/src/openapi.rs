@@ -29,6 +29,7 @@ use crate::api;
         api::abort_mission,
         api::post_fleet_mission,
         api::estop,
+        api::config,
         api::openapi,
     ),
     components(schemas(
@@ -40,6 +41,8 @@ use crate::api;
         api::FleetMissionRequest,
         api::EstopRequest,
         api::EstopResponse,
+        api::ConfigResponse,
+        shoal_proto::Tank,
         shoal_proto::messages::TwinSnapshot,
         shoal_proto::messages::Mission,
         shoal_proto::messages::MissionRequest,

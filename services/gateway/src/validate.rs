@@ -9,6 +9,7 @@
 use serde_json::{Map, Value};
 use shoal_proto::messages::MissionRequest;
 use shoal_proto::FishId;
+use shoal_proto::Tank;
 
 use crate::problem::Problem;
 
@@ -53,7 +54,7 @@ pub fn json_body(body: &[u8]) -> Result<Value, Problem> {
 
 /// A mission request object (the body of `POST /api/fish/{id}/missions`, the
 /// `mission` of a fleet mission). `at` prefixes field names ("mission.").
-pub fn mission(v: &Value, at: &str) -> Result<MissionRequest, Problem> {
+pub fn mission(v: &Value, at: &str, tank: &Tank) -> Result<MissionRequest, Problem> {
     let obj: &Map<String, Value> = v.as_object().ok_or_else(|| {
         Problem::bad_request(format!(
             "{} must be a JSON object with a \"kind\" ({KINDS})",
@@ -132,14 +133,15 @@ pub fn mission(v: &Value, at: &str) -> Result<MissionRequest, Problem> {
     }
     let req: MissionRequest = serde_json::from_value(v.clone())
         .map_err(|e| Problem::bad_request(format!("the {kind} mission is not valid: {e}")))?;
-    check_ranges(&req, at)?;
+    check_ranges(&req, at, tank)?;
     Ok(req)
 }
 
 /// The ranges are the missions service's own checks (one source of truth): the
-/// hardware limits of shoal-twin, and the default tank with its geofence margin.
-fn check_ranges(req: &MissionRequest, at: &str) -> Result<(), Problem> {
-    shoal_missions::validate::validate(req, &shoal_missions::Tank::default()).map_err(|e| {
+/// hardware limits of shoal-twin, and the tank the missions service published
+/// (`{root}/config/tank`) with its geofence margin.
+fn check_ranges(req: &MissionRequest, at: &str, tank: &Tank) -> Result<(), Problem> {
+    shoal_missions::validate::validate(req, tank).map_err(|e| {
         let problem = Problem::bad_request(format!("{at}{}", e.error));
         match e.field {
             Some(f) => problem.field(format!("{at}{f}")),

@@ -147,6 +147,12 @@ pub async fn run(
     let (tx, mut rx) = mpsc::channel::<Event>(1024);
     let keys = config.keys.clone();
     let mut tasks = tokio::task::JoinSet::new();
+    tasks.spawn(serve_tank(
+        session.clone(),
+        keys.clone(),
+        config.tank,
+        shutdown.clone(),
+    ));
     tasks.spawn(forward_samples(
         session.clone(),
         keys.every_fish(Topic::Twin),
@@ -276,6 +282,42 @@ async fn forward_samples(
 
 fn error_json(e: &MissionError) -> String {
     serde_json::to_string(e).unwrap_or_else(|_| r#"{"error":"internal","status":500}"#.into())
+}
+
+/// The configured tank, latched on `{root}/config/tank`: put once at start
+/// (for those listening) and answered to every query (for those who join
+/// later), until shutdown.
+async fn serve_tank(
+    session: Session,
+    keys: Keys,
+    tank: shoal_proto::Tank,
+    shutdown: CancellationToken,
+) {
+    let key = keys.config_tank();
+    let json = serde_json::to_vec(&tank).unwrap_or_default();
+    let queryable = match session.declare_queryable(&key).await {
+        Ok(q) => q,
+        Err(e) => {
+            tracing::error!("cannot declare the tank queryable on {key}: {e}");
+            return;
+        }
+    };
+    if let Err(e) = session
+        .put(&key, json.clone())
+        .encoding(Encoding::APPLICATION_JSON)
+        .await
+    {
+        tracing::warn!("cannot publish the tank on {key}: {e}");
+    }
+    loop {
+        tokio::select! {
+            _ = shutdown.cancelled() => break,
+            q = queryable.recv_async() => {
+                let Ok(q) = q else { break };
+                let _ = q.reply(&key, json.clone()).encoding(Encoding::APPLICATION_JSON).await;
+            }
+        }
+    }
 }
 
 /// The three queryables: new, list, abort.

@@ -5,34 +5,8 @@ use serde::{Deserialize, Serialize};
 use shoal_proto::messages::MissionRequest;
 use shoal_twin::{ActiveBodyParams, Gait};
 
-/// The tank the fish swim in; missions keep them inside it.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct Tank {
-    /// Along x (the paper's tank: 2 m x 1 m x 1.2 m).
-    pub length_m: f64,
-    /// Along y.
-    pub width_m: f64,
-    /// The geofence: this far inside the walls.
-    pub margin_m: f64,
-}
-
-impl Default for Tank {
-    fn default() -> Self {
-        Self {
-            length_m: 2.0,
-            width_m: 1.0,
-            margin_m: 0.03,
-        }
-    }
-}
-
-impl Tank {
-    pub fn contains(&self, x_m: f64, y_m: f64) -> bool {
-        let m = self.margin_m;
-        (m..=self.length_m - m).contains(&x_m) && (m..=self.width_m - m).contains(&y_m)
-    }
-}
+/// The tank (one type for the whole system: shoal-proto's).
+pub use shoal_proto::Tank;
 
 /// A refused request: what the REST API turns into a problem+json.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, thiserror::Error)]

@@ -32,21 +32,20 @@ pub struct MissionsArgs {
 }
 
 pub fn tank(length_m: f64, width_m: f64, margin_m: f64) -> anyhow::Result<Tank> {
-    for (flag, v) in [("--tank-length-m", length_m), ("--tank-width-m", width_m)] {
-        anyhow::ensure!(
-            v.is_finite() && (0.1..=100.0).contains(&v),
-            "{flag} {v} is out of range: 0.1..=100 m"
-        );
-    }
-    anyhow::ensure!(
-        margin_m >= 0.0 && 2.0 * margin_m < length_m.min(width_m),
-        "--tank-margin-m {margin_m} leaves no room in a {length_m} x {width_m} m tank"
-    );
-    Ok(Tank {
+    let tank = Tank {
         length_m,
         width_m,
         margin_m,
-    })
+    };
+    // The tank's own check, in the flags' names.
+    tank.validate().map_err(|e| {
+        let e = e
+            .replace("tank length_m = ", "--tank-length-m ")
+            .replace("tank width_m = ", "--tank-width-m ")
+            .replace("tank margin_m = ", "--tank-margin-m ");
+        anyhow::anyhow!(e)
+    })?;
+    Ok(tank)
 }
 
 pub async fn run(args: MissionsArgs, shutdown: CancellationToken) -> anyhow::Result<()> {
