@@ -297,6 +297,24 @@ impl Harness {
     async fn get(&self, uri: &str) -> Reply {
         self.call(Method::GET, uri, None, None).await
     }
+
+    /// A slow, open-ended swim of fish 1 (live harness), once it runs: its id.
+    async fn start_slow_swim_of_fish_1(&self) -> String {
+        let r = self
+            .post(
+                "/api/fish/1/missions",
+                Some(OPERATOR),
+                r#"{"kind":"swim","frequency_hz":1,"amplitude_deg":20}"#,
+            )
+            .await;
+        assert_eq!(r.status, StatusCode::CREATED, "{}", r.text);
+        let id = r.body["id"].as_str().unwrap().to_string();
+        self.get_until("/api/fish/1", "running its mission", |b| {
+            b["mission"]["id"] == id.as_str() && b["mission"]["state"] == "running"
+        })
+        .await;
+        id
+    }
 }
 
 impl Drop for Harness {
@@ -787,19 +805,7 @@ async fn mission_list_get_abort_and_fleet_missions() {
 async fn estop_reaches_zenoh_and_needs_the_operator() {
     let h = Harness::live().await;
     let sub = h.feeder.declare_subscriber(h.keys.estop()).await.unwrap();
-    let r = h
-        .post(
-            "/api/fish/1/missions",
-            Some(OPERATOR),
-            r#"{"kind":"swim","frequency_hz":1,"amplitude_deg":20}"#,
-        )
-        .await;
-    assert_eq!(r.status, StatusCode::CREATED, "{}", r.text);
-    let id = r.body["id"].as_str().unwrap().to_string();
-    h.get_until("/api/fish/1", "running its mission", |b| {
-        b["mission"]["id"] == id.as_str() && b["mission"]["state"] == "running"
-    })
-    .await;
+    let id = h.start_slow_swim_of_fish_1().await;
 
     problem(
         &h.post("/api/fleet/estop", None, "").await,
@@ -884,19 +890,7 @@ async fn an_estop_or_abort_from_a_client_that_hangs_up_at_once_is_still_carried_
     let auth = format!("Authorization: Bearer {OPERATOR}\r\n");
 
     // An abort sent by a client that closes at once still aborts the mission.
-    let r = h
-        .post(
-            "/api/fish/1/missions",
-            Some(OPERATOR),
-            r#"{"kind":"swim","frequency_hz":1,"amplitude_deg":20}"#,
-        )
-        .await;
-    assert_eq!(r.status, StatusCode::CREATED, "{}", r.text);
-    let id = r.body["id"].as_str().unwrap().to_string();
-    h.get_until("/api/fish/1", "running its mission", |b| {
-        b["mission"]["id"] == id.as_str() && b["mission"]["state"] == "running"
-    })
-    .await;
+    let id = h.start_slow_swim_of_fish_1().await;
     send_and_hang_up(
         addr,
         &format!("DELETE /api/missions/{id} HTTP/1.1\r\nHost: x\r\n{auth}\r\n"),

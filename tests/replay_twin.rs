@@ -74,13 +74,7 @@ async fn replay_twin_reproduces_the_recorded_twin_bit_for_bit() {
         status.messages_written > 100 && status.dropped_queue_full == 0,
         "{status:?}"
     );
-    let mut files: Vec<_> = std::fs::read_dir(dir.path())
-        .unwrap()
-        .flatten()
-        .map(|e| e.path())
-        .filter(|p| p.extension().is_some_and(|x| x == "mcap"))
-        .collect();
-    files.sort();
+    let files = mcap_files(dir.path());
     assert!(!files.is_empty());
 
     let report = shoal_recorder::replay::rerun_twin_service(&files, &rig.keys).unwrap();

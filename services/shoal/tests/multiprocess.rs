@@ -5,101 +5,42 @@
 //! and the mission goes on, a new gateway shows it; the recorder's file holds
 //! the whole run.
 
-use std::io::{Read, Write};
-use std::net::{TcpListener, TcpStream};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::Command;
 use std::time::{Duration, Instant};
 
 use serde_json::Value;
+use support::{free_port, until, Procs};
+
+mod support;
 
 const TOKEN: &str = "multiprocess-test-operator-token";
 
-fn free_port() -> u16 {
-    TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
+/// Start a service as a Zenoh client of the router on `router` (the router
+/// itself listens), with the operator token.
+trait SpawnService {
+    fn spawn(&mut self, name: &str, args: &[&str], router: u16, log: &Path);
 }
 
-/// Every child is killed when the test ends, however it ends.
-struct Procs(Vec<(String, Child)>);
-
-impl Drop for Procs {
-    fn drop(&mut self) {
-        for (_, c) in &mut self.0 {
-            let _ = c.kill();
-            let _ = c.wait();
-        }
-    }
-}
-
-impl Procs {
+impl SpawnService for Procs {
     fn spawn(&mut self, name: &str, args: &[&str], router: u16, log: &Path) {
-        let mut cmd = Command::new(env!("CARGO_BIN_EXE_shoal"));
-        cmd.args(args);
+        let mut all: Vec<String> = args.iter().map(|a| a.to_string()).collect();
         if name != "router" {
-            cmd.args([
-                "--mode",
-                "client",
-                "--connect",
-                &format!("tcp/127.0.0.1:{router}"),
-                "--no-multicast-scouting",
+            all.extend([
+                "--mode".into(),
+                "client".into(),
+                "--connect".into(),
+                format!("tcp/127.0.0.1:{router}"),
+                "--no-multicast-scouting".into(),
             ]);
         }
-        let out = std::fs::File::create(log.join(format!("{name}.log"))).unwrap();
-        let child = cmd
-            .env("RUST_LOG", "info,zenoh=warn")
-            .env("SHOAL_OPERATOR_TOKEN", TOKEN)
-            .stdout(Stdio::null())
-            .stderr(out)
-            .spawn()
-            .unwrap_or_else(|e| panic!("start {name}: {e}"));
-        self.0.push((name.to_string(), child));
-    }
-
-    fn take(&mut self, name: &str) -> Child {
-        let i = self
-            .0
-            .iter()
-            .position(|(n, _)| n == name)
-            .expect("a process of that name");
-        self.0.remove(i).1
+        self.spawn_shoal(name, &all, &[("SHOAL_OPERATOR_TOKEN", TOKEN)], log);
     }
 }
 
-/// A blocking HTTP/1.1 request; the status and the body.
 fn http(port: u16, method: &str, path: &str, body: Option<&Value>, token: bool) -> (u16, String) {
-    let Ok(mut s) = TcpStream::connect(("127.0.0.1", port)) else {
-        return (0, String::new());
-    };
-    s.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
-    let body = body.map(|b| b.to_string()).unwrap_or_default();
-    let auth = if token {
-        format!("Authorization: Bearer {TOKEN}\r\n")
-    } else {
-        String::new()
-    };
-    let req = format!(
-        "{method} {path} HTTP/1.1\r\nHost: 127.0.0.1\r\nConnection: close\r\n{auth}Content-Type: application/json\r\nContent-Length: {}\r\n\r\n{body}",
-        body.len()
-    );
-    if s.write_all(req.as_bytes()).is_err() {
-        return (0, String::new());
-    }
-    let mut raw = String::new();
-    let _ = s.read_to_string(&mut raw);
-    let status = raw
-        .split_whitespace()
-        .nth(1)
-        .and_then(|c| c.parse().ok())
-        .unwrap_or(0);
-    let body = raw
-        .split_once("\r\n\r\n")
-        .map(|(_, b)| b.to_string())
-        .unwrap_or_default();
-    (status, body)
+    let body = body.map(|b| b.to_string());
+    support::http(port, method, path, body.as_deref(), token.then_some(TOKEN))
 }
 
 fn get_json(port: u16, path: &str) -> Option<Value> {
@@ -108,18 +49,6 @@ fn get_json(port: u16, path: &str) -> Option<Value> {
         serde_json::from_str(&body).ok()
     } else {
         None
-    }
-}
-
-/// Poll `f` every 100 ms until it gives Some, or panic after `within`.
-fn until<T>(within: Duration, what: &str, mut f: impl FnMut() -> Option<T>) -> T {
-    let end = Instant::now() + within;
-    loop {
-        if let Some(v) = f() {
-            return v;
-        }
-        assert!(Instant::now() < end, "timed out waiting for {what}");
-        std::thread::sleep(Duration::from_millis(100));
     }
 }
 

@@ -9,20 +9,14 @@
 use std::collections::BTreeSet;
 use std::net::{IpAddr, Ipv4Addr, Ipv6Addr, SocketAddr};
 use std::path::Path;
-use std::process::{Child, Command, Stdio};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 use serde_json::Value;
+use support::{free_port, until, Procs};
+
+mod support;
 
 const TOKEN: &str = "one-door-test-operator-token-0001";
-
-fn free_port() -> u16 {
-    std::net::TcpListener::bind("127.0.0.1:0")
-        .unwrap()
-        .local_addr()
-        .unwrap()
-        .port()
-}
 
 /// The TCP sockets process `pid` listens on: its socket inodes (/proc/PID/fd)
 /// matched against the kernel's LISTEN entries (/proc/net/tcp, tcp6).
@@ -75,88 +69,19 @@ fn parse_addr(s: &str, v6: bool) -> Option<SocketAddr> {
     Some(SocketAddr::new(ip, port))
 }
 
-struct Procs(Vec<(String, Child)>);
-
-impl Drop for Procs {
-    fn drop(&mut self) {
-        for (_, c) in &mut self.0 {
-            let _ = c.kill();
-            let _ = c.wait();
-        }
-    }
-}
-
-impl Procs {
-    fn spawn(&mut self, name: &str, args: &[String], logs: &Path) -> u32 {
-        let log = std::fs::File::create(logs.join(format!("{name}.log"))).unwrap();
-        let child = Command::new(env!("CARGO_BIN_EXE_shoal"))
-            .args(args)
-            .env("RUST_LOG", "info,zenoh=warn")
-            .env("SHOAL_OPERATOR_TOKEN", TOKEN)
-            .stdout(Stdio::null())
-            .stderr(log)
-            .spawn()
-            .unwrap_or_else(|e| panic!("start {name}: {e}"));
-        let pid = child.id();
-        self.0.push((name.to_string(), child));
-        pid
-    }
-
-    fn pid(&self, name: &str) -> u32 {
-        self.0.iter().find(|(n, _)| n == name).unwrap().1.id()
-    }
-
-    /// Every process is still running (a service that exits has no sockets,
-    /// which would pass the listener check for the wrong reason).
-    fn all_alive(&mut self, logs: &Path) {
-        for (name, c) in &mut self.0 {
-            if let Ok(Some(status)) = c.try_wait() {
-                let log = std::fs::read_to_string(logs.join(format!("{name}.log")));
-                panic!("{name} exited ({status}): {}", log.unwrap_or_default());
-            }
-        }
-    }
-}
-
-/// A blocking HTTP/1.1 request; the status and the JSON body.
 fn http(port: u16, method: &str, path: &str, body: Option<&str>) -> (u16, Value) {
-    use std::io::{Read, Write};
-    let Ok(mut s) = std::net::TcpStream::connect(("127.0.0.1", port)) else {
-        return (0, Value::Null);
-    };
-    s.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
-    let body = body.unwrap_or("");
-    let req = format!(
-        "{method} {path} HTTP/1.1\r\nHost: 127.0.0.1\r\nConnection: close\r\n\
-         Authorization: Bearer {TOKEN}\r\nContent-Type: application/json\r\n\
-         Content-Length: {}\r\n\r\n{body}",
-        body.len()
-    );
-    if s.write_all(req.as_bytes()).is_err() {
-        return (0, Value::Null);
-    }
-    let mut raw = String::new();
-    let _ = s.read_to_string(&mut raw);
-    let status = raw
-        .split_whitespace()
-        .nth(1)
-        .and_then(|c| c.parse().ok())
-        .unwrap_or(0);
-    let body = raw
-        .split_once("\r\n\r\n")
-        .and_then(|(_, b)| serde_json::from_str(b).ok())
-        .unwrap_or(Value::Null);
-    (status, body)
+    let (status, body) = support::http(port, method, path, body, Some(TOKEN));
+    (status, serde_json::from_str(&body).unwrap_or(Value::Null))
 }
 
-fn until<T>(within: Duration, what: &str, mut f: impl FnMut() -> Option<T>) -> T {
-    let end = Instant::now() + within;
-    loop {
-        if let Some(v) = f() {
-            return v;
-        }
-        assert!(Instant::now() < end, "timed out waiting for {what}");
-        std::thread::sleep(Duration::from_millis(100));
+/// This test's services all get the operator token.
+trait SpawnShoal {
+    fn spawn(&mut self, name: &str, args: &[String], logs: &Path) -> u32;
+}
+
+impl SpawnShoal for Procs {
+    fn spawn(&mut self, name: &str, args: &[String], logs: &Path) -> u32 {
+        self.spawn_shoal(name, args, &[("SHOAL_OPERATOR_TOKEN", TOKEN)], logs)
     }
 }
 
