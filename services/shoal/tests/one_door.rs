@@ -104,6 +104,24 @@ fn system_works(http_port: u16) {
     });
 }
 
+/// The router listens on its port and the gateway on its HTTP port; every
+/// other service on nothing.
+fn only_the_router_and_the_gateway_listen(p: &Procs, router: u16, http_port: u16) {
+    let none = BTreeSet::new();
+    check_listeners(
+        p,
+        &[
+            ("router", BTreeSet::from([router])),
+            ("sim", none.clone()),
+            ("bridge", none.clone()),
+            ("twin", none.clone()),
+            ("missions", none.clone()),
+            ("gateway", BTreeSet::from([http_port])),
+            ("recorder", none),
+        ],
+    );
+}
+
 fn check_listeners(p: &Procs, expected: &[(&str, BTreeSet<u16>)]) {
     for (name, ports) in expected {
         let got = listening(p.pid(name));
@@ -198,19 +216,7 @@ fn services_started_with_flags_listen_nowhere_but_where_told() {
     );
     system_works(http_port);
     p.all_alive(d);
-    let none = BTreeSet::new();
-    check_listeners(
-        &p,
-        &[
-            ("router", BTreeSet::from([router])),
-            ("sim", none.clone()),
-            ("bridge", none.clone()),
-            ("twin", none.clone()),
-            ("missions", none.clone()),
-            ("gateway", BTreeSet::from([http_port])),
-            ("recorder", none),
-        ],
-    );
+    only_the_router_and_the_gateway_listen(&p, router, http_port);
 }
 
 /// The shipped files with this test's paths: certificates in `dir`, the router
@@ -314,19 +320,7 @@ fn with_the_shipped_tls_configs_the_router_is_the_only_door() {
     );
     system_works(http_port);
     p.all_alive(d);
-    let none = BTreeSet::new();
-    check_listeners(
-        &p,
-        &[
-            ("router", BTreeSet::from([router])),
-            ("sim", none.clone()),
-            ("bridge", none.clone()),
-            ("twin", none.clone()),
-            ("missions", none.clone()),
-            ("gateway", BTreeSet::from([http_port])),
-            ("recorder", none),
-        ],
-    );
+    only_the_router_and_the_gateway_listen(&p, router, http_port);
 
     // The one door is locked to strangers: plain TCP to the TLS port, and TLS
     // without a client certificate, get no session.
