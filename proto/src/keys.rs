@@ -160,6 +160,23 @@ impl Keys {
         (self.twin_placed(id) == key).then_some(id)
     }
 
+    /// `{root}/fish/{id}/sim/truth`: a simulated fish's true pose, without the
+    /// camera's noise (`SimTruth`), to score the twin against; a real tank has none.
+    pub fn sim_truth(&self, id: FishId) -> String {
+        format!("{}/fish/{}/sim/truth", self.root, id)
+    }
+
+    /// `{root}/fish/*/sim/truth`: the true poses of every simulated fish.
+    pub fn every_sim_truth(&self) -> String {
+        format!("{}/fish/*/sim/truth", self.root)
+    }
+
+    /// The fish of a `sim/truth` key.
+    pub fn parse_sim_truth(&self, key: &str) -> Option<FishId> {
+        let id = self.fish_id_of(key)?;
+        (self.sim_truth(id) == key).then_some(id)
+    }
+
     /// `{root}/fish/{id}/twin/residual`: twin minus observed pose.
     pub fn twin_residual(&self, id: FishId) -> String {
         format!("{}/fish/{}/twin/residual", self.root, id)
@@ -218,6 +235,11 @@ mod tests {
         assert_eq!(k.every_fish(Topic::Telemetry), "shoal/fish/*/telemetry");
         assert_eq!(k.estop(), "shoal/fleet/estop");
         assert_eq!(k.everything(), "shoal/**");
+        assert_eq!(k.sim_truth(id), "shoal/fish/3/sim/truth");
+        assert_eq!(k.every_sim_truth(), "shoal/fish/*/sim/truth");
+        assert_eq!(k.parse_sim_truth("shoal/fish/3/sim/truth"), Some(id));
+        assert_eq!(k.parse_sim_truth("shoal/fish/3/sim/truthy"), None);
+        assert_eq!(k.parse_fish_key("shoal/fish/3/sim/truth"), None);
     }
 
     #[test]

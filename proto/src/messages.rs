@@ -215,6 +215,30 @@ pub struct ObservedPose {
     pub source: String,
 }
 
+/// `shoal/fish/{id}/sim/truth`: where a simulated fish really is (its physics),
+/// without the overhead camera's noise: the ground truth tests and benchmarks
+/// score the twin against. Published beside `observed`, at the tracker's rate.
+/// Only a simulated fish has one.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemas", derive(schemars::JsonSchema))]
+pub struct SimTruth {
+    pub id: FishId,
+    /// When: the same clock as [`ObservedPose::t_s`] (UNIX seconds), so the two
+    /// can be paired.
+    pub t_s: f64,
+    /// Seconds of physics simulated since the fish started.
+    pub sim_t_s: f64,
+    /// O' (the head / active body plate), as the twin's `x_m`, `y_m`.
+    pub x_m: f64,
+    pub y_m: f64,
+    /// Heading of the head, wrapped to (-180, 180].
+    pub heading_deg: f64,
+    /// Forward speed averaged over ~0.5 s, as the twin's `speed_m_s`.
+    pub speed_m_s: f64,
+    /// A wall of the tank touched the fish in the last physics step.
+    pub wall_contact: bool,
+}
+
 /// `shoal/fish/{id}/twin/placed`: the twin service moved a twin that had not
 /// swum yet to where a tracker saw the fish. An input of the twin, like its
 /// servo samples: a replay applies the recorded placement at its tick instead

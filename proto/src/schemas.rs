@@ -121,6 +121,13 @@ mod tests {
             .as_array()
             .unwrap()
             .contains(&"heading_deg".into()));
+        let t = serde_json::to_value(root::<crate::messages::SimTruth>()).unwrap();
+        for field in ["id", "t_s", "x_m", "y_m", "heading_deg", "speed_m_s"] {
+            assert!(
+                t["required"].as_array().unwrap().contains(&field.into()),
+                "{field}: {t}"
+            );
+        }
         let g = serde_json::to_value(gait_root()).unwrap();
         assert_eq!(g["oneOf"].as_array().unwrap().len(), 4);
     }

@@ -37,4 +37,4 @@ pub mod twin;
 
 pub use gait::{Gait, GaitError, GaitGenerator, TurnDirection};
 pub use params::{ActiveBodyParams, FishParams, LeverArms, LoadModel, Mode, StiffnessModel};
-pub use twin::{Twin, TwinState};
+pub use twin::{BodyPoint, RigidBody, Twin, TwinState};

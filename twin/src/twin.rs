@@ -116,6 +116,50 @@ pub struct TwinState {
     pub wake_energy_j: f64,
 }
 
+/// One point of the fish's midline as something outside the fish (a wall)
+/// meets it: where it is, and how it moves because the fish changes shape.
+/// See [`Twin::body_points`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BodyPoint {
+    /// In the body frame of the head: origin O', x forward, y to the fish's left.
+    pub body_m: [f64; 2],
+    /// The point's velocity in the body frame from the change of shape alone
+    /// (bending of the active body, tail joints); the rigid motion (u, v, r) of
+    /// the head adds `(u - r y, v + r x)`.
+    pub shape_velocity_m_s: [f64; 2],
+    /// In the tank frame (the same point as in [`TwinState::midline_m`]).
+    pub tank_m: [f64; 2],
+}
+
+/// The rigid-body part of the twin's mechanics at this instant: what an
+/// external impulse acts on. See [`Twin::rigid_body`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RigidBody {
+    /// Body velocity of O' (surge m/s, sway m/s, yaw rate rad/s) that the next
+    /// substep moves with: recovered from the momentum of fish + entrained fluid
+    /// at the present shape (`TwinState::surge_m_s` etc. are from the start of
+    /// the last substep, one substep older).
+    pub velocity: [f64; 3],
+    /// Generalised mass matrix of the fish and the fluid it carries along (kg,
+    /// kg m, kg m^2), body frame, about O'; symmetric positive definite. An
+    /// impulse changes the velocity by `M^-1` times the generalised impulse.
+    pub mass_matrix: [[f64; 3]; 3],
+}
+
+impl RigidBody {
+    /// The change of body velocity an external generalised impulse (N s along
+    /// x and y of the body frame, N m s about O') causes: `M^-1 J`.
+    pub fn velocity_change(&self, impulse: [f64; 3]) -> [f64; 3] {
+        crate::linalg::solve3(self.mass_matrix, impulse)
+    }
+
+    /// The generalised impulse of a force impulse `j` (body frame, N s) applied
+    /// at the body point `r` (m): (j_x, j_y, r x j).
+    pub fn impulse_at(r: [f64; 2], j: [f64; 2]) -> [f64; 3] {
+        [j[0], j[1], r[0] * j[1] - r[1] * j[0]]
+    }
+}
+
 /// The digital twin of one fish. Clone it, serialise it, resume it: a
 /// deserialised twin steps bit for bit like the original.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -320,6 +364,131 @@ impl Twin {
 
     pub fn params(&self) -> &FishParams {
         &self.params
+    }
+
+    /// Move the fish by (dx, dy) in the tank frame without touching anything
+    /// else: its velocities, shape and the cycle figures go on (unlike
+    /// [`Twin::set_pose`], which is a placement and starts the cycle figures
+    /// afresh). For contact with the outside world: a wall pushing the fish back
+    /// out by the depth it went in.
+    pub fn displace(&mut self, dx_m: f64, dy_m: f64) {
+        self.pose[0] += dx_m;
+        self.pose[1] += dy_m;
+        self.state.x_m = self.pose[0];
+        self.state.y_m = self.pose[1];
+        for p in &mut self.state.midline_m {
+            p[0] += dx_m;
+            p[1] += dy_m;
+        }
+    }
+
+    /// The rigid-body velocity and generalised mass matrix at this instant.
+    /// Between steps only: it is what the next substep starts from. A twin with
+    /// a fixed head (`model.head_fixed`) has zero velocity.
+    pub fn rigid_body(&self) -> RigidBody {
+        let (mm, hs) = self.mass_matrix_now();
+        let velocity = if self.params.model.head_fixed {
+            [0.0; 3]
+        } else {
+            crate::linalg::solve3(
+                mm,
+                [
+                    self.momentum[0] - hs[0],
+                    self.momentum[1] - hs[1],
+                    self.momentum[2] - hs[2],
+                ],
+            )
+        };
+        RigidBody {
+            velocity,
+            mass_matrix: mm,
+        }
+    }
+
+    /// Give the head the body velocity `velocity` (surge m/s, sway m/s, yaw rate
+    /// rad/s) now, keeping the shape and its rates: the momentum of fish +
+    /// fluid becomes `M nu + h_shape`, so the next substep moves with exactly
+    /// this velocity. This is how an external impulse (a wall's contact) enters
+    /// the model: [`RigidBody::velocity_change`] says by how much. The reported
+    /// surge, sway and yaw rate follow at once; the smoothed speed and the
+    /// energy figures go on from what they were. No effect with a fixed head.
+    pub fn set_body_velocity(&mut self, velocity: [f64; 3]) {
+        if self.params.model.head_fixed {
+            return;
+        }
+        let (mm, hs) = self.mass_matrix_now();
+        for (i, row) in mm.iter().enumerate() {
+            self.momentum[i] =
+                row[0] * velocity[0] + row[1] * velocity[1] + row[2] * velocity[2] + hs[i];
+        }
+        self.nu = velocity;
+        self.state.surge_m_s = velocity[0];
+        self.state.sway_m_s = velocity[1];
+        self.state.yaw_rate_deg_s = velocity[2].to_degrees();
+    }
+
+    /// The midline points of [`TwinState::midline_m`] (nose, O', the active
+    /// body's joints, the tail's P_0..P_3) with their body-frame positions and
+    /// the velocities the change of shape gives them.
+    pub fn body_points(&self) -> Vec<BodyPoint> {
+        let ab = self.params.active_body;
+        let shape = active::shape(&ab, self.phi, self.phi_dot);
+        let kin = tail::kinematics(
+            &self.tail_model,
+            &shape,
+            self.phi,
+            self.phi_dot,
+            0.0,
+            self.tail.theta,
+            self.tail.theta_dot,
+        );
+        // paper frame (X' towards the tail) -> body frame (x forward)
+        let body = |p: [f64; 2]| [-p[0], p[1]];
+        let mut out = Vec::with_capacity(shape.n + 6);
+        out.push(([self.params.head_length_m(), 0.0], [0.0, 0.0]));
+        for j in 0..=shape.n {
+            out.push((body(shape.joints[j]), body(shape.joint_vel[j])));
+        }
+        for l in 1..=4 {
+            out.push((body(kin.link_start[l]), body(kin.link_start_vel[l])));
+        }
+        let (s, c) = self.pose[2].sin_cos();
+        out.into_iter()
+            .map(|(b, v)| BodyPoint {
+                body_m: b,
+                shape_velocity_m_s: v,
+                tank_m: [
+                    self.pose[0] + c * b[0] - s * b[1],
+                    self.pose[1] + s * b[0] + c * b[1],
+                ],
+            })
+            .collect()
+    }
+
+    /// Generalised mass matrix and shape momentum at the present shape and
+    /// rates: the same sums the next substep starts with (see `substep`).
+    fn mass_matrix_now(&self) -> ([[f64; 3]; 3], [f64; 3]) {
+        let ab = self.params.active_body;
+        let shape = active::shape(&ab, self.phi, self.phi_dot);
+        // Velocities do not depend on Phi_ddot; only the accelerations would.
+        let kin = tail::kinematics(
+            &self.tail_model,
+            &shape,
+            self.phi,
+            self.phi_dot,
+            0.0,
+            self.tail.theta,
+            self.tail.theta_dot,
+        );
+        let c = self.substep_consts(self.params.model.internal_dt_s);
+        let mut sums = c.head_mass;
+        self.for_each_moving_node(&shape, &kin, &c.active, |nd| sums.add(&nd));
+        let MassSums { mut mm, hs } = sums;
+        mm[0][0] += self.params.hydro.surge_added_mass_ratio * self.params.body.mass_kg;
+        mm[1][0] = mm[0][1];
+        mm[2][0] = mm[0][2];
+        mm[2][1] = mm[1][2];
+        (mm, hs)
     }
 
     pub fn state(&self) -> &TwinState {

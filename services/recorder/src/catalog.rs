@@ -2,8 +2,8 @@
 //! shoal-proto types), and its message encoding.
 //!
 //! - Known JSON keys (`cmd`, `servo`, `telemetry`, `link`, `twin`, `observed`,
-//!   `mission`, `twin/residual`, `twin/placed`, `cmd/outcome`, `fleet/estop`,
-//!   `recorder/status`): message
+//!   `mission`, `twin/residual`, `twin/placed`, `cmd/outcome`, `sim/truth`,
+//!   `fleet/estop`, `recorder/status`): message
 //!   encoding `json`, a `jsonschema` schema named `shoal.<Type>`.
 //! - `scene`: message encoding `json`, schema `foxglove.SceneUpdate` (encoding
 //!   `jsonschema`), which is the name Foxglove's 3D panel looks for.
@@ -26,8 +26,8 @@ use std::sync::Arc;
 
 use schemars::Schema;
 use shoal_proto::messages::{
-    CmdOutcome, Estop, LinkStatus, Mission, ObservedPose, ServoBatch, Telemetry, TwinPlacement,
-    TwinResidual, TwinSnapshot,
+    CmdOutcome, Estop, LinkStatus, Mission, ObservedPose, ServoBatch, SimTruth, Telemetry,
+    TwinPlacement, TwinResidual, TwinSnapshot,
 };
 use shoal_proto::schemas;
 use shoal_proto::{Keys, Topic};
@@ -76,6 +76,7 @@ pub struct Catalog {
     residual: SchemaSpec,
     placement: SchemaSpec,
     outcome: SchemaSpec,
+    truth: SchemaSpec,
     estop: SchemaSpec,
     status: SchemaSpec,
     status_key: String,
@@ -113,6 +114,7 @@ impl Catalog {
             residual: spec("shoal.TwinResidual", &schemas::root::<TwinResidual>()),
             placement: spec("shoal.TwinPlacement", &schemas::root::<TwinPlacement>()),
             outcome: spec("shoal.CmdOutcome", &schemas::root::<CmdOutcome>()),
+            truth: spec("shoal.SimTruth", &schemas::root::<SimTruth>()),
             estop: spec("shoal.Estop", &schemas::root::<Estop>()),
             status: spec("shoal.RecorderStatus", &schemas::root::<RecorderStatus>()),
             status_key: keys.recorder_status(),
@@ -152,6 +154,9 @@ impl Catalog {
         if self.keys.parse_cmd_outcome(key).is_some() {
             return KeyClass::Json(self.outcome.clone());
         }
+        if self.keys.parse_sim_truth(key).is_some() {
+            return KeyClass::Json(self.truth.clone());
+        }
         untyped(encoding)
     }
 
@@ -176,6 +181,7 @@ impl Catalog {
             &self.residual,
             &self.placement,
             &self.outcome,
+            &self.truth,
             &self.estop,
             &self.status,
         ]
@@ -226,6 +232,10 @@ mod tests {
         assert_eq!(
             name("shoal/fish/3/twin/residual", "application/json"),
             "shoal.TwinResidual"
+        );
+        assert_eq!(
+            name("shoal/fish/3/sim/truth", "application/json"),
+            "shoal.SimTruth"
         );
         assert_eq!(name("shoal/fleet/estop", ""), "shoal.Estop");
         assert_eq!(name("shoal/recorder/status", ""), "shoal.RecorderStatus");

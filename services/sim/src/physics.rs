@@ -1,22 +1,134 @@
-//! The simulated fish's body in the water, and the overhead camera that sees it.
+//! The simulated fish's body in the water, its servo, the tank's walls, and the
+//! overhead camera that sees it.
 //!
-//! The body is a `shoal_twin::Twin` with *perturbed* parameters (so the twin
-//! service tracks a fish it does not equal): drag and tail stiffness a few per
-//! cent off the twin's defaults, and servo noise (the horn does not land exactly
-//! where it was commanded). It is stepped by every servo angle the firmware
-//! commands, plus that noise. The tracker reports its pose with camera noise.
+//! - **Body**: a `shoal_twin::Twin` with *perturbed* parameters (so the twin
+//!   service tracks a fish it does not equal): drag and tail stiffness a few per
+//!   cent off the twin's defaults.
+//! - **Servo** ([`ServoError`]): the horn does not land exactly where it was
+//!   commanded, as a hobby servo's does not. It has a per-fish calibration offset
+//!   (the horn's zero is not the pulse's zero), a position error per command that
+//!   holds while the command holds (the potentiometer's and the loop's error are
+//!   static, not white), and a deadband: a command that differs from the one
+//!   being held by less than the deadband does not move the horn. White noise on
+//!   every 50 Hz frame, what this module did before, is not what a servo does,
+//!   and it is not harmless: a tail jittering +-0.2 deg at 50 Hz is a tiny fast
+//!   flap, and flapping makes thrust (an idle fish crept ~0.8 m in 2 minutes; see
+//!   the test `white_servo_noise_makes_an_idle_fish_swim`). With a static error
+//!   an idle fish holds a slightly bent tail and stays put.
+//! - **Walls** ([`Tank`], [`WallContact`]): rigid, no penetration. After every
+//!   twin step the fish's outline (the twin's midline points, the head widened
+//!   to its elliptic plan) is checked against the four walls; a point that went
+//!   through is pushed back out (the whole fish translates by the depth), and a
+//!   contact impulse on the fish + entrained water (the twin's generalised mass
+//!   matrix, so a push at the nose, off the centre of mass, also turns the fish)
+//!   removes the contact point's inward velocity (restitution 0 by default) and
+//!   applies Coulomb friction along the wall. A fish that touches no wall is not
+//!   touched at all: bit for bit the fish without walls.
+//! - **Camera**: the tracker reports the true pose with noise.
+//!
+//! Randomness: the servo and the camera draw from two streams seeded from the
+//! fish's seed, so the fish's motion for a seed does not depend on when the
+//! camera happened to look.
 
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
-use shoal_twin::{FishParams, Twin};
+use shoal_twin::{FishParams, RigidBody, Twin};
 
-/// How the simulated fish differs from the twin's model, and how it is seen.
+/// The tank's walls: x in `0..length_m`, y in `0..width_m`, the tank frame the
+/// missions service and the tracker use. The same default as the missions'
+/// `Tank` (`services/missions/src/validate.rs`), which adds the geofence margin;
+/// both should become one type in shoal-proto (the tank is configuration that
+/// DESIGN §7a wants from one source).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Tank {
+    pub length_m: f64,
+    pub width_m: f64,
+}
+
+impl Default for Tank {
+    /// The paper's tank, 2 m x 1 m.
+    fn default() -> Self {
+        Self {
+            length_m: 2.0,
+            width_m: 1.0,
+        }
+    }
+}
+
+impl Tank {
+    /// Refuse a tank no fish fits in or that is not a number, naming the value.
+    pub fn validate(&self) -> Result<(), String> {
+        for (name, v) in [("length_m", self.length_m), ("width_m", self.width_m)] {
+            if !(v.is_finite() && (0.5..=100.0).contains(&v)) {
+                return Err(format!(
+                    "tank {name} {v} is out of range: a simulated tank is 0.5..=100 m (a fish is 0.31 m long)"
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    pub fn contains(&self, x_m: f64, y_m: f64) -> bool {
+        (0.0..=self.length_m).contains(&x_m) && (0.0..=self.width_m).contains(&y_m)
+    }
+}
+
+/// How the fish's body meets a wall.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct WallContact {
+    /// Coulomb friction coefficient along the wall. Assumed 0.3: a wet silicone
+    /// skin and a 3D-printed head on glass or acrylic.
+    pub friction: f64,
+    /// Coefficient of restitution of the contact point's normal velocity. 0: a
+    /// soft-skinned fish with water around it does not bounce measurably.
+    pub restitution: f64,
+}
+
+impl Default for WallContact {
+    fn default() -> Self {
+        Self {
+            friction: 0.3,
+            restitution: 0.0,
+        }
+    }
+}
+
+/// How the servo's horn differs from the commanded angle (see the module docs).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ServoError {
+    /// Standard deviation of the fish's calibration offset (drawn once per fish
+    /// from its seed), degrees.
+    pub offset_sd_deg: f64,
+    /// Standard deviation of the position error of each new command, held while
+    /// the command holds, degrees.
+    pub command_sd_deg: f64,
+    /// A command within this of the command being held does not move the horn.
+    /// A hobby servo's deadband is 1-4 us of pulse; at ~10 us per degree of horn,
+    /// 1.5 us is 0.15 deg.
+    pub deadband_deg: f64,
+}
+
+impl Default for ServoError {
+    fn default() -> Self {
+        Self {
+            offset_sd_deg: 0.3,
+            command_sd_deg: 0.2,
+            deadband_deg: 0.15,
+        }
+    }
+}
+
+/// How the simulated fish differs from the twin's model, where it swims, and
+/// how it is seen.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PhysicsConfig {
     /// The fish's true parameters.
     pub params: FishParams,
-    /// Standard deviation of the servo's error, degrees, per servo frame.
-    pub servo_noise_deg: f64,
+    /// The servo's errors.
+    pub servo: ServoError,
+    /// The tank's walls; None: an unbounded plane (for comparisons).
+    pub tank: Option<Tank>,
+    pub contact: WallContact,
     /// Where the fish starts (matches the twin service's default start pose).
     pub start_x_m: f64,
     pub start_y_m: f64,
@@ -29,8 +141,9 @@ pub struct PhysicsConfig {
 
 impl Default for PhysicsConfig {
     /// The twin's calibrated fish with 5% more surge drag, 4% more cross-flow
-    /// drag, a 4% stiffer tail (silicone modulus), 0.2 deg servo noise; a camera
-    /// at 30 Hz with 2 mm and 1 deg noise.
+    /// drag, a 4% stiffer tail (silicone modulus), the servo errors of
+    /// [`ServoError::default`]; the 2 m x 1 m tank; a camera at 30 Hz with 2 mm
+    /// and 1 deg noise.
     fn default() -> Self {
         let mut params = FishParams::default();
         params.hydro.surge_drag_coefficient *= 1.05;
@@ -38,7 +151,9 @@ impl Default for PhysicsConfig {
         params.tail.youngs_modulus_pa *= 1.04;
         Self {
             params,
-            servo_noise_deg: 0.2,
+            servo: ServoError::default(),
+            tank: Some(Tank::default()),
+            contact: WallContact::default(),
             start_x_m: 0.3,
             start_y_m: 0.5,
             start_heading_deg: 0.0,
@@ -46,6 +161,68 @@ impl Default for PhysicsConfig {
             position_noise_m: 0.002,
             heading_noise_deg: 1.0,
         }
+    }
+}
+
+impl PhysicsConfig {
+    /// Refuse values the physics cannot run with, naming the value.
+    pub fn validate(&self) -> Result<(), String> {
+        let s = &self.servo;
+        for (name, v) in [
+            ("servo offset_sd_deg", s.offset_sd_deg),
+            ("servo command_sd_deg", s.command_sd_deg),
+            ("servo deadband_deg", s.deadband_deg),
+        ] {
+            if !(v.is_finite() && (0.0..=10.0).contains(&v)) {
+                return Err(format!("{name} {v} is out of range: 0..=10 deg"));
+            }
+        }
+        let c = &self.contact;
+        if !(c.friction.is_finite() && (0.0..=2.0).contains(&c.friction)) {
+            return Err(format!(
+                "wall friction {} is out of range: 0..=2",
+                c.friction
+            ));
+        }
+        if !(c.restitution.is_finite() && (0.0..=1.0).contains(&c.restitution)) {
+            return Err(format!(
+                "wall restitution {} is out of range: 0..=1",
+                c.restitution
+            ));
+        }
+        for (name, v) in [
+            ("start_x_m", self.start_x_m),
+            ("start_y_m", self.start_y_m),
+            ("start_heading_deg", self.start_heading_deg),
+        ] {
+            if !v.is_finite() {
+                return Err(format!("{name} {v} is not a number"));
+            }
+        }
+        if let Some(t) = &self.tank {
+            t.validate()?;
+            if !t.contains(self.start_x_m, self.start_y_m) {
+                return Err(format!(
+                    "start ({}, {}) m is outside the {} x {} m tank",
+                    self.start_x_m, self.start_y_m, t.length_m, t.width_m
+                ));
+            }
+        }
+        if !(self.tracker_rate_hz.is_finite() && self.tracker_rate_hz > 0.0) {
+            return Err(format!(
+                "tracker_rate_hz {} must be positive",
+                self.tracker_rate_hz
+            ));
+        }
+        for (name, v) in [
+            ("position_noise_m", self.position_noise_m),
+            ("heading_noise_deg", self.heading_noise_deg),
+        ] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(format!("{name} {v} must be a non-negative number"));
+            }
+        }
+        Ok(())
     }
 }
 
@@ -58,12 +235,57 @@ pub struct TruePose {
     pub speed_m_s: f64,
     /// Seconds of physics simulated.
     pub t_s: f64,
+    /// Whether a wall touched the fish in the last step.
+    pub wall_contact: bool,
+}
+
+/// The horn's state: the command it holds and its error there.
+#[derive(Debug, Clone, Copy)]
+struct ServoHold {
+    offset_deg: f64,
+    held_cmd_deg: f64,
+    error_deg: f64,
+}
+
+/// One point of the fish's outline: a point of its midline (body frame) with
+/// the radius of the body around it, and the velocity the change of shape gives
+/// it.
+#[derive(Debug, Clone, Copy)]
+struct OutlinePoint {
+    body_m: [f64; 2],
+    shape_velocity_m_s: [f64; 2],
+    radius_m: f64,
+}
+
+/// A point of the fish touching a wall, in the body frame.
+#[derive(Debug, Clone, Copy)]
+struct Contact {
+    /// Where the body touches the wall (the outline's circle's point nearest it).
+    r: [f64; 2],
+    /// Normal into the tank, and the tangent along the wall.
+    n: [f64; 2],
+    t: [f64; 2],
+    shape_velocity_m_s: [f64; 2],
+    /// Velocity changes M^-1 g of unit pushes along n and along t at r (g
+    /// their generalised impulses), and the effective inverse masses g . M^-1 g.
+    dn: [f64; 3],
+    dt: [f64; 3],
+    kn: f64,
+    kt: f64,
 }
 
 pub struct Physics {
     twin: Twin,
+    /// The body's time when the simulation started (after settling the servo).
+    t0_s: f64,
     config: PhysicsConfig,
-    rng: StdRng,
+    servo: ServoHold,
+    servo_rng: StdRng,
+    camera_rng: StdRng,
+    /// Half the body's width along the head and active body (m): the outline's
+    /// radius around their midline points.
+    half_width_m: f64,
+    wall_contact: bool,
 }
 
 /// A standard normal deviate (Box-Muller; rand 0.8 has no normal distribution
@@ -74,21 +296,95 @@ fn normal(rng: &mut StdRng) -> f64 {
     (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
 }
 
+/// Points of the rigid head between the nose and O' that widen the outline to
+/// the head's elliptic plan (fractions of the head length ahead of O'); the
+/// nose itself and O' are midline points of the twin.
+const HEAD_OUTLINE: [f64; 3] = [0.3, 0.6, 0.85];
+
+/// Servo frames (50 Hz) the body settles on its servo's held position before
+/// it is put in the tank: 5 s, long after the servo and the tail are still.
+const SETTLE_FRAMES: usize = 250;
+
+/// Sequential-impulse sweeps over the contacts of one step. A step has at most
+/// a handful of contacts (a corner, or the head and tail on one wall); 20 sweeps
+/// converge them to well under a micrometre per second.
+const CONTACT_SWEEPS: usize = 20;
+
+/// A point within this of a wall after the push back counts as touching it (the
+/// depth it went in is removed exactly, so the deepest point is at the wall;
+/// the others that went in are inside by the difference).
+const CONTACT_SKIN_M: f64 = 5e-4;
+
+/// See `resolve_walls`: a nanometre.
+const PUSH_EXTRA_M: f64 = 1e-9;
+
+/// Below this normal speed into a wall there is no bounce (restitution of a
+/// resting contact would make it chatter).
+const BOUNCE_MIN_M_S: f64 = 0.005;
+
 impl Physics {
     pub fn new(config: PhysicsConfig, seed: u64) -> Result<Self, String> {
+        config.validate()?;
         let mut twin = Twin::new(config.params.clone()).map_err(|e| e.to_string())?;
         twin.set_pose(config.start_x_m, config.start_y_m, config.start_heading_deg);
-        Ok(Self {
+        let mut servo_rng = StdRng::seed_from_u64(seed ^ SERVO_SEED_SALT);
+        let camera_rng = StdRng::seed_from_u64(seed ^ CAMERA_SEED_SALT);
+        let servo = ServoHold {
+            offset_deg: config.servo.offset_sd_deg * normal(&mut servo_rng),
+            held_cmd_deg: 0.0,
+            error_deg: config.servo.command_sd_deg * normal(&mut servo_rng),
+        };
+        // The fish goes into the water with its servo powered and holding its
+        // position (offset and error), the tail bent to it and at rest: the
+        // horn's jump from 0 at power-up is a flick of the tail, and a flick is a
+        // stroke (a 0.6 deg one sends the fish ~1 cm). Settle the body on the
+        // held horn angle, then put it at the start at rest.
+        let horn = servo.held_cmd_deg + servo.offset_deg + servo.error_deg;
+        let mut t0_s = 0.0;
+        if horn != 0.0 {
+            for _ in 0..SETTLE_FRAMES {
+                twin.step(horn, 0.02);
+            }
+            twin.set_body_velocity([0.0; 3]);
+            twin.set_pose(config.start_x_m, config.start_y_m, config.start_heading_deg);
+            t0_s = twin.state().t_s;
+        }
+        let half_width_m = 0.5 * config.params.body.head_width_m;
+        let mut p = Self {
             twin,
-            rng: StdRng::seed_from_u64(seed ^ PHYSICS_SEED_SALT),
+            t0_s,
+            servo,
+            servo_rng,
+            camera_rng,
+            half_width_m,
+            wall_contact: false,
             config,
-        })
+        };
+        // A start pose whose tail is through a wall (O' is inside, validated):
+        // the wall pushes the fish in, as putting it in the tank would.
+        if p.resolve_walls() {
+            let s = p.twin.state();
+            tracing::warn!(
+                x_m = s.x_m,
+                y_m = s.y_m,
+                "the start pose put part of the fish through a wall; moved it inside"
+            );
+        }
+        Ok(p)
     }
 
-    /// One servo frame of `dt_s` with the servo commanded to `servo_deg`.
+    /// One servo frame of `dt_s` with the servo commanded to `servo_deg`: the
+    /// horn moves (or not, within the deadband) to the command plus its error,
+    /// the body swims, and the walls push back.
     pub fn step(&mut self, servo_deg: f64, dt_s: f64) {
-        let noise = self.config.servo_noise_deg * normal(&mut self.rng);
-        self.twin.step(servo_deg + noise, dt_s);
+        let e = &self.config.servo;
+        if (servo_deg - self.servo.held_cmd_deg).abs() > e.deadband_deg {
+            self.servo.held_cmd_deg = servo_deg;
+            self.servo.error_deg = e.command_sd_deg * normal(&mut self.servo_rng);
+        }
+        let horn = self.servo.held_cmd_deg + self.servo.offset_deg + self.servo.error_deg;
+        self.twin.step(horn, dt_s);
+        self.wall_contact = self.resolve_walls();
     }
 
     pub fn pose(&self) -> TruePose {
@@ -98,16 +394,23 @@ impl Physics {
             y_m: s.y_m,
             heading_deg: s.heading_deg,
             speed_m_s: s.speed_m_s,
-            t_s: s.t_s,
+            t_s: s.t_s - self.t0_s,
+            wall_contact: self.wall_contact,
         }
+    }
+
+    /// The fish's body as the physics has it (midline, velocities, ...).
+    pub fn body(&self) -> &Twin {
+        &self.twin
     }
 
     /// What the camera sees: the true pose with noise (heading wrapped).
     pub fn observe(&mut self) -> (f64, f64, f64) {
         let p = self.pose();
-        let x = p.x_m + self.config.position_noise_m * normal(&mut self.rng);
-        let y = p.y_m + self.config.position_noise_m * normal(&mut self.rng);
-        let mut h = p.heading_deg + self.config.heading_noise_deg * normal(&mut self.rng);
+        let rng = &mut self.camera_rng;
+        let x = p.x_m + self.config.position_noise_m * normal(rng);
+        let y = p.y_m + self.config.position_noise_m * normal(rng);
+        let mut h = p.heading_deg + self.config.heading_noise_deg * normal(rng);
         h = h.rem_euclid(360.0);
         if h > 180.0 {
             h -= 360.0;
@@ -118,10 +421,183 @@ impl Physics {
     pub fn config(&self) -> &PhysicsConfig {
         &self.config
     }
+
+    /// The fish's outline: the twin's midline points (nose, O', the active
+    /// body's joints, the tail's), with half the head's width around O' and
+    /// the active body (the skin over the vertebrae is about as wide as the
+    /// head) and none around the nose and the tail (a thin silicone fin), plus
+    /// points of the rigid head's elliptic plan between nose and O'.
+    fn outline(&self) -> Vec<OutlinePoint> {
+        let points = self.twin.body_points();
+        let vertebrae = self.config.params.active_body.vertebrae as usize;
+        let head_length = self.config.params.head_length_m();
+        let w = self.half_width_m;
+        let mut out: Vec<OutlinePoint> = points
+            .iter()
+            .enumerate()
+            .map(|(i, p)| OutlinePoint {
+                body_m: p.body_m,
+                shape_velocity_m_s: p.shape_velocity_m_s,
+                // 0: nose; 1..=vertebrae+1: O' and the joints; then the tail.
+                radius_m: if (1..=vertebrae + 1).contains(&i) {
+                    w
+                } else {
+                    0.0
+                },
+            })
+            .collect();
+        out.extend(HEAD_OUTLINE.iter().map(|f| OutlinePoint {
+            body_m: [f * head_length, 0.0],
+            shape_velocity_m_s: [0.0, 0.0],
+            radius_m: w * (1.0 - f * f).sqrt(),
+        }));
+        out
+    }
+
+    /// Keep the fish inside the tank: push back out what went through a wall and
+    /// take the contact impulse (see the module docs). Returns whether any wall
+    /// touched the fish; when none did, nothing was changed.
+    fn resolve_walls(&mut self) -> bool {
+        let Some(tank) = self.config.tank else {
+            return false;
+        };
+        let outline = self.outline();
+        let s = self.twin.state();
+        let (x0, y0) = (s.x_m, s.y_m);
+        let (sn, cs) = s.heading_unwrapped_deg.to_radians().sin_cos();
+        let to_tank = |b: [f64; 2]| [x0 + cs * b[0] - sn * b[1], y0 + sn * b[0] + cs * b[1]];
+        // Depths through each wall: x = 0, x = L, y = 0, y = W.
+        let mut depth = [0.0f64; 4];
+        for p in &outline {
+            let q = to_tank(p.body_m);
+            let r = p.radius_m;
+            depth[0] = depth[0].max(r - q[0]);
+            depth[1] = depth[1].max(q[0] + r - tank.length_m);
+            depth[2] = depth[2].max(r - q[1]);
+            depth[3] = depth[3].max(q[1] + r - tank.width_m);
+        }
+        if depth.iter().all(|d| *d <= 0.0) {
+            return false;
+        }
+        // Rigid walls: the fish translates out by the depth it went in (it fits
+        // in the tank, validated, so opposite walls never both push).
+        // A hair more than the depth, so that rounding in the twin's own
+        // midline arithmetic cannot leave a point a few ulps outside.
+        let out = |d: f64| if d > 0.0 { d + PUSH_EXTRA_M } else { 0.0 };
+        let dx = out(depth[0]) - out(depth[1]);
+        let dy = out(depth[2]) - out(depth[3]);
+        self.twin.displace(dx, dy);
+        let (x0, y0) = (x0 + dx, y0 + dy);
+        let to_tank = |b: [f64; 2]| [x0 + cs * b[0] - sn * b[1], y0 + sn * b[0] + cs * b[1]];
+
+        let rb = self.twin.rigid_body();
+        let mut contacts = Vec::new();
+        for p in &outline {
+            let q = to_tank(p.body_m);
+            let r = p.radius_m;
+            let gaps = [
+                (q[0] - r, [1.0, 0.0]),
+                (tank.length_m - q[0] - r, [-1.0, 0.0]),
+                (q[1] - r, [0.0, 1.0]),
+                (tank.width_m - q[1] - r, [0.0, -1.0]),
+            ];
+            for (gap, n_tank) in gaps {
+                if gap > CONTACT_SKIN_M {
+                    continue;
+                }
+                // Into the body frame.
+                let n = [
+                    cs * n_tank[0] + sn * n_tank[1],
+                    -sn * n_tank[0] + cs * n_tank[1],
+                ];
+                let t = [-n[1], n[0]];
+                // The body touches the wall on the side of the circle facing it.
+                let rc = [p.body_m[0] - r * n[0], p.body_m[1] - r * n[1]];
+                let gn = RigidBody::impulse_at(rc, n);
+                let gt = RigidBody::impulse_at(rc, t);
+                let dn = rb.velocity_change(gn);
+                let dt = rb.velocity_change(gt);
+                contacts.push(Contact {
+                    r: rc,
+                    n,
+                    t,
+                    shape_velocity_m_s: p.shape_velocity_m_s,
+                    kn: dot3(gn, dn),
+                    kt: dot3(gt, dt),
+                    dn,
+                    dt,
+                });
+            }
+        }
+        let nu = solve_contacts(&contacts, rb.velocity, self.config.contact);
+        self.twin.set_body_velocity(nu);
+        true
+    }
 }
 
-/// Separates the physics' random stream from the channel's for the same seed.
-const PHYSICS_SEED_SALT: u64 = 0x0f15_0b0d_1e5e_ed01;
+fn dot3(a: [f64; 3], b: [f64; 3]) -> f64 {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+}
+
+/// Velocity of the contact point in the body frame: the rigid motion of the
+/// head at r plus the change of shape.
+fn point_velocity(nu: [f64; 3], c: &Contact) -> [f64; 2] {
+    [
+        nu[0] - nu[2] * c.r[1] + c.shape_velocity_m_s[0],
+        nu[1] + nu[2] * c.r[0] + c.shape_velocity_m_s[1],
+    ]
+}
+
+/// The body velocity after the walls' impulses: sequential impulses (projected
+/// Gauss-Seidel) with accumulated normal impulses >= 0 (a wall pushes, never
+/// pulls) driving each contact point's normal velocity to -e times its
+/// approach speed (or to zero if it already leaves), and the friction impulse
+/// within the Coulomb cone |Jt| <= mu Jn driving its velocity along the wall to
+/// zero (sticking) or limited by it (sliding). Each impulse changes the whole
+/// rigid-body velocity through M^-1, so a push off the centre of mass yaws.
+fn solve_contacts(contacts: &[Contact], mut nu: [f64; 3], wall: WallContact) -> [f64; 3] {
+    let approach: Vec<f64> = contacts
+        .iter()
+        .map(|c| {
+            let v = point_velocity(nu, c);
+            v[0] * c.n[0] + v[1] * c.n[1]
+        })
+        .collect();
+    let mut jn = vec![0.0f64; contacts.len()];
+    let mut jt = vec![0.0f64; contacts.len()];
+    let add = |nu: &mut [f64; 3], d: [f64; 3], j: f64| {
+        for k in 0..3 {
+            nu[k] += d[k] * j;
+        }
+    };
+    for _ in 0..CONTACT_SWEEPS {
+        for (i, c) in contacts.iter().enumerate() {
+            let v = point_velocity(nu, c);
+            let vn = v[0] * c.n[0] + v[1] * c.n[1];
+            let target = if approach[i] < -BOUNCE_MIN_M_S {
+                -wall.restitution * approach[i]
+            } else {
+                0.0
+            };
+            let new = (jn[i] + (target - vn) / c.kn).max(0.0);
+            add(&mut nu, c.dn, new - jn[i]);
+            jn[i] = new;
+
+            let v = point_velocity(nu, c);
+            let vt = v[0] * c.t[0] + v[1] * c.t[1];
+            let limit = wall.friction * jn[i];
+            let new = (jt[i] - vt / c.kt).clamp(-limit, limit);
+            add(&mut nu, c.dt, new - jt[i]);
+            jt[i] = new;
+        }
+    }
+    nu
+}
+
+/// Separate the servo's and the camera's random streams from each other and
+/// from the channel's for the same seed.
+const SERVO_SEED_SALT: u64 = 0x0f15_0b0d_1e5e_ed01;
+const CAMERA_SEED_SALT: u64 = 0xca3e_7a00_0b5e_ed02;
 
 #[cfg(test)]
 mod tests {
@@ -129,14 +605,19 @@ mod tests {
     use shoal_twin::gait::GaitGenerator;
     use shoal_twin::Gait;
 
-    /// 5 s at 2 Hz, 40 deg from rest, one servo sample at a time.
-    fn swim_5s(physics: &mut dyn FnMut(f64)) {
+    fn swim_gait(frequency_hz: f64, amplitude_deg: f64) -> GaitGenerator {
         let mut g = GaitGenerator::new(shoal_twin::ActiveBodyParams::default());
         g.set(Gait::Swim {
-            frequency_hz: 2.0,
-            amplitude_deg: 40.0,
+            frequency_hz,
+            amplitude_deg,
             bias_deg: 0.0,
         });
+        g
+    }
+
+    /// 5 s at 2 Hz, 40 deg from rest, one servo sample at a time.
+    fn swim_5s(physics: &mut dyn FnMut(f64)) {
+        let mut g = swim_gait(2.0, 40.0);
         for _ in 0..250 {
             physics(g.next_servo_deg());
         }
@@ -160,5 +641,481 @@ mod tests {
             (0.93..0.99).contains(&ratio),
             "the fish swims a few % slower than the twin: {ratio}"
         );
+    }
+
+    /// The fish's outline is inside the tank: every midline point, and the
+    /// head's and active body's width around theirs.
+    fn assert_inside(fish: &Physics, what: &str) {
+        let tank = fish.config.tank.unwrap();
+        let s = fish.body().state();
+        let (sn, cs) = s.heading_unwrapped_deg.to_radians().sin_cos();
+        for p in fish.outline() {
+            let q = [
+                s.x_m + cs * p.body_m[0] - sn * p.body_m[1],
+                s.y_m + sn * p.body_m[0] + cs * p.body_m[1],
+            ];
+            let r = p.radius_m - 1e-9;
+            assert!(
+                q[0] >= r && q[0] <= tank.length_m - r && q[1] >= r && q[1] <= tank.width_m - r,
+                "{what}: outline point {q:?} (radius {}) is outside at t = {:.2} s",
+                p.radius_m,
+                s.t_s
+            );
+        }
+        for q in &s.midline_m {
+            assert!(tank.contains(q[0], q[1]), "{what}: midline {q:?} outside");
+        }
+    }
+
+    /// Distance of the fish's outline from the wall with inward normal `n`.
+    fn gap_to(fish: &Physics, n: [f64; 2]) -> f64 {
+        let tank = fish.config.tank.unwrap();
+        let s = fish.body().state();
+        let (sn, cs) = s.heading_unwrapped_deg.to_radians().sin_cos();
+        fish.outline()
+            .iter()
+            .map(|p| {
+                let q = [
+                    s.x_m + cs * p.body_m[0] - sn * p.body_m[1],
+                    s.y_m + sn * p.body_m[0] + cs * p.body_m[1],
+                ];
+                let g = match n {
+                    [1.0, _] => q[0],
+                    [-1.0, _] => tank.length_m - q[0],
+                    [_, 1.0] => q[1],
+                    _ => tank.width_m - q[1],
+                };
+                g - p.radius_m
+            })
+            .fold(f64::INFINITY, f64::min)
+    }
+
+    fn speed(fish: &Physics) -> f64 {
+        let v = fish.body().rigid_body().velocity;
+        v[0].hypot(v[1])
+    }
+
+    /// The idle-drift cause, measured: the old servo model (white noise of
+    /// 0.2 deg on every 50 Hz frame, here fed from outside into a servo with no
+    /// errors of its own) makes an idle fish swim; the same fish with a servo
+    /// held still does not move at all.
+    #[test]
+    fn white_servo_noise_makes_an_idle_fish_swim() {
+        let config = PhysicsConfig {
+            servo: ServoError {
+                offset_sd_deg: 0.0,
+                command_sd_deg: 0.0,
+                deadband_deg: 0.0,
+            },
+            tank: None,
+            ..PhysicsConfig::default()
+        };
+        let mut drift = Vec::new();
+        for noise_deg in [0.0, 0.2] {
+            let mut fish = Physics::new(config.clone(), 1).unwrap();
+            let mut rng = StdRng::seed_from_u64(11);
+            for _ in 0..300 * 50 {
+                fish.step(noise_deg * normal(&mut rng), 0.02);
+            }
+            let p = fish.pose();
+            let d = (p.x_m - 0.3).hypot(p.y_m - 0.5);
+            println!(
+                "white servo noise {noise_deg} deg per frame, 300 s idle: moved {d:.4} m \
+                 (dx {:.4}, dy {:.4}), heading {:.2} deg, speed {:.4} m/s",
+                p.x_m - 0.3,
+                p.y_m - 0.5,
+                p.heading_deg,
+                p.speed_m_s
+            );
+            drift.push(d);
+        }
+        assert_eq!(drift[0], 0.0, "a servo held at 0 moves nothing");
+        assert!(
+            drift[1] > 0.3,
+            "jitter is a flap, and flaps make thrust: {drift:?}"
+        );
+    }
+
+    /// An idle fish (the default perturbed fish, its firmware holding the servo
+    /// at 0, the servo's offset and error) moves less than 1 cm in 5 minutes.
+    #[test]
+    fn an_idle_fish_stays_put_for_five_minutes() {
+        use crate::firmware::{Eeprom, Firmware, FirmwareConfig};
+        for seed in [1, 2, 3] {
+            let mut fish = Physics::new(PhysicsConfig::default(), seed).unwrap();
+            let mut eeprom = Eeprom::default();
+            let (mut fw, _hello) = Firmware::boot(
+                shoal_proto::FishId::new(1).unwrap(),
+                shoal_proto::FishKey::from_bytes([4; 32]),
+                &mut eeprom,
+                FirmwareConfig::default(),
+            );
+            let p0 = fish.pose();
+            let mut max_d: f64 = 0.0;
+            for _ in 0..300 * 50 {
+                let (servo, _) = fw.tick();
+                assert_eq!(servo, 0.0, "the firmware holds the tail straight");
+                fish.step(servo, 0.02);
+                let p = fish.pose();
+                max_d = max_d.max((p.x_m - p0.x_m).hypot(p.y_m - p0.y_m));
+            }
+            let p = fish.pose();
+            println!(
+                "seed {seed}: servo offset {:.3} deg, error {:.3} deg; 300 s idle: moved at most \
+                 {:.6} m, heading {:.4} deg",
+                fish.servo.offset_deg,
+                fish.servo.error_deg,
+                max_d,
+                p.heading_deg - p0.heading_deg
+            );
+            assert!(max_d < 0.01, "seed {seed}: the idle fish moved {max_d} m");
+            assert!(fish.servo.offset_deg != 0.0, "the servo is still perturbed");
+        }
+    }
+
+    /// The servo's deadband: a command changing by less than it does not move
+    /// the horn; one changing by more does, to the command plus a fresh error.
+    #[test]
+    fn the_servo_holds_within_its_deadband() {
+        let mut fish = Physics::new(PhysicsConfig::default(), 5).unwrap();
+        let before = fish.servo;
+        fish.step(0.1, 0.02);
+        assert_eq!(fish.servo.held_cmd_deg, before.held_cmd_deg);
+        assert_eq!(fish.servo.error_deg, before.error_deg);
+        fish.step(1.0, 0.02);
+        assert_eq!(fish.servo.held_cmd_deg, 1.0);
+        assert_ne!(fish.servo.error_deg, before.error_deg);
+        // The same seed, the same servo: deterministic.
+        let again = Physics::new(PhysicsConfig::default(), 5).unwrap();
+        assert_eq!(again.servo.offset_deg, before.offset_deg);
+    }
+
+    /// A fish in the middle of the tank never feels the walls: bit for bit the
+    /// fish on an unbounded plane.
+    #[test]
+    fn a_fish_in_the_middle_never_feels_the_walls() {
+        let mut walled = Physics::new(
+            PhysicsConfig {
+                start_x_m: 0.6,
+                ..PhysicsConfig::default()
+            },
+            3,
+        )
+        .unwrap();
+        let mut open = Physics::new(
+            PhysicsConfig {
+                start_x_m: 0.6,
+                tank: None,
+                ..PhysicsConfig::default()
+            },
+            3,
+        )
+        .unwrap();
+        let mut g = swim_gait(2.0, 40.0);
+        for _ in 0..250 {
+            let s = g.next_servo_deg();
+            walled.step(s, 0.02);
+            open.step(s, 0.02);
+            assert!(!walled.pose().wall_contact);
+        }
+        assert!(walled.pose().x_m > 0.9, "it swam");
+        assert_eq!(walled.body(), open.body(), "bit-identical");
+    }
+
+    /// Swim at full speed (3 Hz, 60 deg: the prototype's 2.15 BL/s) from
+    /// `start` until the first contact with a wall and `strokes_s` more, then
+    /// stop (the firmware's 0.5 s blend) and glide `glide_s`, checking the
+    /// outline every frame. Returns the pose at the first contact.
+    fn swim_into_wall(fish: &mut Physics, strokes_s: f64, glide_s: f64, what: &str) -> TruePose {
+        let mut g = swim_gait(3.0, 60.0);
+        let mut first = None;
+        let mut after = 0.0;
+        for _ in 0..20 * 50 {
+            fish.step(g.next_servo_deg(), 0.02);
+            assert_inside(fish, what);
+            if first.is_none() && fish.pose().wall_contact {
+                first = Some(fish.pose());
+            }
+            if first.is_some() {
+                after += 0.02;
+                if after >= strokes_s {
+                    break;
+                }
+            }
+        }
+        let first = first.unwrap_or_else(|| panic!("{what}: never reached the wall"));
+        g.set_with_blend(Gait::Stop, 0.5);
+        for _ in 0..(glide_s * 50.0) as usize {
+            fish.step(g.next_servo_deg(), 0.02);
+            assert_inside(fish, what);
+        }
+        first
+    }
+
+    fn fish_at(x: f64, y: f64, heading_deg: f64, seed: u64) -> Physics {
+        Physics::new(
+            PhysicsConfig {
+                start_x_m: x,
+                start_y_m: y,
+                start_heading_deg: heading_deg,
+                ..PhysicsConfig::default()
+            },
+            seed,
+        )
+        .unwrap()
+    }
+
+    /// The same fish with a perfect servo: its tail exactly straight, so the
+    /// body is symmetric about its axis (for the clean cases of the contact law).
+    fn straight_fish_at(x: f64, y: f64, heading_deg: f64) -> Physics {
+        Physics::new(
+            PhysicsConfig {
+                start_x_m: x,
+                start_y_m: y,
+                start_heading_deg: heading_deg,
+                servo: ServoError {
+                    offset_sd_deg: 0.0,
+                    command_sd_deg: 0.0,
+                    deadband_deg: 0.0,
+                },
+                ..PhysicsConfig::default()
+            },
+            1,
+        )
+        .unwrap()
+    }
+
+    /// A fish gliding straight at a wall at 0.5 m/s, tail straight and still
+    /// (a fish that stopped swimming and coasts), heading square to it: it
+    /// stops dead at the wall (the contact removes the nose's inward velocity,
+    /// restitution 0), does not bounce, is not turned (the push is on its axis),
+    /// and lies at rest against it.
+    #[test]
+    fn a_fish_gliding_square_into_each_wall_stops_dead_against_it() {
+        let t = Tank::default();
+        // (start x, y, heading, inward normal of the wall ahead)
+        let cases = [
+            (t.length_m - 0.5, 0.5, 0.0, [-1.0, 0.0]),
+            (0.5, 0.5, 180.0, [1.0, 0.0]),
+            (1.0, t.width_m - 0.5, 90.0, [0.0, -1.0]),
+            (1.0, 0.5, -90.0, [0.0, 1.0]),
+        ];
+        for (x, y, h, n) in cases {
+            let what = format!("gliding heading {h} from ({x}, {y})");
+            let mut fish = straight_fish_at(x, y, h);
+            fish.twin.set_body_velocity([0.5, 0.0, 0.0]);
+            let hold = fish.servo.held_cmd_deg;
+            let mut hit = None;
+            let mut away: f64 = 0.0;
+            for _ in 0..5 * 50 {
+                fish.step(hold, 0.02);
+                assert_inside(&fish, &what);
+                let p = fish.pose();
+                if let Some(h) = &hit {
+                    let h: &TruePose = h;
+                    // how far O' went back from the wall since the hit
+                    away = away.max((p.x_m - h.x_m) * n[0] + (p.y_m - h.y_m) * n[1]);
+                } else if p.wall_contact {
+                    hit = Some(p);
+                }
+            }
+            let hit = hit.unwrap_or_else(|| panic!("{what}: never reached the wall"));
+            let gap = gap_to(&fish, n);
+            let v = speed(&fish);
+            let p = fish.pose();
+            println!(
+                "{what}: hit at {:.3} m/s; then back from the wall at most {away:.6} m; after 5 s \
+                 gap {gap:.6} m, speed {v:.6} m/s, heading {:.4}",
+                fish_speed_at_hit(&hit),
+                p.heading_deg
+            );
+            assert!(gap < 1e-3, "{what}: against the wall: gap {gap}");
+            assert!(away < 1e-3, "{what}: no bounce: {away} m");
+            assert!(v < 1e-3, "{what}: at rest: {v} m/s");
+            let turn = (p.heading_deg - h + 540.0).rem_euclid(360.0) - 180.0;
+            assert!(turn.abs() < 0.1, "{what}: not turned: {turn} deg");
+        }
+    }
+
+    /// The smoothed speed at the hit (the glide's speed, ~0.5 s average).
+    fn fish_speed_at_hit(p: &TruePose) -> f64 {
+        p.speed_m_s
+    }
+
+    /// Full speed (3 Hz, 60 deg) straight at each wall, and 3 s more of
+    /// swimming at it after it hits, then stop and glide 30 s: no point of the
+    /// body ever goes through. The head swings +-25 deg at this gait, so it
+    /// meets the wall at an angle: the fish pivots about its nose, its tail
+    /// beats against the wall, and it turns away and swims off (as a real one
+    /// does; it cannot push through).
+    #[test]
+    fn a_fish_swimming_into_each_wall_at_full_speed_stays_in() {
+        let t = Tank::default();
+        let cases = [
+            (t.length_m - 0.6, 0.5, 0.0, [-1.0, 0.0]),
+            (0.6, 0.5, 180.0, [1.0, 0.0]),
+            (1.0, t.width_m - 0.6, 90.0, [0.0, -1.0]),
+            (1.0, 0.6, -90.0, [0.0, 1.0]),
+        ];
+        for (x, y, h, n) in cases {
+            let what = format!("swimming heading {h} from ({x}, {y})");
+            let mut fish = fish_at(x, y, h, 2);
+            let hit = swim_into_wall(&mut fish, 3.0, 30.0, &what);
+            let p = fish.pose();
+            let gap = gap_to(&fish, n);
+            println!(
+                "{what}: hit at {:.2} m/s heading {:.1}; 30 s after stopping at ({:.3}, {:.3}) \
+                 heading {:.1}, gap {gap:.4} m, speed {:.5} m/s",
+                hit.speed_m_s,
+                hit.heading_deg,
+                p.x_m,
+                p.y_m,
+                p.heading_deg,
+                speed(&fish)
+            );
+            assert!(hit.speed_m_s > 0.4, "{what}: it hit at full speed");
+        }
+    }
+
+    /// At 45 deg into a corner, gliding: the nose meets both walls, the fish
+    /// stops in the corner. Swimming at full speed into it: nothing goes
+    /// through either wall.
+    #[test]
+    fn a_fish_swimming_into_a_corner_stays_in() {
+        let t = Tank::default();
+        // (swim start, glide start (the nose ~0.16 m from the corner: a glide
+        // from 0.5 m/s goes ~0.25 m), heading, the two walls' inward normals)
+        for ((x, y), (gx, gy), h, nx, ny) in [
+            (
+                (t.length_m - 0.5, t.width_m - 0.5),
+                (t.length_m - 0.2, t.width_m - 0.2),
+                45.0,
+                [-1.0, 0.0],
+                [0.0, -1.0],
+            ),
+            ((0.5, 0.5), (0.2, 0.2), -135.0, [1.0, 0.0], [0.0, 1.0]),
+        ] {
+            let what = format!("gliding into the corner heading {h}");
+            let mut fish = straight_fish_at(gx, gy, h);
+            fish.twin.set_body_velocity([0.5, 0.0, 0.0]);
+            let hold = fish.servo.held_cmd_deg;
+            for _ in 0..5 * 50 {
+                fish.step(hold, 0.02);
+                assert_inside(&fish, &what);
+            }
+            let (gx, gy) = (gap_to(&fish, nx), gap_to(&fish, ny));
+            println!(
+                "{what}: after 5 s gaps {gx:.5} / {gy:.5} m, speed {:.6}",
+                speed(&fish)
+            );
+            assert!(gx < 2e-3 && gy < 2e-3, "{what}: in the corner: {gx} {gy}");
+            assert!(speed(&fish) < 1e-3, "{what}: at rest");
+
+            let what = format!("swimming into the corner heading {h}");
+            let mut fish = fish_at(x, y, h, 4);
+            let hit = swim_into_wall(&mut fish, 3.0, 30.0, &what);
+            let p = fish.pose();
+            println!(
+                "{what}: hit at ({:.3}, {:.3}) {:.2} m/s; 30 s after stopping at ({:.3}, {:.3}) \
+                 gaps {:.4} / {:.4} m, speed {:.5}",
+                hit.x_m,
+                hit.y_m,
+                hit.speed_m_s,
+                p.x_m,
+                p.y_m,
+                gap_to(&fish, nx),
+                gap_to(&fish, ny),
+                speed(&fish)
+            );
+        }
+    }
+
+    /// Hitting the top wall at 30 deg at full speed, the fish is turned along
+    /// it (the wall's push at the nose, ahead of the centre of mass, yaws it)
+    /// and slides along it instead of stopping.
+    #[test]
+    fn a_fish_hitting_a_wall_at_an_angle_slides_along_it() {
+        let t = Tank::default();
+        let mut fish = fish_at(0.25, t.width_m - 0.35, 30.0, 6);
+        let mut g = swim_gait(3.0, 60.0);
+        let mut first_contact = None;
+        let mut headings = Vec::new();
+        let mut contact_frames = 0;
+        for i in 0..150 {
+            fish.step(g.next_servo_deg(), 0.02);
+            assert_inside(&fish, "30 deg");
+            let p = fish.pose();
+            if p.wall_contact {
+                contact_frames += 1;
+                if first_contact.is_none() {
+                    first_contact = Some((i, p));
+                }
+            }
+            if i >= 100 {
+                headings.push(p.heading_deg);
+            }
+        }
+        let (i0, p0) = first_contact.expect("it reached the wall");
+        let p = fish.pose();
+        // Over the last second (3 whole beats), the head's swing averages out.
+        let mean_heading = headings.iter().sum::<f64>() / headings.len() as f64;
+        let gap = gap_to(&fish, [0.0, -1.0]);
+        println!(
+            "30 deg: first contact at {:.2} s at ({:.3}, {:.3}); at 3 s ({:.3}, {:.3}), mean \
+             heading over the last second {mean_heading:.1} deg, speed {:.3} m/s, gap {gap:.4} m, \
+             {contact_frames} frames in contact",
+            i0 as f64 * 0.02,
+            p0.x_m,
+            p0.y_m,
+            p.x_m,
+            p.y_m,
+            p.speed_m_s,
+        );
+        assert!(
+            p.x_m > p0.x_m + 0.3,
+            "it slid along the wall: {} -> {}",
+            p0.x_m,
+            p.x_m
+        );
+        assert!(
+            mean_heading.abs() < 15.0,
+            "turned along the wall: {mean_heading}"
+        );
+        assert!(gap < 0.1, "still by the wall");
+        assert!(p.speed_m_s > 0.2, "sliding, not stopped: {}", p.speed_m_s);
+    }
+
+    #[test]
+    fn bad_values_are_refused_by_name() {
+        let bad = |c: PhysicsConfig| Physics::new(c, 1).err().unwrap();
+        let e = bad(PhysicsConfig {
+            tank: Some(Tank {
+                length_m: f64::NAN,
+                width_m: 1.0,
+            }),
+            ..PhysicsConfig::default()
+        });
+        assert!(e.contains("length_m NaN"), "{e}");
+        let e = bad(PhysicsConfig {
+            start_x_m: 2.5,
+            ..PhysicsConfig::default()
+        });
+        assert!(e.contains("(2.5, 0.5)"), "{e}");
+        let e = bad(PhysicsConfig {
+            servo: ServoError {
+                deadband_deg: -1.0,
+                ..ServoError::default()
+            },
+            ..PhysicsConfig::default()
+        });
+        assert!(e.contains("deadband_deg -1"), "{e}");
+        let e = bad(PhysicsConfig {
+            contact: WallContact {
+                friction: 5.0,
+                restitution: 0.0,
+            },
+            ..PhysicsConfig::default()
+        });
+        assert!(e.contains("friction 5"), "{e}");
     }
 }
