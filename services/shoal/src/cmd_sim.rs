@@ -4,7 +4,7 @@ use std::path::PathBuf;
 use std::time::Duration;
 
 use anyhow::bail;
-use shoal_sim::{Burst, ChannelConfig, FirmwareConfig, SimConfig};
+use shoal_sim::{Burst, ChannelConfig, FirmwareConfig, SimConfig, Tank};
 use tokio_util::sync::CancellationToken;
 
 use crate::zenoh_args::ZenohArgs;
@@ -42,7 +42,16 @@ pub struct SimArgs {
     /// Bursts of loss: mean burst length, seconds.
     #[arg(long, value_name = "S", default_value_t = 0.2)]
     pub burst_length_s: f64,
-    /// Seed for the channel's randomness [default: random].
+    /// Tank length along x, m: the simulated world's walls (x = 0 and this).
+    /// Give the missions service the same tank (`[tank]` in the config file
+    /// sets both).
+    #[arg(long, default_value_t = 2.0)]
+    pub tank_length_m: f64,
+    /// Tank width along y, m (walls at y = 0 and this).
+    #[arg(long, default_value_t = 1.0)]
+    pub tank_width_m: f64,
+    /// Seed for the channel's, the servos' and the cameras' randomness
+    /// [default: random].
     #[arg(long)]
     pub seed: Option<u64>,
     /// Where the fish's overhead-camera trackers publish `observed`.
@@ -92,6 +101,13 @@ pub async fn run(args: SimArgs, shutdown: CancellationToken) -> anyhow::Result<(
         half_duplex: !args.full_duplex,
         ..ChannelConfig::default()
     };
+    let tank = Tank {
+        length_m: args.tank_length_m,
+        width_m: args.tank_width_m,
+    };
+    if let Err(e) = tank.validate() {
+        bail!("--tank-length-m / --tank-width-m: {e}");
+    }
     let port_dir = args
         .port_dir
         .unwrap_or_else(|| std::env::temp_dir().join(format!("shoal-sim-{}", std::process::id())));
@@ -101,6 +117,7 @@ pub async fn run(args: SimArgs, shutdown: CancellationToken) -> anyhow::Result<(
         port_dir,
         channel,
         firmware: FirmwareConfig::default(),
+        tank,
         seed: args.seed.unwrap_or_else(rand_seed),
     };
     println!("fleet file {} (mode 0600)", args.fleet_file.display());

@@ -96,6 +96,11 @@ pub async fn run(args: UpArgs, shutdown: CancellationToken) -> anyhow::Result<()
             ..ChannelConfig::default()
         },
         firmware: FirmwareConfig::default(),
+        // The simulated world's walls are the missions service's tank.
+        tank: shoal_sim::Tank {
+            length_m: MissionsConfig::default().tank.length_m,
+            width_m: MissionsConfig::default().tank.width_m,
+        },
         seed: 1,
     };
     let fish = shoal_sim::start(&sim, Some(&session), &shutdown)?;
@@ -113,7 +118,7 @@ pub async fn run(args: UpArgs, shutdown: CancellationToken) -> anyhow::Result<()
     let stop = shutdown.clone();
     let mut twin = TwinConfig::default();
     for id in &ids {
-        let (x_m, y_m) = shoal_sim::start_position(id.get(), args.sim);
+        let (x_m, y_m) = shoal_sim::start_position(id.get(), args.sim, &sim.tank);
         twin.start_poses.insert(
             *id,
             shoal_twin_service::lockstep::Pose {

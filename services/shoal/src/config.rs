@@ -17,7 +17,7 @@
 //! config_file = "/etc/shoal/zenoh-client.json5"
 //! [bridge]
 //! fleet_file = "/etc/shoal/fleet.toml"
-//! [tank]                       # missions: the geofence
+//! [tank]                       # missions: the geofence; sim: the walls
 //! length_m = 2.0
 //! width_m = 1.0
 //! margin_m = 0.03
@@ -177,6 +177,18 @@ impl ShoalConfig {
                     .or_else(|| self.bridge.fleet_file.clone());
                 if let Some(p) = fleet {
                     one("--fleet-file", p.display().to_string());
+                }
+            }
+            "sim" => {
+                // The simulated world has the missions' tank's walls.
+                let t = &self.tank;
+                for (flag, v) in [
+                    ("--tank-length-m", t.length_m),
+                    ("--tank-width-m", t.width_m),
+                ] {
+                    if let Some(v) = v {
+                        one(flag, v.to_string());
+                    }
                 }
             }
             "missions" => {

@@ -16,7 +16,8 @@ use crate::physics::{Physics, PhysicsConfig, TruePose};
 use crate::pty::Pty;
 
 /// Where the simulated fish's overhead-camera tracker publishes its poses
-/// (`{root}/fish/{id}/observed`).
+/// (`{root}/fish/{id}/observed`, with the camera's noise) and, beside them at
+/// the same rate, the fish's true pose (`{root}/fish/{id}/sim/truth`, none).
 #[derive(Clone)]
 pub struct Tracker {
     pub session: zenoh::Session,
@@ -218,6 +219,21 @@ async fn run(
         },
         None => None,
     };
+    let truth_publisher = match &tracker {
+        Some(t) => match t
+            .session
+            .declare_publisher(t.keys.sim_truth(config.id))
+            .encoding(zenoh::bytes::Encoding::APPLICATION_JSON)
+            .await
+        {
+            Ok(p) => Some(p),
+            Err(e) => {
+                tracing::error!(fish = %config.id, "cannot publish the true pose: {e}");
+                None
+            }
+        },
+        None => None,
+    };
     let mut camera = publisher.as_ref().map(|_| {
         let rate = physics.config().tracker_rate_hz.clamp(0.1, 1000.0);
         let mut t = tokio::time::interval(Duration::from_secs_f64(1.0 / rate));
@@ -275,11 +291,32 @@ async fn run(
                 }
             }
             _ = tracker_tick(camera.as_mut()) => {
+                let t_s = now_s();
+                if let Some(p) = &truth_publisher {
+                    // The truth first: taken at the same instant as the
+                    // camera's frame, before it is published.
+                    let truth = physics.pose();
+                    let msg = shoal_proto::messages::SimTruth {
+                        id: config.id,
+                        t_s,
+                        sim_t_s: truth.t_s,
+                        x_m: truth.x_m,
+                        y_m: truth.y_m,
+                        heading_deg: truth.heading_deg,
+                        speed_m_s: truth.speed_m_s,
+                        wall_contact: truth.wall_contact,
+                    };
+                    if let Ok(json) = serde_json::to_vec(&msg) {
+                        if let Err(e) = p.put(json).await {
+                            tracing::warn!(fish = %config.id, "cannot publish the true pose: {e}");
+                        }
+                    }
+                }
                 if let Some(p) = &publisher {
                     let (x_m, y_m, heading_deg) = physics.observe();
                     let pose = shoal_proto::messages::ObservedPose {
                         id: config.id,
-                        t_s: now_s(),
+                        t_s,
                         x_m,
                         y_m,
                         heading_deg,

@@ -42,7 +42,7 @@ use tokio_util::sync::CancellationToken;
 pub use channel::{Burst, ChannelConfig};
 pub use firmware::FirmwareConfig;
 pub use fish::{Control, SimFishConfig, SimFishHandle, SimStatus, Tracker};
-pub use physics::{PhysicsConfig, TruePose};
+pub use physics::{PhysicsConfig, ServoError, Tank, TruePose, WallContact};
 
 /// `shoal sim`: how many fish, where to put their ports and the fleet file.
 #[derive(Debug, Clone)]
@@ -55,6 +55,8 @@ pub struct SimConfig {
     pub port_dir: PathBuf,
     pub channel: ChannelConfig,
     pub firmware: FirmwareConfig,
+    /// The tank's walls every fish swims in.
+    pub tank: Tank,
     pub seed: u64,
 }
 
@@ -62,6 +64,8 @@ pub struct SimConfig {
 pub enum SimError {
     #[error("fish count {0} is out of range: it must be within 1..=250")]
     Count(u8),
+    #[error("{0}")]
+    Tank(String),
     #[error("could not create port directory {path}: {source}")]
     PortDir {
         path: PathBuf,
@@ -87,12 +91,11 @@ pub fn random_key() -> FishKey {
     FishKey::from_bytes(k)
 }
 
-/// Where fish `n` of `count` starts: spread across the width of the 2 m x 1 m
-/// tank at x = 0.3 m, heading along +x, so a fleet does not start on one spot.
+/// Where fish `n` of `count` starts: spread across the width of the tank at
+/// x = 0.3 m, heading along +x, so a fleet does not start on one spot.
 /// `shoal up` gives the twin service the same poses.
-pub fn start_position(n: u8, count: u8) -> (f64, f64) {
-    let width_m = 1.0;
-    (0.3, width_m * f64::from(n) / (f64::from(count) + 1.0))
+pub fn start_position(n: u8, count: u8, tank: &Tank) -> (f64, f64) {
+    (0.3, tank.width_m * f64::from(n) / (f64::from(count) + 1.0))
 }
 
 /// Write a fleet file readable by its owner only (0600), atomically.
@@ -122,6 +125,7 @@ pub fn start(
     if config.count == 0 || config.count > FishId::MAX {
         return Err(SimError::Count(config.count));
     }
+    config.tank.validate().map_err(SimError::Tank)?;
     std::fs::create_dir_all(&config.port_dir).map_err(|source| SimError::PortDir {
         path: config.port_dir.clone(),
         source,
@@ -144,10 +148,11 @@ pub fn start(
             session: s.clone(),
             keys: shoal_proto::Keys::default(),
         });
-        let (start_x_m, start_y_m) = start_position(n, config.count);
+        let (start_x_m, start_y_m) = start_position(n, config.count, &config.tank);
         let physics = PhysicsConfig {
             start_x_m,
             start_y_m,
+            tank: Some(config.tank),
             ..PhysicsConfig::default()
         };
         let handle = fish::spawn_with_tracker(fish, physics, tracker, shutdown.child_token())
