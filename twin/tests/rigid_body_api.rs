@@ -109,8 +109,10 @@ fn displacing_moves_the_fish_and_nothing_else() {
     assert!((sb.x_m - sa.x_m - 0.01).abs() < 1e-12);
     assert!((sb.y_m - sa.y_m + 0.02).abs() < 1e-12);
     assert_eq!(sa.heading_unwrapped_deg, sb.heading_unwrapped_deg);
-    assert_eq!(sa.flapping_frequency_hz, sb.flapping_frequency_hz);
-    assert_eq!(sa.tail_amplitude_pp_m, sb.tail_amplitude_pp_m);
+    // The cycle figures are taken from positions in the tank: equal but for
+    // the rounding of the shifted coordinates.
+    assert!((sa.flapping_frequency_hz - sb.flapping_frequency_hz).abs() < 1e-9);
+    assert!((sa.tail_amplitude_pp_m - sb.tail_amplitude_pp_m).abs() < 1e-12);
 }
 
 #[test]

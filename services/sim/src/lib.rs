@@ -12,13 +12,19 @@
 //! - [`channel`]: the APC220 link: pacing, latency, loss, bit flips, bursts.
 //! - [`pty`]: the PTY and its stable port link; unplug and replug.
 //! - [`physics`]: the fish's body in the water (a shoal-twin with perturbed
-//!   parameters and servo noise) and the overhead camera (`observed`, 30 Hz).
+//!   parameters and a servo's static errors and deadband), the tank's rigid
+//!   walls (contact impulses after every twin step), and the overhead camera
+//!   (`observed`, 30 Hz, with noise; `sim/truth` beside it, without).
 //! - [`fish`]: one fish's task tying them together, with a control handle.
 //! - [`run`]: `shoal sim`: N fish, a fleet file, until shutdown.
 //!
 //! # Known limitations
-//! - The tank has no walls: a simulated fish swims through them (missions'
-//!   geofence stops it first).
+//! - The walls treat the compliant tail as rigid where it touches (a tail
+//!   beating against a wall pushes the whole fish off instead of bending), and
+//!   the fish's outline is its midline widened to the head's width along the
+//!   head and active body (see [`physics`]).
+//! - [`Tank`] is the sim's own type with the missions' default; it should move
+//!   to shoal-proto so that the tank has one type as well as one source.
 //! - The channel is half duplex like the APC220 (the directions take turns on
 //!   one frequency, 2 ms to turn round, an assumption), but the radios never
 //!   collide: each listens before it talks. A real pair can garble two frames
