@@ -52,9 +52,9 @@ fn the_mass_matrix_is_symmetric_and_heavier_than_the_fish() {
     let (twin, _) = swimming_twin();
     let rb = twin.rigid_body();
     let m = rb.mass_matrix;
-    for i in 0..3 {
-        for j in 0..3 {
-            assert_eq!(m[i][j], m[j][i]);
+    for (i, row) in m.iter().enumerate() {
+        for (j, v) in row.iter().enumerate() {
+            assert_eq!(*v, m[j][i]);
         }
     }
     let mass = twin.params().body.mass_kg;
