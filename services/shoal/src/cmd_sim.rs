@@ -101,6 +101,14 @@ pub async fn run(args: SimArgs, shutdown: CancellationToken) -> anyhow::Result<(
         half_duplex: !args.full_duplex,
         ..ChannelConfig::default()
     };
+    for (flag, v) in [
+        ("--tank-length-m", args.tank_length_m),
+        ("--tank-width-m", args.tank_width_m),
+    ] {
+        if !(v.is_finite() && (0.5..=100.0).contains(&v)) {
+            bail!("{flag} {v} is out of range: 0.5..=100 m (a fish is 0.31 m long)");
+        }
+    }
     let tank = Tank {
         length_m: args.tank_length_m,
         width_m: args.tank_width_m,

@@ -249,6 +249,17 @@ fn one_config_file_feeds_every_service_and_flags_override_it() {
     let c = write("tank.toml", "[tank]\nlength_m = -1\n", 0o644);
     let (ok, err) = run(&["--config", &c, "missions"]);
     assert!(!ok && err.contains("--tank-length-m -1"), "{err}");
+    // The same [tank] is the simulated world's walls.
+    let fleet = dir.path().join("fleet.toml");
+    let (ok, err) = run(&[
+        "--config",
+        &c,
+        "sim",
+        "--fleet-file",
+        fleet.to_str().unwrap(),
+    ]);
+    assert!(!ok && err.contains("--tank-length-m -1"), "{err}");
+    assert!(!fleet.exists(), "nothing started");
 
     // An unknown setting is named, with what was expected.
     let c = write("typo.toml", "[tank]\nlenght_m = 2\n", 0o644);

@@ -762,7 +762,7 @@ mod tests {
             let p = fish.pose();
             println!(
                 "seed {seed}: servo offset {:.3} deg, error {:.3} deg; 300 s idle: moved at most \
-                 {:.6} m, heading {:.4} deg",
+                 {:.2e} m, heading change {:.2e} deg",
                 fish.servo.offset_deg,
                 fish.servo.error_deg,
                 max_d,
