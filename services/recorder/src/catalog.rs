@@ -75,8 +75,8 @@ pub struct Catalog {
     scene: SchemaSpec,
     residual: SchemaSpec,
     placement: SchemaSpec,
-    outcome: SchemaSpec,
     truth: SchemaSpec,
+    outcome: SchemaSpec,
     estop: SchemaSpec,
     status: SchemaSpec,
     status_key: String,
@@ -113,8 +113,8 @@ impl Catalog {
             },
             residual: spec("shoal.TwinResidual", &schemas::root::<TwinResidual>()),
             placement: spec("shoal.TwinPlacement", &schemas::root::<TwinPlacement>()),
-            outcome: spec("shoal.CmdOutcome", &schemas::root::<CmdOutcome>()),
             truth: spec("shoal.SimTruth", &schemas::root::<SimTruth>()),
+            outcome: spec("shoal.CmdOutcome", &schemas::root::<CmdOutcome>()),
             estop: spec("shoal.Estop", &schemas::root::<Estop>()),
             status: spec("shoal.RecorderStatus", &schemas::root::<RecorderStatus>()),
             status_key: keys.recorder_status(),
@@ -148,14 +148,14 @@ impl Catalog {
         if self.is_residual(key) {
             return KeyClass::Json(self.residual.clone());
         }
+        if self.keys.parse_sim_truth(key).is_some() {
+            return KeyClass::Json(self.truth.clone());
+        }
         if self.keys.parse_twin_placed(key).is_some() {
             return KeyClass::Json(self.placement.clone());
         }
         if self.keys.parse_cmd_outcome(key).is_some() {
             return KeyClass::Json(self.outcome.clone());
-        }
-        if self.keys.parse_sim_truth(key).is_some() {
-            return KeyClass::Json(self.truth.clone());
         }
         untyped(encoding)
     }
@@ -180,8 +180,8 @@ impl Catalog {
             &self.scene,
             &self.residual,
             &self.placement,
-            &self.outcome,
             &self.truth,
+            &self.outcome,
             &self.estop,
             &self.status,
         ]
@@ -230,12 +230,12 @@ mod tests {
             "raw"
         );
         assert_eq!(
-            name("shoal/fish/3/twin/residual", "application/json"),
-            "shoal.TwinResidual"
-        );
-        assert_eq!(
             name("shoal/fish/3/sim/truth", "application/json"),
             "shoal.SimTruth"
+        );
+        assert_eq!(
+            name("shoal/fish/3/twin/residual", "application/json"),
+            "shoal.TwinResidual"
         );
         assert_eq!(name("shoal/fleet/estop", ""), "shoal.Estop");
         assert_eq!(name("shoal/recorder/status", ""), "shoal.RecorderStatus");
