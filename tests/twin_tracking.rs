@@ -57,10 +57,10 @@ fn drain<T: serde::de::DeserializeOwned>(sub: &shoal_e2e::Sub) -> Vec<T> {
 }
 
 /// (a) The twin (default parameters) tracks a fish with 5% more surge drag, 4%
-/// more cross-flow drag, a 4% stiffer tail and servo noise: with the same servo
+/// more cross-flow drag, a 4% stiffer tail and servo errors: with the same servo
 /// stream that fish swims 3.8% less far (`shoal_sim::physics` unit test). The
 /// tolerance, 10% of the distance plus 3 cm (tracker noise, heading drift from
-/// the servo noise), is about 2.5 times that model error: a twin that did not
+/// the servo's errors), is about 2.5 times that model error: a twin that did not
 /// track (a lost gait, a wrong gap fill, a 20% speed error) fails it.
 /// 4.5 s at 2 Hz, 40 deg is ~1.5 m: the fish stays inside the 2 m tank.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -429,5 +429,62 @@ async fn a_new_twin_starts_where_the_tracker_sees_the_fish() {
     assert!(swam > 0.2, "it swam: {swam} m");
     assert!(apart < 0.1 * swam + 0.03, "twin {apart} m from the fish");
     twin.stop().await;
+    rig.shutdown().await;
+}
+
+/// (e) The simulated world has walls: a fish commanded (straight through the
+/// bridge, no missions service to stop it) to swim at full speed at the wall
+/// 0.5 m ahead is held in the tank. Its true pose (`sim/truth`) says the wall
+/// touches it, and every pose the tracker reports, and every true one, is
+/// inside the 2 m x 1 m tank.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_fish_swimming_at_a_wall_is_held_in_the_tank() {
+    let physics = shoal_sim::PhysicsConfig {
+        start_x_m: 1.5,
+        start_y_m: 0.5,
+        start_heading_deg: 0.0,
+        ..Default::default()
+    };
+    let rig =
+        Rig::start_tracked_with(1, ChannelConfig::default(), shoal_e2e::timing(), physics).await;
+    let observed = rig.subscribe(1, Topic::Observed).await;
+    let truth_sub = rig
+        .client
+        .declare_subscriber(rig.keys.sim_truth(FishId::new(1).unwrap()))
+        .await
+        .unwrap();
+    link_up(&rig).await;
+    swim(&rig, 3.0, 60.0).await;
+    tokio::time::sleep(Duration::from_secs(4)).await;
+    stop(&rig).await;
+    tokio::time::sleep(Duration::from_secs(1)).await;
+
+    let seen = drain::<ObservedPose>(&observed);
+    let truth = drain::<shoal_proto::messages::SimTruth>(&truth_sub);
+    let touching = truth.iter().filter(|t| t.wall_contact).count();
+    let max_x = truth.iter().map(|t| t.x_m).fold(f64::MIN, f64::max);
+    let max_seen_x = seen.iter().map(|o| o.x_m).fold(f64::MIN, f64::max);
+    println!(
+        "{} observed, {} true poses; {touching} touching a wall; largest true x {max_x:.3} m, \
+         observed {max_seen_x:.3} m",
+        seen.len(),
+        truth.len()
+    );
+    assert!(truth.len() > 100 && seen.len() > 100);
+    assert!(touching > 10, "it reached the wall: {touching}");
+    for t in &truth {
+        assert!(
+            (0.0..=2.0).contains(&t.x_m) && (0.0..=1.0).contains(&t.y_m),
+            "{t:?}"
+        );
+    }
+    // O' is the head's width/2 (20 mm) inside at least; the camera's noise is
+    // 2 mm (a 5 sigma margin here).
+    for o in &seen {
+        assert!(
+            (0.01..=1.99).contains(&o.x_m) && (0.01..=0.99).contains(&o.y_m),
+            "{o:?}"
+        );
+    }
     rig.shutdown().await;
 }
