@@ -2,8 +2,8 @@
 //! shoal-proto types), and its message encoding.
 //!
 //! - Known JSON keys (`cmd`, `servo`, `telemetry`, `link`, `twin`, `observed`,
-//!   `mission`, `twin/residual`, `twin/placed`, `cmd/outcome`, `fleet/estop`,
-//!   `recorder/status`): message
+//!   `mission`, `twin/residual`, `twin/placed`, `cmd/outcome`, `sim/truth`,
+//!   `fleet/estop`, `recorder/status`): message
 //!   encoding `json`, a `jsonschema` schema named `shoal.<Type>`.
 //! - `scene`: message encoding `json`, schema `foxglove.SceneUpdate` (encoding
 //!   `jsonschema`), which is the name Foxglove's 3D panel looks for.
@@ -26,8 +26,8 @@ use std::sync::Arc;
 
 use schemars::Schema;
 use shoal_proto::messages::{
-    CmdOutcome, Estop, LinkStatus, Mission, ObservedPose, ServoBatch, Telemetry, TwinPlacement,
-    TwinResidual, TwinSnapshot,
+    CmdOutcome, Estop, LinkStatus, Mission, ObservedPose, ServoBatch, SimTruth, Telemetry,
+    TwinPlacement, TwinResidual, TwinSnapshot,
 };
 use shoal_proto::schemas;
 use shoal_proto::{Keys, Topic};
@@ -75,6 +75,7 @@ pub struct Catalog {
     scene: SchemaSpec,
     residual: SchemaSpec,
     placement: SchemaSpec,
+    truth: SchemaSpec,
     outcome: SchemaSpec,
     estop: SchemaSpec,
     status: SchemaSpec,
@@ -113,6 +114,7 @@ impl Catalog {
             },
             residual: spec("shoal.TwinResidual", &schemas::root::<TwinResidual>()),
             placement: spec("shoal.TwinPlacement", &schemas::root::<TwinPlacement>()),
+            truth: spec("shoal.SimTruth", &schemas::root::<SimTruth>()),
             outcome: spec("shoal.CmdOutcome", &schemas::root::<CmdOutcome>()),
             estop: spec("shoal.Estop", &schemas::root::<Estop>()),
             status: spec("shoal.RecorderStatus", &schemas::root::<RecorderStatus>()),
@@ -153,6 +155,9 @@ impl Catalog {
         if self.is_residual(key) {
             return KeyClass::Json(self.residual.clone());
         }
+        if self.keys.parse_sim_truth(key).is_some() {
+            return KeyClass::Json(self.truth.clone());
+        }
         if self.keys.parse_twin_placed(key).is_some() {
             return KeyClass::Json(self.placement.clone());
         }
@@ -185,6 +190,7 @@ impl Catalog {
             &self.scene,
             &self.residual,
             &self.placement,
+            &self.truth,
             &self.outcome,
             &self.estop,
             &self.status,
@@ -233,6 +239,10 @@ mod tests {
         assert_eq!(
             name("shoal/fish/3/radio/rx", "application/octet-stream"),
             "raw"
+        );
+        assert_eq!(
+            name("shoal/fish/3/sim/truth", "application/json"),
+            "shoal.SimTruth"
         );
         assert_eq!(
             name("shoal/fish/3/twin/residual", "application/json"),
