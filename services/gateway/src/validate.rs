@@ -190,6 +190,7 @@ mod tests {
         let e = mission(
             &json!({"kind":"swim","frequency_hz":2,"amplitude_deg":120}),
             "",
+            &Tank::default(),
         )
         .unwrap_err();
         assert_eq!(e.field.as_deref(), Some("amplitude_deg"));
@@ -201,6 +202,7 @@ mod tests {
         let e = mission(
             &json!({"kind":"swim","frequency_hz":5,"amplitude_deg":20}),
             "mission.",
+            &Tank::default(),
         )
         .unwrap_err();
         assert_eq!(e.field.as_deref(), Some("mission.frequency_hz"));
@@ -209,22 +211,38 @@ mod tests {
 
     #[test]
     fn kinds_and_shapes() {
-        let e = mission(&json!({"kind":"dance"}), "").unwrap_err();
+        let e = mission(&json!({"kind":"dance"}), "", &Tank::default()).unwrap_err();
         assert_eq!(e.field.as_deref(), Some("kind"));
         assert!(e.detail.contains("dance"));
-        assert!(mission(&json!({"kind":"stop"}), "").is_ok());
+        assert!(mission(&json!({"kind":"stop"}), "", &Tank::default()).is_ok());
         assert!(mission(
             &json!({"kind":"turn","direction":"left","angle_deg":90}),
-            ""
+            "",
+            &Tank::default()
         )
         .is_ok());
-        let e = mission(&json!({"kind":"turn","direction":"up","angle_deg":90}), "").unwrap_err();
+        let e = mission(
+            &json!({"kind":"turn","direction":"up","angle_deg":90}),
+            "",
+            &Tank::default(),
+        )
+        .unwrap_err();
         assert_eq!(e.field.as_deref(), Some("direction"));
-        let e = mission(&json!({"kind":"goto","x_m":2.5,"y_m":0.5}), "").unwrap_err();
+        let e = mission(
+            &json!({"kind":"goto","x_m":2.5,"y_m":0.5}),
+            "",
+            &Tank::default(),
+        )
+        .unwrap_err();
         assert_eq!(e.field.as_deref(), Some("x_m"));
-        let e = mission(&json!({"kind":"swim","amplitude_deg":20}), "").unwrap_err();
+        let e = mission(
+            &json!({"kind":"swim","amplitude_deg":20}),
+            "",
+            &Tank::default(),
+        )
+        .unwrap_err();
         assert_eq!(e.field.as_deref(), Some("frequency_hz"));
-        let e = mission(&json!({"kind":"stop","speed":1}), "").unwrap_err();
+        let e = mission(&json!({"kind":"stop","speed":1}), "", &Tank::default()).unwrap_err();
         assert_eq!(e.field.as_deref(), Some("speed"));
     }
 }
