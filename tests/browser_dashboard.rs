@@ -344,8 +344,28 @@ async fn run_dashboard(client: &fantoccini::Client, rig: &Rig, base: &str) -> R 
             "fish 2 still shows a mission after the e-stop: {current:?}"
         ));
     }
+    // The e-stop latches: the page says so until the operator resets it.
+    let latch_hidden = || async {
+        client
+            .execute("return document.getElementById('latch').hidden", vec![])
+            .await
+            .ok()
+            .and_then(|v| v.as_bool())
+    };
+    eventually(Duration::from_secs(10), "the latch shown", || async {
+        (latch_hidden().await == Some(false)
+            && text(client, "#latch-text").await.contains("E-STOPPED"))
+        .then_some(())
+    })
+    .await;
     let png = client.screenshot().await.map_err(|e| e.to_string())?;
     std::fs::write(artifacts().join("dashboard-estop.png"), png).map_err(|e| e.to_string())?;
+    click(client, "#latch-reset").await?;
+    eventually(Duration::from_secs(10), "the latch reset", || async {
+        (latch_hidden().await == Some(true) && text(client, "#message").await.contains("reset"))
+            .then_some(())
+    })
+    .await;
 
     // Goto: a click in the tank picks the point (the canvas centre is (1, 0.5) m).
     click(client, "#tank").await?;

@@ -862,6 +862,46 @@ async fn estop_reaches_zenoh_and_needs_the_operator() {
         s.firmware.gait == Some(Gait::Stop)
     })
     .await;
+
+    // The e-stop latches: no mission but a stop starts until a reset.
+    h.get_until("/api/health", "the latch", |b| {
+        b["estop"]["latched"] == true
+    })
+    .await;
+    let swim = r#"{"kind":"swim","frequency_hz":1,"amplitude_deg":20,"duration_s":2}"#;
+    let r = h.post("/api/fish/1/missions", Some(OPERATOR), swim).await;
+    problem(&r, StatusCode::CONFLICT, Some("mission"));
+    assert!(
+        r.text.contains("e-stopped") && r.text.contains("/api/fleet/estop/reset"),
+        "{}",
+        r.text
+    );
+    let r = h
+        .post("/api/fish/1/missions", Some(OPERATOR), r#"{"kind":"stop"}"#)
+        .await;
+    assert_eq!(
+        r.status,
+        StatusCode::CREATED,
+        "a stop is never refused: {}",
+        r.text
+    );
+    problem(
+        &h.post("/api/fleet/estop/reset", Some(VIEWER), "").await,
+        StatusCode::FORBIDDEN,
+        None,
+    );
+    let r = h.post("/api/fleet/estop/reset", Some(OPERATOR), "").await;
+    assert_eq!(r.status, StatusCode::OK, "{}", r.text);
+    assert_eq!(
+        r.body["latched"], true,
+        "the answer is the latch as it was: {}",
+        r.text
+    );
+    assert_eq!(r.body["source"], "gateway");
+    let r = h.get("/api/health").await;
+    assert_eq!(r.body["estop"]["latched"], false, "{}", r.text);
+    let r = h.post("/api/fish/1/missions", Some(OPERATOR), swim).await;
+    assert_eq!(r.status, StatusCode::CREATED, "after the reset: {}", r.text);
     h.close().await;
 }
 

@@ -137,9 +137,32 @@ $("estop").addEventListener("click", async () => {
   try {
     await api("POST", "/api/fleet/estop", { reason: "e-stop button on the dashboard" });
     say("E-STOP sent: every fish is stopping.", "info");
+    setTimeout(loadLatch, 300);
   } catch (e) {
     say("E-STOP NOT SENT: " + e.message);
   }
+});
+// The e-stop latch, from GET /api/health (the missions service's word).
+async function loadLatch() {
+  try {
+    const h = await api("GET", "/api/health");
+    const l = h && h.estop;
+    $("latch").hidden = !(l && l.latched);
+    if (l && l.latched) {
+      $("latch-text").textContent = "E-STOPPED" + (l.source ? " by " + l.source : "") +
+        ": no mission starts until reset";
+      $("latch-reset").hidden = !token;
+    }
+  } catch (_) { /* the fleet view reports the gateway's state */ }
+}
+$("latch-reset").addEventListener("click", async () => {
+  try {
+    await api("POST", "/api/fleet/estop/reset");
+    say("E-stop reset: missions may start again.", "info");
+  } catch (e) {
+    say("E-stop NOT reset: " + e.message);
+  }
+  loadLatch();
 });
 $("target").addEventListener("change", () => {
   const v = $("target").value;
@@ -454,6 +477,8 @@ async function loadConfig() {
 }
 
 loadConfig();
+loadLatch();
+setInterval(loadLatch, 2000);
 loadFleet();
 loadMissions();
 connect();

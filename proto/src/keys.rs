@@ -126,6 +126,18 @@ impl Keys {
         format!("{}/config/tank", self.root)
     }
 
+    /// `{root}/missions/estop`: the e-stop latch ([`crate::messages::EstopLatch`]),
+    /// put by the missions service on every change and answered to queries.
+    pub fn missions_estop(&self) -> String {
+        format!("{}/missions/estop", self.root)
+    }
+
+    /// `{root}/missions/estop/reset`: queryable; resets the latch (a command:
+    /// the router's access control lets only the commanders ask it).
+    pub fn missions_estop_reset(&self) -> String {
+        format!("{}/missions/estop/reset", self.root)
+    }
+
     /// `{root}/missions/new`: queryable of the missions service; the query's
     /// payload is a [`crate::messages::MissionSubmit`], the replies the missions.
     pub fn missions_new(&self) -> String {

@@ -141,6 +141,22 @@ pub struct Estop {
     pub reason: Option<String>,
 }
 
+/// The e-stop latch (`{root}/missions/estop`, put on every change by the
+/// missions service, which also answers queries on it): after an e-stop no
+/// mission but a stop starts until an operator resets it
+/// (`{root}/missions/estop/reset`, `POST /api/fleet/estop/reset`).
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[cfg_attr(feature = "schemas", derive(schemars::JsonSchema))]
+pub struct EstopLatch {
+    pub latched: bool,
+    /// Who pulled the e-stop that latched it, and why.
+    pub source: Option<String>,
+    pub reason: Option<String>,
+    /// When it latched (UNIX seconds).
+    pub since_s: Option<f64>,
+}
+
 /// Parse a `cmd` payload, refusing anything the hardware cannot do with an
 /// error that names the field and the limit.
 pub fn parse_cmd(payload: &[u8], body: &shoal_twin::ActiveBodyParams) -> Result<Gait, String> {

@@ -31,6 +31,9 @@ pub struct Health {
     pub uptime_s: f64,
     /// WebSocket clients connected to /api/stream.
     pub stream_clients: usize,
+    /// The e-stop latch, as the missions service last published it (None: it
+    /// has not said).
+    pub estop: Option<shoal_proto::messages::EstopLatch>,
 }
 
 /// The radio link of a fish as the gateway sees it.
@@ -210,6 +213,7 @@ pub async fn health(State(state): State<AppState>) -> Response {
             fish: state.inner.fleet.ids().len(),
             uptime_s: state.inner.started.elapsed().as_secs_f64(),
             stream_clients: state.inner.fleet.clients(),
+            estop: state.latch(),
         },
     )
 }
@@ -582,7 +586,8 @@ pub async fn abort_mission(
         {\"reason\": \"...\"} is ignored and the answer's body_ignored says so. Plain text reads as the reason."),
     security(("operator" = [])),
     responses(
-        (status = 202, description = "Published: every bridge stops its fish, running missions abort. \
+        (status = 202, description = "Published: every bridge stops its fish, running missions abort, \
+            and the fleet is latched: no mission but a stop starts until POST /api/fleet/estop/reset. \
             Once the token is read the stop goes out whatever the client does next (it may close at once).", body = EstopResponse),
         (status = 401, body = Problem, content_type = "application/problem+json"),
         (status = 403, body = Problem, content_type = "application/problem+json"),
@@ -681,6 +686,33 @@ fn estop_reason(body: &[u8]) -> (Option<String>, Option<String>) {
             Ok(t) if !t.trim().is_empty() => (Some(clip(t.trim())), None),
             _ => (None, Some("the body is neither JSON nor text".into())),
         },
+    }
+}
+
+#[utoipa::path(post, path = "/api/fleet/estop/reset", tag = "fleet",
+    security(("operator" = [])),
+    responses(
+        (status = 200, description = "The latch is reset: missions may start again. \
+            The answer is the latch as it was (latched: false if there was nothing to reset).", body = shoal_proto::messages::EstopLatch),
+        (status = 401, body = Problem, content_type = "application/problem+json"),
+        (status = 403, body = Problem, content_type = "application/problem+json"),
+        (status = 503, description = "The missions service is not answering", body = Problem, content_type = "application/problem+json"),
+    ))]
+pub async fn reset_estop(_: Operator, State(state): State<AppState>) -> Response {
+    let key = state.inner.config.keys.missions_estop_reset();
+    match crate::missions::latch(
+        &state.inner.session,
+        &key,
+        state.inner.config.missions_timeout,
+    )
+    .await
+    {
+        Ok(was) => {
+            tracing::warn!(was_latched = was.latched, "e-stop reset by the operator");
+            state.set_latch(shoal_proto::messages::EstopLatch::default());
+            json_response(StatusCode::OK, &was)
+        }
+        Err(p) => p.into_response(),
     }
 }
 

@@ -138,6 +138,8 @@ struct Inner {
     shutdown: CancellationToken,
     /// The tank the missions service published (`{root}/config/tank`), once it has.
     tank: std::sync::RwLock<Option<shoal_proto::Tank>>,
+    /// The e-stop latch the missions service published (`{root}/missions/estop`).
+    latch: std::sync::RwLock<Option<shoal_proto::messages::EstopLatch>>,
 }
 
 impl AppState {
@@ -189,8 +191,29 @@ impl AppState {
                 started: Instant::now(),
                 shutdown,
                 tank: std::sync::RwLock::new(None),
+                latch: std::sync::RwLock::new(None),
             }),
         };
+        let latch_sub = state
+            .inner
+            .session
+            .declare_subscriber(state.inner.config.keys.missions_estop())
+            .await
+            .map_err(GatewayError::Zenoh)?;
+        let (s3, stop3) = (state.clone(), state.inner.shutdown.clone());
+        tokio::spawn(async move {
+            loop {
+                tokio::select! {
+                    _ = stop3.cancelled() => break,
+                    sample = latch_sub.recv_async() => {
+                        let Ok(sample) = sample else { break };
+                        if let Ok(l) = serde_json::from_slice(&sample.payload().to_bytes()) {
+                            s3.set_latch(l);
+                        }
+                    }
+                }
+            }
+        });
         // The tank: latched by the missions service (a put, and a queryable).
         let tank_sub = state
             .inner
@@ -223,6 +246,19 @@ impl AppState {
         }
     }
 
+    /// The e-stop latch, as the missions service last said.
+    pub fn latch(&self) -> Option<shoal_proto::messages::EstopLatch> {
+        self.inner
+            .latch
+            .read()
+            .unwrap_or_else(|p| p.into_inner())
+            .clone()
+    }
+
+    fn set_latch(&self, l: shoal_proto::messages::EstopLatch) {
+        *self.inner.latch.write().unwrap_or_else(|p| p.into_inner()) = Some(l);
+    }
+
     fn learn_tank(&self, json: &[u8]) {
         match serde_json::from_slice::<shoal_proto::Tank>(json) {
             Ok(t) if t.validate().is_ok() => {
@@ -248,6 +284,15 @@ impl AppState {
                     self.learn_tank(&s.payload().to_bytes());
                 }
             }
+        }
+        if let Ok(l) = crate::missions::latch(
+            &inner.session,
+            &inner.config.keys.missions_estop(),
+            Duration::from_secs(2),
+        )
+        .await
+        {
+            self.set_latch(l);
         }
         let twins = inner.config.keys.every_fish(Topic::Twin);
         if let Ok(replies) = inner
@@ -309,6 +354,7 @@ pub fn app(state: AppState) -> Router {
         )
         .route("/api/fleet/missions", post(api::post_fleet_mission))
         .route("/api/fleet/estop", post(api::estop))
+        .route("/api/fleet/estop/reset", post(api::reset_estop))
         .route("/api/config", get(api::config))
         .route("/api/stream", get(stream::stream))
         .route("/api/openapi.json", get(api::openapi))

@@ -8,7 +8,7 @@ use std::time::Duration;
 
 use axum::http::StatusCode;
 use serde::Deserialize;
-use shoal_proto::messages::{Mission, MissionSubmit};
+use shoal_proto::messages::{EstopLatch, Mission, MissionSubmit};
 use zenoh::bytes::Encoding;
 use zenoh::Session;
 
@@ -120,4 +120,12 @@ pub async fn abort(
     let payload = serde_json::json!({ "id": id }).to_string().into_bytes();
     let bytes = query(session, key, Some(payload), timeout).await?;
     parse(&bytes, "a mission")
+}
+
+/// The e-stop latch as the missions service holds it (`key` is
+/// `{root}/missions/estop`), or reset it (`{root}/missions/estop/reset`): the
+/// latch as it was before.
+pub async fn latch(session: &Session, key: &str, timeout: Duration) -> Result<EstopLatch, Problem> {
+    let bytes = query(session, key, None, timeout).await?;
+    parse(&bytes, "an e-stop latch")
 }

@@ -10,8 +10,8 @@ use std::path::PathBuf;
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
 use shoal_proto::messages::{
-    CmdOutcome, CmdState, Estop, LinkState, LinkStatus, Mission, MissionRequest, MissionState,
-    MissionSubmit, ObservedPose, TwinSnapshot,
+    CmdOutcome, CmdState, Estop, EstopLatch, LinkState, LinkStatus, Mission, MissionRequest,
+    MissionState, MissionSubmit, ObservedPose, TwinSnapshot,
 };
 use shoal_proto::{FishId, Gait, Keys, Topic};
 use tokio::sync::{mpsc, oneshot};
@@ -89,7 +89,11 @@ enum Event {
     Twin(TwinSnapshot),
     Observed(ObservedPose),
     Link(LinkStatus),
-    Estop(String),
+    Estop(Estop),
+    /// Reset the e-stop latch; the reply is the latch as it was.
+    ResetEstop(oneshot::Sender<EstopLatch>),
+    /// The latch as it is.
+    Latch(oneshot::Sender<EstopLatch>),
     /// The bridge's answer to a command sent for a mission.
     CmdDone {
         mission: String,
@@ -136,6 +140,9 @@ struct Executor {
     /// Missions changed since the journal was last written (written on the
     /// next control tick, so a burst of fleet changes is one write).
     dirty: bool,
+    /// Set by an e-stop, cleared only by a reset: no mission but a stop starts
+    /// while it is latched.
+    latch: EstopLatch,
 }
 
 /// Run the missions service until `shutdown`.
@@ -180,10 +187,12 @@ pub async fn run(
         tx.clone(),
         shutdown.clone(),
         |b| {
-            let source = serde_json::from_slice::<Estop>(b)
-                .map(|e| e.source)
-                .unwrap_or_else(|_| "unknown".into());
-            Some(Event::Estop(source))
+            // An e-stop whatever its payload: a stop is never refused.
+            let e = serde_json::from_slice::<Estop>(b).unwrap_or_else(|_| Estop {
+                source: "unknown".into(),
+                reason: None,
+            });
+            Some(Event::Estop(e))
         },
     ));
     tasks.spawn(serve_queries(
@@ -219,6 +228,7 @@ pub async fn run(
         id_prefix,
         journal,
         dirty: false,
+        latch: EstopLatch::default(),
     };
     ex.recover(recovered).await;
     let mut tick = tokio::time::interval(ex.config.control_period);
@@ -327,12 +337,14 @@ async fn serve_queries(
     tx: mpsc::Sender<Event>,
     shutdown: CancellationToken,
 ) {
-    let (new, list, abort) = match (
+    let (new, list, abort, latch, reset) = match (
         session.declare_queryable(keys.missions_new()).await,
         session.declare_queryable(keys.missions_list()).await,
         session.declare_queryable(keys.missions_abort()).await,
+        session.declare_queryable(keys.missions_estop()).await,
+        session.declare_queryable(keys.missions_estop_reset()).await,
     ) {
-        (Ok(a), Ok(b), Ok(c)) => (a, b, c),
+        (Ok(a), Ok(b), Ok(c), Ok(d), Ok(e)) => (a, b, c, d, e),
         _ => {
             tracing::error!("cannot declare the missions queryables");
             return;
@@ -371,6 +383,24 @@ async fn serve_queries(
                 let list = rrx.await.unwrap_or_default();
                 let ke = q.key_expr().clone();
                 let _ = q.reply(ke, serde_json::to_vec(&list).unwrap_or_default()).encoding(Encoding::APPLICATION_JSON).await;
+            }
+            q = latch.recv_async() => {
+                let Ok(q) = q else { break };
+                let (rtx, rrx) = oneshot::channel();
+                let _ = tx.send(Event::Latch(rtx)).await;
+                if let Ok(l) = rrx.await {
+                    let ke = q.key_expr().clone();
+                    let _ = q.reply(ke, serde_json::to_vec(&l).unwrap_or_default()).encoding(Encoding::APPLICATION_JSON).await;
+                }
+            }
+            q = reset.recv_async() => {
+                let Ok(q) = q else { break };
+                let (rtx, rrx) = oneshot::channel();
+                let _ = tx.send(Event::ResetEstop(rtx)).await;
+                if let Ok(was) = rrx.await {
+                    let ke = q.key_expr().clone();
+                    let _ = q.reply(ke, serde_json::to_vec(&was).unwrap_or_default()).encoding(Encoding::APPLICATION_JSON).await;
+                }
             }
             q = abort.recv_async() => {
                 let Ok(q) = q else { break };
@@ -536,11 +566,20 @@ impl Executor {
             Event::Link(l) => {
                 self.fish.entry(l.fish).or_default().link = Some((l.state, l.reason));
             }
-            Event::Estop(source) => {
+            Event::Estop(Estop { source, reason }) => {
                 tracing::warn!(
-                    "e-stop from {source}: aborting {} missions",
+                    "e-stop from {source}: aborting {} missions; latched until a reset",
                     self.active.len()
                 );
+                if !self.latch.latched {
+                    self.latch = EstopLatch {
+                        latched: true,
+                        source: Some(source.clone()),
+                        reason,
+                        since_s: Some(now_s()),
+                    };
+                    self.publish_latch().await;
+                }
                 let ids: Vec<String> = self.active.keys().cloned().collect();
                 for id in ids {
                     self.finish(
@@ -550,6 +589,17 @@ impl Executor {
                     )
                     .await;
                 }
+            }
+            Event::ResetEstop(reply) => {
+                let was = std::mem::take(&mut self.latch);
+                if was.latched {
+                    tracing::warn!("e-stop latch reset: missions may start again");
+                }
+                self.publish_latch().await;
+                let _ = reply.send(was);
+            }
+            Event::Latch(reply) => {
+                let _ = reply.send(self.latch.clone());
             }
             Event::CmdDone {
                 mission,
@@ -567,6 +617,21 @@ impl Executor {
             ));
         }
         validate(&submit.mission, &self.config.tank)?;
+        if self.latch.latched && !matches!(submit.mission, MissionRequest::Stop) {
+            let l = &self.latch;
+            return Err(MissionError::conflict(
+                "mission",
+                format!(
+                    "the fleet is e-stopped ({} {}): no mission but a stop starts until \
+                     an operator resets the e-stop (POST /api/fleet/estop/reset)",
+                    l.source.as_deref().unwrap_or("unknown"),
+                    l.reason
+                        .as_deref()
+                        .map(|r| format!("\"{r}\""))
+                        .unwrap_or_default()
+                ),
+            ));
+        }
         for (i, id) in submit.fish.iter().enumerate() {
             if !self.known(*id) {
                 return Err(MissionError::not_found(
@@ -710,6 +775,20 @@ impl Executor {
             self.missions.remove(&oldest);
         }
         self.publish(&mission).await;
+    }
+
+    /// The latch on `{root}/missions/estop`, for the gateway and the dashboard.
+    async fn publish_latch(&self) {
+        let key = self.config.keys.missions_estop();
+        let json = serde_json::to_vec(&self.latch).unwrap_or_default();
+        if let Err(e) = self
+            .session
+            .put(&key, json)
+            .encoding(Encoding::APPLICATION_JSON)
+            .await
+        {
+            tracing::warn!("cannot publish the e-stop latch on {key}: {e}");
+        }
     }
 
     /// Publish a mission's new state (and note it for the journal).
