@@ -4,6 +4,9 @@
  *   shoal-simavr [options] build/shoal_fish.elf
  *     --fish N --key HEX64   write an id + key provisioning block into the
  *                            EEPROM before boot (else the compiled-in key)
+ *     --key-env VAR          the same key, from environment variable VAR:
+ *                            argv is world-readable (ps, /proc/PID/cmdline),
+ *                            a process's environment is not
  *     --eeprom FILE          load the EEPROM from FILE (if it exists) and save
  *                            it back at exit: a fish that keeps its boot
  *                            counter and replay window across runs
@@ -300,6 +303,14 @@ int main(int argc, char **argv)
         const char *v = i + 1 < argc ? argv[i + 1] : NULL;
         if (!strcmp(a, "--fish") && v) { fish = atoi(v); i++; }
         else if (!strcmp(a, "--key") && v) { key_hex = v; i++; }
+        else if (!strcmp(a, "--key-env") && v) {
+            key_hex = getenv(v);
+            if (!key_hex) {
+                fprintf(stderr, "%s: --key-env %s: no such environment variable\n", argv[0], v);
+                return 2;
+            }
+            i++;
+        }
         else if (!strcmp(a, "--eeprom") && v) { eeprom_file = v; i++; }
         else if (!strcmp(a, "--battery-mv") && v) { battery_mv = (uint32_t)atoi(v); i++; }
         else if (!strcmp(a, "--link") && v) { link_path = v; i++; }
@@ -311,7 +322,7 @@ int main(int argc, char **argv)
         else if (a[0] != '-' && !elf) elf = a;
         else {
             fprintf(stderr, "usage: %s [--fish N --key HEX64] [--eeprom FILE] [--battery-mv MV] "
-                            "[--link PATH] [--seconds S] [--fast] [--spans] firmware.elf\n", argv[0]);
+                            "[--key-env VAR] [--link PATH] [--seconds S] [--fast] [--spans] firmware.elf\n", argv[0]);
             return 2;
         }
     }

@@ -76,7 +76,12 @@ pub fn timing() -> LinkTiming {
 }
 
 pub struct Rig {
+    /// Which firmware the fish run ([`FishKind`]).
+    pub kind: FishKind,
+    /// The Rust fish (kind `Rust`).
     pub fish: Vec<SimFishHandle>,
+    /// The emulated Nanos (kind `Emulated`).
+    pub emulated: Vec<shoal_sim::EmulatedFishHandle>,
     pub links: Vec<FishLinkConfig>,
     pub client: Session,
     pub bridge_session: Session,
@@ -156,7 +161,9 @@ impl Rig {
         }
         alter(&mut links);
         let mut rig = Rig {
+            kind: FishKind::Rust,
             fish,
+            emulated: Vec::new(),
             links,
             client,
             bridge_session,
@@ -235,6 +242,9 @@ impl Rig {
         self.stop_bridge().await;
         self.sim_stop.cancel();
         for f in self.fish.drain(..) {
+            f.join().await;
+        }
+        for f in self.emulated.drain(..) {
             f.join().await;
         }
         let _ = self.client.close().await;
@@ -512,4 +522,313 @@ impl Rig {
             tokio::time::sleep(Duration::from_millis(50)).await;
         }
     }
+}
+
+// ---- the real firmware in the rig (tests/radio_link.rs, `emulated_*`) ----
+
+/// Which firmware a rig's fish run: the Rust one (services/sim/src/firmware.rs
+/// behind the radio channel emulator) or the real one (firmware/, the
+/// ATmega328P ELF in simavr, its UART straight on the PTY).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum FishKind {
+    Rust,
+    Emulated,
+}
+
+/// The firmware's ELF and simavr runner, as `make -C firmware` and
+/// `make -C firmware sim` build them.
+#[derive(Debug, Clone)]
+pub struct FirmwareBuild {
+    pub elf: std::path::PathBuf,
+    pub runner: std::path::PathBuf,
+}
+
+/// Build the firmware and its runner (make is incremental: a no-op when they
+/// are up to date), once per test process, and under a file lock so that test
+/// processes running at once never run make in the same tree together.
+/// `Err` says why it cannot be built (no avr-gcc, no simavr): only then may a
+/// test skip.
+pub fn firmware_build() -> Result<FirmwareBuild, String> {
+    static BUILT: std::sync::OnceLock<Result<FirmwareBuild, String>> = std::sync::OnceLock::new();
+    BUILT
+        .get_or_init(|| {
+            let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("../firmware")
+                .canonicalize()
+                .map_err(|e| format!("no firmware/ directory: {e}"))?;
+            let build = dir.join("build");
+            std::fs::create_dir_all(&build).map_err(|e| format!("{}: {e}", build.display()))?;
+            let lock = std::fs::File::create(build.join(".test-build.lock"))
+                .map_err(|e| format!("build lock: {e}"))?;
+            lock.lock().map_err(|e| format!("build lock: {e}"))?;
+            for target in [None, Some("sim")] {
+                let mut make = std::process::Command::new("make");
+                make.arg("-s").arg("-C").arg(&dir);
+                if let Some(t) = target {
+                    make.arg(t);
+                }
+                let out = make
+                    .output()
+                    .map_err(|e| format!("cannot run make: {e}"))?;
+                if !out.status.success() {
+                    return Err(format!(
+                        "`make -C firmware {}` failed ({}): {}",
+                        target.unwrap_or(""),
+                        out.status,
+                        String::from_utf8_lossy(&out.stderr).trim()
+                    ));
+                }
+            }
+            let _ = lock.unlock();
+            Ok(FirmwareBuild {
+                elf: build.join("shoal_fish.elf"),
+                runner: build.join(shoal_sim::emulated::RUNNER_NAME),
+            })
+        })
+        .clone()
+}
+
+impl Rig {
+    /// A rig of `kind`: `n` fish with physics and a tracker, two Zenoh
+    /// sessions and the bridge. `None` (with a message printed) only if the
+    /// fish are emulated and the firmware cannot be built on this machine.
+    pub async fn start_kind(
+        kind: FishKind,
+        n: u8,
+        timing: LinkTiming,
+        alter: impl FnOnce(&mut Vec<FishLinkConfig>),
+    ) -> Option<Rig> {
+        match kind {
+            FishKind::Rust => Some(
+                Self::build(
+                    n,
+                    ChannelConfig::default(),
+                    timing,
+                    Some(shoal_sim::PhysicsConfig::default()),
+                    alter,
+                )
+                .await,
+            ),
+            FishKind::Emulated => Self::start_emulated(n, timing, alter).await,
+        }
+    }
+
+    /// `n` emulated Nanos (the real firmware in simavr, one runner each)
+    /// with physics and a tracker, and the bridge serving their PTYs.
+    pub async fn start_emulated(
+        n: u8,
+        timing: LinkTiming,
+        alter: impl FnOnce(&mut Vec<FishLinkConfig>),
+    ) -> Option<Rig> {
+        init_logs();
+        let build = match firmware_build() {
+            Ok(b) => b,
+            Err(why) => {
+                eprintln!("SKIPPED: the firmware cannot be built here, so no emulated fish: {why}");
+                return None;
+            }
+        };
+        let dir = tempfile::tempdir().expect("temp dir");
+        let sim_stop = CancellationToken::new();
+        let (bridge_session, client) = zenoh_pair().await;
+        let mut emu = shoal_sim::EmulatorConfig::new(&build.elf, dir.path().join("eeprom"));
+        emu.runner = build.runner.clone();
+        let mut emulated = Vec::new();
+        let mut links = Vec::new();
+        for i in 1..=n {
+            let id = FishId::new(i).unwrap();
+            let key = shoal_sim::random_key();
+            let port_link = dir.path().join(format!("fish-{i}"));
+            let cfg = shoal_sim::EmulatedFishConfig {
+                id,
+                key: key.clone(),
+                port_link: port_link.clone(),
+                emulator: emu.clone(),
+                seed: 1000 + u64::from(i),
+            };
+            let tracker = shoal_sim::Tracker {
+                session: bridge_session.clone(),
+                keys: Keys::default(),
+            };
+            let handle = shoal_sim::emulated::spawn(
+                cfg,
+                shoal_sim::PhysicsConfig::default(),
+                Some(tracker),
+                sim_stop.child_token(),
+            )
+            .await
+            .expect("an emulated fish starts");
+            emulated.push(handle);
+            links.push(FishLinkConfig {
+                id,
+                port: port_link.display().to_string(),
+                baud: 9600,
+                key,
+            });
+        }
+        alter(&mut links);
+        let mut rig = Rig {
+            kind: FishKind::Emulated,
+            fish: Vec::new(),
+            emulated,
+            links,
+            client,
+            bridge_session,
+            keys: Keys::default(),
+            sim_stop,
+            bridge_stop: CancellationToken::new(),
+            bridge: None,
+            _dir: dir,
+        };
+        rig.start_bridge(timing);
+        Some(rig)
+    }
+
+    pub fn emulated(&self, id: u8) -> &shoal_sim::EmulatedFishHandle {
+        &self.emulated[usize::from(id - 1)]
+    }
+
+    /// The servo angle fish `id` commands now: the Rust firmware's output, or
+    /// the pulse on the emulated Nano's servo pin.
+    pub fn servo_now(&self, id: u8) -> f64 {
+        match self.kind {
+            FishKind::Rust => self.fish(id).status().firmware.servo_deg,
+            FishKind::Emulated => self.emulated(id).status().servo_deg,
+        }
+    }
+
+    /// Where fish `id`'s body is now (its physics).
+    pub fn pose(&self, id: u8) -> shoal_sim::TruePose {
+        match self.kind {
+            FishKind::Rust => self.fish(id).status().pose,
+            FishKind::Emulated => self.emulated(id).status().pose,
+        }
+    }
+
+    /// Every servo frame of fish `id` for `span`, as (frame number, angle):
+    /// the Rust firmware's ticks, or the emulated Nano's 20 ms servo periods.
+    pub fn trace_servo(&self, id: u8, span: Duration) -> JoinHandle<Vec<(u64, f64)>> {
+        match self.kind {
+            FishKind::Rust => trace(self.fish(id).watch(), span, |s| {
+                (s.firmware.tick, s.firmware.servo_deg)
+            }),
+            FishKind::Emulated => {
+                trace(self.emulated(id).watch(), span, |s| (s.periods, s.servo_deg))
+            }
+        }
+    }
+
+    /// Wait until fish `id`'s servo angle satisfies `pred`.
+    pub async fn wait_servo(&self, id: u8, within: Duration, what: &str, pred: impl Fn(f64) -> bool) {
+        let deadline = Instant::now() + within;
+        while !pred(self.servo_now(id)) {
+            assert!(
+                Instant::now() < deadline,
+                "fish {id}: servo not {what} within {within:?} (at {} deg)",
+                self.servo_now(id)
+            );
+            tokio::time::sleep(Duration::from_millis(10)).await;
+        }
+    }
+
+    /// Open fish `id`'s own frame (a `radio/rx` sample: its COBS bytes without
+    /// the delimiter) with its key, as a ground station would. The bridge's
+    /// telemetry carries the fish's counters as totals since it first heard
+    /// the fish; the frame has them as the fish counts (mod 256).
+    pub fn open_fish_frame(&self, id: u8, encoded: &[u8]) -> Option<shoal_proto::wire::Message> {
+        let link = &self.links[usize::from(id - 1)];
+        let mut opener = shoal_proto::wire::FrameOpener::new(
+            link.key.clone(),
+            link.id,
+            shoal_proto::wire::Direction::ToGround,
+        );
+        opener.open_frame(encoded).ok().map(|a| a.frame.message)
+    }
+
+    /// The next telemetry report of fish `id` on `radio/rx` (`rx` subscribed
+    /// there) that satisfies `pred`, decoded with the fish's key.
+    pub async fn raw_report(
+        &self,
+        id: u8,
+        rx: &Sub,
+        within: Duration,
+        mut pred: impl FnMut(&shoal_proto::wire::TelemetryReport) -> bool,
+    ) -> shoal_proto::wire::TelemetryReport {
+        let deadline = Instant::now() + within;
+        loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            match tokio::time::timeout(left, rx.recv_async()).await {
+                Ok(Ok(sample)) => {
+                    let bytes = sample.payload().to_bytes();
+                    if let Some(shoal_proto::wire::Message::Telemetry(t)) =
+                        self.open_fish_frame(id, &bytes)
+                    {
+                        if pred(&t) {
+                            return t;
+                        }
+                    }
+                }
+                Ok(Err(e)) => panic!("radio/rx subscriber closed: {e}"),
+                Err(_) => panic!("fish {id}: no matching telemetry frame within {within:?}"),
+            }
+        }
+    }
+
+    /// With the bridge stopped, be a second radio on fish `id`'s port for
+    /// `span`: send `bytes` (garbage, forged or replayed frames), and return
+    /// every frame the fish sent meanwhile, opened with its key.
+    pub async fn on_the_port(
+        &self,
+        id: u8,
+        bytes: &[u8],
+        span: Duration,
+    ) -> Vec<shoal_proto::wire::Message> {
+        use tokio::io::{AsyncReadExt, AsyncWriteExt};
+        assert!(self.bridge.is_none(), "stop the bridge first: it holds the port");
+        let path = &self.links[usize::from(id - 1)].port;
+        let mut port = tokio_serial::SerialStream::open(&tokio_serial::new(path, 9600))
+            .unwrap_or_else(|e| panic!("open {path}: {e}"));
+        port.write_all(bytes).await.expect("write to the port");
+        let mut got = Vec::new();
+        let mut buf = [0u8; 512];
+        let end = Instant::now() + span;
+        while let Ok(Ok(n)) =
+            tokio::time::timeout(end.saturating_duration_since(Instant::now()), port.read(&mut buf))
+                .await
+        {
+            if n == 0 {
+                break;
+            }
+            got.extend_from_slice(&buf[..n]);
+        }
+        got.split(|&b| b == 0)
+            .filter(|f| !f.is_empty())
+            .filter_map(|f| self.open_fish_frame(id, f))
+            .collect()
+    }
+}
+
+fn trace<S: Send + Sync + 'static>(
+    mut watch: tokio::sync::watch::Receiver<S>,
+    span: Duration,
+    frame: impl Fn(&S) -> (u64, f64) + Send + 'static,
+) -> JoinHandle<Vec<(u64, f64)>> {
+    tokio::spawn(async move {
+        let mut v: Vec<(u64, f64)> = Vec::new();
+        let end = Instant::now() + span;
+        while Instant::now() < end {
+            match tokio::time::timeout(Duration::from_millis(100), watch.changed()).await {
+                Ok(Ok(())) => {
+                    let f = frame(&watch.borrow_and_update());
+                    if v.last().map(|l| l.0) != Some(f.0) {
+                        v.push(f);
+                    }
+                }
+                // The fish stopped: nothing more to see.
+                Ok(Err(_)) => break,
+                Err(_) => {}
+            }
+        }
+        v
+    })
 }

@@ -4,10 +4,13 @@ use std::path::PathBuf;
 use std::time::Duration;
 
 use anyhow::bail;
-use shoal_sim::{Burst, ChannelConfig, FirmwareConfig, SimConfig, Tank};
+use shoal_sim::{Burst, ChannelConfig, EmulatorConfig, FirmwareConfig, SimConfig, Tank};
 use tokio_util::sync::CancellationToken;
 
 use crate::zenoh_args::ZenohArgs;
+
+const DEFAULT_LATENCY_MS: u64 = 5;
+const DEFAULT_BAUD: u32 = 9600;
 
 #[derive(Debug, clap::Args)]
 pub struct SimArgs {
@@ -27,10 +30,10 @@ pub struct SimArgs {
     #[arg(long, default_value_t = 0.0)]
     pub flip: f64,
     /// Air latency, milliseconds.
-    #[arg(long, default_value_t = 5)]
+    #[arg(long, default_value_t = DEFAULT_LATENCY_MS)]
     pub latency_ms: u64,
     /// Radio UART rate.
-    #[arg(long, default_value_t = 9600)]
+    #[arg(long, default_value_t = DEFAULT_BAUD)]
     pub baud: u32,
     /// Give each direction its own line (the APC220 is half duplex: both
     /// directions share one frequency, and take turns on it).
@@ -54,6 +57,20 @@ pub struct SimArgs {
     /// [default: random].
     #[arg(long)]
     pub seed: Option<u64>,
+    /// Run this firmware ELF (firmware/build/shoal_fish.elf) on emulated
+    /// Nanos in simavr instead of the Rust firmware: one runner per fish,
+    /// provisioned from the fleet file, its PTY behind the fish's port. No
+    /// channel emulator then (--loss, --flip, --burst-every-s, --full-duplex,
+    /// --latency-ms, --baud are the Rust fish's).
+    #[arg(long, value_name = "PATH.elf")]
+    pub firmware: Option<PathBuf>,
+    /// The simavr runner [default: shoal-simavr beside the ELF].
+    #[arg(long, value_name = "PATH", requires = "firmware")]
+    pub runner: Option<PathBuf>,
+    /// Where the emulated fish keep their EEPROM files (boot counter, replay
+    /// window; mode 0600, they hold the key) [default: the port directory].
+    #[arg(long, value_name = "DIR", requires = "firmware")]
+    pub state_dir: Option<PathBuf>,
     /// Where the fish's overhead-camera trackers publish `observed`.
     #[command(flatten)]
     pub zenoh: ZenohArgs,
@@ -119,12 +136,41 @@ pub async fn run(args: SimArgs, shutdown: CancellationToken) -> anyhow::Result<(
     let port_dir = args
         .port_dir
         .unwrap_or_else(|| std::env::temp_dir().join(format!("shoal-sim-{}", std::process::id())));
+    let emulator = match &args.firmware {
+        None => None,
+        Some(elf) => {
+            // The emulated UART is the fish's radio port itself: refuse the
+            // channel emulator's flags rather than ignore them.
+            for (flag, given) in [
+                ("--loss", args.loss != 0.0),
+                ("--flip", args.flip != 0.0),
+                ("--latency-ms", args.latency_ms != DEFAULT_LATENCY_MS),
+                ("--baud", args.baud != DEFAULT_BAUD),
+                ("--full-duplex", args.full_duplex),
+                ("--burst-every-s", args.burst_every_s.is_some()),
+            ] {
+                if given {
+                    bail!(
+                        "{flag} needs the Rust fish's radio channel emulator; with --firmware \
+                         the bridge talks to the emulated Nano's UART directly (9600 baud)"
+                    );
+                }
+            }
+            let mut emu = EmulatorConfig::new(elf, args.state_dir.clone().unwrap_or_else(|| port_dir.clone()));
+            if let Some(r) = &args.runner {
+                emu.runner = r.clone();
+            }
+            emu.check()?;
+            Some(emu)
+        }
+    };
     let config = SimConfig {
         count: args.count,
         fleet_file: args.fleet_file.clone(),
         port_dir,
         channel,
         firmware: FirmwareConfig::default(),
+        emulator,
         tank,
         seed: args.seed.unwrap_or_else(rand_seed),
     };

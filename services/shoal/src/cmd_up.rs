@@ -16,7 +16,7 @@ use shoal_gateway::{GatewayConfig, Token};
 use shoal_missions::MissionsConfig;
 use shoal_proto::Keys;
 use shoal_recorder::RecorderConfig;
-use shoal_sim::{ChannelConfig, FirmwareConfig, SimConfig};
+use shoal_sim::{ChannelConfig, EmulatorConfig, FirmwareConfig, SimConfig};
 use shoal_twin_service::TwinConfig;
 use tokio::task::JoinSet;
 use tokio_util::sync::CancellationToken;
@@ -42,6 +42,14 @@ pub struct UpArgs {
     /// Probability that the simulated radios lose a byte.
     #[arg(long, default_value_t = 0.0)]
     pub loss: f64,
+    /// Run this firmware ELF (firmware/build/shoal_fish.elf) on emulated
+    /// Nanos in simavr in place of the Rust firmware (one runner per fish;
+    /// no channel emulator, so not with --loss).
+    #[arg(long, value_name = "PATH.elf", conflicts_with = "loss")]
+    pub firmware: Option<PathBuf>,
+    /// The simavr runner [default: shoal-simavr beside the ELF].
+    #[arg(long, value_name = "PATH", requires = "firmware")]
+    pub runner: Option<PathBuf>,
     #[command(flatten)]
     pub tls: crate::cmd_gateway::TlsArgs,
 }
@@ -57,6 +65,16 @@ pub async fn run(args: UpArgs, shutdown: CancellationToken) -> anyhow::Result<()
         "--loss {} is out of range: a probability is within 0..=1",
         args.loss
     );
+
+    if let Some(elf) = &args.firmware {
+        // Before anything starts: a missing ELF or runner is named, with how
+        // to build it.
+        let mut emu = EmulatorConfig::new(elf, std::env::temp_dir());
+        if let Some(r) = &args.runner {
+            emu.runner = r.clone();
+        }
+        emu.check()?;
+    }
 
     // The session: loopback (or nothing), never the network, unless asked.
     let mut c = zenoh::Config::default();
@@ -89,6 +107,17 @@ pub async fn run(args: UpArgs, shutdown: CancellationToken) -> anyhow::Result<()
         &run_dir,
         std::os::unix::fs::PermissionsExt::from_mode(0o700),
     )?;
+    // The emulated fish's EEPROM files live (and go) with the run directory.
+    let emulator = match &args.firmware {
+        None => None,
+        Some(elf) => {
+            let mut emu = EmulatorConfig::new(elf, run_dir.join("eeprom"));
+            if let Some(r) = &args.runner {
+                emu.runner = r.clone();
+            }
+            Some(emu)
+        }
+    };
     let sim = SimConfig {
         count: args.sim,
         fleet_file: run_dir.join("fleet.toml"),
@@ -98,6 +127,7 @@ pub async fn run(args: UpArgs, shutdown: CancellationToken) -> anyhow::Result<()
             ..ChannelConfig::default()
         },
         firmware: FirmwareConfig::default(),
+        emulator,
         // The simulated world's walls are the missions service's tank.
         tank: shoal_sim::Tank {
             length_m: MissionsConfig::default().tank.length_m,
@@ -105,7 +135,7 @@ pub async fn run(args: UpArgs, shutdown: CancellationToken) -> anyhow::Result<()
         },
         seed: 1,
     };
-    let fish = shoal_sim::start(&sim, Some(&session), &shutdown)?;
+    let fish = shoal_sim::start(&sim, Some(&session), &shutdown).await?;
     let links = load_fleet_file(&sim.fleet_file)?;
     let ids: Vec<_> = links.iter().map(|l| l.id).collect();
 
@@ -160,7 +190,12 @@ pub async fn run(args: UpArgs, shutdown: CancellationToken) -> anyhow::Result<()
     }
 
     for f in &fish {
-        println!("fish {} on {}", f.id, f.port_link.display());
+        println!(
+            "fish {} on {} ({})",
+            f.id(),
+            f.port_link().display(),
+            f.describe()
+        );
     }
     if !listen.is_empty() {
         println!("zenoh: {}", listen.join(", "));

@@ -10,6 +10,7 @@ use tokio::task::JoinHandle;
 use tokio::time::{Instant, MissedTickBehavior};
 use tokio_util::sync::CancellationToken;
 
+use crate::camera::Camera;
 use crate::channel::{Air, Channel, ChannelConfig, ChannelStats, Direction};
 use crate::firmware::{Eeprom, Firmware, FirmwareConfig, FirmwareStatus};
 use crate::physics::{Physics, PhysicsConfig, TruePose};
@@ -158,22 +159,6 @@ async fn arrival(at: Option<Instant>) {
     }
 }
 
-async fn tracker_tick(t: Option<&mut tokio::time::Interval>) {
-    match t {
-        Some(t) => {
-            t.tick().await;
-        }
-        None => std::future::pending().await,
-    }
-}
-
-fn now_s() -> f64 {
-    std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map(|d| d.as_secs_f64())
-        .unwrap_or(0.0)
-}
-
 #[allow(clippy::too_many_arguments)]
 async fn run(
     config: SimFishConfig,
@@ -204,42 +189,12 @@ async fn run(
     ticker.set_missed_tick_behavior(MissedTickBehavior::Burst);
     let mut buf = [0u8; 512];
 
-    let publisher = match &tracker {
-        Some(t) => match t
-            .session
-            .declare_publisher(t.keys.fish(config.id, shoal_proto::Topic::Observed))
-            .encoding(zenoh::bytes::Encoding::APPLICATION_JSON)
-            .await
-        {
-            Ok(p) => Some(p),
-            Err(e) => {
-                tracing::error!(fish = %config.id, "tracker cannot publish: {e}");
-                None
-            }
-        },
-        None => None,
-    };
-    let truth_publisher = match &tracker {
-        Some(t) => match t
-            .session
-            .declare_publisher(t.keys.sim_truth(config.id))
-            .encoding(zenoh::bytes::Encoding::APPLICATION_JSON)
-            .await
-        {
-            Ok(p) => Some(p),
-            Err(e) => {
-                tracing::error!(fish = %config.id, "cannot publish the true pose: {e}");
-                None
-            }
-        },
-        None => None,
-    };
-    let mut camera = publisher.as_ref().map(|_| {
-        let rate = physics.config().tracker_rate_hz.clamp(0.1, 1000.0);
-        let mut t = tokio::time::interval(Duration::from_secs_f64(1.0 / rate));
-        t.set_missed_tick_behavior(MissedTickBehavior::Skip);
-        t
-    });
+    let mut camera = Camera::new(
+        tracker.as_ref(),
+        config.id,
+        physics.config().tracker_rate_hz,
+    )
+    .await;
 
     loop {
         let next_down = down.next_arrival();
@@ -290,45 +245,7 @@ async fn run(
                     p.write_now(&bytes);
                 }
             }
-            _ = tracker_tick(camera.as_mut()) => {
-                let t_s = now_s();
-                if let Some(p) = &truth_publisher {
-                    // The truth first: taken at the same instant as the
-                    // camera's frame, before it is published.
-                    let truth = physics.pose();
-                    let msg = shoal_proto::messages::SimTruth {
-                        id: config.id,
-                        t_s,
-                        sim_t_s: truth.t_s,
-                        x_m: truth.x_m,
-                        y_m: truth.y_m,
-                        heading_deg: truth.heading_deg,
-                        speed_m_s: truth.speed_m_s,
-                        wall_contact: truth.wall_contact,
-                    };
-                    if let Ok(json) = serde_json::to_vec(&msg) {
-                        if let Err(e) = p.put(json).await {
-                            tracing::warn!(fish = %config.id, "cannot publish the true pose: {e}");
-                        }
-                    }
-                }
-                if let Some(p) = &publisher {
-                    let (x_m, y_m, heading_deg) = physics.observe();
-                    let pose = shoal_proto::messages::ObservedPose {
-                        id: config.id,
-                        t_s,
-                        x_m,
-                        y_m,
-                        heading_deg,
-                        source: "sim-overhead-camera".into(),
-                    };
-                    if let Ok(json) = serde_json::to_vec(&pose) {
-                        if let Err(e) = p.put(json).await {
-                            tracing::warn!(fish = %config.id, "tracker cannot publish: {e}");
-                        }
-                    }
-                }
-            }
+            _ = camera.frame() => camera.publish(&mut physics).await,
             Some(c) = control.recv() => {
                 match c {
                     Control::Unplug => {

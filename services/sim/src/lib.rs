@@ -16,7 +16,12 @@
 //!   walls (contact impulses after every twin step), and the overhead camera
 //!   (`observed`, 30 Hz, with noise; `sim/truth` beside it, without).
 //! - [`fish`]: one fish's task tying them together, with a control handle.
-//! - [`run`]: `shoal sim`: N fish, a fleet file, until shutdown.
+//! - [`emulated`]: the other kind of fish: the real firmware (`firmware/`,
+//!   the ATmega328P ELF) in simavr, one runner process per fish, its PTY
+//!   behind the same port link and its servo pulses stepping the same
+//!   physics and camera (`shoal sim --firmware`, `shoal up --firmware`). No
+//!   channel emulator sits between the bridge and the emulated UART.
+//! - [`run`]: `shoal sim`: N fish of either kind, a fleet file, until shutdown.
 //!
 //! # Known limitations
 //! - The walls treat the compliant tail as rigid where it touches (a tail
@@ -30,7 +35,9 @@
 //!   collide: each listens before it talks. A real pair can garble two frames
 //!   sent at once.
 
+mod camera;
 pub mod channel;
+pub mod emulated;
 pub mod firmware;
 pub mod fish;
 pub mod physics;
@@ -46,6 +53,10 @@ use shoal_proto::{FishId, FishKey};
 use tokio_util::sync::CancellationToken;
 
 pub use channel::{Burst, ChannelConfig};
+pub use emulated::{
+    EmulatedControl, EmulatedFishConfig, EmulatedFishHandle, EmulatedStatus, EmulatorConfig,
+    EmulatorError,
+};
 pub use firmware::FirmwareConfig;
 pub use fish::{Control, SimFishConfig, SimFishHandle, SimStatus, Tracker};
 pub use physics::{PhysicsConfig, ServoError, Tank, TruePose, WallContact};
@@ -61,6 +72,10 @@ pub struct SimConfig {
     pub port_dir: PathBuf,
     pub channel: ChannelConfig,
     pub firmware: FirmwareConfig,
+    /// Run the real firmware in simavr instead of the Rust firmware (then
+    /// `channel` and `firmware` do not apply: no channel emulator sits between
+    /// the bridge and the emulated UART).
+    pub emulator: Option<EmulatorConfig>,
     /// The tank's walls every fish swims in.
     pub tank: Tank,
     pub seed: u64,
@@ -68,6 +83,8 @@ pub struct SimConfig {
 
 #[derive(Debug, thiserror::Error)]
 pub enum SimError {
+    #[error(transparent)]
+    Emulator(#[from] EmulatorError),
     #[error("fish count {0} is out of range: it must be within 1..=250")]
     Count(u8),
     #[error("{0}")]
@@ -120,36 +137,102 @@ pub fn write_fleet_file(path: &Path, fleet: &FleetFile) -> std::io::Result<()> {
     std::fs::rename(&tmp, path)
 }
 
+/// One fish of a fleet started by [`start`]: the Rust firmware behind the
+/// channel emulator, or the real firmware in simavr. The same port link and
+/// fleet entry either way.
+pub enum FishHandle {
+    Rust(SimFishHandle),
+    Emulated(EmulatedFishHandle),
+}
+
+impl FishHandle {
+    pub fn id(&self) -> FishId {
+        match self {
+            FishHandle::Rust(h) => h.id,
+            FishHandle::Emulated(h) => h.id,
+        }
+    }
+
+    /// The stable port path the fleet file names.
+    pub fn port_link(&self) -> &Path {
+        match self {
+            FishHandle::Rust(h) => &h.port_link,
+            FishHandle::Emulated(h) => &h.port_link,
+        }
+    }
+
+    /// What runs this fish, for the console.
+    pub fn describe(&self) -> String {
+        match self {
+            FishHandle::Rust(_) => "Rust firmware".into(),
+            FishHandle::Emulated(h) => format!("emulated Nano, runner pid {}", h.pid),
+        }
+    }
+
+    /// Wait until the fish has stopped (after the shutdown token fired); an
+    /// emulated fish's runner has then exited.
+    pub async fn join(self) {
+        match self {
+            FishHandle::Rust(h) => h.join().await,
+            FishHandle::Emulated(h) => h.join().await,
+        }
+    }
+}
+
 /// Start `config.count` simulated fish and write their fleet file. The fish run
 /// until `shutdown`; join the handles to wait for them.
 /// With `session`, each fish's tracker publishes its observed pose there.
-pub fn start(
+/// With `config.emulator`, every fish is the real firmware in simavr. If one
+/// fish cannot start, the ones already started are stopped again (their
+/// runners too) before the error returns.
+pub async fn start(
     config: &SimConfig,
     session: Option<&zenoh::Session>,
     shutdown: &CancellationToken,
-) -> Result<Vec<SimFishHandle>, SimError> {
+) -> Result<Vec<FishHandle>, SimError> {
     if config.count == 0 || config.count > FishId::MAX {
         return Err(SimError::Count(config.count));
     }
     config.tank.validate().map_err(SimError::Tank)?;
+    if let Some(emu) = &config.emulator {
+        emu.check()?;
+    }
     std::fs::create_dir_all(&config.port_dir).map_err(|source| SimError::PortDir {
         path: config.port_dir.clone(),
         source,
     })?;
+    let fleet_stop = shutdown.child_token();
     let mut handles = Vec::new();
     let mut fleet = FleetFile { fish: Vec::new() };
+    let started = start_each(config, session, &fleet_stop, &mut handles, &mut fleet).await;
+    let written = started.and_then(|()| {
+        write_fleet_file(&config.fleet_file, &fleet).map_err(|source| SimError::FleetFile {
+            path: config.fleet_file.clone(),
+            source,
+        })
+    });
+    if let Err(e) = written {
+        fleet_stop.cancel();
+        for h in handles {
+            h.join().await;
+        }
+        return Err(e);
+    }
+    Ok(handles)
+}
+
+async fn start_each(
+    config: &SimConfig,
+    session: Option<&zenoh::Session>,
+    stop: &CancellationToken,
+    handles: &mut Vec<FishHandle>,
+    fleet: &mut FleetFile,
+) -> Result<(), SimError> {
     for n in 1..=config.count {
         let id = FishId::new(n).map_err(|_| SimError::Count(config.count))?;
         let port_link = config.port_dir.join(format!("fish-{n}"));
         let key = random_key();
-        let fish = SimFishConfig {
-            id,
-            key: key.clone(),
-            port_link: port_link.clone(),
-            channel: config.channel,
-            firmware: config.firmware.clone(),
-            seed: config.seed.wrapping_add(u64::from(n)),
-        };
+        let seed = config.seed.wrapping_add(u64::from(n));
         let tracker = session.map(|s| Tracker {
             session: s.clone(),
             keys: shoal_proto::Keys::default(),
@@ -161,12 +244,39 @@ pub fn start(
             tank: Some(config.tank),
             ..PhysicsConfig::default()
         };
-        let handle = fish::spawn_with_tracker(fish, physics, tracker, shutdown.child_token())
-            .map_err(|source| SimError::Port {
-                id,
-                path: port_link.clone(),
-                source,
-            })?;
+        let handle = match &config.emulator {
+            None => {
+                let fish = SimFishConfig {
+                    id,
+                    key: key.clone(),
+                    port_link: port_link.clone(),
+                    channel: config.channel,
+                    firmware: config.firmware.clone(),
+                    seed,
+                };
+                FishHandle::Rust(
+                    fish::spawn_with_tracker(fish, physics, tracker, stop.child_token()).map_err(
+                        |source| SimError::Port {
+                            id,
+                            path: port_link.clone(),
+                            source,
+                        },
+                    )?,
+                )
+            }
+            Some(emu) => {
+                let fish = EmulatedFishConfig {
+                    id,
+                    key: key.clone(),
+                    port_link: port_link.clone(),
+                    emulator: emu.clone(),
+                    seed,
+                };
+                FishHandle::Emulated(
+                    emulated::spawn(fish, physics, tracker, stop.child_token()).await?,
+                )
+            }
+        };
         handles.push(handle);
         fleet.fish.push(FleetEntry {
             id,
@@ -175,11 +285,7 @@ pub fn start(
             key,
         });
     }
-    write_fleet_file(&config.fleet_file, &fleet).map_err(|source| SimError::FleetFile {
-        path: config.fleet_file.clone(),
-        source,
-    })?;
-    Ok(handles)
+    Ok(())
 }
 
 /// `shoal sim` as a service: start the fish, run until shutdown, clean up.
@@ -188,9 +294,14 @@ pub async fn run(
     session: zenoh::Session,
     shutdown: CancellationToken,
 ) -> Result<(), SimError> {
-    let handles = start(&config, Some(&session), &shutdown)?;
+    let handles = start(&config, Some(&session), &shutdown).await?;
     for h in &handles {
-        println!("fish {} on {}", h.id, h.port_link.display());
+        println!(
+            "fish {} on {} ({})",
+            h.id(),
+            h.port_link().display(),
+            h.describe()
+        );
     }
     shutdown.cancelled().await;
     for h in handles {

@@ -1,0 +1,133 @@
+//! The overhead camera of one simulated fish, shared by both kinds of fish
+//! (the Rust firmware in [`crate::fish`], the emulated Nano in
+//! [`crate::emulated`]): the same tracker, so the twin service cannot tell
+//! which firmware moved the body either.
+
+use std::time::Duration;
+
+use tokio::time::MissedTickBehavior;
+use zenoh::pubsub::Publisher;
+
+use crate::fish::Tracker;
+use crate::physics::Physics;
+use shoal_proto::FishId;
+
+/// The publishers of `observed` (noisy) and `sim/truth` (exact), and the
+/// camera's frame clock.
+pub(crate) struct Camera {
+    id: FishId,
+    observed: Option<Publisher<'static>>,
+    truth: Option<Publisher<'static>>,
+    frames: Option<tokio::time::Interval>,
+}
+
+pub(crate) fn now_s() -> f64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs_f64())
+        .unwrap_or(0.0)
+}
+
+impl Camera {
+    /// Declare the publishers (none without a tracker: then [`Camera::frame`]
+    /// never fires). A publisher that cannot be declared is logged and left
+    /// out: the fish swims on without it.
+    pub(crate) async fn new(tracker: Option<&Tracker>, id: FishId, rate_hz: f64) -> Camera {
+        let Some(t) = tracker else {
+            return Camera {
+                id,
+                observed: None,
+                truth: None,
+                frames: None,
+            };
+        };
+        let observed = match t
+            .session
+            .declare_publisher(t.keys.fish(id, shoal_proto::Topic::Observed))
+            .encoding(zenoh::bytes::Encoding::APPLICATION_JSON)
+            .await
+        {
+            Ok(p) => Some(p),
+            Err(e) => {
+                tracing::error!(fish = %id, "tracker cannot publish: {e}");
+                None
+            }
+        };
+        let truth = match t
+            .session
+            .declare_publisher(t.keys.sim_truth(id))
+            .encoding(zenoh::bytes::Encoding::APPLICATION_JSON)
+            .await
+        {
+            Ok(p) => Some(p),
+            Err(e) => {
+                tracing::error!(fish = %id, "cannot publish the true pose: {e}");
+                None
+            }
+        };
+        let frames = observed.as_ref().map(|_| {
+            let rate = rate_hz.clamp(0.1, 1000.0);
+            let mut t = tokio::time::interval(Duration::from_secs_f64(1.0 / rate));
+            t.set_missed_tick_behavior(MissedTickBehavior::Skip);
+            t
+        });
+        Camera {
+            id,
+            observed,
+            truth,
+            frames,
+        }
+    }
+
+    /// The next camera frame is due (pending for ever without a tracker).
+    pub(crate) async fn frame(&mut self) {
+        match self.frames.as_mut() {
+            Some(t) => {
+                t.tick().await;
+            }
+            None => std::future::pending().await,
+        }
+    }
+
+    /// Take a frame of `physics`: publish the truth, then what the camera saw.
+    pub(crate) async fn publish(&self, physics: &mut Physics) {
+        let id = self.id;
+        let t_s = now_s();
+        if let Some(p) = &self.truth {
+            // The truth first: taken at the same instant as the camera's
+            // frame, before it is published.
+            let truth = physics.pose();
+            let msg = shoal_proto::messages::SimTruth {
+                id,
+                t_s,
+                sim_t_s: truth.t_s,
+                x_m: truth.x_m,
+                y_m: truth.y_m,
+                heading_deg: truth.heading_deg,
+                speed_m_s: truth.speed_m_s,
+                wall_contact: truth.wall_contact,
+            };
+            if let Ok(json) = serde_json::to_vec(&msg) {
+                if let Err(e) = p.put(json).await {
+                    tracing::warn!(fish = %id, "cannot publish the true pose: {e}");
+                }
+            }
+        }
+        if let Some(p) = &self.observed {
+            let (x_m, y_m, heading_deg) = physics.observe();
+            let pose = shoal_proto::messages::ObservedPose {
+                id,
+                t_s,
+                x_m,
+                y_m,
+                heading_deg,
+                source: "sim-overhead-camera".into(),
+            };
+            if let Ok(json) = serde_json::to_vec(&pose) {
+                if let Err(e) = p.put(json).await {
+                    tracing::warn!(fish = %id, "tracker cannot publish: {e}");
+                }
+            }
+        }
+    }
+}
