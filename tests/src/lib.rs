@@ -697,6 +697,27 @@ impl Rig {
         }
     }
 
+    /// The number of fish `id`'s current servo frame (Rust: its tick;
+    /// emulated: servo periods seen).
+    pub fn frame_now(&self, id: u8) -> u64 {
+        match self.kind {
+            FishKind::Rust => self.fish(id).status().firmware.tick,
+            FishKind::Emulated => self.emulated(id).status().periods,
+        }
+    }
+
+    /// Stop the fish (an emulated one's runner quits and saves its EEPROM),
+    /// keeping the rig's directory and the bridge.
+    pub async fn stop_fish(&mut self) {
+        self.sim_stop.cancel();
+        for f in self.fish.drain(..) {
+            f.join().await;
+        }
+        for f in self.emulated.drain(..) {
+            f.join().await;
+        }
+    }
+
     /// Where fish `id`'s body is now (its physics).
     pub fn pose(&self, id: u8) -> shoal_sim::TruePose {
         match self.kind {

@@ -240,6 +240,8 @@ pub struct EmulatedFishHandle {
     pub port_link: PathBuf,
     /// The runner's process id.
     pub pid: u32,
+    /// The fish's EEPROM file.
+    pub eeprom: PathBuf,
     control: mpsc::UnboundedSender<EmulatedControl>,
     status: watch::Receiver<EmulatedStatus>,
     task: JoinHandle<()>,
@@ -458,6 +460,7 @@ pub async fn spawn(
     tracing::info!(fish = %id, pid, pty = %pty.display(), "emulated Nano running {}", emu.elf.display());
 
     let (control, control_rx) = mpsc::unbounded_channel();
+    let pty_path = pty.clone();
     let (status_tx, status) = watch::channel(EmulatedStatus {
         pid: Some(pid),
         pty: Some(pty),
@@ -466,6 +469,8 @@ pub async fn spawn(
     });
     let runner = Runner {
         id,
+        port_link: config.port_link.clone(),
+        pty: pty_path.clone(),
         child,
         stdin,
         stdout: Some(stdout),
@@ -479,6 +484,7 @@ pub async fn spawn(
         id,
         port_link: config.port_link,
         pid,
+        eeprom,
         control,
         status,
         task,
@@ -577,6 +583,9 @@ fn died(
 
 struct Runner {
     id: FishId,
+    port_link: PathBuf,
+    /// The runner's PTY, the port link's target.
+    pty: PathBuf,
     child: Child,
     stdin: Option<ChildStdin>,
     /// None after EOF: the runner closed its stdout (it is exiting).
@@ -700,6 +709,11 @@ async fn run(
                     why = format!("{e}; {why}");
                 }
                 tracing::error!(fish = %id, "the emulated Nano's runner died: {why}");
+                // Its PTY went with it: take the link away too (a clean exit
+                // does), so the bridge sees a missing port, not a dead one.
+                if std::fs::read_link(&runner.port_link).ok().as_deref() == Some(runner.pty.as_path()) {
+                    let _ = std::fs::remove_file(&runner.port_link);
+                }
                 status.send_modify(|s| {
                     s.pid = None;
                     s.pty = None;
