@@ -810,19 +810,33 @@ async fn emulated_fish_reboot_keeps_its_eeprom_and_the_link_recovers() {
 
     // A power cycle: the firmware boots again (straight, in failsafe), with
     // the boot counter from its EEPROM one on, and introduces itself.
-    let pid = rig.emulated(1).pid;
-    rig.emulated(1).control(shoal_sim::EmulatedControl::Reset);
-    let hello = tokio::time::timeout(3 * SECOND, async {
+    // The fish's frames carry its boot counter as the epoch of their
+    // sequence numbers (seq >> 16).
+    let epoch_now = || async {
         loop {
             let s = rx.recv_async().await.unwrap();
-            if let Some(Message::Hello(h)) = rig.open_fish_frame(1, &s.payload().to_bytes()) {
-                return h;
+            if let Some(f) = rig.open_fish_frame(1, &s.payload().to_bytes()) {
+                return (f.seq >> 16, f.message);
+            }
+        }
+    };
+    // (rx queued frames since the start; a fresh one is after this drain.)
+    while rx.try_recv().ok().flatten().is_some() {}
+    let (epoch_before, _) = epoch_now().await;
+    let pid = rig.emulated(1).pid;
+    rig.emulated(1).control(shoal_sim::EmulatedControl::Reset);
+    let (epoch_after, hello) = tokio::time::timeout(3 * SECOND, async {
+        loop {
+            let (epoch, m) = epoch_now().await;
+            if let Message::Hello(h) = m {
+                return (epoch, h);
             }
         }
     })
     .await
     .expect("Hello after the reset");
-    eprintln!("after reset: {hello:?}");
+    eprintln!("after reset: {hello:?}, boot counter {epoch_before} -> {epoch_after}");
+    assert_eq!(epoch_after, epoch_before + 1, "the boot counter, kept in EEPROM, moved on");
     assert_eq!(rig.emulated(1).pid, pid, "the same runner: a reset, not a restart");
     assert_eq!(rig.emulated(1).status().resets, 1);
     rig.wait_servo(1, 2 * SECOND, "straight after the reboot", |a| a == 0.0)

@@ -756,14 +756,14 @@ impl Rig {
     /// the delimiter) with its key, as a ground station would. The bridge's
     /// telemetry carries the fish's counters as totals since it first heard
     /// the fish; the frame has them as the fish counts (mod 256).
-    pub fn open_fish_frame(&self, id: u8, encoded: &[u8]) -> Option<shoal_proto::wire::Message> {
+    pub fn open_fish_frame(&self, id: u8, encoded: &[u8]) -> Option<shoal_proto::wire::Frame> {
         let link = &self.links[usize::from(id - 1)];
         let mut opener = shoal_proto::wire::FrameOpener::new(
             link.key.clone(),
             link.id,
             shoal_proto::wire::Direction::ToGround,
         );
-        opener.open_frame(encoded).ok().map(|a| a.frame.message)
+        opener.open_frame(encoded).ok().map(|a| a.frame)
     }
 
     /// The next telemetry report of fish `id` on `radio/rx` (`rx` subscribed
@@ -782,7 +782,7 @@ impl Rig {
                 Ok(Ok(sample)) => {
                     let bytes = sample.payload().to_bytes();
                     if let Some(shoal_proto::wire::Message::Telemetry(t)) =
-                        self.open_fish_frame(id, &bytes)
+                        self.open_fish_frame(id, &bytes).map(|f| f.message)
                     {
                         if pred(&t) {
                             return t;
@@ -809,6 +809,10 @@ impl Rig {
         let path = &self.links[usize::from(id - 1)].port;
         let mut port = tokio_serial::SerialStream::open(&tokio_serial::new(path, 9600))
             .unwrap_or_else(|e| panic!("open {path}: {e}"));
+        // The tty kept what the fish sent while no one had the port open:
+        // only what it sends from now on is of interest.
+        tokio_serial::SerialPort::clear(&port, tokio_serial::ClearBuffer::Input)
+            .expect("flush the port's input");
         port.write_all(bytes).await.expect("write to the port");
         let mut got = Vec::new();
         let mut buf = [0u8; 512];
@@ -825,6 +829,7 @@ impl Rig {
         got.split(|&b| b == 0)
             .filter(|f| !f.is_empty())
             .filter_map(|f| self.open_fish_frame(id, f))
+            .map(|f| f.message)
             .collect()
     }
 }
