@@ -415,7 +415,11 @@ async fn hello_command_and_servo(kind: FishKind) {
     let telemetry = rig.subscribe(1, Topic::Telemetry).await;
     let observed = rig.subscribe(1, Topic::Observed).await;
     let up = wait_for::<LinkStatus>(&link, 5 * SECOND, |l| l.state == LinkState::Up).await;
-    assert_eq!(up.mac_rejects + up.crc_errors + up.replay_rejects, 0, "{up:?}");
+    assert_eq!(
+        up.mac_rejects + up.crc_errors + up.replay_rejects,
+        0,
+        "{up:?}"
+    );
 
     let swim = json!({"kind": "swim", "frequency_hz": 1.5, "amplitude_deg": 30.0});
     let outcome = rig.command(1, swim, 5 * SECOND).await;
@@ -523,7 +527,10 @@ async fn retried_command_applied_once(kind: FishKind) {
     let servo = rig.subscribe(1, Topic::Servo).await;
     wait_for::<LinkStatus>(&link, 5 * SECOND, |l| l.state == LinkState::Up).await;
     // Out of the boot failsafe, holding straight.
-    wait_for::<ServoBatch>(&servo, 2 * SECOND, |b| b.servo_deg.iter().all(|&a| a == 0.0)).await;
+    wait_for::<ServoBatch>(&servo, 2 * SECOND, |b| {
+        b.servo_deg.iter().all(|&a| a == 0.0)
+    })
+    .await;
 
     let outcome = rig
         .command(1, json!({"kind": "servo", "servo_deg": 20.0}), 5 * SECOND)
@@ -550,7 +557,11 @@ async fn retried_command_applied_once(kind: FishKind) {
         samples.len() >= expected.len()
     })
     .await;
-    assert_eq!(&samples[..expected.len()], &expected[..], "one blend, applied once");
+    assert_eq!(
+        &samples[..expected.len()],
+        &expected[..],
+        "one blend, applied once"
+    );
     let status = wait_for::<LinkStatus>(&link, 3 * SECOND, |l| l.cmds_acked == 1).await;
     assert!(status.retries >= 1, "{status:?}");
     eprintln!(
@@ -656,7 +667,9 @@ async fn foreign_frames(kind: FishKind) {
     air.extend((0..40u8).map(|i| i.wrapping_mul(37) | 1));
     air.push(0);
     rig.stop_bridge().await;
-    let heard = rig.on_the_port(1, &air, 1500 * Duration::from_millis(1)).await;
+    let heard = rig
+        .on_the_port(1, &air, 1500 * Duration::from_millis(1))
+        .await;
     let last = heard
         .iter()
         .rev()
@@ -669,8 +682,16 @@ async fn foreign_frames(kind: FishKind) {
         last.crc_errors.wrapping_sub(before.crc_errors) >= 2,
         "the flipped frame and the noise: {before:?} -> {last:?}"
     );
-    assert_eq!(last.mac_rejects.wrapping_sub(before.mac_rejects), 1, "{last:?}");
-    assert_eq!(last.replay_rejects.wrapping_sub(before.replay_rejects), 1, "{last:?}");
+    assert_eq!(
+        last.mac_rejects.wrapping_sub(before.mac_rejects),
+        1,
+        "{last:?}"
+    );
+    assert_eq!(
+        last.replay_rejects.wrapping_sub(before.replay_rejects),
+        1,
+        "{last:?}"
+    );
     assert!(
         !heard.iter().any(|m| matches!(m, Message::Ack { .. })),
         "nothing foreign was acked: {heard:?}"
@@ -732,7 +753,12 @@ async fn failsafe_on_link_loss(kind: FishKind) {
     );
     for w in trace.windows(2) {
         if w[1].0 == w[0].0 + 1 {
-            assert!((w[1].1 - w[0].1).abs() < 4.0, "jump {:?} -> {:?}", w[0], w[1]);
+            assert!(
+                (w[1].1 - w[0].1).abs() < 4.0,
+                "jump {:?} -> {:?}",
+                w[0],
+                w[1]
+            );
         }
     }
     // And the fish says so: its telemetry, heard on the port, is failsafe
@@ -784,7 +810,8 @@ async fn estop(kind: FishKind) {
     assert_eq!(t.acked_gait, Some(shoal_proto::Gait::Stop), "{t:?}");
     // Both tails straighten (the stop blends over 0.3 s) and stay straight.
     for id in [1, 2] {
-        rig.wait_servo(id, 2 * SECOND, "straight", |a| a == 0.0).await;
+        rig.wait_servo(id, 2 * SECOND, "straight", |a| a == 0.0)
+            .await;
     }
     tokio::time::sleep(Duration::from_millis(300)).await;
     assert_eq!((rig.servo_now(1), rig.servo_now(2)), (0.0, 0.0));
@@ -836,8 +863,16 @@ async fn emulated_fish_reboot_keeps_its_eeprom_and_the_link_recovers() {
     .await
     .expect("Hello after the reset");
     eprintln!("after reset: {hello:?}, boot counter {epoch_before} -> {epoch_after}");
-    assert_eq!(epoch_after, epoch_before + 1, "the boot counter, kept in EEPROM, moved on");
-    assert_eq!(rig.emulated(1).pid, pid, "the same runner: a reset, not a restart");
+    assert_eq!(
+        epoch_after,
+        epoch_before + 1,
+        "the boot counter, kept in EEPROM, moved on"
+    );
+    assert_eq!(
+        rig.emulated(1).pid,
+        pid,
+        "the same runner: a reset, not a restart"
+    );
     assert_eq!(rig.emulated(1).status().resets, 1);
     rig.wait_servo(1, 2 * SECOND, "straight after the reboot", |a| a == 0.0)
         .await;
@@ -858,7 +893,10 @@ async fn emulated_fish_reboot_keeps_its_eeprom_and_the_link_recovers() {
     // At shutdown the runner quit cleanly: the link is gone, the process is
     // gone, the EEPROM was saved: 1 KiB, private (it holds the key).
     use std::os::unix::fs::PermissionsExt;
-    assert!(std::fs::symlink_metadata(&port).is_err(), "port link removed");
+    assert!(
+        std::fs::symlink_metadata(&port).is_err(),
+        "port link removed"
+    );
     assert!(
         !std::path::Path::new(&format!("/proc/{pid}")).exists(),
         "runner {pid} gone"
@@ -898,7 +936,10 @@ async fn emulated_fish_a_dying_runner_is_reported() {
     .expect("the death is reported");
     let why = status.exit.unwrap();
     eprintln!("reported: {why}");
-    assert!(why.contains("SIGKILL") || why.contains("signal: 9"), "{why}");
+    assert!(
+        why.contains("SIGKILL") || why.contains("signal: 9"),
+        "{why}"
+    );
     assert_eq!(status.pid, None);
     // The bridge sees a fish that went silent.
     let lost = wait_for::<LinkStatus>(&link, 3 * SECOND, |l| l.state == LinkState::Lost).await;

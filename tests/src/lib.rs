@@ -567,9 +567,7 @@ pub fn firmware_build() -> Result<FirmwareBuild, String> {
                 if let Some(t) = target {
                     make.arg(t);
                 }
-                let out = make
-                    .output()
-                    .map_err(|e| format!("cannot run make: {e}"))?;
+                let out = make.output().map_err(|e| format!("cannot run make: {e}"))?;
                 if !out.status.success() {
                     return Err(format!(
                         "`make -C firmware {}` failed ({}): {}",
@@ -733,14 +731,20 @@ impl Rig {
             FishKind::Rust => trace(self.fish(id).watch(), span, |s| {
                 (s.firmware.tick, s.firmware.servo_deg)
             }),
-            FishKind::Emulated => {
-                trace(self.emulated(id).watch(), span, |s| (s.periods, s.servo_deg))
-            }
+            FishKind::Emulated => trace(self.emulated(id).watch(), span, |s| {
+                (s.periods, s.servo_deg)
+            }),
         }
     }
 
     /// Wait until fish `id`'s servo angle satisfies `pred`.
-    pub async fn wait_servo(&self, id: u8, within: Duration, what: &str, pred: impl Fn(f64) -> bool) {
+    pub async fn wait_servo(
+        &self,
+        id: u8,
+        within: Duration,
+        what: &str,
+        pred: impl Fn(f64) -> bool,
+    ) {
         let deadline = Instant::now() + within;
         while !pred(self.servo_now(id)) {
             assert!(
@@ -805,7 +809,10 @@ impl Rig {
         span: Duration,
     ) -> Vec<shoal_proto::wire::Message> {
         use tokio::io::{AsyncReadExt, AsyncWriteExt};
-        assert!(self.bridge.is_none(), "stop the bridge first: it holds the port");
+        assert!(
+            self.bridge.is_none(),
+            "stop the bridge first: it holds the port"
+        );
         let path = &self.links[usize::from(id - 1)].port;
         let mut port = tokio_serial::SerialStream::open(&tokio_serial::new(path, 9600))
             .unwrap_or_else(|e| panic!("open {path}: {e}"));
@@ -817,9 +824,11 @@ impl Rig {
         let mut got = Vec::new();
         let mut buf = [0u8; 512];
         let end = Instant::now() + span;
-        while let Ok(Ok(n)) =
-            tokio::time::timeout(end.saturating_duration_since(Instant::now()), port.read(&mut buf))
-                .await
+        while let Ok(Ok(n)) = tokio::time::timeout(
+            end.saturating_duration_since(Instant::now()),
+            port.read(&mut buf),
+        )
+        .await
         {
             if n == 0 {
                 break;

@@ -156,7 +156,10 @@ pub async fn run(args: SimArgs, shutdown: CancellationToken) -> anyhow::Result<(
                     );
                 }
             }
-            let mut emu = EmulatorConfig::new(elf, args.state_dir.clone().unwrap_or_else(|| port_dir.clone()));
+            let mut emu = EmulatorConfig::new(
+                elf,
+                args.state_dir.clone().unwrap_or_else(|| port_dir.clone()),
+            );
             if let Some(r) = &args.runner {
                 emu.runner = r.clone();
             }

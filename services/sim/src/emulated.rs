@@ -273,12 +273,28 @@ impl EmulatedFishHandle {
 pub enum RunnerLine {
     Pty(PathBuf),
     /// `servo_us <t> <us>`: OCR1A changed (takes effect at the next period).
-    Servo { t: u64, pulse_us: f64 },
+    Servo {
+        t: u64,
+        pulse_us: f64,
+    },
     /// `period <t> <us>`: a servo period starts with this pulse.
-    Period { t: u64, pulse_us: f64 },
-    Load { t: u64, busy_pct: f64, worst_pct: f64 },
-    Stack { t: u64, used: u32 },
-    Exit { t: u64, reason: String },
+    Period {
+        t: u64,
+        pulse_us: f64,
+    },
+    Load {
+        t: u64,
+        busy_pct: f64,
+        worst_pct: f64,
+    },
+    Stack {
+        t: u64,
+        used: u32,
+    },
+    Exit {
+        t: u64,
+        reason: String,
+    },
     /// A line this driver does not use (`stat`, `span`, future lines).
     Other,
     /// A known line with fields that do not parse.
@@ -545,7 +561,11 @@ async fn collect_stderr(
     loop {
         line.clear();
         // Bounded like stdout: a line is cut at MAX_LINE bytes.
-        match (&mut r).take(MAX_LINE as u64).read_until(b'\n', &mut line).await {
+        match (&mut r)
+            .take(MAX_LINE as u64)
+            .read_until(b'\n', &mut line)
+            .await
+        {
             Ok(0) | Err(_) => return,
             Ok(_) => {
                 let s = String::from_utf8_lossy(&line).trim_end().to_string();
@@ -562,10 +582,7 @@ async fn collect_stderr(
 }
 
 /// Why a runner is gone, in words: its exit status and its last stderr lines.
-fn died(
-    status: Option<std::process::ExitStatus>,
-    tail: &Arc<Mutex<VecDeque<String>>>,
-) -> String {
+fn died(status: Option<std::process::ExitStatus>, tail: &Arc<Mutex<VecDeque<String>>>) -> String {
     let status = match status {
         Some(s) => s.to_string(),
         None => "exit status unknown".into(),
@@ -924,7 +941,10 @@ mod tests {
         let cfg = EmulatorConfig::new(dir.join("nope.elf"), &dir);
         let e = cfg.check().unwrap_err().to_string();
         assert!(e.contains("nope.elf"), "{e}");
-        assert!(e.contains("make -C firmware && make -C firmware sim"), "{e}");
+        assert!(
+            e.contains("make -C firmware && make -C firmware sim"),
+            "{e}"
+        );
         std::fs::create_dir_all(&dir).unwrap();
         std::fs::write(dir.join("fake.elf"), b"\x7fELF....").unwrap();
         let cfg = EmulatorConfig::new(dir.join("fake.elf"), &dir);
