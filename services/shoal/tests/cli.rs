@@ -305,3 +305,139 @@ fn one_config_file_feeds_every_service_and_flags_override_it() {
         "{err}"
     );
 }
+
+#[test]
+fn firmware_flags_name_a_missing_elf_or_runner_and_how_to_build_them() {
+    let hint = "make -C firmware && make -C firmware sim";
+    for args in [
+        &[
+            "sim",
+            "--firmware",
+            "/nonexistent/fish.elf",
+            "--fleet-file",
+            "/tmp/never.toml",
+        ][..],
+        &[
+            "up",
+            "--firmware",
+            "/nonexistent/fish.elf",
+            "--no-zenoh-listen",
+        ][..],
+    ] {
+        let out = shoal(args);
+        assert!(!out.status.success(), "{args:?}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(
+            err.contains("/nonexistent/fish.elf") && err.contains(hint),
+            "{args:?}: {err}"
+        );
+    }
+    // An ELF but no runner beside it.
+    let dir = tempfile::tempdir().unwrap();
+    let elf = dir.path().join("fish.elf");
+    std::fs::write(&elf, b"\x7fELF not really").unwrap();
+    let out = shoal(&[
+        "sim",
+        "--firmware",
+        elf.to_str().unwrap(),
+        "--fleet-file",
+        "/tmp/never.toml",
+    ]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(err.contains("shoal-simavr") && err.contains(hint), "{err}");
+    // The channel emulator's flags do not apply to the emulated UART.
+    let out = shoal(&[
+        "sim",
+        "--firmware",
+        elf.to_str().unwrap(),
+        "--fleet-file",
+        "/tmp/never.toml",
+        "--loss",
+        "0.1",
+    ]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(
+        err.contains("--loss") && err.contains("channel emulator"),
+        "{err}"
+    );
+}
+
+/// `shoal sim --firmware`: N runners, their PTYs behind the fleet file's
+/// ports, all gone after SIGTERM. Builds the firmware (make is incremental);
+/// skips, saying so, only if it cannot be built here.
+#[test]
+fn sim_with_firmware_runs_one_emulated_nano_per_fish_and_stops_them() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../firmware");
+    for target in [None, Some("sim")] {
+        let mut make = Command::new("make");
+        make.arg("-s").arg("-C").arg(&root).args(target);
+        match make.output() {
+            Ok(o) if o.status.success() => {}
+            other => {
+                eprintln!("SKIPPED: the firmware cannot be built here: {other:?}");
+                return;
+            }
+        }
+    }
+    let elf = root.join("build/shoal_fish.elf");
+    let dir = tempfile::tempdir().unwrap();
+    let fleet = dir.path().join("fleet.toml");
+    let ports = dir.path().join("ports");
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .unwrap()
+        .port();
+    let mut child = Command::new(env!("CARGO_BIN_EXE_shoal"))
+        .args(["sim", "--fish", "2", "--listen"])
+        .arg(format!("tcp/127.0.0.1:{port}"))
+        .arg("--firmware")
+        .arg(&elf)
+        .arg("--fleet-file")
+        .arg(&fleet)
+        .arg("--port-dir")
+        .arg(&ports)
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let stdout = child.stdout.take().unwrap();
+    let mut lines = std::io::BufRead::lines(std::io::BufReader::new(stdout));
+    let mut pids = Vec::new();
+    while pids.len() < 2 {
+        let line = lines.next().expect("a line per fish").unwrap();
+        if let Some(pid) = line.strip_suffix(')').and_then(|l| l.rsplit(' ').next()) {
+            if line.contains("emulated Nano") {
+                pids.push(pid.parse::<i32>().unwrap());
+            }
+        }
+    }
+    let text = std::fs::read_to_string(&fleet).unwrap();
+    for n in [1, 2] {
+        let port = ports.join(format!("fish-{n}"));
+        assert!(text.contains(port.to_str().unwrap()), "{text}");
+        let target = std::fs::read_link(&port).unwrap();
+        assert!(target.starts_with("/dev/pts"), "{target:?}");
+    }
+    for pid in &pids {
+        assert!(std::path::Path::new(&format!("/proc/{pid}")).exists());
+    }
+    nix::sys::signal::kill(
+        nix::unistd::Pid::from_raw(child.id() as i32),
+        nix::sys::signal::Signal::SIGTERM,
+    )
+    .unwrap();
+    let status = child.wait().unwrap();
+    assert!(status.success(), "{status}");
+    for pid in &pids {
+        assert!(
+            !std::path::Path::new(&format!("/proc/{pid}")).exists(),
+            "runner {pid} stopped with shoal sim"
+        );
+    }
+    for n in [1, 2] {
+        assert!(std::fs::symlink_metadata(ports.join(format!("fish-{n}"))).is_err());
+        assert!(std::fs::metadata(ports.join(format!("fish-{n}.eeprom"))).is_ok());
+    }
+}
