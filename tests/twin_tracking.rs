@@ -65,7 +65,20 @@ fn drain<T: serde::de::DeserializeOwned>(sub: &shoal_e2e::Sub) -> Vec<T> {
 /// 4.5 s at 2 Hz, 40 deg is ~1.5 m: the fish stays inside the 2 m tank.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_swim_moves_the_twin_about_as_far_as_the_fish_swam() {
-    let rig = Rig::start_tracked(1, ChannelConfig::default(), shoal_e2e::timing()).await;
+    swim_and_track(shoal_e2e::FishKind::Rust).await
+}
+
+/// The same with the fish's real firmware on an emulated Nano: its servo
+/// pulses step the same physics, its telemetry the twin.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_twin_tracks_an_emulated_nano_as_it_tracks_a_rust_fish() {
+    swim_and_track(shoal_e2e::FishKind::Emulated).await
+}
+
+async fn swim_and_track(kind: shoal_e2e::FishKind) {
+    let Some(rig) = Rig::start_kind(kind, 1, shoal_e2e::timing(), |_| {}).await else {
+        return;
+    };
     let twin = TwinService::start(TwinConfig::default(), rig.client.clone());
     let twin_sub = rig.subscribe(1, Topic::Twin).await;
     let observed = rig.subscribe(1, Topic::Observed).await;
@@ -88,7 +101,7 @@ async fn a_swim_moves_the_twin_about_as_far_as_the_fish_swam() {
     let o1 = drain::<ObservedPose>(&observed)
         .pop()
         .expect("observations");
-    let truth = rig.fish(1).status().pose;
+    let truth = rig.pose(1);
     let d_twin = dist((t0.x_m, t0.y_m), (t1.x_m, t1.y_m));
     let d_obs = dist((o0.x_m, o0.y_m), (o1.x_m, o1.y_m));
     let residuals = drain::<TwinResidual>(&residual);
@@ -97,7 +110,7 @@ async fn a_swim_moves_the_twin_about_as_far_as_the_fish_swam() {
         .map(|r| r.position_error_m)
         .fold(0.0, f64::max);
     println!(
-        "twin swam {d_twin:.3} m, the fish (observed) {d_obs:.3} m (true end {:.3}, {:.3}); \
+        "{kind:?}: twin swam {d_twin:.3} m, the fish (observed) {d_obs:.3} m (true end {:.3}, {:.3}); \
          twin end {:.3}, {:.3}; {} residuals, largest {max_res:.3} m",
         truth.x_m,
         truth.y_m,
