@@ -473,12 +473,51 @@ async fn hello_command_and_servo(kind: FishKind) {
         "reported peak {reported_peak}, gait.rs {swing}"
     );
     // What the fish reports is what its servo output was, frame for frame:
-    // some run of 10 reported samples appears in the output trace.
-    let window = &reported[reported.len() - 15..reported.len() - 5];
+    // one offset between the fish's ticks and the output's frame numbers
+    // puts every reported sample the trace saw on its output. (The trace
+    // watches the fish's status and may miss a frame now and then; no
+    // sample may disagree.)
+    let reported: Vec<(u64, f64)> = batches
+        .iter()
+        .flat_map(|b| {
+            b.servo_deg
+                .iter()
+                .enumerate()
+                .map(move |(i, &a)| (b.first_tick + i as u64, a))
+        })
+        .collect();
+    let output: std::collections::BTreeMap<i64, f64> =
+        out.iter().map(|&(f, a)| (f as i64, a)).collect();
+    let mut offsets: Vec<i64> = out
+        .iter()
+        .flat_map(|&(f, a)| {
+            reported
+                .iter()
+                .filter(move |r| r.1 == a)
+                .map(move |r| f as i64 - r.0 as i64)
+        })
+        .collect();
+    offsets.sort_unstable();
+    offsets.dedup();
+    let best = offsets
+        .iter()
+        .map(|&d| {
+            let (mut same, mut differ) = (0, 0);
+            for &(t, a) in &reported {
+                match output.get(&(t as i64 + d)) {
+                    Some(&o) if o == a => same += 1,
+                    Some(_) => differ += 1,
+                    None => {}
+                }
+            }
+            (same, differ, d)
+        })
+        .filter(|&(_, differ, _)| differ == 0)
+        .max();
+    let (same, _, offset) = best.expect("an offset with no disagreeing sample");
     assert!(
-        out.windows(window.len())
-            .any(|w| w.iter().map(|f| f.1).eq(window.iter().copied())),
-        "reported {window:?} not in the servo output {out:?}"
+        same >= 40,
+        "only {same} reported samples on the output (offset {offset}): {reported:?} vs {out:?}"
     );
 
     if let Some((cpu0, emu0, wall0)) = cpu0 {
