@@ -260,3 +260,143 @@ async fn up_serves_three_sim_fish_that_swim_and_stops_on_sigint() {
         .expect("wait");
     assert!(status.success(), "shoal up exited with {status}");
 }
+
+/// `shoal up --firmware`: the same system with the fish's real firmware on
+/// emulated Nanos (one simavr runner each). A swim mission succeeds, the fish
+/// swims, and SIGINT stops the runners too. Builds the firmware (make is
+/// incremental); skips, saying so, only if it cannot be built here.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn up_with_firmware_swims_emulated_nanos_and_stops_their_runners() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../firmware");
+    for target in [None, Some("sim")] {
+        let mut make = std::process::Command::new("make");
+        make.arg("-s").arg("-C").arg(&root).args(target);
+        match make.output() {
+            Ok(o) if o.status.success() => {}
+            other => {
+                eprintln!("SKIPPED: the firmware cannot be built here: {other:?}");
+                return;
+            }
+        }
+    }
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .unwrap()
+        .port();
+    let addr = format!("127.0.0.1:{port}");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_shoal"))
+        .args(["up", "--sim", "2", "--http", &addr, "--no-zenoh-listen"])
+        .arg("--firmware")
+        .arg(root.join("build/shoal_fish.elf"))
+        .env("RUST_LOG", "warn")
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .kill_on_drop(true)
+        .spawn()
+        .expect("shoal up starts");
+    let stdout = child.stdout.take().unwrap();
+    let stderr_pipe = child.stderr.take().unwrap();
+    let stderr = Arc::new(Mutex::new(String::new()));
+    let mut up = Up {
+        child,
+        stderr: stderr.clone(),
+    };
+    tokio::spawn(async move {
+        let mut lines = BufReader::new(stderr_pipe).lines();
+        while let Ok(Some(l)) = lines.next_line().await {
+            let mut s = stderr.lock().unwrap();
+            s.push_str(&l);
+            s.push('\n');
+        }
+    });
+    let mut lines = BufReader::new(stdout).lines();
+    let mut pids = Vec::new();
+    let token = timeout(Duration::from_secs(30), async {
+        while let Some(l) = lines.next_line().await.expect("stdout") {
+            if let Some(pid) = l
+                .strip_suffix(')')
+                .and_then(|l| l.split_once("(emulated Nano, runner pid "))
+            {
+                pids.push(pid.1.parse::<u32>().expect("a pid"));
+            }
+            if let Some(url) = l.strip_prefix("dashboard: ") {
+                let (_, t) = url.split_once("#token=").expect("a token in the URL");
+                return t.to_string();
+            }
+        }
+        panic!("shoal up ended its stdout without a dashboard line");
+    })
+    .await
+    .expect("a dashboard line within 30 s");
+    assert_eq!(pids.len(), 2, "one runner per fish");
+    tokio::spawn(async move { while let Ok(Some(_)) = lines.next_line().await {} });
+
+    let deadline = Instant::now() + Duration::from_secs(20);
+    let before = loop {
+        if let Ok(r) = http(&addr, "GET", "/api/fish/1", None, None).await {
+            if r.status == 200 && r.body["link"]["state"] == "up" && r.body["observed"].is_object()
+            {
+                break r.body;
+            }
+        }
+        assert!(Instant::now() < deadline, "fish 1's link never came up");
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    };
+    let swim = r#"{"kind":"swim","frequency_hz":2,"amplitude_deg":40,"duration_s":2}"#;
+    let r = http(
+        &addr,
+        "POST",
+        "/api/fish/1/missions",
+        Some(&token),
+        Some(swim),
+    )
+    .await
+    .unwrap();
+    assert!(
+        r.status == 201 || r.status == 200,
+        "{} {}",
+        r.status,
+        r.text
+    );
+    let id = r.body["id"].as_str().expect("a mission id").to_string();
+    let deadline = Instant::now() + Duration::from_secs(10);
+    loop {
+        let r = http(&addr, "GET", &format!("/api/missions/{id}"), None, None)
+            .await
+            .unwrap();
+        if r.body["state"] == "succeeded" {
+            break;
+        }
+        assert!(
+            Instant::now() < deadline && r.body["state"] != "failed",
+            "{}",
+            r.text
+        );
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+    let after = http(&addr, "GET", "/api/fish/1", None, None)
+        .await
+        .unwrap()
+        .body;
+    let dx =
+        after["observed"]["x_m"].as_f64().unwrap() - before["observed"]["x_m"].as_f64().unwrap();
+    assert!(dx > 0.2, "the emulated Nano's fish swam {dx} m");
+
+    nix::sys::signal::kill(
+        nix::unistd::Pid::from_raw(up.child.id().unwrap() as i32),
+        nix::sys::signal::Signal::SIGINT,
+    )
+    .unwrap();
+    let status = timeout(Duration::from_secs(15), up.child.wait())
+        .await
+        .expect("shoal up stops on SIGINT")
+        .unwrap();
+    assert!(status.success(), "{status}");
+    for pid in pids {
+        assert!(
+            !std::path::Path::new(&format!("/proc/{pid}")).exists(),
+            "runner {pid} stopped with shoal up"
+        );
+    }
+}
