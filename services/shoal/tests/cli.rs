@@ -369,19 +369,15 @@ fn firmware_flags_name_a_missing_elf_or_runner_and_how_to_build_them() {
 /// skips, saying so, only if it cannot be built here.
 #[test]
 fn sim_with_firmware_runs_one_emulated_nano_per_fish_and_stops_them() {
-    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../firmware");
-    for target in [None, Some("sim")] {
-        let mut make = Command::new("make");
-        make.arg("-s").arg("-C").arg(&root).args(target);
-        match make.output() {
-            Ok(o) if o.status.success() => {}
-            other => {
-                eprintln!("SKIPPED: the firmware cannot be built here: {other:?}");
-                return;
-            }
+    // Built by the e2e rig's helper: make, once, under its file lock.
+    let build = match shoal_e2e::firmware_build() {
+        Ok(b) => b,
+        Err(why) => {
+            eprintln!("SKIPPED: the firmware cannot be built here: {why}");
+            return;
         }
-    }
-    let elf = root.join("build/shoal_fish.elf");
+    };
+    let elf = build.elf;
     let dir = tempfile::tempdir().unwrap();
     let fleet = dir.path().join("fleet.toml");
     let ports = dir.path().join("ports");

@@ -267,18 +267,14 @@ async fn up_serves_three_sim_fish_that_swim_and_stops_on_sigint() {
 /// incremental); skips, saying so, only if it cannot be built here.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn up_with_firmware_swims_emulated_nanos_and_stops_their_runners() {
-    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../firmware");
-    for target in [None, Some("sim")] {
-        let mut make = std::process::Command::new("make");
-        make.arg("-s").arg("-C").arg(&root).args(target);
-        match make.output() {
-            Ok(o) if o.status.success() => {}
-            other => {
-                eprintln!("SKIPPED: the firmware cannot be built here: {other:?}");
-                return;
-            }
+    // Built by the e2e rig's helper: make, once, under its file lock.
+    let build = match shoal_e2e::firmware_build() {
+        Ok(b) => b,
+        Err(why) => {
+            eprintln!("SKIPPED: the firmware cannot be built here: {why}");
+            return;
         }
-    }
+    };
     let port = std::net::TcpListener::bind("127.0.0.1:0")
         .and_then(|l| l.local_addr())
         .unwrap()
@@ -287,7 +283,7 @@ async fn up_with_firmware_swims_emulated_nanos_and_stops_their_runners() {
     let mut child = Command::new(env!("CARGO_BIN_EXE_shoal"))
         .args(["up", "--sim", "2", "--http", &addr, "--no-zenoh-listen"])
         .arg("--firmware")
-        .arg(root.join("build/shoal_fish.elf"))
+        .arg(&build.elf)
         .env("RUST_LOG", "warn")
         .stdin(Stdio::null())
         .stdout(Stdio::piped())
