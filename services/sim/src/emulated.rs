@@ -635,8 +635,10 @@ impl Servo {
                 // clock jumped (a reset restarts Timer1), the horn held its
                 // angle over the missing frames.
                 let frames = match self.last_period_t {
+                    // A later line is at least one frame (a period right
+                    // after a reset can come early).
                     Some(prev) if t > prev => {
-                        ((t - prev) as f64 / PERIOD_CYCLES as f64).round() as u64
+                        (((t - prev) as f64 / PERIOD_CYCLES as f64).round() as u64).max(1)
                     }
                     Some(_) => 0, // not after the last: a stale or repeated line
                     None => 1,
