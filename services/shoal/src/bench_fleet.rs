@@ -28,7 +28,7 @@ const GROUPS: [&str; 5] = [
     "shoal-bridge",
     "shoal-twin",
     "shoal-missions",
-    "twin-checkpoints",
+    "twin-checkpoint", // the writer thread "twin-checkpoints", cut to 15 by the kernel
 ];
 
 fn runtime(name: &str, threads: usize) -> anyhow::Result<Runtime> {
