@@ -453,6 +453,48 @@ async fn a_restarted_missions_service_keeps_its_list_and_stops_what_a_crash_left
     // New missions get new ids, and go on as usual.
     let next = rig.submit(&[1], json!({"kind": "stop"})).await.unwrap();
     assert!(list.iter().all(|m| m.id != next[0].id));
+
+    // An e-stop's latch outlives a restart: still refused until a reset.
+    let latch = rig
+        .bridge_session
+        .declare_subscriber(rig.keys.missions_estop())
+        .await
+        .unwrap();
+    rig.bridge_session
+        .put(rig.keys.estop(), r#"{"source":"test","reason":"drill"}"#)
+        .await
+        .unwrap();
+    wait_for::<shoal_proto::messages::EstopLatch>(&latch, 3 * SECOND, |l| l.latched).await;
+    missions.stop().await;
+    let missions = rig.start_missions_in(Some(dir.path().to_path_buf())).await;
+    let swim =
+        json!({"kind": "swim", "frequency_hz": 1.0, "amplitude_deg": 20.0, "duration_s": 1.0});
+    let refused = rig.submit(&[1], swim.clone()).await.unwrap_err();
+    assert!(refused.to_string().contains("e-stopped"), "{refused}");
+    let replies = rig
+        .bridge_session
+        .get(rig.keys.missions_estop_reset())
+        .timeout(3 * SECOND)
+        .await
+        .unwrap();
+    let was: shoal_proto::messages::EstopLatch = serde_json::from_slice(
+        &replies
+            .recv_async()
+            .await
+            .unwrap()
+            .result()
+            .unwrap()
+            .payload()
+            .to_bytes(),
+    )
+    .unwrap();
+    assert!(
+        was.latched && was.reason.as_deref() == Some("drill"),
+        "{was:?}"
+    );
+    rig.submit(&[1], swim)
+        .await
+        .expect("accepted after the reset");
     missions.stop().await;
     rig.shutdown().await;
 }

@@ -11,9 +11,11 @@
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
-use shoal_proto::messages::Mission;
+use shoal_proto::messages::{EstopLatch, Mission};
 
 pub const FILE_NAME: &str = "missions.json";
+/// The e-stop latch, beside the journal.
+pub const LATCH_FILE_NAME: &str = "estop.json";
 
 #[derive(Debug, thiserror::Error)]
 pub enum JournalError {
@@ -91,6 +93,42 @@ impl Journal {
         })
     }
 
+    /// The e-stop latch kept beside the journal (`estop.json`), so a restarted
+    /// service stays latched; unlatched if there is none or it is unreadable
+    /// (said in the log: an unreadable latch file is moved aside like a journal).
+    pub fn load_latch(&self) -> EstopLatch {
+        let path = self.latch_path();
+        match std::fs::read(&path) {
+            Ok(b) => serde_json::from_slice(&b).unwrap_or_else(|e| {
+                let moved = path.with_extension("json.unreadable");
+                tracing::error!(
+                    "e-stop latch {} is not readable ({e}); moved to {}, starting LATCHED \
+                     to be safe: reset it once the fleet is checked",
+                    path.display(),
+                    moved.display()
+                );
+                let _ = std::fs::rename(&path, &moved);
+                EstopLatch {
+                    latched: true,
+                    source: Some("missions service".into()),
+                    reason: Some(format!("unreadable latch file {}", path.display())),
+                    since_s: None,
+                }
+            }),
+            Err(_) => EstopLatch::default(),
+        }
+    }
+
+    /// Keep the latch, atomically and durably (as the journal).
+    pub fn save_latch(&self, latch: &EstopLatch) -> Result<(), JournalError> {
+        let json = serde_json::to_vec(latch).unwrap_or_default();
+        write_durably(&self.latch_path(), &json)
+    }
+
+    fn latch_path(&self) -> PathBuf {
+        self.path.with_file_name(LATCH_FILE_NAME)
+    }
+
     /// Replace the journal with `missions`, atomically and durably: the data is
     /// synced before the rename, and the directory after it, so a power cut
     /// leaves either the old journal or the new one. (Blocking, on the caller's
@@ -101,17 +139,50 @@ impl Journal {
             source,
         };
         let json = serde_json::to_vec(missions).map_err(|e| io(std::io::Error::other(e)))?;
-        let tmp = self.path.with_extension("json.tmp");
-        let mut f = std::fs::File::create(&tmp).map_err(io)?;
-        f.write_all(&json).map_err(io)?;
-        f.sync_all().map_err(io)?;
-        std::fs::rename(&tmp, &self.path).map_err(io)?;
-        if let Some(dir) = self.path.parent() {
-            std::fs::File::open(dir)
-                .and_then(|d| d.sync_all())
-                .map_err(io)?;
-        }
-        Ok(())
+        write_durably(&self.path, &json)
+    }
+}
+
+/// A temporary file, synced, renamed over `path`, then the directory synced: a
+/// power cut leaves the old file or the new one.
+fn write_durably(path: &Path, bytes: &[u8]) -> Result<(), JournalError> {
+    let io = |source| JournalError::Io {
+        path: path.to_path_buf(),
+        source,
+    };
+    let tmp = path.with_extension("json.tmp");
+    let mut f = std::fs::File::create(&tmp).map_err(io)?;
+    f.write_all(bytes).map_err(io)?;
+    f.sync_all().map_err(io)?;
+    std::fs::rename(&tmp, path).map_err(io)?;
+    if let Some(dir) = path.parent() {
+        std::fs::File::open(dir)
+            .and_then(|d| d.sync_all())
+            .map_err(io)?;
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod latch_tests {
+    use super::*;
+
+    #[test]
+    fn the_latch_survives_a_restart_and_an_unreadable_one_latches() {
+        let dir = tempfile::tempdir().unwrap();
+        let j = Journal::open(dir.path()).unwrap();
+        assert!(!j.load_latch().latched, "no file: unlatched");
+        let l = EstopLatch {
+            latched: true,
+            source: Some("gateway".into()),
+            reason: Some("pump".into()),
+            since_s: Some(12.5),
+        };
+        j.save_latch(&l).unwrap();
+        assert_eq!(Journal::open(dir.path()).unwrap().load_latch(), l);
+        std::fs::write(dir.path().join(LATCH_FILE_NAME), b"{not json").unwrap();
+        assert!(j.load_latch().latched, "unreadable: latched, to be safe");
+        assert!(dir.path().join("estop.json.unreadable").exists());
     }
 }
 

@@ -230,6 +230,14 @@ pub async fn run(
         dirty: false,
         latch: EstopLatch::default(),
     };
+    // A latch survives a restart: the fleet stays e-stopped until a reset.
+    if let Some(j) = &ex.journal {
+        ex.latch = j.load_latch();
+        if ex.latch.latched {
+            tracing::warn!("the fleet is still e-stopped from before the restart: reset to go on");
+        }
+    }
+    ex.publish_latch().await;
     ex.recover(recovered).await;
     let mut tick = tokio::time::interval(ex.config.control_period);
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
@@ -777,8 +785,14 @@ impl Executor {
         self.publish(&mission).await;
     }
 
-    /// The latch on `{root}/missions/estop`, for the gateway and the dashboard.
+    /// The latch on `{root}/missions/estop`, for the gateway and the dashboard,
+    /// and beside the journal, for a restart.
     async fn publish_latch(&self) {
+        if let Some(j) = &self.journal {
+            if let Err(e) = j.save_latch(&self.latch) {
+                tracing::error!("cannot keep the e-stop latch: {e}");
+            }
+        }
         let key = self.config.keys.missions_estop();
         let json = serde_json::to_vec(&self.latch).unwrap_or_default();
         if let Err(e) = self
