@@ -11,7 +11,7 @@ use crate::zenoh_args::ZenohArgs;
 
 #[derive(Debug, clap::Args)]
 #[command(
-    after_help = "Examples:\n  shoal replay logs/shoal-*.mcap --listen tcp/127.0.0.1:7447 --no-multicast-scouting\n  shoal replay run.mcap --speed 4\n  shoal replay run.mcap --as-fast-as-possible\n  shoal replay run.mcap --twin        (no Zenoh: re-run the twin, compare)"
+    after_help = "Examples:\n  shoal replay logs/shoal-*.mcap --listen tcp/127.0.0.1:7447 --no-multicast-scouting\n  shoal replay run.mcap --speed 4 --connect tcp/127.0.0.1:7447\n  shoal replay run.mcap --as-fast-as-possible --connect tcp/127.0.0.1:7447\n  shoal replay run.mcap --twin        (no Zenoh: re-run the twin, compare)"
 )]
 pub struct ReplayArgs {
     /// MCAP files, replayed in the order given (rotated files sort by name).
