@@ -134,6 +134,28 @@ async fn a_wrong_key_is_rejected_and_counted() {
     rig.shutdown().await;
 }
 
+/// Command a servo angle, wait for its ack, and return the command's frame as
+/// the bridge sent it (from `radio/tx`, with its delimiter), to replay later.
+async fn acked_command_frame(rig: &Rig, tx: &shoal_e2e::Sub, servo_deg: f64) -> Vec<u8> {
+    let outcome = rig
+        .command(
+            1,
+            json!({"kind": "servo", "servo_deg": servo_deg}),
+            5 * SECOND,
+        )
+        .await;
+    assert_eq!(outcome.state, CmdState::Acked);
+    while let Ok(Ok(s)) = tokio::time::timeout(SECOND, tx.recv_async()).await {
+        let mut frame = s.payload().to_bytes().to_vec();
+        // The command frame is the longest the bridge sends (heartbeats are 17 bytes).
+        if frame.len() > 17 {
+            frame.push(0);
+            return frame;
+        }
+    }
+    panic!("no command frame on radio/tx");
+}
+
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn replayed_frames_are_rejected_both_ways() {
     let rig = Rig::start(1, ChannelConfig::default(), shoal_e2e::timing()).await;
@@ -143,21 +165,7 @@ async fn replayed_frames_are_rejected_both_ways() {
     wait_for::<LinkStatus>(&link, 5 * SECOND, |l| l.state == LinkState::Up).await;
 
     // Record a command going to the fish, and a frame coming from it.
-    let outcome = rig
-        .command(1, json!({"kind": "servo", "servo_deg": 5.0}), 5 * SECOND)
-        .await;
-    assert_eq!(outcome.state, CmdState::Acked);
-    let mut recorded_cmd = None;
-    while let Ok(Ok(s)) = tokio::time::timeout(SECOND, tx.recv_async()).await {
-        let frame = s.payload().to_bytes().to_vec();
-        // The command frame is the longest the bridge sends (heartbeats are 17 bytes).
-        if frame.len() > 17 {
-            recorded_cmd = Some(frame);
-            break;
-        }
-    }
-    let mut recorded_cmd = recorded_cmd.expect("the command frame on radio/tx");
-    recorded_cmd.push(0);
+    let recorded_cmd = acked_command_frame(&rig, &tx, 5.0).await;
     let mut recorded_rx = rx.recv_async().await.unwrap().payload().to_bytes().to_vec();
     recorded_rx.push(0);
 
@@ -655,20 +663,7 @@ async fn foreign_frames(kind: FishKind) {
     wait_for::<LinkStatus>(&link, 5 * SECOND, |l| l.state == LinkState::Up).await;
 
     // Record a command on its way to the fish (for the replay), then move on.
-    let outcome = rig
-        .command(1, json!({"kind": "servo", "servo_deg": 6.0}), 5 * SECOND)
-        .await;
-    assert_eq!(outcome.state, CmdState::Acked);
-    let mut recorded = None;
-    while let Ok(Ok(s)) = tokio::time::timeout(SECOND, tx.recv_async()).await {
-        let frame = s.payload().to_bytes().to_vec();
-        if frame.len() > 17 {
-            recorded = Some(frame);
-            break;
-        }
-    }
-    let mut replay = recorded.expect("the command frame on radio/tx");
-    replay.push(0);
+    let replay = acked_command_frame(&rig, &tx, 6.0).await;
     let outcome = rig
         .command(1, json!({"kind": "servo", "servo_deg": -6.0}), 5 * SECOND)
         .await;
@@ -783,10 +778,12 @@ async fn failsafe_on_link_loss(kind: FishKind) {
         "straight {} frames after the bridge stopped (stop took {stop_took:?}): {trace:?}",
         straight.0 - stopped_at
     );
-    // Not before the failsafe's second (less the bridge's last heartbeat,
-    // up to 250 ms before the stop), plus its blend.
+    // Not before the failsafe's second (less the bridge's last heartbeat, up to
+    // 250 ms before the stop). Its blend may already read straight (0.0 at the
+    // radio's 0.1 deg) before it ends, when it catches the swim near a zero
+    // crossing, so the blend's length is not counted here.
     assert!(
-        straight.0 - stopped_at >= 50 - 13 + 20,
+        straight.0 - stopped_at >= 50 - 13,
         "straightened too early: {} frames after the stop: {trace:?}",
         straight.0 - stopped_at
     );

@@ -100,7 +100,7 @@ async fn replay_twin_reproduces_the_recorded_twin_bit_for_bit() {
     let late_files = mcap_files(late_dir.path());
     assert!(late_files.len() >= 2, "{} rotated files", late_files.len());
     // The whole late log holds seconds of states after its first checkpoint;
-    // one 2 s file, at 1 Hz checkpoints, at least a few.
+    // one 2 s file may hold its checkpoint near its end: at least one state.
     for (what, files, enough) in [
         ("the late log", late_files.clone(), 20),
         ("one rotated file", vec![late_files[1].clone()], 1),
@@ -113,7 +113,7 @@ async fn replay_twin_reproduces_the_recorded_twin_bit_for_bit() {
                 f.fish, f.logged_states, f.identical
             );
             assert!(
-                f.compared > 10,
+                f.compared >= enough,
                 "{what}, fish {}: too few compared: {f:?}",
                 f.fish
             );

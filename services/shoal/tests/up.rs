@@ -21,6 +21,26 @@ struct Up {
     stderr: Arc<Mutex<String>>,
 }
 
+impl Up {
+    /// Keep `child` (spawned with piped stdout and stderr): its stderr is
+    /// collected for a failure report, its stdout handed back to read.
+    fn watch(mut child: Child) -> (Up, tokio::process::ChildStdout) {
+        let stdout = child.stdout.take().expect("stdout piped");
+        let stderr_pipe = child.stderr.take().expect("stderr piped");
+        let stderr = Arc::new(Mutex::new(String::new()));
+        let collected = stderr.clone();
+        tokio::spawn(async move {
+            let mut lines = BufReader::new(stderr_pipe).lines();
+            while let Ok(Some(l)) = lines.next_line().await {
+                let mut s = collected.lock().unwrap();
+                s.push_str(&l);
+                s.push('\n');
+            }
+        });
+        (Up { child, stderr }, stdout)
+    }
+}
+
 impl Drop for Up {
     fn drop(&mut self) {
         if std::thread::panicking() {
@@ -103,7 +123,7 @@ async fn up_serves_three_sim_fish_that_swim_and_stops_on_sigint() {
         .unwrap()
         .port();
     let addr = format!("127.0.0.1:{port}");
-    let mut child = Command::new(env!("CARGO_BIN_EXE_shoal"))
+    let child = Command::new(env!("CARGO_BIN_EXE_shoal"))
         .args(["up", "--sim", "3", "--http", &addr, "--no-zenoh-listen"])
         .env("RUST_LOG", "warn")
         .stdin(Stdio::null())
@@ -112,21 +132,7 @@ async fn up_serves_three_sim_fish_that_swim_and_stops_on_sigint() {
         .kill_on_drop(true)
         .spawn()
         .expect("shoal up starts");
-    let stdout = child.stdout.take().unwrap();
-    let stderr_pipe = child.stderr.take().unwrap();
-    let stderr = Arc::new(Mutex::new(String::new()));
-    let up = Up {
-        child,
-        stderr: stderr.clone(),
-    };
-    tokio::spawn(async move {
-        let mut lines = BufReader::new(stderr_pipe).lines();
-        while let Ok(Some(l)) = lines.next_line().await {
-            let mut s = stderr.lock().unwrap();
-            s.push_str(&l);
-            s.push('\n');
-        }
-    });
+    let (up, stdout) = Up::watch(child);
 
     // The dashboard line carries the operator token.
     let mut lines = BufReader::new(stdout).lines();
@@ -280,7 +286,7 @@ async fn up_with_firmware_swims_emulated_nanos_and_stops_their_runners() {
         .unwrap()
         .port();
     let addr = format!("127.0.0.1:{port}");
-    let mut child = Command::new(env!("CARGO_BIN_EXE_shoal"))
+    let child = Command::new(env!("CARGO_BIN_EXE_shoal"))
         .args(["up", "--sim", "2", "--http", &addr, "--no-zenoh-listen"])
         .arg("--firmware")
         .arg(&build.elf)
@@ -291,21 +297,7 @@ async fn up_with_firmware_swims_emulated_nanos_and_stops_their_runners() {
         .kill_on_drop(true)
         .spawn()
         .expect("shoal up starts");
-    let stdout = child.stdout.take().unwrap();
-    let stderr_pipe = child.stderr.take().unwrap();
-    let stderr = Arc::new(Mutex::new(String::new()));
-    let mut up = Up {
-        child,
-        stderr: stderr.clone(),
-    };
-    tokio::spawn(async move {
-        let mut lines = BufReader::new(stderr_pipe).lines();
-        while let Ok(Some(l)) = lines.next_line().await {
-            let mut s = stderr.lock().unwrap();
-            s.push_str(&l);
-            s.push('\n');
-        }
-    });
+    let (mut up, stdout) = Up::watch(child);
     let mut lines = BufReader::new(stdout).lines();
     let mut pids = Vec::new();
     let token = timeout(Duration::from_secs(30), async {
