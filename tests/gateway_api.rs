@@ -601,7 +601,7 @@ async fn fish_missions_validate_authorise_and_reach_the_missions_service() {
     // deg one would reach the wall, and the missions service refuses it).
     for body in [
         r#"{"kind":"turn","direction":"left","angle_deg":30}"#,
-        r#"{"kind":"goto","x_m":1.5,"y_m":0.5}"#,
+        r#"{"kind":"goto","x_m":1.0,"y_m":0.5}"#,
         r#"{"kind":"stop"}"#,
     ] {
         let r = h.post("/api/fish/2/missions", Some(OPERATOR), body).await;

@@ -202,6 +202,23 @@ impl Keys {
         format!("{}/fish/{}/twin/residual", self.root, id)
     }
 
+    /// `{root}/fish/{id}/twin/predict`: queryable of the twin service, a mission
+    /// flown ahead on the fish's live twin (`PredictRequest` -> `Prediction`).
+    pub fn twin_predict(&self, id: FishId) -> String {
+        format!("{}/fish/{}/twin/predict", self.root, id)
+    }
+
+    /// `{root}/fish/*/twin/predict`: the twin service's predict queryable.
+    pub fn every_twin_predict(&self) -> String {
+        format!("{}/fish/*/twin/predict", self.root)
+    }
+
+    /// The fish of a `twin/predict` key.
+    pub fn parse_twin_predict(&self, key: &str) -> Option<FishId> {
+        let id = self.fish_id_of(key)?;
+        (self.twin_predict(id) == key).then_some(id)
+    }
+
     /// `{root}/fish/{id}/twin/checkpoint`: the twin service's full state of one
     /// fish (JSON), ~1 Hz, so a restarted service resumes from a Zenoh storage.
     pub fn twin_checkpoint(&self, id: FishId) -> String {

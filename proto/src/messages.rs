@@ -355,7 +355,8 @@ pub struct Mission {
     #[serde(flatten)]
     pub request: MissionRequest,
     pub state: MissionState,
-    /// Why it failed or was aborted.
+    /// Why it failed or was aborted; on a success, a note (a swim the fence
+    /// cut short says so and why).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub reason: Option<String>,
     pub created_s: f64,
@@ -375,4 +376,102 @@ pub struct MissionSubmit {
     /// One fish, or several started together (a fleet mission).
     pub fish: Vec<FishId>,
     pub mission: MissionRequest,
+}
+
+/// `shoal/fish/{id}/twin/predict` query payload (contract): a mission to fly
+/// ahead on the fish's live twin. `POST /api/fish/{id}/predict` takes the
+/// mission alone (the same body as a mission) and the horizon as a query
+/// parameter.
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemas", derive(schemars::JsonSchema))]
+#[serde(deny_unknown_fields)]
+pub struct PredictRequest {
+    pub mission: MissionRequest,
+    /// Longest mission time flown (the coast to rest after it comes on top);
+    /// default 60 s, at most 600 s.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub horizon_s: Option<f64>,
+    /// The tank and margin to judge the flight against; default: the twin
+    /// service's own walls with the default 0.03 m margin.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tank: Option<crate::Tank>,
+}
+
+/// One instant of a predicted flight.
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemas", derive(schemars::JsonSchema))]
+pub struct PathPoint {
+    /// Seconds since the start of the flight.
+    pub t_s: f64,
+    pub x_m: f64,
+    pub y_m: f64,
+    /// The head's heading averaged over the last flapping cycle (the head
+    /// swings +-20 deg with each stroke), unwrapped, counter-clockwise from +x.
+    pub mean_heading_deg: f64,
+    pub speed_m_s: f64,
+}
+
+/// A point of the tank at a time of a flight.
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemas", derive(schemars::JsonSchema))]
+pub struct FlightEvent {
+    pub t_s: f64,
+    pub x_m: f64,
+    pub y_m: f64,
+}
+
+/// What the fence makes of a mission (contract).
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemas", derive(schemars::JsonSchema))]
+#[serde(tag = "verdict", rename_all = "snake_case")]
+pub enum FenceVerdict {
+    /// It keeps the fish's head the margin off every wall (or, from inside
+    /// the margin, no closer than it was), coast included.
+    Fits,
+    /// A swim that fits only shorter: it runs `duration_s` and stops, so that
+    /// its coast ends inside the margin.
+    CutShort { duration_s: f64, reason: String },
+    /// It does not fit; `advice` names a mission that does, if one was found.
+    Refused {
+        reason: String,
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        advice: Option<String>,
+    },
+}
+
+/// `shoal/fish/{id}/twin/predict` reply (contract): the mission flown from a
+/// clone of the fish's live twin (its state and parameters) with the missions'
+/// own controller in closed loop, in the twin's walls.
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemas", derive(schemars::JsonSchema))]
+pub struct Prediction {
+    pub fish: FishId,
+    /// "twin": from the fish's live twin; "rest": no twin state was at hand,
+    /// flown from rest at the fish's last pose.
+    pub from: String,
+    /// The twin's time and servo tick the flight starts from.
+    pub from_t_s: f64,
+    pub from_tick: u64,
+    /// 10 Hz, mission and coast, at most 2,000 points.
+    pub path: Vec<PathPoint>,
+    /// When the controller finished (None: still running at the horizon).
+    pub mission_end_s: Option<f64>,
+    /// "succeeded", "failed: why", or "running" at the horizon.
+    pub outcome: String,
+    /// At the end of the coast (at rest, or at the horizon).
+    pub end: PathPoint,
+    /// The first touch of a wall, if the twin predicts one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub first_contact: Option<FlightEvent>,
+    /// The head's least distance to a wall over the flight (m), and where.
+    pub least_clearance_m: f64,
+    pub least_clearance_at: FlightEvent,
+    pub fence: FenceVerdict,
+    /// What predicting cost on the twin service (ms).
+    pub compute_ms: f64,
 }

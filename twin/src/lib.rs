@@ -20,6 +20,7 @@
 //! - [`experiments`]: the figures of the paper, for `shoal model`.
 //! - [`design`]: the tail design procedure, Steps 1-3 of Section II.
 //! - [`spline`]: the smooth tail midline of Fig. 9(b).
+//! - [`walls`]: the tank's rigid walls and the body's contact with them.
 
 pub mod active;
 pub mod cycle;
@@ -34,7 +35,9 @@ pub mod servo;
 pub mod spline;
 pub mod tail;
 pub mod twin;
+pub mod walls;
 
 pub use gait::{Gait, GaitError, GaitGenerator, TurnDirection};
 pub use params::{ActiveBodyParams, FishParams, LeverArms, LoadModel, Mode, StiffnessModel};
 pub use twin::{BodyPoint, RigidBody, Twin, TwinState};
+pub use walls::{Touch, WallContact, Walls};

@@ -315,7 +315,7 @@ async fn submit(state: &AppState, sub: MissionSubmit) -> Result<Vec<Mission>, Pr
         (status = 401, description = "No or a wrong token", body = Problem, content_type = "application/problem+json"),
         (status = 403, description = "A viewer token", body = Problem, content_type = "application/problem+json"),
         (status = 404, description = "Fish never seen", body = Problem, content_type = "application/problem+json"),
-        (status = 409, description = "The twin predicts the mission would take the fish into a wall; says where", body = Problem, content_type = "application/problem+json"),
+        (status = 409, description = "The fence refuses it: the twin predicts the mission (its coast included) would bring the fish within the tank's margin of a wall; says where and what would fit. A swim that fits only shorter is not refused: it is created cut short, and says so in its reason when it succeeds", body = Problem, content_type = "application/problem+json"),
         (status = 503, description = "The missions service is not answering, or is stopping", body = Problem, content_type = "application/problem+json"),
     ))]
 pub async fn post_fish_mission(
@@ -352,6 +352,90 @@ pub async fn post_fish_mission(
             }
             r
         }
+        Err(p) => p.into_response(),
+    }
+}
+
+#[utoipa::path(post, path = "/api/fish/{id}/predict", tag = "missions",
+    params(("id" = u8, Path, description = "Fish id, 1..=250"),
+        ("horizon_s" = Option<f64>, Query, description = "Longest mission time flown (the coast to rest comes on top); default 60 s", minimum = 0.1, maximum = 600.0)),
+    request_body(content = shoal_proto::messages::MissionRequest, description = "The mission to fly ahead: the same body as a mission",
+        example = json!({"kind":"swim","frequency_hz":2,"amplitude_deg":40,"duration_s":10})),
+    responses(
+        (status = 200, description = "The mission flown ahead from the fish's live twin, and the fence's verdict; nothing is sent to the fish", body = shoal_proto::messages::Prediction),
+        (status = 400, description = "Malformed or out of range; names the field and value", body = Problem, content_type = "application/problem+json"),
+        (status = 401, description = "No or a wrong token (when reads need one)", body = Problem, content_type = "application/problem+json"),
+        (status = 404, description = "Fish never seen", body = Problem, content_type = "application/problem+json"),
+        (status = 409, description = "The twin service cannot predict for this fish (no twin yet)", body = Problem, content_type = "application/problem+json"),
+        (status = 503, description = "The twin service is not answering", body = Problem, content_type = "application/problem+json"),
+    ))]
+pub async fn post_fish_predict(
+    _: Reader,
+    State(state): State<AppState>,
+    Path(id): Path<String>,
+    RawQuery(query): RawQuery,
+    body: Bytes,
+) -> Response {
+    let result = async {
+        let id = known_fish(&state, &id)?;
+        let mut horizon_s = None;
+        for pair in query
+            .as_deref()
+            .unwrap_or("")
+            .split('&')
+            .filter(|p| !p.is_empty())
+        {
+            let (k, v) = pair.split_once('=').unwrap_or((pair, ""));
+            let shown: String = v.chars().take(40).collect();
+            match k {
+                "horizon_s" => match v.parse::<f64>() {
+                    Ok(h) if h.is_finite() && (0.1..=600.0).contains(&h) => horizon_s = Some(h),
+                    _ => {
+                        return Err(Problem::bad_request(format!(
+                            "horizon_s = {shown} is out of range: a number of seconds, 0.1..=600"
+                        ))
+                        .field("horizon_s")
+                        .value(shown))
+                    }
+                },
+                other => {
+                    return Err(Problem::bad_request(format!(
+                        "{} is not a parameter of /api/fish/{{id}}/predict: use horizon_s=",
+                        other.chars().take(40).collect::<String>()
+                    ))
+                    .field(other.chars().take(40).collect::<String>()))
+                }
+            }
+        }
+        let v = validate::json_body(&body)?;
+        let tank = state.tank().0;
+        let mission = validate::mission(&v, "", &tank)?;
+        let request = shoal_proto::messages::PredictRequest {
+            mission,
+            horizon_s,
+            tank: Some(tank),
+        };
+        let payload = serde_json::to_vec(&request)
+            .map_err(|e| Problem::new(StatusCode::INTERNAL_SERVER_ERROR, e.to_string()))?;
+        let inner = &state.inner;
+        let bytes = crate::missions::query_service(
+            &inner.session,
+            "the twin service",
+            &inner.config.keys.twin_predict(id),
+            Some(payload),
+            inner.config.missions_timeout,
+        )
+        .await?;
+        serde_json::from_slice::<shoal_proto::messages::Prediction>(&bytes).map_err(|e| {
+            Problem::new(
+                StatusCode::BAD_GATEWAY,
+                format!("the twin service's answer is not a prediction: {e}"),
+            )
+        })
+    }
+    .await;
+    match result {
+        Ok(p) => json_response(StatusCode::OK, &p),
         Err(p) => p.into_response(),
     }
 }

@@ -347,6 +347,7 @@ pub fn app(state: AppState) -> Router {
         .route("/api/fish/{id}", get(api::get_fish))
         .route("/api/fish/{id}/twin", get(api::get_twin))
         .route("/api/fish/{id}/missions", post(api::post_fish_mission))
+        .route("/api/fish/{id}/predict", post(api::post_fish_predict))
         .route("/api/missions", get(api::list_missions))
         .route(
             "/api/missions/{mission_id}",

@@ -32,6 +32,17 @@ async fn query(
     payload: Option<Vec<u8>>,
     timeout: Duration,
 ) -> Result<Vec<u8>, Problem> {
+    query_service(session, "the missions service", selector, payload, timeout).await
+}
+
+/// [`query`] of any service (`who` names it in the errors).
+pub async fn query_service(
+    session: &Session,
+    who: &str,
+    selector: &str,
+    payload: Option<Vec<u8>>,
+    timeout: Duration,
+) -> Result<Vec<u8>, Problem> {
     let mut get = session.get(selector).timeout(timeout);
     if let Some(p) = payload {
         get = get.payload(p).encoding(Encoding::APPLICATION_JSON);
@@ -45,7 +56,7 @@ async fn query(
     let key = selector.split('?').next().unwrap_or(selector);
     let Ok(reply) = replies.recv_async().await else {
         return Err(Problem::unavailable(format!(
-            "the missions service did not answer on {key} within {:.1} s: is it running?",
+            "{who} did not answer on {key} within {:.1} s: is it running?",
             timeout.as_secs_f64()
         )));
     };
@@ -66,10 +77,18 @@ async fn query(
                     }
                     p
                 }
+                // The twin service refuses in plain words.
+                Err(_) if who != "the missions service" => Problem::new(
+                    StatusCode::CONFLICT,
+                    String::from_utf8_lossy(&bytes)
+                        .chars()
+                        .take(500)
+                        .collect::<String>(),
+                ),
                 Err(_) => Problem::new(
                     StatusCode::BAD_GATEWAY,
                     format!(
-                        "the missions service refused with an unreadable answer: {}",
+                        "{who} refused with an unreadable answer: {}",
                         String::from_utf8_lossy(&bytes)
                             .chars()
                             .take(200)

@@ -7,9 +7,11 @@
 //! queued -> running -> succeeded | failed | aborted, with a reason. A new mission
 //! for a fish replaces (aborts) its running one. Link loss and the geofence (the
 //! tank walls) fail a mission and stop the fish. Out-of-range requests are refused
-//! with an error naming the field and the limit; a turn, goto or bounded swim
-//! the twin predicts would take the fish into a wall is refused (409) before
-//! any command goes out (`predict`).
+//! with an error naming the field and the limit. Every mission is first flown
+//! ahead on the fish's live twin (the twin service's `twin/predict`) and judged
+//! by the fence (`shoal_pilot::fence`): a swim whose coast would reach the
+//! tank's margin is cut short (and succeeds, saying so); a turn or goto that
+//! would is refused (409) with advice, before any command goes out.
 //!
 //! On Zenoh: queryables `shoal/missions/new` (payload `MissionSubmit`, reply the
 //! created missions or an error `{"error","field","status"}`), `shoal/missions/list`
@@ -18,12 +20,13 @@
 //! `shoal/fish/{id}/cmd`, so a mission is "running" once the fish acked it.
 //!
 //! # Layout
-//! - [`control`]: pure controllers, tested in closed loop against the twin.
+//! - `shoal_pilot` (its own crate): the pure controllers, the predictor and
+//!   the fence, shared with the twin service.
 //! - [`validate`]: limits and the tank; errors that name the field.
 //! - [`service`]: the executor and its Zenoh endpoints; `run(config, session, shutdown)`.
 //! - [`journal`]: the missions on disk, for restarts.
-//! - [`predict`]: a mission flown ahead on the twin (closed loop), to refuse
-//!   one that would drive the fish into a wall.
+//! - [`prediction`]: the fence's question to the twin service, and the
+//!   fallback from rest when no twin answers.
 //!
 //! # Known limitations
 //! - Without a state directory, mission state lives in memory: a restarted
@@ -35,12 +38,11 @@
 //! - Turn corrections use a gain table measured on the calibrated twin; a real
 //!   fish that turns very differently needs more corrective beats (up to 5 extra).
 
-pub mod control;
 pub mod journal;
-pub mod predict;
+pub mod prediction;
 pub mod service;
 pub mod validate;
 
-pub use control::ControlParams;
 pub use service::{command, run, MissionsConfig, MissionsServiceError};
+pub use shoal_pilot::ControlParams;
 pub use validate::{MissionError, Tank};

@@ -20,10 +20,11 @@ use tokio_util::sync::CancellationToken;
 use zenoh::bytes::Encoding;
 use zenoh::Session;
 
-use crate::control::{ControlParams, Controller, Pose, Step};
 use crate::journal::{Journal, JournalError};
-use crate::predict;
+use crate::prediction;
 use crate::validate::{validate, MissionError, Tank};
+use shoal_pilot::{ControlParams, Controller, Pose, Step};
+use shoal_proto::messages::FenceVerdict;
 
 #[derive(Debug, Clone)]
 pub struct MissionsConfig {
@@ -43,10 +44,14 @@ pub struct MissionsConfig {
     /// Keep the missions here (`missions.json`), so a restart still lists them
     /// and stops the fish a crash left on a mission. None: in memory only.
     pub state_dir: Option<PathBuf>,
-    /// Fly each turn, goto and bounded swim on the twin first (`predict.rs`),
-    /// from rest at the fish's pose, and refuse it (409) if the twin's head or
-    /// nose would pass a wall by more than this. None: no prediction.
-    pub refuse_beyond_wall_m: Option<f64>,
+    /// Judge every mission by the fence first (`shoal_pilot::fence`): flown
+    /// on the fish's live twin, a swim that would bring the head within the
+    /// tank's margin of a wall is cut short, a turn or goto refused (409).
+    /// False: no prediction, only the geofence on the running mission.
+    pub fence: bool,
+    /// How long to wait for the twin service's prediction before flying the
+    /// mission here from rest at the fish's pose.
+    pub predict_timeout: Duration,
 }
 
 impl Default for MissionsConfig {
@@ -61,7 +66,8 @@ impl Default for MissionsConfig {
             cmd_timeout: Duration::from_secs(8),
             history: 1000,
             state_dir: None,
-            refuse_beyond_wall_m: Some(0.02),
+            fence: true,
+            predict_timeout: Duration::from_millis(800),
         }
     }
 }
@@ -123,6 +129,8 @@ struct Active {
     ctl: Controller,
     /// Last gait sent, so a final stop is not sent twice.
     last_sent: Option<Gait>,
+    /// Said when it succeeds (a swim the fence cut short says so).
+    note: Option<String>,
 }
 
 struct Executor {
@@ -654,13 +662,13 @@ impl Executor {
                 ));
             }
         }
-        self.predict_walls(&submit)?;
+        let cuts = self.fence(&submit).await?;
         let group =
             (submit.fish.len() > 1).then(|| format!("g{}-{}", self.id_prefix, self.next_id));
         let now = now_s();
         let mut created = Vec::new();
         let mut first_commands = Vec::new();
-        for &fish in &submit.fish {
+        for (&fish, cut) in submit.fish.iter().zip(cuts) {
             let id = format!("m{}-{}", self.id_prefix, self.next_id);
             self.next_id += 1;
             // A new mission for a fish replaces its running one.
@@ -683,13 +691,19 @@ impl Executor {
                 ended_s: None,
                 group: group.clone(),
             };
-            let ctl = Controller::new(submit.mission, self.config.control);
+            // A swim the fence cut short runs the shorter duration.
+            let (run, note) = match cut {
+                Some((run, note)) => (run, Some(note)),
+                None => (submit.mission, None),
+            };
+            let ctl = Controller::new(run, self.config.control);
             let first = ctl.first_gait();
             self.active.insert(
                 id.clone(),
                 Active {
                     ctl,
                     last_sent: None,
+                    note,
                 },
             );
             self.fish.entry(fish).or_default().active = Some(id.clone());
@@ -707,63 +721,93 @@ impl Executor {
         Ok(created)
     }
 
-    /// Refuse a mission the twin says would take a fish into a wall: fly it
-    /// ahead, from rest at the fish's freshest pose (a fish with none is not
-    /// checked), with the executor's own controller.
-    fn predict_walls(&self, submit: &MissionSubmit) -> Result<(), MissionError> {
-        let Some(tolerance) = self.config.refuse_beyond_wall_m else {
-            return Ok(());
-        };
-        let max_s = match submit.mission {
-            MissionRequest::Turn { .. } => 30.0,
-            MissionRequest::Goto { .. } => 60.0,
-            MissionRequest::Swim {
-                duration_s: Some(d),
-                ..
-            } => d + 1.0,
-            MissionRequest::Swim {
-                distance_m: Some(_),
-                ..
-            } => 60.0,
-            // Open-ended swims and stops: nothing to fly ahead.
-            _ => return Ok(()),
-        };
-        let params = shoal_twin::FishParams::default();
-        let tank = (self.config.tank.length_m, self.config.tank.width_m);
-        for &fish in &submit.fish {
-            let Some(start) = self.pose(fish) else {
-                continue;
-            };
-            let exit = predict::first_exit(
+    /// The fence (`shoal_pilot::fence`) on every fish of a submission, each
+    /// flown from its live twin (the twin service's prediction, all fish at
+    /// once), or from rest at its pose if no twin answers (a fish with neither
+    /// is not judged). Returns, per fish, the cut-short swim it must run
+    /// instead and why; or the refusal, with the fence's advice.
+    async fn fence(
+        &self,
+        submit: &MissionSubmit,
+    ) -> Result<Vec<Option<(MissionRequest, String)>>, MissionError> {
+        let none = || submit.fish.iter().map(|_| None).collect();
+        if !self.config.fence || matches!(submit.mission, MissionRequest::Stop) {
+            return Ok(none());
+        }
+        let asks = submit.fish.iter().map(|&fish| {
+            prediction::ask_twin(
+                &self.session,
+                &self.config.keys,
+                fish,
                 submit.mission,
-                start,
-                self.config.control,
-                &params,
-                tank,
-                tolerance,
-                max_s,
+                self.config.tank,
+                self.config.predict_timeout,
             )
-            .map_err(|e| MissionError::bad("mission", format!("cannot fly it on the twin: {e}")))?;
-            if let Some(e) = exit {
-                return Err(MissionError::conflict(
-                    "fish",
-                    format!(
-                        "the twin predicts fish {fish} would reach the wall at ({:.2}, {:.2}) m \
-                         {:.1} s into this mission, from ({:.2}, {:.2}) m heading {:.0} deg \
-                         (the tank is {} x {} m); move it away from the wall first",
-                        e.x_m,
-                        e.y_m,
-                        e.t_s,
-                        start.x_m,
-                        start.y_m,
-                        start.heading_deg,
-                        tank.0,
-                        tank.1
-                    ),
-                ));
+        });
+        let answers = futures::future::join_all(asks).await;
+        let mut cuts = Vec::new();
+        for (&fish, answer) in submit.fish.iter().zip(answers) {
+            let verdict = match answer {
+                Ok(p) => p.fence,
+                Err(why) => {
+                    let Some(pose) = self.pose(fish) else {
+                        tracing::warn!("fish {fish}: {why}; no pose either, so not judged");
+                        cuts.push(None);
+                        continue;
+                    };
+                    tracing::warn!("fish {fish}: {why}; judged from rest at its pose");
+                    prediction::from_rest(
+                        pose,
+                        submit.mission,
+                        &self.config.tank,
+                        self.config.control,
+                    )
+                    .map_err(|e| MissionError::bad("mission", format!("cannot fly it: {e}")))?
+                }
+            };
+            match verdict {
+                FenceVerdict::Fits => cuts.push(None),
+                FenceVerdict::CutShort { duration_s, reason } => {
+                    let MissionRequest::Swim {
+                        frequency_hz,
+                        amplitude_deg,
+                        bias_deg,
+                        distance_m,
+                        ..
+                    } = submit.mission
+                    else {
+                        return Err(MissionError::conflict(
+                            "mission",
+                            format!("fish {fish}: the fence cut short a mission that is not a swim: {reason}"),
+                        ));
+                    };
+                    let run = MissionRequest::Swim {
+                        frequency_hz,
+                        amplitude_deg,
+                        bias_deg,
+                        duration_s: Some(duration_s),
+                        distance_m,
+                    };
+                    cuts.push(Some((run, format!("fish {fish}: {reason}"))));
+                }
+                FenceVerdict::Refused { reason, advice } => {
+                    let t = &self.config.tank;
+                    return Err(MissionError::conflict(
+                        "fish",
+                        format!(
+                            "fish {fish}: {reason} (the tank is {} x {} m, margin {} m); {}",
+                            t.length_m,
+                            t.width_m,
+                            t.margin_m,
+                            advice.unwrap_or_else(|| {
+                                "no turn or goto was found that fits from here: stop the fish and let it come to rest".into()
+                            })
+                        ),
+                    ));
+                }
             }
         }
-        Ok(())
+        Ok(cuts)
     }
 
     async fn insert(&mut self, mission: Mission) {
@@ -950,7 +994,8 @@ impl Executor {
                 Step::Run(Some(gait)) => self.send(&id, fish, gait, false),
                 Step::Done(gait) => {
                     let resend = active.last_sent != Some(gait);
-                    self.finish(&id, MissionState::Succeeded, None).await;
+                    let note = active.note.take();
+                    self.finish(&id, MissionState::Succeeded, note).await;
                     if resend {
                         self.send(&id, fish, gait, false);
                     }

@@ -129,8 +129,9 @@ pub async fn run(args: SimArgs, shutdown: CancellationToken) -> anyhow::Result<(
     let tank = Tank {
         length_m: args.tank_length_m,
         width_m: args.tank_width_m,
+        ..Tank::default()
     };
-    if let Err(e) = tank.validate() {
+    if let Err(e) = shoal_sim::walls_of(&tank).validate() {
         bail!("--tank-length-m / --tank-width-m: {e}");
     }
     let port_dir = args

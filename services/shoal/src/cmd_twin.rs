@@ -29,6 +29,17 @@ pub struct TwinArgs {
     /// (`shoal/fish/{id}/observed`) sees the fish before it swims.
     #[arg(long)]
     pub no_start_from_observed: bool,
+    /// Tank length along x, m: the walls each twin is held in (the same tank
+    /// as the missions service's and the simulated world's).
+    #[arg(long, default_value_t = 2.0)]
+    pub tank_length_m: f64,
+    /// Tank width along y, m.
+    #[arg(long, default_value_t = 1.0)]
+    pub tank_width_m: f64,
+    /// Twins in open water: no walls (for a fish in a pool far larger than its
+    /// swims).
+    #[arg(long)]
+    pub no_walls: bool,
     #[command(flatten)]
     pub zenoh: ZenohArgs,
 }
@@ -54,6 +65,19 @@ pub async fn run(args: TwinArgs, shutdown: CancellationToken) -> anyhow::Result<
         ..TwinConfig::default()
     };
     config.options.start_from_observed = !args.no_start_from_observed;
+    config.options.walls = if args.no_walls {
+        None
+    } else {
+        let walls = shoal_twin::Walls::new(args.tank_length_m, args.tank_width_m);
+        walls.validate().map_err(|e| {
+            anyhow::anyhow!(
+                "{}",
+                e.replace("tank length_m ", "--tank-length-m ")
+                    .replace("tank width_m ", "--tank-width-m ")
+            )
+        })?;
+        Some(walls)
+    };
     if let Some(path) = &args.params {
         config.params = load_params(path)?;
     }

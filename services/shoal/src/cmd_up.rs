@@ -129,10 +129,7 @@ pub async fn run(args: UpArgs, shutdown: CancellationToken) -> anyhow::Result<()
         firmware: FirmwareConfig::default(),
         emulator,
         // The simulated world's walls are the missions service's tank.
-        tank: shoal_sim::Tank {
-            length_m: MissionsConfig::default().tank.length_m,
-            width_m: MissionsConfig::default().tank.width_m,
-        },
+        tank: MissionsConfig::default().tank,
         seed: 1,
     };
     let fish = shoal_sim::start(&sim, Some(&session), &shutdown).await?;
@@ -154,6 +151,8 @@ pub async fn run(args: UpArgs, shutdown: CancellationToken) -> anyhow::Result<()
     let s = session.clone();
     let stop = shutdown.clone();
     let mut twin = TwinConfig::default();
+    // The twins are held in the walls the simulated fish swim in.
+    twin.options.walls = Some(shoal_sim::walls_of(&sim.tank));
     for id in &ids {
         let (x_m, y_m) = shoal_sim::start_position(id.get(), args.sim, &sim.tank);
         twin.start_poses.insert(

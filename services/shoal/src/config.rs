@@ -17,7 +17,7 @@
 //! config_file = "/etc/shoal/zenoh-client.json5"
 //! [bridge]
 //! fleet_file = "/etc/shoal/fleet.toml"
-//! [tank]                       # missions: the geofence; sim: the walls
+//! [tank]                       # missions: the geofence; sim, twin: the walls
 //! length_m = 2.0
 //! width_m = 1.0
 //! margin_m = 0.03
@@ -228,6 +228,16 @@ impl ShoalConfig {
                 }
             }
             "twin" => {
+                // The twins are held in the missions' tank's walls.
+                let t = &self.tank;
+                for (flag, v) in [
+                    ("--tank-length-m", t.length_m),
+                    ("--tank-width-m", t.width_m),
+                ] {
+                    if let Some(v) = v {
+                        one(flag, v.to_string());
+                    }
+                }
                 if let Some(d) = &self.twin.state_dir {
                     one("--state-dir", d.display().to_string());
                 }

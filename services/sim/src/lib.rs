@@ -28,8 +28,6 @@
 //!   beating against a wall pushes the whole fish off instead of bending), and
 //!   the fish's outline is its midline widened to the head's width along the
 //!   head and active body (see [`physics`]).
-//! - [`Tank`] is the sim's own type with the missions' default; it should move
-//!   to shoal-proto so that the tank has one type as well as one source.
 //! - The channel is half duplex like the APC220 (the directions take turns on
 //!   one frequency, 2 ms to turn round, an assumption), but the radios never
 //!   collide: each listens before it talks. A real pair can garble two frames
@@ -59,7 +57,8 @@ pub use emulated::{
 };
 pub use firmware::FirmwareConfig;
 pub use fish::{Control, SimFishConfig, SimFishHandle, SimStatus, Tracker};
-pub use physics::{PhysicsConfig, ServoError, Tank, TruePose, WallContact};
+pub use physics::{PhysicsConfig, ServoError, TruePose};
+pub use shoal_proto::Tank;
 
 /// `shoal sim`: how many fish, where to put their ports and the fleet file.
 #[derive(Debug, Clone)]
@@ -112,6 +111,12 @@ pub fn random_key() -> FishKey {
     let mut k = [0u8; 32];
     rand::Rng::fill(&mut rand::rngs::OsRng, &mut k);
     FishKey::from_bytes(k)
+}
+
+/// The walls of `tank` (its geofence margin is the missions' business, not
+/// the water's).
+pub fn walls_of(tank: &Tank) -> shoal_twin::Walls {
+    shoal_twin::Walls::new(tank.length_m, tank.width_m)
 }
 
 /// Where fish `n` of `count` starts: spread across the width of the tank at
@@ -194,6 +199,7 @@ pub async fn start(
         return Err(SimError::Count(config.count));
     }
     config.tank.validate().map_err(SimError::Tank)?;
+    walls_of(&config.tank).validate().map_err(SimError::Tank)?;
     if let Some(emu) = &config.emulator {
         emu.check()?;
     }
@@ -241,7 +247,7 @@ async fn start_each(
         let physics = PhysicsConfig {
             start_x_m,
             start_y_m,
-            tank: Some(config.tank),
+            walls: Some(walls_of(&config.tank)),
             ..PhysicsConfig::default()
         };
         let handle = match &config.emulator {

@@ -15,14 +15,9 @@
 //!   flap, and flapping makes thrust (an idle fish crept ~0.8 m in 2 minutes; see
 //!   the test `white_servo_noise_makes_an_idle_fish_swim`). With a static error
 //!   an idle fish holds a slightly bent tail and stays put.
-//! - **Walls** ([`Tank`], [`WallContact`]): rigid, no penetration. After every
-//!   twin step the fish's outline (the twin's midline points, the head widened
-//!   to its elliptic plan) is checked against the four walls; a point that went
-//!   through is pushed back out (the whole fish translates by the depth), and a
-//!   contact impulse on the fish + entrained water (the twin's generalised mass
-//!   matrix, so a push at the nose, off the centre of mass, also turns the fish)
-//!   removes the contact point's inward velocity (restitution 0 by default) and
-//!   applies Coulomb friction along the wall. A fish that touches no wall is not
+//! - **Walls** ([`Walls`]): the twin crate's rigid walls
+//!   (`shoal_twin::walls`), resolved after every step, the same model the twin
+//!   service and the mission predictor use. A fish that touches no wall is not
 //!   touched at all: bit for bit the fish without walls.
 //! - **Camera**: the tracker reports the true pose with noise.
 //!
@@ -32,66 +27,7 @@
 
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
-use shoal_twin::{FishParams, RigidBody, Twin};
-
-/// The tank's walls: x in `0..length_m`, y in `0..width_m`, the tank frame the
-/// missions service and the tracker use. The same default as the missions'
-/// `Tank` (`services/missions/src/validate.rs`), which adds the geofence margin;
-/// both should become one type in shoal-proto (the tank is configuration that
-/// DESIGN §7a wants from one source).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Tank {
-    pub length_m: f64,
-    pub width_m: f64,
-}
-
-impl Default for Tank {
-    /// The paper's tank, 2 m x 1 m.
-    fn default() -> Self {
-        Self {
-            length_m: 2.0,
-            width_m: 1.0,
-        }
-    }
-}
-
-impl Tank {
-    /// Refuse a tank no fish fits in or that is not a number, naming the value.
-    pub fn validate(&self) -> Result<(), String> {
-        for (name, v) in [("length_m", self.length_m), ("width_m", self.width_m)] {
-            if !(v.is_finite() && (0.5..=100.0).contains(&v)) {
-                return Err(format!(
-                    "tank {name} {v} is out of range: a simulated tank is 0.5..=100 m (a fish is 0.31 m long)"
-                ));
-            }
-        }
-        Ok(())
-    }
-
-    pub fn contains(&self, x_m: f64, y_m: f64) -> bool {
-        (0.0..=self.length_m).contains(&x_m) && (0.0..=self.width_m).contains(&y_m)
-    }
-}
-
-/// How the fish's body meets a wall.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct WallContact {
-    /// Coulomb friction coefficient along the wall. Assumed 0.3: a wet silicone
-    /// skin and a 3D-printed head on glass or acrylic.
-    pub friction: f64,
-    /// Coefficient of restitution of the contact point's normal velocity. 0: a
-    /// soft-skinned fish with water around it does not bounce measurably.
-    pub restitution: f64,
-}
-
-impl Default for WallContact {
-    fn default() -> Self {
-        Self {
-            friction: 0.3,
-            restitution: 0.0,
-        }
-    }
-}
+use shoal_twin::{FishParams, Twin, Walls};
 
 /// How the servo's horn differs from the commanded angle (see the module docs).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -126,9 +62,9 @@ pub struct PhysicsConfig {
     pub params: FishParams,
     /// The servo's errors.
     pub servo: ServoError,
-    /// The tank's walls; None: an unbounded plane (for comparisons).
-    pub tank: Option<Tank>,
-    pub contact: WallContact,
+    /// The tank's walls and how the body meets them; None: an unbounded plane
+    /// (for comparisons).
+    pub walls: Option<Walls>,
     /// Where the fish starts (matches the twin service's default start pose).
     pub start_x_m: f64,
     pub start_y_m: f64,
@@ -152,8 +88,7 @@ impl Default for PhysicsConfig {
         Self {
             params,
             servo: ServoError::default(),
-            tank: Some(Tank::default()),
-            contact: WallContact::default(),
+            walls: Some(Walls::default()),
             start_x_m: 0.3,
             start_y_m: 0.5,
             start_heading_deg: 0.0,
@@ -177,19 +112,6 @@ impl PhysicsConfig {
                 return Err(format!("{name} {v} is out of range: 0..=10 deg"));
             }
         }
-        let c = &self.contact;
-        if !(c.friction.is_finite() && (0.0..=2.0).contains(&c.friction)) {
-            return Err(format!(
-                "wall friction {} is out of range: 0..=2",
-                c.friction
-            ));
-        }
-        if !(c.restitution.is_finite() && (0.0..=1.0).contains(&c.restitution)) {
-            return Err(format!(
-                "wall restitution {} is out of range: 0..=1",
-                c.restitution
-            ));
-        }
         for (name, v) in [
             ("start_x_m", self.start_x_m),
             ("start_y_m", self.start_y_m),
@@ -199,7 +121,7 @@ impl PhysicsConfig {
                 return Err(format!("{name} {v} is not a number"));
             }
         }
-        if let Some(t) = &self.tank {
+        if let Some(t) = &self.walls {
             t.validate()?;
             if !t.contains(self.start_x_m, self.start_y_m) {
                 return Err(format!(
@@ -247,33 +169,6 @@ struct ServoHold {
     error_deg: f64,
 }
 
-/// One point of the fish's outline: a point of its midline (body frame) with
-/// the radius of the body around it, and the velocity the change of shape gives
-/// it.
-#[derive(Debug, Clone, Copy)]
-struct OutlinePoint {
-    body_m: [f64; 2],
-    shape_velocity_m_s: [f64; 2],
-    radius_m: f64,
-}
-
-/// A point of the fish touching a wall, in the body frame.
-#[derive(Debug, Clone, Copy)]
-struct Contact {
-    /// Where the body touches the wall (the outline's circle's point nearest it).
-    r: [f64; 2],
-    /// Normal into the tank, and the tangent along the wall.
-    n: [f64; 2],
-    t: [f64; 2],
-    shape_velocity_m_s: [f64; 2],
-    /// Velocity changes M^-1 g of unit pushes along n and along t at r (g
-    /// their generalised impulses), and the effective inverse masses g . M^-1 g.
-    dn: [f64; 3],
-    dt: [f64; 3],
-    kn: f64,
-    kt: f64,
-}
-
 pub struct Physics {
     twin: Twin,
     /// The body's time when the simulation started (after settling the servo).
@@ -282,9 +177,6 @@ pub struct Physics {
     servo: ServoHold,
     servo_rng: StdRng,
     camera_rng: StdRng,
-    /// Half the body's width along the head and active body (m): the outline's
-    /// radius around their midline points.
-    half_width_m: f64,
     wall_contact: bool,
 }
 
@@ -296,31 +188,9 @@ fn normal(rng: &mut StdRng) -> f64 {
     (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
 }
 
-/// Points of the rigid head between the nose and O' that widen the outline to
-/// the head's elliptic plan (fractions of the head length ahead of O'); the
-/// nose itself and O' are midline points of the twin.
-const HEAD_OUTLINE: [f64; 3] = [0.3, 0.6, 0.85];
-
 /// Servo frames (50 Hz) the body settles on its servo's held position before
 /// it is put in the tank: 5 s, long after the servo and the tail are still.
 const SETTLE_FRAMES: usize = 250;
-
-/// Sequential-impulse sweeps over the contacts of one step. A step has at most
-/// a handful of contacts (a corner, or the head and tail on one wall); 20 sweeps
-/// converge them to well under a micrometre per second.
-const CONTACT_SWEEPS: usize = 20;
-
-/// A point within this of a wall after the push back counts as touching it (the
-/// depth it went in is removed exactly, so the deepest point is at the wall;
-/// the others that went in are inside by the difference).
-const CONTACT_SKIN_M: f64 = 5e-4;
-
-/// See `resolve_walls`: a nanometre.
-const PUSH_EXTRA_M: f64 = 1e-9;
-
-/// Below this normal speed into a wall there is no bounce (restitution of a
-/// resting contact would make it chatter).
-const BOUNCE_MIN_M_S: f64 = 0.005;
 
 impl Physics {
     pub fn new(config: PhysicsConfig, seed: u64) -> Result<Self, String> {
@@ -349,14 +219,12 @@ impl Physics {
             twin.set_pose(config.start_x_m, config.start_y_m, config.start_heading_deg);
             t0_s = twin.state().t_s;
         }
-        let half_width_m = 0.5 * config.params.body.head_width_m;
         let mut p = Self {
             twin,
             t0_s,
             servo,
             servo_rng,
             camera_rng,
-            half_width_m,
             wall_contact: false,
             config,
         };
@@ -422,176 +290,14 @@ impl Physics {
         &self.config
     }
 
-    /// The fish's outline: the twin's midline points (nose, O', the active
-    /// body's joints, the tail's), with half the head's width around O' and
-    /// the active body (the skin over the vertebrae is about as wide as the
-    /// head) and none around the nose and the tail (a thin silicone fin), plus
-    /// points of the rigid head's elliptic plan between nose and O'.
-    fn outline(&self) -> Vec<OutlinePoint> {
-        let points = self.twin.body_points();
-        let vertebrae = self.config.params.active_body.vertebrae as usize;
-        let head_length = self.config.params.head_length_m();
-        let w = self.half_width_m;
-        let mut out: Vec<OutlinePoint> = points
-            .iter()
-            .enumerate()
-            .map(|(i, p)| OutlinePoint {
-                body_m: p.body_m,
-                shape_velocity_m_s: p.shape_velocity_m_s,
-                // 0: nose; 1..=vertebrae+1: O' and the joints; then the tail.
-                radius_m: if (1..=vertebrae + 1).contains(&i) {
-                    w
-                } else {
-                    0.0
-                },
-            })
-            .collect();
-        out.extend(HEAD_OUTLINE.iter().map(|f| OutlinePoint {
-            body_m: [f * head_length, 0.0],
-            shape_velocity_m_s: [0.0, 0.0],
-            radius_m: w * (1.0 - f * f).sqrt(),
-        }));
-        out
-    }
-
-    /// Keep the fish inside the tank: push back out what went through a wall and
-    /// take the contact impulse (see the module docs). Returns whether any wall
-    /// touched the fish; when none did, nothing was changed.
+    /// Keep the fish inside the tank (`shoal_twin::walls`). Returns whether
+    /// any wall touched the fish; when none did, nothing was changed.
     fn resolve_walls(&mut self) -> bool {
-        let Some(tank) = self.config.tank else {
-            return false;
-        };
-        let outline = self.outline();
-        let s = self.twin.state();
-        let (x0, y0) = (s.x_m, s.y_m);
-        let (sn, cs) = s.heading_unwrapped_deg.to_radians().sin_cos();
-        let to_tank = |b: [f64; 2]| [x0 + cs * b[0] - sn * b[1], y0 + sn * b[0] + cs * b[1]];
-        // Depths through each wall: x = 0, x = L, y = 0, y = W.
-        let mut depth = [0.0f64; 4];
-        for p in &outline {
-            let q = to_tank(p.body_m);
-            let r = p.radius_m;
-            depth[0] = depth[0].max(r - q[0]);
-            depth[1] = depth[1].max(q[0] + r - tank.length_m);
-            depth[2] = depth[2].max(r - q[1]);
-            depth[3] = depth[3].max(q[1] + r - tank.width_m);
-        }
-        if depth.iter().all(|d| *d <= 0.0) {
-            return false;
-        }
-        // Rigid walls: the fish translates out by the depth it went in (it fits
-        // in the tank, validated, so opposite walls never both push).
-        // A hair more than the depth, so that rounding in the twin's own
-        // midline arithmetic cannot leave a point a few ulps outside.
-        let out = |d: f64| if d > 0.0 { d + PUSH_EXTRA_M } else { 0.0 };
-        let dx = out(depth[0]) - out(depth[1]);
-        let dy = out(depth[2]) - out(depth[3]);
-        self.twin.displace(dx, dy);
-        let (x0, y0) = (x0 + dx, y0 + dy);
-        let to_tank = |b: [f64; 2]| [x0 + cs * b[0] - sn * b[1], y0 + sn * b[0] + cs * b[1]];
-
-        let rb = self.twin.rigid_body();
-        let mut contacts = Vec::new();
-        for p in &outline {
-            let q = to_tank(p.body_m);
-            let r = p.radius_m;
-            let gaps = [
-                (q[0] - r, [1.0, 0.0]),
-                (tank.length_m - q[0] - r, [-1.0, 0.0]),
-                (q[1] - r, [0.0, 1.0]),
-                (tank.width_m - q[1] - r, [0.0, -1.0]),
-            ];
-            for (gap, n_tank) in gaps {
-                if gap > CONTACT_SKIN_M {
-                    continue;
-                }
-                // Into the body frame.
-                let n = [
-                    cs * n_tank[0] + sn * n_tank[1],
-                    -sn * n_tank[0] + cs * n_tank[1],
-                ];
-                let t = [-n[1], n[0]];
-                // The body touches the wall on the side of the circle facing it.
-                let rc = [p.body_m[0] - r * n[0], p.body_m[1] - r * n[1]];
-                let gn = RigidBody::impulse_at(rc, n);
-                let gt = RigidBody::impulse_at(rc, t);
-                let dn = rb.velocity_change(gn);
-                let dt = rb.velocity_change(gt);
-                contacts.push(Contact {
-                    r: rc,
-                    n,
-                    t,
-                    shape_velocity_m_s: p.shape_velocity_m_s,
-                    kn: dot3(gn, dn),
-                    kt: dot3(gt, dt),
-                    dn,
-                    dt,
-                });
-            }
-        }
-        let nu = solve_contacts(&contacts, rb.velocity, self.config.contact);
-        self.twin.set_body_velocity(nu);
-        true
-    }
-}
-
-fn dot3(a: [f64; 3], b: [f64; 3]) -> f64 {
-    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-}
-
-/// Velocity of the contact point in the body frame: the rigid motion of the
-/// head at r plus the change of shape.
-fn point_velocity(nu: [f64; 3], c: &Contact) -> [f64; 2] {
-    [
-        nu[0] - nu[2] * c.r[1] + c.shape_velocity_m_s[0],
-        nu[1] + nu[2] * c.r[0] + c.shape_velocity_m_s[1],
-    ]
-}
-
-/// The body velocity after the walls' impulses: sequential impulses (projected
-/// Gauss-Seidel) with accumulated normal impulses >= 0 (a wall pushes, never
-/// pulls) driving each contact point's normal velocity to -e times its
-/// approach speed (or to zero if it already leaves), and the friction impulse
-/// within the Coulomb cone |Jt| <= mu Jn driving its velocity along the wall to
-/// zero (sticking) or limited by it (sliding). Each impulse changes the whole
-/// rigid-body velocity through M^-1, so a push off the centre of mass yaws.
-fn solve_contacts(contacts: &[Contact], mut nu: [f64; 3], wall: WallContact) -> [f64; 3] {
-    let approach: Vec<f64> = contacts
-        .iter()
-        .map(|c| {
-            let v = point_velocity(nu, c);
-            v[0] * c.n[0] + v[1] * c.n[1]
-        })
-        .collect();
-    let mut jn = vec![0.0f64; contacts.len()];
-    let mut jt = vec![0.0f64; contacts.len()];
-    let add = |nu: &mut [f64; 3], d: [f64; 3], j: f64| {
-        for k in 0..3 {
-            nu[k] += d[k] * j;
-        }
-    };
-    for _ in 0..CONTACT_SWEEPS {
-        for (i, c) in contacts.iter().enumerate() {
-            let v = point_velocity(nu, c);
-            let vn = v[0] * c.n[0] + v[1] * c.n[1];
-            let target = if approach[i] < -BOUNCE_MIN_M_S {
-                -wall.restitution * approach[i]
-            } else {
-                0.0
-            };
-            let new = (jn[i] + (target - vn) / c.kn).max(0.0);
-            add(&mut nu, c.dn, new - jn[i]);
-            jn[i] = new;
-
-            let v = point_velocity(nu, c);
-            let vt = v[0] * c.t[0] + v[1] * c.t[1];
-            let limit = wall.friction * jn[i];
-            let new = (jt[i] - vt / c.kt).clamp(-limit, limit);
-            add(&mut nu, c.dt, new - jt[i]);
-            jt[i] = new;
+        match &self.config.walls {
+            Some(walls) => walls.resolve(&mut self.twin).is_some(),
+            None => false,
         }
     }
-    nu
 }
 
 /// Separate the servo's and the camera's random streams from each other and
@@ -646,48 +352,28 @@ mod tests {
     /// The fish's outline is inside the tank: every midline point, and the
     /// head's and active body's width around theirs.
     fn assert_inside(fish: &Physics, what: &str) {
-        let tank = fish.config.tank.unwrap();
+        let walls = fish.config.walls.unwrap();
         let s = fish.body().state();
-        let (sn, cs) = s.heading_unwrapped_deg.to_radians().sin_cos();
-        for p in fish.outline() {
-            let q = [
-                s.x_m + cs * p.body_m[0] - sn * p.body_m[1],
-                s.y_m + sn * p.body_m[0] + cs * p.body_m[1],
-            ];
-            let r = p.radius_m - 1e-9;
-            assert!(
-                q[0] >= r && q[0] <= tank.length_m - r && q[1] >= r && q[1] <= tank.width_m - r,
-                "{what}: outline point {q:?} (radius {}) is outside at t = {:.2} s",
-                p.radius_m,
-                s.t_s
-            );
-        }
+        let (gap, q) = walls.clearance(fish.body());
+        assert!(
+            gap >= -1e-9,
+            "{what}: outline point {q:?} is {gap} m from the wall at t = {:.2} s",
+            s.t_s
+        );
         for q in &s.midline_m {
-            assert!(tank.contains(q[0], q[1]), "{what}: midline {q:?} outside");
+            assert!(walls.contains(q[0], q[1]), "{what}: midline {q:?} outside");
         }
     }
 
     /// Distance of the fish's outline from the wall with inward normal `n`.
     fn gap_to(fish: &Physics, n: [f64; 2]) -> f64 {
-        let tank = fish.config.tank.unwrap();
-        let s = fish.body().state();
-        let (sn, cs) = s.heading_unwrapped_deg.to_radians().sin_cos();
-        fish.outline()
-            .iter()
-            .map(|p| {
-                let q = [
-                    s.x_m + cs * p.body_m[0] - sn * p.body_m[1],
-                    s.y_m + sn * p.body_m[0] + cs * p.body_m[1],
-                ];
-                let g = match n {
-                    [1.0, _] => q[0],
-                    [-1.0, _] => tank.length_m - q[0],
-                    [_, 1.0] => q[1],
-                    _ => tank.width_m - q[1],
-                };
-                g - p.radius_m
-            })
-            .fold(f64::INFINITY, f64::min)
+        let g = fish.config.walls.unwrap().gaps_m(fish.body());
+        match n {
+            [1.0, _] => g[0],
+            [-1.0, _] => g[1],
+            [_, 1.0] => g[2],
+            _ => g[3],
+        }
     }
 
     fn speed(fish: &Physics) -> f64 {
@@ -707,7 +393,7 @@ mod tests {
                 command_sd_deg: 0.0,
                 deadband_deg: 0.0,
             },
-            tank: None,
+            walls: None,
             ..PhysicsConfig::default()
         };
         let mut drift = Vec::new();
@@ -805,7 +491,7 @@ mod tests {
         let mut open = Physics::new(
             PhysicsConfig {
                 start_x_m: 0.6,
-                tank: None,
+                walls: None,
                 ..PhysicsConfig::default()
             },
             3,
@@ -892,7 +578,7 @@ mod tests {
     /// and lies at rest against it.
     #[test]
     fn a_fish_gliding_square_into_each_wall_stops_dead_against_it() {
-        let t = Tank::default();
+        let t = Walls::default();
         // (start x, y, heading, inward normal of the wall ahead)
         let cases = [
             (t.length_m - 0.5, 0.5, 0.0, [-1.0, 0.0]),
@@ -950,7 +636,7 @@ mod tests {
     /// does; it cannot push through).
     #[test]
     fn a_fish_swimming_into_each_wall_at_full_speed_stays_in() {
-        let t = Tank::default();
+        let t = Walls::default();
         let cases = [
             (t.length_m - 0.6, 0.5, 0.0, [-1.0, 0.0]),
             (0.6, 0.5, 180.0, [1.0, 0.0]),
@@ -982,7 +668,7 @@ mod tests {
     /// through either wall.
     #[test]
     fn a_fish_swimming_into_a_corner_stays_in() {
-        let t = Tank::default();
+        let t = Walls::default();
         // (swim start, glide start (the nose ~0.16 m from the corner: a glide
         // from 0.5 m/s goes ~0.25 m), heading, the two walls' inward normals)
         for ((x, y), (gx, gy), h, nx, ny) in [
@@ -1035,7 +721,7 @@ mod tests {
     /// and slides along it instead of stopping.
     #[test]
     fn a_fish_hitting_a_wall_at_an_angle_slides_along_it() {
-        let t = Tank::default();
+        let t = Walls::default();
         let mut fish = fish_at(0.25, t.width_m - 0.35, 30.0, 6);
         let mut g = swim_gait(3.0, 60.0);
         let mut first_contact = None;
@@ -1089,10 +775,7 @@ mod tests {
     fn bad_values_are_refused_by_name() {
         let bad = |c: PhysicsConfig| Physics::new(c, 1).err().unwrap();
         let e = bad(PhysicsConfig {
-            tank: Some(Tank {
-                length_m: f64::NAN,
-                width_m: 1.0,
-            }),
+            walls: Some(Walls::new(f64::NAN, 1.0)),
             ..PhysicsConfig::default()
         });
         assert!(e.contains("length_m NaN"), "{e}");
@@ -1110,10 +793,13 @@ mod tests {
         });
         assert!(e.contains("deadband_deg -1"), "{e}");
         let e = bad(PhysicsConfig {
-            contact: WallContact {
-                friction: 5.0,
-                restitution: 0.0,
-            },
+            walls: Some(Walls {
+                contact: shoal_twin::WallContact {
+                    friction: 5.0,
+                    restitution: 0.0,
+                },
+                ..Walls::default()
+            }),
             ..PhysicsConfig::default()
         });
         assert!(e.contains("friction 5"), "{e}");

@@ -11,7 +11,10 @@
 //!   `shoal/fish/{id}/twin/residual` (twin minus observed pose, one per
 //!   observation), `shoal/fish/{id}/twin/checkpoint` (the full lockstep, 1 Hz);
 //! - queryables: `shoal/fish/*/twin` (latest state of every fish that matches the
-//!   query) and `shoal/fish/*/twin/checkpoint` (the current checkpoints).
+//!   query), `shoal/fish/*/twin/checkpoint` (the current checkpoints) and
+//!   `shoal/fish/{id}/twin/predict` (a mission flown ahead on the fish's live
+//!   twin: [`shoal_proto::messages::PredictRequest`] ->
+//!   [`shoal_proto::messages::Prediction`]).
 //!
 //! # Layout
 //! - [`lockstep`]: [`Lockstep`], one fish's twin: pure, deterministic, stepped by
@@ -21,6 +24,7 @@
 //!   first batch, resumed from the newest checkpoint found on disk or on Zenoh),
 //!   prediction while samples are missing, residuals, checkpoints.
 //! - [`scene`]: the `foxglove.SceneUpdate` JSON of a twin state.
+//! - [`predict`]: the `twin/predict` answer, flown with `shoal_pilot`.
 //!
 //! # Resynchronisation
 //! While a fish's samples are silent for more than `predict_after` (250 ms of wall
@@ -46,6 +50,7 @@
 
 pub mod checkpoint_writer;
 pub mod lockstep;
+pub mod predict;
 pub mod scene;
 pub mod service;
 

@@ -29,7 +29,7 @@ use shoal_proto::messages::{
 };
 use shoal_proto::FishId;
 use shoal_twin::gait::{GaitGenerator, DEFAULT_BLEND_S};
-use shoal_twin::{FishParams, Gait, Twin};
+use shoal_twin::{FishParams, Gait, Twin, Walls};
 
 /// Format of [`Checkpoint`]; bumped when a checkpoint of the previous format can
 /// no longer be read. Fields added with serde defaults (as `at_start` and
@@ -78,6 +78,11 @@ pub struct LockstepOptions {
     /// Place the twin where the tracker first sees the fish, if the fish has
     /// not swum yet (its twin is still at the configured start pose).
     pub start_from_observed: bool,
+    /// The tank's walls, resolved after every step (`shoal_twin::walls`, the
+    /// model the simulated world uses): a fish pressed against the glass is
+    /// held there in its twin too. None: open water (and checkpoints written
+    /// before walls existed, so that they replay as they ran).
+    pub walls: Option<Walls>,
 }
 
 impl Default for LockstepOptions {
@@ -89,6 +94,7 @@ impl Default for LockstepOptions {
             max_fill_ticks: 15_000,
             stale_window_ticks: 250,
             start_from_observed: true,
+            walls: None,
         }
     }
 }
@@ -313,6 +319,16 @@ impl Lockstep {
         self.options.start_from_observed = on;
     }
 
+    /// The walls the twin is held in (a resumed twin takes the service's tank:
+    /// the tank is configuration, not state).
+    pub fn set_walls(&mut self, walls: Option<Walls>) {
+        self.options.walls = walls;
+    }
+
+    pub fn options(&self) -> &LockstepOptions {
+        &self.options
+    }
+
     /// Step the twin by a batch of servo samples, first filling any gap before it.
     /// Returns the confirmed snapshots emitted by the batch's samples.
     ///
@@ -393,6 +409,9 @@ impl Lockstep {
             self.at_start = false;
         }
         self.twin.step(servo_deg, self.period_s);
+        if let Some(walls) = &self.options.walls {
+            walls.resolve(&mut self.twin);
+        }
         self.samples += 1;
         self.recent_servo_deg = [self.recent_servo_deg[1], Some(servo_deg)];
     }
@@ -512,6 +531,14 @@ impl Lockstep {
             lockstep: self.clone(),
             elapsed_ticks: 0,
         }
+    }
+
+    /// The fish as its twin knows it, to fly a new mission from: a clone of
+    /// the twin at the last confirmed sample, and a gait generator running the
+    /// fish's acked gait in the phase of its last samples (so a new gait
+    /// cross-fades from where the tail is, as the fish's own generator does).
+    pub fn flight_start(&self) -> (Twin, GaitGenerator) {
+        (self.twin.clone(), self.filler(false).generator)
     }
 
     /// Serialise (see [`Checkpoint`]).

@@ -9,7 +9,9 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use serde::{Deserialize, Serialize};
-use shoal_proto::messages::{ObservedPose, ServoBatch, Telemetry, TwinResidual, TwinSnapshot};
+use shoal_proto::messages::{
+    ObservedPose, PredictRequest, ServoBatch, Telemetry, TwinResidual, TwinSnapshot,
+};
 use shoal_proto::{FishId, Keys, Topic};
 use shoal_twin::FishParams;
 use tokio::sync::mpsc;
@@ -412,6 +414,7 @@ pub async fn run(
     let checkpoint_queryable = session
         .declare_queryable(keys.every_twin_checkpoint())
         .await?;
+    let predict_queryable = session.declare_queryable(keys.every_twin_predict()).await?;
 
     let mut fleet: BTreeMap<FishId, Fish> = BTreeMap::new();
     // The latest observation of each fish that has no twin yet: where its twin
@@ -464,6 +467,10 @@ pub async fn run(
                     }
                 }
             }
+            query = predict_queryable.recv_async() => {
+                let Ok(query) = query else { break };
+                answer_predict(query, &keys, &fleet, config.options.walls);
+            }
             query = checkpoint_queryable.recv_async() => {
                 let Ok(query) = query else { break };
                 for (id, fish) in &fleet {
@@ -496,6 +503,58 @@ pub async fn run(
     }
     drop(subscribers);
     Ok(())
+}
+
+/// Answer a `twin/predict` query off the loop: the flight is flown on a clone
+/// of the fish's lockstep on a blocking thread (a cut-short swim is a dozen
+/// flights, tens of milliseconds), and the reply sent from a task.
+fn answer_predict(
+    query: zenoh::query::Query,
+    keys: &Keys,
+    fleet: &BTreeMap<FishId, Fish>,
+    walls: Option<shoal_twin::Walls>,
+) {
+    let key = query.key_expr().as_str().to_string();
+    let parsed: Result<(FishId, PredictRequest), String> = keys
+        .parse_twin_predict(&key)
+        .ok_or_else(|| format!("{key} is not one fish's twin/predict key"))
+        .and_then(|id| {
+            let bytes = query
+                .payload()
+                .map(|p| p.to_bytes().to_vec())
+                .unwrap_or_default();
+            serde_json::from_slice::<PredictRequest>(&bytes)
+                .map(|r| (id, r))
+                .map_err(|e| format!("the payload is not a PredictRequest: {e}"))
+        });
+    let job = parsed.and_then(|(id, request)| {
+        fleet
+            .get(&id)
+            .map(|f| (f.lockstep.clone(), request))
+            .ok_or_else(|| format!("fish {id} has no twin yet: no servo samples seen"))
+    });
+    tokio::spawn(async move {
+        let answer = match job {
+            Ok((lockstep, request)) => tokio::task::spawn_blocking(move || {
+                crate::predict::predict(&lockstep, &request, walls)
+            })
+            .await
+            .unwrap_or_else(|e| Err(format!("the prediction failed: {e}"))),
+            Err(e) => Err(e),
+        };
+        let sent = match answer.and_then(|p| serde_json::to_vec(&p).map_err(|e| e.to_string())) {
+            Ok(json) => {
+                query
+                    .reply(key.clone(), json)
+                    .encoding(Encoding::APPLICATION_JSON)
+                    .await
+            }
+            Err(e) => query.reply_err(e).await,
+        };
+        if let Err(e) = sent {
+            tracing::warn!("cannot answer {key}: {e}");
+        }
+    });
 }
 
 fn intersects(key: &str, query: &KeyExpr<'_>) -> bool {
@@ -614,6 +673,7 @@ async fn new_fish(
             tracing::info!(fish = %id, "twin resumed from its checkpoint");
             // This service's say, not the checkpoint's.
             l.set_start_from_observed(config.options.start_from_observed);
+            l.set_walls(config.options.walls);
             l
         }
         other => {

@@ -1,6 +1,6 @@
 //! Net heading change of one beat+restore cycle from rest, by beat angle and beat
 //! time, on the calibrated twin: what the turn controller's corrections rely on.
-//! `cargo run -p shoal-missions --example turn_gain`
+//! `cargo run -p shoal-pilot --example turn_gain`
 use shoal_twin::gait::GaitGenerator;
 use shoal_twin::{FishParams, Gait, TurnDirection, Twin};
 

@@ -90,7 +90,7 @@ const PAPER_CYCLE_S: f64 = 0.708;
 
 /// Net heading change (deg, after settling) of one beat+restore cycle from rest,
 /// by beat angle (deg), with the paper's 167 ms beat and 541 ms restore, on the
-/// calibrated twin (`cargo run -p shoal-missions --example turn_gain`).
+/// calibrated twin (`cargo run -p shoal-pilot --example turn_gain`).
 const TURN_GAIN_TABLE: [(f64, f64); 7] = [
     (10.0, 1.0),
     (15.0, 2.1),
@@ -501,18 +501,18 @@ mod tests {
     use super::*;
     use shoal_twin::{FishParams, Twin};
 
-    /// Closed loop against the calibrated twin (`predict::fly`).
+    /// Closed loop against the calibrated twin in open water (`predict::fly`).
     fn fly(request: MissionRequest, start: Pose, max_s: f64) -> (Step, Twin, f64) {
-        let f = crate::predict::fly(
-            request,
-            start,
-            ControlParams::default(),
-            &FishParams::default(),
+        let from = crate::predict::FlightStart::at_rest(&FishParams::default(), start).unwrap();
+        // The twin 2 s after the end: what these tests were tuned on.
+        let setup = crate::predict::FlightSetup {
+            walls: None,
             max_s,
-            |_, _| {},
-        )
-        .unwrap();
-        (f.end, f.twin, f.t_s)
+            coast_max_s: 2.0,
+            ..Default::default()
+        };
+        let f = crate::predict::fly(&from, request, &setup, |_, _| {});
+        (f.end, f.twin, f.end_s.unwrap_or(max_s))
     }
 
     #[test]

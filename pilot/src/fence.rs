@@ -1,0 +1,337 @@
+//! The fence: which missions a fish may run where it is, judged on its
+//! predicted flight ([`crate::predict`]), coast included.
+//!
+//! # The policy
+//! - **The margin.** No mission may bring any part of the fish's rigid head
+//!   (nose to O', with its width) closer than the tank's margin to a wall
+//!   (default 0.03 m), from the start of the mission until the fish has coasted
+//!   to rest. The tail is not judged: its beat sweeps centimetres sideways every
+//!   stroke, and the walls are soft on it (the model holds it off the glass).
+//! - **From inside the margin**, the head may not get closer to a wall than it
+//!   already is: any move away from the wall is allowed.
+//! - **Never a dead end.** A fish near a wall cannot turn without travelling
+//!   forward (a turn cycle travels ~0.3 m), so from there no turn fits the rules
+//!   above. From closer than [`RECOVERY_BELOW_M`] to a wall, a mission that
+//!   takes the head at least [`RECOVERY_GAIN_M`] further from every wall than
+//!   it started and leaves it at rest no closer than it started (or than the
+//!   margin) is allowed even if the twin predicts it brushes a wall on the way:
+//!   it is the way back. Only turns and gotos count (a swim at a wall slides
+//!   along it and may end further off, but it was a swim into the wall). A
+//!   goto to the middle is such a mission.
+//! - **Swims that do not fit are cut short**: the swim runs as long as its
+//!   coast still ends inside the margin, then stops, and the mission succeeds
+//!   with the reason. An open-ended swim is flown up to the horizon, so it is
+//!   always cut where its coast would reach the margin.
+//! - **Turns and gotos that do not fit are refused**, with advice: the other
+//!   turn direction if that fits, a goto to the middle of the tank otherwise.
+//!
+//! # Known limitations
+//! - Braking (a held bend or counter-beats to shorten the coast) is not used:
+//!   a swim is cut at the last moment its unbraked coast fits.
+
+use shoal_proto::messages::{FenceVerdict, FlightEvent, MissionRequest};
+use shoal_proto::Tank;
+use shoal_twin::TurnDirection;
+
+use crate::predict::{fly, Flight, FlightSetup, FlightStart};
+
+/// The model is not the fish: the head may come this much closer than the
+/// rules say before a flight breaks them (the twin's position error is a few
+/// millimetres over a mission).
+pub const TOLERANCE_M: f64 = 0.005;
+
+/// A mission from closer than `RECOVERY_BELOW_M` to a wall that takes the
+/// head this much further from every wall than it started, and leaves it no
+/// closer than it started, is a way back, and is allowed to brush a wall.
+pub const RECOVERY_GAIN_M: f64 = 0.05;
+pub const RECOVERY_BELOW_M: f64 = 0.15;
+
+/// Cut-short swims are searched to this resolution.
+const CUT_RESOLUTION_S: f64 = 0.1;
+
+/// Shorter than this, a cut-short swim is not worth starting (one stroke).
+const CUT_MIN_S: f64 = 0.5;
+
+/// Where a flight of `request` first breaks the fence, if it does.
+pub fn breach(flight: &Flight, request: &MissionRequest, margin_m: f64) -> Option<FlightEvent> {
+    let c0 = flight.start_clearance_m;
+    let floor = margin_m.min(c0) - TOLERANCE_M;
+    let end = flight.clearance.last().map_or(c0, |&(_, c)| c);
+    let furthest = flight.clearance.iter().fold(c0, |m, &(_, c)| m.max(c));
+    // The way back is a turn or a goto: a swim at a wall it touches slides
+    // along it and may end further off, but it was a swim into the wall.
+    let may_recover = matches!(
+        request,
+        MissionRequest::Turn { .. } | MissionRequest::Goto { .. }
+    );
+    if may_recover && c0 < RECOVERY_BELOW_M && furthest >= c0 + RECOVERY_GAIN_M && end >= floor {
+        return None;
+    }
+    let &(t, _) = flight.clearance.iter().find(|(_, c)| *c < floor)?;
+    let at = flight
+        .path
+        .iter()
+        .min_by(|a, b| (a.t_s - t).abs().total_cmp(&(b.t_s - t).abs()))
+        .map_or((0.0, 0.0), |p| (p.x_m, p.y_m));
+    Some(FlightEvent {
+        t_s: t,
+        x_m: at.0,
+        y_m: at.1,
+    })
+}
+
+/// Judge `request` from `start` in `tank` (its walls are `setup.walls`'s):
+/// the verdict and the flight of what would run (the cut-short swim, if cut).
+pub fn judge(
+    start: &FlightStart,
+    request: MissionRequest,
+    tank: &Tank,
+    setup: &FlightSetup,
+) -> (FenceVerdict, Flight) {
+    let flight = fly(start, request, setup, |_, _| {});
+    if matches!(request, MissionRequest::Stop) {
+        // A stop is always allowed: it is what the fence itself would do.
+        return (FenceVerdict::Fits, flight);
+    }
+    let Some(hit) = breach(&flight, &request, tank.margin_m) else {
+        return (FenceVerdict::Fits, flight);
+    };
+    let near = |e: &FlightEvent| {
+        format!(
+            "the twin predicts its head would come within {:.2} m of a wall at ({:.2}, {:.2}) m, \
+             {:.1} s from now",
+            tank.margin_m, e.x_m, e.y_m, e.t_s
+        )
+    };
+    match request {
+        MissionRequest::Swim {
+            frequency_hz,
+            amplitude_deg,
+            bias_deg,
+            duration_s,
+            distance_m,
+        } => {
+            let asked = duration_s.unwrap_or(setup.max_s).min(setup.max_s);
+            let swim = |d: f64| MissionRequest::Swim {
+                frequency_hz,
+                amplitude_deg,
+                bias_deg,
+                duration_s: Some(d),
+                distance_m,
+            };
+            // The longest duration that fits: the breach comes at or after the
+            // swim's end, so search below min(asked, breach time).
+            let mut lo = 0.0;
+            let mut hi = asked.min(hit.t_s);
+            let mut best: Option<(f64, Flight)> = None;
+            while hi - lo > CUT_RESOLUTION_S {
+                let mid = 0.5 * (lo + hi);
+                let f = fly(start, swim(mid), setup, |_, _| {});
+                if breach(&f, &request, tank.margin_m).is_none() {
+                    lo = mid;
+                    best = Some((mid, f));
+                } else {
+                    hi = mid;
+                }
+            }
+            match best {
+                Some((d, f)) if d >= CUT_MIN_S => {
+                    let d = (d / CUT_RESOLUTION_S).floor() * CUT_RESOLUTION_S;
+                    let asked = match duration_s {
+                        Some(a) => format!("of the {a:.1} s asked"),
+                        None => "(asked: until stopped)".to_string(),
+                    };
+                    (
+                        FenceVerdict::CutShort {
+                            duration_s: d,
+                            reason: format!(
+                                "cut short to {d:.1} s {asked}: longer, {}",
+                                near(&hit)
+                            ),
+                        },
+                        f,
+                    )
+                }
+                _ => (
+                    FenceVerdict::Refused {
+                        reason: format!("a swim this way does not fit: {}", near(&hit)),
+                        advice: advice(start, request, tank, setup),
+                    },
+                    flight,
+                ),
+            }
+        }
+        MissionRequest::Turn { .. } | MissionRequest::Goto { .. } => (
+            FenceVerdict::Refused {
+                reason: near(&hit),
+                advice: advice(start, request, tank, setup),
+            },
+            flight,
+        ),
+        MissionRequest::Stop => (FenceVerdict::Fits, flight),
+    }
+}
+
+/// A mission that fits from here, in words, if one is found: the other turn
+/// direction for a turn, else a goto to the middle of the tank.
+fn advice(
+    start: &FlightStart,
+    request: MissionRequest,
+    tank: &Tank,
+    setup: &FlightSetup,
+) -> Option<String> {
+    let fits = |r: MissionRequest| {
+        let f = fly(start, r, setup, |_, _| {});
+        breach(&f, &r, tank.margin_m).is_none()
+    };
+    if let MissionRequest::Turn {
+        direction,
+        angle_deg,
+    } = request
+    {
+        let other = match direction {
+            TurnDirection::Left => TurnDirection::Right,
+            TurnDirection::Right => TurnDirection::Left,
+        };
+        let word = match other {
+            TurnDirection::Left => "left",
+            TurnDirection::Right => "right",
+        };
+        let back = 360.0 - angle_deg;
+        for a in [angle_deg, back] {
+            if a > 0.0
+                && a <= 360.0
+                && fits(MissionRequest::Turn {
+                    direction: other,
+                    angle_deg: a,
+                })
+            {
+                return Some(format!("a {word} turn of {a:.0} deg fits"));
+            }
+        }
+    }
+    let (x_m, y_m) = (0.5 * tank.length_m, 0.5 * tank.width_m);
+    if !matches!(request, MissionRequest::Goto { x_m: gx, y_m: gy } if gx == x_m && gy == y_m)
+        && fits(MissionRequest::Goto { x_m, y_m })
+    {
+        return Some(format!(
+            "a goto to the middle of the tank ({x_m:.2}, {y_m:.2}) m fits"
+        ));
+    }
+    None
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::control::Pose;
+    use shoal_twin::FishParams;
+
+    fn at(x_m: f64, y_m: f64, heading_deg: f64) -> FlightStart {
+        FlightStart::at_rest(
+            &FishParams::default(),
+            Pose {
+                x_m,
+                y_m,
+                heading_deg,
+            },
+        )
+        .unwrap()
+    }
+
+    fn swim(duration_s: Option<f64>) -> MissionRequest {
+        MissionRequest::Swim {
+            frequency_hz: 2.0,
+            amplitude_deg: 40.0,
+            bias_deg: 0.0,
+            duration_s,
+            distance_m: None,
+        }
+    }
+
+    #[test]
+    fn the_dashboards_default_swim_from_the_start_pose_is_cut_short_not_refused() {
+        let tank = Tank::default();
+        let (v, f) = judge(
+            &at(0.3, 0.5, 0.0),
+            swim(Some(10.0)),
+            &tank,
+            &FlightSetup::default(),
+        );
+        let FenceVerdict::CutShort { duration_s, reason } = &v else {
+            panic!("{v:?}");
+        };
+        println!("{reason}");
+        assert!((1.0..10.0).contains(duration_s), "{duration_s}");
+        assert!(reason.contains("of the 10.0 s asked"), "{reason}");
+        assert!(breach(&f, &swim(Some(10.0)), tank.margin_m).is_none());
+        assert!(f.least_clearance_m >= tank.margin_m - TOLERANCE_M);
+        // An open-ended swim is cut the same way.
+        let (v, _) = judge(
+            &at(0.3, 0.5, 0.0),
+            swim(None),
+            &tank,
+            &FlightSetup::default(),
+        );
+        assert!(matches!(v, FenceVerdict::CutShort { .. }), "{v:?}");
+    }
+
+    #[test]
+    fn a_fish_facing_a_wall_can_always_be_brought_back_to_the_middle() {
+        let tank = Tank::default();
+        let setup = FlightSetup::default();
+        // Nose 1 cm off the end wall, and in two corners.
+        for (x, y, h) in [(1.86, 0.5, 0.0), (1.85, 0.12, -45.0), (0.14, 0.88, 135.0)] {
+            let start = at(x, y, h);
+            let (v, f) = judge(
+                &start,
+                MissionRequest::Goto { x_m: 1.0, y_m: 0.5 },
+                &tank,
+                &setup,
+            );
+            assert_eq!(v, FenceVerdict::Fits, "from ({x}, {y}) heading {h}");
+            // It gets there (and glides on: the twin's coast is long).
+            let nearest = f
+                .path
+                .iter()
+                .map(|p| (p.x_m - 1.0).hypot(p.y_m - 0.5))
+                .fold(f64::INFINITY, f64::min);
+            assert!(
+                nearest < 0.2,
+                "from ({x}, {y}) it passes {nearest:.2} m off the middle"
+            );
+            // A swim straight on is refused, and the advice names a way back.
+            let (v, _) = judge(&start, swim(Some(2.0)), &tank, &setup);
+            let FenceVerdict::Refused { advice, .. } = &v else {
+                panic!("from ({x}, {y}): {v:?}");
+            };
+            assert!(
+                advice.as_deref().is_some_and(|a| a.contains("fits")),
+                "{v:?}"
+            );
+        }
+    }
+
+    #[test]
+    fn a_turn_towards_a_wall_is_refused_with_the_other_way_as_advice() {
+        let tank = Tank::default();
+        // Near the bottom wall heading +x, 0.2 m off it: right goes into it.
+        let (v, _) = judge(
+            &at(0.3, 0.2, 0.0),
+            MissionRequest::Turn {
+                direction: TurnDirection::Right,
+                angle_deg: 20.0,
+            },
+            &tank,
+            &FlightSetup::default(),
+        );
+        let FenceVerdict::Refused { reason, advice } = &v else {
+            panic!("{v:?}");
+        };
+        assert!(reason.contains("within 0.03 m of a wall"), "{reason}");
+        assert!(
+            advice.as_deref().is_some_and(|a| a.contains("left turn")),
+            "{v:?}"
+        );
+    }
+}

@@ -1,0 +1,372 @@
+//! A mission flown ahead of time: the executor's own controller in closed loop
+//! against a twin, from the fish as it is (its twin's full state and its gait
+//! generator's phase, or a fish at rest), in the tank's walls, until the fish
+//! has coasted to rest.
+//!
+//! The one predictor of the system: the twin service flies it from each fish's
+//! live twin (`shoal/fish/{id}/twin/predict`), the missions service judges
+//! every mission by it ([`crate::fence`]), the controller tests fly missions
+//! with it.
+//!
+//! Pure and cheap: a twin step with walls is a few microseconds, so a 10 s
+//! mission and its coast are a few milliseconds (`cargo bench -p shoal-pilot`).
+
+use shoal_proto::messages::{FlightEvent, MissionRequest, PathPoint};
+use shoal_twin::gait::{GaitGenerator, SERVO_RATE_HZ};
+use shoal_twin::{FishParams, Twin, TwinState, Walls};
+
+use crate::control::{ControlParams, Controller, Pose, Step};
+
+/// Where a flight starts: the fish's twin and the waveform its servo is
+/// running (a gait generator in the fish's phase, so a new gait cross-fades
+/// from where the tail is, as the fish's own does).
+#[derive(Debug, Clone)]
+pub struct FlightStart {
+    pub twin: Twin,
+    pub gait: GaitGenerator,
+}
+
+impl FlightStart {
+    /// A fish at rest at `pose`, its tail straight.
+    pub fn at_rest(params: &FishParams, pose: Pose) -> Result<Self, String> {
+        let mut twin = Twin::new(params.clone()).map_err(|e| e.to_string())?;
+        twin.set_pose(pose.x_m, pose.y_m, pose.heading_deg);
+        Ok(Self {
+            gait: GaitGenerator::new(params.active_body),
+            twin,
+        })
+    }
+}
+
+/// How a flight is flown.
+#[derive(Debug, Clone, Copy)]
+pub struct FlightSetup {
+    pub control: ControlParams,
+    /// The tank's walls; None: open water.
+    pub walls: Option<Walls>,
+    /// Longest mission time flown; a controller still running then is cut off
+    /// there (its last gait runs on into the coast).
+    pub max_s: f64,
+    /// Longest coast after the mission's end: the fish glides ~1 m over ~40 s
+    /// after a fast swim.
+    pub coast_max_s: f64,
+    /// Slower than this (and turning slower than 1 deg/s), a coasting fish
+    /// counts as at rest and the flight ends. The twin's drag is quadratic, so
+    /// a glide never quite ends: from 2 cm/s (1/15 of a body length per
+    /// second) the twin creeps on at under 2 cm/s for a minute or more, which
+    /// no flight judges (the next mission is judged from wherever it crept).
+    pub rest_speed_m_s: f64,
+}
+
+impl Default for FlightSetup {
+    fn default() -> Self {
+        Self {
+            control: ControlParams::default(),
+            walls: Some(Walls::default()),
+            max_s: 60.0,
+            coast_max_s: 60.0,
+            rest_speed_m_s: 0.02,
+        }
+    }
+}
+
+/// Turning slower than this, a coasting fish may count as at rest.
+const REST_YAW_DEG_S: f64 = 1.0;
+/// The path's sample period (10 Hz).
+const PATH_EVERY: u64 = (SERVO_RATE_HZ / 10) as u64;
+/// The mean heading's window: a cycle at 2 Hz (see [`PathPoint`]).
+const MEAN_HEADING_SAMPLES: usize = (SERVO_RATE_HZ / 2) as usize;
+
+/// A flown mission.
+#[derive(Debug, Clone)]
+pub struct Flight {
+    /// The controller's last word (`Run(None)` if `max_s` ran out first).
+    pub end: Step,
+    /// Mission time at the controller's end (None: it ran out of time).
+    pub end_s: Option<f64>,
+    /// Every 0.1 s, mission and coast.
+    pub path: Vec<PathPoint>,
+    /// The head's distance to the nearest wall at the start.
+    pub start_clearance_m: f64,
+    /// The head's least distance to a wall over the flight, and where.
+    pub least_clearance_m: f64,
+    pub least_clearance_at: FlightEvent,
+    /// The first instant any part of the fish touched a wall.
+    pub first_contact: Option<FlightEvent>,
+    /// The fish's fastest speed (m/s, before the wall's push) in any step it
+    /// touched a wall: a brush or an impact.
+    pub fastest_contact_m_s: f64,
+    /// The head's clearance over time: (t, clearance), every servo frame.
+    pub clearance: Vec<(f64, f64)>,
+    /// The twin at the end of the coast.
+    pub twin: Twin,
+}
+
+impl Flight {
+    /// The fish at the end of the coast.
+    pub fn end_point(&self) -> PathPoint {
+        self.path.last().copied().unwrap_or(PathPoint {
+            t_s: 0.0,
+            x_m: self.twin.state().x_m,
+            y_m: self.twin.state().y_m,
+            mean_heading_deg: self.twin.state().heading_unwrapped_deg,
+            speed_m_s: self.twin.state().speed_m_s,
+        })
+    }
+}
+
+/// Fly `request` from `start`: servo at 50 Hz, controller every other frame
+/// (25 Hz) on the twin's pose, each new gait applied at once (a perfect radio),
+/// the walls after every step. After the controller ends, the fish coasts on its
+/// last gait until at rest or `coast_max_s`. `on_state` sees every twin state.
+pub fn fly(
+    start: &FlightStart,
+    request: MissionRequest,
+    setup: &FlightSetup,
+    mut on_state: impl FnMut(f64, &TwinState),
+) -> Flight {
+    let mut twin = start.twin.clone();
+    let mut gen = start.gait.clone();
+    let mut ctl = Controller::new(request, setup.control);
+    let first = ctl.first_gait();
+    gen.set(first);
+    ctl.started_with(first);
+    let dt = 1.0 / f64::from(SERVO_RATE_HZ);
+    let walls = setup.walls;
+    let head_clearance = |twin: &Twin| match &walls {
+        Some(w) => w.head_clearance(twin),
+        None => (f64::INFINITY, [twin.state().x_m, twin.state().y_m]),
+    };
+    let (c0, p0) = head_clearance(&twin);
+    let mut flight = Flight {
+        end: Step::Run(None),
+        end_s: None,
+        path: Vec::new(),
+        start_clearance_m: c0,
+        least_clearance_m: c0,
+        least_clearance_at: FlightEvent {
+            t_s: 0.0,
+            x_m: p0[0],
+            y_m: p0[1],
+        },
+        first_contact: None,
+        fastest_contact_m_s: 0.0,
+        clearance: Vec::new(),
+        twin: twin.clone(),
+    };
+    let mut headings = std::collections::VecDeque::with_capacity(MEAN_HEADING_SAMPLES);
+    let mut t = 0.0;
+    let mut n = 0u64;
+    let mut coast_from: Option<f64> = None;
+    let mut record = |t: f64, n: u64, twin: &Twin, flight: &mut Flight| {
+        let s = twin.state();
+        if headings.len() == MEAN_HEADING_SAMPLES {
+            headings.pop_front();
+        }
+        headings.push_back(s.heading_unwrapped_deg);
+        let (c, p) = head_clearance(twin);
+        flight.clearance.push((t, c));
+        if c < flight.least_clearance_m {
+            flight.least_clearance_m = c;
+            flight.least_clearance_at = FlightEvent {
+                t_s: t,
+                x_m: p[0],
+                y_m: p[1],
+            };
+        }
+        if n.is_multiple_of(PATH_EVERY) {
+            flight.path.push(PathPoint {
+                t_s: t,
+                x_m: s.x_m,
+                y_m: s.y_m,
+                mean_heading_deg: headings.iter().sum::<f64>() / headings.len() as f64,
+                speed_m_s: s.speed_m_s,
+            });
+        }
+    };
+    loop {
+        let servo = gen.next_servo_deg();
+        let s = twin.step(servo, dt);
+        let speed = s.surge_m_s.hypot(s.sway_m_s);
+        let touch = walls.as_ref().and_then(|w| w.resolve(&mut twin));
+        if touch.is_some() {
+            flight.fastest_contact_m_s = flight.fastest_contact_m_s.max(speed);
+        }
+        t += dt;
+        n += 1;
+        if let (Some(touch), None) = (touch, flight.first_contact) {
+            flight.first_contact = Some(FlightEvent {
+                t_s: t,
+                x_m: touch.point_m[0],
+                y_m: touch.point_m[1],
+            });
+        }
+        on_state(t, twin.state());
+        record(t, n, &twin, &mut flight);
+        match coast_from {
+            None => {
+                if t >= setup.max_s {
+                    coast_from = Some(t);
+                } else if n.is_multiple_of(2) {
+                    let s = twin.state();
+                    let pose = Pose {
+                        x_m: s.x_m,
+                        y_m: s.y_m,
+                        heading_deg: s.heading_deg,
+                    };
+                    match ctl.step(t, Some(pose)) {
+                        Step::Run(Some(g)) => gen.set(g),
+                        Step::Run(None) => {}
+                        done => {
+                            if let Step::Done(g) = &done {
+                                gen.set(*g);
+                            }
+                            flight.end = done;
+                            flight.end_s = Some(t);
+                            coast_from = Some(t);
+                        }
+                    }
+                }
+            }
+            Some(t0) => {
+                let s = twin.state();
+                let still = s.surge_m_s.hypot(s.sway_m_s) < setup.rest_speed_m_s
+                    && s.yaw_rate_deg_s.abs() < REST_YAW_DEG_S
+                    && t - t0 > 1.0;
+                if still || t - t0 >= setup.coast_max_s {
+                    break;
+                }
+            }
+        }
+    }
+    if !n.is_multiple_of(PATH_EVERY) {
+        // The last state is on the path too.
+        let s = twin.state();
+        flight.path.push(PathPoint {
+            t_s: t,
+            x_m: s.x_m,
+            y_m: s.y_m,
+            mean_heading_deg: s.heading_unwrapped_deg,
+            speed_m_s: s.speed_m_s,
+        });
+    }
+    flight.twin = twin;
+    flight
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use shoal_twin::{Gait, TurnDirection};
+
+    fn mid_tank() -> FlightStart {
+        FlightStart::at_rest(
+            &FishParams::default(),
+            Pose {
+                x_m: 1.0,
+                y_m: 0.5,
+                heading_deg: 0.0,
+            },
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn a_flight_ends_with_the_controller_done_and_the_fish_at_rest() {
+        let open_water = FlightSetup {
+            walls: None,
+            ..FlightSetup::default()
+        };
+        let f = fly(
+            &mid_tank(),
+            MissionRequest::Turn {
+                direction: TurnDirection::Left,
+                angle_deg: 45.0,
+            },
+            &open_water,
+            |_, _| {},
+        );
+        assert!(matches!(f.end, Step::Done(_)), "{:?}", f.end);
+        let s = f.twin.state();
+        assert!(s.surge_m_s.hypot(s.sway_m_s) < 0.02, "{s:?}");
+        let end = f.end_point();
+        assert!(end.t_s > f.end_s.unwrap(), "the coast is flown");
+        // 10 Hz path, first and last points included.
+        let dts: Vec<f64> = f.path.windows(2).map(|w| w[1].t_s - w[0].t_s).collect();
+        assert!(dts[..dts.len() - 1].iter().all(|d| (d - 0.1).abs() < 1e-9));
+        assert!(f.first_contact.is_none(), "{:?}", f.first_contact);
+    }
+
+    #[test]
+    fn a_swim_at_the_wall_is_held_by_it_and_its_contact_reported() {
+        let start = FlightStart::at_rest(
+            &FishParams::default(),
+            Pose {
+                x_m: 1.6,
+                y_m: 0.5,
+                heading_deg: 0.0,
+            },
+        )
+        .unwrap();
+        let f = fly(
+            &start,
+            MissionRequest::Swim {
+                frequency_hz: 2.0,
+                amplitude_deg: 40.0,
+                bias_deg: 0.0,
+                duration_s: Some(4.0),
+                distance_m: None,
+            },
+            &FlightSetup::default(),
+            |_, _| {},
+        );
+        let c = f.first_contact.expect("it reaches the end wall");
+        assert!(c.x_m > 1.99 && c.t_s < 4.0, "{c:?}");
+        assert!(f.path.iter().all(|p| p.x_m < 2.0), "held inside");
+        assert!(f.least_clearance_m < 0.001);
+    }
+
+    #[test]
+    fn a_flight_from_a_moving_fish_differs_from_one_at_rest() {
+        // Swim 3 s, then ask for a stop: the moving fish glides on ~0.5 m.
+        let mut start = mid_tank();
+        start.twin.set_pose(0.3, 0.5, 0.0);
+        start.gait.set(Gait::Swim {
+            frequency_hz: 2.0,
+            amplitude_deg: 40.0,
+            bias_deg: 0.0,
+        });
+        for _ in 0..150 {
+            let s = start.gait.next_servo_deg();
+            start.twin.step(s, 0.02);
+        }
+        let x0 = start.twin.state().x_m;
+        let moving = fly(
+            &start,
+            MissionRequest::Stop,
+            &FlightSetup::default(),
+            |_, _| {},
+        );
+        let glide = moving.end_point().x_m - x0;
+        assert!(
+            glide > 0.3,
+            "a swimming fish told to stop glides on: {glide}"
+        );
+        let rest = FlightStart::at_rest(
+            &FishParams::default(),
+            Pose {
+                x_m: x0,
+                y_m: 0.5,
+                heading_deg: 0.0,
+            },
+        )
+        .unwrap();
+        let still = fly(
+            &rest,
+            MissionRequest::Stop,
+            &FlightSetup::default(),
+            |_, _| {},
+        );
+        assert!((still.end_point().x_m - x0).abs() < 1e-6);
+    }
+}

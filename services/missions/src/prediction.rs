@@ -1,0 +1,68 @@
+//! The fence's question to the twin service: how would this mission fly from
+//! where the fish is now? The twin service answers `shoal/fish/{id}/twin/predict`
+//! from the fish's live twin (speed, yaw rate, tail, servo phase and its own
+//! parameters); when no twin service answers, the same predictor
+//! (`shoal_pilot`) flies it here from rest at the fish's last pose, and says so.
+
+use std::time::Duration;
+
+use shoal_pilot::predict::{FlightSetup, FlightStart};
+use shoal_pilot::{ControlParams, Pose};
+use shoal_proto::messages::{FenceVerdict, MissionRequest, PredictRequest, Prediction};
+use shoal_proto::{FishId, Keys, Tank};
+use shoal_twin::{FishParams, Walls};
+use zenoh::Session;
+
+/// Ask the fish's twin for a prediction of `mission` in `tank`.
+pub async fn ask_twin(
+    session: &Session,
+    keys: &Keys,
+    fish: FishId,
+    mission: MissionRequest,
+    tank: Tank,
+    timeout: Duration,
+) -> Result<Prediction, String> {
+    let key = keys.twin_predict(fish);
+    let request = PredictRequest {
+        mission,
+        horizon_s: None,
+        tank: Some(tank),
+    };
+    let payload = serde_json::to_vec(&request).map_err(|e| e.to_string())?;
+    let replies = session
+        .get(&key)
+        .payload(payload)
+        .timeout(timeout)
+        .await
+        .map_err(|e| format!("cannot query {key}: {e}"))?;
+    let reply = replies
+        .recv_async()
+        .await
+        .map_err(|_| format!("no twin service answered on {key} within {timeout:?}"))?;
+    match reply.result() {
+        Ok(sample) => serde_json::from_slice(&sample.payload().to_bytes())
+            .map_err(|e| format!("the twin's answer on {key} is not a prediction: {e}")),
+        Err(err) => Err(format!(
+            "the twin service refused the prediction: {}",
+            String::from_utf8_lossy(&err.payload().to_bytes())
+        )),
+    }
+}
+
+/// The fence's verdict from rest at `pose` with the default parameters: what
+/// is left when no twin answers (a fish that is moving will glide further than
+/// this predicts).
+pub fn from_rest(
+    pose: Pose,
+    mission: MissionRequest,
+    tank: &Tank,
+    control: ControlParams,
+) -> Result<FenceVerdict, String> {
+    let start = FlightStart::at_rest(&FishParams::default(), pose)?;
+    let setup = FlightSetup {
+        control,
+        walls: Some(Walls::new(tank.length_m, tank.width_m)),
+        ..FlightSetup::default()
+    };
+    Ok(shoal_pilot::judge(&start, mission, tank, &setup).0)
+}

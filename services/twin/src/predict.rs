@@ -1,0 +1,217 @@
+//! `shoal/fish/{id}/twin/predict`: a mission flown ahead from a fish's live
+//! twin. Pure: the service calls [`predict`] off its loop and replies.
+//!
+//! The flight starts from the last confirmed state (the twin's full state and
+//! the fish's own parameters, the gait generator in the phase of its last
+//! samples), flies the missions' own controller in closed loop in the twin's
+//! walls (`shoal_pilot`), and is judged by the fence against the request's
+//! tank (its margin).
+
+use shoal_pilot::predict::{FlightSetup, FlightStart};
+use shoal_pilot::Step;
+use shoal_proto::messages::{PredictRequest, Prediction};
+use shoal_proto::Tank;
+use shoal_twin::Walls;
+
+use crate::lockstep::Lockstep;
+
+/// Longest horizon a request may ask for.
+pub const MAX_HORIZON_S: f64 = 600.0;
+
+/// Fly `request` from `lockstep`'s fish. `walls` are the twin's (the
+/// service's tank); the request's tank sets the margin (and, without walls of
+/// the service's own, the walls).
+pub fn predict(
+    lockstep: &Lockstep,
+    request: &PredictRequest,
+    walls: Option<Walls>,
+) -> Result<Prediction, String> {
+    let started = std::time::Instant::now();
+    let horizon = request.horizon_s.unwrap_or(60.0);
+    if !(horizon.is_finite() && horizon > 0.0 && horizon <= MAX_HORIZON_S) {
+        return Err(format!(
+            "horizon_s = {horizon} is out of range: 0 < horizon_s <= {MAX_HORIZON_S}"
+        ));
+    }
+    let tank = match (request.tank, walls) {
+        (Some(t), _) => t,
+        (None, Some(w)) => Tank {
+            length_m: w.length_m,
+            width_m: w.width_m,
+            ..Tank::default()
+        },
+        (None, None) => Tank::default(),
+    };
+    tank.validate()?;
+    let walls = walls.or(Some(Walls::new(tank.length_m, tank.width_m)));
+    let (twin, gait) = lockstep.flight_start();
+    let latest = lockstep.latest();
+    let start = FlightStart { twin, gait };
+    let setup = FlightSetup {
+        walls,
+        max_s: horizon,
+        ..FlightSetup::default()
+    };
+    let (fence, flight) = shoal_pilot::judge(&start, request.mission, &tank, &setup);
+    let outcome = match &flight.end {
+        Step::Done(_) => "succeeded".to_string(),
+        Step::Fail(why) => format!("failed: {why}"),
+        Step::Run(_) => "running".to_string(),
+    };
+    let mut path = flight.path.clone();
+    // At most 2,000 points (200 s at 10 Hz): thin a longer flight evenly.
+    if path.len() > 2000 {
+        let every = path.len().div_ceil(2000);
+        let last = path[path.len() - 1];
+        path = path.into_iter().step_by(every).collect();
+        if path.last() != Some(&last) {
+            path.push(last);
+        }
+    }
+    Ok(Prediction {
+        fish: lockstep.id(),
+        from: "twin".into(),
+        from_t_s: latest.t_s,
+        from_tick: latest.tick,
+        end: flight.end_point(),
+        path,
+        mission_end_s: flight.end_s,
+        outcome,
+        first_contact: flight.first_contact,
+        least_clearance_m: flight.least_clearance_m,
+        least_clearance_at: flight.least_clearance_at,
+        fence,
+        compute_ms: started.elapsed().as_secs_f64() * 1e3,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::lockstep::Pose;
+    use shoal_proto::messages::{FenceVerdict, MissionRequest, ServoBatch};
+    use shoal_proto::FishId;
+    use shoal_twin::gait::GaitGenerator;
+    use shoal_twin::{FishParams, Gait};
+
+    fn swimming_twin(seconds: f64) -> Lockstep {
+        let id = FishId::new(1).unwrap();
+        let mut l = Lockstep::new(
+            id,
+            FishParams::default(),
+            Pose {
+                x_m: 0.3,
+                y_m: 0.5,
+                heading_deg: 0.0,
+            },
+        )
+        .unwrap();
+        let mut g = GaitGenerator::new(FishParams::default().active_body);
+        g.set(Gait::Swim {
+            frequency_hz: 2.0,
+            amplitude_deg: 40.0,
+            bias_deg: 0.0,
+        });
+        let n = (seconds * 50.0) as usize;
+        let batch = ServoBatch {
+            fish: id,
+            first_tick: 0,
+            period_s: 0.02,
+            servo_deg: (0..n).map(|_| g.next_servo_deg()).collect(),
+            gap_ticks: 0,
+        };
+        l.on_servo(&batch).unwrap();
+        l
+    }
+
+    #[test]
+    fn a_stop_asked_of_a_swimming_fish_predicts_its_glide() {
+        let l = swimming_twin(1.0);
+        let x0 = l.twin().state().x_m;
+        let req = PredictRequest {
+            mission: MissionRequest::Stop,
+            horizon_s: None,
+            tank: None,
+        };
+        let p = predict(&l, &req, Some(Walls::default())).unwrap();
+        assert_eq!(p.from, "twin");
+        assert_eq!(p.from_tick, 49);
+        assert_eq!(p.fence, FenceVerdict::Fits);
+        assert!(p.end.x_m - x0 > 0.2, "it glides on: {:?}", p.end);
+        assert!(p.compute_ms > 0.0);
+        // A new swim is flown from the moving fish, not from a fish at rest
+        // there: both are cut short, at different times.
+        let swim = MissionRequest::Swim {
+            frequency_hz: 2.0,
+            amplitude_deg: 40.0,
+            bias_deg: 0.0,
+            duration_s: Some(10.0),
+            distance_m: None,
+        };
+        let moving = predict(
+            &l,
+            &PredictRequest {
+                mission: swim,
+                ..req.clone()
+            },
+            None,
+        )
+        .unwrap();
+        let FenceVerdict::CutShort {
+            duration_s: d_moving,
+            ..
+        } = moving.fence
+        else {
+            panic!("{:?}", moving.fence);
+        };
+        let mut rest = Lockstep::new(
+            l.id(),
+            FishParams::default(),
+            Pose {
+                x_m: x0,
+                y_m: l.twin().state().y_m,
+                heading_deg: l.twin().state().heading_deg,
+            },
+        )
+        .unwrap();
+        rest.set_walls(Some(Walls::default()));
+        let still = predict(
+            &rest,
+            &PredictRequest {
+                mission: swim,
+                ..req
+            },
+            None,
+        )
+        .unwrap();
+        let FenceVerdict::CutShort {
+            duration_s: d_still,
+            ..
+        } = still.fence
+        else {
+            panic!("{:?}", still.fence);
+        };
+        assert!(moving.path[0].speed_m_s > 0.1, "{:?}", moving.path[0]);
+        assert!(still.path[0].speed_m_s < 0.01, "{:?}", still.path[0]);
+        assert!(
+            (d_moving - d_still).abs() > 0.3,
+            "moving {d_moving} s, at rest {d_still} s"
+        );
+    }
+
+    #[test]
+    fn a_bad_horizon_is_named() {
+        let l = swimming_twin(0.1);
+        let e = predict(
+            &l,
+            &PredictRequest {
+                mission: MissionRequest::Stop,
+                horizon_s: Some(-1.0),
+                tank: None,
+            },
+            None,
+        )
+        .unwrap_err();
+        assert!(e.contains("horizon_s = -1"), "{e}");
+    }
+}
