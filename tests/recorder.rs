@@ -62,6 +62,7 @@ fn twin_state(id: FishId, tick: u64) -> TwinSnapshot {
         froude_efficiency: 0.8,
         tail_amplitude_pp_m: 0.05,
         source: TwinSource::Confirmed,
+        estimate: None,
     }
 }
 

@@ -147,6 +147,7 @@ async fn twin_states_recomputed_from_the_servo_stream_are_bit_identical() {
     let telemetry_key = rig.keys.every_fish(Topic::Telemetry);
     let twin_key = rig.keys.every_fish(Topic::Twin);
     let placed_key = rig.keys.twin_placed(FishId::new(1).unwrap());
+    let assimilated_key = rig.keys.twin_assimilated(FishId::new(1).unwrap());
     let (_subs, mut rx) = capture(
         &rig.client,
         &[
@@ -154,6 +155,7 @@ async fn twin_states_recomputed_from_the_servo_stream_are_bit_identical() {
             servo_key.clone(),
             twin_key.clone(),
             placed_key.clone(),
+            assimilated_key.clone(),
         ],
     )
     .await;
@@ -196,6 +198,18 @@ async fn twin_states_recomputed_from_the_servo_stream_are_bit_identical() {
         .map(|(_, b)| serde_json::from_slice(b).unwrap())
         .collect();
     assert!(!placements.is_empty(), "the tracker placed the twin");
+    // The estimator's observations: recorded inputs too, applied at their ticks.
+    let mut assimilations: std::collections::VecDeque<shoal_proto::messages::TwinAssimilation> =
+        captured
+            .iter()
+            .filter(|(k, _)| *k == assimilated_key)
+            .map(|(_, b)| serde_json::from_slice(b).unwrap())
+            .collect();
+    assert!(
+        assimilations.len() > 30,
+        "the tracker corrected the twin: {}",
+        assimilations.len()
+    );
     let mut started = false;
     let mut replayed = Vec::new();
     let mut published = Vec::new();
@@ -205,6 +219,7 @@ async fn twin_states_recomputed_from_the_servo_stream_are_bit_identical() {
             started |= b.first_tick == origin;
             if started {
                 replay.apply_placements_before(&mut placements, &b);
+                replay.apply_assimilations_before(&mut assimilations, &b);
                 for s in replay.on_servo(&b).unwrap() {
                     replayed.push(serde_json::to_vec(&s).unwrap());
                 }
@@ -213,7 +228,7 @@ async fn twin_states_recomputed_from_the_servo_stream_are_bit_identical() {
             if started {
                 replay.on_telemetry(&serde_json::from_slice::<Telemetry>(&bytes).unwrap());
             }
-        } else if key == placed_key {
+        } else if key == placed_key || key == assimilated_key {
             // applied at its tick, above
         } else {
             let s: TwinSnapshot = serde_json::from_slice(&bytes).unwrap();
@@ -499,5 +514,158 @@ async fn a_fish_swimming_at_a_wall_is_held_in_the_tank() {
             "{o:?}"
         );
     }
+    rig.shutdown().await;
+}
+
+/// (f) The estimator: over a swim, a curve and a glide of the sim's perturbed
+/// fish (5% more drag, a 4% stiffer tail, servo errors), the twin corrected by
+/// the tracker's noisy poses (2 mm, 1 deg) follows the fish's true pose
+/// (`sim/truth`, paired by servo tick) with a p95 error of at most 15 mm, and
+/// closer than the same twin open loop (the servo stream alone, replayed here
+/// from the capture). Few observations are gated out (99.9 % gate; the rest
+/// are the wall-time pairing of observation and twin state, ~10 ms of jitter).
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_assimilated_twin_follows_the_true_fish_closer_than_open_loop() {
+    let rig = Rig::start_tracked(1, ChannelConfig::default(), shoal_e2e::timing()).await;
+    let id = FishId::new(1).unwrap();
+    let (_subs, mut rx) = capture(
+        &rig.client,
+        &[
+            rig.keys.every_fish(Topic::Telemetry),
+            rig.keys.every_fish(Topic::Servo),
+            rig.keys.every_fish(Topic::Twin),
+            rig.keys.twin_placed(id),
+            rig.keys.sim_truth(id),
+            rig.keys.every_fish(Topic::Observed),
+        ],
+    )
+    .await;
+    let config = TwinConfig::default();
+    let twin = TwinService::start(config.clone(), rig.client.clone());
+    link_up(&rig).await;
+    swim(&rig, 2.0, 40.0).await;
+    tokio::time::sleep(2 * SECOND).await;
+    let o = rig
+        .command(
+            1,
+            json!({"kind": "swim", "frequency_hz": 1.5, "amplitude_deg": 30, "bias_deg": 20}),
+            5 * SECOND,
+        )
+        .await;
+    assert_eq!(o.state, CmdState::Acked, "{o:?}");
+    tokio::time::sleep(2 * SECOND).await;
+    stop(&rig).await;
+    tokio::time::sleep(3 * SECOND).await;
+    twin.stop().await;
+
+    let captured: Vec<(String, Vec<u8>)> = std::iter::from_fn(|| rx.try_recv().ok()).collect();
+    let mut truth = std::collections::BTreeMap::new();
+    let mut assimilated = std::collections::BTreeMap::new();
+    let mut observed_err = Vec::new();
+    let mut last_truth: Option<shoal_proto::messages::SimTruth> = None;
+    // Open loop: the same servo stream, the same placement, no estimator.
+    let mut open = Lockstep::with_options(
+        id,
+        config.params.clone(),
+        config.default_start,
+        shoal_twin_service::LockstepOptions {
+            estimator: None,
+            ..config.options
+        },
+    )
+    .unwrap();
+    let mut placements: std::collections::VecDeque<TwinPlacement> = captured
+        .iter()
+        .filter(|(k, _)| k.ends_with("/twin/placed"))
+        .map(|(_, b)| serde_json::from_slice(b).unwrap())
+        .collect();
+    let mut open_loop = std::collections::BTreeMap::new();
+    let mut first_twin_tick = None;
+    for (key, bytes) in &captured {
+        if key.ends_with("/sim/truth") {
+            let t: shoal_proto::messages::SimTruth = serde_json::from_slice(bytes).unwrap();
+            if let Some(tick) = t.tick {
+                truth.insert(tick, (t.x_m, t.y_m));
+            }
+            last_truth = Some(t);
+        } else if key.ends_with("/observed") {
+            let o: ObservedPose = serde_json::from_slice(bytes).unwrap();
+            if let Some(t) = &last_truth {
+                observed_err.push(dist((o.x_m, o.y_m), (t.x_m, t.y_m)));
+            }
+        } else if key.ends_with("/twin") {
+            let s: TwinSnapshot = serde_json::from_slice(bytes).unwrap();
+            if s.source == TwinSource::Confirmed {
+                first_twin_tick.get_or_insert(s.tick);
+                assimilated.insert(s.tick, (s.x_m, s.y_m, s.estimate));
+            }
+        }
+    }
+    let origin = first_twin_tick.expect("twin states");
+    let mut started = false;
+    for (key, bytes) in &captured {
+        if key.ends_with("/servo") {
+            let b: ServoBatch = serde_json::from_slice(bytes).unwrap();
+            started |= b.first_tick <= origin && origin < b.first_tick + b.servo_deg.len() as u64;
+            if started {
+                open.apply_placements_before(&mut placements, &b);
+                for s in open.on_servo(&b).unwrap() {
+                    open_loop.insert(s.tick, (s.x_m, s.y_m));
+                }
+            }
+        } else if key.ends_with("/telemetry") && started {
+            open.on_telemetry(&serde_json::from_slice::<Telemetry>(bytes).unwrap());
+        }
+    }
+    let percentile = |mut v: Vec<f64>, p: f64| {
+        v.sort_by(f64::total_cmp);
+        v[((v.len() - 1) as f64 * p).round() as usize]
+    };
+    let mut err_assimilated = Vec::new();
+    let mut err_open = Vec::new();
+    for (tick, &(x, y)) in &truth {
+        if let (Some(&(ax, ay, _)), Some(&(ox, oy))) = (assimilated.get(tick), open_loop.get(tick))
+        {
+            err_assimilated.push(dist((ax, ay), (x, y)));
+            err_open.push(dist((ox, oy), (x, y)));
+        }
+    }
+    let last = assimilated
+        .values()
+        .last()
+        .and_then(|v| v.2)
+        .expect("an estimate");
+    let (a50, a95) = (
+        percentile(err_assimilated.clone(), 0.5),
+        percentile(err_assimilated.clone(), 0.95),
+    );
+    let (o50, o95) = (
+        percentile(err_open.clone(), 0.5),
+        percentile(err_open.clone(), 0.95),
+    );
+    let c95 = percentile(observed_err, 0.95);
+    println!(
+        "{} states paired with the truth by tick; position error p50/p95: assimilated \
+         {:.1}/{:.1} mm, open loop {:.1}/{:.1} mm, tracker p95 {:.1} mm; {} observations \
+         taken, {} gated; sd x {:.1} mm",
+        err_assimilated.len(),
+        a50 * 1e3,
+        a95 * 1e3,
+        o50 * 1e3,
+        o95 * 1e3,
+        c95 * 1e3,
+        last.accepted,
+        last.rejected,
+        last.sd_x_m * 1e3
+    );
+    assert!(
+        err_assimilated.len() > 100,
+        "paired {}",
+        err_assimilated.len()
+    );
+    assert!(a95 <= 0.015, "assimilated p95 {a95} m");
+    assert!(a95 < o95, "assimilated p95 {a95} m, open loop {o95} m");
+    assert!(last.accepted > 100, "{last:?}");
+    assert!(last.rejected <= last.accepted / 10, "{last:?}");
     rig.shutdown().await;
 }

@@ -44,20 +44,10 @@ pub struct ControlParams {
     pub goto_max_bias_deg: f64,
     /// Goto: heading error beyond which the fish turns on the spot first.
     pub goto_turn_above_deg: f64,
-    /// Goto: arrived within this distance (a third of a body length) and
-    /// slower than `goto_arrive_speed_m_s`.
+    /// Goto: arrived within this distance: half a body length, the acceptance
+    /// circle a fish whose tightest steady turn has a radius of ~0.17 m can hit
+    /// without circling back (marine practice is one to two lengths).
     pub goto_arrive_m: f64,
-    /// Goto: the speed called arrived (a tenth of a body length per second).
-    pub goto_arrive_speed_m_s: f64,
-    /// Goto: the glide. The twin's drag is quadratic, so a fish whose tail
-    /// stops at speed v slows to the arrival speed v_a after ln(v / v_a) / k
-    /// metres; k = 3.0 /m fits the calibrated twin's glides from 0.05 to
-    /// 0.29 m/s within 5% (`cargo run -p shoal-pilot --example glide`). The
-    /// goto stops its tail that far from the point when its glide would pass
-    /// within `goto_arrive_m` of it, waits until slow, and starts again from
-    /// there if it is not within `goto_arrive_m`.
-    pub goto_glide_k_per_m: f64,
-
     /// Goto: do not resend a steering change smaller than this (radio airtime).
     pub goto_bias_step_deg: f64,
     /// Goto: at most one steering change per this period. Each new gait restarts
@@ -86,9 +76,7 @@ impl Default for ControlParams {
             goto_bias_deg_m: 14.0,
             goto_max_bias_deg: 60.0,
             goto_turn_above_deg: 75.0,
-            goto_arrive_m: 0.1,
-            goto_arrive_speed_m_s: 0.03,
-            goto_glide_k_per_m: 3.0,
+            goto_arrive_m: 0.15,
             goto_bias_step_deg: 3.0,
             goto_steer_period_s: 0.6,
             goto_near_m: 0.25,
@@ -205,21 +193,7 @@ pub struct Controller {
     /// with every tail beat), and when the steering last changed.
     heading_lp: Option<(f64, f64)>,
     last_steer_s: Option<f64>,
-    /// Poses of the last half second (t, x, y): the speed over a stroke, which
-    /// the head's sideways recoil does not inflate.
-    recent: std::collections::VecDeque<(f64, f64, f64)>,
-    /// Goto: gliding in to the point since then (tail stopped), and the
-    /// approaches that ended at rest short of the arrival circle.
-    gliding_since: Option<f64>,
-    approaches: u32,
 }
-
-/// Goto: approaches that come to rest outside the arrival circle before the
-/// mission fails, saying how close it came.
-const GOTO_MAX_APPROACHES: u32 = 4;
-
-/// The window of [`Controller`]'s speed estimate.
-const SPEED_WINDOW_S: f64 = 0.5;
 
 impl Controller {
     pub fn new(request: MissionRequest, params: ControlParams) -> Self {
@@ -236,16 +210,7 @@ impl Controller {
             last_gait: None,
             heading_lp: None,
             last_steer_s: None,
-            recent: std::collections::VecDeque::new(),
-            gliding_since: None,
-            approaches: 0,
         }
-    }
-
-    /// Speed over the last half second (m/s), once that much was seen.
-    fn speed_m_s(&self) -> Option<f64> {
-        let (&(t0, x0, y0), &(t1, x1, y1)) = (self.recent.front()?, self.recent.back()?);
-        (t1 - t0 >= 0.8 * SPEED_WINDOW_S).then(|| (x1 - x0).hypot(y1 - y0) / (t1 - t0))
     }
 
     /// How long a mission of this kind may run before it has failed.
@@ -318,14 +283,6 @@ impl Controller {
                 self.distance_m += (p.x_m - x).hypot(p.y_m - y);
             }
             self.last_pos = Some((p.x_m, p.y_m));
-            self.recent.push_back((now_s, p.x_m, p.y_m));
-            while self
-                .recent
-                .front()
-                .is_some_and(|&(t, _, _)| t < now_s - SPEED_WINDOW_S)
-            {
-                self.recent.pop_front();
-            }
         }
         match self.request {
             MissionRequest::Stop => Step::Done(Gait::Stop),
@@ -483,45 +440,8 @@ impl Controller {
         let c = self.params;
         let (dx, dy) = (x_m - p.x_m, y_m - p.y_m);
         let distance = dx.hypot(dy);
-        let speed = self.speed_m_s();
-        let slow = speed.is_some_and(|v| v <= c.goto_arrive_speed_m_s);
-        if distance <= c.goto_arrive_m && slow {
+        if distance <= c.goto_arrive_m {
             return Step::Done(Gait::Stop);
-        }
-        let bearing = dy.atan2(dx).to_degrees();
-        let error = wrap_deg(bearing - heading);
-        if let Some(since) = self.gliding_since {
-            // Gliding in: wait until slow, then it has arrived, or it has
-            // not and the approach starts again from where it came to.
-            if !slow && now_s - since < 20.0 {
-                return Step::Run(None);
-            }
-            self.gliding_since = None;
-            self.last_steer_s = None;
-            self.approaches += 1;
-            if self.approaches >= GOTO_MAX_APPROACHES {
-                return Step::Fail(format!(
-                    "came to rest {distance:.2} m from the point after {} approaches \
-                     (arrived is within {:.2} m)",
-                    self.approaches, c.goto_arrive_m
-                ));
-            }
-        } else {
-            // Stop the tail where the glide ends at the point: heading so that
-            // the glide passes within the arrival circle, or inside it already.
-            let glide = speed
-                .filter(|&v| v > c.goto_arrive_speed_m_s)
-                .map_or(0.0, |v| (v / c.goto_arrive_speed_m_s).ln() / c.goto_glide_k_per_m);
-            let miss = distance * error.to_radians().sin().abs();
-            let aimed = error.abs() <= 90.0 && miss <= c.goto_arrive_m;
-            // Much too close for its speed and not aimed: stop anyway, bleed
-            // the speed off, and approach again slowly from where it comes to.
-            let overshooting = distance <= 0.5 * glide;
-            if distance <= c.goto_arrive_m || (distance <= glide && (aimed || overshooting)) {
-                self.gliding_since = Some(now_s);
-                self.last_steer_s = Some(now_s);
-                return Step::Run(Some(Gait::Stop));
-            }
         }
         if self
             .last_steer_s
@@ -529,6 +449,8 @@ impl Controller {
         {
             return Step::Run(None);
         }
+        let bearing = dy.atan2(dx).to_degrees();
+        let error = wrap_deg(bearing - heading);
         let facing_away = error.abs() > c.goto_turn_above_deg;
         // Near the target the bearing swings wildly: only steer (below).
         let gait = if facing_away && distance > c.goto_near_m && distance <= c.goto_turn_room_m {
@@ -672,26 +594,7 @@ mod tests {
     }
 
     #[test]
-    fn goto_glides_in_to_a_point_ahead_and_stops_there() {
-        for (x, y, h) in [(0.3, 0.5, 0.0), (1.0, 0.9, -90.0), (1.5, 0.3, 150.0)] {
-            let start = Pose {
-                x_m: x,
-                y_m: y,
-                heading_deg: h,
-            };
-            let (end, twin, t) = fly(MissionRequest::Goto { x_m: 1.0, y_m: 0.5 }, start, 80.0);
-            let s = twin.state();
-            assert!(matches!(end, Step::Done(_)), "from ({x}, {y}): {end:?} after {t:.1} s");
-            // Arrived: within 0.1 m and slower than 0.03 m/s when it said so;
-            // 2 s later it has crept on a little.
-            let miss = (s.x_m - 1.0).hypot(s.y_m - 0.5);
-            assert!(miss < 0.13, "from ({x}, {y}): {miss:.2} m off 2 s after arriving");
-            assert!(s.speed_m_s < 0.04, "from ({x}, {y}): still at {:.3} m/s", s.speed_m_s);
-        }
-    }
-
-    #[test]
-    fn goto_to_a_point_behind_arrives_or_says_how_close_it_came() {
+    fn goto_reaches_a_point_behind_and_to_the_side() {
         let start = Pose {
             x_m: 1.5,
             y_m: 0.3,
@@ -699,15 +602,14 @@ mod tests {
         };
         let (end, twin, t) = fly(MissionRequest::Goto { x_m: 0.6, y_m: 0.7 }, start, 80.0);
         let s = twin.state();
+        assert!(
+            matches!(end, Step::Done(_)),
+            "{end:?} at ({:.2}, {:.2}) after {t:.1} s",
+            s.x_m,
+            s.y_m
+        );
         let miss = (s.x_m - 0.6).hypot(s.y_m - 0.7);
-        match end {
-            Step::Done(_) => assert!(miss < 0.13, "arrived {miss:.2} m off"),
-            Step::Fail(why) => {
-                assert!(why.contains("came to rest") && why.contains("m from the point"), "{why}");
-                assert!(miss < 0.4, "{why}; {miss:.2} m off");
-            }
-            other => panic!("{other:?} at ({:.2}, {:.2}) after {t:.1} s", s.x_m, s.y_m),
-        }
+        assert!(miss < 0.2, "ended {miss:.2} m from the target");
     }
 
     #[test]

@@ -202,6 +202,18 @@ impl Keys {
         format!("{}/fish/{}/twin/residual", self.root, id)
     }
 
+    /// `{root}/fish/{id}/twin/assimilated`: an observation the twin's estimator
+    /// took (a recorded input of the twin).
+    pub fn twin_assimilated(&self, id: FishId) -> String {
+        format!("{}/fish/{}/twin/assimilated", self.root, id)
+    }
+
+    /// The fish of a `twin/assimilated` key.
+    pub fn parse_twin_assimilated(&self, key: &str) -> Option<FishId> {
+        let id = self.fish_id_of(key)?;
+        (self.twin_assimilated(id) == key).then_some(id)
+    }
+
     /// `{root}/fish/{id}/twin/predict`: queryable of the twin service, a mission
     /// flown ahead on the fish's live twin (`PredictRequest` -> `Prediction`).
     pub fn twin_predict(&self, id: FishId) -> String {

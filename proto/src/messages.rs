@@ -214,6 +214,24 @@ pub struct TwinSnapshot {
     pub froude_efficiency: f64,
     pub tail_amplitude_pp_m: f64,
     pub source: TwinSource,
+    /// The estimator's figures once observations have corrected the twin
+    /// (absent: open loop, pure lockstep with the servo stream).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub estimate: Option<TwinEstimate>,
+}
+
+/// How well the twin knows where its fish is, once assimilating observations.
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemas", derive(schemars::JsonSchema))]
+pub struct TwinEstimate {
+    /// Observations that corrected the twin, and those gated out as outliers.
+    pub accepted: u64,
+    pub rejected: u64,
+    /// Standard deviations of the twin's x, y and heading.
+    pub sd_x_m: f64,
+    pub sd_y_m: f64,
+    pub sd_heading_deg: f64,
 }
 
 /// `shoal/fish/{id}/observed`: a pose seen from outside (an overhead camera).
@@ -244,6 +262,11 @@ pub struct SimTruth {
     pub t_s: f64,
     /// Seconds of physics simulated since the fish started.
     pub sim_t_s: f64,
+    /// The fish's servo tick of the last sample stepped: the pose of the
+    /// twin's state at the same `tick`, for pairing them exactly. (Absent for
+    /// an emulated Nano, whose tick the simulator does not see.)
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tick: Option<u64>,
     /// O' (the head / active body plate), as the twin's `x_m`, `y_m`.
     pub x_m: f64,
     pub y_m: f64,
@@ -267,6 +290,29 @@ pub struct TwinPlacement {
     /// its first sample).
     pub before_tick: Option<u64>,
     pub observed: ObservedPose,
+}
+
+/// `shoal/fish/{id}/twin/assimilated`: an observation the twin service's
+/// estimator took (or gated out), recorded as an input of the twin like the
+/// servo samples, so a replay applies it rather than re-deriving it (it depends
+/// on when the observation arrived between two servo batches).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemas", derive(schemars::JsonSchema))]
+pub struct TwinAssimilation {
+    pub fish: FishId,
+    /// Observations the estimator had taken (accepted or gated) before this
+    /// one: a replay seeded from a checkpoint skips those already in it.
+    pub seq: u64,
+    /// Taken before stepping this servo tick.
+    pub before_tick: Option<u64>,
+    /// The observation's time.
+    pub t_s: f64,
+    /// Observed minus twin at the observation's time: x, y (m), heading (deg).
+    pub innovation: [f64; 3],
+    /// Whether the gate let it in (the replay recomputes it and must agree).
+    pub accepted: bool,
+    /// Its squared Mahalanobis distance.
+    pub chi2: f64,
 }
 
 /// `shoal/fish/{id}/twin/residual`: twin minus observation.

@@ -385,6 +385,28 @@ impl Twin {
         }
     }
 
+    /// Correct the fish's pose by (dx, dy) in the tank frame and its heading by
+    /// `dheading_deg`, keeping everything else: the body-frame velocities, the
+    /// shape and the cycle figures. What an estimator does with an
+    /// observation (a placement is [`Twin::set_pose`]).
+    pub fn nudge(&mut self, dx_m: f64, dy_m: f64, dheading_deg: f64) {
+        self.pose[0] += dx_m;
+        self.pose[1] += dy_m;
+        self.pose[2] += dheading_deg.to_radians();
+        let mut mid = std::mem::take(&mut self.state.midline_m);
+        self.midline(&mut mid);
+        let st = &mut self.state;
+        st.midline_m = mid;
+        st.x_m = self.pose[0];
+        st.y_m = self.pose[1];
+        st.heading_unwrapped_deg = self.pose[2].to_degrees();
+        let mut hd = st.heading_unwrapped_deg.rem_euclid(360.0);
+        if hd > 180.0 {
+            hd -= 360.0;
+        }
+        st.heading_deg = hd;
+    }
+
     /// The rigid-body velocity and generalised mass matrix at this instant.
     /// Between steps only: it is what the next substep starts from. A twin with
     /// a fixed head (`model.head_fixed`) has zero velocity.

@@ -2,7 +2,8 @@
 //! shoal-proto types), and its message encoding.
 //!
 //! - Known JSON keys (`cmd`, `servo`, `telemetry`, `link`, `twin`, `observed`,
-//!   `mission`, `twin/residual`, `twin/placed`, `cmd/outcome`, `sim/truth`,
+//!   `mission`, `twin/residual`, `twin/placed`, `twin/assimilated`,
+//!   `cmd/outcome`, `sim/truth`,
 //!   `fleet/estop`, `recorder/status`): message
 //!   encoding `json`, a `jsonschema` schema named `shoal.<Type>`.
 //! - `scene`: message encoding `json`, schema `foxglove.SceneUpdate` (encoding
@@ -27,7 +28,7 @@ use std::sync::Arc;
 use schemars::Schema;
 use shoal_proto::messages::{
     CmdOutcome, Estop, LinkStatus, Mission, ObservedPose, ServoBatch, SimTruth, Telemetry,
-    TwinPlacement, TwinResidual, TwinSnapshot,
+    TwinAssimilation, TwinPlacement, TwinResidual, TwinSnapshot,
 };
 use shoal_proto::schemas;
 use shoal_proto::{Keys, Topic};
@@ -75,6 +76,7 @@ pub struct Catalog {
     scene: SchemaSpec,
     residual: SchemaSpec,
     placement: SchemaSpec,
+    assimilation: SchemaSpec,
     truth: SchemaSpec,
     outcome: SchemaSpec,
     estop: SchemaSpec,
@@ -114,6 +116,10 @@ impl Catalog {
             },
             residual: spec("shoal.TwinResidual", &schemas::root::<TwinResidual>()),
             placement: spec("shoal.TwinPlacement", &schemas::root::<TwinPlacement>()),
+            assimilation: spec(
+                "shoal.TwinAssimilation",
+                &schemas::root::<TwinAssimilation>(),
+            ),
             truth: spec("shoal.SimTruth", &schemas::root::<SimTruth>()),
             outcome: spec("shoal.CmdOutcome", &schemas::root::<CmdOutcome>()),
             estop: spec("shoal.Estop", &schemas::root::<Estop>()),
@@ -161,6 +167,9 @@ impl Catalog {
         if self.keys.parse_twin_placed(key).is_some() {
             return KeyClass::Json(self.placement.clone());
         }
+        if self.keys.parse_twin_assimilated(key).is_some() {
+            return KeyClass::Json(self.assimilation.clone());
+        }
         if self.keys.parse_cmd_outcome(key).is_some() {
             return KeyClass::Json(self.outcome.clone());
         }
@@ -190,6 +199,7 @@ impl Catalog {
             &self.scene,
             &self.residual,
             &self.placement,
+            &self.assimilation,
             &self.truth,
             &self.outcome,
             &self.estop,

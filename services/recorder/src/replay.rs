@@ -458,7 +458,8 @@ mod tests {
 ///   batch *it* heard, which may come after the first the recorder heard, so
 ///   the re-run starts at the batch holding the tick of the first logged
 ///   confirmed state; the service's defaults (calibrated parameters, start
-///   pose, options) and its recorded placements (`twin/placed`) are applied.
+///   pose, options) and its recorded placements (`twin/placed`) and
+///   assimilated observations (`twin/assimilated`) are applied.
 /// - **from its first recorded checkpoint** (`twin/checkpoint`, ~1 Hz),
 ///   otherwise: a log that starts mid-run, a single rotated file, a fish the
 ///   service resumed. The checkpoint holds the twin's whole state and its own
@@ -468,7 +469,9 @@ mod tests {
 /// A fish with neither is re-run from its first logged batch, and its states
 /// differ if the log does not hold its start.
 pub fn rerun_twin_service(files: &[PathBuf], keys: &Keys) -> Result<TwinReport, ReadError> {
-    use shoal_proto::messages::{ServoBatch, Telemetry, TwinPlacement, TwinSnapshot, TwinSource};
+    use shoal_proto::messages::{
+        ServoBatch, Telemetry, TwinAssimilation, TwinPlacement, TwinSnapshot, TwinSource,
+    };
     use shoal_proto::{FishId, Topic};
     use shoal_twin_service::lockstep::{Lockstep, Pose};
     use shoal_twin_service::service::ServiceCheckpoint;
@@ -479,6 +482,7 @@ pub fn rerun_twin_service(files: &[PathBuf], keys: &Keys) -> Result<TwinReport, 
     // the first checkpoint, and the first logged servo tick.
     let mut first_tick: BTreeMap<FishId, u64> = BTreeMap::new();
     let mut placements: BTreeMap<FishId, VecDeque<TwinPlacement>> = BTreeMap::new();
+    let mut assimilations: BTreeMap<FishId, VecDeque<TwinAssimilation>> = BTreeMap::new();
     let mut first_checkpoint: BTreeMap<FishId, Lockstep> = BTreeMap::new();
     let mut first_servo_tick: BTreeMap<FishId, u64> = BTreeMap::new();
     for f in files {
@@ -511,6 +515,10 @@ pub fn rerun_twin_service(files: &[PathBuf], keys: &Keys) -> Result<TwinReport, 
                 if let Ok(p) = serde_json::from_slice::<TwinPlacement>(&m.data) {
                     placements.entry(fish).or_default().push_back(p);
                 }
+            } else if let Some(fish) = keys.parse_twin_assimilated(&m.channel.topic) {
+                if let Ok(a) = serde_json::from_slice::<TwinAssimilation>(&m.data) {
+                    assimilations.entry(fish).or_default().push_back(a);
+                }
             }
         })?;
     }
@@ -522,8 +530,9 @@ pub fn rerun_twin_service(files: &[PathBuf], keys: &Keys) -> Result<TwinReport, 
         start_at: Option<u64>,
         /// Seeded from a checkpoint: compare from this tick on.
         seeded_at: Option<u64>,
-        /// The service's placements still to apply, in order.
+        /// The service's placements and assimilations still to apply, in order.
         placements: VecDeque<TwinPlacement>,
+        assimilations: VecDeque<TwinAssimilation>,
     }
     impl FishTwin for Rerun {
         fn on_telemetry(&mut self, t: &Telemetry) {
@@ -540,6 +549,8 @@ pub fn rerun_twin_service(files: &[PathBuf], keys: &Keys) -> Result<TwinReport, 
             }
             self.lockstep
                 .apply_placements_before(&mut self.placements, b);
+            self.lockstep
+                .apply_assimilations_before(&mut self.assimilations, b);
             self.lockstep.on_servo(b).map_err(|e| e.to_string())
         }
         fn reproduces_from_tick(&self) -> Option<u64> {
@@ -548,6 +559,7 @@ pub fn rerun_twin_service(files: &[PathBuf], keys: &Keys) -> Result<TwinReport, 
     }
     rerun_twin(files, keys, |id| {
         let mut placements = placements.remove(&id).unwrap_or_default();
+        let mut assimilations = assimilations.remove(&id).unwrap_or_default();
         let holds_the_start = match (first_checkpoint.get(&id), first_servo_tick.get(&id)) {
             (Some(c), Some(first)) => c.origin_tick().is_some_and(|o| *first <= o),
             (Some(_), None) => false,
@@ -558,21 +570,26 @@ pub fn rerun_twin_service(files: &[PathBuf], keys: &Keys) -> Result<TwinReport, 
                 let next = lockstep.next_tick();
                 // Placements before the checkpoint are in its state already.
                 placements.retain(|p| p.before_tick.is_some_and(|t| Some(t) >= next));
+                assimilations.retain(|a| a.before_tick.is_some_and(|t| Some(t) >= next));
                 return Ok(Box::new(Rerun {
                     lockstep,
                     start_at: next,
                     seeded_at: next,
                     placements,
+                    assimilations,
                 }) as Box<dyn FishTwin>);
             }
         }
-        Lockstep::new(id, shoal_twin::FishParams::default(), Pose::default())
+        // The service's defaults: its options (walls, estimator) too.
+        let service = shoal_twin_service::TwinConfig::default();
+        Lockstep::with_options(id, service.params, Pose::default(), service.options)
             .map(|lockstep| {
                 Box::new(Rerun {
                     lockstep,
                     start_at: first_tick.get(&id).copied(),
                     seeded_at: None,
                     placements,
+                    assimilations,
                 }) as Box<dyn FishTwin>
             })
             .map_err(|e| e.to_string())

@@ -53,6 +53,7 @@ fn snapshot(id: FishId, t_s: f64) -> TwinSnapshot {
         froude_efficiency: 0.86,
         tail_amplitude_pp_m: 0.08,
         source: TwinSource::Confirmed,
+        estimate: None,
     }
 }
 

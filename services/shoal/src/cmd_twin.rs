@@ -40,6 +40,10 @@ pub struct TwinArgs {
     /// swims).
     #[arg(long)]
     pub no_walls: bool,
+    /// Open loop: never correct a twin by the tracker's observations (they
+    /// still place a twin that has not swum, and give residuals).
+    #[arg(long)]
+    pub no_assimilation: bool,
     #[command(flatten)]
     pub zenoh: ZenohArgs,
 }
@@ -65,6 +69,9 @@ pub async fn run(args: TwinArgs, shutdown: CancellationToken) -> anyhow::Result<
         ..TwinConfig::default()
     };
     config.options.start_from_observed = !args.no_start_from_observed;
+    if args.no_assimilation {
+        config.options.estimator = None;
+    }
     config.options.walls = if args.no_walls {
         None
     } else {

@@ -90,7 +90,8 @@ impl Camera {
     }
 
     /// Take a frame of `physics`: publish the truth, then what the camera saw.
-    pub(crate) async fn publish(&self, physics: &mut Physics) {
+    /// `tick`: the servo tick of the last sample the physics stepped, if known.
+    pub(crate) async fn publish(&self, physics: &mut Physics, tick: Option<u64>) {
         let id = self.id;
         let t_s = now_s();
         if let Some(p) = &self.truth {
@@ -101,6 +102,7 @@ impl Camera {
                 id,
                 t_s,
                 sim_t_s: truth.t_s,
+                tick,
                 x_m: truth.x_m,
                 y_m: truth.y_m,
                 heading_deg: truth.heading_deg,

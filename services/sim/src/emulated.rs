@@ -739,7 +739,7 @@ async fn run(
                     s.exit = Some(why);
                 });
             },
-            _ = camera.frame() => camera.publish(&mut physics).await,
+            _ = camera.frame() => camera.publish(&mut physics, None).await,
             Some(c) = control.recv() => {
                 let line = match &c {
                     EmulatedControl::Reset => "reset\n".to_string(),

@@ -245,7 +245,10 @@ async fn run(
                     p.write_now(&bytes);
                 }
             }
-            _ = camera.frame() => camera.publish(&mut physics).await,
+            _ = camera.frame() => {
+                let tick = firmware.status().tick.checked_sub(1);
+                camera.publish(&mut physics, tick).await
+            }
             Some(c) = control.recv() => {
                 match c {
                     Control::Unplug => {

@@ -23,6 +23,8 @@
 //! - [`service`]: [`run`]: Zenoh in and out, one lockstep per fish (created on its
 //!   first batch, resumed from the newest checkpoint found on disk or on Zenoh),
 //!   prediction while samples are missing, residuals, checkpoints.
+//! - [`estimator`]: the error-state Kalman filter that corrects each twin by
+//!   the tracker's observations (gated, recorded, replayed bit for bit).
 //! - [`scene`]: the `foxglove.SceneUpdate` JSON of a twin state.
 //! - [`predict`]: the `twin/predict` answer, flown with `shoal_pilot`.
 //!
@@ -49,6 +51,7 @@
 //!   counted in the log; a dropped servo batch is a gap the twin fills as above.
 
 pub mod checkpoint_writer;
+pub mod estimator;
 pub mod lockstep;
 pub mod predict;
 pub mod scene;

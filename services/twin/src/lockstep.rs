@@ -25,8 +25,11 @@
 
 use serde::{Deserialize, Serialize};
 use shoal_proto::messages::{
-    ObservedPose, ServoBatch, Telemetry, TwinPlacement, TwinSnapshot, TwinSource,
+    ObservedPose, ServoBatch, Telemetry, TwinAssimilation, TwinEstimate, TwinPlacement,
+    TwinSnapshot, TwinSource,
 };
+
+use crate::estimator::{Estimator, EstimatorOptions, Update};
 use shoal_proto::FishId;
 use shoal_twin::gait::{GaitGenerator, DEFAULT_BLEND_S};
 use shoal_twin::{FishParams, Gait, Twin, Walls};
@@ -83,6 +86,9 @@ pub struct LockstepOptions {
     /// held there in its twin too. None: open water (and checkpoints written
     /// before walls existed, so that they replay as they ran).
     pub walls: Option<Walls>,
+    /// Correct the twin with the tracker's observations once it swims
+    /// ([`crate::estimator`]). None: open loop, pure lockstep.
+    pub estimator: Option<EstimatorOptions>,
 }
 
 impl Default for LockstepOptions {
@@ -95,6 +101,7 @@ impl Default for LockstepOptions {
             stale_window_ticks: 250,
             start_from_observed: true,
             walls: None,
+            estimator: None,
         }
     }
 }
@@ -160,6 +167,9 @@ pub struct Lockstep {
     /// The last placement from an observation, if any.
     #[serde(default)]
     placed: Option<TwinPlacement>,
+    /// The estimator's covariance, from the first observation assimilated.
+    #[serde(default)]
+    estimator: Option<Estimator>,
 }
 
 /// An observation this far (or this many degrees of heading) from where a twin
@@ -199,6 +209,7 @@ impl Lockstep {
             gait_tick: None,
             at_start: true,
             placed: None,
+            estimator: None,
         })
     }
 
@@ -308,6 +319,79 @@ impl Lockstep {
         }
     }
 
+    /// Correct the twin by an observation: `innovation` is observed minus twin
+    /// at the observation's time `t_s` (x, y in m, heading in deg). Only once
+    /// the fish swims (before, observations place the twin) and with the
+    /// estimator on. Returns the record a replay applies
+    /// ([`Lockstep::apply_assimilation`]).
+    pub fn assimilate(&mut self, innovation: [f64; 3], t_s: f64) -> Option<TwinAssimilation> {
+        let options = self.options.estimator?;
+        if self.at_start || !innovation.iter().all(|v| v.is_finite()) {
+            return None;
+        }
+        let before_tick = self.next_tick;
+        let seq = self.observations_taken();
+        let est = self
+            .estimator
+            .get_or_insert_with(|| Estimator::new(options));
+        let (accepted, chi2) = match est.update(&mut self.twin, innovation) {
+            Update::Accepted { chi2, .. } => (true, chi2),
+            Update::Rejected { chi2 } => (false, chi2),
+        };
+        Some(TwinAssimilation {
+            fish: self.id,
+            seq,
+            before_tick,
+            t_s,
+            innovation,
+            accepted,
+            chi2,
+        })
+    }
+
+    /// Observations the estimator has taken so far (accepted or gated).
+    pub fn observations_taken(&self) -> u64 {
+        self.estimator
+            .as_ref()
+            .map_or(0, |e| e.accepted + e.rejected)
+    }
+
+    /// Apply a recorded assimilation (a replay). Refused for another fish, and
+    /// skipped if the twin has it already (a replay seeded from a checkpoint
+    /// saved after it).
+    pub fn apply_assimilation(&mut self, a: &TwinAssimilation) -> bool {
+        a.fish == self.id
+            && a.seq >= self.observations_taken()
+            && self.assimilate(a.innovation, a.t_s).is_some()
+    }
+
+    /// Replay: apply, from the front of `recorded`, the assimilations the
+    /// service made before stepping `batch` (as
+    /// [`Lockstep::apply_placements_before`] does for placements).
+    pub fn apply_assimilations_before(
+        &mut self,
+        recorded: &mut std::collections::VecDeque<TwinAssimilation>,
+        batch: &ServoBatch,
+    ) {
+        let end = batch.first_tick + batch.servo_deg.len() as u64;
+        while let Some(a) = recorded.front() {
+            if a.before_tick.is_some_and(|t| t >= end) {
+                break;
+            }
+            let a = recorded.pop_front().expect("front exists");
+            self.apply_assimilation(&a);
+        }
+    }
+
+    /// Turn the estimator on or off (a resumed twin takes the service's
+    /// setting, as it takes its walls).
+    pub fn set_estimator(&mut self, options: Option<EstimatorOptions>) {
+        self.options.estimator = options;
+        if options.is_none() {
+            self.estimator = None;
+        }
+    }
+
     /// The last placement from an observation, if any.
     pub fn placed(&self) -> Option<&TwinPlacement> {
         self.placed.as_ref()
@@ -412,6 +496,9 @@ impl Lockstep {
         if let Some(walls) = &self.options.walls {
             walls.resolve(&mut self.twin);
         }
+        if let Some(e) = self.estimator.as_mut() {
+            e.propagate(&self.twin, self.period_s);
+        }
         self.samples += 1;
         self.recent_servo_deg = [self.recent_servo_deg[1], Some(servo_deg)];
     }
@@ -505,7 +592,18 @@ impl Lockstep {
 
     /// The current state as a snapshot.
     pub fn snapshot(&self, tick: u64, source: TwinSource) -> TwinSnapshot {
-        snapshot(self.id, &self.twin, tick, source)
+        let mut s = snapshot(self.id, &self.twin, tick, source);
+        s.estimate = self.estimator.as_ref().map(|e| {
+            let [sd_x_m, sd_y_m, sd_heading_deg] = e.sd();
+            TwinEstimate {
+                accepted: e.accepted,
+                rejected: e.rejected,
+                sd_x_m,
+                sd_y_m,
+                sd_heading_deg,
+            }
+        });
+        s
     }
 
     /// The last confirmed state (the tick of the last sample stepped).
@@ -655,6 +753,7 @@ pub fn snapshot(id: FishId, twin: &Twin, tick: u64, source: TwinSource) -> TwinS
         froude_efficiency: s.froude_efficiency,
         tail_amplitude_pp_m: s.tail_amplitude_pp_m,
         source,
+        estimate: None,
     }
 }
 

@@ -65,7 +65,14 @@ impl Default for TwinConfig {
             params: FishParams::default(),
             start_poses: BTreeMap::new(),
             default_start: Pose::default(),
-            options: LockstepOptions::default(),
+            // The paper's tank's walls and the estimator on: the service's
+            // defaults (a bare `LockstepOptions` is open loop in open water,
+            // as checkpoints from before both were).
+            options: LockstepOptions {
+                walls: Some(shoal_twin::Walls::default()),
+                estimator: Some(crate::estimator::EstimatorOptions::default()),
+                ..LockstepOptions::default()
+            },
             state_dir: None,
             predict_after: Duration::from_millis(250),
             predict_period: Duration::from_millis(40),
@@ -145,6 +152,7 @@ struct Fish {
     residual_pub: Publisher<'static>,
     checkpoint_pub: Publisher<'static>,
     placed_pub: Publisher<'static>,
+    assimilated_pub: Publisher<'static>,
 }
 
 async fn json_publisher(session: &Session, key: String) -> Result<Publisher<'static>, TwinError> {
@@ -253,6 +261,22 @@ impl Fish {
                 heading_error_deg: wrap_deg(h - obs.heading_deg),
             };
             put(&self.residual_pub, &residual).await;
+            // The estimator: correct the twin by the innovation, and shift the
+            // states kept for matching by the same correction, so the next
+            // observation is compared with the corrected trajectory.
+            let before = self.lockstep.twin().state().clone();
+            let innovation = [obs.x_m - x, obs.y_m - y, wrap_deg(obs.heading_deg - h)];
+            if let Some(a) = self.lockstep.assimilate(innovation, obs.t_s) {
+                put(&self.assimilated_pub, &a).await;
+                let after = self.lockstep.twin().state();
+                let (dx, dy) = (after.x_m - before.x_m, after.y_m - before.y_m);
+                let dh = after.heading_unwrapped_deg - before.heading_unwrapped_deg;
+                for s in &mut self.history {
+                    s.x_m += dx;
+                    s.y_m += dy;
+                    s.heading_deg = wrap_deg(s.heading_deg + dh);
+                }
+            }
         }
         // Observations far ahead of the twin (a twin that stopped) are not kept forever.
         while self.pending_obs.len() > 64 {
@@ -674,6 +698,7 @@ async fn new_fish(
             // This service's say, not the checkpoint's.
             l.set_start_from_observed(config.options.start_from_observed);
             l.set_walls(config.options.walls);
+            l.set_estimator(config.options.estimator);
             l
         }
         other => {
@@ -703,5 +728,6 @@ async fn new_fish(
         residual_pub: json_publisher(session, keys.twin_residual(id)).await?,
         checkpoint_pub: json_publisher(session, keys.twin_checkpoint(id)).await?,
         placed_pub: json_publisher(session, keys.twin_placed(id)).await?,
+        assimilated_pub: json_publisher(session, keys.twin_assimilated(id)).await?,
     })
 }

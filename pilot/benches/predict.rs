@@ -1,0 +1,59 @@
+//! What a prediction costs: a mission flown with its controller in closed loop
+//! on the twin in the tank's walls, coast to rest included, and the fence's
+//! verdict (a cut-short swim is a binary search of a dozen flights).
+
+use criterion::{criterion_group, criterion_main, Criterion};
+use shoal_pilot::predict::{fly, FlightSetup, FlightStart};
+use shoal_pilot::{judge, Pose};
+use shoal_proto::messages::MissionRequest;
+use shoal_proto::Tank;
+use shoal_twin::{FishParams, TurnDirection};
+
+fn start(x_m: f64, y_m: f64, heading_deg: f64) -> FlightStart {
+    FlightStart::at_rest(
+        &FishParams::default(),
+        Pose {
+            x_m,
+            y_m,
+            heading_deg,
+        },
+    )
+    .unwrap()
+}
+
+fn bench(c: &mut Criterion) {
+    let setup = FlightSetup::default();
+    let open_water = FlightSetup {
+        walls: None,
+        ..setup
+    };
+    // 10 s of swimming in open water, then the coast to rest (~25 s more).
+    let swim = MissionRequest::Swim {
+        frequency_hz: 2.0,
+        amplitude_deg: 40.0,
+        bias_deg: 0.0,
+        duration_s: Some(10.0),
+        distance_m: None,
+    };
+    let mid = start(1.0, 0.5, 0.0);
+    c.bench_function("fly_swim_10s_open_water", |b| {
+        b.iter(|| std::hint::black_box(fly(&mid, swim, &open_water, |_, _| {}).path.len()))
+    });
+    // A 45 deg turn in the tank (walls resolved every step), to rest.
+    let turn = MissionRequest::Turn {
+        direction: TurnDirection::Left,
+        angle_deg: 45.0,
+    };
+    c.bench_function("fly_turn_45_in_tank", |b| {
+        b.iter(|| std::hint::black_box(fly(&mid, turn, &setup, |_, _| {}).path.len()))
+    });
+    // The dashboard's default swim from the start pose: cut short.
+    let at_start = start(0.3, 0.5, 0.0);
+    let tank = Tank::default();
+    c.bench_function("judge_default_swim_cut_short", |b| {
+        b.iter(|| std::hint::black_box(judge(&at_start, swim, &tank, &setup).0))
+    });
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);
