@@ -312,8 +312,16 @@ async fn run_dashboard(client: &fantoccini::Client, rig: &Rig, base: &str) -> R 
     if !current.starts_with("running: Swim 2 Hz, 40°") {
         return Err(format!("fish 1's current mission reads {current:?}"));
     }
-    // Let the twins swim a little, for the picture.
+    // Let the twins swim a little, for the picture. The tracker corrects
+    // them: each fish's entry shows the twin's uncertainty and its distance
+    // from the camera's fish.
     tokio::time::sleep(Duration::from_secs(2)).await;
+    let facts = text(client, "#fleet li[data-fish=\"1\"] .facts").await;
+    if !(facts.contains("twin \u{b1}") && facts.contains(" mm") && facts.contains("vs camera")) {
+        return Err(format!(
+            "fish 1's entry does not show the twin's estimate: {facts:?}"
+        ));
+    }
     let png = client.screenshot().await.map_err(|e| e.to_string())?;
     std::fs::write(artifacts().join("dashboard-swimming.png"), png).map_err(|e| e.to_string())?;
 

@@ -1,6 +1,8 @@
 //! `shoal replay --twin`: a recorded session of simulated fish, the real bridge
-//! and the real twin service, re-run from its logged servo samples, reproduces
-//! every logged confirmed twin state bit for bit, fish by fish.
+//! and the real twin service (with parameters of its own, and its estimator
+//! correcting the twins by the tracker), re-run from its logged servo samples,
+//! parameters and assimilated observations, reproduces every logged confirmed
+//! twin state bit for bit, fish by fish.
 
 use std::time::Duration;
 
@@ -31,7 +33,11 @@ async fn replay_twin_reproduces_the_recorded_twin_bit_for_bit() {
     let recorder = shoal_recorder::start(RecorderConfig::new(dir.path()), rig.client.clone())
         .await
         .unwrap();
-    let twin = TwinService::start(TwinConfig::default(), rig.client.clone());
+    // A twin service run with its own parameters (as `shoal twin --params`
+    // would): the re-run must take them from the log, or it cannot agree.
+    let mut config = TwinConfig::default();
+    config.params.hydro.surge_drag_coefficient *= 1.1;
+    let twin = TwinService::start(config, rig.client.clone());
     for id in 1..=2 {
         let link = rig.subscribe(id, Topic::Link).await;
         wait_for::<LinkStatus>(&link, 10 * SECOND, |l| l.state == LinkState::Up).await;
@@ -92,6 +98,12 @@ async fn replay_twin_reproduces_the_recorded_twin_bit_for_bit() {
             f.fish
         );
         assert_eq!(f.identical, f.compared, "fish {}: {f:?}", f.fish);
+        // Re-run on what the service published, never silently the defaults.
+        assert_eq!(
+            f.params_from, "the logged twin/params",
+            "fish {}: {f:?}",
+            f.fish
+        );
     }
     assert!(report.reproduced, "{report:?}");
 
@@ -122,6 +134,7 @@ async fn replay_twin_reproduces_the_recorded_twin_bit_for_bit() {
                 "{what}, fish {}: {f:?}",
                 f.fish
             );
+            assert_eq!(f.params_from, "its checkpoint", "{what}, fish {}", f.fish);
         }
         assert!(report.reproduced, "{what}: {report:?}");
     }

@@ -259,6 +259,14 @@ function renderFleet() {
       "crc " + (link.crc_errors ?? "–"),
       t ? "(" + t.x_m.toFixed(2) + ", " + t.y_m.toFixed(2) + ") m" : "no twin yet",
       t ? fmt(t.speed_m_s, 2, " m/s") : "",
+      // The twin's own uncertainty once the tracker corrects it (2 sigma).
+      t && t.estimate
+        ? "twin \u00b1" + (2000 * Math.max(t.estimate.sd_x_m, t.estimate.sd_y_m)).toFixed(0) + " mm"
+        : t ? "twin open loop" : "",
+      // How far the twin is from the camera's fish right now.
+      t && f.observed
+        ? "vs camera " + (1000 * Math.hypot(t.x_m - f.observed.x_m, t.y_m - f.observed.y_m)).toFixed(0) + " mm"
+        : "",
     ].filter(Boolean).forEach((x) => { const sp = document.createElement("span"); sp.textContent = x; facts.appendChild(sp); });
     const mission = document.createElement("div");
     mission.className = "mission";
@@ -416,6 +424,16 @@ function drawTank() {
     ctx.strokeStyle = color("--head"); ctx.lineWidth = 9; polyline(ctx, mid.slice(0, 2));
     ctx.strokeStyle = color("--body"); ctx.lineWidth = 7; polyline(ctx, mid.slice(1, tailStart + 1));
     ctx.strokeStyle = color("--tail"); ctx.lineWidth = 4; polyline(ctx, mid.slice(tailStart));
+    // The estimator's 2-sigma ellipse of O' (at least a few pixels, so it is
+    // seen; a twin running open loop has none).
+    if (t.estimate) {
+      const [hx, hy] = toPx(t.x_m, t.y_m), [px1] = toPx(1, 0), [px0] = toPx(0, 0);
+      const pxPerM = px1 - px0;
+      ctx.strokeStyle = color("--obs"); ctx.lineWidth = 1; ctx.setLineDash([]);
+      ctx.beginPath();
+      ctx.ellipse(hx, hy, Math.max(3, 2 * t.estimate.sd_x_m * pxPerM), Math.max(3, 2 * t.estimate.sd_y_m * pxPerM), 0, 0, 2 * Math.PI);
+      ctx.stroke();
+    }
     const [lx, ly] = toPx(mid[0][0], mid[0][1]);
     ctx.fillStyle = f.id === selected ? "#ffffff" : "#b8c7d4"; ctx.font = "bold 15px system-ui, sans-serif";
     ctx.fillText("Fish " + f.id, lx + 8, ly - 8);

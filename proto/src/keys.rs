@@ -214,6 +214,24 @@ impl Keys {
         (self.twin_assimilated(id) == key).then_some(id)
     }
 
+    /// `{root}/fish/{id}/twin/params`: the twin's effective parameters
+    /// (`shoal_twin::FishParams` JSON), latched: put when a twin starts and
+    /// answered to queries.
+    pub fn twin_params(&self, id: FishId) -> String {
+        format!("{}/fish/{}/twin/params", self.root, id)
+    }
+
+    /// `{root}/fish/*/twin/params`.
+    pub fn every_twin_params(&self) -> String {
+        format!("{}/fish/*/twin/params", self.root)
+    }
+
+    /// The fish of a `twin/params` key.
+    pub fn parse_twin_params(&self, key: &str) -> Option<FishId> {
+        let id = self.fish_id_of(key)?;
+        (self.twin_params(id) == key).then_some(id)
+    }
+
     /// `{root}/fish/{id}/twin/predict`: queryable of the twin service, a mission
     /// flown ahead on the fish's live twin (`PredictRequest` -> `Prediction`).
     pub fn twin_predict(&self, id: FishId) -> String {

@@ -2,7 +2,7 @@
 //! shoal-proto types), and its message encoding.
 //!
 //! - Known JSON keys (`cmd`, `servo`, `telemetry`, `link`, `twin`, `observed`,
-//!   `mission`, `twin/residual`, `twin/placed`, `twin/assimilated`,
+//!   `mission`, `twin/residual`, `twin/placed`, `twin/assimilated`, `twin/params`,
 //!   `cmd/outcome`, `sim/truth`,
 //!   `fleet/estop`, `recorder/status`): message
 //!   encoding `json`, a `jsonschema` schema named `shoal.<Type>`.
@@ -77,6 +77,7 @@ pub struct Catalog {
     residual: SchemaSpec,
     placement: SchemaSpec,
     assimilation: SchemaSpec,
+    params: SchemaSpec,
     truth: SchemaSpec,
     outcome: SchemaSpec,
     estop: SchemaSpec,
@@ -119,6 +120,10 @@ impl Catalog {
             assimilation: spec(
                 "shoal.TwinAssimilation",
                 &schemas::root::<TwinAssimilation>(),
+            ),
+            params: spec(
+                "shoal.FishParams",
+                &schemas::root::<shoal_twin::FishParams>(),
             ),
             truth: spec("shoal.SimTruth", &schemas::root::<SimTruth>()),
             outcome: spec("shoal.CmdOutcome", &schemas::root::<CmdOutcome>()),
@@ -167,6 +172,9 @@ impl Catalog {
         if self.keys.parse_twin_placed(key).is_some() {
             return KeyClass::Json(self.placement.clone());
         }
+        if self.keys.parse_twin_params(key).is_some() {
+            return KeyClass::Json(self.params.clone());
+        }
         if self.keys.parse_twin_assimilated(key).is_some() {
             return KeyClass::Json(self.assimilation.clone());
         }
@@ -200,6 +208,7 @@ impl Catalog {
             &self.residual,
             &self.placement,
             &self.assimilation,
+            &self.params,
             &self.truth,
             &self.outcome,
             &self.estop,

@@ -183,6 +183,10 @@ pub trait FishTwin {
     fn reproduces_from_tick(&self) -> Option<u64> {
         None
     }
+    /// Where the re-run's parameters came from, for the report.
+    fn params_from(&self) -> String {
+        "the caller's".into()
+    }
 }
 
 /// Where one fish's re-run first differs from its log.
@@ -213,6 +217,9 @@ pub struct FishVerdict {
     pub error: Option<String>,
     /// True when every logged state was recomputed, bit for bit.
     pub reproduced: bool,
+    /// Where the re-run's model parameters came from: its checkpoint, the
+    /// logged `twin/params`, or the defaults (said so when none was logged).
+    pub params_from: String,
 }
 
 #[derive(Debug, Clone, Serialize, PartialEq)]
@@ -338,6 +345,9 @@ pub fn rerun_twin(
             first_mismatch: None,
             error: errors.remove(&id),
             reproduced: false,
+            params_from: twins
+                .get(&id)
+                .map_or_else(|| "none: no twin was made".into(), |t| t.params_from()),
         };
         for (tick, state) in &log {
             let Some(r) = re.get(tick) else {
@@ -483,6 +493,7 @@ pub fn rerun_twin_service(files: &[PathBuf], keys: &Keys) -> Result<TwinReport, 
     let mut first_tick: BTreeMap<FishId, u64> = BTreeMap::new();
     let mut placements: BTreeMap<FishId, VecDeque<TwinPlacement>> = BTreeMap::new();
     let mut assimilations: BTreeMap<FishId, VecDeque<TwinAssimilation>> = BTreeMap::new();
+    let mut logged_params: BTreeMap<FishId, shoal_twin::FishParams> = BTreeMap::new();
     let mut first_checkpoint: BTreeMap<FishId, Lockstep> = BTreeMap::new();
     let mut first_servo_tick: BTreeMap<FishId, u64> = BTreeMap::new();
     for f in files {
@@ -515,6 +526,10 @@ pub fn rerun_twin_service(files: &[PathBuf], keys: &Keys) -> Result<TwinReport, 
                 if let Ok(p) = serde_json::from_slice::<TwinPlacement>(&m.data) {
                     placements.entry(fish).or_default().push_back(p);
                 }
+            } else if let Some(fish) = keys.parse_twin_params(&m.channel.topic) {
+                if let Ok(p) = serde_json::from_slice::<shoal_twin::FishParams>(&m.data) {
+                    logged_params.entry(fish).or_insert(p);
+                }
             } else if let Some(fish) = keys.parse_twin_assimilated(&m.channel.topic) {
                 if let Ok(a) = serde_json::from_slice::<TwinAssimilation>(&m.data) {
                     assimilations.entry(fish).or_default().push_back(a);
@@ -533,6 +548,7 @@ pub fn rerun_twin_service(files: &[PathBuf], keys: &Keys) -> Result<TwinReport, 
         /// The service's placements and assimilations still to apply, in order.
         placements: VecDeque<TwinPlacement>,
         assimilations: VecDeque<TwinAssimilation>,
+        params_from: String,
     }
     impl FishTwin for Rerun {
         fn on_telemetry(&mut self, t: &Telemetry) {
@@ -556,6 +572,9 @@ pub fn rerun_twin_service(files: &[PathBuf], keys: &Keys) -> Result<TwinReport, 
         fn reproduces_from_tick(&self) -> Option<u64> {
             self.seeded_at
         }
+        fn params_from(&self) -> String {
+            self.params_from.clone()
+        }
     }
     rerun_twin(files, keys, |id| {
         let mut placements = placements.remove(&id).unwrap_or_default();
@@ -577,12 +596,22 @@ pub fn rerun_twin_service(files: &[PathBuf], keys: &Keys) -> Result<TwinReport, 
                     seeded_at: next,
                     placements,
                     assimilations,
+                    params_from: "its checkpoint".into(),
                 }) as Box<dyn FishTwin>);
             }
         }
-        // The service's defaults: its options (walls, estimator) too.
+        // The parameters the service published for this fish (never silently
+        // the defaults: the report says which), and the service's default
+        // options (walls, estimator).
         let service = shoal_twin_service::TwinConfig::default();
-        Lockstep::with_options(id, service.params, Pose::default(), service.options)
+        let (params, params_from) = match logged_params.remove(&id) {
+            Some(p) => (p, "the logged twin/params".to_string()),
+            None => (
+                service.params.clone(),
+                "the defaults: no twin/params or checkpoint in the log".to_string(),
+            ),
+        };
+        Lockstep::with_options(id, params, Pose::default(), service.options)
             .map(|lockstep| {
                 Box::new(Rerun {
                     lockstep,
@@ -590,6 +619,7 @@ pub fn rerun_twin_service(files: &[PathBuf], keys: &Keys) -> Result<TwinReport, 
                     seeded_at: None,
                     placements,
                     assimilations,
+                    params_from,
                 }) as Box<dyn FishTwin>
             })
             .map_err(|e| e.to_string())

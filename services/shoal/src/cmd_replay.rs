@@ -99,6 +99,10 @@ fn twin(files: &[PathBuf], keys: &Keys) -> anyhow::Result<()> {
         if let Some(e) = &f.error {
             eprintln!("fish {}: {e}", f.fish);
         }
+        eprintln!(
+            "fish {}: re-run on the parameters of {}",
+            f.fish, f.params_from
+        );
         match &f.first_mismatch {
             None if f.reproduced => eprintln!(
                 "fish {}: reproduced, {} twin states bit for bit",

@@ -12,7 +12,8 @@
 //!   observation), `shoal/fish/{id}/twin/checkpoint` (the full lockstep, 1 Hz);
 //! - queryables: `shoal/fish/*/twin` (latest state of every fish that matches the
 //!   query), `shoal/fish/*/twin/checkpoint` (the current checkpoints) and
-//!   `shoal/fish/{id}/twin/predict` (a mission flown ahead on the fish's live
+//!   `shoal/fish/*/twin/params` (each twin's effective parameters, also put
+//!   when its twin starts), `shoal/fish/{id}/twin/predict` (a mission flown ahead on the fish's live
 //!   twin: [`shoal_proto::messages::PredictRequest`] ->
 //!   [`shoal_proto::messages::Prediction`]).
 //!

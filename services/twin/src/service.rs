@@ -155,6 +155,13 @@ struct Fish {
     assimilated_pub: Publisher<'static>,
 }
 
+impl Fish {
+    /// The twin's effective parameters as published on `twin/params`.
+    fn params_json(&self) -> Vec<u8> {
+        serde_json::to_vec(self.lockstep.twin().params()).unwrap_or_default()
+    }
+}
+
 async fn json_publisher(session: &Session, key: String) -> Result<Publisher<'static>, TwinError> {
     Ok(session
         .declare_publisher(key)
@@ -439,6 +446,7 @@ pub async fn run(
         .declare_queryable(keys.every_twin_checkpoint())
         .await?;
     let predict_queryable = session.declare_queryable(keys.every_twin_predict()).await?;
+    let params_queryable = session.declare_queryable(keys.every_twin_params()).await?;
 
     let mut fleet: BTreeMap<FishId, Fish> = BTreeMap::new();
     // The latest observation of each fish that has no twin yet: where its twin
@@ -488,6 +496,15 @@ pub async fn run(
                         if let Ok(json) = serde_json::to_vec(&fish.latest) {
                             let _ = query.reply(key, json).encoding(Encoding::APPLICATION_JSON).await;
                         }
+                    }
+                }
+            }
+            query = params_queryable.recv_async() => {
+                let Ok(query) = query else { break };
+                for (id, fish) in &fleet {
+                    let key = keys.twin_params(*id);
+                    if intersects(&key, query.key_expr()) {
+                        let _ = query.reply(key, fish.params_json()).encoding(Encoding::APPLICATION_JSON).await;
                     }
                 }
             }
@@ -625,6 +642,16 @@ async fn on_input(
             if !fleet.contains_key(&id) {
                 match new_fish(id, config, session, resume.remove(&id)).await {
                     Ok(mut f) => {
+                        // Latched: put once for those listening (the recorder),
+                        // answered to queries for the rest.
+                        let key = config.keys.twin_params(id);
+                        if let Err(e) = session
+                            .put(&key, f.params_json())
+                            .encoding(Encoding::APPLICATION_JSON)
+                            .await
+                        {
+                            tracing::warn!(fish = %id, "cannot publish its parameters on {key}: {e}");
+                        }
                         if let Some(o) = seen.remove(&id) {
                             f.place_from_observation(&o).await;
                         }
