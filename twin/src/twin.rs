@@ -395,8 +395,13 @@ impl Twin {
         self.pose[2] += dheading_deg.to_radians();
         let mut mid = std::mem::take(&mut self.state.midline_m);
         self.midline(&mut mid);
+        self.state.midline_m = mid;
+        self.state_pose();
+    }
+
+    /// The reported position and heading (wrapped and unwrapped) from the pose.
+    fn state_pose(&mut self) {
         let st = &mut self.state;
-        st.midline_m = mid;
         st.x_m = self.pose[0];
         st.y_m = self.pose[1];
         st.heading_unwrapped_deg = self.pose[2].to_degrees();
@@ -813,17 +818,10 @@ impl Twin {
         self.midline(&mut mid);
         let te = *mid.last().unwrap();
         let base = mid[self.params.active_body.vertebrae as usize + 1];
+        self.state.midline_m = mid;
+        self.state.t_s += dt_s;
+        self.state_pose();
         let st = &mut self.state;
-        st.midline_m = mid;
-        st.t_s += dt_s;
-        st.x_m = self.pose[0];
-        st.y_m = self.pose[1];
-        st.heading_unwrapped_deg = self.pose[2].to_degrees();
-        let mut hd = st.heading_unwrapped_deg.rem_euclid(360.0);
-        if hd > 180.0 {
-            hd -= 360.0;
-        }
-        st.heading_deg = hd;
         st.surge_m_s = self.nu[0];
         st.sway_m_s = self.nu[1];
         st.yaw_rate_deg_s = self.nu[2].to_degrees();

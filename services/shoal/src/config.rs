@@ -140,6 +140,20 @@ impl ShoalConfig {
         Ok(config)
     }
 
+    /// The `[tank]` values the file sets, as flags: the walls, and with
+    /// `with_margin` the geofence margin (the missions service's alone).
+    fn tank_flags(&self, with_margin: bool) -> Vec<(&'static str, f64)> {
+        let t = &self.tank;
+        [
+            ("--tank-length-m", t.length_m),
+            ("--tank-width-m", t.width_m),
+            ("--tank-margin-m", t.margin_m.filter(|_| with_margin)),
+        ]
+        .into_iter()
+        .filter_map(|(flag, v)| v.map(|v| (flag, v)))
+        .collect()
+    }
+
     /// The flags this config stands for, for `subcommand`.
     fn flags_for(&self, subcommand: &str) -> Vec<(String, Vec<String>)> {
         let mut f: Vec<(String, Vec<String>)> = Vec::new();
@@ -188,26 +202,13 @@ impl ShoalConfig {
             }
             "sim" => {
                 // The simulated world has the missions' tank's walls.
-                let t = &self.tank;
-                for (flag, v) in [
-                    ("--tank-length-m", t.length_m),
-                    ("--tank-width-m", t.width_m),
-                ] {
-                    if let Some(v) = v {
-                        one(flag, v.to_string());
-                    }
+                for (flag, v) in self.tank_flags(false) {
+                    one(flag, v.to_string());
                 }
             }
             "missions" => {
-                let t = &self.tank;
-                for (flag, v) in [
-                    ("--tank-length-m", t.length_m),
-                    ("--tank-width-m", t.width_m),
-                    ("--tank-margin-m", t.margin_m),
-                ] {
-                    if let Some(v) = v {
-                        one(flag, v.to_string());
-                    }
+                for (flag, v) in self.tank_flags(true) {
+                    one(flag, v.to_string());
                 }
                 if let Some(d) = &self.missions.state_dir {
                     one("--state-dir", d.display().to_string());
@@ -229,14 +230,8 @@ impl ShoalConfig {
             }
             "twin" => {
                 // The twins are held in the missions' tank's walls.
-                let t = &self.tank;
-                for (flag, v) in [
-                    ("--tank-length-m", t.length_m),
-                    ("--tank-width-m", t.width_m),
-                ] {
-                    if let Some(v) = v {
-                        one(flag, v.to_string());
-                    }
+                for (flag, v) in self.tank_flags(false) {
+                    one(flag, v.to_string());
                 }
                 if let Some(d) = &self.twin.state_dir {
                     one("--state-dir", d.display().to_string());

@@ -260,6 +260,9 @@ fn one_config_file_feeds_every_service_and_flags_override_it() {
     ]);
     assert!(!ok && err.contains("--tank-length-m -1"), "{err}");
     assert!(!fleet.exists(), "nothing started");
+    // And the twins' walls: refused before any Zenoh session opens.
+    let (ok, err) = run(&["--config", &c, "twin"]);
+    assert!(!ok && err.contains("--tank-length-m -1"), "{err}");
 
     // An unknown setting is named, with what was expected.
     let c = write("typo.toml", "[tank]\nlenght_m = 2\n", 0o644);
