@@ -1,5 +1,7 @@
 //! `shoal bench`: measurements that need the real stack running, in one process.
 //!
+//! - `shoal bench missions --fish 3 --seconds 120 --seed S`: a campaign of
+//!   random missions through the real stack (bench_missions.rs).
 //! - `shoal bench link --seconds S`: one simulated fish swimming, the real bridge
 //!   on its PTY; reports the bytes per second each way on the radio at default
 //!   rates, against the 960 B/s a 9600-baud UART carries.
@@ -32,6 +34,17 @@ pub enum BenchCommand {
         /// second), to measure what that costs the loop.
         #[arg(long, value_name = "DIR")]
         twin_state_dir: Option<std::path::PathBuf>,
+    },
+    /// A seeded campaign of random operator missions on simulated fish through
+    /// the real stack: outcomes, turn and goto errors, time at the walls, twin
+    /// error against the true pose (bench_missions.rs).
+    Missions {
+        #[arg(long, default_value_t = 3)]
+        fish: u8,
+        #[arg(long, default_value_t = 120.0)]
+        seconds: f64,
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
     },
     /// Gateway: GET /api/fish/{id}/twin throughput and latency (cmd_bench_http.rs).
     Http {
@@ -90,6 +103,11 @@ pub async fn run(args: BenchArgs, shutdown: CancellationToken) -> anyhow::Result
             seconds,
             twin_state_dir,
         } => crate::bench_fleet::fleet(fish, seconds, twin_state_dir, shutdown).await,
+        BenchCommand::Missions {
+            fish,
+            seconds,
+            seed,
+        } => crate::bench_missions::missions(fish, seconds, seed, shutdown).await,
         BenchCommand::Http {
             seconds,
             connections,

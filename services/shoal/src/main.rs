@@ -2,6 +2,7 @@
 //! library; this file only parses arguments, sets up logging and shutdown.
 
 mod bench_fleet;
+mod bench_missions;
 mod cmd_bench;
 mod cmd_bench_http;
 mod cmd_bridge;

@@ -1,0 +1,449 @@
+//! `shoal bench missions`: a seeded campaign of random operator missions on
+//! simulated fish (the sim's perturbed physics, in the tank's walls) through
+//! the real stack in one process: bridge, twin service (walls, estimator) and
+//! missions service (the fence), on a private Zenoh session.
+//!
+//! Every few seconds each idle fish gets a random mission (swims 1-10 s at
+//! 1-3.5 Hz and 20-60 deg, turns 20-180 deg either way, gotos to random points
+//! 0.1 m inside the walls, stops; now and then an e-stop, reset at once). The
+//! report: missions accepted, cut short, refused (by reason), succeeded and
+//! failed (by reason); the turn error on the settled mean heading; goto arrival
+//! error and speed; time any fish touched a wall or had O' outside the margin
+//! (from `sim/truth`); the twin's position error against the truth (paired by
+//! servo tick). Last line of stdout: the report as JSON.
+
+use std::collections::BTreeMap;
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use anyhow::Context;
+use rand::rngs::StdRng;
+use rand::{Rng, SeedableRng};
+use serde::Serialize;
+use shoal_bridge::BridgeConfig;
+use shoal_missions::MissionsConfig;
+use shoal_proto::messages::{
+    Mission, MissionRequest, MissionState, MissionSubmit, SimTruth, TwinSnapshot, TwinSource,
+};
+use shoal_proto::{FishId, Keys, Tank, Topic, TurnDirection};
+use shoal_sim::{ChannelConfig, FirmwareConfig, SimConfig};
+use shoal_twin_service::TwinConfig;
+use tokio::task::JoinSet;
+use tokio::time::Instant;
+use tokio_util::sync::CancellationToken;
+
+use crate::cmd_bench::private_session;
+
+/// What the campaign saw, per fish, as it happened.
+#[derive(Default)]
+struct Seen {
+    /// Truth by servo tick, and (wall time, truth) in order.
+    truth_by_tick: BTreeMap<(u8, u64), (f64, f64)>,
+    truth: Vec<(u8, f64, SimTruth)>,
+    twin_by_tick: BTreeMap<(u8, u64), (f64, f64)>,
+    missions: BTreeMap<String, Mission>,
+}
+
+#[derive(Debug, Default, Serialize)]
+pub struct CampaignReport {
+    pub fish: u8,
+    pub seconds: f64,
+    pub seed: u64,
+    pub submitted: u64,
+    pub accepted: u64,
+    pub cut_short: u64,
+    pub refused: BTreeMap<String, u64>,
+    pub succeeded: u64,
+    pub failed: BTreeMap<String, u64>,
+    pub aborted: u64,
+    pub still_running: u64,
+    pub turn_error_deg_p50: f64,
+    pub turn_error_deg_p90: f64,
+    pub turns_measured: usize,
+    pub goto_error_m_p50: f64,
+    pub goto_error_m_p90: f64,
+    pub goto_speed_m_s_p50: f64,
+    pub gotos_measured: usize,
+    pub wall_contact_s: f64,
+    pub outside_margin_s: f64,
+    pub twin_error_mm_p50: f64,
+    pub twin_error_mm_p95: f64,
+    pub twin_pairs: usize,
+}
+
+fn percentile(v: &mut [f64], p: f64) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(f64::total_cmp);
+    v[(((v.len() - 1) as f64) * p / 100.0).round() as usize]
+}
+
+fn random_mission(rng: &mut StdRng, tank: &Tank) -> MissionRequest {
+    match rng.gen_range(0..10) {
+        0..=2 => {
+            let amplitude_deg: f64 = rng.gen_range(20.0..=60.0_f64).round();
+            MissionRequest::Swim {
+                frequency_hz: (rng.gen_range(1.0..=3.5_f64) * 10.0).round() / 10.0,
+                amplitude_deg,
+                bias_deg: 0.0,
+                duration_s: Some((rng.gen_range(1.0..=10.0_f64) * 10.0).round() / 10.0),
+                distance_m: None,
+            }
+        }
+        3..=5 => MissionRequest::Turn {
+            direction: if rng.gen_bool(0.5) {
+                TurnDirection::Left
+            } else {
+                TurnDirection::Right
+            },
+            angle_deg: rng.gen_range(20.0..=180.0_f64).round(),
+        },
+        6..=8 => MissionRequest::Goto {
+            x_m: (rng.gen_range(0.1..=tank.length_m - 0.1) * 100.0).round() / 100.0,
+            y_m: (rng.gen_range(0.1..=tank.width_m - 0.1) * 100.0).round() / 100.0,
+        },
+        _ => MissionRequest::Stop,
+    }
+}
+
+/// A reason's class, for counting: without its "fish N: " prefix, the words
+/// before a colon if they are few ("geofence", "link to fish 1 lost"), else
+/// the first four words ("the twin predicts its", "a swim this way").
+fn reason_class(reason: &str) -> String {
+    let r = match reason.split_once(": ") {
+        Some((head, rest)) if head.starts_with("fish ") && head.len() <= 9 => rest,
+        _ => reason,
+    };
+    if let Some((head, _)) = r.split_once(':') {
+        if head.split_whitespace().count() <= 5 {
+            return head.to_string();
+        }
+    }
+    r.split_whitespace().take(4).collect::<Vec<_>>().join(" ")
+}
+
+pub async fn missions(
+    n: u8,
+    seconds: f64,
+    seed: u64,
+    shutdown: CancellationToken,
+) -> anyhow::Result<()> {
+    anyhow::ensure!((1..=20).contains(&n), "--fish {n} is out of range: 1..=20");
+    anyhow::ensure!(
+        seconds.is_finite() && (10.0..=3600.0).contains(&seconds),
+        "--seconds {seconds} is out of range: 10..=3600"
+    );
+    let session = private_session().await?;
+    let keys = Keys::default();
+    let tank = MissionsConfig::default().tank;
+    let run_dir = std::env::temp_dir().join(format!("shoal-bench-missions-{}", std::process::id()));
+    std::fs::create_dir_all(&run_dir).with_context(|| format!("creating {}", run_dir.display()))?;
+    let stop = shutdown.child_token();
+    let sim = SimConfig {
+        count: n,
+        fleet_file: run_dir.join("fleet.toml"),
+        port_dir: run_dir.join("ports"),
+        channel: ChannelConfig::default(),
+        firmware: FirmwareConfig::default(),
+        emulator: None,
+        tank,
+        seed,
+    };
+    let fish = shoal_sim::start(&sim, Some(&session), &stop).await?;
+    let links = shoal_bridge::load_fleet_file(&sim.fleet_file)?;
+    let ids: Vec<FishId> = links.iter().map(|l| l.id).collect();
+    let mut tasks: JoinSet<anyhow::Result<()>> = JoinSet::new();
+    let (s, st) = (session.clone(), stop.clone());
+    tasks.spawn(async move { Ok(shoal_bridge::run(BridgeConfig::new(links), s, st).await?) });
+    let mut twin = TwinConfig::default();
+    twin.options.walls = Some(shoal_sim::walls_of(&tank));
+    let (s, st) = (session.clone(), stop.clone());
+    tasks.spawn(async move { Ok(shoal_twin_service::run(twin, s, st).await?) });
+    let config = MissionsConfig {
+        fleet: Some(ids.clone()),
+        keys: keys.clone(),
+        tank,
+        ..MissionsConfig::default()
+    };
+    let (s, st) = (session.clone(), stop.clone());
+    tasks.spawn(async move { Ok(shoal_missions::run(config, s, st).await?) });
+
+    // Watch the truth, the twins and the missions.
+    let seen = Arc::new(Mutex::new(Seen::default()));
+    let t0 = Instant::now();
+    let mut subs = Vec::new();
+    for key in [
+        keys.every_sim_truth(),
+        keys.every_fish(Topic::Twin),
+        keys.every_fish(Topic::Mission),
+    ] {
+        let seen = Arc::clone(&seen);
+        let keys = keys.clone();
+        let sub = session
+            .declare_subscriber(&key)
+            .callback(move |sample| {
+                let bytes = sample.payload().to_bytes();
+                let k = sample.key_expr().as_str();
+                let mut s = seen.lock().unwrap_or_else(|p| p.into_inner());
+                if let Some(id) = keys.parse_sim_truth(k) {
+                    if let Ok(t) = serde_json::from_slice::<SimTruth>(&bytes) {
+                        if let Some(tick) = t.tick {
+                            s.truth_by_tick.insert((id.get(), tick), (t.x_m, t.y_m));
+                        }
+                        s.truth.push((id.get(), t0.elapsed().as_secs_f64(), t));
+                    }
+                } else if let Some((id, Topic::Twin)) = keys.parse_fish_key(k) {
+                    if let Ok(t) = serde_json::from_slice::<TwinSnapshot>(&bytes) {
+                        if t.source == TwinSource::Confirmed {
+                            s.twin_by_tick.insert((id.get(), t.tick), (t.x_m, t.y_m));
+                        }
+                    }
+                } else if let Ok(m) = serde_json::from_slice::<Mission>(&bytes) {
+                    s.missions.insert(m.id.clone(), m);
+                }
+            })
+            .await
+            .map_err(|e| anyhow::anyhow!("subscribing {key}: {e}"))?;
+        subs.push(sub);
+    }
+
+    // Let the links come up and the twins start.
+    tokio::time::sleep(Duration::from_secs(3)).await;
+    let mut rng = StdRng::seed_from_u64(seed);
+    let mut report = CampaignReport {
+        fish: n,
+        seconds,
+        seed,
+        ..CampaignReport::default()
+    };
+    // Per accepted mission: (fish, request, start wall time in the campaign).
+    let mut started: BTreeMap<String, (u8, MissionRequest, f64)> = BTreeMap::new();
+    let deadline = Instant::now() + Duration::from_secs_f64(seconds);
+    let mut next_at: BTreeMap<u8, Instant> =
+        ids.iter().map(|i| (i.get(), Instant::now())).collect();
+    while Instant::now() < deadline && !shutdown.is_cancelled() {
+        tokio::time::sleep(Duration::from_millis(200)).await;
+        for id in &ids {
+            let i = id.get();
+            if next_at.get(&i).is_some_and(|t| Instant::now() < *t) {
+                continue;
+            }
+            let busy = {
+                let s = seen.lock().unwrap_or_else(|p| p.into_inner());
+                s.missions
+                    .values()
+                    .any(|m| m.fish == *id && !m.state.is_final())
+            };
+            if busy {
+                continue;
+            }
+            // Now and then an e-stop of the whole fleet, reset at once.
+            if rng.gen_bool(0.02) {
+                let _ = session.put(keys.estop(), r#"{"reason":"campaign"}"#).await;
+                tokio::time::sleep(Duration::from_millis(500)).await;
+                if let Ok(r) = session
+                    .get(keys.missions_estop_reset())
+                    .timeout(Duration::from_secs(2))
+                    .await
+                {
+                    let _ = r.recv_async().await;
+                }
+                report
+                    .refused
+                    .entry("(e-stops sent)".into())
+                    .and_modify(|c| *c += 1)
+                    .or_insert(1);
+            }
+            let mission = random_mission(&mut rng, &tank);
+            let submit = MissionSubmit {
+                fish: vec![*id],
+                mission,
+            };
+            report.submitted += 1;
+            let payload = serde_json::to_vec(&submit)?;
+            let answer = session
+                .get(keys.missions_new())
+                .payload(payload)
+                .timeout(Duration::from_secs(5))
+                .await
+                .map_err(|e| anyhow::anyhow!("querying the missions service: {e}"))?;
+            let wait = match answer.recv_async().await.map(|r| r.into_result()) {
+                Ok(Ok(sample)) => {
+                    let created: Vec<Mission> =
+                        serde_json::from_slice(&sample.payload().to_bytes()).unwrap_or_default();
+                    for m in created {
+                        report.accepted += 1;
+                        started.insert(m.id.clone(), (i, mission, t0.elapsed().as_secs_f64()));
+                    }
+                    rng.gen_range(0.5..3.0)
+                }
+                Ok(Err(err)) => {
+                    let text = String::from_utf8_lossy(&err.payload().to_bytes()).to_string();
+                    let why = serde_json::from_str::<serde_json::Value>(&text)
+                        .ok()
+                        .and_then(|v| v["error"].as_str().map(String::from))
+                        .unwrap_or(text);
+                    *report.refused.entry(reason_class(&why)).or_default() += 1;
+                    0.5
+                }
+                Err(_) => {
+                    *report.refused.entry("no answer".into()).or_default() += 1;
+                    1.0
+                }
+            };
+            next_at.insert(i, Instant::now() + Duration::from_secs_f64(wait));
+        }
+    }
+    // Let the last missions end and the fish come to rest a little.
+    tokio::time::sleep(Duration::from_secs(5)).await;
+    stop.cancel();
+    while let Some(r) = tasks.join_next().await {
+        if let Ok(Err(e)) = r {
+            tracing::error!("while stopping: {e:#}");
+        }
+    }
+    for f in fish {
+        f.join().await;
+    }
+    drop(subs);
+    let _ = session.close().await;
+    let _ = std::fs::remove_dir_all(&run_dir);
+
+    let s = seen.lock().unwrap_or_else(|p| p.into_inner());
+    // Outcomes.
+    for (id, _) in &started {
+        match s.missions.get(id) {
+            Some(m) => match m.state {
+                MissionState::Succeeded => {
+                    report.succeeded += 1;
+                    if m.reason.as_deref().is_some_and(|r| r.contains("cut short")) {
+                        report.cut_short += 1;
+                    }
+                }
+                MissionState::Failed => {
+                    *report
+                        .failed
+                        .entry(reason_class(m.reason.as_deref().unwrap_or("?")))
+                        .or_default() += 1
+                }
+                MissionState::Aborted => report.aborted += 1,
+                _ => report.still_running += 1,
+            },
+            None => report.still_running += 1,
+        }
+    }
+    // Turn and goto errors, from the truth around each succeeded mission.
+    let truth_of = |fish: u8| s.truth.iter().filter(move |(f, _, _)| *f == fish);
+    let mean_heading = |fish: u8, from: f64, to: f64| -> Option<f64> {
+        let mut unwrapped = Vec::new();
+        let mut last: Option<f64> = None;
+        let mut total = 0.0;
+        for (_, t, tr) in truth_of(fish) {
+            let h = tr.heading_deg;
+            total = match last {
+                None => h,
+                Some(l) => total + ((h - l + 540.0).rem_euclid(360.0) - 180.0),
+            };
+            last = Some(h);
+            if (from..=to).contains(t) {
+                unwrapped.push(total);
+            }
+        }
+        (!unwrapped.is_empty()).then(|| unwrapped.iter().sum::<f64>() / unwrapped.len() as f64)
+    };
+    let mut turn_err = Vec::new();
+    let mut goto_err = Vec::new();
+    let mut goto_speed = Vec::new();
+    for (id, (fish, req, t_start)) in &started {
+        let Some(m) = s
+            .missions
+            .get(id)
+            .filter(|m| m.state == MissionState::Succeeded)
+        else {
+            continue;
+        };
+        let (Some(started_s), Some(ended_s)) = (m.started_s, m.ended_s) else {
+            continue;
+        };
+        let t_end = t_start + (ended_s - started_s);
+        match req {
+            MissionRequest::Turn {
+                direction,
+                angle_deg,
+            } => {
+                let before = mean_heading(*fish, t_start - 0.5, *t_start);
+                let after = mean_heading(*fish, t_end, t_end + 1.0);
+                if let (Some(b), Some(a)) = (before, after) {
+                    turn_err.push((direction.sign() * (a - b) - angle_deg).abs());
+                }
+            }
+            MissionRequest::Goto { x_m, y_m } => {
+                if let Some((_, _, tr)) = truth_of(*fish).find(|(_, t, _)| *t >= t_end) {
+                    goto_err.push((tr.x_m - x_m).hypot(tr.y_m - y_m));
+                    goto_speed.push(tr.speed_m_s.abs());
+                }
+            }
+            _ => {}
+        }
+    }
+    report.turns_measured = turn_err.len();
+    report.turn_error_deg_p50 = percentile(&mut turn_err, 50.0);
+    report.turn_error_deg_p90 = percentile(&mut turn_err, 90.0);
+    report.gotos_measured = goto_err.len();
+    report.goto_error_m_p50 = percentile(&mut goto_err, 50.0);
+    report.goto_error_m_p90 = percentile(&mut goto_err, 90.0);
+    report.goto_speed_m_s_p50 = percentile(&mut goto_speed, 50.0);
+    // Walls: the tracker's rate is 30 Hz per fish.
+    let frame_s = 1.0 / shoal_sim::PhysicsConfig::default().tracker_rate_hz;
+    report.wall_contact_s =
+        s.truth.iter().filter(|(_, _, t)| t.wall_contact).count() as f64 * frame_s;
+    report.outside_margin_s = s
+        .truth
+        .iter()
+        .filter(|(_, _, t)| !tank.contains(t.x_m, t.y_m))
+        .count() as f64
+        * frame_s;
+    let mut twin_err: Vec<f64> = s
+        .truth_by_tick
+        .iter()
+        .filter_map(|(k, (x, y))| {
+            s.twin_by_tick
+                .get(k)
+                .map(|(tx, ty)| 1e3 * (tx - x).hypot(ty - y))
+        })
+        .collect();
+    report.twin_pairs = twin_err.len();
+    report.twin_error_mm_p50 = percentile(&mut twin_err, 50.0);
+    report.twin_error_mm_p95 = percentile(&mut twin_err, 95.0);
+
+    println!(
+        "{} fish, {:.0} s, seed {}: {} missions submitted, {} accepted ({} cut short), refused {:?}",
+        n, seconds, seed, report.submitted, report.accepted, report.cut_short, report.refused
+    );
+    println!(
+        "  succeeded {}, failed {:?}, aborted {}, still running {}",
+        report.succeeded, report.failed, report.aborted, report.still_running
+    );
+    println!(
+        "  turns: {} measured, error p50/p90 {:.1}/{:.1} deg on the settled mean heading",
+        report.turns_measured, report.turn_error_deg_p50, report.turn_error_deg_p90
+    );
+    println!(
+        "  gotos: {} measured, arrival error p50/p90 {:.3}/{:.3} m, speed at arrival p50 {:.3} m/s",
+        report.gotos_measured,
+        report.goto_error_m_p50,
+        report.goto_error_m_p90,
+        report.goto_speed_m_s_p50
+    );
+    println!(
+        "  walls: {:.1} s touching, {:.1} s with O' outside the {:.2} m margin (fish-seconds)",
+        report.wall_contact_s, report.outside_margin_s, tank.margin_m
+    );
+    println!(
+        "  twin vs true pose: p50/p95 {:.1}/{:.1} mm over {} states",
+        report.twin_error_mm_p50, report.twin_error_mm_p95, report.twin_pairs
+    );
+    println!("{}", serde_json::to_string(&report)?);
+    Ok(())
+}
