@@ -131,6 +131,24 @@ struct Active {
     last_sent: Option<Gait>,
     /// Said when it succeeds (a swim the fence cut short says so).
     note: Option<String>,
+    /// How far outside the geofence (the margin's rectangle) the fish's O'
+    /// was when the mission first saw it (0 inside): the geofence fails a
+    /// mission only for going further out than that, so a fish that crept
+    /// into the margin can still be brought back.
+    start_beyond_m: Option<f64>,
+}
+
+/// The geofence's tolerance beyond where a mission started: the camera's
+/// noise and the head's recoil.
+const GEOFENCE_TOLERANCE_M: f64 = 0.02;
+
+/// How far (x, y) is outside the tank's margin rectangle (0 or less: inside).
+fn beyond_margin(tank: &Tank, x_m: f64, y_m: f64) -> f64 {
+    let m = tank.margin_m;
+    (m - x_m)
+        .max(x_m - (tank.length_m - m))
+        .max(m - y_m)
+        .max(y_m - (tank.width_m - m))
 }
 
 struct Executor {
@@ -704,6 +722,7 @@ impl Executor {
                     ctl,
                     last_sent: None,
                     note,
+                    start_beyond_m: None,
                 },
             );
             self.fish.entry(fish).or_default().active = Some(id.clone());
@@ -975,11 +994,26 @@ impl Executor {
             }
             let pose = self.pose(fish);
             if let Some(p) = pose {
-                if !self.config.tank.contains(p.x_m, p.y_m) {
+                let beyond = beyond_margin(&self.config.tank, p.x_m, p.y_m);
+                let start = self
+                    .active
+                    .get_mut(&id)
+                    .map(|a| *a.start_beyond_m.get_or_insert(beyond.max(0.0)))
+                    .unwrap_or(0.0);
+                // Inside the margin at the start: leaving it fails the mission.
+                // Already outside it (a fish that crept there): only going
+                // further out than the camera's noise does.
+                let limit = if start > 0.0 {
+                    start + GEOFENCE_TOLERANCE_M
+                } else {
+                    0.0
+                };
+                if beyond > limit {
                     let t = self.config.tank;
                     let why = format!(
-                        "geofence: fish {fish} at ({:.2}, {:.2}) m left the tank area {:.2}..{:.2} x {:.2}..{:.2} m",
-                        p.x_m, p.y_m, t.margin_m, t.length_m - t.margin_m, t.margin_m, t.width_m - t.margin_m
+                        "geofence: fish {fish} at ({:.2}, {:.2}) m left the tank area {:.2}..{:.2} x {:.2}..{:.2} m{}",
+                        p.x_m, p.y_m, t.margin_m, t.length_m - t.margin_m, t.margin_m, t.width_m - t.margin_m,
+                        if start > 0.0 { format!(" further than the {start:.3} m beyond it where the mission started") } else { String::new() }
                     );
                     self.finish(&id, MissionState::Failed, Some(why)).await;
                     self.send(&id, fish, Gait::Stop, false);

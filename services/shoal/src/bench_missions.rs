@@ -322,9 +322,16 @@ pub async fn missions(
                     }
                 }
                 MissionState::Failed => {
+                    let kind = match m.request {
+                        MissionRequest::Swim { .. } => "swim",
+                        MissionRequest::Turn { .. } => "turn",
+                        MissionRequest::Goto { .. } => "goto",
+                        MissionRequest::Stop => "stop",
+                    };
+                    let class = reason_class(m.reason.as_deref().unwrap_or("?"));
                     *report
                         .failed
-                        .entry(reason_class(m.reason.as_deref().unwrap_or("?")))
+                        .entry(format!("{class} ({kind})"))
                         .or_default() += 1
                 }
                 MissionState::Aborted => report.aborted += 1,

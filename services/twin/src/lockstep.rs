@@ -725,6 +725,11 @@ impl Predictor {
         self.lockstep.snapshot(tick, TwinSource::Predicted)
     }
 
+    /// The projected lockstep (to fly a mission from where the fish is now).
+    pub fn lockstep(&self) -> &Lockstep {
+        &self.lockstep
+    }
+
     /// Seconds of fish time projected so far.
     pub fn elapsed_s(&self) -> f64 {
         self.elapsed_ticks as f64 * self.lockstep.period_s

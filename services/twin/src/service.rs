@@ -510,7 +510,7 @@ pub async fn run(
             }
             query = predict_queryable.recv_async() => {
                 let Ok(query) = query else { break };
-                answer_predict(query, &keys, &fleet, config.options.walls);
+                answer_predict(query, &keys, &fleet, config.options.walls, config.link_delay_s);
             }
             query = checkpoint_queryable.recv_async() => {
                 let Ok(query) = query else { break };
@@ -546,6 +546,11 @@ pub async fn run(
     Ok(())
 }
 
+/// How long after a prediction a mission's first command takes effect on the
+/// fish: the missions service's query and the radio (one command frame at
+/// 960 B/s, the ack wait), ~0.1 s.
+const COMMAND_LEAD_S: f64 = 0.1;
+
 /// Answer a `twin/predict` query off the loop: the flight is flown on a clone
 /// of the fish's lockstep on a blocking thread (a cut-short swim is a dozen
 /// flights, tens of milliseconds), and the reply sent from a task.
@@ -554,6 +559,7 @@ fn answer_predict(
     keys: &Keys,
     fleet: &BTreeMap<FishId, Fish>,
     walls: Option<shoal_twin::Walls>,
+    link_delay_s: f64,
 ) {
     let key = query.key_expr().as_str().to_string();
     let parsed: Result<(FishId, PredictRequest), String> = keys
@@ -571,13 +577,21 @@ fn answer_predict(
     let job = parsed.and_then(|(id, request)| {
         fleet
             .get(&id)
-            .map(|f| (f.lockstep.clone(), request))
+            .map(|f| {
+                // The last confirmed state is from the last report, which is
+                // already old, and a mission's first command reaches the fish
+                // later still: fly from the twin projected to then (a gliding
+                // fish is centimetres further on).
+                let lead = f.last_batch_at.elapsed().as_secs_f64() + link_delay_s + COMMAND_LEAD_S;
+                (f.lockstep.predictor(), lead, request)
+            })
             .ok_or_else(|| format!("fish {id} has no twin yet: no servo samples seen"))
     });
     tokio::spawn(async move {
         let answer = match job {
-            Ok((lockstep, request)) => tokio::task::spawn_blocking(move || {
-                crate::predict::predict(&lockstep, &request, walls)
+            Ok((mut projected, lead, request)) => tokio::task::spawn_blocking(move || {
+                projected.advance_to(lead);
+                crate::predict::predict(projected.lockstep(), &request, walls)
             })
             .await
             .unwrap_or_else(|e| Err(format!("the prediction failed: {e}"))),
