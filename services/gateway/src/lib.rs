@@ -234,7 +234,34 @@ impl AppState {
             }
         });
         tokio::spawn(state.clone().catch_up());
+        tokio::spawn(state.clone().ask_for_the_tank());
         Ok(state)
+    }
+
+    /// Until the missions service has said its tank, ask for it every second:
+    /// its put at start can miss a subscriber its session does not know of yet
+    /// (declarations propagate asynchronously), and a missions service that
+    /// starts after the gateway is only heard that way.
+    async fn ask_for_the_tank(self) {
+        let inner = &self.inner;
+        while !inner.shutdown.is_cancelled() && !self.tank().1 {
+            if let Ok(replies) = inner
+                .session
+                .get(inner.config.keys.config_tank())
+                .timeout(Duration::from_secs(1))
+                .await
+            {
+                while let Ok(reply) = replies.recv_async().await {
+                    if let Ok(s) = reply.result() {
+                        self.learn_tank(&s.payload().to_bytes());
+                    }
+                }
+            }
+            tokio::select! {
+                _ = inner.shutdown.cancelled() => break,
+                _ = tokio::time::sleep(Duration::from_secs(1)) => {}
+            }
+        }
     }
 
     /// The tank to check missions against, and whether the missions service
@@ -269,22 +296,10 @@ impl AppState {
         }
     }
 
-    /// Late joiner: the tank, the latest twin of every fish, and every known
-    /// mission.
+    /// Late joiner: the e-stop latch, the latest twin of every fish, and every
+    /// known mission (the tank: [`AppState::ask_for_the_tank`]).
     async fn catch_up(self) {
         let inner = &self.inner;
-        if let Ok(replies) = inner
-            .session
-            .get(inner.config.keys.config_tank())
-            .timeout(Duration::from_secs(2))
-            .await
-        {
-            while let Ok(reply) = replies.recv_async().await {
-                if let Ok(s) = reply.result() {
-                    self.learn_tank(&s.payload().to_bytes());
-                }
-            }
-        }
         if let Ok(l) = crate::missions::latch(
             &inner.session,
             &inner.config.keys.missions_estop(),
