@@ -151,6 +151,19 @@ fn beyond_margin(tank: &Tank, x_m: f64, y_m: f64) -> f64 {
         .max(y_m - (tank.width_m - m))
 }
 
+/// The geofence: a mission that started with O' `start_beyond_m` outside the
+/// margin rectangle (0: inside) has broken it with O' now `beyond_m` outside.
+/// Inside at the start, leaving the rectangle breaks it; already outside (a
+/// fish that crept there), only going further out than the camera's noise.
+fn geofence_broken(start_beyond_m: f64, beyond_m: f64) -> bool {
+    let limit = if start_beyond_m > 0.0 {
+        start_beyond_m + GEOFENCE_TOLERANCE_M
+    } else {
+        0.0
+    };
+    beyond_m > limit
+}
+
 struct Executor {
     config: MissionsConfig,
     session: Session,
@@ -1000,15 +1013,7 @@ impl Executor {
                     .get_mut(&id)
                     .map(|a| *a.start_beyond_m.get_or_insert(beyond.max(0.0)))
                     .unwrap_or(0.0);
-                // Inside the margin at the start: leaving it fails the mission.
-                // Already outside it (a fish that crept there): only going
-                // further out than the camera's noise does.
-                let limit = if start > 0.0 {
-                    start + GEOFENCE_TOLERANCE_M
-                } else {
-                    0.0
-                };
-                if beyond > limit {
+                if geofence_broken(start, beyond) {
                     let t = self.config.tank;
                     let why = format!(
                         "geofence: fish {fish} at ({:.2}, {:.2}) m left the tank area {:.2}..{:.2} x {:.2}..{:.2} m{}",
@@ -1079,5 +1084,28 @@ pub async fn command(
             ));
         }
         tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_geofence_lets_a_fish_in_the_margin_come_back_but_not_go_further() {
+        let tank = Tank::default();
+        // Inside the 0.03 m margin rectangle: negative.
+        assert!(beyond_margin(&tank, 1.0, 0.5) < 0.0);
+        // 1 cm from the end wall: 2 cm beyond the margin.
+        assert!((beyond_margin(&tank, 1.99, 0.5) - 0.02).abs() < 1e-12);
+        // Started inside: leaving the rectangle at all breaks it.
+        assert!(!geofence_broken(0.0, -0.01));
+        assert!(geofence_broken(0.0, 0.001));
+        // Started 2 cm into the margin: back in, or brushing as close, is fine;
+        // 2 cm further out than that is not.
+        let start = beyond_margin(&tank, 1.99, 0.5);
+        assert!(!geofence_broken(start, beyond_margin(&tank, 1.5, 0.5)));
+        assert!(!geofence_broken(start, start + 0.015));
+        assert!(geofence_broken(start, start + 0.025));
     }
 }
