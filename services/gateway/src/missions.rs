@@ -77,14 +77,6 @@ pub async fn query_service(
                     }
                     p
                 }
-                // The twin service refuses in plain words.
-                Err(_) if who != "the missions service" => Problem::new(
-                    StatusCode::CONFLICT,
-                    String::from_utf8_lossy(&bytes)
-                        .chars()
-                        .take(500)
-                        .collect::<String>(),
-                ),
                 Err(_) => Problem::new(
                     StatusCode::BAD_GATEWAY,
                     format!(

@@ -42,10 +42,15 @@ pub async fn ask_twin(
     match reply.result() {
         Ok(sample) => serde_json::from_slice(&sample.payload().to_bytes())
             .map_err(|e| format!("the twin's answer on {key} is not a prediction: {e}")),
-        Err(err) => Err(format!(
-            "the twin service refused the prediction: {}",
-            String::from_utf8_lossy(&err.payload().to_bytes())
-        )),
+        Err(err) => {
+            let bytes = err.payload().to_bytes();
+            // `{"error", "status"}`, as every shoal queryable refuses.
+            let why = serde_json::from_slice::<serde_json::Value>(&bytes)
+                .ok()
+                .and_then(|v| v["error"].as_str().map(String::from))
+                .unwrap_or_else(|| String::from_utf8_lossy(&bytes).into_owned());
+            Err(format!("the twin service refused the prediction: {why}"))
+        }
     }
 }
 

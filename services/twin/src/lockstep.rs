@@ -309,13 +309,8 @@ impl Lockstep {
         placements: &mut std::collections::VecDeque<TwinPlacement>,
         batch: &ServoBatch,
     ) {
-        let end = batch.first_tick + batch.servo_deg.len() as u64;
-        while let Some(p) = placements.front() {
-            if p.before_tick.is_some_and(|t| t >= end) {
-                break;
-            }
-            self.apply_placement(p);
-            placements.pop_front();
+        for p in take_before(placements, batch, |p| p.before_tick) {
+            self.apply_placement(&p);
         }
     }
 
@@ -373,12 +368,7 @@ impl Lockstep {
         recorded: &mut std::collections::VecDeque<TwinAssimilation>,
         batch: &ServoBatch,
     ) {
-        let end = batch.first_tick + batch.servo_deg.len() as u64;
-        while let Some(a) = recorded.front() {
-            if a.before_tick.is_some_and(|t| t >= end) {
-                break;
-            }
-            let a = recorded.pop_front().expect("front exists");
+        for a in take_before(recorded, batch, |a| a.before_tick) {
             self.apply_assimilation(&a);
         }
     }
@@ -670,6 +660,22 @@ impl Lockstep {
             serde_json::from_slice(json).map_err(|e| LockstepError::Checkpoint(e.to_string()))?;
         Self::restore(c)
     }
+}
+
+/// The recorded inputs at the front of `queue` that the service applied
+/// before stepping `batch`: taken before any sample (no tick), or before a
+/// tick the batch steps. Removed from the queue, in order.
+fn take_before<T>(
+    queue: &mut std::collections::VecDeque<T>,
+    batch: &ServoBatch,
+    before_tick: impl Fn(&T) -> Option<u64>,
+) -> Vec<T> {
+    let end = batch.first_tick + batch.servo_deg.len() as u64;
+    let n = queue
+        .iter()
+        .take_while(|x| before_tick(x).is_none_or(|t| t < end))
+        .count();
+    queue.drain(..n).collect()
 }
 
 /// Ticks of a gait's waveform searched for the phase of the last samples (10 s:

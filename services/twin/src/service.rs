@@ -562,9 +562,12 @@ fn answer_predict(
     link_delay_s: f64,
 ) {
     let key = query.key_expr().as_str().to_string();
-    let parsed: Result<(FishId, PredictRequest), String> = keys
+    // Errors carry the status the gateway passes on: the refusal shape of the
+    // missions service's queryables, `{"error", "status"}`.
+    let bad = |e: String| (400u16, e);
+    let parsed: Result<(FishId, PredictRequest), (u16, String)> = keys
         .parse_twin_predict(&key)
-        .ok_or_else(|| format!("{key} is not one fish's twin/predict key"))
+        .ok_or_else(|| bad(format!("{key} is not one fish's twin/predict key")))
         .and_then(|id| {
             let bytes = query
                 .payload()
@@ -572,7 +575,7 @@ fn answer_predict(
                 .unwrap_or_default();
             serde_json::from_slice::<PredictRequest>(&bytes)
                 .map(|r| (id, r))
-                .map_err(|e| format!("the payload is not a PredictRequest: {e}"))
+                .map_err(|e| bad(format!("the payload is not a PredictRequest: {e}")))
         });
     let job = parsed.and_then(|(id, request)| {
         fleet
@@ -585,26 +588,38 @@ fn answer_predict(
                 let lead = f.last_batch_at.elapsed().as_secs_f64() + link_delay_s + COMMAND_LEAD_S;
                 (f.lockstep.predictor(), lead, request)
             })
-            .ok_or_else(|| format!("fish {id} has no twin yet: no servo samples seen"))
+            .ok_or_else(|| {
+                (
+                    409,
+                    format!("fish {id} has no twin yet: no servo samples seen"),
+                )
+            })
     });
     tokio::spawn(async move {
         let answer = match job {
             Ok((mut projected, lead, request)) => tokio::task::spawn_blocking(move || {
                 projected.advance_to(lead);
-                crate::predict::predict(projected.lockstep(), &request, walls)
+                crate::predict::predict(projected.lockstep(), &request, walls).map_err(bad)
             })
             .await
-            .unwrap_or_else(|e| Err(format!("the prediction failed: {e}"))),
+            .unwrap_or_else(|e| Err((500, format!("the prediction failed: {e}")))),
             Err(e) => Err(e),
         };
-        let sent = match answer.and_then(|p| serde_json::to_vec(&p).map_err(|e| e.to_string())) {
+        let answer = answer.and_then(|p| serde_json::to_vec(&p).map_err(|e| (500, e.to_string())));
+        let sent = match answer {
             Ok(json) => {
                 query
                     .reply(key.clone(), json)
                     .encoding(Encoding::APPLICATION_JSON)
                     .await
             }
-            Err(e) => query.reply_err(e).await,
+            Err((status, error)) => {
+                let refusal = serde_json::json!({ "error": error, "status": status });
+                query
+                    .reply_err(refusal.to_string())
+                    .encoding(Encoding::APPLICATION_JSON)
+                    .await
+            }
         };
         if let Err(e) = sent {
             tracing::warn!("cannot answer {key}: {e}");
