@@ -151,3 +151,101 @@ fn mcap_files(dir: &std::path::Path) -> Vec<std::path::PathBuf> {
     files.sort();
     files
 }
+
+/// `shoal calibrate` on a real recording: a simulated fish whose physics is
+/// perturbed by known factors (on top of the sim's usual few per cent of
+/// cross-flow drag, its servo's offsets and deadband, and the camera's
+/// noise), swum through the real bridge by a sequence of swims, turns and
+/// glides, recorded by the real recorder. Calibration, starting from the
+/// twin's defaults, recovers each factor it calls identifiable within 5%, says
+/// why of the others, and cuts the open-loop error.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn calibration_recovers_a_perturbed_sim_fish_from_its_recording() {
+    use shoal_recorder::calibrate::{self, Factor, FitOptions};
+    let known = [
+        (Factor::SurgeDrag, 1.15),
+        // The sim's own cross-flow perturbation (PhysicsConfig::default).
+        (Factor::CrossflowDrag, 1.04),
+        (Factor::YawDamping, 0.8),
+        (Factor::ServoRateLimit, 0.85),
+        (Factor::TailStiffness, 1.1),
+        (Factor::AddedMass, 1.0),
+    ];
+    let mut physics = shoal_sim::PhysicsConfig::default();
+    let defaults = shoal_twin::FishParams::default();
+    physics.params.hydro.surge_drag_coefficient = defaults.hydro.surge_drag_coefficient * 1.15;
+    physics.params.hydro.yaw_damping_n_m_s = defaults.hydro.yaw_damping_n_m_s * 0.8;
+    physics.params.servo.rate_limit_deg_s = defaults.servo.rate_limit_deg_s * 0.85;
+    physics.params.tail.youngs_modulus_pa = defaults.tail.youngs_modulus_pa * 1.1;
+    // A pool far larger than the swims, so the walls do not enter the fit.
+    physics.walls = Some(shoal_twin::Walls::new(10.0, 10.0));
+    (physics.start_x_m, physics.start_y_m) = (5.0, 5.0);
+    let walls = physics.walls;
+    let dir = tempfile::tempdir().unwrap();
+    let rig =
+        Rig::start_tracked_with(1, ChannelConfig::default(), shoal_e2e::timing(), physics).await;
+    let recorder = shoal_recorder::start(RecorderConfig::new(dir.path()), rig.client.clone())
+        .await
+        .unwrap();
+    let link = rig.subscribe(1, Topic::Link).await;
+    wait_for::<LinkStatus>(&link, 10 * SECOND, |l| l.state == LinkState::Up).await;
+    tokio::time::sleep(SECOND).await; // at rest first, as a session starts
+    let swim = |f: f64, a: f64| json!({"kind": "swim", "frequency_hz": f, "amplitude_deg": a});
+    let program = [
+        (swim(2.5, 50.0), 4.0),
+        (json!({"kind": "stop"}), 3.0),
+        (json!({"kind": "turn", "direction": "left"}), 4.5),
+        (swim(3.5, 60.0), 3.0),
+        (json!({"kind": "stop"}), 3.0),
+        (json!({"kind": "turn", "direction": "right"}), 4.5),
+        (swim(1.5, 40.0), 3.0),
+        (json!({"kind": "stop"}), 3.0),
+    ];
+    for (gait, seconds) in program {
+        let outcome = rig.command(1, gait.clone(), 5 * SECOND).await;
+        assert_ne!(outcome.state, CmdState::Refused, "{gait}: {outcome:?}");
+        tokio::time::sleep(Duration::from_secs_f64(seconds)).await;
+    }
+    let status = recorder.stop().await.unwrap();
+    assert_eq!(status.dropped_queue_full, 0, "{status:?}");
+    let files = mcap_files(dir.path());
+    let fish = shoal_proto::FishId::new(1).unwrap();
+    let rec = calibrate::load(&files, &rig.keys, fish).unwrap();
+    assert!(rec.duration_s() > 25.0, "{} s", rec.duration_s());
+    let options = FitOptions {
+        walls,
+        ..FitOptions::default()
+    };
+    let c = calibrate::calibrate(&rec, &options, &mut |_| {}).unwrap();
+    eprintln!("{}", serde_json::to_string_pretty(&c).unwrap());
+    for ((factor, truth), fit) in known.iter().zip(&c.factors) {
+        assert_eq!(fit.factor, *factor);
+        if fit.identifiable {
+            assert!(
+                (fit.scale / truth - 1.0).abs() <= 0.05,
+                "{factor:?}: fitted x{:.3}, true x{truth}: {fit:?}",
+                fit.scale
+            );
+        } else {
+            assert!(fit.why_not.is_some(), "{fit:?}");
+            assert_eq!(fit.value, fit.prior, "kept at the session's value");
+        }
+    }
+    // What this program of swims shows: drag (glides), yaw damping (turns),
+    // the servo's limit (3.5 Hz at 60 deg).
+    for f in [
+        Factor::SurgeDrag,
+        Factor::YawDamping,
+        Factor::ServoRateLimit,
+    ] {
+        let fit = c.factors.iter().find(|x| x.factor == f).unwrap();
+        assert!(fit.identifiable, "{f:?} should be identifiable: {fit:?}");
+    }
+    assert!(
+        c.after.rms_position_mm < 0.5 * c.before.rms_position_mm,
+        "{:?} -> {:?}",
+        c.before,
+        c.after
+    );
+    rig.shutdown().await;
+}

@@ -31,6 +31,7 @@
 //! - [`writer`]: the MCAP writer: flush timer, rotation, file names, failures.
 //! - [`read`]: reading logs back: every message in order, `info`, `recover`.
 //! - [`replay`]: MCAP -> Zenoh with the original timing; re-running the twin.
+//! - [`calibrate`]: fitting a fish's twin parameters to a recorded session.
 //! - [`start`] / [`run`]: the service.
 //!
 //! # Known limitations
@@ -49,6 +50,7 @@
 //! - Non-finite floats (NaN) serialise as JSON `null`, which the generated
 //!   schemas (`"type": "number"`) do not accept.
 
+pub mod calibrate;
 pub mod catalog;
 pub mod foxglove;
 pub mod read;

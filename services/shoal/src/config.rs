@@ -161,7 +161,15 @@ impl ShoalConfig {
         let zenoh_services = [
             "sim", "bridge", "twin", "missions", "gateway", "record", "replay",
         ];
-        let keyed = ["bridge", "twin", "missions", "gateway", "record", "replay"];
+        let keyed = [
+            "bridge",
+            "twin",
+            "missions",
+            "gateway",
+            "record",
+            "replay",
+            "calibrate",
+        ];
         let key_root = std::env::var("SHOAL_KEY_ROOT")
             .ok()
             .or_else(|| self.key_root.clone());
@@ -200,8 +208,9 @@ impl ShoalConfig {
                     one("--fleet-file", p.display().to_string());
                 }
             }
-            "sim" => {
-                // The simulated world has the missions' tank's walls.
+            "sim" | "calibrate" => {
+                // The simulated world has the missions' tank's walls, and
+                // calibration flies the twin in them.
                 for (flag, v) in self.tank_flags(false) {
                     one(flag, v.to_string());
                 }

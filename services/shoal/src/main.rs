@@ -6,6 +6,7 @@ mod bench_missions;
 mod cmd_bench;
 mod cmd_bench_http;
 mod cmd_bridge;
+mod cmd_calibrate;
 mod cmd_fleet;
 mod cmd_gateway;
 mod cmd_log;
@@ -66,6 +67,8 @@ enum Command {
     Log(cmd_log::LogArgs),
     /// Republish MCAP logs on Zenoh with their original timing; re-run the twin.
     Replay(cmd_replay::ReplayArgs),
+    /// Fit a fish's twin parameters to a recorded session (TOML for `shoal twin --params`).
+    Calibrate(cmd_calibrate::CalibrateArgs),
 }
 
 /// Cancel `token` on Ctrl-C or SIGTERM.
@@ -105,6 +108,7 @@ fn main() -> ExitCode {
         Command::Model(args) => cmd_model::run(args).map(|()| ExitCode::SUCCESS),
         Command::Fleet(args) => cmd_fleet::run(args).map(|()| ExitCode::SUCCESS),
         Command::Log(args) => cmd_log::run(args),
+        Command::Calibrate(args) => cmd_calibrate::run(args).map(|()| ExitCode::SUCCESS),
         service => run_service(service).map(|()| ExitCode::SUCCESS),
     };
     match result {
@@ -165,7 +169,7 @@ async fn run_command(command: Command, shutdown: CancellationToken) -> anyhow::R
             Command::Bench(args) => cmd_bench::run(args, shutdown).await,
             Command::Record(args) => cmd_record::run(args, shutdown).await,
             Command::Replay(args) => cmd_replay::run(args, shutdown).await,
-            Command::Model(_) | Command::Fleet(_) | Command::Log(_) => {
+            Command::Model(_) | Command::Fleet(_) | Command::Log(_) | Command::Calibrate(_) => {
                 unreachable!("run without a runtime")
             }
         }

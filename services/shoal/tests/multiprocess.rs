@@ -245,7 +245,7 @@ fn the_system_as_separate_processes_survives_a_twin_crash_and_a_gateway_restart(
         .find(|p| p.extension().is_some_and(|x| x == "mcap"))
         .unwrap();
     let out = Command::new(env!("CARGO_BIN_EXE_shoal"))
-        .args(["log", "info", &s(file)])
+        .args(["log", "info", &s(file.clone())])
         .output()
         .unwrap();
     let stdout = String::from_utf8_lossy(&out.stdout);
@@ -276,6 +276,51 @@ fn the_system_as_separate_processes_survives_a_twin_crash_and_a_gateway_restart(
         "the log ({start_s}..{end_s}) covers the mission ({created}..{ended})"
     );
     eprintln!("recorded: {}", &text[..text.len().min(600)]);
+
+    // `shoal calibrate` on that log, as an operator would: parameters a
+    // `shoal twin --params` takes, a report, and an output it will not
+    // overwrite.
+    let toml_out = d.join("fish1.toml");
+    let report = d.join("fit.json");
+    let calibrate = |out: &PathBuf| {
+        Command::new(env!("CARGO_BIN_EXE_shoal"))
+            .args(["calibrate", &s(file.clone()), "--fish", "1", "--out"])
+            .arg(out)
+            .arg("--report")
+            .arg(&report)
+            .output()
+            .unwrap()
+    };
+    let out = calibrate(&toml_out);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "calibrate failed: {stderr}");
+    eprintln!("calibrate: {stderr}");
+    let fit: Value = serde_json::from_slice(&std::fs::read(&report).unwrap()).unwrap();
+    assert_eq!(fit["factors"].as_array().unwrap().len(), 6, "{fit}");
+    let (before, after) = (
+        fit["before"]["rms_position_mm"].as_f64().unwrap(),
+        fit["after"]["rms_position_mm"].as_f64().unwrap(),
+    );
+    assert!(
+        after.is_finite() && after <= before * 1.05,
+        "{before} -> {after} mm"
+    );
+    // What `shoal twin --params` does with the file (cmd_twin::load_params).
+    let text = std::fs::read_to_string(&toml_out).unwrap();
+    let params: shoal_twin::FishParams = toml::from_str(&text).unwrap();
+    params.validate().unwrap();
+    let drag = &fit["factors"][0];
+    assert_eq!(drag["field"], "hydro.surge_drag_coefficient");
+    assert_eq!(
+        params.hydro.surge_drag_coefficient,
+        drag["value"].as_f64().unwrap()
+    );
+    let again = calibrate(&toml_out);
+    let err = String::from_utf8_lossy(&again.stderr);
+    assert!(
+        !again.status.success() && err.contains("fish1.toml") && err.contains("exists"),
+        "{err}"
+    );
 
     // Whatever happened, no process died on its own.
     for (name, c) in &mut p.0 {
