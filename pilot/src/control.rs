@@ -2,9 +2,10 @@
 //! Zenoh, no clock (time is passed in), so each controller is tested against the
 //! twin model itself, in closed loop, deterministically.
 //!
-//! The executor calls [`Controller::step`] at its control rate with the freshest
-//! pose (observed by the tank camera when there is one, else the twin's) and
-//! sends the gait it asks for whenever it changes.
+//! The executor calls [`Controller::step`] at its control rate with the fish's
+//! pose (its twin's, assimilated; the camera's when there is no twin) and
+//! sends the gait it asks for whenever it changes. The predictor flies the
+//! same controller on a twin.
 
 use shoal_proto::messages::MissionRequest;
 use shoal_twin::{Gait, TurnDirection};
@@ -16,6 +17,43 @@ pub struct Pose {
     pub y_m: f64,
     /// Counter-clockwise from +x, any wrapping.
     pub heading_deg: f64,
+}
+
+/// How long a window the mean heading averages: whole flapping cycles at 1,
+/// 2 and 3 Hz (and 3.5 cycles at 3.5 Hz, within 3% of whole).
+pub const MEAN_HEADING_WINDOW_S: f64 = 1.0;
+
+/// The heading averaged over the last [`MEAN_HEADING_WINDOW_S`]: the way a
+/// swimming fish is going, where its head swings +-20 deg with every stroke.
+/// Fed the head's heading (any wrapping) with its time; unwraps it.
+#[derive(Debug, Clone, Default)]
+pub struct MeanHeading {
+    samples: std::collections::VecDeque<(f64, f64)>,
+    unwrap: Unwrap,
+}
+
+impl MeanHeading {
+    pub fn push(&mut self, t_s: f64, heading_deg: f64) {
+        if self.samples.back().is_some_and(|&(t, _)| t_s < t) {
+            // Time went back (a restarted source): start again.
+            *self = Self::default();
+        }
+        let h = self.unwrap.push(heading_deg);
+        self.samples.push_back((t_s, h));
+        while self
+            .samples
+            .front()
+            .is_some_and(|&(t, _)| t_s - t > MEAN_HEADING_WINDOW_S)
+        {
+            self.samples.pop_front();
+        }
+    }
+
+    /// The mean, unwrapped as the headings pushed (None before any).
+    pub fn mean_deg(&self) -> Option<f64> {
+        let n = self.samples.len();
+        (n > 0).then(|| self.samples.iter().map(|s| s.1).sum::<f64>() / n as f64)
+    }
 }
 
 /// Tunables of the controllers. Defaults were tuned in closed loop against the
@@ -67,9 +105,9 @@ impl Default for ControlParams {
         Self {
             turn_coarse_above_deg: 90.0,
             turn_tolerance_deg: 5.0,
-            settle_band_deg: 4.0,
-            settle_window_s: 0.3,
-            settle_max_s: 1.2,
+            settle_band_deg: 2.0,
+            settle_window_s: 0.5,
+            settle_max_s: 2.0,
             max_beats: 5,
             goto_frequency_hz: 1.5,
             goto_amplitude_deg: 40.0,
@@ -193,6 +231,9 @@ pub struct Controller {
     /// with every tail beat), and when the steering last changed.
     heading_lp: Option<(f64, f64)>,
     last_steer_s: Option<f64>,
+    /// The fish's mean heading when the mission started (see
+    /// [`Controller::set_mean_heading`]).
+    mean_heading: Option<f64>,
 }
 
 impl Controller {
@@ -210,6 +251,18 @@ impl Controller {
             last_gait: None,
             heading_lp: None,
             last_steer_s: None,
+            mean_heading: None,
+        }
+    }
+
+    /// The fish's mean heading when the mission starts ([`MeanHeading`], any
+    /// wrapping): a turn is measured from the way the fish was going, not
+    /// from where its head happened to point mid-stroke (it swings +-20 deg
+    /// at 2 Hz / 40 deg, at up to 250 deg/s). Without it, from the first
+    /// pose's heading (right for a fish at rest).
+    pub fn set_mean_heading(&mut self, mean_deg: f64) {
+        if mean_deg.is_finite() {
+            self.mean_heading = Some(mean_deg);
         }
     }
 
@@ -323,7 +376,10 @@ impl Controller {
         direction: TurnDirection,
         angle_deg: f64,
     ) -> Step {
-        let start = *self.start_heading.get_or_insert(heading);
+        let mean = self.mean_heading;
+        let start = *self
+            .start_heading
+            .get_or_insert_with(|| mean.map_or(heading, |m| heading + wrap_deg(m - heading)));
         let sign = direction.sign();
         let remaining = angle_deg - sign * (heading - start);
         let p = self.params;
@@ -332,15 +388,12 @@ impl Controller {
             window: Default::default(),
         };
         match &mut self.turn {
+            // First let the tail straighten and the head's swing die out: a
+            // beat sized for a fish at rest turns a fish mid-stroke, or still
+            // turning, by anything. Then beat from the settled heading.
             TurnPhase::Start => {
-                if remaining > p.turn_coarse_above_deg {
-                    self.turn = TurnPhase::Coarse {
-                        cycle_start_s: now_s,
-                    };
-                    Step::Run(Some(Gait::paper_turn(direction)))
-                } else {
-                    self.beat(now_s, remaining * sign)
-                }
+                self.turn = settle(now_s);
+                Step::Run(Some(Gait::Stop))
             }
             TurnPhase::Coarse { cycle_start_s } => {
                 if now_s - *cycle_start_s < PAPER_CYCLE_S {
@@ -391,6 +444,12 @@ impl Controller {
                         "heading still {remaining:.1} deg from the target after {} corrective beats",
                         self.beats
                     ));
+                }
+                if remaining > p.turn_coarse_above_deg {
+                    self.turn = TurnPhase::Coarse {
+                        cycle_start_s: now_s,
+                    };
+                    return Step::Run(Some(Gait::paper_turn(direction)));
                 }
                 self.beat(now_s, remaining * sign)
             }
@@ -540,6 +599,121 @@ mod tests {
                 );
             }
         }
+    }
+
+    /// A fish doing something, for `seconds`: its twin, gait generator in
+    /// phase, and its heading over the last second (see `MeanHeading`).
+    fn moving(program: &[(Gait, f64)]) -> (crate::predict::FlightStart, f64) {
+        let p = FishParams::default();
+        let mut from = crate::predict::FlightStart::at_rest(
+            &p,
+            Pose {
+                x_m: 1.0,
+                y_m: 0.5,
+                heading_deg: 0.0,
+            },
+        )
+        .unwrap();
+        let mut mean = MeanHeading::default();
+        let dt = 0.02;
+        let mut t = 0.0;
+        for &(gait, seconds) in program {
+            from.gait.set(gait);
+            for _ in 0..(seconds / dt) as usize {
+                let s = from.twin.step(from.gait.next_servo_deg(), dt);
+                t += dt;
+                mean.push(t, s.heading_deg);
+            }
+        }
+        from.mean_heading_deg = mean.mean_deg();
+        (from, mean.mean_deg().unwrap())
+    }
+
+    /// Issue 12.4: from a swim at 1-3.5 Hz, a glide and mid-turn, either
+    /// way, 20-180 deg: within 10 deg of the asked angle on the settled
+    /// heading, measured from the mean heading when the turn was asked.
+    #[test]
+    fn turns_from_motion_end_within_10_degrees_on_the_mean_heading() {
+        let swim = |f: f64, a: f64| Gait::Swim {
+            frequency_hz: f,
+            amplitude_deg: a,
+            bias_deg: 0.0,
+        };
+        let starts = [
+            ("swimming 1 Hz", vec![(swim(1.0, 40.0), 3.0)]),
+            ("swimming 2 Hz", vec![(swim(2.0, 40.0), 3.3)]),
+            ("swimming 3.5 Hz", vec![(swim(3.5, 60.0), 2.7)]),
+            ("gliding", vec![(swim(2.5, 50.0), 3.0), (Gait::Stop, 1.5)]),
+            (
+                "mid-turn",
+                vec![(Gait::paper_turn(TurnDirection::Left), 1.1)],
+            ),
+        ];
+        let mut worst: f64 = 0.0;
+        for (what, program) in &starts {
+            for angle in [20.0, 90.0, 180.0] {
+                for (dir, sign) in [(TurnDirection::Left, 1.0), (TurnDirection::Right, -1.0)] {
+                    let (from, start) = moving(program);
+                    let setup = crate::predict::FlightSetup {
+                        walls: None,
+                        max_s: 40.0,
+                        coast_max_s: 3.0,
+                        ..Default::default()
+                    };
+                    let request = MissionRequest::Turn {
+                        direction: dir,
+                        angle_deg: angle,
+                    };
+                    let f = crate::predict::fly(&from, request, &setup, |_, _| {});
+                    assert!(
+                        matches!(f.end, Step::Done(_)),
+                        "{what}, {angle} {dir:?}: {:?}",
+                        f.end
+                    );
+                    let turned = (f.twin.state().heading_unwrapped_deg - start) * sign;
+                    worst = worst.max((turned - angle).abs());
+                    assert!(
+                        (turned - angle).abs() <= 10.0,
+                        "{what}: {dir:?} turned {turned:.1} of {angle} deg"
+                    );
+                }
+            }
+        }
+        eprintln!("worst turn error from motion: {worst:.1} deg");
+    }
+
+    #[test]
+    fn the_mean_heading_averages_out_the_stroke() {
+        let mut mean = MeanHeading::default();
+        let mut twin = Twin::new(FishParams::default()).unwrap();
+        let mut gen = shoal_twin::GaitGenerator::new(FishParams::default().active_body);
+        gen.set(Gait::Swim {
+            frequency_hz: 2.0,
+            amplitude_deg: 40.0,
+            bias_deg: 0.0,
+        });
+        let (mut worst_head, mut worst_mean): (f64, f64) = (0.0, 0.0);
+        let mut path = std::collections::VecDeque::new();
+        for i in 0..300 {
+            let s = twin.step(gen.next_servo_deg(), 0.02);
+            mean.push(i as f64 * 0.02, s.heading_deg);
+            path.push_back((s.x_m, s.y_m));
+            if path.len() > 51 {
+                path.pop_front();
+            }
+            if i >= 100 {
+                // The way it went over the last second.
+                let (a, b) = (path[0], path[path.len() - 1]);
+                let course = (b.1 - a.1).atan2(b.0 - a.0).to_degrees();
+                worst_head = worst_head.max(wrap_deg(s.heading_deg - course).abs());
+                worst_mean = worst_mean.max(wrap_deg(mean.mean_deg().unwrap() - course).abs());
+            }
+        }
+        assert!(worst_head > 10.0, "the head swings: {worst_head:.1} deg");
+        assert!(
+            worst_mean < 3.0,
+            "the mean goes the fish's way: {worst_mean:.1} deg"
+        );
     }
 
     #[test]

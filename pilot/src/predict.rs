@@ -24,6 +24,10 @@ use crate::control::{ControlParams, Controller, Pose, Step};
 pub struct FlightStart {
     pub twin: Twin,
     pub gait: GaitGenerator,
+    /// The fish's heading averaged over its last flapping cycles
+    /// ([`crate::control::MeanHeading`]; None: its head's, right at rest): a
+    /// turn is measured from the way the fish is going.
+    pub mean_heading_deg: Option<f64>,
 }
 
 impl FlightStart {
@@ -34,6 +38,7 @@ impl FlightStart {
         Ok(Self {
             gait: GaitGenerator::new(params.active_body),
             twin,
+            mean_heading_deg: None,
         })
     }
 }
@@ -128,6 +133,9 @@ pub fn fly(
     let mut twin = start.twin.clone();
     let mut gen = start.gait.clone();
     let mut ctl = Controller::new(request, setup.control);
+    if let Some(m) = start.mean_heading_deg {
+        ctl.set_mean_heading(m);
+    }
     let first = ctl.first_gait();
     gen.set(first);
     ctl.started_with(first);

@@ -119,6 +119,9 @@ fn now_s() -> f64 {
 #[derive(Default)]
 struct FishState {
     twin: Option<(Pose, Instant)>,
+    /// The twin's heading over its last second: a turn is measured from the
+    /// way the fish is going, not from its head's swing.
+    heading: shoal_pilot::control::MeanHeading,
     observed: Option<(Pose, Instant)>,
     link: Option<(LinkState, Option<String>)>,
     /// The fish's running or queued mission.
@@ -600,7 +603,9 @@ impl Executor {
                     y_m: t.y_m,
                     heading_deg: t.heading_deg,
                 };
-                self.fish.entry(t.id).or_default().twin = Some((pose, Instant::now()));
+                let f = self.fish.entry(t.id).or_default();
+                f.twin = Some((pose, Instant::now()));
+                f.heading.push(t.t_s, t.heading_deg);
             }
             Event::Observed(o) => {
                 let pose = Pose {
@@ -727,7 +732,10 @@ impl Executor {
                 Some((run, note)) => (run, Some(note)),
                 None => (submit.mission, None),
             };
-            let ctl = Controller::new(run, self.config.control);
+            let mut ctl = Controller::new(run, self.config.control);
+            if let Some(mean) = self.fish.get(&fish).and_then(|f| f.heading.mean_deg()) {
+                ctl.set_mean_heading(mean);
+            }
             let first = ctl.first_gait();
             self.active.insert(
                 id.clone(),
@@ -975,14 +983,16 @@ impl Executor {
         self.publish(&m).await;
     }
 
-    /// The freshest pose of a fish: the camera's if recent, else the twin's.
+    /// Where a fish is: its twin's pose (assimilated: the tracker's poses
+    /// corrected into it, without their noise, and what the fence's
+    /// predictions flew the controller on), else the camera's if recent.
     fn pose(&self, fish: FishId) -> Option<Pose> {
         let f = self.fish.get(&fish)?;
         let fresh = |p: &Option<(Pose, Instant)>| {
             p.filter(|(_, t)| t.elapsed() <= self.config.pose_max_age)
                 .map(|(p, _)| p)
         };
-        fresh(&f.observed).or_else(|| fresh(&f.twin))
+        fresh(&f.twin).or_else(|| fresh(&f.observed))
     }
 
     async fn step_all(&mut self) {

@@ -123,12 +123,19 @@ fn reason_class(reason: &str) -> String {
     r.split_whitespace().take(4).collect::<Vec<_>>().join(" ")
 }
 
-pub async fn missions(
-    n: u8,
-    seconds: f64,
-    seed: u64,
-    shutdown: CancellationToken,
-) -> anyhow::Result<()> {
+/// What to run.
+pub struct Campaign {
+    pub fish: u8,
+    pub seconds: f64,
+    pub seed: u64,
+    /// The twins' parameters (default: the twin's own defaults).
+    pub twin_params: Option<shoal_twin::FishParams>,
+    /// Record everything into MCAP files here.
+    pub record: Option<std::path::PathBuf>,
+}
+
+pub async fn missions(campaign: Campaign, shutdown: CancellationToken) -> anyhow::Result<()> {
+    let (n, seconds, seed) = (campaign.fish, campaign.seconds, campaign.seed);
     anyhow::ensure!((1..=20).contains(&n), "--fish {n} is out of range: 1..=20");
     anyhow::ensure!(
         seconds.is_finite() && (10.0..=3600.0).contains(&seconds),
@@ -156,7 +163,18 @@ pub async fn missions(
     let mut tasks: JoinSet<anyhow::Result<()>> = JoinSet::new();
     let (s, st) = (session.clone(), stop.clone());
     tasks.spawn(async move { Ok(shoal_bridge::run(BridgeConfig::new(links), s, st).await?) });
+    let recorder = match &campaign.record {
+        Some(dir) => Some(
+            shoal_recorder::start(shoal_recorder::RecorderConfig::new(dir), session.clone())
+                .await
+                .with_context(|| format!("recording into {}", dir.display()))?,
+        ),
+        None => None,
+    };
     let mut twin = TwinConfig::default();
+    if let Some(p) = campaign.twin_params {
+        twin.params = p;
+    }
     twin.options.walls = Some(shoal_sim::walls_of(&tank));
     let (s, st) = (session.clone(), stop.clone());
     tasks.spawn(async move { Ok(shoal_twin_service::run(twin, s, st).await?) });
@@ -297,6 +315,18 @@ pub async fn missions(
     }
     // Let the last missions end and the fish come to rest a little.
     tokio::time::sleep(Duration::from_secs(5)).await;
+    if let Some(r) = recorder {
+        let status = r.stop().await?;
+        eprintln!(
+            "recorded {} messages into {}",
+            status.messages_written,
+            campaign
+                .record
+                .as_deref()
+                .unwrap_or(std::path::Path::new(""))
+                .display()
+        );
+    }
     stop.cancel();
     while let Some(r) = tasks.join_next().await {
         if let Ok(Err(e)) = r {

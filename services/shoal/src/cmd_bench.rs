@@ -45,6 +45,14 @@ pub enum BenchCommand {
         seconds: f64,
         #[arg(long, default_value_t = 1)]
         seed: u64,
+        /// The twins' parameters (TOML or JSON, as `shoal twin --params`;
+        /// e.g. from `shoal calibrate`). Default: the twin's defaults.
+        #[arg(long, value_name = "FILE")]
+        twin_params: Option<std::path::PathBuf>,
+        /// Record the campaign into MCAP files in this directory (for
+        /// `shoal calibrate`, `shoal replay`).
+        #[arg(long, value_name = "DIR")]
+        record: Option<std::path::PathBuf>,
     },
     /// Gateway: GET /api/fish/{id}/twin throughput and latency (cmd_bench_http.rs).
     Http {
@@ -107,7 +115,21 @@ pub async fn run(args: BenchArgs, shutdown: CancellationToken) -> anyhow::Result
             fish,
             seconds,
             seed,
-        } => crate::bench_missions::missions(fish, seconds, seed, shutdown).await,
+            twin_params,
+            record,
+        } => {
+            let campaign = crate::bench_missions::Campaign {
+                fish,
+                seconds,
+                seed,
+                twin_params: twin_params
+                    .as_ref()
+                    .map(crate::cmd_twin::load_params)
+                    .transpose()?,
+                record,
+            };
+            crate::bench_missions::missions(campaign, shutdown).await
+        }
         BenchCommand::Http {
             seconds,
             connections,

@@ -48,7 +48,8 @@ pub struct TwinArgs {
     pub zenoh: ZenohArgs,
 }
 
-fn load_params(path: &PathBuf) -> anyhow::Result<FishParams> {
+/// A `FishParams` file (TOML, or JSON by its extension), validated.
+pub(crate) fn load_params(path: &PathBuf) -> anyhow::Result<FishParams> {
     let text = std::fs::read_to_string(path)
         .with_context(|| format!("reading parameters {}", path.display()))?;
     let params: FishParams = if path.extension().is_some_and(|e| e == "json") {

@@ -20,11 +20,14 @@ pub const MAX_HORIZON_S: f64 = 600.0;
 
 /// Fly `request` from `lockstep`'s fish. `walls` are the twin's (the
 /// service's tank); the request's tank sets the margin (and, without walls of
-/// the service's own, the walls).
+/// the service's own, the walls). `mean_heading_deg`: the fish's heading
+/// averaged over its last flapping cycles (the service's recent states), so a
+/// turn is measured from the way it is going; None: from its head's heading.
 pub fn predict(
     lockstep: &Lockstep,
     request: &PredictRequest,
     walls: Option<Walls>,
+    mean_heading_deg: Option<f64>,
 ) -> Result<Prediction, String> {
     let started = std::time::Instant::now();
     let horizon = request.horizon_s.unwrap_or(60.0);
@@ -46,7 +49,11 @@ pub fn predict(
     let walls = walls.or(Some(Walls::new(tank.length_m, tank.width_m)));
     let (twin, gait) = lockstep.flight_start();
     let latest = lockstep.latest();
-    let start = FlightStart { twin, gait };
+    let start = FlightStart {
+        twin,
+        gait,
+        mean_heading_deg,
+    };
     let setup = FlightSetup {
         walls,
         max_s: horizon,
@@ -133,7 +140,7 @@ mod tests {
             horizon_s: None,
             tank: None,
         };
-        let p = predict(&l, &req, Some(Walls::default())).unwrap();
+        let p = predict(&l, &req, Some(Walls::default()), None).unwrap();
         assert_eq!(p.from, "twin");
         assert_eq!(p.from_tick, 49);
         assert_eq!(p.fence, FenceVerdict::Fits);
@@ -154,6 +161,7 @@ mod tests {
                 mission: swim,
                 ..req.clone()
             },
+            None,
             None,
         )
         .unwrap();
@@ -182,6 +190,7 @@ mod tests {
                 ..req
             },
             None,
+            None,
         )
         .unwrap();
         let FenceVerdict::CutShort {
@@ -209,6 +218,7 @@ mod tests {
                 horizon_s: Some(-1.0),
                 tank: None,
             },
+            None,
             None,
         )
         .unwrap_err();

@@ -156,6 +156,17 @@ struct Fish {
 }
 
 impl Fish {
+    /// The heading of the last second of published states, averaged (the
+    /// head swings with every stroke; this is the way the fish is going).
+    fn mean_heading_deg(&self) -> Option<f64> {
+        let newest = self.history.back()?.wall_s;
+        let mut mean = shoal_pilot::control::MeanHeading::default();
+        for s in self.history.iter().filter(|s| newest - s.wall_s <= 1.0) {
+            mean.push(s.wall_s, s.heading_deg);
+        }
+        mean.mean_deg()
+    }
+
     /// The twin's effective parameters as published on `twin/params`.
     fn params_json(&self) -> Vec<u8> {
         serde_json::to_vec(self.lockstep.twin().params()).unwrap_or_default()
@@ -586,7 +597,7 @@ fn answer_predict(
                 // later still: fly from the twin projected to then (a gliding
                 // fish is centimetres further on).
                 let lead = f.last_batch_at.elapsed().as_secs_f64() + link_delay_s + COMMAND_LEAD_S;
-                (f.lockstep.predictor(), lead, request)
+                (f.lockstep.predictor(), lead, request, f.mean_heading_deg())
             })
             .ok_or_else(|| {
                 (
@@ -597,9 +608,9 @@ fn answer_predict(
     });
     tokio::spawn(async move {
         let answer = match job {
-            Ok((mut projected, lead, request)) => tokio::task::spawn_blocking(move || {
+            Ok((mut projected, lead, request, mean)) => tokio::task::spawn_blocking(move || {
                 projected.advance_to(lead);
-                crate::predict::predict(projected.lockstep(), &request, walls).map_err(bad)
+                crate::predict::predict(projected.lockstep(), &request, walls, mean).map_err(bad)
             })
             .await
             .unwrap_or_else(|e| Err((500, format!("the prediction failed: {e}")))),
