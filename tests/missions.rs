@@ -261,7 +261,7 @@ async fn bad_requests_are_refused_by_name_and_a_new_mission_replaces_the_running
 }
 
 /// Closed-loop missions on a simulated fish with its own (perturbed) physics,
-/// seen by the overhead tracker; the twin service supplies the fallback pose.
+/// seen by the overhead tracker, flown on its assimilated twin.
 mod closed_loop {
     use super::*;
     use shoal_e2e::TwinService;
@@ -320,6 +320,130 @@ mod closed_loop {
             done.ended_s.unwrap() - done.started_s.unwrap()
         );
         assert!((turned - 90.0).abs() <= 10.0, "turned {turned:.1} deg");
+        missions.stop().await;
+        twin.stop().await;
+        rig.shutdown().await;
+    }
+
+    /// The true heading of the fish averaged over `window` (unwrapped), from
+    /// its sim/truth stream: the way it is going, whatever its head does.
+    async fn mean_true_heading(truth: &shoal_e2e::Sub, window: Duration) -> f64 {
+        use shoal_proto::messages::SimTruth;
+        while let Ok(Some(_)) = truth.try_recv() {}
+        let end = Instant::now() + window;
+        let (mut sum, mut n, mut last, mut unwrapped) = (0.0, 0.0, None::<f64>, 0.0);
+        while Instant::now() < end {
+            let t = wait_for::<SimTruth>(truth, 2 * SECOND, |_| true).await;
+            unwrapped = match last {
+                None => t.heading_deg,
+                Some(l) => unwrapped + wrap(t.heading_deg - l),
+            };
+            last = Some(t.heading_deg);
+            sum += unwrapped;
+            n += 1.0;
+        }
+        sum / n
+    }
+
+    /// Issue 12.4/12.5: a turn asked of a fish that is swimming is measured
+    /// from the way it was going (its mean heading, not its head's swing) and
+    /// ends within 10 deg of the angle on the settled mean heading, on the
+    /// sim's perturbed fish through the real stack (the fence flies it from
+    /// the moving twin first).
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn a_turn_asked_mid_swim_ends_within_10_degrees_of_the_way_the_fish_was_going() {
+        let physics = shoal_sim::PhysicsConfig {
+            start_x_m: 0.3,
+            start_y_m: 0.85,
+            start_heading_deg: -80.0,
+            ..Default::default()
+        };
+        let rig =
+            Rig::start_tracked_with(1, ChannelConfig::default(), shoal_e2e::timing(), physics)
+                .await;
+        let twin = TwinService::start(TwinConfig::default(), rig.client.clone());
+        let missions = rig.start_missions().await;
+        all_up(&rig, 1).await;
+        let observed = rig.subscribe(1, Topic::Observed).await;
+        latest(&observed).await;
+        let truth = rig
+            .client
+            .declare_subscriber(rig.keys.sim_truth(shoal_proto::FishId::new(1).unwrap()))
+            .await
+            .unwrap();
+        let status = rig.subscribe(1, Topic::Mission).await;
+        rig.submit(
+            &[1],
+            json!({"kind": "swim", "frequency_hz": 1.5, "amplitude_deg": 30.0}),
+        )
+        .await
+        .unwrap();
+        tokio::time::sleep(SECOND).await;
+        // Mid-stroke: the head swings; the mean is the way it goes.
+        let before = mean_true_heading(&truth, SECOND).await;
+        let m = rig
+            .submit(
+                &[1],
+                json!({"kind": "turn", "direction": "left", "angle_deg": 60.0}),
+            )
+            .await
+            .unwrap_or_else(|e| panic!("the turn mid-swim is refused: {e}"));
+        let done = wait_for::<Mission>(&status, 40 * SECOND, |s| {
+            s.id == m[0].id && s.state.is_final()
+        })
+        .await;
+        assert_eq!(done.state, MissionState::Succeeded, "{done:?}");
+        tokio::time::sleep(SECOND).await;
+        let after = mean_true_heading(&truth, SECOND).await;
+        let turned = after - before;
+        eprintln!(
+            "turn mid-swim: {turned:.1} deg of 60 on the true mean heading ({before:.1} -> {after:.1}), {:.1} s",
+            done.ended_s.unwrap() - done.started_s.unwrap()
+        );
+        assert!((turned - 60.0).abs() <= 10.0, "turned {turned:.1} deg");
+        missions.stop().await;
+        twin.stop().await;
+        rig.shutdown().await;
+    }
+
+    /// Issue 12.3/12.5: a fish that is inside the margin, its nose 1.5 cm
+    /// from the wall it faces, is not trapped: a goto to the middle of the
+    /// tank is accepted and brings it back, and the running geofence does not
+    /// fail it for starting in the margin.
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn a_fish_in_the_margin_facing_the_wall_is_brought_back_to_the_middle() {
+        let nose = shoal_twin::FishParams::default().head_length_m();
+        let physics = shoal_sim::PhysicsConfig {
+            start_x_m: 2.0 - nose - 0.015,
+            start_y_m: 0.3,
+            start_heading_deg: 0.0,
+            ..Default::default()
+        };
+        let rig =
+            Rig::start_tracked_with(1, ChannelConfig::default(), shoal_e2e::timing(), physics)
+                .await;
+        let twin = TwinService::start(TwinConfig::default(), rig.client.clone());
+        let missions = rig.start_missions().await;
+        all_up(&rig, 1).await;
+        let observed = rig.subscribe(1, Topic::Observed).await;
+        latest(&observed).await;
+        let status = rig.subscribe(1, Topic::Mission).await;
+        tokio::time::sleep(Duration::from_millis(500)).await;
+        let m = rig
+            .submit(&[1], json!({"kind": "goto", "x_m": 1.0, "y_m": 0.5}))
+            .await
+            .unwrap_or_else(|e| panic!("the way back is refused: {e}"));
+        let done = wait_for::<Mission>(&status, 90 * SECOND, |s| {
+            s.id == m[0].id && s.state.is_final()
+        })
+        .await;
+        let end = latest(&observed).await;
+        eprintln!(
+            "from the margin: {:?} {:?} at ({:.2}, {:.2})",
+            done.state, done.reason, end.x_m, end.y_m
+        );
+        assert_eq!(done.state, MissionState::Succeeded, "{done:?}");
+        assert!(end.x_m < 1.6, "it came back: x = {:.2}", end.x_m);
         missions.stop().await;
         twin.stop().await;
         rig.shutdown().await;

@@ -439,6 +439,11 @@ impl Controller {
                 }
                 let max_beats =
                     p.max_beats + (angle_deg / TURN_GAIN_TABLE[TURN_GAIN_TABLE.len() - 1].1) as u32;
+                if self.beats >= max_beats && remaining.abs() <= 2.0 * p.turn_tolerance_deg {
+                    // Out of corrective beats but within what a turn promises
+                    // (+-10 deg on the settled heading): done, not failed.
+                    return Step::Done(Gait::Stop);
+                }
                 if self.beats >= max_beats {
                     return Step::Fail(format!(
                         "heading still {remaining:.1} deg from the target after {} corrective beats",

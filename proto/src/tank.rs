@@ -36,6 +36,16 @@ impl Tank {
         (m..=self.length_m - m).contains(&x_m) && (m..=self.width_m - m).contains(&y_m)
     }
 
+    /// How far (x, y) is outside the margin's rectangle (0 or less: inside,
+    /// by that much).
+    pub fn beyond_margin(&self, x_m: f64, y_m: f64) -> f64 {
+        let m = self.margin_m;
+        (m - x_m)
+            .max(x_m - (self.length_m - m))
+            .max(m - y_m)
+            .max(y_m - (self.width_m - m))
+    }
+
     /// A tank a fish fits in: sides of 0.1..=100 m, a margin that leaves room.
     /// The error names the field and its value.
     pub fn validate(&self) -> Result<(), String> {

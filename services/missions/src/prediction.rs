@@ -62,12 +62,21 @@ pub fn from_rest(
     mission: MissionRequest,
     tank: &Tank,
     control: ControlParams,
-) -> Result<FenceVerdict, String> {
+) -> Result<(FenceVerdict, f64), String> {
     let start = FlightStart::at_rest(&FishParams::default(), pose)?;
     let setup = FlightSetup {
         control,
         walls: Some(Walls::new(tank.length_m, tank.width_m)),
         ..FlightSetup::default()
     };
-    Ok(shoal_pilot::judge(&start, mission, tank, &setup).0)
+    let (verdict, flight) = shoal_pilot::judge(&start, mission, tank, &setup);
+    Ok((verdict, planned_beyond_m(tank, &flight.path)))
+}
+
+/// How far outside the tank's margin rectangle a predicted path takes O' (0:
+/// never): what the running geofence allows a mission the fence accepted.
+pub fn planned_beyond_m(tank: &Tank, path: &[shoal_proto::messages::PathPoint]) -> f64 {
+    path.iter()
+        .map(|p| tank.beyond_margin(p.x_m, p.y_m))
+        .fold(0.0, f64::max)
 }

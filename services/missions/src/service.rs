@@ -135,32 +135,39 @@ struct Active {
     /// Said when it succeeds (a swim the fence cut short says so).
     note: Option<String>,
     /// How far outside the geofence (the margin's rectangle) the fish's O'
-    /// was when the mission first saw it (0 inside): the geofence fails a
-    /// mission only for going further out than that, so a fish that crept
-    /// into the margin can still be brought back.
+    /// was when the mission first saw it (0 inside).
     start_beyond_m: Option<f64>,
+    /// How far outside it the accepted flight was predicted to take O' (0:
+    /// never): the way back from a wall may brush it, and the fence allowed
+    /// that.
+    planned_beyond_m: f64,
 }
 
-/// The geofence's tolerance beyond where a mission started: the camera's
-/// noise and the head's recoil.
+/// The fence's word on one fish of a submission.
+#[derive(Debug, Default)]
+struct Judged {
+    /// The cut-short swim it must run instead, and why.
+    cut: Option<(MissionRequest, String)>,
+    /// How far outside the margin's rectangle the accepted flight takes O'.
+    planned_beyond_m: f64,
+}
+
+/// The geofence's tolerance beyond the mission's envelope: the twin's error
+/// over a mission and the head's recoil.
 const GEOFENCE_TOLERANCE_M: f64 = 0.02;
 
-/// How far (x, y) is outside the tank's margin rectangle (0 or less: inside).
-fn beyond_margin(tank: &Tank, x_m: f64, y_m: f64) -> f64 {
-    let m = tank.margin_m;
-    (m - x_m)
-        .max(x_m - (tank.length_m - m))
-        .max(m - y_m)
-        .max(y_m - (tank.width_m - m))
-}
-
 /// The geofence: a mission that started with O' `start_beyond_m` outside the
-/// margin rectangle (0: inside) has broken it with O' now `beyond_m` outside.
-/// Inside at the start, leaving the rectangle breaks it; already outside (a
-/// fish that crept there), only going further out than the camera's noise.
-fn geofence_broken(start_beyond_m: f64, beyond_m: f64) -> bool {
-    let limit = if start_beyond_m > 0.0 {
-        start_beyond_m + GEOFENCE_TOLERANCE_M
+/// margin rectangle (0: inside), and whose accepted flight was predicted to
+/// take it `planned_beyond_m` outside, has broken it with O' now `beyond_m`
+/// outside. A mission planned and started inside fails on leaving the
+/// rectangle at all; one that started in the margin (a fish that crept there)
+/// or was allowed to brush a wall on its way back fails only for going
+/// further out than that envelope by more than the tolerance. A safety
+/// monitor of the plan: the fish is not doing what was accepted.
+fn geofence_broken(start_beyond_m: f64, planned_beyond_m: f64, beyond_m: f64) -> bool {
+    let envelope = start_beyond_m.max(planned_beyond_m);
+    let limit = if envelope > 0.0 {
+        envelope + GEOFENCE_TOLERANCE_M
     } else {
         0.0
     };
@@ -698,13 +705,13 @@ impl Executor {
                 ));
             }
         }
-        let cuts = self.fence(&submit).await?;
+        let judged = self.fence(&submit).await?;
         let group =
             (submit.fish.len() > 1).then(|| format!("g{}-{}", self.id_prefix, self.next_id));
         let now = now_s();
         let mut created = Vec::new();
         let mut first_commands = Vec::new();
-        for (&fish, cut) in submit.fish.iter().zip(cuts) {
+        for (&fish, judged) in submit.fish.iter().zip(judged) {
             let id = format!("m{}-{}", self.id_prefix, self.next_id);
             self.next_id += 1;
             // A new mission for a fish replaces its running one.
@@ -728,7 +735,7 @@ impl Executor {
                 group: group.clone(),
             };
             // A swim the fence cut short runs the shorter duration.
-            let (run, note) = match cut {
+            let (run, note) = match judged.cut {
                 Some((run, note)) => (run, Some(note)),
                 None => (submit.mission, None),
             };
@@ -744,6 +751,7 @@ impl Executor {
                     last_sent: None,
                     note,
                     start_beyond_m: None,
+                    planned_beyond_m: judged.planned_beyond_m,
                 },
             );
             self.fish.entry(fish).or_default().active = Some(id.clone());
@@ -766,11 +774,8 @@ impl Executor {
     /// once), or from rest at its pose if no twin answers (a fish with neither
     /// is not judged). Returns, per fish, the cut-short swim it must run
     /// instead and why; or the refusal, with the fence's advice.
-    async fn fence(
-        &self,
-        submit: &MissionSubmit,
-    ) -> Result<Vec<Option<(MissionRequest, String)>>, MissionError> {
-        let none = || submit.fish.iter().map(|_| None).collect();
+    async fn fence(&self, submit: &MissionSubmit) -> Result<Vec<Judged>, MissionError> {
+        let none = || submit.fish.iter().map(|_| Judged::default()).collect();
         if !self.config.fence || matches!(submit.mission, MissionRequest::Stop) {
             return Ok(none());
         }
@@ -785,14 +790,15 @@ impl Executor {
             )
         });
         let answers = futures::future::join_all(asks).await;
-        let mut cuts = Vec::new();
+        let mut judged = Vec::new();
         for (&fish, answer) in submit.fish.iter().zip(answers) {
-            let verdict = match answer {
-                Ok(p) => p.fence,
+            let tank = &self.config.tank;
+            let (verdict, planned_beyond_m) = match answer {
+                Ok(p) => (p.fence, prediction::planned_beyond_m(tank, &p.path)),
                 Err(why) => {
                     let Some(pose) = self.pose(fish) else {
                         tracing::warn!("fish {fish}: {why}; no pose either, so not judged");
-                        cuts.push(None);
+                        judged.push(Judged::default());
                         continue;
                     };
                     tracing::warn!("fish {fish}: {why}; judged from rest at its pose");
@@ -806,7 +812,10 @@ impl Executor {
                 }
             };
             match verdict {
-                FenceVerdict::Fits => cuts.push(None),
+                FenceVerdict::Fits => judged.push(Judged {
+                    cut: None,
+                    planned_beyond_m,
+                }),
                 FenceVerdict::CutShort { duration_s, reason } => {
                     let MissionRequest::Swim {
                         frequency_hz,
@@ -828,7 +837,10 @@ impl Executor {
                         duration_s: Some(duration_s),
                         distance_m,
                     };
-                    cuts.push(Some((run, format!("fish {fish}: {reason}"))));
+                    judged.push(Judged {
+                        cut: Some((run, format!("fish {fish}: {reason}"))),
+                        planned_beyond_m,
+                    });
                 }
                 FenceVerdict::Refused { reason, advice } => {
                     let t = &self.config.tank;
@@ -847,7 +859,7 @@ impl Executor {
                 }
             }
         }
-        Ok(cuts)
+        Ok(judged)
     }
 
     async fn insert(&mut self, mission: Mission) {
@@ -1017,18 +1029,23 @@ impl Executor {
             }
             let pose = self.pose(fish);
             if let Some(p) = pose {
-                let beyond = beyond_margin(&self.config.tank, p.x_m, p.y_m);
-                let start = self
+                let beyond = self.config.tank.beyond_margin(p.x_m, p.y_m);
+                let (start, planned) = self
                     .active
                     .get_mut(&id)
-                    .map(|a| *a.start_beyond_m.get_or_insert(beyond.max(0.0)))
-                    .unwrap_or(0.0);
-                if geofence_broken(start, beyond) {
+                    .map(|a| {
+                        (
+                            *a.start_beyond_m.get_or_insert(beyond.max(0.0)),
+                            a.planned_beyond_m,
+                        )
+                    })
+                    .unwrap_or((0.0, 0.0));
+                if geofence_broken(start, planned, beyond) {
                     let t = self.config.tank;
                     let why = format!(
                         "geofence: fish {fish} at ({:.2}, {:.2}) m left the tank area {:.2}..{:.2} x {:.2}..{:.2} m{}",
                         p.x_m, p.y_m, t.margin_m, t.length_m - t.margin_m, t.margin_m, t.width_m - t.margin_m,
-                        if start > 0.0 { format!(" further than the {start:.3} m beyond it where the mission started") } else { String::new() }
+                        if start.max(planned) > 0.0 { format!(" further than the {:.3} m beyond it the mission started or was planned at", start.max(planned)) } else { String::new() }
                     );
                     self.finish(&id, MissionState::Failed, Some(why)).await;
                     self.send(&id, fish, Gait::Stop, false);
@@ -1105,17 +1122,25 @@ mod tests {
     fn the_geofence_lets_a_fish_in_the_margin_come_back_but_not_go_further() {
         let tank = Tank::default();
         // Inside the 0.03 m margin rectangle: negative.
-        assert!(beyond_margin(&tank, 1.0, 0.5) < 0.0);
+        assert!(tank.beyond_margin(1.0, 0.5) < 0.0);
         // 1 cm from the end wall: 2 cm beyond the margin.
-        assert!((beyond_margin(&tank, 1.99, 0.5) - 0.02).abs() < 1e-12);
-        // Started inside: leaving the rectangle at all breaks it.
-        assert!(!geofence_broken(0.0, -0.01));
-        assert!(geofence_broken(0.0, 0.001));
+        assert!((tank.beyond_margin(1.99, 0.5) - 0.02).abs() < 1e-12);
+        // Started and planned inside: leaving the rectangle at all breaks it.
+        assert!(!geofence_broken(0.0, 0.0, -0.01));
+        assert!(geofence_broken(0.0, 0.0, 0.001));
         // Started 2 cm into the margin: back in, or brushing as close, is fine;
         // 2 cm further out than that is not.
-        let start = beyond_margin(&tank, 1.99, 0.5);
-        assert!(!geofence_broken(start, beyond_margin(&tank, 1.5, 0.5)));
-        assert!(!geofence_broken(start, start + 0.015));
-        assert!(geofence_broken(start, start + 0.025));
+        let start = tank.beyond_margin(1.99, 0.5);
+        assert!(!geofence_broken(start, 0.0, tank.beyond_margin(1.5, 0.5)));
+        assert!(!geofence_broken(start, 0.0, start + 0.015));
+        assert!(geofence_broken(start, 0.0, start + 0.025));
+    }
+
+    #[test]
+    fn the_geofence_allows_what_the_fence_accepted_and_no_more() {
+        // A way back from a wall the fence let brush it (O' planned 2.5 cm
+        // into the margin) is not failed for doing so; 2 cm beyond the plan is.
+        assert!(!geofence_broken(0.0, 0.025, 0.03));
+        assert!(geofence_broken(0.0, 0.025, 0.05));
     }
 }

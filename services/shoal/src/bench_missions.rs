@@ -55,6 +55,8 @@ pub struct CampaignReport {
     pub refused: BTreeMap<String, u64>,
     pub succeeded: u64,
     pub failed: BTreeMap<String, u64>,
+    /// The first failures' reasons, whole (for diagnosis).
+    pub failures: Vec<String>,
     pub aborted: u64,
     pub still_running: u64,
     pub turn_error_deg_p50: f64,
@@ -359,6 +361,11 @@ pub async fn missions(campaign: Campaign, shutdown: CancellationToken) -> anyhow
                         MissionRequest::Stop => "stop",
                     };
                     let class = reason_class(m.reason.as_deref().unwrap_or("?"));
+                    if report.failures.len() < 12 {
+                        report
+                            .failures
+                            .push(format!("{kind}: {}", m.reason.as_deref().unwrap_or("?")));
+                    }
                     *report
                         .failed
                         .entry(format!("{class} ({kind})"))
@@ -409,7 +416,7 @@ pub async fn missions(campaign: Campaign, shutdown: CancellationToken) -> anyhow
                 direction,
                 angle_deg,
             } => {
-                let before = mean_heading(*fish, t_start - 0.5, *t_start);
+                let before = mean_heading(*fish, t_start - 1.0, *t_start);
                 let after = mean_heading(*fish, t_end, t_end + 1.0);
                 if let (Some(b), Some(a)) = (before, after) {
                     turn_err.push((direction.sign() * (a - b) - angle_deg).abs());
@@ -462,6 +469,9 @@ pub async fn missions(campaign: Campaign, shutdown: CancellationToken) -> anyhow
         "  succeeded {}, failed {:?}, aborted {}, still running {}",
         report.succeeded, report.failed, report.aborted, report.still_running
     );
+    for f in &report.failures {
+        println!("    failed {f}");
+    }
     println!(
         "  turns: {} measured, error p50/p90 {:.1}/{:.1} deg on the settled mean heading",
         report.turns_measured, report.turn_error_deg_p50, report.turn_error_deg_p90
