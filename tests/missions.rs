@@ -352,17 +352,28 @@ mod closed_loop {
     /// the moving twin first).
     #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
     async fn a_turn_asked_mid_swim_ends_within_10_degrees_of_the_way_the_fish_was_going() {
+        // A 4 m x 2 m pool (sim, twin and fence alike): what is tested is the
+        // turn from motion, not the walls of the paper's small tank.
+        let tank = shoal_proto::Tank {
+            length_m: 4.0,
+            width_m: 2.0,
+            ..Default::default()
+        };
+        let walls = shoal_twin::Walls::new(tank.length_m, tank.width_m);
         let physics = shoal_sim::PhysicsConfig {
-            start_x_m: 0.3,
-            start_y_m: 0.85,
-            start_heading_deg: -80.0,
+            start_x_m: 0.6,
+            start_y_m: 0.5,
+            start_heading_deg: 20.0,
+            walls: Some(walls),
             ..Default::default()
         };
         let rig =
             Rig::start_tracked_with(1, ChannelConfig::default(), shoal_e2e::timing(), physics)
                 .await;
-        let twin = TwinService::start(TwinConfig::default(), rig.client.clone());
-        let missions = rig.start_missions().await;
+        let mut config = TwinConfig::default();
+        config.options.walls = Some(walls);
+        let twin = TwinService::start(config, rig.client.clone());
+        let missions = rig.start_missions_with(|c| c.tank = tank).await;
         all_up(&rig, 1).await;
         let observed = rig.subscribe(1, Topic::Observed).await;
         latest(&observed).await;
@@ -433,10 +444,31 @@ mod closed_loop {
             .submit(&[1], json!({"kind": "goto", "x_m": 1.0, "y_m": 0.5}))
             .await
             .unwrap_or_else(|e| panic!("the way back is refused: {e}"));
-        let done = wait_for::<Mission>(&status, 90 * SECOND, |s| {
-            s.id == m[0].id && s.state.is_final()
-        })
-        .await;
+        // Where it is every 5 s while the goto runs (a failure says where it
+        // got stuck).
+        let deadline = Instant::now() + 100 * SECOND;
+        let done = loop {
+            let got = tokio::time::timeout(5 * SECOND, async {
+                loop {
+                    let s = wait_for::<Mission>(&status, 6 * SECOND, |_| true).await;
+                    if s.id == m[0].id && s.state.is_final() {
+                        break s;
+                    }
+                }
+            })
+            .await;
+            match got {
+                Ok(done) => break done,
+                Err(_) => {
+                    let p = latest(&observed).await;
+                    eprintln!(
+                        "going back: ({:.2}, {:.2}) {:.0} deg",
+                        p.x_m, p.y_m, p.heading_deg
+                    );
+                    assert!(Instant::now() < deadline, "the goto never ended");
+                }
+            }
+        };
         let end = latest(&observed).await;
         eprintln!(
             "from the margin: {:?} {:?} at ({:.2}, {:.2})",

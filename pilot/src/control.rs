@@ -105,9 +105,9 @@ impl Default for ControlParams {
         Self {
             turn_coarse_above_deg: 90.0,
             turn_tolerance_deg: 5.0,
-            settle_band_deg: 2.0,
-            settle_window_s: 0.5,
-            settle_max_s: 2.0,
+            settle_band_deg: 4.0,
+            settle_window_s: 0.3,
+            settle_max_s: 1.2,
             max_beats: 5,
             goto_frequency_hz: 1.5,
             goto_amplitude_deg: 40.0,

@@ -152,34 +152,43 @@ pub fn judge(
                         f,
                     )
                 }
-                _ => (
-                    FenceVerdict::Refused {
-                        reason: format!("a swim this way does not fit: {}", near(&hit)),
-                        advice: advice(start, request, tank, setup),
-                    },
-                    flight,
-                ),
+                _ => {
+                    let (advice, instead) = advice(start, request, tank, setup).unzip();
+                    (
+                        FenceVerdict::Refused {
+                            reason: format!("a swim this way does not fit: {}", near(&hit)),
+                            advice,
+                            instead,
+                        },
+                        flight,
+                    )
+                }
             }
         }
-        MissionRequest::Turn { .. } | MissionRequest::Goto { .. } => (
-            FenceVerdict::Refused {
-                reason: near(&hit),
-                advice: advice(start, request, tank, setup),
-            },
-            flight,
-        ),
+        MissionRequest::Turn { .. } | MissionRequest::Goto { .. } => {
+            let (advice, instead) = advice(start, request, tank, setup).unzip();
+            (
+                FenceVerdict::Refused {
+                    reason: near(&hit),
+                    advice,
+                    instead,
+                },
+                flight,
+            )
+        }
         MissionRequest::Stop => (FenceVerdict::Fits, flight),
     }
 }
 
-/// A mission that fits from here, in words, if one is found: the other turn
-/// direction for a turn, else a goto to the middle of the tank.
+/// A mission that fits from here, in words and as a request, if one is
+/// found: the other turn direction for a turn, else a goto to the middle of
+/// the tank.
 fn advice(
     start: &FlightStart,
     request: MissionRequest,
     tank: &Tank,
     setup: &FlightSetup,
-) -> Option<String> {
+) -> Option<(String, MissionRequest)> {
     let fits = |r: MissionRequest| {
         let f = fly(start, r, setup, |_, _| {});
         breach(&f, &r, tank.margin_m).is_none()
@@ -199,23 +208,23 @@ fn advice(
         };
         let back = 360.0 - angle_deg;
         for a in [angle_deg, back] {
-            if a > 0.0
-                && a <= 360.0
-                && fits(MissionRequest::Turn {
-                    direction: other,
-                    angle_deg: a,
-                })
-            {
-                return Some(format!("a {word} turn of {a:.0} deg fits"));
+            let turn = MissionRequest::Turn {
+                direction: other,
+                angle_deg: a,
+            };
+            if a > 0.0 && a <= 360.0 && fits(turn) {
+                return Some((format!("a {word} turn of {a:.0} deg fits"), turn));
             }
         }
     }
     let (x_m, y_m) = (0.5 * tank.length_m, 0.5 * tank.width_m);
+    let middle = MissionRequest::Goto { x_m, y_m };
     if !matches!(request, MissionRequest::Goto { x_m: gx, y_m: gy } if gx == x_m && gy == y_m)
-        && fits(MissionRequest::Goto { x_m, y_m })
+        && fits(middle)
     {
-        return Some(format!(
-            "a goto to the middle of the tank ({x_m:.2}, {y_m:.2}) m fits"
+        return Some((
+            format!("a goto to the middle of the tank ({x_m:.2}, {y_m:.2}) m fits"),
+            middle,
         ));
     }
     None
@@ -325,12 +334,28 @@ mod tests {
             &tank,
             &FlightSetup::default(),
         );
-        let FenceVerdict::Refused { reason, advice } = &v else {
+        let FenceVerdict::Refused {
+            reason,
+            advice,
+            instead,
+        } = &v
+        else {
             panic!("{v:?}");
         };
         assert!(reason.contains("within 0.03 m of a wall"), "{reason}");
         assert!(
             advice.as_deref().is_some_and(|a| a.contains("left turn")),
+            "{v:?}"
+        );
+        // The advice as a request, to submit as it is.
+        assert!(
+            matches!(
+                instead,
+                Some(MissionRequest::Turn {
+                    direction: TurnDirection::Left,
+                    ..
+                })
+            ),
             "{v:?}"
         );
     }

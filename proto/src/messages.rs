@@ -481,11 +481,14 @@ pub enum FenceVerdict {
     /// A swim that fits only shorter: it runs `duration_s` and stops, so that
     /// its coast ends inside the margin.
     CutShort { duration_s: f64, reason: String },
-    /// It does not fit; `advice` names a mission that does, if one was found.
+    /// It does not fit; `advice` names a mission that does, if one was
+    /// found, and `instead` is that mission, to submit as it is.
     Refused {
         reason: String,
         #[serde(default, skip_serializing_if = "Option::is_none")]
         advice: Option<String>,
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        instead: Option<MissionRequest>,
     },
 }
 

@@ -335,9 +335,17 @@ impl Rig {
 
     /// As [`Rig::start_missions`], keeping its journal in `state_dir`.
     pub async fn start_missions_in(&self, state_dir: Option<std::path::PathBuf>) -> MissionsHandle {
+        self.start_missions_with(|c| c.state_dir = state_dir).await
+    }
+
+    /// As [`Rig::start_missions`], with its configuration altered (a tank).
+    pub async fn start_missions_with(
+        &self,
+        alter: impl FnOnce(&mut shoal_missions::MissionsConfig),
+    ) -> MissionsHandle {
         let mut config = shoal_missions::MissionsConfig::default();
         config.fleet = Some(self.links.iter().map(|l| l.id).collect());
-        config.state_dir = state_dir;
+        alter(&mut config);
         // The missions service shares the bridge's session (one process, as in
         // `shoal up`); the test talks to it from the client session.
         let session = self.bridge_session.clone();

@@ -1,7 +1,8 @@
 //! The missions service, seen from the gateway: its Zenoh queryables
 //! `{root}/missions/new`, `.../list`, `.../abort` (the missions issue's contract).
-//! A refusal comes back as `reply_err` with `{"error", "field", "status"}` and is
-//! passed on as a problem with that status; no answer at all is a 503 that says
+//! A refusal comes back as `reply_err` with `{"error", "field", "status"}`
+//! (and `instead`, the fence's advice as a mission) and is passed on as a
+//! problem with that status; no answer at all is a 503 that says
 //! the missions service is not running.
 
 use std::time::Duration;
@@ -22,6 +23,9 @@ struct Refusal {
     field: Option<String>,
     #[serde(default)]
     status: Option<u16>,
+    /// The fence's advice as a mission request.
+    #[serde(default)]
+    instead: Option<serde_json::Value>,
 }
 
 /// One query, the first reply's payload: Ok for a reply, Err(problem) for a
@@ -75,6 +79,7 @@ pub async fn query_service(
                     if let Some(f) = r.field {
                         p = p.field(f);
                     }
+                    p.instead = r.instead;
                     p
                 }
                 Err(_) => Problem::new(

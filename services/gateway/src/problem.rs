@@ -23,6 +23,11 @@ pub struct Problem {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(value_type = Option<Object>)]
     pub value: Option<serde_json::Value>,
+    /// A request that would be accepted instead, to send as it is: on a 409
+    /// from the fence, a mission the twin says fits from where the fish is.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[schema(value_type = Option<Object>)]
+    pub instead: Option<serde_json::Value>,
 }
 
 impl Problem {
@@ -34,6 +39,7 @@ impl Problem {
             detail: detail.into(),
             field: None,
             value: None,
+            instead: None,
         }
     }
 

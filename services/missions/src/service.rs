@@ -420,7 +420,7 @@ async fn serve_queries(
                         Ok(submit) => {
                             let (rtx, rrx) = oneshot::channel();
                             let _ = tx.send(Event::Submit(submit, rtx)).await;
-                            rrx.await.unwrap_or_else(|_| Err(MissionError { error: "missions service stopping".into(), field: None, status: 503 }))
+                            rrx.await.unwrap_or_else(|_| Err(MissionError { error: "missions service stopping".into(), field: None, status: 503, instead: None }))
                         }
                     };
                     let ke = q.key_expr().clone();
@@ -469,7 +469,7 @@ async fn serve_queries(
                     Some(id) => {
                         let (rtx, rrx) = oneshot::channel();
                         let _ = tx.send(Event::Abort(id, rtx)).await;
-                        rrx.await.unwrap_or_else(|_| Err(MissionError { error: "missions service stopping".into(), field: None, status: 503 }))
+                        rrx.await.unwrap_or_else(|_| Err(MissionError { error: "missions service stopping".into(), field: None, status: 503, instead: None }))
                     }
                 };
                 let ke = q.key_expr().clone();
@@ -842,7 +842,11 @@ impl Executor {
                         planned_beyond_m,
                     });
                 }
-                FenceVerdict::Refused { reason, advice } => {
+                FenceVerdict::Refused {
+                    reason,
+                    advice,
+                    instead,
+                } => {
                     let t = &self.config.tank;
                     return Err(MissionError::conflict(
                         "fish",
@@ -855,7 +859,8 @@ impl Executor {
                                 "no turn or goto was found that fits from here: stop the fish and let it come to rest".into()
                             })
                         ),
-                    ));
+                    )
+                    .instead(instead));
                 }
             }
         }

@@ -20,14 +20,25 @@ pub struct MissionError {
     /// 409 the fish's situation forbids it (the twin predicts a wall), 503 not
     /// available (the service stopping).
     pub status: u16,
+    /// A mission that fits from where the fish is, to submit as it is (the
+    /// fence's advice, on a 409).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub instead: Option<shoal_proto::messages::MissionRequest>,
 }
 
 impl MissionError {
+    /// Say what to do instead.
+    pub fn instead(mut self, mission: Option<shoal_proto::messages::MissionRequest>) -> Self {
+        self.instead = mission;
+        self
+    }
+
     pub fn bad(field: &str, error: String) -> Self {
         Self {
             error,
             field: Some(field.to_string()),
             status: 400,
+            instead: None,
         }
     }
     pub fn not_found(field: &str, error: String) -> Self {
@@ -35,6 +46,7 @@ impl MissionError {
             error,
             field: Some(field.to_string()),
             status: 404,
+            instead: None,
         }
     }
     pub fn conflict(field: &str, error: String) -> Self {
@@ -42,6 +54,7 @@ impl MissionError {
             error,
             field: Some(field.to_string()),
             status: 409,
+            instead: None,
         }
     }
 }

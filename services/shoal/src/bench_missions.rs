@@ -57,6 +57,11 @@ pub struct CampaignReport {
     pub failed: BTreeMap<String, u64>,
     /// The first failures' reasons, whole (for diagnosis).
     pub failures: Vec<String>,
+    /// Refusals that came with a mission to do instead; those the campaign
+    /// then submitted that were accepted, and that succeeded.
+    pub advice_given: u64,
+    pub advice_accepted: u64,
+    pub advice_succeeded: u64,
     pub aborted: u64,
     pub still_running: u64,
     pub turn_error_deg_p50: f64,
@@ -134,6 +139,50 @@ pub struct Campaign {
     pub twin_params: Option<shoal_twin::FishParams>,
     /// Record everything into MCAP files here.
     pub record: Option<std::path::PathBuf>,
+}
+
+/// What the missions service said to a submission.
+enum Answer {
+    Created(Vec<Mission>),
+    /// Refused: why, and the mission the fence advises instead, if any.
+    Refused(String, Option<MissionRequest>),
+    NoAnswer,
+}
+
+async fn ask(
+    session: &zenoh::Session,
+    keys: &Keys,
+    fish: FishId,
+    mission: MissionRequest,
+) -> anyhow::Result<Answer> {
+    let submit = MissionSubmit {
+        fish: vec![fish],
+        mission,
+    };
+    let answer = session
+        .get(keys.missions_new())
+        .payload(serde_json::to_vec(&submit)?)
+        .timeout(Duration::from_secs(5))
+        .await
+        .map_err(|e| anyhow::anyhow!("querying the missions service: {e}"))?;
+    Ok(match answer.recv_async().await.map(|r| r.into_result()) {
+        Ok(Ok(sample)) => Answer::Created(
+            serde_json::from_slice(&sample.payload().to_bytes()).unwrap_or_default(),
+        ),
+        Ok(Err(err)) => {
+            let text = String::from_utf8_lossy(&err.payload().to_bytes()).to_string();
+            let v = serde_json::from_str::<serde_json::Value>(&text).ok();
+            let why = v
+                .as_ref()
+                .and_then(|v| v["error"].as_str().map(String::from))
+                .unwrap_or(text);
+            let instead = v
+                .and_then(|v| v.get("instead").cloned())
+                .and_then(|i| serde_json::from_value(i).ok());
+            Answer::Refused(why, instead)
+        }
+        Err(_) => Answer::NoAnswer,
+    })
 }
 
 pub async fn missions(campaign: Campaign, shutdown: CancellationToken) -> anyhow::Result<()> {
@@ -239,6 +288,8 @@ pub async fn missions(campaign: Campaign, shutdown: CancellationToken) -> anyhow
     };
     // Per accepted mission: (fish, request, start wall time in the campaign).
     let mut started: BTreeMap<String, (u8, MissionRequest, f64)> = BTreeMap::new();
+    // Missions submitted as the fence's advice (a refusal's `instead`).
+    let mut advised_ids = std::collections::BTreeSet::new();
     let deadline = Instant::now() + Duration::from_secs_f64(seconds);
     let mut next_at: BTreeMap<u8, Instant> =
         ids.iter().map(|i| (i.get(), Instant::now())).collect();
@@ -276,38 +327,40 @@ pub async fn missions(campaign: Campaign, shutdown: CancellationToken) -> anyhow
                     .or_insert(1);
             }
             let mission = random_mission(&mut rng, &tank);
-            let submit = MissionSubmit {
-                fish: vec![*id],
-                mission,
-            };
             report.submitted += 1;
-            let payload = serde_json::to_vec(&submit)?;
-            let answer = session
-                .get(keys.missions_new())
-                .payload(payload)
-                .timeout(Duration::from_secs(5))
-                .await
-                .map_err(|e| anyhow::anyhow!("querying the missions service: {e}"))?;
-            let wait = match answer.recv_async().await.map(|r| r.into_result()) {
-                Ok(Ok(sample)) => {
-                    let created: Vec<Mission> =
-                        serde_json::from_slice(&sample.payload().to_bytes()).unwrap_or_default();
+            let wait = match ask(&session, &keys, *id, mission).await? {
+                Answer::Created(created) => {
                     for m in created {
                         report.accepted += 1;
                         started.insert(m.id.clone(), (i, mission, t0.elapsed().as_secs_f64()));
                     }
                     rng.gen_range(0.5..3.0)
                 }
-                Ok(Err(err)) => {
-                    let text = String::from_utf8_lossy(&err.payload().to_bytes()).to_string();
-                    let why = serde_json::from_str::<serde_json::Value>(&text)
-                        .ok()
-                        .and_then(|v| v["error"].as_str().map(String::from))
-                        .unwrap_or(text);
+                Answer::Refused(why, instead) => {
                     *report.refused.entry(reason_class(&why)).or_default() += 1;
-                    0.5
+                    // The operator takes the fence's advice, as it is.
+                    match instead {
+                        Some(advised) => {
+                            report.advice_given += 1;
+                            match ask(&session, &keys, *id, advised).await? {
+                                Answer::Created(created) => {
+                                    for m in created {
+                                        report.advice_accepted += 1;
+                                        advised_ids.insert(m.id.clone());
+                                        started.insert(
+                                            m.id.clone(),
+                                            (i, advised, t0.elapsed().as_secs_f64()),
+                                        );
+                                    }
+                                    rng.gen_range(0.5..3.0)
+                                }
+                                _ => 0.5,
+                            }
+                        }
+                        None => 0.5,
+                    }
                 }
-                Err(_) => {
+                Answer::NoAnswer => {
                     *report.refused.entry("no answer".into()).or_default() += 1;
                     1.0
                 }
@@ -349,6 +402,9 @@ pub async fn missions(campaign: Campaign, shutdown: CancellationToken) -> anyhow
             Some(m) => match m.state {
                 MissionState::Succeeded => {
                     report.succeeded += 1;
+                    if advised_ids.contains(id) {
+                        report.advice_succeeded += 1;
+                    }
                     if m.reason.as_deref().is_some_and(|r| r.contains("cut short")) {
                         report.cut_short += 1;
                     }
@@ -472,6 +528,10 @@ pub async fn missions(campaign: Campaign, shutdown: CancellationToken) -> anyhow
     for f in &report.failures {
         println!("    failed {f}");
     }
+    println!(
+        "  advice: {} refusals said what would fit instead; taken, {} were accepted and {} succeeded",
+        report.advice_given, report.advice_accepted, report.advice_succeeded
+    );
     println!(
         "  turns: {} measured, error p50/p90 {:.1}/{:.1} deg on the settled mean heading",
         report.turns_measured, report.turn_error_deg_p50, report.turn_error_deg_p90
