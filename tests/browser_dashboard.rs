@@ -276,6 +276,56 @@ async fn run_dashboard(client: &fantoccini::Client, rig: &Rig, base: &str) -> R 
         ));
     }
 
+    // A turn the fence refuses says so, and offers what fits instead as a
+    // button that sends it: a 180 deg turn-around fits nowhere near the walls
+    // of the paper's tank (README "The fish glides far"). Asked of a fish at
+    // rest: one still gliding at a wall may have no way out but to stop.
+    client
+        .execute(
+            "document.getElementById('target').value = '1';
+             document.getElementById('turn-direction').value = 'right';
+             document.getElementById('turn-angle').value = '180';",
+            vec![],
+        )
+        .await
+        .map_err(|e| e.to_string())?;
+    let before = 0;
+    click(client, "#turn-submit").await?;
+    let refused = eventually(Duration::from_secs(10), "the turn refused", || async {
+        let t = text(client, "#message").await;
+        t.starts_with("Not sent: fish 1").then_some(t)
+    })
+    .await;
+    if !refused.contains("fits") {
+        return Err(format!("the refusal gives no advice: {refused:?}"));
+    }
+    if count(client, "#message-action").await != 1 {
+        return Err(format!("no button to take the advice: {refused:?}"));
+    }
+    let offered = text(client, "#message-action").await;
+    click(client, "#message-action").await?;
+    let created = eventually(Duration::from_secs(10), "the advice sent", || async {
+        let known = rig.missions().await;
+        (known.len() > before).then_some(known)
+    })
+    .await;
+    let advised = &created[created.len() - 1];
+    let kind = serde_json::to_value(advised.request).map_err(|e| e.to_string())?["kind"].clone();
+    let word = match kind.as_str().unwrap_or("?") {
+        "goto" => "go to",
+        k => k,
+    };
+    if advised.fish.get() != 1 || !offered.to_lowercase().contains(word) {
+        return Err(format!(
+            "the button offered {offered:?} and sent {advised:?}"
+        ));
+    }
+
+    client
+        .execute("document.getElementById('target').value = 'all';", vec![])
+        .await
+        .map_err(|e| e.to_string())?;
+
     // Swim, all fish, until stopped.
     set(client, "#swim-amplitude", "40").await?;
     click(client, "#swim-submit").await?;
@@ -289,7 +339,17 @@ async fn run_dashboard(client: &fantoccini::Client, rig: &Rig, base: &str) -> R 
     .await;
     {
         // One fleet mission for all three fish, running (the bridge acked each).
-        let known = rig.missions().await;
+        let known: Vec<_> = rig
+            .missions()
+            .await
+            .into_iter()
+            .filter(|m| {
+                matches!(
+                    m.request,
+                    shoal_proto::messages::MissionRequest::Swim { .. }
+                )
+            })
+            .collect();
         let fish: Vec<u8> = known.iter().map(|m| m.fish.get()).collect();
         if fish != [1, 2, 3]
             || known.iter().any(|m| m.state != MissionState::Running)

@@ -47,10 +47,19 @@ function entry(id) {
 
 // --- messages --------------------------------------------------------------
 let messageTimer = null;
-function say(text, kind) {
+function say(text, kind, action) {
   const m = $("message");
   m.textContent = text;
   m.className = "message" + (kind === "info" ? " info" : "");
+  // An action the message offers (the fence's advice: a mission that fits).
+  if (action) {
+    const b = document.createElement("button");
+    b.id = "message-action";
+    b.type = "button";
+    b.textContent = action.label;
+    b.addEventListener("click", () => { m.hidden = true; action.run(); });
+    m.append(" ", b);
+  }
   m.hidden = false;
   clearTimeout(messageTimer);
   messageTimer = setTimeout(() => { m.hidden = true; }, kind === "info" ? 4000 : 15000);
@@ -75,6 +84,8 @@ async function api(method, path, body) {
     if (resp.status === 401 && !token) words += " Open the dashboard with the URL that shoal printed (…/#token=…).";
     const err = new Error(words);
     err.status = resp.status;
+    // A refusal by the fence says what would fit instead, as a mission.
+    if (data && data.instead) err.instead = data.instead;
     throw err;
   }
   return data;
@@ -98,7 +109,10 @@ async function sendMission(mission) {
     for (const m of created) remember(m);
     say(describe(mission) + " sent to " + ids.map((i) => "Fish " + i).join(", ") + ".", "info");
   } catch (e) {
-    say("Not sent: " + e.message);
+    const action = e.instead
+      ? { label: "Do this instead: " + describe(e.instead), run: () => sendMission(e.instead) }
+      : undefined;
+    say("Not sent: " + e.message, undefined, action);
   }
 }
 
