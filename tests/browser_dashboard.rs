@@ -400,9 +400,24 @@ async fn run_dashboard(client: &fantoccini::Client, rig: &Rig, base: &str) -> R 
         Duration::from_secs(10),
         "the e-stop confirmed and missions aborted",
         || async {
+            // The three swims (the advised mission before them may have ended
+            // either way: replaced by the swim, or done).
             let aborted = count(client, "#missions tbody tr[data-state=aborted]").await;
             let msg = text(client, "#message").await;
-            (aborted == 3 && msg.contains("E-STOP sent")).then_some(())
+            let swims: Vec<_> = rig
+                .missions()
+                .await
+                .into_iter()
+                .filter(|m| {
+                    matches!(
+                        m.request,
+                        shoal_proto::messages::MissionRequest::Swim { .. }
+                    )
+                })
+                .collect();
+            let swims_aborted =
+                swims.len() == 3 && swims.iter().all(|m| m.state == MissionState::Aborted);
+            (aborted >= 3 && swims_aborted && msg.contains("E-STOP sent")).then_some(())
         },
     )
     .await;

@@ -33,7 +33,7 @@ use shoal_proto::messages::{FenceVerdict, FlightEvent, MissionRequest};
 use shoal_proto::Tank;
 use shoal_twin::TurnDirection;
 
-use crate::predict::{fly, Flight, FlightSetup, FlightStart};
+use crate::predict::{fly, fly_gaits, Flight, FlightSetup, FlightStart};
 
 /// The model is not the fish: the head may come this much closer than the
 /// rules say before a flight breaks them (the twin's position error is a few
@@ -54,16 +54,21 @@ const CUT_MIN_S: f64 = 0.5;
 
 /// Where a flight of `request` first breaks the fence, if it does.
 pub fn breach(flight: &Flight, request: &MissionRequest, margin_m: f64) -> Option<FlightEvent> {
-    let c0 = flight.start_clearance_m;
-    let floor = margin_m.min(c0) - TOLERANCE_M;
-    let end = flight.clearance.last().map_or(c0, |&(_, c)| c);
-    let furthest = flight.clearance.iter().fold(c0, |m, &(_, c)| m.max(c));
     // The way back is a turn or a goto: a swim at a wall it touches slides
     // along it and may end further off, but it was a swim into the wall.
     let may_recover = matches!(
         request,
         MissionRequest::Turn { .. } | MissionRequest::Goto { .. }
     );
+    breach_of(flight, may_recover, margin_m)
+}
+
+/// [`breach`], with whether the flight may count as a way back.
+fn breach_of(flight: &Flight, may_recover: bool, margin_m: f64) -> Option<FlightEvent> {
+    let c0 = flight.start_clearance_m;
+    let floor = margin_m.min(c0) - TOLERANCE_M;
+    let end = flight.clearance.last().map_or(c0, |&(_, c)| c);
+    let furthest = flight.clearance.iter().fold(c0, |m, &(_, c)| m.max(c));
     if may_recover && c0 < RECOVERY_BELOW_M && furthest >= c0 + RECOVERY_GAIN_M && end >= floor {
         return None;
     }
@@ -78,6 +83,32 @@ pub fn breach(flight: &Flight, request: &MissionRequest, margin_m: f64) -> Optio
         x_m: at.0,
         y_m: at.1,
     })
+}
+
+/// Judge a program of gaits (open loop, then the coast) from `start`: it
+/// fits or it is refused (a program is what it is: no cut or advice; a
+/// program is never a way back).
+pub fn judge_gaits(
+    start: &FlightStart,
+    gaits: &[(shoal_twin::Gait, f64)],
+    tank: &Tank,
+    setup: &FlightSetup,
+) -> (FenceVerdict, Flight) {
+    let flight = fly_gaits(start, gaits, setup, |_, _| {});
+    match breach_of(&flight, false, tank.margin_m) {
+        None => (FenceVerdict::Fits, flight),
+        Some(e) => (
+            FenceVerdict::Refused {
+                reason: format!(
+                    "the twin predicts its head would come within {:.2} m of a wall at ({:.2}, {:.2}) m, {:.1} s from now",
+                    tank.margin_m, e.x_m, e.y_m, e.t_s
+                ),
+                advice: None,
+                instead: None,
+            },
+            flight,
+        ),
+    }
 }
 
 /// Judge `request` from `start` in `tank` (its walls are `setup.walls`'s):

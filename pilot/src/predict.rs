@@ -13,7 +13,7 @@
 
 use shoal_proto::messages::{FlightEvent, MissionRequest, PathPoint};
 use shoal_twin::gait::{GaitGenerator, SERVO_RATE_HZ};
-use shoal_twin::{FishParams, Twin, TwinState, Walls};
+use shoal_twin::{FishParams, Gait, Twin, TwinState, Walls};
 
 use crate::control::{ControlParams, Controller, Pose, Step};
 
@@ -128,17 +128,74 @@ pub fn fly(
     start: &FlightStart,
     request: MissionRequest,
     setup: &FlightSetup,
-    mut on_state: impl FnMut(f64, &TwinState),
+    on_state: impl FnMut(f64, &TwinState),
 ) -> Flight {
-    let mut twin = start.twin.clone();
-    let mut gen = start.gait.clone();
     let mut ctl = Controller::new(request, setup.control);
     if let Some(m) = start.mean_heading_deg {
         ctl.set_mean_heading(m);
     }
     let first = ctl.first_gait();
-    gen.set(first);
     ctl.started_with(first);
+    fly_driven(
+        start,
+        first,
+        setup,
+        |t, pose| ctl.step(t, Some(pose)),
+        on_state,
+    )
+}
+
+/// Fly a program of gaits, open loop: each gait for its duration, then the
+/// tail straight (a `Stop`) while the fish coasts to rest. The flight's end
+/// is `Done(Stop)` at the program's end (or `Run(None)` if `setup.max_s`
+/// cuts it off first).
+pub fn fly_gaits(
+    start: &FlightStart,
+    gaits: &[(Gait, f64)],
+    setup: &FlightSetup,
+    on_state: impl FnMut(f64, &TwinState),
+) -> Flight {
+    // When each gait ends, mission time.
+    let mut ends = Vec::with_capacity(gaits.len());
+    let mut t_end = 0.0;
+    for &(g, d) in gaits {
+        t_end += d;
+        ends.push((g, t_end));
+    }
+    let first = ends.first().map_or(Gait::Stop, |e| e.0);
+    let mut index = 0;
+    fly_driven(
+        start,
+        first,
+        setup,
+        move |t, _pose| {
+            let mut changed = false;
+            while index < ends.len() && t >= ends[index].1 - 1e-9 {
+                index += 1;
+                changed = true;
+            }
+            match ends.get(index) {
+                None => Step::Done(Gait::Stop),
+                Some(&(g, _)) if changed => Step::Run(Some(g)),
+                Some(_) => Step::Run(None),
+            }
+        },
+        on_state,
+    )
+}
+
+/// The flight loop: `first` at once, then `drive` every other servo frame
+/// (25 Hz) on the twin's pose, until it is done and the fish has coasted.
+fn fly_driven(
+    start: &FlightStart,
+    first: Gait,
+    setup: &FlightSetup,
+    mut drive: impl FnMut(f64, Pose) -> Step,
+    mut on_state: impl FnMut(f64, &TwinState),
+) -> Flight {
+    let mut twin = start.twin.clone();
+    let mut gen = start.gait.clone();
+    gen.set(first);
     let dt = 1.0 / f64::from(SERVO_RATE_HZ);
     let walls = setup.walls;
     let head_clearance = |twin: &Twin| match &walls {
@@ -222,7 +279,7 @@ pub fn fly(
                         y_m: s.y_m,
                         heading_deg: s.heading_deg,
                     };
-                    match ctl.step(t, Some(pose)) {
+                    match drive(t, pose) {
                         Step::Run(Some(g)) => gen.set(g),
                         Step::Run(None) => {}
                         done => {

@@ -424,16 +424,40 @@ pub struct MissionSubmit {
     pub mission: MissionRequest,
 }
 
-/// `shoal/fish/{id}/twin/predict` query payload (contract): a mission to fly
-/// ahead on the fish's live twin. `POST /api/fish/{id}/predict` takes the
-/// mission alone (the same body as a mission) and the horizon as a query
+/// One step of a gait program: `gait` (the `cmd` contract's JSON) run for
+/// `duration_s`.
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemas", derive(schemars::JsonSchema))]
+#[serde(deny_unknown_fields)]
+pub struct TimedGait {
+    #[cfg_attr(feature = "schemas", schemars(schema_with = "crate::schemas::gait"))]
+    #[cfg_attr(feature = "openapi", schema(value_type = Object))]
+    pub gait: Gait,
+    pub duration_s: f64,
+}
+
+/// The most gaits a program may hold, and its longest total duration.
+pub const MAX_PROGRAM_GAITS: usize = 100;
+pub const MAX_PROGRAM_S: f64 = 600.0;
+
+/// `shoal/fish/{id}/twin/predict` query payload (contract): a mission, or a
+/// program of gaits, to fly ahead on the fish's live twin (exactly one of
+/// the two). `POST /api/fish/{id}/predict` takes the mission alone (the same
+/// body as a mission) or `{"gaits": [...]}`, and the horizon as a query
 /// parameter.
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "schemas", derive(schemars::JsonSchema))]
 #[serde(deny_unknown_fields)]
 pub struct PredictRequest {
-    pub mission: MissionRequest,
+    /// A mission, flown with the missions' own controller in closed loop.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mission: Option<MissionRequest>,
+    /// Or gaits run one after another, open loop (no controller), then the
+    /// tail straight while the fish coasts to rest.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub gaits: Vec<TimedGait>,
     /// Longest mission time flown (the coast to rest after it comes on top);
     /// default 60 s, at most 600 s.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -442,6 +466,42 @@ pub struct PredictRequest {
     /// service's own walls with the default 0.03 m margin.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub tank: Option<crate::Tank>,
+}
+
+impl PredictRequest {
+    /// A program of gaits that can be flown: at most [`MAX_PROGRAM_GAITS`],
+    /// each valid for `body` and lasting 0 < d, all together at most
+    /// [`MAX_PROGRAM_S`]. The error names the gait and the value.
+    pub fn validate_gaits(
+        gaits: &[TimedGait],
+        body: &shoal_twin::ActiveBodyParams,
+    ) -> Result<(), String> {
+        if gaits.len() > MAX_PROGRAM_GAITS {
+            return Err(format!(
+                "gaits: {} gaits, at most {MAX_PROGRAM_GAITS}",
+                gaits.len()
+            ));
+        }
+        let mut total = 0.0;
+        for (i, g) in gaits.iter().enumerate() {
+            if !(g.duration_s.is_finite() && g.duration_s > 0.0) {
+                return Err(format!(
+                    "gaits[{i}].duration_s = {} must be a positive number of seconds",
+                    g.duration_s
+                ));
+            }
+            g.gait
+                .validate(body)
+                .map_err(|e| format!("gaits[{i}].gait: {e}"))?;
+            total += g.duration_s;
+        }
+        if total > MAX_PROGRAM_S {
+            return Err(format!(
+                "gaits: {total} s in all, at most {MAX_PROGRAM_S} s"
+            ));
+        }
+        Ok(())
+    }
 }
 
 /// One instant of a predicted flight.

@@ -356,10 +356,21 @@ pub async fn post_fish_mission(
     }
 }
 
+/// The body of `POST /api/fish/{id}/predict` (for the OpenAPI document).
+#[derive(serde::Deserialize, utoipa::ToSchema)]
+#[allow(dead_code)]
+#[serde(untagged)]
+pub enum PredictBody {
+    Mission(shoal_proto::messages::MissionRequest),
+    Gaits {
+        gaits: Vec<shoal_proto::messages::TimedGait>,
+    },
+}
+
 #[utoipa::path(post, path = "/api/fish/{id}/predict", tag = "missions",
     params(("id" = u8, Path, description = "Fish id, 1..=250"),
         ("horizon_s" = Option<f64>, Query, description = "Longest mission time flown (the coast to rest comes on top); default 60 s", minimum = 0.1, maximum = 600.0)),
-    request_body(content = shoal_proto::messages::MissionRequest, description = "The mission to fly ahead: the same body as a mission",
+    request_body(content = PredictBody, description = "The mission to fly ahead (the same body as a mission), or a program of gaits run open loop one after another, then the coast",
         example = json!({"kind":"swim","frequency_hz":2,"amplitude_deg":40,"duration_s":10})),
     responses(
         (status = 200, description = "The mission flown ahead from the fish's live twin, and the fence's verdict; nothing is sent to the fish", body = shoal_proto::messages::Prediction),
@@ -409,9 +420,41 @@ pub async fn post_fish_predict(
         }
         let v = validate::json_body(&body)?;
         let tank = state.tank().0;
-        let mission = validate::mission(&v, "", &tank)?;
+        // A mission, or a program of gaits: {"gaits": [{"gait": .., "duration_s": ..}]}.
+        let (mission, gaits) = match v.get("gaits") {
+            Some(program) => {
+                if let Some(other) = v
+                    .as_object()
+                    .and_then(|o| o.keys().find(|k| k.as_str() != "gaits"))
+                {
+                    return Err(Problem::bad_request(format!(
+                        "{other} is not a field of a gait program: give {{\"gaits\": [...]}} alone, or a mission"
+                    ))
+                    .field(other.clone()));
+                }
+                let gaits: Vec<shoal_proto::messages::TimedGait> =
+                    serde_json::from_value(program.clone()).map_err(|e| {
+                        Problem::bad_request(format!(
+                            "gaits is not a list of {{\"gait\", \"duration_s\"}}: {e}"
+                        ))
+                        .field("gaits")
+                    })?;
+                if gaits.is_empty() {
+                    return Err(Problem::bad_request("gaits is empty: give at least one gait")
+                        .field("gaits"));
+                }
+                shoal_proto::messages::PredictRequest::validate_gaits(
+                    &gaits,
+                    &shoal_twin::ActiveBodyParams::default(),
+                )
+                .map_err(|e| Problem::bad_request(e).field("gaits"))?;
+                (None, gaits)
+            }
+            None => (Some(validate::mission(&v, "", &tank)?), Vec::new()),
+        };
         let request = shoal_proto::messages::PredictRequest {
             mission,
+            gaits,
             horizon_s,
             tank: Some(tank),
         };

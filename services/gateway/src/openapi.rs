@@ -54,6 +54,8 @@ use crate::api;
         shoal_proto::messages::PathPoint,
         shoal_proto::messages::FlightEvent,
         shoal_proto::messages::FenceVerdict,
+        shoal_proto::messages::TimedGait,
+        api::PredictBody,
         shoal_proto::messages::LinkStatus,
         shoal_proto::messages::Telemetry,
         shoal_proto::messages::ObservedPose,

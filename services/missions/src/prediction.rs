@@ -24,7 +24,8 @@ pub async fn ask_twin(
 ) -> Result<Prediction, String> {
     let key = keys.twin_predict(fish);
     let request = PredictRequest {
-        mission,
+        mission: Some(mission),
+        gaits: Vec::new(),
         horizon_s: None,
         tank: Some(tank),
     };

@@ -89,21 +89,14 @@ pub fn run(args: CalibrateArgs) -> anyhow::Result<()> {
     }
     let rec = calibrate::load(&args.files, &keys, fish)?;
     let logged = rec.tank.unwrap_or_default();
-    let walls = (!args.no_walls).then(|| {
-        shoal_twin::Walls::new(
+    let walls = if args.no_walls {
+        None
+    } else {
+        Some(crate::cmd_twin::walls_of_flags(
             args.tank_length_m.unwrap_or(logged.length_m),
             args.tank_width_m.unwrap_or(logged.width_m),
-        )
-    });
-    if let Some(w) = &walls {
-        w.validate().map_err(|e| {
-            anyhow::anyhow!(
-                "{}",
-                e.replace("tank length_m ", "--tank-length-m ")
-                    .replace("tank width_m ", "--tank-width-m ")
-            )
-        })?;
-    }
+        )?)
+    };
     let options = FitOptions {
         factors,
         segment_s: args.segment_s,

@@ -48,6 +48,20 @@ pub struct TwinArgs {
     pub zenoh: ZenohArgs,
 }
 
+/// The walls of a tank given by `--tank-length-m` / `--tank-width-m`,
+/// refused by the flag's name.
+pub(crate) fn walls_of_flags(length_m: f64, width_m: f64) -> anyhow::Result<shoal_twin::Walls> {
+    let walls = shoal_twin::Walls::new(length_m, width_m);
+    walls.validate().map_err(|e| {
+        anyhow::anyhow!(
+            "{}",
+            e.replace("tank length_m ", "--tank-length-m ")
+                .replace("tank width_m ", "--tank-width-m ")
+        )
+    })?;
+    Ok(walls)
+}
+
 /// A `FishParams` file (TOML, or JSON by its extension), validated.
 pub(crate) fn load_params(path: &PathBuf) -> anyhow::Result<FishParams> {
     let text = std::fs::read_to_string(path)
@@ -76,15 +90,7 @@ pub async fn run(args: TwinArgs, shutdown: CancellationToken) -> anyhow::Result<
     config.options.walls = if args.no_walls {
         None
     } else {
-        let walls = shoal_twin::Walls::new(args.tank_length_m, args.tank_width_m);
-        walls.validate().map_err(|e| {
-            anyhow::anyhow!(
-                "{}",
-                e.replace("tank length_m ", "--tank-length-m ")
-                    .replace("tank width_m ", "--tank-width-m ")
-            )
-        })?;
-        Some(walls)
+        Some(walls_of_flags(args.tank_length_m, args.tank_width_m)?)
     };
     if let Some(path) = &args.params {
         config.params = load_params(path)?;

@@ -195,6 +195,44 @@ async fn up_serves_three_sim_fish_that_swim_and_stops_on_sigint() {
         .expect("the stream connects");
     assert_eq!(resp.headers()["Sec-WebSocket-Protocol"], "shoal");
 
+    // Predictions over REST (a read): a mission, and a program of gaits run
+    // open loop, both flown ahead on fish 2's live twin; a bad program is
+    // named.
+    let r = http(
+        &addr,
+        "POST",
+        "/api/fish/2/predict?horizon_s=20",
+        None,
+        Some(r#"{"kind":"swim","frequency_hz":2,"amplitude_deg":40,"duration_s":1}"#),
+    )
+    .await
+    .unwrap();
+    assert_eq!(r.status, 200, "{}", r.text);
+    assert_eq!(r.body["from"], "twin", "{}", r.text);
+    let program = r#"{"gaits":[{"gait":{"kind":"swim","frequency_hz":2,"amplitude_deg":40},"duration_s":1},{"gait":{"kind":"stop"},"duration_s":0.5}]}"#;
+    let g = http(&addr, "POST", "/api/fish/2/predict", None, Some(program))
+        .await
+        .unwrap();
+    assert_eq!(g.status, 200, "{}", g.text);
+    assert_eq!(g.body["outcome"], "succeeded", "{}", g.text);
+    assert!(
+        g.body["path"].as_array().is_some_and(|p| p.len() > 10),
+        "{}",
+        g.text
+    );
+    let bad = r#"{"gaits":[{"gait":{"kind":"swim","frequency_hz":2,"amplitude_deg":40},"duration_s":-1}]}"#;
+    let b = http(&addr, "POST", "/api/fish/2/predict", None, Some(bad))
+        .await
+        .unwrap();
+    assert_eq!(b.status, 400, "{}", b.text);
+    assert!(
+        b.body["detail"]
+            .as_str()
+            .is_some_and(|d| d.contains("gaits[0].duration_s = -1")),
+        "{}",
+        b.text
+    );
+
     // Writes need the token.
     let swim = r#"{"kind":"swim","frequency_hz":2,"amplitude_deg":40,"duration_s":3}"#;
     let r = http(&addr, "POST", "/api/fish/1/missions", None, Some(swim))

@@ -42,7 +42,7 @@ fn bench(c: &mut Criterion) {
         };
         let mut l = Lockstep::with_options(id, FishParams::default(), start, options).unwrap();
         let mut tick = 0u64;
-        let mut batch = |l: &mut Lockstep, tick: &mut u64| {
+        let batch = |l: &mut Lockstep, tick: &mut u64| {
             let i = (*tick as usize * 5) % (servo.len() - 5);
             let b = ServoBatch {
                 fish: id,

@@ -59,7 +59,16 @@ pub fn predict(
         max_s: horizon,
         ..FlightSetup::default()
     };
-    let (fence, flight) = shoal_pilot::judge(&start, request.mission, &tank, &setup);
+    let (fence, flight) = match (&request.mission, request.gaits.as_slice()) {
+        (Some(mission), []) => shoal_pilot::judge(&start, *mission, &tank, &setup),
+        (None, gaits) if !gaits.is_empty() => {
+            PredictRequest::validate_gaits(gaits, &lockstep.twin().params().active_body)?;
+            let program: Vec<_> = gaits.iter().map(|g| (g.gait, g.duration_s)).collect();
+            shoal_pilot::fence::judge_gaits(&start, &program, &tank, &setup)
+        }
+        (Some(_), _) => return Err("give a mission or gaits, not both".into()),
+        (None, _) => return Err("give a mission or gaits to fly: neither was given".into()),
+    };
     let outcome = match &flight.end {
         Step::Done(_) => "succeeded".to_string(),
         Step::Fail(why) => format!("failed: {why}"),
@@ -136,7 +145,8 @@ mod tests {
         let l = swimming_twin(1.0);
         let x0 = l.twin().state().x_m;
         let req = PredictRequest {
-            mission: MissionRequest::Stop,
+            mission: Some(MissionRequest::Stop),
+            gaits: Vec::new(),
             horizon_s: None,
             tank: None,
         };
@@ -158,7 +168,7 @@ mod tests {
         let moving = predict(
             &l,
             &PredictRequest {
-                mission: swim,
+                mission: Some(swim),
                 ..req.clone()
             },
             None,
@@ -186,7 +196,7 @@ mod tests {
         let still = predict(
             &rest,
             &PredictRequest {
-                mission: swim,
+                mission: Some(swim),
                 ..req
             },
             None,
@@ -214,7 +224,8 @@ mod tests {
         let e = predict(
             &l,
             &PredictRequest {
-                mission: MissionRequest::Stop,
+                mission: Some(MissionRequest::Stop),
+                gaits: Vec::new(),
                 horizon_s: Some(-1.0),
                 tank: None,
             },
@@ -223,5 +234,85 @@ mod tests {
         )
         .unwrap_err();
         assert!(e.contains("horizon_s = -1"), "{e}");
+    }
+
+    /// A program of gaits is flown open loop: a 2 s swim then the tail
+    /// straight glides as the 2 s swim mission does; bad programs are named.
+    #[test]
+    fn a_program_of_gaits_flies_like_the_mission_it_spells_out() {
+        use shoal_proto::messages::TimedGait;
+        let l = swimming_twin(0.1);
+        let swim = Gait::Swim {
+            frequency_hz: 2.0,
+            amplitude_deg: 40.0,
+            bias_deg: 0.0,
+        };
+        let program = PredictRequest {
+            mission: None,
+            gaits: vec![TimedGait {
+                gait: swim,
+                duration_s: 2.0,
+            }],
+            horizon_s: None,
+            tank: None,
+        };
+        let p = predict(&l, &program, None, None).unwrap();
+        let m = predict(
+            &l,
+            &PredictRequest {
+                mission: Some(MissionRequest::Swim {
+                    frequency_hz: 2.0,
+                    amplitude_deg: 40.0,
+                    bias_deg: 0.0,
+                    duration_s: Some(2.0),
+                    distance_m: None,
+                }),
+                gaits: Vec::new(),
+                ..program.clone()
+            },
+            None,
+            None,
+        )
+        .unwrap();
+        assert_eq!(p.outcome, "succeeded");
+        let (a, b) = (p.end, m.end);
+        // The mission's controller starts a frame later: centimetres apart.
+        assert!(
+            (a.x_m - b.x_m).hypot(a.y_m - b.y_m) < 0.05,
+            "{a:?} vs {b:?}"
+        );
+        assert!(a.x_m > 0.8, "it swam and glided: {a:?}");
+
+        let bad = |r: PredictRequest| predict(&l, &r, None, None).unwrap_err();
+        let e = bad(PredictRequest {
+            gaits: vec![TimedGait {
+                gait: swim,
+                duration_s: -1.0,
+            }],
+            ..program.clone()
+        });
+        assert!(e.contains("gaits[0].duration_s = -1"), "{e}");
+        let e = bad(PredictRequest {
+            gaits: vec![TimedGait {
+                gait: Gait::Swim {
+                    frequency_hz: 9.0,
+                    amplitude_deg: 40.0,
+                    bias_deg: 0.0,
+                },
+                duration_s: 1.0,
+            }],
+            ..program.clone()
+        });
+        assert!(e.contains("gaits[0].gait") && e.contains("9"), "{e}");
+        let e = bad(PredictRequest {
+            mission: Some(MissionRequest::Stop),
+            ..program.clone()
+        });
+        assert!(e.contains("not both"), "{e}");
+        let e = bad(PredictRequest {
+            gaits: Vec::new(),
+            ..program
+        });
+        assert!(e.contains("neither"), "{e}");
     }
 }

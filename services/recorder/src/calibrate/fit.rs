@@ -156,6 +156,9 @@ impl Default for FitOptions {
 
 impl FitOptions {
     pub fn validate(&self) -> Result<(), String> {
+        if self.factors.is_empty() {
+            return Err("no parameters to fit: name at least one factor".into());
+        }
         if !(self.segment_s.is_finite() && (0.5..=60.0).contains(&self.segment_s)) {
             return Err(format!(
                 "segment {} s is out of range: 0.5-60 s",
@@ -603,8 +606,14 @@ pub fn calibrate(
     if before.observations == 0 {
         return Err(FitError::NothingToScore);
     }
-    let mut free: Vec<Factor> = options.factors.clone();
-    free.dedup();
+    // Each factor once, in the order given.
+    let mut asked: Vec<Factor> = Vec::new();
+    for f in &options.factors {
+        if !asked.contains(f) {
+            asked.push(*f);
+        }
+    }
+    let mut free = asked.clone();
     let searches_at_most = free.len() + 1;
     let mut dropped: Vec<(Factor, String)> = Vec::new();
     let mut scales: Vec<(Factor, f64)> = Vec::new();
@@ -667,7 +676,7 @@ pub fn calibrate(
     }
     let mut params = rec.params.clone();
     let mut factors = Vec::new();
-    for &f in &options.factors {
+    for &f in &asked {
         let prior = f.value(&rec.params);
         let scale = scales.iter().find(|(g, _)| *g == f).map(|s| s.1);
         let why = dropped.iter().find(|(g, _)| *g == f).map(|d| d.1.clone());
