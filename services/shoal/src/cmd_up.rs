@@ -50,6 +50,19 @@ pub struct UpArgs {
     /// The simavr runner [default: shoal-simavr beside the ELF].
     #[arg(long, value_name = "PATH", requires = "firmware")]
     pub runner: Option<PathBuf>,
+    /// Tank length along x, m: the simulated world's walls, the twins'
+    /// walls and the missions' geofence (one tank, as `[tank]` in a config file).
+    #[arg(long, default_value_t = 2.0)]
+    pub tank_length_m: f64,
+    /// Tank width along y, m.
+    #[arg(long, default_value_t = 1.0)]
+    pub tank_width_m: f64,
+    /// Geofence margin inside the walls, m.
+    #[arg(long, default_value_t = 0.03)]
+    pub tank_margin_m: f64,
+    /// The twins' parameters (TOML or JSON, e.g. from `shoal calibrate`).
+    #[arg(long, value_name = "FILE")]
+    pub twin_params: Option<PathBuf>,
     #[command(flatten)]
     pub tls: crate::cmd_gateway::TlsArgs,
 }
@@ -65,6 +78,13 @@ pub async fn run(args: UpArgs, shutdown: CancellationToken) -> anyhow::Result<()
         "--loss {} is out of range: a probability is within 0..=1",
         args.loss
     );
+    let tank =
+        crate::cmd_missions::tank(args.tank_length_m, args.tank_width_m, args.tank_margin_m)?;
+    let twin_params = args
+        .twin_params
+        .as_ref()
+        .map(crate::cmd_twin::load_params)
+        .transpose()?;
 
     if let Some(elf) = &args.firmware {
         // Before anything starts: a missing ELF or runner is named, with how
@@ -129,7 +149,7 @@ pub async fn run(args: UpArgs, shutdown: CancellationToken) -> anyhow::Result<()
         firmware: FirmwareConfig::default(),
         emulator,
         // The simulated world's walls are the missions service's tank.
-        tank: MissionsConfig::default().tank,
+        tank,
         seed: 1,
     };
     let fish = shoal_sim::start(&sim, Some(&session), &shutdown).await?;
@@ -151,6 +171,9 @@ pub async fn run(args: UpArgs, shutdown: CancellationToken) -> anyhow::Result<()
     let s = session.clone();
     let stop = shutdown.clone();
     let mut twin = TwinConfig::default();
+    if let Some(p) = twin_params {
+        twin.params = p;
+    }
     // The twins are held in the walls the simulated fish swim in.
     twin.options.walls = Some(shoal_sim::walls_of(&sim.tank));
     for id in &ids {
@@ -168,6 +191,7 @@ pub async fn run(args: UpArgs, shutdown: CancellationToken) -> anyhow::Result<()
     let missions = MissionsConfig {
         fleet: Some(ids),
         keys: keys.clone(),
+        tank,
         ..MissionsConfig::default()
     };
     let s = session.clone();

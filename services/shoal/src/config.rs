@@ -17,7 +17,7 @@
 //! config_file = "/etc/shoal/zenoh-client.json5"
 //! [bridge]
 //! fleet_file = "/etc/shoal/fleet.toml"
-//! [tank]                       # missions: the geofence; sim, twin: the walls
+//! [tank]                       # missions: the geofence; sim, twin, calibrate: the walls; up: all
 //! length_m = 2.0
 //! width_m = 1.0
 //! margin_m = 0.03
@@ -224,6 +224,15 @@ impl ShoalConfig {
                 }
             }
             "gateway" | "up" => {
+                if subcommand == "up" {
+                    // One tank for the simulated world, the twins and the fence.
+                    for (flag, v) in self.tank_flags(true) {
+                        one(flag, v.to_string());
+                    }
+                    if let Some(p) = &self.twin.params {
+                        one("--twin-params", p.display().to_string());
+                    }
+                }
                 if let Some(h) = &self.gateway.http {
                     one("--http", h.clone());
                 }

@@ -263,6 +263,20 @@ fn one_config_file_feeds_every_service_and_flags_override_it() {
     // And the twins' walls: refused before any Zenoh session opens.
     let (ok, err) = run(&["--config", &c, "twin"]);
     assert!(!ok && err.contains("--tank-length-m -1"), "{err}");
+    // And `shoal up`'s one tank (world, twins, fence), before anything starts.
+    let (ok, err) = run(&["--config", &c, "up", "--no-zenoh-listen"]);
+    assert!(!ok && err.contains("--tank-length-m -1"), "{err}");
+    // And calibration's walls (checked once the log is read: a missing log
+    // is named first).
+    let (ok, err) = run(&[
+        "--config",
+        &c,
+        "calibrate",
+        "/nonexistent.mcap",
+        "--fish",
+        "1",
+    ]);
+    assert!(!ok && err.contains("/nonexistent.mcap"), "{err}");
 
     // An unknown setting is named, with what was expected.
     let c = write("typo.toml", "[tank]\nlenght_m = 2\n", 0o644);
