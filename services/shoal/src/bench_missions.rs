@@ -146,7 +146,7 @@ enum Answer {
     Created(Vec<Mission>),
     /// Refused: why, and the mission the fence advises instead, if any.
     Refused(String, Option<MissionRequest>),
-    NoAnswer,
+    Unanswered,
 }
 
 async fn ask(
@@ -181,7 +181,7 @@ async fn ask(
                 .and_then(|i| serde_json::from_value(i).ok());
             Answer::Refused(why, instead)
         }
-        Err(_) => Answer::NoAnswer,
+        Err(_) => Answer::Unanswered,
     })
 }
 
@@ -360,7 +360,7 @@ pub async fn missions(campaign: Campaign, shutdown: CancellationToken) -> anyhow
                         None => 0.5,
                     }
                 }
-                Answer::NoAnswer => {
+                Answer::Unanswered => {
                     *report.refused.entry("no answer".into()).or_default() += 1;
                     1.0
                 }

@@ -173,7 +173,18 @@ fn summary(c: &Calibration, segment_s: f64) -> String {
         c.evaluations
     );
     for f in &c.factors {
-        if f.identifiable {
+        if f.fitted && !f.identifiable {
+            s += &format!(
+                "  {:<17} {:>10.4} -> {:>10.4} (x{:.3}, +-{:.1}%)  {}: weakly identified ({})\n",
+                f.factor.name(),
+                f.prior,
+                f.value,
+                f.scale,
+                f.sd * 100.0,
+                f.field,
+                f.why_not.as_deref().unwrap_or("")
+            );
+        } else if f.identifiable {
             s += &format!(
                 "  {:<17} {:>10.4} -> {:>10.4} (x{:.3}, +-{:.1}%)  {}\n",
                 f.factor.name(),

@@ -26,11 +26,14 @@
 //! residuals' autocorrelation (a tracker's errors and a model's misfit are
 //! not white, and treating 30 poses a second as independent would claim far
 //! too much). A factor whose standard deviation is above 2.5% (so not known
-//! to 5% at 2 sigma) is not identifiable from this recording: it is put back
-//! to the session's value, the rest are fitted again, and the report says
-//! why (it trades off against another factor, or it barely changes the fit)
-//! and what kind of swimming would show it. One factor is dropped at a time,
-//! the least known first, so of a correlated pair one stays.
+//! to 5% at 2 sigma) is not identifiable from this recording, and the report
+//! says why (it trades off against another factor, or it barely changes the
+//! fit) and what kind of swimming would show it; it keeps its fitted value
+//! (its best estimate: holding a factor the fish really has off its prior
+//! would bias the others, which then fit its effect). Only a degenerate
+//! factor (worse than 20 %: the recording barely sees it) is put back to the
+//! session's value and the rest fitted again, one at a time, the least known
+//! first, so of a correlated pair one stays.
 
 use std::cell::{Cell, RefCell};
 
@@ -136,8 +139,11 @@ pub struct FitOptions {
     /// Score evaluations allowed per search.
     pub max_evaluations: u64,
     /// A factor known worse than this (relative standard deviation) is not
-    /// identifiable.
+    /// identifiable: it stays fitted (its best estimate), and is flagged.
     pub identifiable_sd: f64,
+    /// A factor known worse than this is degenerate: the recording barely
+    /// sees it, so it is put back to the session's value and the rest refitted.
+    pub degenerate_sd: f64,
 }
 
 impl Default for FitOptions {
@@ -150,6 +156,7 @@ impl Default for FitOptions {
             fit_time_offset: true,
             max_evaluations: 600,
             identifiable_sd: 0.025,
+            degenerate_sd: 0.2,
         }
     }
 }
@@ -299,13 +306,16 @@ pub struct FactorFit {
     pub field: &'static str,
     /// The session's value (its `twin/params`, or the defaults).
     pub prior: f64,
-    /// The calibrated value (the prior when not identifiable).
+    /// The calibrated value (the prior when not fitted).
     pub value: f64,
     /// value / prior.
     pub scale: f64,
     /// Relative standard deviation (1 sigma) from the fit's covariance.
     pub sd: f64,
+    /// Known to within 5 % at 2 sigma.
     pub identifiable: bool,
+    /// Fitted (false: degenerate, held at the session's value).
+    pub fitted: bool,
     /// Why not, and what would show it.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub why_not: Option<String>,
@@ -441,10 +451,11 @@ fn search(problem: &Problem, start: Vec<f64>) -> Result<(Vec<f64>, u64), FitErro
     let solver = NelderMead::new(simplex)
         .with_sd_tolerance(start_cost.clamp(1e-12, 1.0) * 1e-4)
         .map_err(|e| FitError::Search(e.to_string()))?;
-    // An iteration costs one to (n + 2) evaluations.
-    let iterations = problem.options.max_evaluations / 4;
+    // An iteration costs one to (n + 2) evaluations: at most half the budget
+    // for the coarse search, the rest for Levenberg-Marquardt.
+    let iterations = problem.options.max_evaluations / (2 * (start.len() as u64 + 2));
     let result = Executor::new(problem, solver)
-        .configure(|s| s.max_iters(iterations))
+        .configure(|s| s.max_iters(iterations.max(10)))
         .run()
         .map_err(|e| FitError::Search(e.to_string()))?;
     let coarse = result.state().get_best_param().cloned().unwrap_or(start);
@@ -566,8 +577,10 @@ fn covariance(problem: &Problem, z: &[f64], at: &Score) -> (Vec<f64>, DMatrix<f6
 }
 
 /// 1 + 2 sum of the autocorrelations of the x residuals (every third entry)
-/// up to where they first fall below 0.05: how many observations make one
-/// independent one.
+/// up to where they first reach 0: how many observations make one
+/// independent one. (Cut at 0.05 instead, the long tail of a model's misfit
+/// was lost and the standard deviations came out 2-3x smaller than the
+/// errors seen on the perturbed sim fish.)
 fn autocorrelation_time(residuals: &[f64]) -> f64 {
     let x: Vec<f64> = residuals.iter().step_by(3).copied().collect();
     let n = x.len();
@@ -585,7 +598,7 @@ fn autocorrelation_time(residuals: &[f64]) -> f64 {
             .map(|i| (x[i] - mean) * (x[i + lag] - mean))
             .sum::<f64>()
             / var;
-        if c < 0.05 {
+        if c <= 0.0 {
             break;
         }
         tau += 2.0 * c;
@@ -615,7 +628,8 @@ pub fn calibrate(
     }
     let mut free = asked.clone();
     let searches_at_most = free.len() + 1;
-    let mut dropped: Vec<(Factor, String)> = Vec::new();
+    let mut dropped: Vec<(Factor, String, f64)> = Vec::new();
+    let mut weak: Vec<(Factor, String)> = Vec::new();
     let mut scales: Vec<(Factor, f64)> = Vec::new();
     let mut offset = 0.0;
     let mut evaluations = 0u64;
@@ -661,13 +675,19 @@ pub fn calibrate(
         scales = free.iter().zip(&z).map(|(f, v)| (*f, v.exp())).collect();
         offset = problem.offset_at(&z);
         sds = free.iter().copied().zip(sd.iter().copied()).collect();
-        // The least known factor above the bar, if any, goes back to its prior.
-        let worst = (0..free.len())
+        weak = (0..free.len())
             .filter(|&j| sd[j].is_nan() || sd[j] > options.identifiable_sd)
+            .map(|j| (free[j], why_not(&free, j, &sd, &cov)))
+            .collect();
+        // The least known degenerate factor, if any, goes back to its prior
+        // (a weakly known one stays: holding it at a wrong prior would bias
+        // the others, which then fit its effect).
+        let worst = (0..free.len())
+            .filter(|&j| sd[j].is_nan() || sd[j] > options.degenerate_sd)
             .max_by(|&a, &b| sd[a].total_cmp(&sd[b]));
         let Some(j) = worst else { break };
         let why = why_not(&free, j, &sd, &cov);
-        dropped.push((free[j], why));
+        dropped.push((free[j], why, sd[j]));
         free.remove(j);
         if free.is_empty() {
             scales.clear();
@@ -679,14 +699,20 @@ pub fn calibrate(
     for &f in &asked {
         let prior = f.value(&rec.params);
         let scale = scales.iter().find(|(g, _)| *g == f).map(|s| s.1);
-        let why = dropped.iter().find(|(g, _)| *g == f).map(|d| d.1.clone());
+        let held = dropped.iter().find(|(g, ..)| *g == f);
+        let why = held
+            .map(|d| d.1.clone())
+            .or_else(|| weak.iter().find(|(g, _)| *g == f).map(|w| w.1.clone()));
         if let Some(s) = scale {
             *f.value_mut(&mut params) = prior * s;
         }
+        // A held factor's sd is the one it was dropped with.
         let sd = sds
             .iter()
             .find(|(g, _)| *g == f)
-            .map_or(f64::INFINITY, |s| s.1);
+            .map(|s| s.1)
+            .or(held.map(|d| d.2))
+            .unwrap_or(f64::INFINITY);
         factors.push(FactorFit {
             factor: f,
             field: f.field(),
@@ -694,7 +720,8 @@ pub fn calibrate(
             value: f.value(&params),
             scale: scale.unwrap_or(1.0),
             sd,
-            identifiable: scale.is_some(),
+            identifiable: scale.is_some() && why.is_none(),
+            fitted: scale.is_some(),
             why_not: why,
         });
     }
@@ -948,7 +975,7 @@ mod tests {
             drag.identifiable && (drag.scale / 1.1 - 1.0).abs() < 0.01,
             "{drag:?}"
         );
-        assert!(!rate.identifiable, "{rate:?}");
+        assert!(!rate.identifiable && !rate.fitted, "{rate:?}");
         assert_eq!(rate.value, session.servo.rate_limit_deg_s);
         let why = rate.why_not.as_deref().unwrap();
         assert!(why.contains("too little of fast wide beats"), "{why}");
