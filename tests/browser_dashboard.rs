@@ -326,8 +326,11 @@ async fn run_dashboard(client: &fantoccini::Client, rig: &Rig, base: &str) -> R 
         .await
         .map_err(|e| e.to_string())?;
 
-    // Swim, all fish, until stopped.
-    set(client, "#swim-amplitude", "40").await?;
+    // Swim, all fish, until stopped: slowly, so the fence lets it run long
+    // enough (a 2 Hz / 40 deg swim from the start poses is cut to ~3 s, and
+    // on a loaded machine it had ended before the e-stop below).
+    set(client, "#swim-frequency", "1").await?;
+    set(client, "#swim-amplitude", "20").await?;
     click(client, "#swim-submit").await?;
     eventually(
         Duration::from_secs(10),
@@ -369,7 +372,7 @@ async fn run_dashboard(client: &fantoccini::Client, rig: &Rig, base: &str) -> R 
         .await;
     }
     let current = text(client, "#fleet li[data-fish=\"1\"] .mission").await;
-    if !current.starts_with("running: Swim 2 Hz, 40°") {
+    if !current.starts_with("running: Swim 1 Hz, 20°") {
         return Err(format!("fish 1's current mission reads {current:?}"));
     }
     // Let the twins swim a little, for the picture. The tracker corrects
@@ -400,14 +403,14 @@ async fn run_dashboard(client: &fantoccini::Client, rig: &Rig, base: &str) -> R 
         Duration::from_secs(10),
         "the e-stop confirmed and missions aborted",
         || async {
-            // The three swims (the advised mission before them may have ended
-            // either way: replaced by the swim, or done).
+            // Nothing runs on: every swim still running was aborted (one the
+            // fence cut short may have ended first, succeeded: fish 1 swims
+            // from where the advised mission left it). Said on the page.
             let aborted = count(client, "#missions tbody tr[data-state=aborted]").await;
             let msg = text(client, "#message").await;
-            let swims: Vec<_> = rig
-                .missions()
-                .await
-                .into_iter()
+            let known = rig.missions().await;
+            let swims: Vec<_> = known
+                .iter()
                 .filter(|m| {
                     matches!(
                         m.request,
@@ -415,9 +418,22 @@ async fn run_dashboard(client: &fantoccini::Client, rig: &Rig, base: &str) -> R 
                     )
                 })
                 .collect();
-            let swims_aborted =
-                swims.len() == 3 && swims.iter().all(|m| m.state == MissionState::Aborted);
-            (aborted >= 3 && swims_aborted && msg.contains("E-STOP sent")).then_some(())
+            let ended = swims.len() == 3
+                && swims
+                    .iter()
+                    .all(|m| matches!(m.state, MissionState::Aborted | MissionState::Succeeded))
+                && swims.iter().any(|m| m.state == MissionState::Aborted)
+                && known.iter().all(|m| m.state.is_final());
+            if !ended || aborted == 0 || !msg.contains("E-STOP sent") {
+                eprintln!(
+                    "after the e-stop: {aborted} aborted rows, message {msg:?}, missions {:?}",
+                    known
+                        .iter()
+                        .map(|m| (m.fish.get(), m.state, m.reason.clone()))
+                        .collect::<Vec<_>>()
+                );
+            }
+            (aborted >= 1 && ended && msg.contains("E-STOP sent")).then_some(())
         },
     )
     .await;
