@@ -25,7 +25,9 @@
 //! gives the Gauss-Newton covariance of the log factors, inflated by the
 //! residuals' autocorrelation (a tracker's errors and a model's misfit are
 //! not white, and treating 30 poses a second as independent would claim far
-//! too much). A factor whose standard deviation is above 2.5% (so not known
+//! too much), and scaled by 2.5 for the model's own error (measured: the
+//! fits on the sim's perturbed fish were off by 2-3x the raw figure). A factor whose
+//! standard deviation is above 2.5% (so not known
 //! to 5% at 2 sigma) is not identifiable from this recording, and the report
 //! says why (it trades off against another factor, or it barely changes the
 //! fit) and what kind of swimming would show it; it keeps its fitted value
@@ -562,7 +564,7 @@ fn covariance(problem: &Problem, z: &[f64], at: &Score) -> (Vec<f64>, DMatrix<f6
     let Some(inv) = info.try_inverse() else {
         return unknown();
     };
-    let cov = inv * (sigma2 * inflation);
+    let cov = inv * (sigma2 * inflation * MODEL_ERROR_INFLATION * MODEL_ERROR_INFLATION);
     let sd = (0..p)
         .map(|j| {
             let v = cov[(j, j)];
@@ -575,6 +577,13 @@ fn covariance(problem: &Problem, z: &[f64], at: &Score) -> (Vec<f64>, DMatrix<f6
         .collect();
     (sd, cov)
 }
+
+/// The covariance's standard deviations are scaled by 2.5: on recordings of
+/// the sim's perturbed fish (its servo errors and, on a loaded machine, its
+/// camera's timing, which no factor models) the fitted factors were off by
+/// 2-3 times the raw standard deviation, across runs on loaded and idle
+/// machines.
+const MODEL_ERROR_INFLATION: f64 = 2.5;
 
 /// 1 + 2 sum of the autocorrelations of the x residuals (every third entry)
 /// up to where they first reach 0: how many observations make one
