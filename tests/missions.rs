@@ -389,8 +389,10 @@ mod closed_loop {
         )
         .await
         .unwrap();
-        tokio::time::sleep(SECOND).await;
-        // Mid-stroke: the head swings; the mean is the way it goes.
+        // Under way (its true speed says so), then mid-stroke: the head
+        // swings; the mean is the way it goes.
+        wait_for::<shoal_proto::messages::SimTruth>(&truth, 10 * SECOND, |t| t.speed_m_s > 0.05)
+            .await;
         let before = mean_true_heading(&truth, SECOND).await;
         let m = rig
             .submit(
@@ -404,7 +406,12 @@ mod closed_loop {
         })
         .await;
         assert_eq!(done.state, MissionState::Succeeded, "{done:?}");
-        tokio::time::sleep(SECOND).await;
+        // Settled: the twin (assimilated) no longer turns.
+        let twin_states = rig.subscribe(1, Topic::Twin).await;
+        wait_for::<shoal_proto::messages::TwinSnapshot>(&twin_states, 10 * SECOND, |t| {
+            t.yaw_rate_deg_s.abs() < 2.0
+        })
+        .await;
         let after = mean_true_heading(&truth, SECOND).await;
         let turned = after - before;
         eprintln!(
@@ -439,7 +446,10 @@ mod closed_loop {
         let observed = rig.subscribe(1, Topic::Observed).await;
         latest(&observed).await;
         let status = rig.subscribe(1, Topic::Mission).await;
-        tokio::time::sleep(Duration::from_millis(500)).await;
+        // The twin runs (the fence flies the goto on it, the executor steers
+        // on its pose).
+        let twin_states = rig.subscribe(1, Topic::Twin).await;
+        wait_for::<shoal_proto::messages::TwinSnapshot>(&twin_states, 10 * SECOND, |_| true).await;
         let m = rig
             .submit(&[1], json!({"kind": "goto", "x_m": 1.0, "y_m": 0.5}))
             .await
