@@ -437,11 +437,24 @@ async fn run_dashboard(client: &fantoccini::Client, rig: &Rig, base: &str) -> R 
         },
     )
     .await;
-    let current = text(client, "#fleet li[data-fish=\"2\"] .mission").await;
-    if current != "no mission" {
-        return Err(format!(
-            "fish 2 still shows a mission after the e-stop: {current:?}"
-        ));
+    // Every fish's entry follows (the page hears the aborts by the stream a
+    // moment after the missions service has them; a mission list read
+    // before the e-stop must not bring a swim back: the CI run saw that).
+    for i in 1..=3u8 {
+        let css = format!("#fleet li[data-fish=\"{i}\"] .mission");
+        let deadline = Instant::now() + Duration::from_secs(5);
+        loop {
+            let last = text(client, &css).await;
+            if last == "no mission" {
+                break;
+            }
+            if Instant::now() > deadline {
+                return Err(format!(
+                    "fish {i} still shows a mission after the e-stop: {last:?}"
+                ));
+            }
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
     }
     // The e-stop latches: the page says so until the operator resets it.
     let latch_hidden = || async {

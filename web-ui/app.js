@@ -184,7 +184,12 @@ $("target").addEventListener("change", () => {
 });
 
 // --- missions --------------------------------------------------------------
+// A mission only moves forward (queued, running, ended); copies come by the
+// stream, replies and periodic lists, not in order, so an older copy is dropped.
+const stage = (s) => (s === "queued" ? 0 : s === "running" ? 1 : 2);
 function remember(m) {
+  const known = missions.get(m.id);
+  if (known && stage(m.state) < stage(known.state)) return;
   missions.set(m.id, m);
   missionsDirty = true;
   fleetDirty = true;
@@ -375,7 +380,8 @@ function onEvent(e) {
     case "telemetry": entry(e.fish).telemetry = e.data; fleetDirty = true; break;
     case "observed": entry(e.fish).observed = e.data; break;
     case "mission": entry(e.fish); remember(e.data); break;
-    case "lagged": break;
+    // The stream dropped events for this slow tab: read the state afresh.
+    case "lagged": loadFleet(); loadMissions(); break;
   }
 }
 

@@ -388,6 +388,26 @@ impl MissionState {
             MissionState::Succeeded | MissionState::Failed | MissionState::Aborted
         )
     }
+
+    /// How far along a mission is: queued, running, ended. A mission only ever
+    /// moves forward, so a copy of lower stage is older news.
+    pub fn stage(self) -> u8 {
+        match self {
+            MissionState::Queued => 0,
+            MissionState::Running => 1,
+            _ => 2,
+        }
+    }
+}
+
+impl Mission {
+    /// Whether `self` may replace `known`, a copy of the same mission learned
+    /// earlier. Copies arrive by several roads (a query's reply, the Zenoh
+    /// status key, a periodic list) and not in order: a list taken before an
+    /// abort and read after it must not bring the mission back to life.
+    pub fn supersedes(&self, known: &Mission) -> bool {
+        self.state.stage() >= known.state.stage()
+    }
 }
 
 /// A mission and its state (contract: `shoal/fish/{id}/mission`, the REST API).

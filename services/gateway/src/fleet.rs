@@ -179,7 +179,13 @@ impl Fleet {
     pub fn remember_missions(&self, ms: &[Mission]) {
         let mut missions = self.missions.write().unwrap_or_else(|e| e.into_inner());
         for m in ms {
-            missions.insert(m.id.clone(), m.clone());
+            match missions.get_mut(&m.id) {
+                Some(known) if !m.supersedes(known) => {}
+                Some(known) => *known = m.clone(),
+                None => {
+                    missions.insert(m.id.clone(), m.clone());
+                }
+            }
         }
         if missions.len() > MAX_MISSIONS {
             // Forget the oldest finished missions.
@@ -354,4 +360,50 @@ pub struct FishMetrics {
     pub twin_count: u64,
     pub twin_age_s: Option<f64>,
     pub twin_interval_s: Option<f64>,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use shoal_proto::messages::MissionRequest;
+
+    fn mission(state: MissionState) -> Mission {
+        Mission {
+            id: "m1-1".into(),
+            fish: FishId::new(2).unwrap(),
+            request: MissionRequest::Stop,
+            state,
+            reason: None,
+            created_s: 1.0,
+            started_s: None,
+            ended_s: None,
+            group: None,
+        }
+    }
+
+    /// The race the browser test found: a mission list read before an e-stop
+    /// arrived after the abort and showed the fish still running.
+    #[test]
+    fn an_older_copy_does_not_bring_a_mission_back() {
+        let fleet = Fleet::new(Duration::from_secs(3));
+        let fish = FishId::new(2).unwrap();
+        fleet.remember_missions(&[mission(MissionState::Running)]);
+        assert!(fleet.current_mission(fish).is_some());
+        fleet.remember_missions(&[mission(MissionState::Aborted)]);
+        fleet.remember_missions(&[mission(MissionState::Running)]);
+        fleet.remember_missions(&[mission(MissionState::Queued)]);
+        assert_eq!(fleet.current_mission(fish), None);
+        let missions = fleet.missions.read().unwrap();
+        assert_eq!(missions["m1-1"].state, MissionState::Aborted);
+    }
+
+    #[test]
+    fn a_mission_moves_forward() {
+        let fleet = Fleet::new(Duration::from_secs(3));
+        let fish = FishId::new(2).unwrap();
+        fleet.remember_missions(&[mission(MissionState::Queued)]);
+        fleet.remember_missions(&[mission(MissionState::Running)]);
+        let now = fleet.current_mission(fish).unwrap();
+        assert_eq!(now.state, MissionState::Running);
+    }
 }
