@@ -53,44 +53,29 @@ where
     }
 }
 
-#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn dashboard_swims_and_estops_three_fish() {
-    if !Path::new(CHROMEDRIVER).exists() {
-        let msg = format!(
-            "\n\n!!!!!!!! BROWSER TEST SKIPPED: {CHROMEDRIVER} is missing. \
-             Run scripts/test (it installs chromium and chromium-driver). !!!!!!!!\n"
-        );
-        if std::env::var_os("CI").is_some() {
-            panic!("{msg} In CI the browser test must run.");
-        }
-        eprintln!("{msg}");
-        return;
+/// The browser tests of this file run one at a time: each has its own fish,
+/// services and Chromium, and two at once on two cores would time each other out.
+static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+/// False (after saying so loudly) when there is no chromedriver; under CI that
+/// is a failure: scripts/test installs it.
+fn have_chromedriver() -> bool {
+    if Path::new(CHROMEDRIVER).exists() {
+        return true;
     }
-
-    let _ = rustls::crypto::aws_lc_rs::default_provider().install_default();
-    // Three simulated fish (physics, overhead tracker), the bridge, and the real
-    // twin and missions services.
-    let rig = Rig::start_tracked(3, ChannelConfig::default(), shoal_e2e::timing()).await;
-    let twin = TwinService::start(
-        shoal_twin_service::TwinConfig::default(),
-        rig.client.clone(),
+    let msg = format!(
+        "\n\n!!!!!!!! BROWSER TEST SKIPPED: {CHROMEDRIVER} is missing. \
+         Run scripts/test (it installs chromium and chromium-driver). !!!!!!!!\n"
     );
-    let missions = rig.start_missions().await;
+    if std::env::var_os("CI").is_some() {
+        panic!("{msg} In CI the browser test must run.");
+    }
+    eprintln!("{msg}");
+    false
+}
 
-    // The real gateway on a real socket, on the other Zenoh session.
-    let stop = CancellationToken::new();
-    let config = GatewayConfig::new(
-        "127.0.0.1:0".parse().unwrap(),
-        Token::new(OPERATOR).unwrap(),
-    );
-    let state = AppState::connect(config, rig.client.clone(), stop.clone())
-        .await
-        .unwrap();
-    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
-    let addr = listener.local_addr().unwrap();
-    let server = tokio::spawn(shoal_gateway::serve(state.clone(), listener, stop.clone()));
-
-    // chromedriver, and a headless Chromium with a fresh profile.
+/// chromedriver and a headless Chromium with a fresh profile, at `size`.
+async fn launch(size: (u32, u32)) -> (fantoccini::Client, Driver, tempfile::TempDir) {
     let port = free_port();
     let driver = Driver(
         std::process::Command::new(CHROMEDRIVER)
@@ -108,7 +93,7 @@ async fn dashboard_swims_and_estops_three_fish() {
             "args": [
                 "--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage",
                 "--disable-background-networking", "--disable-component-update", "--disable-sync",
-                "--no-first-run", "--window-size=1400,1000",
+                "--no-first-run", format!("--window-size={},{}", size.0, size.1),
                 format!("--user-data-dir={}", profile.path().display()),
             ]
         }
@@ -126,21 +111,84 @@ async fn dashboard_swims_and_estops_three_fish() {
         },
     )
     .await;
+    (client, driver, profile)
+}
 
-    let result = run_dashboard(&client, &rig, &format!("http://{addr}")).await;
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn dashboard_swims_and_estops_three_fish() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    if !have_chromedriver() {
+        return;
+    }
+
+    let stack = Stack::start(3).await;
+    let (client, driver, _profile) = launch((1400, 1000)).await;
+
+    let result = run_dashboard(&client, &stack.rig, &stack.base()).await;
     // Screenshot whatever the outcome, then clean up, then report.
     if let Ok(png) = client.screenshot().await {
         let _ = std::fs::write(artifacts().join("dashboard-final.png"), png);
     }
     let _ = client.close().await;
     drop(driver);
-    stop.cancel();
-    let _ = tokio::time::timeout(Duration::from_secs(5), server).await;
-    twin.stop().await;
-    missions.stop().await;
-    rig.shutdown().await;
+    stack.stop().await;
     if let Err(e) = result {
         panic!("{e}");
+    }
+}
+
+/// Simulated fish (physics, overhead tracker) on PTYs, the bridge, the real
+/// twin and missions services, and the real gateway on a real socket (on the
+/// other Zenoh session): every part `shoal up` runs.
+struct Stack {
+    rig: Rig,
+    twin: TwinService,
+    missions: shoal_e2e::MissionsHandle,
+    stop: CancellationToken,
+    server: Option<tokio::task::JoinHandle<Result<(), shoal_gateway::GatewayError>>>,
+    addr: std::net::SocketAddr,
+}
+
+impl Stack {
+    async fn start(fish: u8) -> Stack {
+        let _ = rustls::crypto::aws_lc_rs::default_provider().install_default();
+        let rig = Rig::start_tracked(fish, ChannelConfig::default(), shoal_e2e::timing()).await;
+        let twin = TwinService::start(
+            shoal_twin_service::TwinConfig::default(),
+            rig.client.clone(),
+        );
+        let missions = rig.start_missions().await;
+        let stop = CancellationToken::new();
+        let config = GatewayConfig::new(
+            "127.0.0.1:0".parse().unwrap(),
+            Token::new(OPERATOR).unwrap(),
+        );
+        let state = AppState::connect(config, rig.client.clone(), stop.clone())
+            .await
+            .unwrap();
+        let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+        let addr = listener.local_addr().unwrap();
+        let server = tokio::spawn(shoal_gateway::serve(state, listener, stop.clone()));
+        Stack { rig, twin, missions, stop, server: Some(server), addr }
+    }
+
+    fn base(&self) -> String {
+        format!("http://{}", self.addr)
+    }
+
+    /// The gateway alone goes away (as when shoal is stopped under an open tab).
+    async fn stop_gateway(&mut self) {
+        self.stop.cancel();
+        if let Some(server) = self.server.take() {
+            let _ = tokio::time::timeout(Duration::from_secs(5), server).await;
+        }
+    }
+
+    async fn stop(mut self) {
+        self.stop_gateway().await;
+        self.twin.stop().await;
+        self.missions.stop().await;
+        self.rig.shutdown().await;
     }
 }
 
@@ -515,3 +563,263 @@ async fn run_dashboard(client: &fantoccini::Client, rig: &Rig, base: &str) -> R 
     std::fs::write(artifacts().join("dashboard-tablet.png"), png).map_err(|e| e.to_string())?;
     Ok(())
 }
+
+/// An operator at the tank, as issue 15 tells it: a tab left open across a
+/// restart (a token the gateway no longer takes), picking fish from the list,
+/// answers beside the controls, a predicted path before sending, a fish off
+/// the tank, a readable page, and the gateway going away under the open tab.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn dashboard_tells_the_operator_the_truth() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    if !have_chromedriver() {
+        return;
+    }
+    let mut stack = Stack::start(2).await;
+    let (client, driver, _profile) = launch((1400, 1000)).await;
+    let result = run_operator(&client, &mut stack).await;
+    if let Ok(png) = client.screenshot().await {
+        let _ = std::fs::write(artifacts().join("dashboard-operator-final.png"), png);
+    }
+    let _ = client.close().await;
+    drop(driver);
+    stack.stop().await;
+    if let Err(e) = result {
+        panic!("{e}");
+    }
+}
+
+async fn js(client: &fantoccini::Client, script: &str) -> serde_json::Value {
+    client
+        .execute(script, vec![])
+        .await
+        .unwrap_or(serde_json::Value::Null)
+}
+
+async fn run_operator(client: &fantoccini::Client, stack: &mut Stack) -> R {
+    let base = stack.base();
+    // A tab from before a restart: its token is not the gateway's.
+    client
+        .goto(&format!("{base}/#token=the-token-of-the-last-run"))
+        .await
+        .map_err(|e| format!("open the dashboard: {e}"))?;
+    eventually(Duration::from_secs(15), "the stale token seen as expired", || async {
+        (text(client, "#auth").await.contains("token expired")
+            && count(client, "#fleet li[data-fish]").await == 2)
+            .then_some(())
+    })
+    .await;
+    // The new URL pasted into the same tab: only the fragment changes, and the
+    // page takes the token without a reload.
+    js(client, "window.sameDocument = 1").await;
+    client
+        .execute("location.hash = '#token=' + arguments[0]", vec![json!(OPERATOR)])
+        .await
+        .map_err(|e| e.to_string())?;
+    eventually(Duration::from_secs(10), "the new token taken", || async {
+        (text(client, "#auth").await == "operator" && text(client, "#conn").await == "live")
+            .then_some(())
+    })
+    .await;
+    if js(client, "return window.sameDocument").await != json!(1) {
+        return Err("the page reloaded to take the new token".into());
+    }
+
+    // Selecting a fish in the list selects it for commands; by mouse and by
+    // keyboard; no click lost to the list's refreshes (14 of 40 were).
+    let mut lost = Vec::new();
+    for i in 0..20 {
+        let id = 1 + i % 2;
+        click(client, &format!("#fleet li[data-fish=\"{id}\"]")).await?;
+        let target = js(client, "return document.getElementById('target').value").await;
+        if target != json!(id.to_string()) {
+            let at = js(client, &format!(
+                "const r = document.querySelector('#fleet li[data-fish=\"{id}\"]').getBoundingClientRect();
+                 const e = document.elementFromPoint(r.x + r.width / 2, r.y + r.height / 2);
+                 return [Math.round(r.y), Math.round(r.height), e ? e.tagName + '.' + e.className : null]"
+            )).await;
+            lost.push((i, target, at));
+        }
+        tokio::time::sleep(Duration::from_millis(120)).await;
+    }
+    if !lost.is_empty() {
+        return Err(format!("clicks on the fleet list did not select: {lost:?}"));
+    }
+    client
+        .find(Locator::Css("#fleet li[data-fish=\"1\"]"))
+        .await
+        .map_err(|e| e.to_string())?
+        .send_keys("\u{e007}") // Enter
+        .await
+        .map_err(|e| e.to_string())?;
+    let target = js(client, "return document.getElementById('target').value").await;
+    if target != json!("1") {
+        return Err(format!("Enter on fish 1's entry selected {target}"));
+    }
+
+    // A refusal: the answer beside the Swim button, the field marked, the
+    // event log keeps it, and the page does not move.
+    let top = "return Math.round(document.querySelector('.tank-panel').getBoundingClientRect().top)";
+    let before = js(client, top).await;
+    set(client, "#swim-frequency", "1").await?;
+    set(client, "#swim-amplitude", "120").await?;
+    set(client, "#swim-duration", "").await?;
+    click(client, "#swim-submit").await?;
+    let answer = eventually(Duration::from_secs(5), "the refusal beside Swim", || async {
+        let t = text(client, "#swim-feedback").await;
+        t.contains("amplitude_deg").then_some(t)
+    })
+    .await;
+    if !answer.contains("120") {
+        return Err(format!("the answer does not name the value: {answer:?}"));
+    }
+    if js(client, "return document.getElementById('swim-amplitude').getAttribute('aria-invalid')").await != json!("true") {
+        return Err("the amplitude field is not marked".into());
+    }
+    if !text(client, "#events li").await.contains("Not sent") {
+        return Err("the event log does not keep the refusal".into());
+    }
+    if js(client, top).await != before {
+        return Err(format!("the page moved when the answer came: {before} -> {}", js(client, top).await));
+    }
+    // A negative duration is not "until stopped": refused on the page.
+    set(client, "#swim-amplitude", "20").await?;
+    set(client, "#swim-duration", "-5").await?;
+    click(client, "#swim-submit").await?;
+    let answer = text(client, "#swim-feedback").await;
+    if !answer.contains("more than 0 s")
+        || js(client, "return document.getElementById('swim-duration').getAttribute('aria-invalid')").await != json!("true")
+    {
+        return Err(format!("a negative duration was not refused on the page: {answer:?}"));
+    }
+    if !stack.rig.missions().await.is_empty() {
+        return Err("a refused mission reached the missions service".into());
+    }
+
+    // Look before you send: editing a goto shows the twin's predicted path.
+    set(client, "#goto-x", "1.0").await?;
+    set(client, "#goto-y", "0.5").await?;
+    let said = eventually(Duration::from_secs(10), "a prediction of the goto", || async {
+        let t = text(client, "#goto-predicted").await;
+        let v = js(client, "return document.getElementById('tank').dataset.prediction || ''").await;
+        (t.starts_with("Fish 1, predicted:") && v.as_str().is_some_and(|v| !v.is_empty())).then_some((t, v))
+    })
+    .await;
+    let want = if said.0.contains("refused") { "refused" } else if said.0.contains("cut short") { "cut_short" } else { "fits" };
+    if said.1 != json!(want) {
+        return Err(format!("the overlay shows {} but the words say {:?}", said.1, said.0));
+    }
+
+    // A swim ended by the operator's Stop reads "stopped", not a red "aborted".
+    set(client, "#swim-duration", "").await?;
+    click(client, "#swim-submit").await?;
+    eventually(Duration::from_secs(10), "the swim running", || async {
+        (count(client, "#missions tbody tr[data-state=running]").await == 1).then_some(())
+    })
+    .await;
+    click(client, "#stop").await?;
+    eventually(Duration::from_secs(10), "the swim shown stopped", || async {
+        (count(client, "#missions td.state-stopped").await == 1
+            && text(client, "#stop-feedback").await.starts_with("Stop sent"))
+        .then_some(())
+    })
+    .await;
+
+    // A fish off the tank is drawn at the edge and its entry says where.
+    use shoal_e2e::gateway_support::{link_status, put_json, twin_snapshot};
+    let rig = &stack.rig;
+    put_json(&rig.client, &rig.key(9, shoal_proto::Topic::Link), &link_status(9)).await;
+    put_json(&rig.client, &rig.key(9, shoal_proto::Topic::Twin), &twin_snapshot(9, 2.4, 0.5, 0.0)).await;
+    let warn = eventually(Duration::from_secs(10), "fish 9 said to be off the tank", || async {
+        let t = text(client, "#fleet li[data-fish=\"9\"] .warn").await;
+        t.contains("outside the tank").then_some(t)
+    })
+    .await;
+    if !warn.contains("0.40 m past x = 2") {
+        return Err(format!("fish 9's warning does not say where: {warn:?}"));
+    }
+
+    // Readable and reachable: text of the page's main controls at WCAG AA
+    // contrast, every control reachable by keyboard, no text under 11 px on
+    // a phone, canvases drawn at their size on screen, the favicon served.
+    // Both themes: the theme button steps auto -> light -> dark.
+    for theme in ["light", "dark"] {
+        for _ in 0..3 {
+            if js(client, "return document.documentElement.dataset.theme").await == json!(theme)
+                && text(client, "#theme").await == format!("theme: {theme}")
+            {
+                break;
+            }
+            click(client, "#theme").await?;
+        }
+        let contrast = js(client, CONTRAST_JS).await;
+        if contrast.as_array().is_none_or(|a| !a.is_empty()) {
+            return Err(format!("{theme} theme below 4.5:1 (element, ratio): {contrast}"));
+        }
+        let png = client.screenshot().await.map_err(|e| e.to_string())?;
+        std::fs::write(artifacts().join(format!("dashboard-{theme}.png")), png).map_err(|e| e.to_string())?;
+    }
+    let unreachable = js(client, "return [...document.querySelectorAll('button, input, select, #fleet li[data-fish]')]
+        .filter((e) => e.tabIndex < 0 && !e.hidden).map((e) => e.id || e.outerHTML.slice(0, 40))").await;
+    if unreachable.as_array().is_none_or(|a| !a.is_empty()) {
+        return Err(format!("not reachable by keyboard: {unreachable}"));
+    }
+    if js(client, "return fetch('/favicon.svg').then((r) => r.status)").await != json!(200) {
+        return Err("no favicon".into());
+    }
+    client.set_window_size(390, 844).await.map_err(|e| e.to_string())?;
+    tokio::time::sleep(Duration::from_millis(600)).await;
+    let small = js(client, "return [...document.querySelectorAll('body *')]
+        .filter((e) => e.offsetParent !== null && [...e.childNodes].some((n) => n.nodeType === 3 && n.textContent.trim()))
+        .filter((e) => parseFloat(getComputedStyle(e).fontSize) < 11)
+        .map((e) => e.tagName + '.' + e.className + ' ' + getComputedStyle(e).fontSize)").await;
+    if small.as_array().is_none_or(|a| !a.is_empty()) {
+        return Err(format!("text under 11 px on a phone: {small}"));
+    }
+    // The E-STOP is on screen and nothing covers it (the banner once did).
+    let estop = js(client, "const r = document.getElementById('estop').getBoundingClientRect();
+        const e = document.elementFromPoint(r.x + r.width / 2, r.y + r.height / 2);
+        return r.bottom <= innerHeight && !!e && !!e.closest('#estop')").await;
+    if estop != json!(true) {
+        return Err("on a phone the E-STOP is off screen or covered".into());
+    }
+    let canvases = js(client, "return [...document.querySelectorAll('canvas')]
+        .filter((c) => Math.abs(c.width - Math.round(c.clientWidth * devicePixelRatio)) > 1).map((c) => c.id)").await;
+    if canvases.as_array().is_none_or(|a| !a.is_empty()) {
+        return Err(format!("canvases not drawn at their size on screen (labels shrink): {canvases}"));
+    }
+    let png = client.screenshot().await.map_err(|e| e.to_string())?;
+    std::fs::write(artifacts().join("dashboard-phone.png"), png).map_err(|e| e.to_string())?;
+    client.set_window_size(1400, 1000).await.map_err(|e| e.to_string())?;
+
+    // shoal stopped under the open tab: nothing is shown as live.
+    stack.stop_gateway().await;
+    eventually(Duration::from_secs(10), "the page says the data is stale", || async {
+        let conn = text(client, "#conn").await;
+        let bad = count(client, "#fleet li[data-health=bad][data-twin=stale]").await;
+        let warn = text(client, "#fleet li[data-fish=\"1\"] .warn").await;
+        (conn.contains("no live stream") && bad == 3 && warn.contains("no live stream")).then_some(())
+    })
+    .await;
+    let png = client.screenshot().await.map_err(|e| e.to_string())?;
+    std::fs::write(artifacts().join("dashboard-stale.png"), png).map_err(|e| e.to_string())?;
+    Ok(())
+}
+
+/// Elements whose text falls below WCAG AA (4.5:1) on the colour behind
+/// them (the first ancestor with an opaque background), as [id, ratio].
+const CONTRAST_JS: &str = r#"
+const rgb = (c) => (c.match(/[\d.]+/g) || []).map(Number);
+const lum = ([r, g, b]) => { const f = (v) => { v /= 255; return v <= 0.03928 ? v / 12.92 : ((v + 0.055) / 1.055) ** 2.4; };
+  return 0.2126 * f(r) + 0.7152 * f(g) + 0.0722 * f(b); };
+const behind = (e) => { for (; e; e = e.parentElement) { const c = rgb(getComputedStyle(e).backgroundColor);
+  if (c.length === 3 || (c.length === 4 && c[3] > 0.9)) return c.slice(0, 3); } return [255, 255, 255]; };
+const ids = ['estop', 'swim-submit', 'turn-submit', 'goto-submit', 'stop', 'conn', 'auth', 'theme'];
+const out = [];
+for (const e of [...ids.map((i) => document.getElementById(i)), ...document.querySelectorAll('.fleet .facts span, h2 small, .legend')]) {
+  if (!e) continue;
+  const a = lum(rgb(getComputedStyle(e).color)), b = lum(behind(e));
+  const ratio = (Math.max(a, b) + 0.05) / (Math.min(a, b) + 0.05);
+  if (ratio < 4.5) out.push([e.id || e.className, Math.round(ratio * 100) / 100]);
+}
+return out;
+"#;

@@ -1,43 +1,32 @@
-// shoal dashboard. Plain JavaScript, no build step, nothing from outside.
-// Reads the operator token from the URL fragment (#token=...), which browsers
-// never send to a server, keeps it for this tab only, and sends it as
-// "Authorization: Bearer ..." on writes.
+// shoal dashboard. Plain JavaScript modules, no build step, nothing from
+// outside. This module wires the page: the fleet's state (kept from the live
+// stream and REST reads), commands and their feedback, the e-stop latch, the
+// predicted path of the mission being edited, and the drawing loop.
 "use strict";
 
-// The tank, until GET /api/config says what the missions service configured.
-let TANK_X_M = 2.0, TANK_Y_M = 1.0;
-const TRAIL_POINTS = 300;      // head positions kept per fish
-const PLOT_WINDOW_S = 10;      // seconds of live plots
-const $ = (id) => document.getElementById(id);
+import { api, auth, readToken, onAuthChange } from "./api.js";
+import { say, log, markInvalid, clearInvalid } from "./events.js";
+import { renderFleet } from "./fleet.js";
+import { drawTank, setTank, metresAt } from "./tank.js";
+import { drawPlots, record, view } from "./plots.js";
 
-// --- token -----------------------------------------------------------------
-let token = null;
-(function readToken() {
-  const m = /(?:^|[#&])token=([^&]+)/.exec(location.hash);
-  if (m) {
-    token = decodeURIComponent(m[1]);
-    try { sessionStorage.setItem("shoal-token", token); } catch (_) {}
-    // Out of the address bar (and of screenshots); kept for this tab.
-    history.replaceState(null, "", location.pathname + location.search);
-  } else {
-    try { token = sessionStorage.getItem("shoal-token"); } catch (_) {}
-  }
-  const a = $("auth");
-  a.textContent = token ? "operator" : "read only (no #token=)";
-  a.className = "pill " + (token ? "pill-ok" : "pill-bad");
-})();
+const TRAIL_POINTS = 300;      // head positions kept per fish
+const $ = (id) => document.getElementById(id);
+const nowS = () => performance.now() / 1000;
 
 // --- state -----------------------------------------------------------------
-const fish = new Map();        // id -> {summary, twin, observed, telemetry, trail, series}
+const fish = new Map();        // id -> {summary, twin, twinReceivedS, observed, telemetry, trail, series, crcSamples}
 const missions = new Map();    // mission id -> Mission
-let selected = null;           // fish id whose plots are shown
+let selected = null;           // the fish whose plots are shown and, when picked, that commands go to
 let gotoPoint = null;          // [x, y] picked on the tank
+let live = false;              // the stream is up
 let fleetDirty = true, missionsDirty = true;
 
 function entry(id) {
   let f = fish.get(id);
   if (!f) {
-    f = { id, summary: null, twin: null, observed: null, telemetry: null, trail: [], series: [] };
+    f = { id, summary: null, twin: null, twinReceivedS: 0, observed: null, telemetry: null, trail: [], series: [],
+      crcSamples: [], linkHeardS: null, stale: false };
     fish.set(id, f);
     fleetDirty = true;
     if (selected === null) selected = id;
@@ -45,60 +34,73 @@ function entry(id) {
   return f;
 }
 
-// --- messages --------------------------------------------------------------
-let messageTimer = null;
-function say(text, kind, action) {
-  const m = $("message");
-  m.textContent = text;
-  m.className = "message" + (kind === "info" ? " info" : "");
-  // An action the message offers (the fence's advice: a mission that fits).
-  if (action) {
-    const b = document.createElement("button");
-    b.id = "message-action";
-    b.type = "button";
-    b.textContent = action.label;
-    b.addEventListener("click", () => { m.hidden = true; action.run(); });
-    m.append(" ", b);
-  }
-  m.hidden = false;
-  clearTimeout(messageTimer);
-  messageTimer = setTimeout(() => { m.hidden = true; }, kind === "info" ? 4000 : 15000);
+// --- who is commanded --------------------------------------------------------
+// Selecting a fish anywhere (the list, the tank, the selector) selects it for
+// commands too; "All fish" in the selector commands the fleet.
+function select(id) {
+  selected = id;
+  $("target").value = String(id);
+  fleetDirty = true;
 }
-
-// --- REST ------------------------------------------------------------------
-async function api(method, path, body) {
-  const headers = { "Accept": "application/json" };
-  if (token) headers["Authorization"] = "Bearer " + token;
-  if (body !== undefined) headers["Content-Type"] = "application/json";
-  let resp;
-  try {
-    resp = await fetch(path, { method, headers, body: body === undefined ? undefined : JSON.stringify(body) });
-  } catch (e) {
-    throw new Error("The gateway cannot be reached (" + e.message + "). Is shoal running?");
-  }
-  const text = await resp.text();
-  let data = null;
-  try { data = text ? JSON.parse(text) : null; } catch (_) {}
-  if (!resp.ok) {
-    let words = (data && data.detail) ? data.detail : (text || resp.statusText);
-    if (resp.status === 401 && !token) words += " Open the dashboard with the URL that shoal printed (…/#token=…).";
-    const err = new Error(words);
-    err.status = resp.status;
-    // A refusal by the fence says what would fit instead, as a mission.
-    if (data && data.instead) err.instead = data.instead;
-    throw err;
-  }
-  return data;
-}
+$("target").addEventListener("change", () => {
+  const v = $("target").value;
+  if (v !== "all") { selected = Number(v); fleetDirty = true; }
+});
 
 function targetFish() {
   const v = $("target").value;
   return v === "all" ? [...fish.keys()].sort((a, b) => a - b) : [Number(v)];
 }
 
-async function sendMission(mission) {
+function syncTargetOptions() {
+  const sel = $("target");
+  const ids = [...fish.keys()].sort((a, b) => a - b);
+  const want = ["all", ...ids.map(String)];
+  const have = [...sel.options].map((o) => o.value);
+  if (want.join() === have.join()) return;
+  const keep = sel.value;
+  sel.replaceChildren(...want.map((v) => {
+    const o = document.createElement("option");
+    o.value = v; o.textContent = v === "all" ? "All fish" : "Fish " + v;
+    return o;
+  }));
+  sel.value = want.includes(keep) ? keep : "all";
+}
+
+// --- auth ------------------------------------------------------------------
+onAuthChange((a) => {
+  const p = $("auth");
+  if (a.token) { p.textContent = "operator"; p.className = "pill pill-ok"; }
+  else if (a.expired) { p.textContent = "token expired: paste the new URL"; p.className = "pill pill-bad"; }
+  else { p.textContent = "read only (no #token=)"; p.className = "pill pill-bad"; }
+  p.dataset.state = a.token ? "operator" : a.expired ? "expired" : "read-only";
+  $("latch-reset").hidden = !a.token;
+  // The stream was opened with the old token: open it again.
+  if (socket) socket.close();
+});
+
+// --- commands --------------------------------------------------------------
+function describe(m) {
+  switch (m.kind) {
+    case "swim": return "Swim " + m.frequency_hz + " Hz, " + m.amplitude_deg + "°" +
+      (m.bias_deg ? " bias " + m.bias_deg + "°" : "") + (m.duration_s ? " for " + m.duration_s + " s" : "");
+    case "turn": return "Turn " + m.direction + " " + m.angle_deg + "°";
+    case "goto": return "Go to (" + m.x_m + ", " + m.y_m + ") m";
+    case "stop": return "Stop";
+    default: return m.kind;
+  }
+}
+
+// Which input holds a mission field, for marking what the server refused.
+const FIELD_INPUT = {
+  frequency_hz: "swim-frequency", amplitude_deg: "swim-amplitude", duration_s: "swim-duration",
+  angle_deg: "turn-angle", direction: "turn-direction", x_m: "goto-x", y_m: "goto-y",
+};
+
+/// Send a mission to the targeted fish; the answer goes beside `where`.
+async function sendMission(mission, where) {
   const ids = targetFish();
-  if (ids.length === 0) { say("There is no fish to command yet."); return; }
+  if (ids.length === 0) { say("There is no fish to command yet.", "bad", where); return; }
   try {
     let created;
     if (ids.length === 1 && $("target").value !== "all") {
@@ -107,22 +109,15 @@ async function sendMission(mission) {
       created = await api("POST", "/api/fleet/missions", { fish: ids, mission });
     }
     for (const m of created) remember(m);
-    say(describe(mission) + " sent to " + ids.map((i) => "Fish " + i).join(", ") + ".", "info");
+    say(describe(mission) + " sent to " + ids.map((i) => "Fish " + i).join(", ") + ".", "ok", where);
+    prediction = null;
   } catch (e) {
+    const input = e.field && $(FIELD_INPUT[e.field]);
+    if (input) markInvalid(input, e.message);
     const action = e.instead
-      ? { label: "Do this instead: " + describe(e.instead), run: () => sendMission(e.instead) }
-      : undefined;
-    say("Not sent: " + e.message, undefined, action);
-  }
-}
-
-function describe(m) {
-  switch (m.kind) {
-    case "swim": return "Swim " + m.frequency_hz + " Hz, " + m.amplitude_deg + "°" + (m.duration_s ? " for " + m.duration_s + " s" : "");
-    case "turn": return "Turn " + m.direction + " " + m.angle_deg + "°";
-    case "goto": return "Go to (" + m.x_m + ", " + m.y_m + ") m";
-    case "stop": return "Stop";
-    default: return m.kind;
+      ? { label: "Do this instead: " + describe(e.instead), run: () => sendMission(e.instead, where) }
+      : null;
+    say("Not sent: " + e.message, "bad", where, action);
   }
 }
 
@@ -131,68 +126,169 @@ function num(id) {
   return v === "" ? null : Number(v);
 }
 
-$("swim-form").addEventListener("submit", (ev) => {
-  ev.preventDefault();
-  const m = { kind: "swim", frequency_hz: num("swim-frequency"), amplitude_deg: num("swim-amplitude") };
-  const d = num("swim-duration");
-  if (d !== null && d > 0) m.duration_s = d;
-  sendMission(m);
-});
-$("turn-form").addEventListener("submit", (ev) => {
-  ev.preventDefault();
-  sendMission({ kind: "turn", direction: $("turn-direction").value, angle_deg: num("turn-angle") });
-});
-$("goto-form").addEventListener("submit", (ev) => {
-  ev.preventDefault();
-  sendMission({ kind: "goto", x_m: num("goto-x"), y_m: num("goto-y") });
-});
-$("stop").addEventListener("click", () => sendMission({ kind: "stop" }));
+// The form's mission, or null with the bad fields marked. The server checks
+// every range again; the page catches what it would misread (a negative
+// duration is not "until stopped").
+function formMission(kind) {
+  const bad = [];
+  const need = (id, what, ok) => {
+    const v = num(id);
+    if (v === null || !Number.isFinite(v) || !ok(v)) bad.push([id, what + " (got " + ($(id).value || "nothing") + ")"]);
+    return v;
+  };
+  let m;
+  if (kind === "swim") {
+    m = { kind, frequency_hz: need("swim-frequency", "frequency must be a number of Hz", () => true),
+      amplitude_deg: need("swim-amplitude", "amplitude must be a number of degrees", () => true) };
+    const d = $("swim-duration").value.trim();
+    if (d !== "") m.duration_s = need("swim-duration", "duration must be more than 0 s, or empty for until stopped", (v) => v > 0);
+  } else if (kind === "turn") {
+    m = { kind, direction: $("turn-direction").value, angle_deg: need("turn-angle", "angle must be a number of degrees", () => true) };
+  } else {
+    m = { kind, x_m: need("goto-x", "x must be a number of metres", () => true), y_m: need("goto-y", "y must be a number of metres", () => true) };
+  }
+  clearInvalid($(kind + "-form"));
+  for (const [id, why] of bad) markInvalid($(id), why);
+  if (bad.length) { say("Not sent: " + bad.map((b) => b[1]).join("; ") + ".", "bad", kind + "-feedback"); return null; }
+  return m;
+}
+
+for (const kind of ["swim", "turn", "goto"]) {
+  $(kind + "-form").addEventListener("submit", (ev) => {
+    ev.preventDefault();
+    const m = formMission(kind);
+    if (m) sendMission(m, kind + "-feedback");
+  });
+}
+$("stop").addEventListener("click", () => sendMission({ kind: "stop" }, "stop-feedback"));
+
 $("estop").addEventListener("click", async () => {
   try {
     await api("POST", "/api/fleet/estop", { reason: "e-stop button on the dashboard" });
-    say("E-STOP sent: every fish is stopping.", "info");
+    say("E-STOP sent: every fish is stopping.", "ok");
     setTimeout(loadLatch, 300);
   } catch (e) {
-    say("E-STOP NOT SENT: " + e.message);
+    say("E-STOP NOT SENT: " + e.message, "bad");
   }
 });
+
 // The e-stop latch, from GET /api/health (the missions service's word).
+let latched = false;
 async function loadLatch() {
   try {
     const h = await api("GET", "/api/health");
     const l = h && h.estop;
-    $("latch").hidden = !(l && l.latched);
-    if (l && l.latched) {
-      $("latch-text").textContent = "E-STOPPED" + (l.source ? " by " + l.source : "") +
-        ": no mission starts until reset";
-      $("latch-reset").hidden = !token;
-    }
-  } catch (_) { /* the fleet view reports the gateway's state */ }
+    const now = !!(l && l.latched);
+    if (now !== latched) log(now ? "E-stop latched" + (l.source ? " by " + l.source : "") : "E-stop reset", now ? "bad" : "ok");
+    latched = now;
+    $("latch").hidden = !now;
+    document.body.classList.toggle("estopped", now);
+    if (now) $("latch-text").textContent = "E-STOPPED" + (l.source ? " by " + l.source : "") + ": no mission starts until reset";
+  } catch (_) { /* the stream's pill reports the gateway's state */ }
 }
 $("latch-reset").addEventListener("click", async () => {
   try {
     await api("POST", "/api/fleet/estop/reset");
-    say("E-stop reset: missions may start again.", "info");
+    say("E-stop reset: missions may start again.", "ok");
   } catch (e) {
-    say("E-stop NOT reset: " + e.message);
+    say("E-stop NOT reset: " + e.message, "bad");
   }
   loadLatch();
 });
-$("target").addEventListener("change", () => {
-  const v = $("target").value;
-  if (v !== "all") { selected = Number(v); fleetDirty = true; }
-});
+
+// --- the predicted path of the mission being edited ------------------------
+// While a form is edited, the twin of the fish it would go to predicts it
+// (POST /api/fish/{id}/predict: the fence's own predictor) and the tank shows
+// the path, green if it fits, amber if cut short, red if refused.
+let prediction = null;
+let editing = null, editedAt = 0, predicting = false;
+const PREVIEW_S = 15;          // the preview stays this long after the last edit
+
+for (const kind of ["swim", "turn", "goto"]) {
+  const form = $(kind + "-form");
+  const edited = () => {
+    // One preview at a time: the other forms' predictions are of the past.
+    if (editing !== kind) clearPredictions();
+    editing = kind; editedAt = nowS();
+  };
+  form.addEventListener("input", edited);
+  form.addEventListener("focusin", edited);
+}
+
+function clearPredictions() {
+  prediction = null;
+  delete $("tank").dataset.prediction;
+  for (const k of ["swim", "turn", "goto"]) { $(k + "-predicted").textContent = ""; }
+}
+
+async function preview() {
+  if (predicting || editing === null) return;
+  if (nowS() - editedAt > PREVIEW_S) { editing = null; clearPredictions(); return; }
+  const ids = targetFish();
+  const id = ids.length === 1 ? ids[0] : selected;
+  if (id === null || id === undefined) return;
+  const mission = quietMission(editing);
+  if (!mission) { prediction = null; return; }
+  predicting = true;
+  const kind = editing;
+  try {
+    const p = await api("POST", "/api/fish/" + id + "/predict", mission);
+    if (editing !== kind) return;          // another form is being edited now
+    prediction = p;
+    const v = p.fence.verdict;
+    $("tank").dataset.prediction = v;      // what the overlay shows, for a reader of the DOM
+    const words = v === "fits" ? "fits" : v === "cut_short" ? "fits cut short to " + p.fence.duration_s.toFixed(1) + " s" : "refused: " + p.fence.reason;
+    const out = $(kind + "-predicted");
+    out.textContent = "Fish " + id + ", predicted: " + words + (p.from === "rest" ? " (from rest: no twin)" : "");
+    out.className = "predicted " + (v === "fits" ? "ok" : v === "cut_short" ? "warn" : "bad");
+  } catch (e) {
+    prediction = null;
+    $(kind + "-predicted").textContent = "no prediction: " + e.message;
+  } finally {
+    predicting = false;
+  }
+}
+
+// The form's mission without marking anything (a half-typed field is normal).
+function quietMission(kind) {
+  const n = (id) => num(id);
+  if (kind === "swim") {
+    const m = { kind, frequency_hz: n("swim-frequency"), amplitude_deg: n("swim-amplitude") };
+    const d = n("swim-duration");
+    if (d !== null) m.duration_s = d;
+    return m.frequency_hz === null || m.amplitude_deg === null || (d !== null && !(d > 0)) ? null : m;
+  }
+  if (kind === "turn") {
+    const a = n("turn-angle");
+    return a === null ? null : { kind, direction: $("turn-direction").value, angle_deg: a };
+  }
+  const x = n("goto-x"), y = n("goto-y");
+  return x === null || y === null ? null : { kind, x_m: x, y_m: y };
+}
 
 // --- missions --------------------------------------------------------------
 // A mission only moves forward (queued, running, ended); copies come by the
 // stream, replies and periodic lists, not in order, so an older copy is dropped.
 const stage = (s) => (s === "queued" ? 0 : s === "running" ? 1 : 2);
+const FINAL = ["succeeded", "failed", "aborted"];
 function remember(m) {
   const known = missions.get(m.id);
   if (known && stage(m.state) < stage(known.state)) return;
+  if (known && known.state !== m.state && FINAL.includes(m.state)) {
+    log("Fish " + m.fish + ": " + describe(m) + " " + shownState(m) + (m.reason ? ": " + m.reason : ""),
+      m.state === "succeeded" || shownState(m) === "stopped" ? "ok" : "bad");
+  }
   missions.set(m.id, m);
   missionsDirty = true;
   fleetDirty = true;
+}
+
+// A swim the operator ended with a Stop was not a failure: it reads "stopped".
+function shownState(m) {
+  if (m.state !== "aborted" || !m.reason) return m.state;
+  const by = /replaced by mission (\S+)/.exec(m.reason);
+  const next = by && missions.get(by[1]);
+  return next && next.kind === "stop" ? "stopped" : m.state;
 }
 
 async function loadMissions() {
@@ -200,14 +296,14 @@ async function loadMissions() {
     const list = await api("GET", "/api/missions");
     for (const m of list) remember(m);
   } catch (e) {
-    if (e.status === 503) say("Mission history unavailable: " + e.message);
+    if (e.status === 503) say("Mission history unavailable: " + e.message, "bad");
   }
 }
 
 function currentMission(id) {
   let best = null;
   for (const m of missions.values()) {
-    if (m.fish !== id || ["succeeded", "failed", "aborted"].includes(m.state)) continue;
+    if (m.fish !== id || FINAL.includes(m.state)) continue;
     const rank = (x) => (x.state === "running" ? 1 : 0);
     if (!best || rank(m) > rank(best) || (rank(m) === rank(best) && m.created_s > best.created_s)) best = m;
   }
@@ -221,11 +317,12 @@ function renderMissions() {
     const tr = document.createElement("tr");
     tr.dataset.mission = m.id;
     tr.dataset.state = m.state;
-    const cells = [m.id, "Fish " + m.fish, describe(m), m.state, m.reason || ""];
+    const state = shownState(m);
+    const cells = [m.id, "Fish " + m.fish, describe(m), state, m.reason || ""];
     cells.forEach((c, i) => {
       const td = document.createElement("td");
       td.textContent = c;
-      if (i === 3) td.className = "state-" + m.state;
+      if (i === 3) td.className = "state-" + state;
       tr.appendChild(td);
     });
     const td = document.createElement("td");
@@ -235,7 +332,7 @@ function renderMissions() {
       b.textContent = "abort";
       b.addEventListener("click", async () => {
         try { remember(await api("DELETE", "/api/missions/" + encodeURIComponent(m.id))); }
-        catch (e) { say("Not aborted: " + e.message); }
+        catch (e) { say("Not aborted: " + e.message, "bad"); }
       });
       td.appendChild(b);
     }
@@ -244,102 +341,61 @@ function renderMissions() {
   }));
 }
 
-// --- fleet list ------------------------------------------------------------
-function fmt(v, digits, unit) {
-  return (v === null || v === undefined || Number.isNaN(v)) ? "–" : v.toFixed(digits) + unit;
+// --- fleet reads -------------------------------------------------------------
+function takeSummary(s) {
+  const f = entry(s.id);
+  f.summary = s;
+  if (s.observed) f.observed = s.observed;
+  if (s.mission) remember(s.mission);
+  if (s.link) {
+    noteCrc(f, s.link.crc_errors);
+    if (s.link.heard_ago_s !== null && s.link.heard_ago_s !== undefined) f.linkHeardS = nowS() - s.link.heard_ago_s;
+  }
 }
 
-function renderFleet() {
-  const ul = $("fleet");
-  const ids = [...fish.keys()].sort((a, b) => a - b);
-  if (ids.length === 0) return;
-  ul.replaceChildren(...ids.map((id) => {
-    const f = fish.get(id);
-    const s = f.summary || {};
-    const link = s.link || {};
-    const li = document.createElement("li");
-    li.dataset.fish = id;
-    li.dataset.link = link.state || "unknown";
-    if (id === selected) li.classList.add("selected");
-    const name = document.createElement("span");
-    name.className = "name"; name.textContent = "Fish " + id;
-    const state = document.createElement("span");
-    state.className = "state " + (link.state || "");
-    state.textContent = link.state === "up" ? "link up" : "link " + (link.state || "?");
-    if (link.reason) state.title = link.reason;
-    const facts = document.createElement("div");
-    facts.className = "facts";
-    const battery = f.telemetry ? f.telemetry.battery_v : s.battery_v;
-    const loss = link.packet_loss;
-    const t = f.twin;
-    [
-      "battery " + fmt(battery, 2, " V"),
-      "loss " + (loss === undefined ? "–" : (100 * loss).toFixed(1) + " %"),
-      "crc " + (link.crc_errors ?? "–"),
-      t ? "(" + t.x_m.toFixed(2) + ", " + t.y_m.toFixed(2) + ") m" : "no twin yet",
-      t ? fmt(t.speed_m_s, 2, " m/s") : "",
-      // The twin's own uncertainty once the tracker corrects it (2 sigma).
-      t && t.estimate
-        ? "twin \u00b1" + (2000 * Math.max(t.estimate.sd_x_m, t.estimate.sd_y_m)).toFixed(0) + " mm"
-        : t ? "twin open loop" : "",
-      // How far the twin is from the camera's fish right now.
-      t && f.observed
-        ? "vs camera " + (1000 * Math.hypot(t.x_m - f.observed.x_m, t.y_m - f.observed.y_m)).toFixed(0) + " mm"
-        : "",
-    ].filter(Boolean).forEach((x) => { const sp = document.createElement("span"); sp.textContent = x; facts.appendChild(sp); });
-    const mission = document.createElement("div");
-    mission.className = "mission";
-    mission.dataset.fishMission = id;
-    const m = currentMission(id);
-    mission.textContent = m ? m.state + ": " + describe(m) + " (" + m.id + ")" : "no mission";
-    li.append(name, state, facts, mission);
-    li.addEventListener("click", () => { selected = id; fleetDirty = true; });
-    return li;
-  }));
-  // The target selector follows the fleet.
-  const sel = $("target");
-  const want = ["all", ...ids.map(String)];
-  const have = [...sel.options].map((o) => o.value);
-  if (want.join() !== have.join()) {
-    const keep = sel.value;
-    sel.replaceChildren(...want.map((v) => {
-      const o = document.createElement("option");
-      o.value = v; o.textContent = v === "all" ? "All fish" : "Fish " + v;
-      return o;
-    }));
-    sel.value = want.includes(keep) ? keep : "all";
-  }
-  $("plot-fish").textContent = selected ? "Fish " + selected : "(pick a fish)";
+function noteCrc(f, total) {
+  if (total === undefined || total === null) return;
+  f.crcSamples.push([nowS(), total]);
+  while (f.crcSamples.length > 2 && f.crcSamples[1][0] < nowS() - 30) f.crcSamples.shift();
 }
 
 async function loadFleet() {
   try {
     const list = await api("GET", "/api/fish");
-    for (const s of list) {
-      const f = entry(s.id);
-      f.summary = s;
-      if (s.observed) f.observed = s.observed;
-      if (s.mission) remember(s.mission);
-    }
+    for (const s of list) takeSummary(s);
     fleetDirty = true;
   } catch (e) {
-    say("Cannot read the fleet: " + e.message);
+    say("Cannot read the fleet: " + e.message, "bad");
   }
 }
 
 // --- live stream -----------------------------------------------------------
 let backoff = 500;
+let socket = null;
+function setLive(on, words) {
+  live = on;
+  $("conn").textContent = words;
+  $("conn").className = "pill " + (on ? "pill-ok" : "pill-bad");
+  fleetDirty = true;
+}
+
 function connect() {
   const proto = location.protocol === "https:" ? "wss:" : "ws:";
   const url = proto + "//" + location.host + "/api/stream";
   // The token rides in a subprotocol (browsers cannot set headers on a
   // WebSocket, and a token in the URL would end up in logs).
   let ws;
-  try { ws = token ? new WebSocket(url, ["shoal", "shoal.bearer." + token]) : new WebSocket(url); }
+  try { ws = auth.token ? new WebSocket(url, ["shoal", "shoal.bearer." + auth.token]) : new WebSocket(url); }
   catch (_) { ws = new WebSocket(url); }
-  ws.onopen = () => { $("conn").textContent = "live"; $("conn").className = "pill pill-ok"; backoff = 500; };
+  socket = ws;
+  let opened = false;
+  ws.onopen = () => { opened = true; setLive(true, "live"); backoff = 500; };
   ws.onclose = () => {
-    $("conn").textContent = "reconnecting…"; $("conn").className = "pill pill-bad";
+    if (socket !== ws) return;
+    setLive(false, "no live stream: reconnecting…");
+    // Refused before it opened: perhaps the token expired. A read finds out
+    // (and drops a token the gateway no longer takes).
+    if (!opened && auth.token) api("GET", "/api/health").catch(() => {});
     setTimeout(connect, backoff);
     backoff = Math.min(backoff * 2, 5000);
   };
@@ -353,27 +409,32 @@ function connect() {
 function onEvent(e) {
   switch (e.type) {
     case "hello":
-      for (const s of e.fish) { const f = entry(s.id); f.summary = s; if (s.mission) remember(s.mission); }
+      for (const s of e.fish) takeSummary(s);
       fleetDirty = true;
       break;
     case "twin": {
       const f = entry(e.fish);
       const t = e.data;
       f.twin = t;
+      f.twinReceivedS = nowS();
       const last = f.trail[f.trail.length - 1];
       if (!last || Math.hypot(last[0] - t.x_m, last[1] - t.y_m) > 0.003) {
         f.trail.push([t.x_m, t.y_m]);
         if (f.trail.length > TRAIL_POINTS) f.trail.shift();
       }
-      f.series.push({ t: performance.now() / 1000, servo: t.servo_deg, phi: t.phi_deg, speed: t.speed_m_s, heading: t.heading_deg });
-      while (f.series.length && f.series[0].t < performance.now() / 1000 - PLOT_WINDOW_S) f.series.shift();
+      record(f, t, nowS());
       break;
     }
     case "link": {
       const f = entry(e.fish);
       const l = e.data, heard = l.frames_rx + l.frames_lost;
+      const before = f.summary && f.summary.link && f.summary.link.state;
       f.summary = f.summary || { id: e.fish };
       f.summary.link = Object.assign({}, f.summary.link, l, { packet_loss: heard ? l.frames_lost / heard : 0 });
+      // When the bridge last heard the fish, on this page's clock.
+      if (l.last_heard_s !== null && l.last_heard_s !== undefined) f.linkHeardS = nowS() - Math.max(0, l.t_s - l.last_heard_s);
+      if (before && before !== l.state) log("Fish " + e.fish + ": link " + l.state + (l.reason ? " (" + l.reason + ")" : ""), l.state === "up" ? "ok" : "bad");
+      noteCrc(f, l.crc_errors);
       fleetDirty = true;
       break;
     }
@@ -385,120 +446,60 @@ function onEvent(e) {
   }
 }
 
-// --- tank ------------------------------------------------------------------
-const tank = $("tank");
-const tctx = tank.getContext("2d");
-const css = getComputedStyle(document.documentElement);
-const color = (name) => css.getPropertyValue(name).trim();
-
-function toPx(x, y) {
-  return [x / TANK_X_M * tank.width, (1 - y / TANK_Y_M) * tank.height];
-}
-
-tank.addEventListener("click", (ev) => {
-  const r = tank.getBoundingClientRect();
-  const x = (ev.clientX - r.left) / r.width * TANK_X_M;
-  const y = (1 - (ev.clientY - r.top) / r.height) * TANK_Y_M;
+// --- tank and plots ----------------------------------------------------------
+$("tank").addEventListener("click", (ev) => {
+  const [x, y] = metresAt(ev);
   gotoPoint = [Math.round(x * 100) / 100, Math.round(y * 100) / 100];
   $("goto-x").value = gotoPoint[0];
   $("goto-y").value = gotoPoint[1];
-  say("Goto point (" + gotoPoint[0] + ", " + gotoPoint[1] + ") m picked: press Go.", "info");
+  if (editing !== "goto") clearPredictions();
+  editing = "goto"; editedAt = nowS();
+  say("Goto point (" + gotoPoint[0] + ", " + gotoPoint[1] + ") m picked: press Go.", "info", "goto-feedback");
 });
+$("plot-pause").addEventListener("click", () => {
+  view.pausedAt = view.pausedAt === null ? nowS() : null;
+  $("plot-pause").textContent = view.pausedAt === null ? "Pause" : "Resume";
+  $("plot-pause").setAttribute("aria-pressed", String(view.pausedAt !== null));
+});
+$("plot-window").addEventListener("change", () => { view.windowS = Number($("plot-window").value); });
 
-function polyline(ctx, pts) {
-  ctx.beginPath();
-  pts.forEach((p, i) => { const [x, y] = toPx(p[0], p[1]); if (i) ctx.lineTo(x, y); else ctx.moveTo(x, y); });
-  ctx.stroke();
+// --- theme -------------------------------------------------------------------
+// Follows the system's light or dark preference until the operator picks one
+// (kept for this browser).
+const THEMES = ["auto", "light", "dark"];
+const systemLight = matchMedia("(prefers-color-scheme: light)");
+function applyTheme() {
+  let pick = "auto";
+  try { pick = localStorage.getItem("shoal-theme") || "auto"; } catch (_) {}
+  const theme = pick === "auto" ? (systemLight.matches ? "light" : "dark") : pick;
+  document.documentElement.dataset.theme = theme;
+  $("theme").textContent = "theme: " + pick;
 }
-
-function drawTank() {
-  const ctx = tctx, W = tank.width, H = tank.height;
-  ctx.clearRect(0, 0, W, H);
-  ctx.strokeStyle = "#17384d"; ctx.lineWidth = 1;
-  for (let x = 0.25; x < TANK_X_M; x += 0.25) { const [px] = toPx(x, 0); ctx.beginPath(); ctx.moveTo(px, 0); ctx.lineTo(px, H); ctx.stroke(); }
-  for (let y = 0.25; y < TANK_Y_M; y += 0.25) { const [, py] = toPx(0, y); ctx.beginPath(); ctx.moveTo(0, py); ctx.lineTo(W, py); ctx.stroke(); }
-  ctx.fillStyle = "#5d7a90"; ctx.font = "14px system-ui, sans-serif";
-  ctx.fillText("0", 4, H - 6); ctx.fillText("2 m", W - 30, H - 6); ctx.fillText("1 m", 4, 16);
-  if (gotoPoint) {
-    const [gx, gy] = toPx(gotoPoint[0], gotoPoint[1]);
-    ctx.fillStyle = color("--goto"); ctx.beginPath(); ctx.arc(gx, gy, 6, 0, 2 * Math.PI); ctx.fill();
-  }
-  for (const f of fish.values()) {
-    if (f.trail.length > 1) {
-      ctx.strokeStyle = "rgba(88,166,255,0.35)"; ctx.lineWidth = 2; ctx.setLineDash([]);
-      polyline(ctx, f.trail);
-    }
-    if (f.observed) {
-      const o = f.observed, [ox, oy] = toPx(o.x_m, o.y_m), h = o.heading_deg * Math.PI / 180;
-      ctx.strokeStyle = color("--obs"); ctx.lineWidth = 2; ctx.setLineDash([4, 3]);
-      ctx.beginPath(); ctx.arc(ox, oy, 10, 0, 2 * Math.PI); ctx.stroke();
-      ctx.beginPath(); ctx.moveTo(ox, oy); ctx.lineTo(ox + 22 * Math.cos(h), oy - 22 * Math.sin(h)); ctx.stroke();
-      ctx.setLineDash([]);
-    }
-    const t = f.twin;
-    if (!t || !t.midline_m || t.midline_m.length < 2) continue;
-    const mid = t.midline_m, n = mid.length;
-    // Midline: nose, O' (head), active-body joints, then the tail's 4 PRBM points.
-    const tailStart = Math.max(1, n - 5);
-    ctx.lineCap = "round"; ctx.lineJoin = "round";
-    ctx.strokeStyle = color("--head"); ctx.lineWidth = 9; polyline(ctx, mid.slice(0, 2));
-    ctx.strokeStyle = color("--body"); ctx.lineWidth = 7; polyline(ctx, mid.slice(1, tailStart + 1));
-    ctx.strokeStyle = color("--tail"); ctx.lineWidth = 4; polyline(ctx, mid.slice(tailStart));
-    // The estimator's 2-sigma ellipse of O' (at least a few pixels, so it is
-    // seen; a twin running open loop has none).
-    if (t.estimate) {
-      const [hx, hy] = toPx(t.x_m, t.y_m), [px1] = toPx(1, 0), [px0] = toPx(0, 0);
-      const pxPerM = px1 - px0;
-      ctx.strokeStyle = color("--obs"); ctx.lineWidth = 1; ctx.setLineDash([]);
-      ctx.beginPath();
-      ctx.ellipse(hx, hy, Math.max(3, 2 * t.estimate.sd_x_m * pxPerM), Math.max(3, 2 * t.estimate.sd_y_m * pxPerM), 0, 0, 2 * Math.PI);
-      ctx.stroke();
-    }
-    const [lx, ly] = toPx(mid[0][0], mid[0][1]);
-    ctx.fillStyle = f.id === selected ? "#ffffff" : "#b8c7d4"; ctx.font = "bold 15px system-ui, sans-serif";
-    ctx.fillText("Fish " + f.id, lx + 8, ly - 8);
-  }
-}
-
-// --- plots -----------------------------------------------------------------
-function plot(canvas, series, lines, fixed) {
-  const ctx = canvas.getContext("2d"), W = canvas.width, H = canvas.height;
-  ctx.clearRect(0, 0, W, H);
-  if (series.length < 2) { ctx.fillStyle = "#5d7a90"; ctx.font = "13px system-ui"; ctx.fillText("no twin data", 8, 20); return; }
-  let lo = fixed ? fixed[0] : Infinity, hi = fixed ? fixed[1] : -Infinity;
-  if (!fixed) for (const p of series) for (const l of lines) { lo = Math.min(lo, p[l.key]); hi = Math.max(hi, p[l.key]); }
-  if (hi - lo < 1e-6) { hi += 1; lo -= 1; }
-  const t1 = series[series.length - 1].t, t0 = t1 - PLOT_WINDOW_S;
-  const X = (t) => (t - t0) / PLOT_WINDOW_S * W, Y = (v) => H - 4 - (v - lo) / (hi - lo) * (H - 8);
-  ctx.strokeStyle = "#2a3a4a"; ctx.lineWidth = 1;
-  if (lo < 0 && hi > 0) { ctx.beginPath(); ctx.moveTo(0, Y(0)); ctx.lineTo(W, Y(0)); ctx.stroke(); }
-  for (const l of lines) {
-    ctx.strokeStyle = l.color; ctx.lineWidth = 2; ctx.beginPath();
-    series.forEach((p, i) => { const x = X(p.t), y = Y(p[l.key]); if (i) ctx.lineTo(x, y); else ctx.moveTo(x, y); });
-    ctx.stroke();
-  }
-  ctx.fillStyle = "#8ba0b3"; ctx.font = "12px system-ui";
-  ctx.fillText(hi.toFixed(2), 4, 12); ctx.fillText(lo.toFixed(2), 4, H - 4);
-}
-
-function drawPlots() {
-  const f = selected !== null ? fish.get(selected) : null;
-  const s = f ? f.series : [];
-  plot($("plot-angles"), s, [{ key: "servo", color: color("--body") }, { key: "phi", color: color("--tail") }]);
-  plot($("plot-speed"), s, [{ key: "speed", color: color("--ok") }]);
-  plot($("plot-heading"), s, [{ key: "heading", color: color("--obs") }], [-180, 180]);
-}
+$("theme").addEventListener("click", () => {
+  let pick = "auto";
+  try { pick = localStorage.getItem("shoal-theme") || "auto"; } catch (_) {}
+  pick = THEMES[(THEMES.indexOf(pick) + 1) % THEMES.length];
+  try { localStorage.setItem("shoal-theme", pick); } catch (_) {}
+  applyTheme();
+});
+systemLight.addEventListener("change", applyTheme);
+applyTheme();
 
 // --- loop ------------------------------------------------------------------
-let lastList = 0;
+let lastList = 0, lastPreview = 0;
 function frame(now) {
-  drawTank();
+  drawTank(fish, selected, gotoPoint, editing ? prediction : null);
   if (now - lastList > 250) {      // lists at 4 Hz are plenty and keep the DOM calm
     lastList = now;
-    if (fleetDirty) { fleetDirty = false; renderFleet(); }
+    // Freshness changes with time alone, so the list is brought up to date
+    // every round, in place (fleet.js changes only what changed).
+    renderFleet(fish, selected, currentMission, describe, live, nowS(), select);
+    if (fleetDirty) { fleetDirty = false; syncTargetOptions(); }
     if (missionsDirty) { missionsDirty = false; renderMissions(); }
-    drawPlots();
+    $("plot-fish").textContent = selected ? "Fish " + selected : "(pick a fish)";
+    drawPlots(selected !== null ? fish.get(selected) : null, nowS());
   }
+  if (editing && now - lastPreview > 1000) { lastPreview = now; preview(); }
   requestAnimationFrame(frame);
 }
 
@@ -507,13 +508,13 @@ async function loadConfig() {
   try {
     const c = await api("GET", "/api/config");
     if (c && c.tank && c.tank.length_m > 0 && c.tank.width_m > 0) {
-      TANK_X_M = c.tank.length_m;
-      TANK_Y_M = c.tank.width_m;
-      tank.height = Math.round(tank.width * TANK_Y_M / TANK_X_M);
+      setTank(c.tank.length_m, c.tank.width_m, c.tank.margin_m);
+      $("tank-size").textContent = c.tank.length_m + " m × " + c.tank.width_m + " m";
     }
-  } catch (_) { /* keep the default: the fleet view reports the gateway's state */ }
+  } catch (_) { /* keep the default: the stream's pill reports the gateway's state */ }
 }
 
+readToken();
 loadConfig();
 loadLatch();
 setInterval(loadLatch, 2000);

@@ -375,10 +375,7 @@ pub fn app(state: AppState) -> Router {
         .route("/api/stream", get(stream::stream))
         .route("/api/openapi.json", get(api::openapi))
         .route("/metrics", get(metrics::metrics))
-        .route("/", get(ui::index))
-        .route("/index.html", get(ui::index))
-        .route("/app.js", get(ui::app_js))
-        .route("/style.css", get(ui::style_css))
+        .merge(ui::routes())
         .fallback(not_found)
         .method_not_allowed_fallback(method_not_allowed)
         .layer(axum::middleware::from_fn_with_state(

@@ -1033,7 +1033,10 @@ impl Executor {
                 continue;
             }
             let pose = self.pose(fish);
-            if let Some(p) = pose {
+            // A stop is already what the geofence would do: a fish coasting
+            // past the fence while it stops is not a failed stop.
+            let stopping = matches!(m.request, MissionRequest::Stop);
+            if let Some(p) = pose.filter(|_| !stopping) {
                 let beyond = self.config.tank.beyond_margin(p.x_m, p.y_m);
                 let (start, planned) = self
                     .active
