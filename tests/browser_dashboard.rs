@@ -791,6 +791,50 @@ async fn run_operator(client: &fantoccini::Client, stack: &mut Stack) -> R {
     std::fs::write(artifacts().join("dashboard-phone.png"), png).map_err(|e| e.to_string())?;
     client.set_window_size(1400, 1000).await.map_err(|e| e.to_string())?;
 
+    // Driving by hand: W held swims fish 1 (one drive mission, renewed in
+    // place), released it stops.
+    click(client, "#fleet li[data-fish=\"1\"]").await?;
+    click(client, "#drive-toggle").await?;
+    if js(client, "return document.getElementById('drive-toggle').getAttribute('aria-pressed')").await != json!("true") {
+        return Err("the drive toggle did not switch on".into());
+    }
+    let before = stack.rig.missions().await.len();
+    // WebDriver runs one command at a time: what the page showed while W was
+    // held is kept by the page itself, read after.
+    js(client, "window.driveSeen = []; const o = document.getElementById('drive-state');
+        new MutationObserver(() => driveSeen.push(o.textContent)).observe(o, {childList: true, characterData: true, subtree: true})").await;
+    use fantoccini::actions::{InputSource, KeyAction, KeyActions};
+    let hold = KeyActions::new("keyboard".into())
+        .then(KeyAction::Down { value: 'w' })
+        .then(KeyAction::Pause { duration: Duration::from_millis(2500) })
+        .then(KeyAction::Up { value: 'w' });
+    let watch = async {
+        wait_fish(stack.rig.fish(1), Duration::from_secs(5), "swimming while W is held", |s| {
+            matches!(s.firmware.gait, Some(Gait::Swim { .. }))
+        })
+        .await;
+    };
+    let (held, ()) = tokio::join!(client.perform_actions(hold), watch);
+    held.map_err(|e| format!("hold W: {e}"))?;
+    let shown = js(client, "return window.driveSeen").await;
+    let said: Vec<&str> = shown.as_array().into_iter().flatten().filter_map(|v| v.as_str()).collect();
+    if !said.iter().any(|t| t.starts_with("DRIVING Fish 1")) || !said.last().is_some_and(|t| t.starts_with("Not driving (let go)")) {
+        return Err(format!("driving was not shown while W was held, then let go: {said:?}"));
+    }
+    wait_fish(stack.rig.fish(1), Duration::from_secs(5), "stopped when W is released", |s| {
+        s.firmware.gait == Some(Gait::Stop) && s.firmware.servo_deg.abs() < 0.05
+    })
+    .await;
+    let new: Vec<_> = stack.rig.missions().await.into_iter().skip(before).collect();
+    let drives = new
+        .iter()
+        .filter(|m| matches!(m.request, shoal_proto::messages::MissionRequest::Drive { .. }))
+        .count();
+    if drives != 1 || !new.iter().all(|m| m.state.is_final()) {
+        return Err(format!("2.5 s of driving should be one drive mission, then a stop: {new:?}"));
+    }
+    click(client, "#drive-toggle").await?;
+
     // shoal stopped under the open tab: nothing is shown as live.
     stack.stop_gateway().await;
     eventually(Duration::from_secs(10), "the page says the data is stale", || async {

@@ -528,6 +528,56 @@ mod closed_loop {
         twin.stop().await;
         rig.shutdown().await;
     }
+
+    /// Driving by hand through the real stack: a drive renewed every 0.2 s
+    /// stays one mission and swims on, a renewal that steers changes the
+    /// fish's gait, and when the renewals stop (the operator let go, or the
+    /// tab closed) the missions service stops the fish by itself.
+    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+    async fn a_drive_swims_while_renewed_and_stops_when_let_go() {
+        let rig = Rig::start_tracked(1, ChannelConfig::default(), shoal_e2e::timing()).await;
+        let twin = TwinService::start(TwinConfig::default(), rig.client.clone());
+        let missions = rig.start_missions().await;
+        all_up(&rig, 1).await;
+        let observed = rig.subscribe(1, Topic::Observed).await;
+        latest(&observed).await;
+        let status = rig.subscribe(1, Topic::Mission).await;
+        let drive = |bias: f64| json!({"kind": "drive", "frequency_hz": 2.0, "amplitude_deg": 30.0, "bias_deg": bias});
+
+        let first = rig.submit(&[1], drive(0.0)).await.expect("a drive from the start pose fits");
+        let id = first[0].id.clone();
+        wait_fish(rig.fish(1), 3 * SECOND, "swimming", |s| s.firmware.servo_deg.abs() > 5.0).await;
+        let mut renewals = 0;
+        for i in 0..10 {
+            tokio::time::sleep(Duration::from_millis(200)).await;
+            let bias = if i >= 5 { 10.0 } else { 0.0 };
+            let r = rig.submit(&[1], drive(bias)).await.expect("renewed");
+            assert_eq!(r.len(), 1);
+            assert_eq!(r[0].id, id, "a renewal is the same mission");
+            assert_eq!(r[0].state, MissionState::Running, "{r:?}");
+            renewals += 1;
+        }
+        assert_eq!(renewals, 10);
+        // The steering reached the fish.
+        wait_fish(rig.fish(1), 2 * SECOND, "steering", |s| {
+            matches!(s.firmware.gait, Some(shoal_proto::Gait::Swim { bias_deg, .. }) if bias_deg == 10.0)
+        })
+        .await;
+        // Let go: no more renewals. The lease (0.5 s) runs out and the fish stops.
+        let let_go = Instant::now();
+        let done = wait_for::<Mission>(&status, 5 * SECOND, |m| m.id == id && m.state.is_final()).await;
+        assert_eq!(done.state, MissionState::Succeeded, "{done:?}");
+        wait_fish(rig.fish(1), 3 * SECOND, "stopped", |s| {
+            s.firmware.gait == Some(shoal_proto::Gait::Stop) && s.firmware.servo_deg.abs() < 0.05
+        })
+        .await;
+        eprintln!("let go: tail straight {:?} later", let_go.elapsed());
+        let all = list(&rig).await;
+        assert_eq!(all.len(), 1, "one drive, one mission: {all:?}");
+        missions.stop().await;
+        twin.stop().await;
+        rig.shutdown().await;
+    }
 }
 
 /// The missions' list after the service restarts on the same state directory.

@@ -9,6 +9,7 @@ import { say, log, markInvalid, clearInvalid } from "./events.js";
 import { renderFleet } from "./fleet.js";
 import { drawTank, setTank, metresAt } from "./tank.js";
 import { drawPlots, record, view } from "./plots.js";
+import { setupDrive, tick as driveTick } from "./drive.js";
 
 const TRAIL_POINTS = 300;      // head positions kept per fish
 const $ = (id) => document.getElementById(id);
@@ -87,6 +88,7 @@ function describe(m) {
     case "turn": return "Turn " + m.direction + " " + m.angle_deg + "°";
     case "goto": return "Go to (" + m.x_m + ", " + m.y_m + ") m";
     case "stop": return "Stop";
+    case "drive": return "Drive " + m.frequency_hz + " Hz" + (m.bias_deg ? " steer " + m.bias_deg + "°" : "");
     default: return m.kind;
   }
 }
@@ -463,6 +465,29 @@ $("plot-pause").addEventListener("click", () => {
 });
 $("plot-window").addEventListener("change", () => { view.windowS = Number($("plot-window").value); });
 
+// --- driving by hand ---------------------------------------------------------
+// drive.js reads the keys and the gamepad; here it is told whom to drive and
+// how to send. Only refusals are said (a renewal five times a second is not news).
+let lastDriveError = "";
+setupDrive({
+  fishId: () => ($("target").value === "all" ? null : Number($("target").value)),
+  send: async (m) => {
+    const id = $("target").value === "all" ? null : Number($("target").value);
+    if (id === null) return;
+    try {
+      const created = await api("POST", "/api/fish/" + id + "/missions", m);
+      remember(created);
+      lastDriveError = "";
+    } catch (e) {
+      const words = "Not driving: " + e.message;
+      if (words !== lastDriveError) say(words, "bad", "drive-state");
+      lastDriveError = words;
+      throw e;
+    }
+  },
+  show: (text, kind) => say(text, kind, "drive-state"),
+});
+
 // --- theme -------------------------------------------------------------------
 // Follows the system's light or dark preference until the operator picks one
 // (kept for this browser).
@@ -500,6 +525,7 @@ function frame(now) {
     drawPlots(selected !== null ? fish.get(selected) : null, nowS());
   }
   if (editing && now - lastPreview > 1000) { lastPreview = now; preview(); }
+  driveTick(now);
   requestAnimationFrame(frame);
 }
 

@@ -7,7 +7,7 @@
 //! sends the gait it asks for whenever it changes. The predictor flies the
 //! same controller on a twin.
 
-use shoal_proto::messages::MissionRequest;
+use shoal_proto::messages::{MissionRequest, DRIVE_LEASE_S};
 use shoal_twin::{Gait, TurnDirection};
 
 /// Where a fish is, as the controller sees it.
@@ -234,6 +234,8 @@ pub struct Controller {
     /// The fish's mean heading when the mission started (see
     /// [`Controller::set_mean_heading`]).
     mean_heading: Option<f64>,
+    /// Drive: when its lease was last renewed (the start, at first).
+    renewed_s: Option<f64>,
 }
 
 impl Controller {
@@ -252,6 +254,7 @@ impl Controller {
             heading_lp: None,
             last_steer_s: None,
             mean_heading: None,
+            renewed_s: None,
         }
     }
 
@@ -281,6 +284,8 @@ impl Controller {
             MissionRequest::Turn { angle_deg, .. } => Some(15.0 + angle_deg / 20.0),
             MissionRequest::Goto { .. } => Some(90.0),
             MissionRequest::Stop => Some(10.0),
+            // Ended by its lease, not a clock.
+            MissionRequest::Drive { .. } => None,
         }
     }
 
@@ -292,6 +297,11 @@ impl Controller {
                 amplitude_deg,
                 bias_deg,
                 ..
+            }
+            | MissionRequest::Drive {
+                frequency_hz,
+                amplitude_deg,
+                bias_deg,
             } => Gait::Swim {
                 frequency_hz,
                 amplitude_deg,
@@ -366,7 +376,41 @@ impl Controller {
                 }
                 _ => Step::Run(None),
             },
+            MissionRequest::Drive { .. } => {
+                let renewed = *self.renewed_s.get_or_insert(started);
+                if now_s - renewed > DRIVE_LEASE_S {
+                    Step::Done(Gait::Stop)
+                } else {
+                    // Its gait went out at the start and with each renewal.
+                    Step::Run(None)
+                }
+            }
         }
+    }
+
+    /// Whether this is a drive, which a drive renews in place.
+    pub fn is_drive(&self) -> bool {
+        matches!(self.request, MissionRequest::Drive { .. })
+    }
+
+    /// A drive renewed at `now_s`, perhaps with new parameters: the lease
+    /// starts again. Returns the gait to send now if it changed. Only for a
+    /// drive ([`Controller::is_drive`]) renewed by a drive; anything else is
+    /// ignored (a new mission replaces the old one instead).
+    pub fn renew(&mut self, request: MissionRequest, now_s: f64) -> Option<Gait> {
+        if !self.is_drive() || !matches!(request, MissionRequest::Drive { .. }) {
+            return None;
+        }
+        // A drive's gait is its parameters: sent at the start, and again only
+        // when a renewal changes them.
+        let before = self.first_gait();
+        self.request = request;
+        self.renewed_s = Some(now_s);
+        let gait = self.first_gait();
+        (gait != before).then(|| {
+            self.last_gait = Some(gait);
+            gait
+        })
     }
 
     fn turn_step(
@@ -577,6 +621,65 @@ mod tests {
         };
         let f = crate::predict::fly(&from, request, &setup, |_, _| {});
         (f.end, f.twin, f.end_s.unwrap_or(max_s))
+    }
+
+    fn drive(frequency_hz: f64, bias_deg: f64) -> MissionRequest {
+        MissionRequest::Drive {
+            frequency_hz,
+            amplitude_deg: 30.0,
+            bias_deg,
+        }
+    }
+
+    #[test]
+    fn a_drive_runs_while_renewed_and_stops_when_let_go() {
+        let mut c = Controller::new(drive(2.0, 0.0), ControlParams::default());
+        assert!(c.is_drive());
+        assert_eq!(c.timeout_s(), None);
+        let pose = Some(Pose { x_m: 1.0, y_m: 0.5, heading_deg: 0.0 });
+        assert_eq!(c.step(0.0, pose), Step::Run(None));
+        // Renewed every 0.2 s for 3 s: it runs on; the same parameters send nothing new.
+        for i in 1..15 {
+            let t = 0.2 * i as f64;
+            assert_eq!(c.renew(drive(2.0, 0.0), t), None);
+            assert_eq!(c.step(t + 0.1, pose), Step::Run(None), "at {t} s");
+        }
+        // Steering: the new gait, once.
+        let steer = c.renew(drive(2.0, 15.0), 3.0);
+        assert_eq!(
+            steer,
+            Some(Gait::Swim { frequency_hz: 2.0, amplitude_deg: 30.0, bias_deg: 15.0 })
+        );
+        assert_eq!(c.step(3.1, pose), Step::Run(None));
+        // Let go: the lease runs out and the fish stops.
+        assert_eq!(c.step(3.0 + DRIVE_LEASE_S - 0.01, pose), Step::Run(None));
+        assert_eq!(c.step(3.0 + DRIVE_LEASE_S + 0.01, pose), Step::Done(Gait::Stop));
+    }
+
+    #[test]
+    fn only_a_drive_renews_a_drive() {
+        let swim = MissionRequest::Swim {
+            frequency_hz: 2.0,
+            amplitude_deg: 30.0,
+            bias_deg: 0.0,
+            duration_s: None,
+            distance_m: None,
+        };
+        let mut c = Controller::new(swim, ControlParams::default());
+        assert!(!c.is_drive());
+        assert_eq!(c.renew(drive(1.0, 0.0), 1.0), None);
+        let mut d = Controller::new(drive(1.0, 0.0), ControlParams::default());
+        assert_eq!(d.renew(swim, 1.0), None);
+        assert!(d.is_drive());
+    }
+
+    #[test]
+    fn a_drive_flown_ahead_is_its_lease_then_the_coast() {
+        let start = Pose { x_m: 1.0, y_m: 0.5, heading_deg: 0.0 };
+        let (end, _, t) = fly(drive(2.0, 0.0), start, 10.0);
+        assert_eq!(end, Step::Done(Gait::Stop));
+        // The lease, to within a control tick.
+        assert!((DRIVE_LEASE_S..DRIVE_LEASE_S + 0.1).contains(&t), "ended at {t} s");
     }
 
     #[test]

@@ -56,9 +56,11 @@ const CUT_MIN_S: f64 = 0.5;
 pub fn breach(flight: &Flight, request: &MissionRequest, margin_m: f64) -> Option<FlightEvent> {
     // The way back is a turn or a goto: a swim at a wall it touches slides
     // along it and may end further off, but it was a swim into the wall.
+    // A drive is steered by the operator, a lease at a time: one that takes
+    // the fish off a wall is a way back too.
     let may_recover = matches!(
         request,
-        MissionRequest::Turn { .. } | MissionRequest::Goto { .. }
+        MissionRequest::Turn { .. } | MissionRequest::Goto { .. } | MissionRequest::Drive { .. }
     );
     breach_of(flight, may_recover, margin_m)
 }
@@ -208,6 +210,20 @@ pub fn judge(
             )
         }
         MissionRequest::Stop => (FenceVerdict::Fits, flight),
+        // Judged as the last drive of its run would be (its lease, then the
+        // coast): refused, the running drive's lease runs out and the fish
+        // stops, unless the operator steers away.
+        MissionRequest::Drive { .. } => {
+            let (advice, instead) = advice(start, request, tank, setup).unzip();
+            (
+                FenceVerdict::Refused {
+                    reason: format!("driving on this way does not fit: {}; steer away or let go", near(&hit)),
+                    advice,
+                    instead,
+                },
+                flight,
+            )
+        }
     }
 }
 

@@ -367,7 +367,29 @@ pub enum MissionRequest {
     Goto { x_m: f64, y_m: f64 },
     /// Stop the tail.
     Stop,
+    /// Driving by hand (the dashboard's keyboard and gamepad): swim like this
+    /// while the operator holds the control. A drive sent to a fish that is
+    /// already driving renews that mission in place (same id, new
+    /// parameters); with no drive for [`DRIVE_LEASE_S`] the fish stops and
+    /// the mission succeeds: a dead-man kept by the server, so a closed tab
+    /// or a lost network stops the fish too. Each drive is judged by the
+    /// fence as what would happen if it were the last: its lease, then the
+    /// coast.
+    Drive {
+        #[cfg_attr(feature = "openapi", schema(minimum = 0.0, maximum = 3.5))]
+        frequency_hz: f64,
+        #[cfg_attr(feature = "openapi", schema(minimum = 0.0, maximum = 80.0))]
+        amplitude_deg: f64,
+        /// Steering: |bias_deg| + amplitude_deg <= 80.
+        #[serde(default)]
+        #[cfg_attr(feature = "openapi", schema(minimum = -80.0, maximum = 80.0))]
+        bias_deg: f64,
+    },
 }
+
+/// How long a drive lasts without a renewal (contract: the dashboard renews
+/// every 0.2 s while a key or stick is held).
+pub const DRIVE_LEASE_S: f64 = 0.5;
 
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]

@@ -16,6 +16,7 @@ pub const FILES: &[(&str, &str, &str)] = &[
     ("/fleet.js", include_str!("../../../web-ui/fleet.js"), JS),
     ("/tank.js", include_str!("../../../web-ui/tank.js"), JS),
     ("/plots.js", include_str!("../../../web-ui/plots.js"), JS),
+    ("/drive.js", include_str!("../../../web-ui/drive.js"), JS),
     ("/events.js", include_str!("../../../web-ui/events.js"), JS),
     ("/draw.js", include_str!("../../../web-ui/draw.js"), JS),
     ("/favicon.svg", include_str!("../../../web-ui/favicon.svg"), SVG),

@@ -13,7 +13,7 @@ use shoal_proto::Tank;
 
 use crate::problem::Problem;
 
-const KINDS: &str = "swim, turn, goto, stop";
+const KINDS: &str = "swim, turn, goto, stop, drive";
 
 #[derive(Clone, Copy, PartialEq)]
 enum Ty {
@@ -37,6 +37,11 @@ fn fields(kind: &str) -> Option<&'static [(&'static str, Ty, bool)]> {
         ],
         "goto" => &[("x_m", Ty::Number, true), ("y_m", Ty::Number, true)],
         "stop" => &[],
+        "drive" => &[
+            ("frequency_hz", Ty::Number, true),
+            ("amplitude_deg", Ty::Number, true),
+            ("bias_deg", Ty::Number, false),
+        ],
         _ => return None,
     })
 }

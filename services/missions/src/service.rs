@@ -706,6 +706,9 @@ impl Executor {
             }
         }
         let judged = self.fence(&submit).await?;
+        if let Some(renewed) = self.renew_drives(&submit, &judged).await {
+            return Ok(renewed);
+        }
         let group =
             (submit.fish.len() > 1).then(|| format!("g{}-{}", self.id_prefix, self.next_id));
         let now = now_s();
@@ -767,6 +770,51 @@ impl Executor {
             self.send(&id, fish, gait, true);
         }
         Ok(created)
+    }
+
+    /// A drive for fish that are all driving already renews their drives in
+    /// place (same missions, new parameters, the lease started again) and
+    /// returns them; anything else is a new mission (None).
+    async fn renew_drives(
+        &mut self,
+        submit: &MissionSubmit,
+        judged: &[Judged],
+    ) -> Option<Vec<Mission>> {
+        if !matches!(submit.mission, MissionRequest::Drive { .. }) {
+            return None;
+        }
+        let driving: Vec<String> = submit
+            .fish
+            .iter()
+            .filter_map(|fish| self.fish.get(fish).and_then(|f| f.active.clone()))
+            .filter(|id| self.active.get(id).is_some_and(|a| a.ctl.is_drive()))
+            .collect();
+        if driving.len() != submit.fish.len() {
+            return None;
+        }
+        let now = now_s();
+        let mut renewed = Vec::new();
+        for (id, judged) in driving.iter().zip(judged) {
+            let Some(active) = self.active.get_mut(id) else {
+                continue;
+            };
+            let gait = active.ctl.renew(submit.mission, now);
+            active.planned_beyond_m = active.planned_beyond_m.max(judged.planned_beyond_m);
+            let Some(m) = self.missions.get_mut(id) else {
+                continue;
+            };
+            let changed = m.request != submit.mission;
+            m.request = submit.mission;
+            let (m, fish) = (m.clone(), m.fish);
+            if changed {
+                self.publish(&m).await;
+            }
+            if let Some(gait) = gait {
+                self.send(id, fish, gait, false);
+            }
+            renewed.push(m);
+        }
+        Some(renewed)
     }
 
     /// The fence (`shoal_pilot::fence`) on every fish of a submission, each

@@ -120,6 +120,17 @@ pub fn validate(req: &MissionRequest, tank: &Tank) -> Result<(), MissionError> {
             Ok(())
         }
         MissionRequest::Stop => Ok(()),
+        MissionRequest::Drive {
+            frequency_hz,
+            amplitude_deg,
+            bias_deg,
+        } => Gait::Swim {
+            frequency_hz,
+            amplitude_deg,
+            bias_deg,
+        }
+        .validate(&ActiveBodyParams::default())
+        .map_err(|e| MissionError::bad(e.field, e.to_string())),
     }
 }
 

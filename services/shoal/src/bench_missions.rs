@@ -415,6 +415,7 @@ pub async fn missions(campaign: Campaign, shutdown: CancellationToken) -> anyhow
                         MissionRequest::Turn { .. } => "turn",
                         MissionRequest::Goto { .. } => "goto",
                         MissionRequest::Stop => "stop",
+                        MissionRequest::Drive { .. } => "drive",
                     };
                     let class = reason_class(m.reason.as_deref().unwrap_or("?"));
                     if report.failures.len() < 12 {
