@@ -147,6 +147,9 @@ struct Stack {
     stop: CancellationToken,
     server: Option<tokio::task::JoinHandle<Result<(), shoal_gateway::GatewayError>>>,
     addr: std::net::SocketAddr,
+    /// The recorder, writing into `_logs` (the dashboard's timeline reads it).
+    recorder: Option<shoal_recorder::RecorderHandle>,
+    _logs: tempfile::TempDir,
 }
 
 impl Stack {
@@ -158,6 +161,13 @@ impl Stack {
             rig.client.clone(),
         );
         let missions = rig.start_missions().await;
+        let logs = tempfile::tempdir().unwrap();
+        let recorder = shoal_recorder::start(
+            shoal_recorder::RecorderConfig::new(logs.path()),
+            rig.client.clone(),
+        )
+        .await
+        .expect("the recorder starts");
         let stop = CancellationToken::new();
         let config = GatewayConfig::new(
             "127.0.0.1:0".parse().unwrap(),
@@ -169,7 +179,16 @@ impl Stack {
         let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
         let addr = listener.local_addr().unwrap();
         let server = tokio::spawn(shoal_gateway::serve(state, listener, stop.clone()));
-        Stack { rig, twin, missions, stop, server: Some(server), addr }
+        Stack {
+            rig,
+            twin,
+            missions,
+            stop,
+            server: Some(server),
+            addr,
+            recorder: Some(recorder),
+            _logs: logs,
+        }
     }
 
     fn base(&self) -> String {
@@ -186,6 +205,9 @@ impl Stack {
 
     async fn stop(mut self) {
         self.stop_gateway().await;
+        if let Some(r) = self.recorder.take() {
+            let _ = r.stop().await;
+        }
         self.twin.stop().await;
         self.missions.stop().await;
         self.rig.shutdown().await;
@@ -783,7 +805,7 @@ async fn run_operator(client: &fantoccini::Client, stack: &mut Stack) -> R {
         return Err("on a phone the E-STOP is off screen or covered".into());
     }
     let canvases = js(client, "return [...document.querySelectorAll('canvas')]
-        .filter((c) => Math.abs(c.width - Math.round(c.clientWidth * devicePixelRatio)) > 1).map((c) => c.id)").await;
+        .filter((c) => c.offsetParent !== null && Math.abs(c.width - Math.round(c.clientWidth * devicePixelRatio)) > 1).map((c) => c.id)").await;
     if canvases.as_array().is_none_or(|a| !a.is_empty()) {
         return Err(format!("canvases not drawn at their size on screen (labels shrink): {canvases}"));
     }
@@ -834,6 +856,36 @@ async fn run_operator(client: &fantoccini::Client, stack: &mut Stack) -> R {
         return Err(format!("2.5 s of driving should be one drive mission, then a stop: {new:?}"));
     }
     click(client, "#drive-toggle").await?;
+
+    // Look back: the recorder's log of this very session, replayed beside
+    // the live view, scrubbed to its end, shows the fish and the drive.
+    click(client, "#logs-refresh").await?;
+    eventually(Duration::from_secs(10), "the log listed", || async {
+        (count(client, "#logs li[data-log] button").await == 1).then_some(())
+    })
+    .await;
+    click(client, "#logs li[data-log] button").await?;
+    eventually(Duration::from_secs(20), "the log opened", || async {
+        (js(client, "return document.getElementById('replay').hidden").await == json!(false)
+            && text(client, "#replay-clock").await.contains(" s of "))
+        .then_some(())
+    })
+    .await;
+    js(client, "const r = document.getElementById('replay-time'); r.value = r.max; r.dispatchEvent(new Event('input'))").await;
+    let (drawn, missions) = eventually(Duration::from_secs(5), "the replay at its end", || async {
+        let drawn = js(client, "return Number(document.getElementById('replay-tank').dataset.fish || 0)").await;
+        let missions = text(client, "#replay-missions").await;
+        missions.contains("Drive").then_some((drawn, missions))
+    })
+    .await;
+    if drawn.as_u64().unwrap_or(0) < 2 {
+        return Err(format!("the replay draws {drawn} fish at its end; missions: {missions:?}"));
+    }
+    if !text(client, "#conn").await.contains("live") {
+        return Err("the live view stopped for the replay".into());
+    }
+    let png = client.screenshot().await.map_err(|e| e.to_string())?;
+    std::fs::write(artifacts().join("dashboard-replay.png"), png).map_err(|e| e.to_string())?;
 
     // shoal stopped under the open tab: nothing is shown as live.
     stack.stop_gateway().await;

@@ -1202,6 +1202,8 @@ async fn openapi_metrics_and_dashboard_files() {
         ("/api/fleet/missions", vec!["post"]),
         ("/api/fleet/estop", vec!["post"]),
         ("/api/config", vec!["get"]),
+        ("/api/logs", vec!["get"]),
+        ("/api/logs/{name}/timeline", vec!["get"]),
     ] {
         for m in methods {
             assert!(

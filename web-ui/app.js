@@ -10,6 +10,7 @@ import { renderFleet } from "./fleet.js";
 import { drawTank, setTank, metresAt } from "./tank.js";
 import { drawPlots, record, view } from "./plots.js";
 import { setupDrive, tick as driveTick } from "./drive.js";
+import { setupReplay, loadLogs, tick as replayTick } from "./replay.js";
 
 const TRAIL_POINTS = 300;      // head positions kept per fish
 const $ = (id) => document.getElementById(id);
@@ -488,6 +489,8 @@ setupDrive({
   show: (text, kind) => say(text, kind, "drive-state"),
 });
 
+setupReplay({ say, describe });
+
 // --- theme -------------------------------------------------------------------
 // Follows the system's light or dark preference until the operator picks one
 // (kept for this browser).
@@ -526,6 +529,7 @@ function frame(now) {
   }
   if (editing && now - lastPreview > 1000) { lastPreview = now; preview(); }
   driveTick(now);
+  replayTick(now);
   requestAnimationFrame(frame);
 }
 
@@ -542,6 +546,7 @@ async function loadConfig() {
 
 readToken();
 loadConfig();
+loadLogs();
 loadLatch();
 setInterval(loadLatch, 2000);
 loadFleet();

@@ -54,7 +54,9 @@ function plot(canvas, series, lines, nowS) {
   for (const v of xt.ticks) {
     const x = X(t1 + v);
     ctx.beginPath(); ctx.moveTo(x, H - bottom); ctx.lineTo(x, H - bottom + 3); ctx.stroke();
-    ctx.fillText(v === 0 ? (view.pausedAt ? "paused" : "now") : tickLabel(v, xt.step) + " s", x, H - 3);
+    // The last label ends at the edge rather than past it.
+    ctx.textAlign = v === 0 ? "right" : "center";
+    ctx.fillText(v === 0 ? (view.pausedAt ? "paused" : "now") : tickLabel(v, xt.step) + " s", v === 0 ? W - right : x, H - 3);
   }
   ctx.save();
   ctx.beginPath(); ctx.rect(left, top, W - left - right, H - top - bottom); ctx.clip();

@@ -16,7 +16,7 @@ const canvas = document.getElementById("tank");
 export function setTank(lengthM, widthM, marginM) {
   tank.lengthM = lengthM; tank.widthM = widthM;
   if (marginM !== undefined) tank.marginM = marginM;
-  canvas.style.aspectRatio = lengthM + " / " + widthM;
+  for (const c of document.querySelectorAll("canvas.tank")) c.style.aspectRatio = lengthM + " / " + widthM;
 }
 
 /// Tank metres of a click on the canvas.
@@ -25,8 +25,10 @@ export function metresAt(ev) {
   return [(ev.clientX - r.left) / r.width * tank.lengthM, (1 - (ev.clientY - r.top) / r.height) * tank.widthM];
 }
 
-export function drawTank(fish, selected, gotoPoint, prediction) {
-  const { ctx, w: W, h: H } = fitCanvas(canvas);
+/// Draw `fish` (id -> {id, twin, observed, trail, stale}) on `target` (the
+/// live tank, or the replay's).
+export function drawTank(fish, selected, gotoPoint, prediction, target = canvas) {
+  const { ctx, w: W, h: H } = fitCanvas(target);
   const toPx = (x, y) => [x / tank.lengthM * W, (1 - y / tank.widthM) * H];
   const pxPerM = W / tank.lengthM;
   // A point of the view, clamped to its edge if off it.

@@ -279,6 +279,16 @@ impl Keys {
         format!("{}/recorder/status", self.root)
     }
 
+    /// Queryable: the recorder's log files (`[LogFile]`).
+    pub fn recorder_logs(&self) -> String {
+        format!("{}/recorder/logs", self.root)
+    }
+
+    /// Queryable: one log on a timeline (payload `{"name": "<file>.mcap"}`).
+    pub fn recorder_timeline(&self) -> String {
+        format!("{}/recorder/timeline", self.root)
+    }
+
     /// `{root}/**`: everything the fleet says (what the recorder records).
     pub fn everything(&self) -> String {
         format!("{}/**", self.root)

@@ -626,3 +626,67 @@ pub struct Prediction {
     /// What predicting cost on the twin service (ms).
     pub compute_ms: f64,
 }
+
+// ---- the recorder's logs (`{root}/recorder/logs`, `.../timeline`; GET /api/logs) ----
+
+/// One log file of the recorder's directory.
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LogFile {
+    pub name: String,
+    pub bytes: u64,
+    /// When it was last written (UNIX seconds).
+    pub modified_s: f64,
+}
+
+/// A twin state on the timeline (the fields the page draws).
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TimelineTwin {
+    /// UNIX seconds, when the recorder got it.
+    pub t_s: f64,
+    pub x_m: f64,
+    pub y_m: f64,
+    pub heading_deg: f64,
+    pub speed_m_s: f64,
+    pub servo_deg: f64,
+    pub phi_deg: f64,
+    pub midline_m: Vec<[f64; 2]>,
+}
+
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TimelinePose {
+    pub t_s: f64,
+    pub x_m: f64,
+    pub y_m: f64,
+    pub heading_deg: f64,
+}
+
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TimelineMission {
+    pub t_s: f64,
+    pub mission: Mission,
+}
+
+/// One log's fleet on a timeline.
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct Timeline {
+    pub name: String,
+    /// First and last message (UNIX seconds).
+    pub start_s: f64,
+    pub end_s: f64,
+    /// Per fish (its id as the key).
+    pub twin: std::collections::BTreeMap<u8, Vec<TimelineTwin>>,
+    pub observed: std::collections::BTreeMap<u8, Vec<TimelinePose>>,
+    /// Every update of every mission, in time order.
+    pub missions: Vec<TimelineMission>,
+    /// Messages read, and what ended the reading early (a file still being
+    /// written or cut by a crash).
+    pub messages: u64,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cut: Option<String>,
+}
+

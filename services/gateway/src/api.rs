@@ -892,3 +892,58 @@ pub async fn config(_: Reader, State(state): State<AppState>) -> Json<ConfigResp
 pub async fn openapi() -> impl IntoResponse {
     Json(crate::openapi::document())
 }
+
+/// The recorder's answer, checked to be what it says it is, passed on as JSON.
+async fn ask_recorder<T: serde::de::DeserializeOwned + Serialize>(
+    state: &AppState,
+    key: &str,
+    payload: Option<Vec<u8>>,
+    what: &str,
+) -> Result<Response, Problem> {
+    let inner = &state.inner;
+    // A long log takes a while to read: more than a mission's answer.
+    let bytes = crate::missions::query_service(
+        &inner.session,
+        "the recorder (start shoal with --record DIR)",
+        key,
+        payload,
+        inner.config.missions_timeout.max(Duration::from_secs(20)),
+    )
+    .await?;
+    let v: T = serde_json::from_slice(&bytes).map_err(|e| {
+        Problem::new(
+            StatusCode::BAD_GATEWAY,
+            format!("the recorder's answer is not {what}: {e}"),
+        )
+    })?;
+    Ok(json_response(StatusCode::OK, &v))
+}
+
+#[utoipa::path(get, path = "/api/logs", tag = "logs",
+    responses(
+        (status = 200, description = "The recorder's MCAP files, newest first", body = [shoal_proto::messages::LogFile]),
+        (status = 503, description = "No recorder answers", body = Problem, content_type = "application/problem+json"),
+    ))]
+pub async fn list_logs(_: Reader, State(state): State<AppState>) -> Result<Response, Problem> {
+    let key = state.inner.config.keys.recorder_logs();
+    ask_recorder::<Vec<shoal_proto::messages::LogFile>>(&state, &key, None, "a list of logs").await
+}
+
+#[utoipa::path(get, path = "/api/logs/{name}/timeline", tag = "logs",
+    params(("name" = String, Path, description = "A log's file name, as GET /api/logs lists it")),
+    responses(
+        (status = 200, description = "The log's fleet on a timeline: twins and camera poses at 10 Hz, every mission update", body = shoal_proto::messages::Timeline),
+        (status = 400, description = "Not a log name", body = Problem, content_type = "application/problem+json"),
+        (status = 404, description = "No such log", body = Problem, content_type = "application/problem+json"),
+        (status = 503, description = "No recorder answers", body = Problem, content_type = "application/problem+json"),
+    ))]
+pub async fn log_timeline(
+    _: Reader,
+    State(state): State<AppState>,
+    Path(name): Path<String>,
+) -> Result<Response, Problem> {
+    let key = state.inner.config.keys.recorder_timeline();
+    let payload = serde_json::to_vec(&serde_json::json!({ "name": name }))
+        .map_err(|e| Problem::new(StatusCode::INTERNAL_SERVER_ERROR, e.to_string()))?;
+    ask_recorder::<shoal_proto::messages::Timeline>(&state, &key, Some(payload), "a timeline").await
+}

@@ -372,6 +372,8 @@ pub fn app(state: AppState) -> Router {
         .route("/api/fleet/estop", post(api::estop))
         .route("/api/fleet/estop/reset", post(api::reset_estop))
         .route("/api/config", get(api::config))
+        .route("/api/logs", get(api::list_logs))
+        .route("/api/logs/{name}/timeline", get(api::log_timeline))
         .route("/api/stream", get(stream::stream))
         .route("/api/openapi.json", get(api::openapi))
         .route("/metrics", get(metrics::metrics))

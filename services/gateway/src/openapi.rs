@@ -32,6 +32,8 @@ use crate::api;
         api::estop,
         api::reset_estop,
         api::config,
+        api::list_logs,
+        api::log_timeline,
         api::openapi,
     ),
     components(schemas(
@@ -46,6 +48,11 @@ use crate::api;
         api::ConfigResponse,
         shoal_proto::messages::EstopLatch,
         shoal_proto::Tank,
+        shoal_proto::messages::LogFile,
+        shoal_proto::messages::Timeline,
+        shoal_proto::messages::TimelineTwin,
+        shoal_proto::messages::TimelinePose,
+        shoal_proto::messages::TimelineMission,
         shoal_proto::messages::TwinSnapshot,
         shoal_proto::messages::Mission,
         shoal_proto::messages::MissionRequest,
@@ -63,7 +70,8 @@ use crate::api;
     modifiers(&Security),
     tags(
         (name = "fleet", description = "Fish, their links and twins; the e-stop"),
-        (name = "missions", description = "Swim, turn, goto, stop; fleet missions"),
+        (name = "missions", description = "Swim, turn, goto, stop, drive; fleet missions"),
+        (name = "logs", description = "The recorder's MCAP logs, and one on a timeline for the dashboard's replay"),
     )
 )]
 struct ApiDoc;

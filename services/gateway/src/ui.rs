@@ -15,6 +15,7 @@ pub const FILES: &[(&str, &str, &str)] = &[
     ("/health.js", include_str!("../../../web-ui/health.js"), JS),
     ("/fleet.js", include_str!("../../../web-ui/fleet.js"), JS),
     ("/tank.js", include_str!("../../../web-ui/tank.js"), JS),
+    ("/replay.js", include_str!("../../../web-ui/replay.js"), JS),
     ("/plots.js", include_str!("../../../web-ui/plots.js"), JS),
     ("/drive.js", include_str!("../../../web-ui/drive.js"), JS),
     ("/events.js", include_str!("../../../web-ui/events.js"), JS),

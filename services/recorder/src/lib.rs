@@ -53,6 +53,7 @@
 pub mod calibrate;
 pub mod catalog;
 pub mod foxglove;
+pub mod library;
 pub mod read;
 pub mod replay;
 pub mod status;
@@ -146,7 +147,18 @@ pub struct RecorderHandle {
     subscriber: Option<zenoh::pubsub::Subscriber<()>>,
     thread: Option<std::thread::JoinHandle<RecorderStatus>>,
     publisher: Option<JoinHandle<()>>,
+    /// Answers the queries about its logs.
+    library: Option<JoinHandle<()>>,
     received: Arc<AtomicU64>,
+}
+
+impl Drop for RecorderHandle {
+    fn drop(&mut self) {
+        // A handle dropped without stop() stops answering about its logs.
+        if let Some(library) = self.library.take() {
+            library.abort();
+        }
+    }
 }
 
 impl RecorderHandle {
@@ -159,6 +171,9 @@ impl RecorderHandle {
 
     /// Stop recording: finish the file, publish the final status, return it.
     pub async fn stop(mut self) -> Result<RecorderStatus, RecorderError> {
+        if let Some(library) = self.library.take() {
+            library.abort();
+        }
         if let Some(sub) = self.subscriber.take() {
             let _ = sub.undeclare().await;
         }
@@ -290,7 +305,10 @@ pub async fn start_with(
         })
         .map_err(|e| RecorderError::Thread(format!("cannot start it: {e}")))?;
 
+    // Its logs, for the dashboard's timeline.
+    let library = library::answer(&session, config.dir.clone(), config.keys.clone()).await?;
     Ok(RecorderHandle {
+        library: Some(library),
         status: watch_rx,
         queue: tx,
         subscriber: Some(subscriber),
