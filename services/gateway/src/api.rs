@@ -922,6 +922,7 @@ async fn ask_recorder<T: serde::de::DeserializeOwned + Serialize>(
 #[utoipa::path(get, path = "/api/logs", tag = "logs",
     responses(
         (status = 200, description = "The recorder's MCAP files, newest first", body = [shoal_proto::messages::LogFile]),
+        (status = 401, description = "Reads need a token here", body = Problem, content_type = "application/problem+json"),
         (status = 503, description = "No recorder answers", body = Problem, content_type = "application/problem+json"),
     ))]
 pub async fn list_logs(_: Reader, State(state): State<AppState>) -> Result<Response, Problem> {
@@ -935,6 +936,7 @@ pub async fn list_logs(_: Reader, State(state): State<AppState>) -> Result<Respo
         (status = 200, description = "The log's fleet on a timeline: twins and camera poses at 10 Hz, every mission update", body = shoal_proto::messages::Timeline),
         (status = 400, description = "Not a log name", body = Problem, content_type = "application/problem+json"),
         (status = 404, description = "No such log", body = Problem, content_type = "application/problem+json"),
+        (status = 401, description = "Reads need a token here", body = Problem, content_type = "application/problem+json"),
         (status = 503, description = "No recorder answers", body = Problem, content_type = "application/problem+json"),
     ))]
 pub async fn log_timeline(

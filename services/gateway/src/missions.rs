@@ -59,8 +59,10 @@ pub async fn query_service(
     })?;
     let key = selector.split('?').next().unwrap_or(selector);
     let Ok(reply) = replies.recv_async().await else {
+        // No reply: none is running (Zenoh says so at once), or it did not
+        // answer in time.
         return Err(Problem::unavailable(format!(
-            "{who} did not answer on {key} within {:.1} s: is it running?",
+            "{who} did not answer on {key}: is it running? (waited up to {:.1} s)",
             timeout.as_secs_f64()
         )));
     };
