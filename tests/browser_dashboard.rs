@@ -886,6 +886,21 @@ async fn run_operator(client: &fantoccini::Client, stack: &mut Stack) -> R {
     }
     let png = client.screenshot().await.map_err(|e| e.to_string())?;
     std::fs::write(artifacts().join("dashboard-replay.png"), png).map_err(|e| e.to_string())?;
+    // The file itself, as the "Download for Foxglove" link gives it: an MCAP.
+    let got = client
+        .execute_async(
+            "const done = arguments[arguments.length - 1];
+             fetch(document.querySelector('#logs li[data-log] a').href)
+               .then((r) => r.arrayBuffer().then((b) => done([r.status, b.byteLength,
+                 String.fromCharCode(...new Uint8Array(b.slice(1, 5)))])))
+               .catch((e) => done(String(e)));",
+            vec![],
+        )
+        .await
+        .map_err(|e| e.to_string())?;
+    if got[0] != json!(200) || got[1].as_u64().unwrap_or(0) < 1000 || got[2] != json!("MCAP") {
+        return Err(format!("the log's download is not an MCAP file: {got}"));
+    }
 
     // shoal stopped under the open tab: nothing is shown as live.
     stack.stop_gateway().await;

@@ -38,7 +38,13 @@ export async function loadLogs() {
       const b = document.createElement("button");
       b.type = "button"; b.className = "small"; b.textContent = "Replay";
       b.addEventListener("click", () => open(f.name));
-      li.append(b);
+      // The file itself, for Foxglove (File > Open local file) or anything
+      // else that reads MCAP.
+      const a = document.createElement("a");
+      a.href = "/api/logs/" + encodeURIComponent(f.name);
+      a.download = f.name;
+      a.textContent = "Download for Foxglove";
+      li.append(b, " ", a);
       return li;
     }));
   } catch (e) {

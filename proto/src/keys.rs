@@ -284,6 +284,12 @@ impl Keys {
         format!("{}/recorder/logs", self.root)
     }
 
+    /// Queryable: bytes of one log (payload `{"name", "offset", "len"}`; the
+    /// reply is the file's bytes from `offset`, at most `len`, fewer at its end).
+    pub fn recorder_log_bytes(&self) -> String {
+        format!("{}/recorder/log", self.root)
+    }
+
     /// Queryable: one log on a timeline (payload `{"name": "<file>.mcap"}`).
     pub fn recorder_timeline(&self) -> String {
         format!("{}/recorder/timeline", self.root)

@@ -949,3 +949,79 @@ pub async fn log_timeline(
         .map_err(|e| Problem::new(StatusCode::INTERNAL_SERVER_ERROR, e.to_string()))?;
     ask_recorder::<shoal_proto::messages::Timeline>(&state, &key, Some(payload), "a timeline").await
 }
+
+/// A log is streamed in chunks of this size, each one Zenoh query.
+const LOG_CHUNK_BYTES: u64 = 1 << 20;
+
+#[utoipa::path(get, path = "/api/logs/{name}", tag = "logs",
+    params(("name" = String, Path, description = "A log's file name, as GET /api/logs lists it")),
+    responses(
+        (status = 200, description = "The MCAP file as it was when asked (a log still being written, up to then): open it in Foxglove", content_type = "application/octet-stream"),
+        (status = 401, description = "Reads need a token here", body = Problem, content_type = "application/problem+json"),
+        (status = 404, description = "No such log", body = Problem, content_type = "application/problem+json"),
+        (status = 503, description = "No recorder answers", body = Problem, content_type = "application/problem+json"),
+    ))]
+pub async fn download_log(
+    _: Reader,
+    State(state): State<AppState>,
+    Path(name): Path<String>,
+) -> Result<Response, Problem> {
+    const WHO: &str = "the recorder (start shoal with --record DIR)";
+    let inner = &state.inner;
+    let timeout = inner.config.missions_timeout;
+    // Its size, from the list: a name not listed is not a log.
+    let listed = crate::missions::query_service(
+        &inner.session,
+        WHO,
+        &inner.config.keys.recorder_logs(),
+        None,
+        timeout,
+    )
+    .await?;
+    let files: Vec<shoal_proto::messages::LogFile> = serde_json::from_slice(&listed)
+        .map_err(|e| Problem::new(StatusCode::BAD_GATEWAY, format!("the recorder's list is not a list of logs: {e}")))?;
+    let Some(file) = files.into_iter().find(|f| f.name == name) else {
+        let shown: String = name.chars().take(80).collect();
+        return Err(Problem::not_found(format!("there is no log {shown:?}: GET /api/logs lists them"))
+            .field("name")
+            .value(shown));
+    };
+    let size = file.bytes;
+    let session = inner.session.clone();
+    let key = inner.config.keys.recorder_log_bytes();
+    let chunks = futures_util::stream::unfold(0u64, move |offset| {
+        let (session, key, name) = (session.clone(), key.clone(), file.name.clone());
+        async move {
+            if offset >= size {
+                return None;
+            }
+            let len = LOG_CHUNK_BYTES.min(size - offset);
+            let ask = serde_json::json!({ "name": name, "offset": offset, "len": len });
+            let got = crate::missions::query_service(
+                &session,
+                WHO,
+                &key,
+                serde_json::to_vec(&ask).ok(),
+                timeout,
+            )
+            .await;
+            match got {
+                Ok(b) if !b.is_empty() => {
+                    let next = offset + b.len() as u64;
+                    Some((Ok(Bytes::from(b)), next))
+                }
+                // Shorter than listed (it was rotated away?): end the body
+                // with an error, so the client sees a cut download.
+                Ok(_) => Some((Err(std::io::Error::other("the log ended early")), size)),
+                Err(p) => Some((Err(std::io::Error::other(p.detail)), size)),
+            }
+        }
+    });
+    Response::builder()
+        .status(StatusCode::OK)
+        .header(header::CONTENT_TYPE, "application/octet-stream")
+        .header(header::CONTENT_LENGTH, size)
+        .header(header::CONTENT_DISPOSITION, format!("attachment; filename=\"{name}\""))
+        .body(Body::from_stream(chunks))
+        .map_err(|e| Problem::new(StatusCode::INTERNAL_SERVER_ERROR, e.to_string()))
+}

@@ -373,6 +373,7 @@ pub fn app(state: AppState) -> Router {
         .route("/api/fleet/estop/reset", post(api::reset_estop))
         .route("/api/config", get(api::config))
         .route("/api/logs", get(api::list_logs))
+        .route("/api/logs/{name}", get(api::download_log))
         .route("/api/logs/{name}/timeline", get(api::log_timeline))
         .route("/api/stream", get(stream::stream))
         .route("/api/openapi.json", get(api::openapi))

@@ -34,6 +34,7 @@ use crate::api;
         api::config,
         api::list_logs,
         api::log_timeline,
+        api::download_log,
         api::openapi,
     ),
     components(schemas(

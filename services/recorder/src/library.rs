@@ -166,33 +166,32 @@ pub(crate) async fn answer(
 ) -> Result<tokio::task::JoinHandle<()>, zenoh::Error> {
     let logs = session.declare_queryable(keys.recorder_logs()).await?;
     let timelines = session.declare_queryable(keys.recorder_timeline()).await?;
+    let bytes = session.declare_queryable(keys.recorder_log_bytes()).await?;
     Ok(tokio::spawn(async move {
         loop {
-            let (query, wants_timeline) = tokio::select! {
-                q = logs.recv_async() => match q { Ok(q) => (q, false), Err(_) => break },
-                q = timelines.recv_async() => match q { Ok(q) => (q, true), Err(_) => break },
+            let (query, ask) = tokio::select! {
+                q = logs.recv_async() => match q { Ok(q) => (q, Ask::List), Err(_) => break },
+                q = timelines.recv_async() => match q { Ok(q) => (q, Ask::Timeline), Err(_) => break },
+                q = bytes.recv_async() => match q { Ok(q) => (q, Ask::Bytes), Err(_) => break },
             };
             let dir = dir.clone();
             let keys = keys.clone();
             let payload = query.payload().map(|p| p.to_bytes().to_vec()).unwrap_or_default();
-            let answer = tokio::task::spawn_blocking(move || {
-                if wants_timeline {
-                    timeline_answer(&dir, &keys, &payload)
-                } else {
-                    list(&dir)
-                        .map_err(|e| refusal(500, format!("cannot list {}: {e}", dir.display())))
-                        .and_then(|files| serde_json::to_vec(&files).map_err(|e| refusal(500, e.to_string())))
-                }
+            let answer = tokio::task::spawn_blocking(move || match ask {
+                Ask::Timeline => timeline_answer(&dir, &keys, &payload),
+                Ask::Bytes => bytes_answer(&dir, &payload),
+                Ask::List => list(&dir)
+                    .map_err(|e| refusal(500, format!("cannot list {}: {e}", dir.display())))
+                    .and_then(|files| serde_json::to_vec(&files).map_err(|e| refusal(500, e.to_string()))),
             })
             .await
             .unwrap_or_else(|e| Err(refusal(500, format!("reading the log failed: {e}"))));
+            let encoding = match ask {
+                Ask::Bytes => zenoh::bytes::Encoding::APPLICATION_OCTET_STREAM,
+                _ => zenoh::bytes::Encoding::APPLICATION_JSON,
+            };
             let sent = match answer {
-                Ok(json) => {
-                    query
-                        .reply(query.key_expr(), json)
-                        .encoding(zenoh::bytes::Encoding::APPLICATION_JSON)
-                        .await
-                }
+                Ok(body) => query.reply(query.key_expr(), body).encoding(encoding).await,
                 Err(json) => query.reply_err(json).await,
             };
             if let Err(e) = sent {
@@ -200,6 +199,44 @@ pub(crate) async fn answer(
             }
         }
     }))
+}
+
+/// What a query asks of the library.
+#[derive(Debug, Clone, Copy)]
+enum Ask {
+    List,
+    Timeline,
+    Bytes,
+}
+
+/// The most bytes one reply carries (the gateway streams a file in these).
+pub const MAX_CHUNK_BYTES: u64 = 1 << 20;
+
+/// `{"name", "offset", "len"}` to those bytes of the log, or the refusal's.
+fn bytes_answer(dir: &Path, payload: &[u8]) -> Result<Vec<u8>, Vec<u8>> {
+    use std::io::{Read, Seek, SeekFrom};
+    #[derive(Deserialize)]
+    #[serde(deny_unknown_fields)]
+    struct Ask {
+        name: String,
+        offset: u64,
+        len: u64,
+    }
+    let ask: Ask = serde_json::from_slice(payload).map_err(|e| {
+        refusal(400, format!("a log bytes query is {{\"name\", \"offset\", \"len\"}}: {e}"))
+    })?;
+    let path = resolve(dir, &ask.name).map_err(|e| match e {
+        TimelineError::NotFound(_) => refusal(404, e.to_string()),
+        _ => refusal(400, e.to_string()),
+    })?;
+    let read = || -> std::io::Result<Vec<u8>> {
+        let mut f = std::fs::File::open(&path)?;
+        f.seek(SeekFrom::Start(ask.offset))?;
+        let mut buf = Vec::new();
+        f.take(ask.len.min(MAX_CHUNK_BYTES)).read_to_end(&mut buf)?;
+        Ok(buf)
+    };
+    read().map_err(|e| refusal(500, format!("cannot read {}: {e}", path.display())))
 }
 
 /// `{"name": "..."}` to the timeline's JSON, or the refusal's.
