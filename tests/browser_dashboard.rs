@@ -855,6 +855,26 @@ async fn run_operator(client: &fantoccini::Client, stack: &mut Stack) -> R {
     if drives != 1 || !new.iter().all(|m| m.state.is_final()) {
         return Err(format!("2.5 s of driving should be one drive mission, then a stop: {new:?}"));
     }
+    // The gamepad, as the browser's Gamepad API would give one (headless
+    // Chromium has none): the stick up swims, sideways steers, centred stops.
+    // Fish 2, still at its start pose (fish 1 has swum towards the far wall).
+    click(client, "#fleet li[data-fish=\"2\"]").await?;
+    js(client, "window.fakePad = {connected: true, axes: [0, -0.8], buttons: [{pressed: false}]};
+        Object.defineProperty(navigator, 'getGamepads', {value: () => [window.fakePad], configurable: true})").await;
+    wait_fish(stack.rig.fish(2), Duration::from_secs(5), "swimming on the stick", |s| {
+        matches!(s.firmware.gait, Some(Gait::Swim { bias_deg, .. }) if bias_deg == 0.0)
+    })
+    .await;
+    js(client, "window.fakePad.axes = [-1, -0.8]").await;
+    wait_fish(stack.rig.fish(2), Duration::from_secs(5), "steering left on the stick", |s| {
+        matches!(s.firmware.gait, Some(Gait::Swim { bias_deg, .. }) if bias_deg > 20.0)
+    })
+    .await;
+    js(client, "window.fakePad.axes = [0, 0]").await;
+    wait_fish(stack.rig.fish(2), Duration::from_secs(5), "stopped when the stick is let go", |s| {
+        s.firmware.gait == Some(Gait::Stop) && s.firmware.servo_deg.abs() < 0.05
+    })
+    .await;
     click(client, "#drive-toggle").await?;
 
     // Look back: the recorder's log of this very session, replayed beside
