@@ -840,7 +840,9 @@ async fn run_operator(client: &fantoccini::Client, stack: &mut Stack) -> R {
     held.map_err(|e| format!("hold W: {e}"))?;
     let shown = js(client, "return window.driveSeen").await;
     let said: Vec<&str> = shown.as_array().into_iter().flatten().filter_map(|v| v.as_str()).collect();
-    if !said.iter().any(|t| t.starts_with("DRIVING Fish 1")) || !said.last().is_some_and(|t| t.starts_with("Not driving (let go)")) {
+    // (A renewal refused by the fence as the fish nears the far wall may be
+    // answered after the release, so "let go" need not be the last word.)
+    if !said.iter().any(|t| t.starts_with("DRIVING Fish 1")) || !said.iter().any(|t| t.starts_with("Not driving (let go)")) {
         return Err(format!("driving was not shown while W was held, then let go: {said:?}"));
     }
     wait_fish(stack.rig.fish(1), Duration::from_secs(5), "stopped when W is released", |s| {
@@ -859,15 +861,15 @@ async fn run_operator(client: &fantoccini::Client, stack: &mut Stack) -> R {
     // Chromium has none): the stick up swims, sideways steers, centred stops.
     // Fish 2, still at its start pose (fish 1 has swum towards the far wall).
     click(client, "#fleet li[data-fish=\"2\"]").await?;
-    js(client, "window.fakePad = {connected: true, axes: [0, -0.8], buttons: [{pressed: false}]};
+    js(client, "window.fakePad = {connected: true, axes: [0, -0.5], buttons: [{pressed: false}]};
         Object.defineProperty(navigator, 'getGamepads', {value: () => [window.fakePad], configurable: true})").await;
     wait_fish(stack.rig.fish(2), Duration::from_secs(5), "swimming on the stick", |s| {
         matches!(s.firmware.gait, Some(Gait::Swim { bias_deg, .. }) if bias_deg == 0.0)
     })
     .await;
-    js(client, "window.fakePad.axes = [-1, -0.8]").await;
+    js(client, "window.fakePad.axes = [-0.5, -0.5]").await;
     wait_fish(stack.rig.fish(2), Duration::from_secs(5), "steering left on the stick", |s| {
-        matches!(s.firmware.gait, Some(Gait::Swim { bias_deg, .. }) if bias_deg > 20.0)
+        matches!(s.firmware.gait, Some(Gait::Swim { bias_deg, .. }) if bias_deg > 10.0)
     })
     .await;
     js(client, "window.fakePad.axes = [0, 0]").await;

@@ -86,11 +86,11 @@ export function renderFleet(fish, selected, currentMission, describe, live, nowS
       // How far the twin is from the camera's fish right now.
       t && f.observed ? "vs camera " + (1000 * Math.hypot(t.x_m - f.observed.x_m, t.y_m - f.observed.y_m)).toFixed(0) + " mm" : "",
     ].filter(Boolean);
-    const text = facts.join(" · ");
-    if (e.facts.dataset.text !== text) {
-      e.facts.dataset.text = text;
-      e.facts.replaceChildren(...facts.map((x) => { const sp = document.createElement("span"); sp.textContent = x; return sp; }));
-    }
+    // The spans are kept and their text changed: a span replaced between
+    // the press and the release of a click loses the click (seen: 1 in 20).
+    while (e.facts.children.length < facts.length) e.facts.append(document.createElement("span"));
+    while (e.facts.children.length > facts.length) e.facts.lastChild.remove();
+    facts.forEach((x, i) => set(e.facts.children[i], x));
     // Warnings in words: the link's, the twin's, the fish's place.
     const at = t ? [t.x_m, t.y_m] : f.observed ? [f.observed.x_m, f.observed.y_m] : null;
     const warnings = [...health.words];

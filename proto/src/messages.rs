@@ -679,7 +679,9 @@ pub struct Timeline {
     pub start_s: f64,
     pub end_s: f64,
     /// Per fish (its id as the key).
+    #[cfg_attr(feature = "openapi", schema(value_type = std::collections::HashMap<String, Vec<TimelineTwin>>))]
     pub twin: std::collections::BTreeMap<u8, Vec<TimelineTwin>>,
+    #[cfg_attr(feature = "openapi", schema(value_type = std::collections::HashMap<String, Vec<TimelinePose>>))]
     pub observed: std::collections::BTreeMap<u8, Vec<TimelinePose>>,
     /// Every update of every mission, in time order.
     pub missions: Vec<TimelineMission>,

@@ -86,6 +86,11 @@ pub fn resolve(dir: &Path, name: &str) -> Result<PathBuf, TimelineError> {
     Ok(path)
 }
 
+/// Whether a sample at `at` is kept after one kept at `last`.
+fn due(last: Option<f64>, at: f64) -> bool {
+    last.is_none_or(|last| at - last >= TIMELINE_STEP_S - STEP_SLACK_S)
+}
+
 /// Read log `path` into a timeline.
 pub fn timeline(path: &Path, keys: &Keys) -> Result<Timeline, TimelineError> {
     let mut t = Timeline {
@@ -112,7 +117,7 @@ pub fn timeline(path: &Path, keys: &Keys) -> Result<Timeline, TimelineError> {
                     return;
                 };
                 let track = t.twin.entry(id).or_default();
-                if track.last().is_some_and(|p| at - p.t_s < TIMELINE_STEP_S - STEP_SLACK_S) {
+                if !due(track.last().map(|p| p.t_s), at) {
                     return;
                 }
                 track.push(TimelineTwin {
@@ -131,7 +136,7 @@ pub fn timeline(path: &Path, keys: &Keys) -> Result<Timeline, TimelineError> {
                     return;
                 };
                 let track = t.observed.entry(id).or_default();
-                if track.last().is_some_and(|p| at - p.t_s < TIMELINE_STEP_S - STEP_SLACK_S) {
+                if !due(track.last().map(|p| p.t_s), at) {
                     return;
                 }
                 track.push(TimelinePose {
@@ -225,10 +230,7 @@ fn bytes_answer(dir: &Path, payload: &[u8]) -> Result<Vec<u8>, Vec<u8>> {
     let ask: Ask = serde_json::from_slice(payload).map_err(|e| {
         refusal(400, format!("a log bytes query is {{\"name\", \"offset\", \"len\"}}: {e}"))
     })?;
-    let path = resolve(dir, &ask.name).map_err(|e| match e {
-        TimelineError::NotFound(_) => refusal(404, e.to_string()),
-        _ => refusal(400, e.to_string()),
-    })?;
+    let path = resolve_asked(dir, &ask.name)?;
     let read = || -> std::io::Result<Vec<u8>> {
         let mut f = std::fs::File::open(&path)?;
         f.seek(SeekFrom::Start(ask.offset))?;
@@ -249,12 +251,17 @@ fn timeline_answer(dir: &Path, keys: &Keys, payload: &[u8]) -> Result<Vec<u8>, V
     let ask: Ask = serde_json::from_slice(payload).map_err(|e| {
         refusal(400, format!("a timeline query is {{\"name\": \"<file>.mcap\"}}: {e}"))
     })?;
-    let path = resolve(dir, &ask.name).map_err(|e| match e {
-        TimelineError::NotFound(_) => refusal(404, e.to_string()),
-        _ => refusal(400, e.to_string()),
-    })?;
+    let path = resolve_asked(dir, &ask.name)?;
     let t = timeline(&path, keys).map_err(|e| refusal(422, e.to_string()))?;
     serde_json::to_vec(&t).map_err(|e| refusal(500, e.to_string()))
+}
+
+/// [`resolve`] for a query: a refusal with the status a bad or unknown name earns.
+fn resolve_asked(dir: &Path, name: &str) -> Result<PathBuf, Vec<u8>> {
+    resolve(dir, name).map_err(|e| match e {
+        TimelineError::NotFound(_) => refusal(404, e.to_string()),
+        _ => refusal(400, e.to_string()),
+    })
 }
 
 /// A refusal as the services send it: `{"error", "field", "status"}`.
