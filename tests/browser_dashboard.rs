@@ -746,6 +746,23 @@ async fn run_operator(client: &fantoccini::Client, stack: &mut Stack) -> R {
     })
     .await;
 
+    // The abort button of a running mission's row (rows are kept, not
+    // rebuilt, so the click lands).
+    click(client, "#swim-submit").await?;
+    eventually(Duration::from_secs(10), "a second swim running", || async {
+        (count(client, "#missions tbody tr[data-state=running]").await == 1).then_some(())
+    })
+    .await;
+    let running = js(client, "return document.querySelector('#missions tbody tr[data-state=running]').dataset.mission").await;
+    let running = running.as_str().unwrap_or("").to_string();
+    click(client, "#missions tbody tr[data-state=running] button").await?;
+    let row = format!("#missions tbody tr[data-mission=\"{running}\"]");
+    eventually(Duration::from_secs(10), "the swim aborted from its row", || async {
+        let state = js(client, &format!("const r = document.querySelector('{row}'); return r ? r.dataset.state : null")).await;
+        (state == json!("aborted")).then_some(())
+    })
+    .await;
+
     // A fish off the tank is drawn at the edge and its entry says where.
     use shoal_e2e::gateway_support::{link_status, put_json, twin_snapshot};
     let rig = &stack.rig;

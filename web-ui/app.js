@@ -313,35 +313,42 @@ function currentMission(id) {
   return best;
 }
 
+// Rows are kept per mission and only their text changes (an abort button
+// rebuilt under the pointer would lose the click); the newest 50 are shown.
+const missionRows = new Map();     // mission id -> <tr>
+function missionRow(m) {
+  let tr = missionRows.get(m.id);
+  if (tr) return tr;
+  tr = document.createElement("tr");
+  tr.dataset.mission = m.id;
+  for (let i = 0; i < 6; i++) tr.appendChild(document.createElement("td"));
+  const b = document.createElement("button");
+  b.className = "small";
+  b.textContent = "abort";
+  b.addEventListener("click", async () => {
+    try { remember(await api("DELETE", "/api/missions/" + encodeURIComponent(m.id))); }
+    catch (e) { say("Not aborted: " + e.message, "bad"); }
+  });
+  tr.lastChild.appendChild(b);
+  missionRows.set(m.id, tr);
+  return tr;
+}
+
 function renderMissions() {
   const tbody = $("missions").querySelector("tbody");
   const list = [...missions.values()].sort((a, b) => b.created_s - a.created_s).slice(0, 50);
-  tbody.replaceChildren(...list.map((m) => {
-    const tr = document.createElement("tr");
-    tr.dataset.mission = m.id;
+  const keep = new Set(list.map((m) => m.id));
+  for (const [id, tr] of missionRows) if (!keep.has(id)) { tr.remove(); missionRows.delete(id); }
+  list.forEach((m, i) => {
+    const tr = missionRow(m);
     tr.dataset.state = m.state;
     const state = shownState(m);
     const cells = [m.id, "Fish " + m.fish, describe(m), state, m.reason || ""];
-    cells.forEach((c, i) => {
-      const td = document.createElement("td");
-      td.textContent = c;
-      if (i === 3) td.className = "state-" + state;
-      tr.appendChild(td);
-    });
-    const td = document.createElement("td");
-    if (m.state === "running" || m.state === "queued") {
-      const b = document.createElement("button");
-      b.className = "small";
-      b.textContent = "abort";
-      b.addEventListener("click", async () => {
-        try { remember(await api("DELETE", "/api/missions/" + encodeURIComponent(m.id))); }
-        catch (e) { say("Not aborted: " + e.message, "bad"); }
-      });
-      td.appendChild(b);
-    }
-    tr.appendChild(td);
-    return tr;
-  }));
+    cells.forEach((c, j) => { if (tr.children[j].textContent !== c) tr.children[j].textContent = c; });
+    tr.children[3].className = "state-" + state;
+    tr.lastChild.firstChild.hidden = !(m.state === "running" || m.state === "queued");
+    if (tbody.children[i] !== tr) tbody.insertBefore(tr, tbody.children[i] || null);
+  });
 }
 
 // --- fleet reads -------------------------------------------------------------

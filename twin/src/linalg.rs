@@ -1,6 +1,12 @@
 //! Tiny fixed-size linear algebra for the hot loop (no allocation, no pivoting
 //! surprises: the matrices here are mass matrices, symmetric positive definite
 //! or nearly so).
+//!
+//! Hand-written on purpose, where the rest of shoal uses nalgebra (the twin
+//! service's estimator, the calibration's Levenberg-Marquardt): nalgebra's
+//! `Matrix3::try_inverse` in its place made `Twin::step` 5 % slower
+//! (2.32 vs 2.20 us, `cargo bench -p shoal-twin --bench step`, 2026-12-15,
+//! same machine, back to back), and this solve runs in every substep.
 
 /// Solve a 3x3 system by Cramer's rule.
 #[inline]
