@@ -624,17 +624,24 @@ async fn run_operator(client: &fantoccini::Client, stack: &mut Stack) -> R {
         .goto(&format!("{base}/#token=the-token-of-the-last-run"))
         .await
         .map_err(|e| format!("open the dashboard: {e}"))?;
-    eventually(Duration::from_secs(15), "the stale token seen as expired", || async {
-        (text(client, "#auth").await.contains("token expired")
-            && count(client, "#fleet li[data-fish]").await == 2)
-            .then_some(())
-    })
+    eventually(
+        Duration::from_secs(15),
+        "the stale token seen as expired",
+        || async {
+            (text(client, "#auth").await.contains("token expired")
+                && count(client, "#fleet li[data-fish]").await == 2)
+                .then_some(())
+        },
+    )
     .await;
     // The new URL pasted into the same tab: only the fragment changes, and the
     // page takes the token without a reload.
     js(client, "window.sameDocument = 1").await;
     client
-        .execute("location.hash = '#token=' + arguments[0]", vec![json!(OPERATOR)])
+        .execute(
+            "location.hash = '#token=' + arguments[0]",
+            vec![json!(OPERATOR)],
+        )
         .await
         .map_err(|e| e.to_string())?;
     eventually(Duration::from_secs(10), "the new token taken", || async {
@@ -680,28 +687,42 @@ async fn run_operator(client: &fantoccini::Client, stack: &mut Stack) -> R {
 
     // A refusal: the answer beside the Swim button, the field marked, the
     // event log keeps it, and the page does not move.
-    let top = "return Math.round(document.querySelector('.tank-panel').getBoundingClientRect().top)";
+    let top =
+        "return Math.round(document.querySelector('.tank-panel').getBoundingClientRect().top)";
     let before = js(client, top).await;
     set(client, "#swim-frequency", "1").await?;
     set(client, "#swim-amplitude", "120").await?;
     set(client, "#swim-duration", "").await?;
     click(client, "#swim-submit").await?;
-    let answer = eventually(Duration::from_secs(5), "the refusal beside Swim", || async {
-        let t = text(client, "#swim-feedback").await;
-        t.contains("amplitude_deg").then_some(t)
-    })
+    let answer = eventually(
+        Duration::from_secs(5),
+        "the refusal beside Swim",
+        || async {
+            let t = text(client, "#swim-feedback").await;
+            t.contains("amplitude_deg").then_some(t)
+        },
+    )
     .await;
     if !answer.contains("120") {
         return Err(format!("the answer does not name the value: {answer:?}"));
     }
-    if js(client, "return document.getElementById('swim-amplitude').getAttribute('aria-invalid')").await != json!("true") {
+    if js(
+        client,
+        "return document.getElementById('swim-amplitude').getAttribute('aria-invalid')",
+    )
+    .await
+        != json!("true")
+    {
         return Err("the amplitude field is not marked".into());
     }
     if !text(client, "#events li").await.contains("Not sent") {
         return Err("the event log does not keep the refusal".into());
     }
     if js(client, top).await != before {
-        return Err(format!("the page moved when the answer came: {before} -> {}", js(client, top).await));
+        return Err(format!(
+            "the page moved when the answer came: {before} -> {}",
+            js(client, top).await
+        ));
     }
     // A negative duration is not "until stopped": refused on the page.
     set(client, "#swim-amplitude", "20").await?;
@@ -709,9 +730,16 @@ async fn run_operator(client: &fantoccini::Client, stack: &mut Stack) -> R {
     click(client, "#swim-submit").await?;
     let answer = text(client, "#swim-feedback").await;
     if !answer.contains("more than 0 s")
-        || js(client, "return document.getElementById('swim-duration').getAttribute('aria-invalid')").await != json!("true")
+        || js(
+            client,
+            "return document.getElementById('swim-duration').getAttribute('aria-invalid')",
+        )
+        .await
+            != json!("true")
     {
-        return Err(format!("a negative duration was not refused on the page: {answer:?}"));
+        return Err(format!(
+            "a negative duration was not refused on the page: {answer:?}"
+        ));
     }
     if !stack.rig.missions().await.is_empty() {
         return Err("a refused mission reached the missions service".into());
@@ -720,15 +748,33 @@ async fn run_operator(client: &fantoccini::Client, stack: &mut Stack) -> R {
     // Look before you send: editing a goto shows the twin's predicted path.
     set(client, "#goto-x", "1.0").await?;
     set(client, "#goto-y", "0.5").await?;
-    let said = eventually(Duration::from_secs(10), "a prediction of the goto", || async {
-        let t = text(client, "#goto-predicted").await;
-        let v = js(client, "return document.getElementById('tank').dataset.prediction || ''").await;
-        (t.starts_with("Fish 1, predicted:") && v.as_str().is_some_and(|v| !v.is_empty())).then_some((t, v))
-    })
+    let said = eventually(
+        Duration::from_secs(10),
+        "a prediction of the goto",
+        || async {
+            let t = text(client, "#goto-predicted").await;
+            let v = js(
+                client,
+                "return document.getElementById('tank').dataset.prediction || ''",
+            )
+            .await;
+            (t.starts_with("Fish 1, predicted:") && v.as_str().is_some_and(|v| !v.is_empty()))
+                .then_some((t, v))
+        },
+    )
     .await;
-    let want = if said.0.contains("refused") { "refused" } else if said.0.contains("cut short") { "cut_short" } else { "fits" };
+    let want = if said.0.contains("refused") {
+        "refused"
+    } else if said.0.contains("cut short") {
+        "cut_short"
+    } else {
+        "fits"
+    };
     if said.1 != json!(want) {
-        return Err(format!("the overlay shows {} but the words say {:?}", said.1, said.0));
+        return Err(format!(
+            "the overlay shows {} but the words say {:?}",
+            said.1, said.0
+        ));
     }
 
     // A swim ended by the operator's Stop reads "stopped", not a red "aborted".
@@ -739,11 +785,17 @@ async fn run_operator(client: &fantoccini::Client, stack: &mut Stack) -> R {
     })
     .await;
     click(client, "#stop").await?;
-    eventually(Duration::from_secs(10), "the swim shown stopped", || async {
-        (count(client, "#missions td.state-stopped").await == 1
-            && text(client, "#stop-feedback").await.starts_with("Stop sent"))
-        .then_some(())
-    })
+    eventually(
+        Duration::from_secs(10),
+        "the swim shown stopped",
+        || async {
+            (count(client, "#missions td.state-stopped").await == 1
+                && text(client, "#stop-feedback")
+                    .await
+                    .starts_with("Stop sent"))
+            .then_some(())
+        },
+    )
     .await;
 
     // The abort button of a running mission's row (rows are kept, not
@@ -753,25 +805,53 @@ async fn run_operator(client: &fantoccini::Client, stack: &mut Stack) -> R {
         (count(client, "#missions tbody tr[data-state=running]").await == 1).then_some(())
     })
     .await;
-    let running = js(client, "return document.querySelector('#missions tbody tr[data-state=running]').dataset.mission").await;
+    let running = js(
+        client,
+        "return document.querySelector('#missions tbody tr[data-state=running]').dataset.mission",
+    )
+    .await;
     let running = running.as_str().unwrap_or("").to_string();
     click(client, "#missions tbody tr[data-state=running] button").await?;
     let row = format!("#missions tbody tr[data-mission=\"{running}\"]");
-    eventually(Duration::from_secs(10), "the swim aborted from its row", || async {
-        let state = js(client, &format!("const r = document.querySelector('{row}'); return r ? r.dataset.state : null")).await;
-        (state == json!("aborted")).then_some(())
-    })
+    eventually(
+        Duration::from_secs(10),
+        "the swim aborted from its row",
+        || async {
+            let state = js(
+                client,
+                &format!(
+                    "const r = document.querySelector('{row}'); return r ? r.dataset.state : null"
+                ),
+            )
+            .await;
+            (state == json!("aborted")).then_some(())
+        },
+    )
     .await;
 
     // A fish off the tank is drawn at the edge and its entry says where.
     use shoal_e2e::gateway_support::{link_status, put_json, twin_snapshot};
     let rig = &stack.rig;
-    put_json(&rig.client, &rig.key(9, shoal_proto::Topic::Link), &link_status(9)).await;
-    put_json(&rig.client, &rig.key(9, shoal_proto::Topic::Twin), &twin_snapshot(9, 2.4, 0.5, 0.0)).await;
-    let warn = eventually(Duration::from_secs(10), "fish 9 said to be off the tank", || async {
-        let t = text(client, "#fleet li[data-fish=\"9\"] .warn").await;
-        t.contains("outside the tank").then_some(t)
-    })
+    put_json(
+        &rig.client,
+        &rig.key(9, shoal_proto::Topic::Link),
+        &link_status(9),
+    )
+    .await;
+    put_json(
+        &rig.client,
+        &rig.key(9, shoal_proto::Topic::Twin),
+        &twin_snapshot(9, 2.4, 0.5, 0.0),
+    )
+    .await;
+    let warn = eventually(
+        Duration::from_secs(10),
+        "fish 9 said to be off the tank",
+        || async {
+            let t = text(client, "#fleet li[data-fish=\"9\"] .warn").await;
+            t.contains("outside the tank").then_some(t)
+        },
+    )
     .await;
     if !warn.contains("0.40 m past x = 2") {
         return Err(format!("fish 9's warning does not say where: {warn:?}"));
@@ -792,20 +872,30 @@ async fn run_operator(client: &fantoccini::Client, stack: &mut Stack) -> R {
         }
         let contrast = js(client, CONTRAST_JS).await;
         if contrast.as_array().is_none_or(|a| !a.is_empty()) {
-            return Err(format!("{theme} theme below 4.5:1 (element, ratio): {contrast}"));
+            return Err(format!(
+                "{theme} theme below 4.5:1 (element, ratio): {contrast}"
+            ));
         }
         let png = client.screenshot().await.map_err(|e| e.to_string())?;
-        std::fs::write(artifacts().join(format!("dashboard-{theme}.png")), png).map_err(|e| e.to_string())?;
+        std::fs::write(artifacts().join(format!("dashboard-{theme}.png")), png)
+            .map_err(|e| e.to_string())?;
     }
-    let unreachable = js(client, "return [...document.querySelectorAll('button, input, select, #fleet li[data-fish]')]
-        .filter((e) => e.tabIndex < 0 && !e.hidden).map((e) => e.id || e.outerHTML.slice(0, 40))").await;
+    let unreachable = js(
+        client,
+        "return [...document.querySelectorAll('button, input, select, #fleet li[data-fish]')]
+        .filter((e) => e.tabIndex < 0 && !e.hidden).map((e) => e.id || e.outerHTML.slice(0, 40))",
+    )
+    .await;
     if unreachable.as_array().is_none_or(|a| !a.is_empty()) {
         return Err(format!("not reachable by keyboard: {unreachable}"));
     }
     if js(client, "return fetch('/favicon.svg').then((r) => r.status)").await != json!(200) {
         return Err("no favicon".into());
     }
-    client.set_window_size(390, 844).await.map_err(|e| e.to_string())?;
+    client
+        .set_window_size(390, 844)
+        .await
+        .map_err(|e| e.to_string())?;
     tokio::time::sleep(Duration::from_millis(600)).await;
     let small = js(client, "return [...document.querySelectorAll('body *')]
         .filter((e) => e.offsetParent !== null && [...e.childNodes].some((n) => n.nodeType === 3 && n.textContent.trim()))
@@ -815,26 +905,41 @@ async fn run_operator(client: &fantoccini::Client, stack: &mut Stack) -> R {
         return Err(format!("text under 11 px on a phone: {small}"));
     }
     // The E-STOP is on screen and nothing covers it (the banner once did).
-    let estop = js(client, "const r = document.getElementById('estop').getBoundingClientRect();
+    let estop = js(
+        client,
+        "const r = document.getElementById('estop').getBoundingClientRect();
         const e = document.elementFromPoint(r.x + r.width / 2, r.y + r.height / 2);
-        return r.bottom <= innerHeight && !!e && !!e.closest('#estop')").await;
+        return r.bottom <= innerHeight && !!e && !!e.closest('#estop')",
+    )
+    .await;
     if estop != json!(true) {
         return Err("on a phone the E-STOP is off screen or covered".into());
     }
     let canvases = js(client, "return [...document.querySelectorAll('canvas')]
         .filter((c) => c.offsetParent !== null && Math.abs(c.width - Math.round(c.clientWidth * devicePixelRatio)) > 1).map((c) => c.id)").await;
     if canvases.as_array().is_none_or(|a| !a.is_empty()) {
-        return Err(format!("canvases not drawn at their size on screen (labels shrink): {canvases}"));
+        return Err(format!(
+            "canvases not drawn at their size on screen (labels shrink): {canvases}"
+        ));
     }
     let png = client.screenshot().await.map_err(|e| e.to_string())?;
     std::fs::write(artifacts().join("dashboard-phone.png"), png).map_err(|e| e.to_string())?;
-    client.set_window_size(1400, 1000).await.map_err(|e| e.to_string())?;
+    client
+        .set_window_size(1400, 1000)
+        .await
+        .map_err(|e| e.to_string())?;
 
     // Driving by hand: W held swims fish 1 (one drive mission, renewed in
     // place), released it stops.
     click(client, "#fleet li[data-fish=\"1\"]").await?;
     click(client, "#drive-toggle").await?;
-    if js(client, "return document.getElementById('drive-toggle').getAttribute('aria-pressed')").await != json!("true") {
+    if js(
+        client,
+        "return document.getElementById('drive-toggle').getAttribute('aria-pressed')",
+    )
+    .await
+        != json!("true")
+    {
         return Err("the drive toggle did not switch on".into());
     }
     let before = stack.rig.missions().await.len();
@@ -845,34 +950,64 @@ async fn run_operator(client: &fantoccini::Client, stack: &mut Stack) -> R {
     use fantoccini::actions::{InputSource, KeyAction, KeyActions};
     let hold = KeyActions::new("keyboard".into())
         .then(KeyAction::Down { value: 'w' })
-        .then(KeyAction::Pause { duration: Duration::from_millis(2500) })
+        .then(KeyAction::Pause {
+            duration: Duration::from_millis(2500),
+        })
         .then(KeyAction::Up { value: 'w' });
     let watch = async {
-        wait_fish(stack.rig.fish(1), Duration::from_secs(5), "swimming while W is held", |s| {
-            matches!(s.firmware.gait, Some(Gait::Swim { .. }))
-        })
+        wait_fish(
+            stack.rig.fish(1),
+            Duration::from_secs(5),
+            "swimming while W is held",
+            |s| matches!(s.firmware.gait, Some(Gait::Swim { .. })),
+        )
         .await;
     };
     let (held, ()) = tokio::join!(client.perform_actions(hold), watch);
     held.map_err(|e| format!("hold W: {e}"))?;
     let shown = js(client, "return window.driveSeen").await;
-    let said: Vec<&str> = shown.as_array().into_iter().flatten().filter_map(|v| v.as_str()).collect();
+    let said: Vec<&str> = shown
+        .as_array()
+        .into_iter()
+        .flatten()
+        .filter_map(|v| v.as_str())
+        .collect();
     // (A renewal refused by the fence as the fish nears the far wall may be
     // answered after the release, so "let go" need not be the last word.)
-    if !said.iter().any(|t| t.starts_with("DRIVING Fish 1")) || !said.iter().any(|t| t.starts_with("Not driving (let go)")) {
-        return Err(format!("driving was not shown while W was held, then let go: {said:?}"));
+    if !said.iter().any(|t| t.starts_with("DRIVING Fish 1"))
+        || !said.iter().any(|t| t.starts_with("Not driving (let go)"))
+    {
+        return Err(format!(
+            "driving was not shown while W was held, then let go: {said:?}"
+        ));
     }
-    wait_fish(stack.rig.fish(1), Duration::from_secs(5), "stopped when W is released", |s| {
-        s.firmware.gait == Some(Gait::Stop) && s.firmware.servo_deg.abs() < 0.05
-    })
+    wait_fish(
+        stack.rig.fish(1),
+        Duration::from_secs(5),
+        "stopped when W is released",
+        |s| s.firmware.gait == Some(Gait::Stop) && s.firmware.servo_deg.abs() < 0.05,
+    )
     .await;
-    let new: Vec<_> = stack.rig.missions().await.into_iter().skip(before).collect();
+    let new: Vec<_> = stack
+        .rig
+        .missions()
+        .await
+        .into_iter()
+        .skip(before)
+        .collect();
     let drives = new
         .iter()
-        .filter(|m| matches!(m.request, shoal_proto::messages::MissionRequest::Drive { .. }))
+        .filter(|m| {
+            matches!(
+                m.request,
+                shoal_proto::messages::MissionRequest::Drive { .. }
+            )
+        })
         .count();
     if drives != 1 || !new.iter().all(|m| m.state.is_final()) {
-        return Err(format!("2.5 s of driving should be one drive mission, then a stop: {new:?}"));
+        return Err(format!(
+            "2.5 s of driving should be one drive mission, then a stop: {new:?}"
+        ));
     }
     // The gamepad, as the browser's Gamepad API would give one (headless
     // Chromium has none): the stick up swims, sideways steers, centred stops.
@@ -880,19 +1015,28 @@ async fn run_operator(client: &fantoccini::Client, stack: &mut Stack) -> R {
     click(client, "#fleet li[data-fish=\"2\"]").await?;
     js(client, "window.fakePad = {connected: true, axes: [0, -0.5], buttons: [{pressed: false}]};
         Object.defineProperty(navigator, 'getGamepads', {value: () => [window.fakePad], configurable: true})").await;
-    wait_fish(stack.rig.fish(2), Duration::from_secs(5), "swimming on the stick", |s| {
-        matches!(s.firmware.gait, Some(Gait::Swim { bias_deg, .. }) if bias_deg == 0.0)
-    })
+    wait_fish(
+        stack.rig.fish(2),
+        Duration::from_secs(5),
+        "swimming on the stick",
+        |s| matches!(s.firmware.gait, Some(Gait::Swim { bias_deg, .. }) if bias_deg == 0.0),
+    )
     .await;
     js(client, "window.fakePad.axes = [-0.5, -0.5]").await;
-    wait_fish(stack.rig.fish(2), Duration::from_secs(5), "steering left on the stick", |s| {
-        matches!(s.firmware.gait, Some(Gait::Swim { bias_deg, .. }) if bias_deg > 10.0)
-    })
+    wait_fish(
+        stack.rig.fish(2),
+        Duration::from_secs(5),
+        "steering left on the stick",
+        |s| matches!(s.firmware.gait, Some(Gait::Swim { bias_deg, .. }) if bias_deg > 10.0),
+    )
     .await;
     js(client, "window.fakePad.axes = [0, 0]").await;
-    wait_fish(stack.rig.fish(2), Duration::from_secs(5), "stopped when the stick is let go", |s| {
-        s.firmware.gait == Some(Gait::Stop) && s.firmware.servo_deg.abs() < 0.05
-    })
+    wait_fish(
+        stack.rig.fish(2),
+        Duration::from_secs(5),
+        "stopped when the stick is let go",
+        |s| s.firmware.gait == Some(Gait::Stop) && s.firmware.servo_deg.abs() < 0.05,
+    )
     .await;
     click(client, "#drive-toggle").await?;
 
@@ -912,13 +1056,19 @@ async fn run_operator(client: &fantoccini::Client, stack: &mut Stack) -> R {
     .await;
     js(client, "const r = document.getElementById('replay-time'); r.value = r.max; r.dispatchEvent(new Event('input'))").await;
     let (drawn, missions) = eventually(Duration::from_secs(5), "the replay at its end", || async {
-        let drawn = js(client, "return Number(document.getElementById('replay-tank').dataset.fish || 0)").await;
+        let drawn = js(
+            client,
+            "return Number(document.getElementById('replay-tank').dataset.fish || 0)",
+        )
+        .await;
         let missions = text(client, "#replay-missions").await;
         missions.contains("Drive").then_some((drawn, missions))
     })
     .await;
     if drawn.as_u64().unwrap_or(0) < 2 {
-        return Err(format!("the replay draws {drawn} fish at its end; missions: {missions:?}"));
+        return Err(format!(
+            "the replay draws {drawn} fish at its end; missions: {missions:?}"
+        ));
     }
     if !text(client, "#conn").await.contains("live") {
         return Err("the live view stopped for the replay".into());
@@ -943,12 +1093,17 @@ async fn run_operator(client: &fantoccini::Client, stack: &mut Stack) -> R {
 
     // shoal stopped under the open tab: nothing is shown as live.
     stack.stop_gateway().await;
-    eventually(Duration::from_secs(10), "the page says the data is stale", || async {
-        let conn = text(client, "#conn").await;
-        let bad = count(client, "#fleet li[data-health=bad][data-twin=stale]").await;
-        let warn = text(client, "#fleet li[data-fish=\"1\"] .warn").await;
-        (conn.contains("no live stream") && bad == 3 && warn.contains("no live stream")).then_some(())
-    })
+    eventually(
+        Duration::from_secs(10),
+        "the page says the data is stale",
+        || async {
+            let conn = text(client, "#conn").await;
+            let bad = count(client, "#fleet li[data-health=bad][data-twin=stale]").await;
+            let warn = text(client, "#fleet li[data-fish=\"1\"] .warn").await;
+            (conn.contains("no live stream") && bad == 3 && warn.contains("no live stream"))
+                .then_some(())
+        },
+    )
     .await;
     let png = client.screenshot().await.map_err(|e| e.to_string())?;
     std::fs::write(artifacts().join("dashboard-stale.png"), png).map_err(|e| e.to_string())?;

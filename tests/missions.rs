@@ -544,9 +544,15 @@ mod closed_loop {
         let status = rig.subscribe(1, Topic::Mission).await;
         let drive = |bias: f64| json!({"kind": "drive", "frequency_hz": 2.0, "amplitude_deg": 30.0, "bias_deg": bias});
 
-        let first = rig.submit(&[1], drive(0.0)).await.expect("a drive from the start pose fits");
+        let first = rig
+            .submit(&[1], drive(0.0))
+            .await
+            .expect("a drive from the start pose fits");
         let id = first[0].id.clone();
-        wait_fish(rig.fish(1), 3 * SECOND, "swimming", |s| s.firmware.servo_deg.abs() > 5.0).await;
+        wait_fish(rig.fish(1), 3 * SECOND, "swimming", |s| {
+            s.firmware.servo_deg.abs() > 5.0
+        })
+        .await;
         let mut renewals = 0;
         for i in 0..10 {
             tokio::time::sleep(Duration::from_millis(200)).await;
@@ -565,7 +571,8 @@ mod closed_loop {
         .await;
         // Let go: no more renewals. The lease (0.5 s) runs out and the fish stops.
         let let_go = Instant::now();
-        let done = wait_for::<Mission>(&status, 5 * SECOND, |m| m.id == id && m.state.is_final()).await;
+        let done =
+            wait_for::<Mission>(&status, 5 * SECOND, |m| m.id == id && m.state.is_final()).await;
         assert_eq!(done.state, MissionState::Succeeded, "{done:?}");
         wait_fish(rig.fish(1), 3 * SECOND, "stopped", |s| {
             s.firmware.gait == Some(shoal_proto::Gait::Stop) && s.firmware.servo_deg.abs() < 0.05

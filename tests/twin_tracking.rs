@@ -421,7 +421,10 @@ async fn when_telemetry_stops_the_twin_predicts_and_resyncs_without_a_jump() {
 /// be no bigger than the divergence 2 s of silence allows. (A loaded CI
 /// machine found this: a 5 cm correction in 40 ms.)
 fn reacquired(a: &TwinSnapshot, b: &TwinSnapshot, jump: f64) -> bool {
-    let lost = a.estimate.as_ref().is_some_and(|e| e.sd_x_m.max(e.sd_y_m) > 0.1);
+    let lost = a
+        .estimate
+        .as_ref()
+        .is_some_and(|e| e.sd_x_m.max(e.sd_y_m) > 0.1);
     // While lost and not yet corrected, the twin moves as it swims.
     let dt = (b.t_s - a.t_s).abs();
     if !lost || jump <= V_MAX_M_S * dt + 0.01 {
@@ -429,7 +432,10 @@ fn reacquired(a: &TwinSnapshot, b: &TwinSnapshot, jump: f64) -> bool {
     }
     println!("the estimator reacquired the fish: a {jump:.4} m correction");
     assert!(
-        jump < 0.15 && b.estimate.as_ref().is_some_and(|e| e.sd_x_m.max(e.sd_y_m) < 0.01),
+        jump < 0.15
+            && b.estimate
+                .as_ref()
+                .is_some_and(|e| e.sd_x_m.max(e.sd_y_m) < 0.01),
         "a reacquiring step of {jump} m that did not settle on the camera: {a:?} -> {b:?}"
     );
     true

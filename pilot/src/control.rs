@@ -636,7 +636,11 @@ mod tests {
         let mut c = Controller::new(drive(2.0, 0.0), ControlParams::default());
         assert!(c.is_drive());
         assert_eq!(c.timeout_s(), None);
-        let pose = Some(Pose { x_m: 1.0, y_m: 0.5, heading_deg: 0.0 });
+        let pose = Some(Pose {
+            x_m: 1.0,
+            y_m: 0.5,
+            heading_deg: 0.0,
+        });
         assert_eq!(c.step(0.0, pose), Step::Run(None));
         // Renewed every 0.2 s for 3 s: it runs on; the same parameters send nothing new.
         for i in 1..15 {
@@ -648,12 +652,19 @@ mod tests {
         let steer = c.renew(drive(2.0, 15.0), 3.0);
         assert_eq!(
             steer,
-            Some(Gait::Swim { frequency_hz: 2.0, amplitude_deg: 30.0, bias_deg: 15.0 })
+            Some(Gait::Swim {
+                frequency_hz: 2.0,
+                amplitude_deg: 30.0,
+                bias_deg: 15.0
+            })
         );
         assert_eq!(c.step(3.1, pose), Step::Run(None));
         // Let go: the lease runs out and the fish stops.
         assert_eq!(c.step(3.0 + DRIVE_LEASE_S - 0.01, pose), Step::Run(None));
-        assert_eq!(c.step(3.0 + DRIVE_LEASE_S + 0.01, pose), Step::Done(Gait::Stop));
+        assert_eq!(
+            c.step(3.0 + DRIVE_LEASE_S + 0.01, pose),
+            Step::Done(Gait::Stop)
+        );
     }
 
     #[test]
@@ -675,11 +686,18 @@ mod tests {
 
     #[test]
     fn a_drive_flown_ahead_is_its_lease_then_the_coast() {
-        let start = Pose { x_m: 1.0, y_m: 0.5, heading_deg: 0.0 };
+        let start = Pose {
+            x_m: 1.0,
+            y_m: 0.5,
+            heading_deg: 0.0,
+        };
         let (end, _, t) = fly(drive(2.0, 0.0), start, 10.0);
         assert_eq!(end, Step::Done(Gait::Stop));
         // The lease, to within a control tick.
-        assert!((DRIVE_LEASE_S..DRIVE_LEASE_S + 0.1).contains(&t), "ended at {t} s");
+        assert!(
+            (DRIVE_LEASE_S..DRIVE_LEASE_S + 0.1).contains(&t),
+            "ended at {t} s"
+        );
     }
 
     #[test]

@@ -217,7 +217,10 @@ pub fn judge(
             let (advice, instead) = advice(start, request, tank, setup).unzip();
             (
                 FenceVerdict::Refused {
-                    reason: format!("driving on this way does not fit: {}; steer away or let go", near(&hit)),
+                    reason: format!(
+                        "driving on this way does not fit: {}; steer away or let go",
+                        near(&hit)
+                    ),
                     advice,
                     instead,
                 },

@@ -691,4 +691,3 @@ pub struct Timeline {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub cut: Option<String>,
 }
-

@@ -978,13 +978,20 @@ pub async fn download_log(
         timeout,
     )
     .await?;
-    let files: Vec<shoal_proto::messages::LogFile> = serde_json::from_slice(&listed)
-        .map_err(|e| Problem::new(StatusCode::BAD_GATEWAY, format!("the recorder's list is not a list of logs: {e}")))?;
+    let files: Vec<shoal_proto::messages::LogFile> =
+        serde_json::from_slice(&listed).map_err(|e| {
+            Problem::new(
+                StatusCode::BAD_GATEWAY,
+                format!("the recorder's list is not a list of logs: {e}"),
+            )
+        })?;
     let Some(file) = files.into_iter().find(|f| f.name == name) else {
         let shown: String = name.chars().take(80).collect();
-        return Err(Problem::not_found(format!("there is no log {shown:?}: GET /api/logs lists them"))
-            .field("name")
-            .value(shown));
+        return Err(Problem::not_found(format!(
+            "there is no log {shown:?}: GET /api/logs lists them"
+        ))
+        .field("name")
+        .value(shown));
     };
     let size = file.bytes;
     let session = inner.session.clone();
@@ -1021,7 +1028,10 @@ pub async fn download_log(
         .status(StatusCode::OK)
         .header(header::CONTENT_TYPE, "application/octet-stream")
         .header(header::CONTENT_LENGTH, size)
-        .header(header::CONTENT_DISPOSITION, format!("attachment; filename=\"{name}\""))
+        .header(
+            header::CONTENT_DISPOSITION,
+            format!("attachment; filename=\"{name}\""),
+        )
         .body(Body::from_stream(chunks))
         .map_err(|e| Problem::new(StatusCode::INTERNAL_SERVER_ERROR, e.to_string()))
 }

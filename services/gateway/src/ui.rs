@@ -8,7 +8,11 @@ use axum::response::{IntoResponse, Response};
 /// is a set of ES modules (app.js imports the others), so each is served at
 /// its own path.
 pub const FILES: &[(&str, &str, &str)] = &[
-    ("/index.html", include_str!("../../../web-ui/index.html"), HTML),
+    (
+        "/index.html",
+        include_str!("../../../web-ui/index.html"),
+        HTML,
+    ),
     ("/style.css", include_str!("../../../web-ui/style.css"), CSS),
     ("/app.js", include_str!("../../../web-ui/app.js"), JS),
     ("/api.js", include_str!("../../../web-ui/api.js"), JS),
@@ -20,7 +24,11 @@ pub const FILES: &[(&str, &str, &str)] = &[
     ("/drive.js", include_str!("../../../web-ui/drive.js"), JS),
     ("/events.js", include_str!("../../../web-ui/events.js"), JS),
     ("/draw.js", include_str!("../../../web-ui/draw.js"), JS),
-    ("/favicon.svg", include_str!("../../../web-ui/favicon.svg"), SVG),
+    (
+        "/favicon.svg",
+        include_str!("../../../web-ui/favicon.svg"),
+        SVG,
+    ),
 ];
 
 const HTML: &str = "text/html; charset=utf-8";
@@ -54,7 +62,8 @@ fn file(body: &'static str, content_type: &'static str) -> Response {
 
 /// The routes of the dashboard's files, `/` being the page.
 pub fn routes<S: Clone + Send + Sync + 'static>() -> axum::Router<S> {
-    let mut router = axum::Router::new().route("/", axum::routing::get(|| async { page("/index.html") }));
+    let mut router =
+        axum::Router::new().route("/", axum::routing::get(|| async { page("/index.html") }));
     for &(path, _, _) in FILES {
         router = router.route(path, axum::routing::get(move || async move { page(path) }));
     }

@@ -17,7 +17,8 @@ use std::time::UNIX_EPOCH;
 
 use serde::Deserialize;
 use shoal_proto::messages::{
-    LogFile, Mission, ObservedPose, Timeline, TimelineMission, TimelinePose, TimelineTwin, TwinSnapshot,
+    LogFile, Mission, ObservedPose, Timeline, TimelineMission, TimelinePose, TimelineTwin,
+    TwinSnapshot,
 };
 use shoal_proto::{Keys, Topic};
 
@@ -54,7 +55,11 @@ pub fn list(dir: &Path) -> std::io::Result<Vec<LogFile>> {
             modified_s,
         });
     }
-    files.sort_by(|a, b| b.modified_s.total_cmp(&a.modified_s).then(a.name.cmp(&b.name)));
+    files.sort_by(|a, b| {
+        b.modified_s
+            .total_cmp(&a.modified_s)
+            .then(a.name.cmp(&b.name))
+    });
     Ok(files)
 }
 
@@ -75,7 +80,9 @@ pub fn resolve(dir: &Path, name: &str) -> Result<PathBuf, TimelineError> {
     let plain = !name.is_empty()
         && name.ends_with(".mcap")
         && !name.starts_with('.')
-        && name.chars().all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c));
+        && name
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || "-_.".contains(c));
     if !plain {
         return Err(TimelineError::BadName(name.chars().take(80).collect()));
     }
@@ -181,13 +188,18 @@ pub(crate) async fn answer(
             };
             let dir = dir.clone();
             let keys = keys.clone();
-            let payload = query.payload().map(|p| p.to_bytes().to_vec()).unwrap_or_default();
+            let payload = query
+                .payload()
+                .map(|p| p.to_bytes().to_vec())
+                .unwrap_or_default();
             let answer = tokio::task::spawn_blocking(move || match ask {
                 Ask::Timeline => timeline_answer(&dir, &keys, &payload),
                 Ask::Bytes => bytes_answer(&dir, &payload),
                 Ask::List => list(&dir)
                     .map_err(|e| refusal(500, format!("cannot list {}: {e}", dir.display())))
-                    .and_then(|files| serde_json::to_vec(&files).map_err(|e| refusal(500, e.to_string()))),
+                    .and_then(|files| {
+                        serde_json::to_vec(&files).map_err(|e| refusal(500, e.to_string()))
+                    }),
             })
             .await
             .unwrap_or_else(|e| Err(refusal(500, format!("reading the log failed: {e}"))));
@@ -228,7 +240,10 @@ fn bytes_answer(dir: &Path, payload: &[u8]) -> Result<Vec<u8>, Vec<u8>> {
         len: u64,
     }
     let ask: Ask = serde_json::from_slice(payload).map_err(|e| {
-        refusal(400, format!("a log bytes query is {{\"name\", \"offset\", \"len\"}}: {e}"))
+        refusal(
+            400,
+            format!("a log bytes query is {{\"name\", \"offset\", \"len\"}}: {e}"),
+        )
     })?;
     let path = resolve_asked(dir, &ask.name)?;
     let read = || -> std::io::Result<Vec<u8>> {
@@ -249,7 +264,10 @@ fn timeline_answer(dir: &Path, keys: &Keys, payload: &[u8]) -> Result<Vec<u8>, V
         name: String,
     }
     let ask: Ask = serde_json::from_slice(payload).map_err(|e| {
-        refusal(400, format!("a timeline query is {{\"name\": \"<file>.mcap\"}}: {e}"))
+        refusal(
+            400,
+            format!("a timeline query is {{\"name\": \"<file>.mcap\"}}: {e}"),
+        )
     })?;
     let path = resolve_asked(dir, &ask.name)?;
     let t = timeline(&path, keys).map_err(|e| refusal(422, e.to_string()))?;
@@ -307,16 +325,30 @@ mod tests {
     fn log(dir: &Path, finish: bool) -> PathBuf {
         let path = dir.join("shoal-test-0.mcap");
         let file = std::io::BufWriter::new(std::fs::File::create(&path).unwrap());
-        let mut w = mcap::WriteOptions::new().chunk_size(Some(4096)).create(file).unwrap();
+        let mut w = mcap::WriteOptions::new()
+            .chunk_size(Some(4096))
+            .create(file)
+            .unwrap();
         let meta = std::collections::BTreeMap::new();
-        let twin_ch = w.add_channel(0, "shoal/fish/1/twin", "json", &meta).unwrap();
-        let mission_ch = w.add_channel(0, "shoal/fish/1/mission", "json", &meta).unwrap();
-        let other = w.add_channel(0, "shoal/fish/1/servo", "json", &meta).unwrap();
+        let twin_ch = w
+            .add_channel(0, "shoal/fish/1/twin", "json", &meta)
+            .unwrap();
+        let mission_ch = w
+            .add_channel(0, "shoal/fish/1/mission", "json", &meta)
+            .unwrap();
+        let other = w
+            .add_channel(0, "shoal/fish/1/servo", "json", &meta)
+            .unwrap();
         let t0 = 1_800_000_000_000_000_000u64;
         let mut seq = 0;
         let mut put = |w: &mut mcap::Writer<_>, ch, t: u64, data: &[u8]| {
             seq += 1;
-            let h = MessageHeader { channel_id: ch, sequence: seq, log_time: t, publish_time: t };
+            let h = MessageHeader {
+                channel_id: ch,
+                sequence: seq,
+                log_time: t,
+                publish_time: t,
+            };
             w.write_to_known_channel(&h, data).unwrap();
         };
         let mut mission = Mission {
@@ -332,11 +364,25 @@ mod tests {
         };
         for i in 0..100u64 {
             let t = t0 + i * 20_000_000;
-            put(&mut w, twin_ch, t, &serde_json::to_vec(&twin(1, 0.3 + 0.002 * i as f64)).unwrap());
+            put(
+                &mut w,
+                twin_ch,
+                t,
+                &serde_json::to_vec(&twin(1, 0.3 + 0.002 * i as f64)).unwrap(),
+            );
             put(&mut w, other, t, b"{}");
             if i == 0 || i == 10 || i == 90 {
-                mission.state = match i { 0 => MissionState::Queued, 10 => MissionState::Running, _ => MissionState::Succeeded };
-                put(&mut w, mission_ch, t, &serde_json::to_vec(&mission).unwrap());
+                mission.state = match i {
+                    0 => MissionState::Queued,
+                    10 => MissionState::Running,
+                    _ => MissionState::Succeeded,
+                };
+                put(
+                    &mut w,
+                    mission_ch,
+                    t,
+                    &serde_json::to_vec(&mission).unwrap(),
+                );
             }
         }
         if finish {
@@ -358,10 +404,19 @@ mod tests {
         assert!((t.end_s - t.start_s - 1.98).abs() < 1e-6);
         let track = &t.twin[&1];
         assert_eq!(track.len(), 20, "2 s at 10 Hz");
-        assert!(track.windows(2).all(|w| w[1].t_s - w[0].t_s >= TIMELINE_STEP_S - STEP_SLACK_S));
+        assert!(track
+            .windows(2)
+            .all(|w| w[1].t_s - w[0].t_s >= TIMELINE_STEP_S - STEP_SLACK_S));
         assert_eq!(track[0].midline_m.len(), 2);
         let states: Vec<_> = t.missions.iter().map(|m| m.mission.state).collect();
-        assert_eq!(states, [MissionState::Queued, MissionState::Running, MissionState::Succeeded]);
+        assert_eq!(
+            states,
+            [
+                MissionState::Queued,
+                MissionState::Running,
+                MissionState::Succeeded
+            ]
+        );
         assert!(t.cut.is_none());
     }
 
@@ -379,10 +434,23 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         log(dir.path(), true);
         assert!(resolve(dir.path(), "shoal-test-0.mcap").is_ok());
-        for bad in ["../shoal-test-0.mcap", "a/b.mcap", "/etc/passwd", "x.txt", ".mcap", ""] {
-            assert!(matches!(resolve(dir.path(), bad), Err(TimelineError::BadName(_))), "{bad}");
+        for bad in [
+            "../shoal-test-0.mcap",
+            "a/b.mcap",
+            "/etc/passwd",
+            "x.txt",
+            ".mcap",
+            "",
+        ] {
+            assert!(
+                matches!(resolve(dir.path(), bad), Err(TimelineError::BadName(_))),
+                "{bad}"
+            );
         }
-        assert!(matches!(resolve(dir.path(), "other.mcap"), Err(TimelineError::NotFound(_))));
+        assert!(matches!(
+            resolve(dir.path(), "other.mcap"),
+            Err(TimelineError::NotFound(_))
+        ));
         let files = list(dir.path()).unwrap();
         assert_eq!(files.len(), 1);
         assert_eq!(files[0].name, "shoal-test-0.mcap");
