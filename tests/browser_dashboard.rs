@@ -512,19 +512,11 @@ async fn run_dashboard(client: &fantoccini::Client, rig: &Rig, base: &str) -> R 
     // before the e-stop must not bring a swim back: the CI run saw that).
     for i in 1..=3u8 {
         let css = format!("#fleet li[data-fish=\"{i}\"] .mission");
-        let deadline = Instant::now() + Duration::from_secs(5);
-        loop {
-            let last = text(client, &css).await;
-            if last == "no mission" {
-                break;
-            }
-            if Instant::now() > deadline {
-                return Err(format!(
-                    "fish {i} still shows a mission after the e-stop: {last:?}"
-                ));
-            }
-            tokio::time::sleep(Duration::from_millis(100)).await;
-        }
+        let what = format!("fish {i}'s entry shows no mission after the e-stop");
+        eventually(Duration::from_secs(5), &what, || async {
+            (text(client, &css).await == "no mission").then_some(())
+        })
+        .await;
     }
     // The e-stop latches: the page says so until the operator resets it.
     let latch_hidden = || async {
@@ -896,7 +888,17 @@ async fn run_operator(client: &fantoccini::Client, stack: &mut Stack) -> R {
         .set_window_size(390, 844)
         .await
         .map_err(|e| e.to_string())?;
-    tokio::time::sleep(Duration::from_millis(600)).await;
+    // Laid out for the phone, every canvas redrawn at its new size.
+    eventually(Duration::from_secs(5), "the page laid out for a phone", || async {
+        let narrow = js(
+            client,
+            "return innerWidth <= 400 && [...document.querySelectorAll('canvas')].every((c) =>
+                c.offsetParent === null || Math.abs(c.width - Math.round(c.clientWidth * devicePixelRatio)) <= 1)",
+        )
+        .await;
+        (narrow == json!(true)).then_some(())
+    })
+    .await;
     let small = js(client, "return [...document.querySelectorAll('body *')]
         .filter((e) => e.offsetParent !== null && [...e.childNodes].some((n) => n.nodeType === 3 && n.textContent.trim()))
         .filter((e) => parseFloat(getComputedStyle(e).fontSize) < 11)
