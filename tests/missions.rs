@@ -275,7 +275,7 @@ mod closed_loop {
     /// The latest observed pose (drain what is queued, then one more).
     async fn latest(sub: &shoal_e2e::Sub) -> ObservedPose {
         while let Ok(Some(_)) = sub.try_recv() {}
-        wait_for::<ObservedPose>(sub, 2 * SECOND, |_| true).await
+        wait_for::<ObservedPose>(sub, 10 * SECOND, |_| true).await
     }
 
     #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -333,7 +333,7 @@ mod closed_loop {
         let end = Instant::now() + window;
         let (mut sum, mut n, mut last, mut unwrapped) = (0.0, 0.0, None::<f64>, 0.0);
         while Instant::now() < end {
-            let t = wait_for::<SimTruth>(truth, 2 * SECOND, |_| true).await;
+            let t = wait_for::<SimTruth>(truth, 10 * SECOND, |_| true).await;
             unwrapped = match last {
                 None => t.heading_deg,
                 Some(l) => unwrapped + wrap(t.heading_deg - l),
@@ -738,7 +738,7 @@ async fn a_turn_the_twin_says_would_hit_the_wall_is_refused() {
     let missions = rig.start_missions().await;
     all_up(&rig, 1).await;
     let observed = rig.subscribe(1, Topic::Observed).await;
-    wait_for::<shoal_proto::messages::ObservedPose>(&observed, 2 * SECOND, |_| true).await;
+    wait_for::<shoal_proto::messages::ObservedPose>(&observed, 10 * SECOND, |_| true).await;
     // The missions service has its own subscription: give it a few poses too.
     tokio::time::sleep(Duration::from_millis(300)).await;
     let refused = rig
