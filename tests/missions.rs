@@ -268,6 +268,12 @@ mod closed_loop {
     use shoal_proto::messages::ObservedPose;
     use shoal_twin_service::TwinConfig;
 
+    /// The closed-loop tests run one at a time: each flies a real-time fish
+    /// in closed loop through the whole stack, and several at once on a
+    /// loaded two-core machine starved the sims (a fish not under way in
+    /// 10 s was seen in CI).
+    static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
     fn wrap(a: f64) -> f64 {
         (a + 180.0).rem_euclid(360.0) - 180.0
     }
@@ -280,6 +286,7 @@ mod closed_loop {
 
     #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
     async fn a_90_degree_turn_ends_within_10_degrees_on_the_observed_heading() {
+        let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
         // A left turn carries the fish ~0.5 m forward and ~0.8 m to its left
         // (each beat and restore is also a power stroke; see the README's limits):
         // start near the top-left wall heading down, so the turn ends mid-tank.
@@ -352,6 +359,7 @@ mod closed_loop {
     /// the moving twin first).
     #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
     async fn a_turn_asked_mid_swim_ends_within_10_degrees_of_the_way_the_fish_was_going() {
+        let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
         // A 4 m x 2 m pool (sim, twin and fence alike): what is tested is the
         // turn from motion, not the walls of the paper's small tank.
         let tank = shoal_proto::Tank {
@@ -430,6 +438,7 @@ mod closed_loop {
     /// fail it for starting in the margin.
     #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
     async fn a_fish_in_the_margin_facing_the_wall_is_brought_back_to_the_middle() {
+        let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
         let nose = shoal_twin::FishParams::default().head_length_m();
         let physics = shoal_sim::PhysicsConfig {
             start_x_m: 2.0 - nose - 0.015,
@@ -493,6 +502,7 @@ mod closed_loop {
 
     #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
     async fn goto_brings_the_fish_to_a_tank_point() {
+        let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
         let rig = Rig::start_tracked(1, ChannelConfig::default(), shoal_e2e::timing()).await;
         let twin = TwinService::start(TwinConfig::default(), rig.client.clone());
         let missions = rig.start_missions().await;
@@ -535,6 +545,7 @@ mod closed_loop {
     /// tab closed) the missions service stops the fish by itself.
     #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
     async fn a_drive_swims_while_renewed_and_stops_when_let_go() {
+        let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
         let rig = Rig::start_tracked(1, ChannelConfig::default(), shoal_e2e::timing()).await;
         let twin = TwinService::start(TwinConfig::default(), rig.client.clone());
         let missions = rig.start_missions().await;
