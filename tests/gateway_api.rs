@@ -245,6 +245,7 @@ impl Harness {
             y_m: 0.49,
             heading_deg: 88.0,
             source: "overhead-camera".into(),
+            quality: None,
         };
         put_json(
             &self.feeder,

@@ -78,6 +78,7 @@ async fn publish_the_other_types(s: &Session, id: FishId) {
         y_m: 0.3,
         heading_deg: -170.0,
         source: "test".into(),
+        quality: None,
     };
     put_json(s, &keys.fish(id, Topic::Observed), &observed).await;
     let residual = TwinResidual {

@@ -17,6 +17,6 @@ pub mod control;
 pub mod fence;
 pub mod predict;
 
-pub use control::{ControlParams, Controller, Pose, Step};
+pub use control::{ControlParams, Controller, MeanHeading, Pose, Step};
 pub use fence::judge;
 pub use predict::{fly, Flight, FlightSetup, FlightStart};

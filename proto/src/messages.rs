@@ -247,6 +247,11 @@ pub struct ObservedPose {
     pub heading_deg: f64,
     /// Which tracker saw it.
     pub source: String,
+    /// How sure the tracker is of this pose, 0..1 (`shoal track`: how well
+    /// the markers matched what it expects of them); absent from trackers
+    /// that do not say.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub quality: Option<f64>,
 }
 
 /// `shoal/fish/{id}/sim/truth`: where a simulated fish really is (its physics),

@@ -124,6 +124,7 @@ impl Camera {
                 y_m,
                 heading_deg,
                 source: "sim-overhead-camera".into(),
+                quality: None,
             };
             if let Ok(json) = serde_json::to_vec(&pose) {
                 if let Err(e) = p.put(json).await {

@@ -844,6 +844,7 @@ mod tests {
             y_m,
             heading_deg,
             source: "camera".into(),
+            quality: None,
         }
     }
 
