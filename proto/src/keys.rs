@@ -180,6 +180,11 @@ impl Keys {
         (self.twin_placed(id) == key).then_some(id)
     }
 
+    /// `{root}/tracker/status`: which fish `shoal track` sees, once a second.
+    pub fn tracker_status(&self) -> String {
+        format!("{}/tracker/status", self.root)
+    }
+
     /// `{root}/fish/{id}/sim/truth`: a simulated fish's true pose, without the
     /// camera's noise (`SimTruth`), to score the twin against; a real tank has none.
     pub fn sim_truth(&self, id: FishId) -> String {

@@ -118,6 +118,33 @@ impl Rig {
         physics: Option<shoal_sim::PhysicsConfig>,
         alter: impl FnOnce(&mut Vec<FishLinkConfig>),
     ) -> Rig {
+        Self::build_filmed(n, channel, timing, physics, None, alter).await
+    }
+
+    /// As [`Rig::start_tracked`], but one overhead camera films the fish
+    /// into `camera.path` (`shoal sim --camera`): the fish publish only
+    /// `sim/truth`, and `observed` is up to a tracker reading the frames.
+    pub async fn start_filmed(
+        n: u8,
+        channel: ChannelConfig,
+        timing: LinkTiming,
+        physics: shoal_sim::PhysicsConfig,
+        camera: shoal_sim::world_camera::WorldCameraConfig,
+    ) -> Rig {
+        Self::build_filmed(n, channel, timing, Some(physics), Some(camera), |_| {}).await
+    }
+
+    async fn build_filmed(
+        n: u8,
+        channel: ChannelConfig,
+        timing: LinkTiming,
+        physics: Option<shoal_sim::PhysicsConfig>,
+        camera: Option<shoal_sim::world_camera::WorldCameraConfig>,
+        alter: impl FnOnce(&mut Vec<FishLinkConfig>),
+    ) -> Rig {
+        let scene = camera
+            .as_ref()
+            .map(|_| shoal_sim::world_camera::Scene::default());
         init_logs();
         let dir = tempfile::tempdir().expect("temp dir");
         let sim_stop = CancellationToken::new();
@@ -142,10 +169,16 @@ impl Rig {
                     let tracker = shoal_sim::Tracker {
                         session: bridge_session.clone(),
                         keys: Keys::default(),
+                        scene: scene.clone(),
                     };
+                    // Fish side by side along y, as `shoal sim` starts them.
+                    let mut physics = physics.clone();
+                    if scene.is_some() {
+                        physics.start_y_m = f64::from(i) / (f64::from(n) + 1.0);
+                    }
                     shoal_sim::fish::spawn_with_tracker(
                         cfg,
-                        physics.clone(),
+                        physics,
                         Some(tracker),
                         sim_stop.child_token(),
                     )
@@ -160,6 +193,10 @@ impl Rig {
             });
         }
         alter(&mut links);
+        if let (Some(c), Some(scene)) = (camera, &scene) {
+            shoal_sim::world_camera::spawn(c, scene.clone(), sim_stop.clone())
+                .expect("camera thread");
+        }
         let mut rig = Rig {
             kind: FishKind::Rust,
             fish,
@@ -655,6 +692,7 @@ impl Rig {
             let tracker = shoal_sim::Tracker {
                 session: bridge_session.clone(),
                 keys: Keys::default(),
+                scene: None,
             };
             let handle = shoal_sim::emulated::spawn(
                 cfg,

@@ -114,6 +114,7 @@ pub async fn fleet(
             let tracker = Tracker {
                 session: session.clone(),
                 keys: keys.clone(),
+                scene: None,
             };
             fish.push(shoal_sim::fish::spawn_with_tracker(
                 cfg,

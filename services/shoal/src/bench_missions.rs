@@ -206,6 +206,7 @@ pub async fn missions(campaign: Campaign, shutdown: CancellationToken) -> anyhow
         firmware: FirmwareConfig::default(),
         emulator: None,
         tank,
+        camera: None,
         seed,
     };
     let fish = shoal_sim::start(&sim, Some(&session), &stop).await?;

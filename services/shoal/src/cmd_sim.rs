@@ -71,6 +71,18 @@ pub struct SimArgs {
     /// window; mode 0600, they hold the key) [default: the port directory].
     #[arg(long, value_name = "DIR", requires = "firmware")]
     pub state_dir: Option<PathBuf>,
+    /// Film the tank with one overhead camera into this YUV4MPEG2 file or
+    /// FIFO (`mkfifo` it first) for `shoal track`, instead of each fish
+    /// publishing its own noisy `observed`.
+    #[arg(long, value_name = "PATH")]
+    pub camera: Option<PathBuf>,
+    /// The camera's frame rate.
+    #[arg(long, default_value_t = 25, requires = "camera")]
+    pub camera_rate_hz: u32,
+    /// Write the camera's calibration points (the tank's corners, mid-edges
+    /// and middle, where this camera sees them) for `shoal track --calibration`.
+    #[arg(long, value_name = "FILE", requires = "camera")]
+    pub camera_calibration: Option<PathBuf>,
     /// Where the fish's overhead-camera trackers publish `observed`.
     #[command(flatten)]
     pub zenoh: ZenohArgs,
@@ -176,6 +188,31 @@ pub async fn run(args: SimArgs, shutdown: CancellationToken) -> anyhow::Result<(
         firmware: FirmwareConfig::default(),
         emulator,
         tank,
+        camera: match &args.camera {
+            None => None,
+            Some(path) => {
+                if !(1..=120).contains(&args.camera_rate_hz) {
+                    bail!(
+                        "--camera-rate-hz {} is out of range: 1..=120",
+                        args.camera_rate_hz
+                    );
+                }
+                let tank_m = [tank.length_m, tank.width_m];
+                let camera = shoal_sim::world_camera::mounted(tank_m);
+                if let Some(out) = &args.camera_calibration {
+                    let cal = shoal_track::Calibration::of_model(&camera, tank_m);
+                    std::fs::write(out, cal.to_toml())
+                        .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", out.display()))?;
+                }
+                Some(shoal_sim::world_camera::WorldCameraConfig {
+                    path: path.clone(),
+                    rate_hz: args.camera_rate_hz,
+                    camera,
+                    tank_m,
+                    seed: args.seed.unwrap_or(1),
+                })
+            }
+        },
         seed: args.seed.unwrap_or_else(rand_seed),
     };
     println!("fleet file {} (mode 0600)", args.fleet_file.display());

@@ -150,6 +150,7 @@ pub async fn run(args: UpArgs, shutdown: CancellationToken) -> anyhow::Result<()
         emulator,
         // The simulated world's walls are the missions service's tank.
         tank,
+        camera: None,
         seed: 1,
     };
     let fish = shoal_sim::start(&sim, Some(&session), &shutdown).await?;

@@ -16,6 +16,7 @@ mod cmd_record;
 mod cmd_replay;
 mod cmd_router;
 mod cmd_sim;
+mod cmd_track;
 mod cmd_twin;
 mod cmd_up;
 mod config;
@@ -63,6 +64,8 @@ enum Command {
     Bench(cmd_bench::BenchArgs),
     /// Record everything under the key root into MCAP files.
     Record(cmd_record::RecordArgs),
+    /// The overhead camera's frames (YUV4MPEG2) to `observed` poses.
+    Track(cmd_track::TrackArgs),
     /// Inspect or repair MCAP logs (JSON on the last line of `info`).
     Log(cmd_log::LogArgs),
     /// Republish MCAP logs on Zenoh with their original timing; re-run the twin.
@@ -168,6 +171,7 @@ async fn run_command(command: Command, shutdown: CancellationToken) -> anyhow::R
             Command::Gateway(args) => cmd_gateway::run(args, shutdown).await,
             Command::Bench(args) => cmd_bench::run(args, shutdown).await,
             Command::Record(args) => cmd_record::run(args, shutdown).await,
+            Command::Track(args) => cmd_track::run(args, shutdown).await,
             Command::Replay(args) => cmd_replay::run(args, shutdown).await,
             Command::Model(_) | Command::Fleet(_) | Command::Log(_) | Command::Calibrate(_) => {
                 unreachable!("run without a runtime")

@@ -16,6 +16,8 @@ use shoal_proto::FishId;
 /// camera's frame clock.
 pub(crate) struct Camera {
     id: FishId,
+    /// The world's camera films this fish instead (see [`crate::world_camera`]).
+    scene: Option<crate::world_camera::Scene>,
     observed: Option<Publisher<'static>>,
     truth: Option<Publisher<'static>>,
     frames: Option<tokio::time::Interval>,
@@ -36,22 +38,27 @@ impl Camera {
         let Some(t) = tracker else {
             return Camera {
                 id,
+                scene: None,
                 observed: None,
                 truth: None,
                 frames: None,
             };
         };
-        let observed = match t
-            .session
-            .declare_publisher(t.keys.fish(id, shoal_proto::Topic::Observed))
-            .encoding(zenoh::bytes::Encoding::APPLICATION_JSON)
-            .await
-        {
-            Ok(p) => Some(p),
-            Err(e) => {
-                tracing::error!(fish = %id, "tracker cannot publish: {e}");
-                None
-            }
+        let observed = match t.scene {
+            // Filmed by the world's camera: `shoal track` publishes `observed`.
+            Some(_) => None,
+            None => match t
+                .session
+                .declare_publisher(t.keys.fish(id, shoal_proto::Topic::Observed))
+                .encoding(zenoh::bytes::Encoding::APPLICATION_JSON)
+                .await
+            {
+                Ok(p) => Some(p),
+                Err(e) => {
+                    tracing::error!(fish = %id, "tracker cannot publish: {e}");
+                    None
+                }
+            },
         };
         let truth = match t
             .session
@@ -65,7 +72,7 @@ impl Camera {
                 None
             }
         };
-        let frames = observed.as_ref().map(|_| {
+        let frames = (observed.is_some() || truth.is_some()).then(|| {
             let rate = rate_hz.clamp(0.1, 1000.0);
             let mut t = tokio::time::interval(Duration::from_secs_f64(1.0 / rate));
             t.set_missed_tick_behavior(MissedTickBehavior::Skip);
@@ -73,9 +80,17 @@ impl Camera {
         });
         Camera {
             id,
+            scene: t.scene.clone(),
             observed,
             truth,
             frames,
+        }
+    }
+
+    /// After a physics step: leave the fish's body for the world's camera.
+    pub(crate) fn sample(&self, physics: &Physics) {
+        if let Some(scene) = &self.scene {
+            scene.sample(self.id, physics);
         }
     }
 

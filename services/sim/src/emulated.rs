@@ -715,6 +715,7 @@ async fn run(
                             }
                         }
                     });
+                    camera.sample(&physics);
                 }
                 // EOF (or a broken pipe): the runner is going; wait() says how.
                 _ => runner.stdout = None,

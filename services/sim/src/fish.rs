@@ -23,6 +23,10 @@ use crate::pty::Pty;
 pub struct Tracker {
     pub session: zenoh::Session,
     pub keys: shoal_proto::Keys,
+    /// With the world's camera (`shoal sim --camera`): the fish leaves its
+    /// body here after every step for the camera to film, and publishes no
+    /// `observed` of its own (`shoal track` does, from the frames).
+    pub scene: Option<crate::world_camera::Scene>,
 }
 
 #[derive(Debug, Clone)]
@@ -204,6 +208,7 @@ async fn run(
             _ = ticker.tick() => {
                 let (servo, bytes) = firmware.tick();
                 physics.step(servo, 0.02);
+                camera.sample(&physics);
                 if !silenced {
                     up.push(&mut air, Instant::now(), &bytes);
                 }

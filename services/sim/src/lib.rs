@@ -40,6 +40,7 @@ pub mod firmware;
 pub mod fish;
 pub mod physics;
 pub mod pty;
+pub mod world_camera;
 
 use std::fs::OpenOptions;
 use std::io::Write as _;
@@ -77,6 +78,10 @@ pub struct SimConfig {
     pub emulator: Option<EmulatorConfig>,
     /// The tank's walls every fish swims in.
     pub tank: Tank,
+    /// One overhead camera filming the whole tank into frames for `shoal
+    /// track` ([`world_camera`]); then the fish publish no noisy `observed`
+    /// of their own, only `sim/truth`.
+    pub camera: Option<world_camera::WorldCameraConfig>,
     pub seed: u64,
 }
 
@@ -210,7 +215,27 @@ pub async fn start(
     let fleet_stop = shutdown.child_token();
     let mut handles = Vec::new();
     let mut fleet = FleetFile { fish: Vec::new() };
-    let started = start_each(config, session, &fleet_stop, &mut handles, &mut fleet).await;
+    // The world's camera, if asked for: the fish leave their state in the
+    // scene, the camera films it (and ends with the fleet).
+    let scene = config
+        .camera
+        .as_ref()
+        .map(|_| world_camera::Scene::default());
+    let started = start_each(
+        config,
+        session,
+        scene.as_ref(),
+        &fleet_stop,
+        &mut handles,
+        &mut fleet,
+    )
+    .await;
+    let started = started.and_then(|()| match (&config.camera, &scene) {
+        (Some(c), Some(scene)) => world_camera::spawn(c.clone(), scene.clone(), fleet_stop.clone())
+            .map(|_| ())
+            .map_err(|e| SimError::Tank(format!("cannot start the simulated camera: {e}"))),
+        _ => Ok(()),
+    });
     let written = started.and_then(|()| {
         write_fleet_file(&config.fleet_file, &fleet).map_err(|source| SimError::FleetFile {
             path: config.fleet_file.clone(),
@@ -230,6 +255,7 @@ pub async fn start(
 async fn start_each(
     config: &SimConfig,
     session: Option<&zenoh::Session>,
+    scene: Option<&world_camera::Scene>,
     stop: &CancellationToken,
     handles: &mut Vec<FishHandle>,
     fleet: &mut FleetFile,
@@ -242,6 +268,7 @@ async fn start_each(
         let tracker = session.map(|s| Tracker {
             session: s.clone(),
             keys: shoal_proto::Keys::default(),
+            scene: scene.cloned(),
         });
         let (start_x_m, start_y_m) = start_position(n, config.count, &config.tank);
         let physics = PhysicsConfig {

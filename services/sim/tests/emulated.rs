@@ -45,6 +45,7 @@ fn config(dir: &Path, count: u8, emu: EmulatorConfig) -> SimConfig {
         firmware: FirmwareConfig::default(),
         emulator: Some(emu),
         tank: Tank::default(),
+        camera: None,
         seed: 1,
     }
 }

@@ -63,6 +63,7 @@ async fn a_simulated_fish_publishes_its_true_pose_beside_the_observed_one() {
         Some(Tracker {
             session: sim_session.clone(),
             keys: keys.clone(),
+            scene: None,
         }),
         shutdown.child_token(),
     )

@@ -235,6 +235,36 @@ impl Calibration {
         }
     }
 
+    /// The points a camera model shows the tank's corners, mid-edges and
+    /// middle at: a perfect click of nine points (what `shoal sim
+    /// --camera-calibration` writes for its simulated camera; an operator
+    /// clicks them on a still frame instead).
+    pub fn of_model(model: &CameraModel, tank_m: [f64; 2]) -> Self {
+        let [l, w] = tank_m;
+        let tank = [
+            [0.0, 0.0],
+            [l, 0.0],
+            [l, w],
+            [0.0, w],
+            [0.5 * l, 0.0],
+            [l, 0.5 * w],
+            [0.5 * l, w],
+            [0.0, 0.5 * w],
+            [0.5 * l, 0.5 * w],
+        ];
+        Self {
+            image_px: [model.width, model.height],
+            k1: None,
+            points: tank
+                .iter()
+                .map(|&t| PointPair {
+                    px: model.tank_to_px(t),
+                    tank_m: t,
+                })
+                .collect(),
+        }
+    }
+
     /// Fit the camera model to the points; say how well it fits.
     pub fn fit(&self) -> Result<(CameraModel, Fit), CalibrationError> {
         let n = self.points.len();

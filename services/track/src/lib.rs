@@ -18,6 +18,7 @@
 pub mod camera;
 pub mod frame;
 pub mod markers;
+pub mod service;
 pub mod synth;
 pub mod tracker;
 

@@ -1,0 +1,282 @@
+//! `shoal track` as a service: frames from a YUV4MPEG2 stream (a camera through
+//! ffmpeg, a file, the simulator's camera through a FIFO), each fish found in
+//! each frame, its pose published on `{root}/fish/{id}/observed` with the
+//! frame's time and a quality; nothing for a fish that is not found (the
+//! twin runs on its prediction meanwhile, and the dashboard shows the camera's
+//! pose stale). `{root}/tracker/status` says, once a second, which fish are
+//! tracked and which are lost, the frame rate and the latency from a frame's
+//! time to its poses going out.
+//!
+//! Reading and tracking run on one thread of their own (they are CPU work on
+//! a blocking reader); poses reach Zenoh through a bounded queue, so a slow
+//! network drops poses (counted), never stalls the camera.
+
+use std::io::Read;
+use std::path::PathBuf;
+
+use serde::{Deserialize, Serialize};
+use shoal_proto::messages::ObservedPose;
+use shoal_proto::{FishId, Keys, Topic};
+use tokio::sync::mpsc;
+use tokio_util::sync::CancellationToken;
+use zenoh::Session;
+
+use crate::frame::FrameReader;
+use crate::tracker::{FishMarkers, Seen, Tracker, TrackerConfig};
+use crate::CameraModel;
+
+/// The `source` every pose from `shoal track` carries.
+pub const SOURCE: &str = "shoal-track";
+
+#[derive(Debug, Clone)]
+pub struct TrackServiceConfig {
+    /// A `.y4m` file or FIFO; `-` reads standard input.
+    pub input: PathBuf,
+    pub camera: CameraModel,
+    pub fish: Vec<FishMarkers>,
+    pub tracker: TrackerConfig,
+    pub keys: Keys,
+}
+
+/// One fish in `{root}/tracker/status`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FishTrackStatus {
+    pub fish: FishId,
+    /// "tracked" or "lost".
+    pub state: String,
+    /// Frames in a row it has not been found (0 while tracked).
+    pub lost_frames: u32,
+    /// The quality of its last pose (0..1).
+    pub quality: Option<f64>,
+}
+
+/// `{root}/tracker/status`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrackerStatus {
+    pub frames: u64,
+    /// Frames tracked per second over the last status period.
+    pub fps: f64,
+    /// From a frame's time to its poses leaving (ms): the last period's
+    /// median and worst.
+    pub latency_ms_p50: f64,
+    pub latency_ms_max: f64,
+    /// Poses not published because the Zenoh side fell behind.
+    pub dropped: u64,
+    pub fish: Vec<FishTrackStatus>,
+    /// Set once the stream has ended or failed, with why.
+    pub ended: Option<String>,
+    pub t_s: f64,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum TrackError {
+    #[error("cannot open the frames {path}: {why}")]
+    Open { path: String, why: String },
+    #[error("{0}")]
+    Stream(String),
+    #[error("cannot declare {key}: {why}")]
+    Zenoh { key: String, why: String },
+}
+
+/// What the tracking thread hands over, per frame.
+struct Tracked {
+    t_s: f64,
+    seen: Vec<Seen>,
+}
+
+/// The clock `observed` is stamped with everywhere in shoal: UNIX seconds.
+fn now_s() -> f64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs_f64())
+        .unwrap_or(0.0)
+}
+
+/// Track until the stream ends or `shutdown`. Returns the last status.
+pub async fn run(
+    config: TrackServiceConfig,
+    session: Session,
+    shutdown: CancellationToken,
+) -> Result<TrackerStatus, TrackError> {
+    let mut tracker = Tracker::new(config.camera.clone(), &config.fish, config.tracker)
+        .map_err(TrackError::Stream)?;
+    let mut publishers = Vec::new();
+    for f in &config.fish {
+        let key = config.keys.fish(f.id, Topic::Observed);
+        let p = session
+            .declare_publisher(key.clone())
+            .encoding(zenoh::bytes::Encoding::APPLICATION_JSON)
+            .await
+            .map_err(|e| TrackError::Zenoh {
+                key,
+                why: e.to_string(),
+            })?;
+        publishers.push((f.id, p));
+    }
+    let status_key = config.keys.tracker_status();
+    let status_pub = session
+        .declare_publisher(status_key.clone())
+        .encoding(zenoh::bytes::Encoding::APPLICATION_JSON)
+        .await
+        .map_err(|e| TrackError::Zenoh {
+            key: status_key,
+            why: e.to_string(),
+        })?;
+
+    let (tx, mut rx) = mpsc::channel::<Result<Tracked, String>>(8);
+    let input = config.input.clone();
+    let stop = shutdown.clone();
+    let (w, h) = (config.camera.width as usize, config.camera.height as usize);
+    // Opening a FIFO blocks until its writer opens it: on the thread too.
+    let reader = std::thread::Builder::new()
+        .name("shoal-track".into())
+        .spawn(move || {
+            let source: Box<dyn Read + Send> = if input.as_os_str() == "-" {
+                Box::new(std::io::stdin())
+            } else {
+                match std::fs::File::open(&input) {
+                    Ok(f) => Box::new(std::io::BufReader::with_capacity(1 << 20, f)),
+                    Err(e) => {
+                        let _ = tx.blocking_send(Err(format!(
+                            "cannot open the frames {}: {e}",
+                            input.display()
+                        )));
+                        return;
+                    }
+                }
+            };
+            let mut frames = match FrameReader::new(source) {
+                Ok(r) if r.size() == (w, h) => r,
+                Ok(r) => {
+                    let _ = tx.blocking_send(Err(format!(
+                        "the frames are {} x {} px, the calibration is for {w} x {h}",
+                        r.size().0,
+                        r.size().1
+                    )));
+                    return;
+                }
+                Err(e) => {
+                    let _ = tx.blocking_send(Err(e.to_string()));
+                    return;
+                }
+            };
+            while !stop.is_cancelled() {
+                match frames.next_frame() {
+                    Ok(Some(frame)) => {
+                        let t_s = frame.t_s.unwrap_or_else(now_s);
+                        let out = tracker.track(&frame, t_s).map(|seen| Tracked { t_s, seen });
+                        if tx.blocking_send(out).is_err() {
+                            return;
+                        }
+                    }
+                    Ok(None) => return,
+                    Err(e) => {
+                        let _ = tx.blocking_send(Err(e.to_string()));
+                        return;
+                    }
+                }
+            }
+        })
+        .map_err(|e| TrackError::Stream(format!("cannot start the tracking thread: {e}")))?;
+
+    let mut status = TrackerStatus {
+        frames: 0,
+        fps: 0.0,
+        latency_ms_p50: 0.0,
+        latency_ms_max: 0.0,
+        dropped: 0,
+        fish: config
+            .fish
+            .iter()
+            .map(|f| FishTrackStatus {
+                fish: f.id,
+                state: "lost".into(),
+                lost_frames: 0,
+                quality: None,
+            })
+            .collect(),
+        ended: None,
+        t_s: now_s(),
+    };
+    let mut latencies = Vec::new();
+    let mut period_frames = 0u64;
+    let mut period_start = std::time::Instant::now();
+    let mut tick = tokio::time::interval(std::time::Duration::from_secs(1));
+    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    let publish_status =
+        |status: &mut TrackerStatus, latencies: &mut Vec<f64>, frames: u64, secs: f64| {
+            latencies.sort_by(f64::total_cmp);
+            status.latency_ms_p50 = latencies.get(latencies.len() / 2).copied().unwrap_or(0.0);
+            status.latency_ms_max = latencies.last().copied().unwrap_or(0.0);
+            status.fps = frames as f64 / secs.max(1e-3);
+            status.t_s = now_s();
+            latencies.clear();
+            serde_json::to_vec(status).unwrap_or_default()
+        };
+    loop {
+        tokio::select! {
+            _ = shutdown.cancelled() => break,
+            _ = tick.tick() => {
+                let secs = period_start.elapsed().as_secs_f64();
+                let json = publish_status(&mut status, &mut latencies, period_frames, secs);
+                period_frames = 0;
+                period_start = std::time::Instant::now();
+                if let Err(e) = status_pub.put(json).await {
+                    tracing::warn!("cannot publish the tracker's status: {e}");
+                }
+            }
+            got = rx.recv() => match got {
+                None => {
+                    status.ended = Some("the stream of frames ended".into());
+                    break;
+                }
+                Some(Err(why)) => {
+                    tracing::error!("shoal track: {why}");
+                    status.ended = Some(why);
+                    break;
+                }
+                Some(Ok(tracked)) => {
+                    status.frames += 1;
+                    period_frames += 1;
+                    for (k, seen) in tracked.seen.iter().enumerate() {
+                        let entry = &mut status.fish[k];
+                        match *seen {
+                            Seen::Found { id, x_m, y_m, heading_deg, quality } => {
+                                entry.state = "tracked".into();
+                                entry.lost_frames = 0;
+                                entry.quality = Some(quality);
+                                let pose = ObservedPose {
+                                    id,
+                                    t_s: tracked.t_s,
+                                    x_m,
+                                    y_m,
+                                    heading_deg,
+                                    source: SOURCE.into(),
+                                    quality: Some(quality),
+                                };
+                                let json = serde_json::to_vec(&pose).unwrap_or_default();
+                                if let Err(e) = publishers[k].1.put(json).await {
+                                    status.dropped += 1;
+                                    tracing::warn!(fish = %id, "cannot publish a pose: {e}");
+                                }
+                            }
+                            Seen::Lost { frames, .. } => {
+                                entry.state = "lost".into();
+                                entry.lost_frames = frames;
+                            }
+                        }
+                    }
+                    latencies.push(1000.0 * (now_s() - tracked.t_s));
+                }
+            }
+        }
+    }
+    let secs = period_start.elapsed().as_secs_f64();
+    let json = publish_status(&mut status, &mut latencies, period_frames, secs);
+    let _ = status_pub.put(json).await;
+    drop(rx);
+    // The reader may be blocked in a read of a stream nobody writes to: it
+    // ends with the process, not here.
+    drop(reader);
+    Ok(status)
+}
