@@ -63,6 +63,11 @@ pub struct UpArgs {
     /// The twins' parameters (TOML or JSON, e.g. from `shoal calibrate`).
     #[arg(long, value_name = "FILE")]
     pub twin_params: Option<PathBuf>,
+    /// Camera in the loop: the simulated world films the tank with one
+    /// overhead camera (1280 x 720, 25 fps) and `shoal track` finds the fish
+    /// in the frames; `observed` comes only from it (docs/tracking.md).
+    #[arg(long, conflicts_with = "firmware")]
+    pub camera: bool,
     #[command(flatten)]
     pub tls: crate::cmd_gateway::TlsArgs,
 }
@@ -150,9 +155,25 @@ pub async fn run(args: UpArgs, shutdown: CancellationToken) -> anyhow::Result<()
         emulator,
         // The simulated world's walls are the missions service's tank.
         tank,
-        camera: None,
+        camera: args
+            .camera
+            .then(|| shoal_sim::world_camera::WorldCameraConfig {
+                path: run_dir.join("camera.y4m"),
+                rate_hz: 25,
+                camera: shoal_sim::world_camera::mounted([tank.length_m, tank.width_m]),
+                tank_m: [tank.length_m, tank.width_m],
+                seed: 1,
+            }),
         seed: 1,
     };
+    if let Some(c) = &sim.camera {
+        // A FIFO: frames go from the camera to the tracker, none kept.
+        nix::unistd::mkfifo(
+            &c.path,
+            nix::sys::stat::Mode::S_IRUSR | nix::sys::stat::Mode::S_IWUSR,
+        )
+        .with_context(|| format!("mkfifo {}", c.path.display()))?;
+    }
     let fish = shoal_sim::start(&sim, Some(&session), &shutdown).await?;
     let links = load_fleet_file(&sim.fleet_file)?;
     let ids: Vec<_> = links.iter().map(|l| l.id).collect();
@@ -190,7 +211,7 @@ pub async fn run(args: UpArgs, shutdown: CancellationToken) -> anyhow::Result<()
     }
     tasks.spawn(async move { Ok(shoal_twin_service::run(twin, s, stop).await?) });
     let missions = MissionsConfig {
-        fleet: Some(ids),
+        fleet: Some(ids.clone()),
         keys: keys.clone(),
         tank,
         ..MissionsConfig::default()
@@ -203,6 +224,33 @@ pub async fn run(args: UpArgs, shutdown: CancellationToken) -> anyhow::Result<()
     let s = session.clone();
     let stop = shutdown.clone();
     tasks.spawn(async move { Ok(shoal_gateway::run(gateway, s, stop).await?) });
+    if let Some(c) = &sim.camera {
+        let (camera, _) = shoal_track::Calibration::of_model(&c.camera, c.tank_m).fit()?;
+        let config = shoal_track::service::TrackServiceConfig {
+            input: c.path.clone(),
+            camera,
+            fish: ids
+                .iter()
+                .map(|&id| shoal_track::FishMarkers {
+                    id,
+                    colour: shoal_sim::world_camera::colour_of(id).1,
+                })
+                .collect(),
+            tracker: shoal_track::TrackerConfig::default(),
+            keys: keys.clone(),
+        };
+        let s = session.clone();
+        let stop = shutdown.clone();
+        tasks.spawn(async move {
+            let status = shoal_track::service::run(config, s, stop.clone()).await?;
+            match status.ended {
+                Some(why) if !stop.is_cancelled() => {
+                    anyhow::bail!("the camera's tracker stopped: {why}")
+                }
+                _ => Ok(()),
+            }
+        });
+    }
     if let Some(dir) = &args.record {
         let config = RecorderConfig::new(dir.clone());
         let s = session.clone();
@@ -226,6 +274,9 @@ pub async fn run(args: UpArgs, shutdown: CancellationToken) -> anyhow::Result<()
     }
     if let Some(dir) = &args.record {
         println!("recording to {}", dir.display());
+    }
+    if let Some(c) = &sim.camera {
+        println!("camera in the loop: {} -> shoal track", c.path.display());
     }
     println!("dashboard: {url}");
 

@@ -426,3 +426,109 @@ async fn up_with_firmware_swims_emulated_nanos_and_stops_their_runners() {
         );
     }
 }
+
+/// `shoal up --camera`: the camera in the loop, as a user starts it. The
+/// fish's `observed` comes from `shoal track` reading the simulated camera's
+/// frames (a FIFO in the run directory); a swim mission moves fish 1, and the
+/// camera sees it move.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn up_with_camera_tracks_the_fish_in_the_frames() {
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .unwrap()
+        .port();
+    let addr = format!("127.0.0.1:{port}");
+    let child = Command::new(env!("CARGO_BIN_EXE_shoal"))
+        .args([
+            "up",
+            "--sim",
+            "2",
+            "--camera",
+            "--http",
+            &addr,
+            "--no-zenoh-listen",
+        ])
+        .env("RUST_LOG", "warn")
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .kill_on_drop(true)
+        .spawn()
+        .expect("shoal up starts");
+    let (up, stdout) = Up::watch(child);
+    let mut lines = BufReader::new(stdout).lines();
+    let token = timeout(Duration::from_secs(30), async {
+        while let Some(l) = lines.next_line().await.expect("stdout") {
+            if let Some(url) = l.strip_prefix("dashboard: ") {
+                return url.split_once("#token=").expect("a token").1.to_string();
+            }
+        }
+        panic!("no dashboard line");
+    })
+    .await
+    .expect("a dashboard line within 30 s");
+    tokio::spawn(async move { while let Ok(Some(_)) = lines.next_line().await {} });
+
+    // Both fish seen by the tracker, where the sim started them.
+    let observed = |body: &Value, id: u64| {
+        body.as_array()
+            .and_then(|a| a.iter().find(|f| f["id"] == id))
+            .map(|f| f["observed"].clone())
+            .filter(|o| o["source"] == "shoal-track")
+    };
+    let deadline = Instant::now() + Duration::from_secs(20);
+    let start = loop {
+        let r = http(&addr, "GET", "/api/fish", None, None).await;
+        if let Some((a, b)) = r
+            .ok()
+            .and_then(|r| Some((observed(&r.body, 1)?, observed(&r.body, 2)?)))
+        {
+            break (a, b);
+        }
+        assert!(
+            Instant::now() < deadline,
+            "no poses from the tracker for both fish"
+        );
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    };
+    for (o, y) in [(&start.0, 1.0 / 3.0), (&start.1, 2.0 / 3.0)] {
+        let (x_m, y_m) = (o["x_m"].as_f64().unwrap(), o["y_m"].as_f64().unwrap());
+        assert!((x_m - 0.3).abs() < 0.01 && (y_m - y).abs() < 0.01, "{o}");
+        assert!(o["quality"].as_f64().is_some_and(|q| q > 0.5), "{o}");
+    }
+    let swim = r#"{"kind":"swim","frequency_hz":2,"amplitude_deg":40,"duration_s":2}"#;
+    let r = http(
+        &addr,
+        "POST",
+        "/api/fish/1/missions",
+        Some(&token),
+        Some(swim),
+    )
+    .await
+    .unwrap();
+    assert_eq!(r.status, 201, "{}", r.text);
+    let deadline = Instant::now() + Duration::from_secs(15);
+    loop {
+        let r = http(&addr, "GET", "/api/fish", None, None).await.unwrap();
+        if let Some(o) = observed(&r.body, 1) {
+            if o["x_m"].as_f64().unwrap() > 0.45 {
+                break;
+            }
+        }
+        assert!(
+            Instant::now() < deadline,
+            "the camera never saw fish 1 swim: {}",
+            r.text
+        );
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+    let mut up = up;
+    let pid = up.child.id().expect("still running") as i32;
+    nix::sys::signal::kill(nix::unistd::Pid::from_raw(pid), nix::sys::signal::SIGINT)
+        .expect("SIGINT");
+    let status = timeout(Duration::from_secs(10), up.child.wait())
+        .await
+        .expect("shoal up exits within 10 s of SIGINT")
+        .expect("wait");
+    assert!(status.success(), "shoal up exited with {status}");
+}

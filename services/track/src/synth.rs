@@ -81,6 +81,8 @@ pub struct SyntheticCamera {
     /// Per pixel: the tank point it shows, and the floor's colour there.
     tank_of_px: Vec<[f32; 2]>,
     floor: Vec<[f32; 3]>,
+    /// Per pixel: sin a, cos a, sin b, cos b of the caustic bands' phases.
+    waves: Vec<[f32; 4]>,
     /// Metres of tank per pixel (about: for anti-aliasing).
     px_m: f64,
     rng: u64,
@@ -97,12 +99,20 @@ impl SyntheticCamera {
         let (w, h) = (model.width as usize, model.height as usize);
         let mut tank_of_px = Vec::with_capacity(w * h);
         let mut floor = Vec::with_capacity(w * h);
+        let mut waves = Vec::with_capacity(w * h);
         let noise = ValueNoise::new(seed);
         for row in 0..h {
             for col in 0..w {
                 // Pixel centres.
                 let q = model.px_to_tank([col as f64 + 0.5, row as f64 + 0.5]);
                 tank_of_px.push([q[0] as f32, q[1] as f32]);
+                let (a, b) = (9.0 * q[0] + 4.0 * q[1], 5.0 * q[1] - 3.0 * q[0]);
+                waves.push([
+                    a.sin() as f32,
+                    a.cos() as f32,
+                    b.sin() as f32,
+                    b.cos() as f32,
+                ]);
                 let inside = (0.0..=tank_m[0]).contains(&q[0]) && (0.0..=tank_m[1]).contains(&q[1]);
                 floor.push(if inside {
                     // Pale grey-green water over a light floor, mottled at
@@ -124,6 +134,7 @@ impl SyntheticCamera {
             tank_m,
             tank_of_px,
             floor,
+            waves,
             px_m,
             rng: seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1,
         }
@@ -152,34 +163,77 @@ impl SyntheticCamera {
                 ([x, y], 0.03 + 0.02 * k)
             })
             .collect();
-        for (i, px) in img.iter_mut().enumerate() {
-            let [x, y] = self.tank_of_px[i];
-            let caustic = 1.0
-                + c.caustics
-                    * ((9.0 * x + 4.0 * y + 0.8 * t).sin() * (5.0 * y - 3.0 * x - 0.5 * t).sin());
-            let g = gain0 * caustic;
-            let mut add = 0.0;
-            for &([rx, ry], r) in &reflections {
-                let d2 = ((x - rx) * (x - rx) + (y - ry) * (y - ry)) / (r * r);
-                if d2 < 9.0 {
-                    add += 110.0 * (-d2).exp();
-                }
-            }
+        // Caustic bands: sin(a + 0.8 t) sin(b - 0.5 t), from each pixel's
+        // precomputed sin and cos of a and b (no trigonometry per pixel).
+        let (spa, cpa) = (0.8 * t).sin_cos();
+        let (spb, cpb) = (-0.5 * t).sin_cos();
+        for (px, wv) in img.iter_mut().zip(&self.waves) {
+            let band = (wv[0] * cpa + wv[1] * spa) * (wv[2] * cpb + wv[3] * spb);
+            let g = gain0 * (1.0 + c.caustics * band);
             for ch in px.iter_mut() {
-                *ch = *ch * g + add;
+                *ch *= g;
             }
+        }
+        for &([rx, ry], r) in &reflections {
+            self.add_glare(&mut img, [f64::from(rx), f64::from(ry)], f64::from(r));
         }
         for o in occluders {
             self.draw_disc(&mut img, [o.x_m, o.y_m], o.radius_m, OCCLUDER_RGB, 1.0);
         }
-        if c.noise > 0.0 {
-            for px in img.iter_mut() {
-                for ch in px.iter_mut() {
-                    *ch += c.noise * self.gaussian();
+        // Noise, and to YUV, in one pass.
+        let n = w * h;
+        let (mut y, mut u, mut v) = (vec![0u8; n], vec![0u8; n], vec![0u8; n]);
+        let sd = c.noise * 2.449 / 1024.0;
+        for (i, p) in img.iter().enumerate() {
+            let r = if c.noise > 0.0 { self.next() } else { 0 };
+            // Six 10-bit uniforms: each channel's noise is the sum of two
+            // (triangular: sd 1 once scaled), cheap and bounded.
+            let tri = |k: u32| {
+                ((((r >> (20 * k)) & 1023) + ((r >> (20 * k + 10)) & 1023)) as f32 - 1023.0) * sd
+            };
+            let [yy, uu, vv] = rgb_to_yuv_f32([p[0] + tri(0), p[1] + tri(1), p[2] + tri(2)]);
+            y[i] = yy.clamp(0.0, 255.0) as u8;
+            u[i] = uu.clamp(0.0, 255.0) as u8;
+            v[i] = vv.clamp(0.0, 255.0) as u8;
+        }
+        Frame {
+            width: w,
+            height: h,
+            y,
+            u,
+            v,
+            chroma_shift: 0,
+            t_s: Some(t_s),
+        }
+    }
+
+    /// A specular reflection: a soft white glare around `c`, radius `r`.
+    fn add_glare(&self, img: &mut [[f32; 3]], c: [f64; 2], r: f64) {
+        let e = 3.0 * r;
+        let pts = [
+            [c[0] - e, c[1] - e],
+            [c[0] + e, c[1] + e],
+            [c[0] - e, c[1] + e],
+            [c[0] + e, c[1] - e],
+        ];
+        let Some((c0, r0, c1, r1)) = self.bbox(pts.into_iter(), 0.0) else {
+            return;
+        };
+        let w = self.model.width as usize;
+        let (cx, cy, inv) = (c[0] as f32, c[1] as f32, 1.0 / (r * r) as f32);
+        for row in r0..=r1 {
+            for col in c0..=c1 {
+                let i = row * w + col;
+                let [x, y] = self.tank_of_px[i];
+                let d2 = ((x - cx) * (x - cx) + (y - cy) * (y - cy)) * inv;
+                if d2 < 9.0 {
+                    let add = 110.0 * (-d2).exp();
+                    for ch in img[i].iter_mut() {
+                        *ch += add;
+                    }
                 }
             }
         }
-        Frame::from_rgb(w, h, &img, Some(t_s))
     }
 
     /// The image box (col0, row0, col1, row1) around tank points, padded.
@@ -259,12 +313,13 @@ impl SyntheticCamera {
                         } else {
                             0.0
                         };
-                        let d = (q[0] - a[0] - t * dx).hypot(q[1] - a[1] - t * dy);
-                        if d < best.0 {
-                            best = (d, s0 + t * len);
+                        let (ex, ey) = (q[0] - a[0] - t * dx, q[1] - a[1] - t * dy);
+                        let d2 = ex * ex + ey * ey;
+                        if d2 < best.0 {
+                            best = (d2, s0 + t * len);
                         }
                     }
-                    let (d, s) = best;
+                    let (d, s) = (best.0.sqrt(), best.1);
                     let half = if s < sh.head_len {
                         let u = s / sh.head_len;
                         HEAD_HALF_WIDTH_M * (1.0 - (1.0 - u) * (1.0 - u)).sqrt().max(0.15)
@@ -276,7 +331,8 @@ impl SyntheticCamera {
                     body += aa(half - d);
                     let mut m = 0.0f32;
                     for &(c, r) in &sh.dots {
-                        m = m.max(aa(r - (q[0] - c[0]).hypot(q[1] - c[1])));
+                        let (ex, ey) = (q[0] - c[0], q[1] - c[1]);
+                        m = m.max(aa(r - (ex * ex + ey * ey).sqrt()));
                     }
                     dot += m;
                 }
@@ -307,7 +363,8 @@ impl SyntheticCamera {
             for col in c0..=c1 {
                 let i = row * w + col;
                 let q = self.tank_of_px[i];
-                let d = (f64::from(q[0]) - c[0]).hypot(f64::from(q[1]) - c[1]);
+                let (ex, ey) = (f64::from(q[0]) - c[0], f64::from(q[1]) - c[1]);
+                let d = (ex * ex + ey * ey).sqrt();
                 let a = alpha * ((r - d) / self.px_m + 0.5).clamp(0.0, 1.0) as f32;
                 if a > 0.0 {
                     let p = &mut img[i];
@@ -319,16 +376,22 @@ impl SyntheticCamera {
         }
     }
 
-    /// xorshift64*, two uniforms summed and scaled: sd 1, cheap.
-    fn gaussian(&mut self) -> f32 {
-        let mut next = || {
-            self.rng ^= self.rng >> 12;
-            self.rng ^= self.rng << 25;
-            self.rng ^= self.rng >> 27;
-            (self.rng.wrapping_mul(0x2545_F491_4F6C_DD1D) >> 40) as f32 / (1u64 << 24) as f32
-        };
-        (next() + next() - 1.0) * 2.449
+    /// xorshift64*: 64 random bits.
+    fn next(&mut self) -> u64 {
+        self.rng ^= self.rng >> 12;
+        self.rng ^= self.rng << 25;
+        self.rng ^= self.rng >> 27;
+        self.rng.wrapping_mul(0x2545_F491_4F6C_DD1D)
     }
+}
+
+/// [`crate::frame::rgb_to_yuv`] in f32, rounded (+0.5) for truncation.
+fn rgb_to_yuv_f32([r, g, b]: [f32; 3]) -> [f32; 3] {
+    [
+        0.299 * r + 0.587 * g + 0.114 * b + 0.5,
+        128.5 - 0.168_736 * r - 0.331_264 * g + 0.5 * b,
+        128.5 + 0.5 * r - 0.418_688 * g - 0.081_312 * b,
+    ]
 }
 
 /// Smooth value noise in 0..1 on a hashed lattice.
