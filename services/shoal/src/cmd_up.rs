@@ -167,6 +167,12 @@ pub async fn run(args: UpArgs, shutdown: CancellationToken) -> anyhow::Result<()
         seed: 1,
     };
     if let Some(c) = &sim.camera {
+        anyhow::ensure!(
+            usize::from(args.sim) <= shoal_track::PALETTE.len(),
+            "--camera with --sim {}: one camera tells at most {} fish apart (one marker colour each)",
+            args.sim,
+            shoal_track::PALETTE.len()
+        );
         // A FIFO: frames go from the camera to the tracker, none kept.
         nix::unistd::mkfifo(
             &c.path,

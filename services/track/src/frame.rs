@@ -65,6 +65,42 @@ impl Frame {
     }
 }
 
+impl Frame {
+    /// The same frame with its chroma halved both ways (4:2:0, as most
+    /// cameras and ffmpeg's default `yuv420p` deliver it): each chroma
+    /// sample the mean of its 2 x 2 block.
+    pub fn to_420(&self) -> Frame {
+        if self.chroma_shift == 1 {
+            return self.clone();
+        }
+        let (cw, ch) = (self.width.div_ceil(2), self.height.div_ceil(2));
+        let half = |plane: &[u8]| {
+            let mut out = Vec::with_capacity(cw * ch);
+            for y in 0..ch {
+                for x in 0..cw {
+                    let mut sum = 0u32;
+                    let mut n = 0u32;
+                    for (dx, dy) in [(0, 0), (1, 0), (0, 1), (1, 1)] {
+                        let (xx, yy) = (2 * x + dx, 2 * y + dy);
+                        if xx < self.width && yy < self.height {
+                            sum += u32::from(plane[yy * self.width + xx]);
+                            n += 1;
+                        }
+                    }
+                    out.push(((sum + n / 2) / n) as u8);
+                }
+            }
+            out
+        };
+        Frame {
+            u: half(&self.u),
+            v: half(&self.v),
+            chroma_shift: 1,
+            ..self.clone()
+        }
+    }
+}
+
 /// BT.601 full-range RGB (0..255) to YUV (U and V about 128): JPEG's, and
 /// what ffmpeg's `yuvj444p` holds.
 pub fn rgb_to_yuv([r, g, b]: [f64; 3]) -> [f64; 3] {

@@ -98,7 +98,8 @@ mod tests {
         for (i, a) in PALETTE.iter().enumerate() {
             for b in &PALETTE[i + 1..] {
                 let d = (angle(chroma(a.1)) - angle(chroma(b.1)) + 540.0).rem_euclid(360.0) - 180.0;
-                assert!(d.abs() > 35.0, "{} and {}: {d:.0} deg", a.0, b.0);
+                let tol = crate::TrackerConfig::default().hue_tolerance_deg;
+                assert!(d.abs() > 2.0 * tol, "{} and {}: {d:.0} deg", a.0, b.0);
             }
             let c = chroma(a.1);
             assert!(c[0].hypot(c[1]) > 45.0, "{} is not saturated enough", a.0);

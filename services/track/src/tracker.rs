@@ -37,7 +37,8 @@ pub struct TrackerConfig {
     pub layout: MarkerLayout,
     /// Chroma (0..~128) a pixel must show along the fish's colour.
     pub min_chroma: f64,
-    /// How far from the fish's colour a pixel's may point.
+    /// How far from the fish's colour a pixel's may point (the palette is 48
+    /// deg apart at its closest, cyan and blue: two cones of 22 deg do not meet).
     pub hue_tolerance_deg: f64,
     /// Around where a tracked fish should be, how far to look (m).
     pub search_radius_m: f64,
@@ -50,7 +51,7 @@ impl Default for TrackerConfig {
         Self {
             layout: MarkerLayout::default(),
             min_chroma: 22.0,
-            hue_tolerance_deg: 25.0,
+            hue_tolerance_deg: 22.0,
             search_radius_m: 0.2,
             min_dot_fraction: 0.7,
         }
@@ -138,6 +139,26 @@ impl Tracker {
                 })
             })
             .collect::<Result<Vec<_>, _>>()?;
+        // Identity is colour: two fish whose colours the tolerance cannot
+        // tell apart would be one fish to the tracker.
+        let min_cos = (2.0 * config.hue_tolerance_deg).to_radians().cos();
+        for (i, a) in tracks.iter().enumerate() {
+            for b in &tracks[i + 1..] {
+                if a.fish.id == b.fish.id {
+                    return Err(format!("fish {} is listed twice", a.fish.id));
+                }
+                if a.dir[0] * b.dir[0] + a.dir[1] * b.dir[1] > min_cos {
+                    return Err(format!(
+                        "fish {} and fish {} wear colours the tracker cannot tell apart ({:?} and {:?}): one colour per fish, at most {} fish per camera",
+                        a.fish.id,
+                        b.fish.id,
+                        a.fish.colour,
+                        b.fish.colour,
+                        crate::PALETTE.len()
+                    ));
+                }
+            }
+        }
         Ok(Self {
             model,
             config,
@@ -346,5 +367,98 @@ impl Tracker {
         blobs.sort_by(|a, b| b.area.total_cmp(&a.area));
         blobs.truncate(8);
         blobs
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::PALETTE;
+
+    fn camera() -> CameraModel {
+        CameraModel::overhead(640, 360, [2.0, 1.0], 0.9, 0.0, 0.0, 0.0).unwrap()
+    }
+
+    fn fish(id: u8, colour: [u8; 3]) -> FishMarkers {
+        FishMarkers {
+            id: FishId::new(id).unwrap(),
+            colour,
+        }
+    }
+
+    #[test]
+    fn fish_the_tracker_could_confuse_are_refused_by_name() {
+        let red = PALETTE[0].1;
+        let e = Tracker::new(
+            camera(),
+            &[fish(1, red), fish(7, red)],
+            TrackerConfig::default(),
+        )
+        .err()
+        .unwrap();
+        assert!(e.contains("fish 1 and fish 7 wear colours"), "{e}");
+        let e = Tracker::new(
+            camera(),
+            &[fish(2, [120, 120, 125])],
+            TrackerConfig::default(),
+        )
+        .err()
+        .unwrap();
+        assert!(e.contains("too grey"), "{e}");
+        let e = Tracker::new(
+            camera(),
+            &[fish(3, red), fish(3, PALETTE[2].1)],
+            TrackerConfig::default(),
+        )
+        .err()
+        .unwrap();
+        assert!(e.contains("listed twice"), "{e}");
+        let all: Vec<_> = PALETTE
+            .iter()
+            .enumerate()
+            .map(|(i, p)| fish(i as u8 + 1, p.1))
+            .collect();
+        assert!(Tracker::new(camera(), &all, TrackerConfig::default()).is_ok());
+    }
+
+    #[test]
+    fn a_frame_of_the_wrong_size_or_an_empty_one_is_named_not_a_panic() {
+        let mut t =
+            Tracker::new(camera(), &[fish(1, PALETTE[0].1)], TrackerConfig::default()).unwrap();
+        let f = Frame {
+            width: 10,
+            height: 10,
+            y: vec![],
+            u: vec![],
+            v: vec![],
+            chroma_shift: 0,
+            t_s: None,
+        };
+        assert!(t.track(&f, 0.0).unwrap_err().contains("10 x 10 px"));
+        let f = Frame {
+            width: 640,
+            height: 360,
+            y: vec![0; 10],
+            u: vec![128; 10],
+            v: vec![128; 10],
+            chroma_shift: 0,
+            t_s: None,
+        };
+        assert!(t.track(&f, 0.0).unwrap_err().contains("short"));
+        // A grey frame: nothing found, lost.
+        let n = 640 * 360;
+        let f = Frame {
+            width: 640,
+            height: 360,
+            y: vec![90; n],
+            u: vec![128; n],
+            v: vec![128; n],
+            chroma_shift: 0,
+            t_s: None,
+        };
+        assert!(matches!(
+            t.track(&f, 0.0).unwrap()[0],
+            Seen::Lost { frames: 1, .. }
+        ));
     }
 }

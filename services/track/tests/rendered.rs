@@ -108,14 +108,29 @@ fn percentile(v: &mut [f64], q: f64) -> f64 {
 
 #[test]
 fn fish_are_tracked_to_millimetres_through_crossings_blur_and_a_hand() {
-    let (truth_camera, fitted) = cameras();
-    let mut camera = SyntheticCamera::new(
-        truth_camera,
-        TANK,
-        MarkerLayout::default(),
-        Conditions::default(),
-        7,
+    fly_and_film(Conditions::default(), false);
+}
+
+/// A worse day: twice the sensor noise and more, the light flickering by a
+/// third, five reflections, and the chroma at half resolution (4:2:0, what
+/// most cameras and ffmpeg's default give).
+#[test]
+fn fish_are_tracked_on_a_bad_day_from_a_420_camera() {
+    fly_and_film(
+        Conditions {
+            noise: 7.0,
+            flicker: 0.3,
+            caustics: 0.2,
+            reflections: 5,
+        },
+        true,
     );
+}
+
+fn fly_and_film(conditions: Conditions, subsample: bool) {
+    let (truth_camera, fitted) = cameras();
+    let mut camera =
+        SyntheticCamera::new(truth_camera, TANK, MarkerLayout::default(), conditions, 7);
     // Two fish swim towards each other and pass side by side; a third swims
     // across their path later and over one of them (fish swim over fish);
     // a fourth turns on the spot under a hand that sweeps over it.
@@ -139,7 +154,7 @@ fn fish_are_tracked_to_millimetres_through_crossings_blur_and_a_hand() {
         ),
         SimFish::new(
             4,
-            "magenta",
+            "cyan",
             1.6,
             0.8,
             -90.0,
@@ -200,6 +215,7 @@ fn fish_are_tracked_to_millimetres_through_crossings_blur_and_a_hand() {
             })
             .collect();
         let frame = camera.render(t_frame, &pictures, hand.as_slice());
+        let frame = if subsample { frame.to_420() } else { frame };
         let seen = tracker.track(&frame, t_frame).unwrap();
         for (k, s) in seen.iter().enumerate() {
             let truth = &exposures[k][1];
@@ -278,7 +294,7 @@ fn fish_are_tracked_to_millimetres_through_crossings_blur_and_a_hand() {
         percentile(&mut head_err, 0.95),
     );
     eprintln!(
-        "{frames} frames x {} fish: {n} poses in view, position p50/p95 {p50:.2}/{p95:.2} mm, heading {h50:.2}/{h95:.2} deg; \
+        "{conditions:?}, 4:2:0 {subsample}: {frames} frames x {} fish: {n} poses in view, position p50/p95 {p50:.2}/{p95:.2} mm, heading {h50:.2}/{h95:.2} deg; \
          {hidden_frames} hidden, {lost_while_hidden} of them reported lost; {lost_in_view} lost in view",
         fish.len()
     );
