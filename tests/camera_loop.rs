@@ -74,6 +74,7 @@ async fn the_tracker_sees_swimming_fish_through_the_simulated_camera() {
             fish,
             tracker: TrackerConfig::default(),
             keys: Keys::default(),
+            calibration_rms_mm: Some(fit.rms_mm),
         },
         rig.client.clone(),
         stop.clone(),

@@ -113,6 +113,7 @@ pub async fn run(args: TrackArgs, shutdown: CancellationToken) -> anyhow::Result
         fish: parse_fish(&args.fish)?,
         tracker,
         keys: Keys::new(&args.key_root)?,
+        calibration_rms_mm: Some(fit.rms_mm),
     };
     let session = zenoh::open(args.zenoh.to_config()?)
         .await

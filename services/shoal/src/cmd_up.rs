@@ -231,7 +231,7 @@ pub async fn run(args: UpArgs, shutdown: CancellationToken) -> anyhow::Result<()
     let stop = shutdown.clone();
     tasks.spawn(async move { Ok(shoal_gateway::run(gateway, s, stop).await?) });
     if let Some(c) = &sim.camera {
-        let (camera, _) = shoal_track::Calibration::of_model(&c.camera, c.tank_m).fit()?;
+        let (camera, fit) = shoal_track::Calibration::of_model(&c.camera, c.tank_m).fit()?;
         let config = shoal_track::service::TrackServiceConfig {
             input: c.path.clone(),
             camera,
@@ -244,6 +244,7 @@ pub async fn run(args: UpArgs, shutdown: CancellationToken) -> anyhow::Result<()
                 .collect(),
             tracker: shoal_track::TrackerConfig::default(),
             keys: keys.clone(),
+            calibration_rms_mm: Some(fit.rms_mm),
         };
         let s = session.clone();
         let stop = shutdown.clone();

@@ -36,6 +36,8 @@ pub struct TrackServiceConfig {
     pub fish: Vec<FishMarkers>,
     pub tracker: TrackerConfig,
     pub keys: Keys,
+    /// The calibration's rms reprojection error, for the status.
+    pub calibration_rms_mm: Option<f64>,
 }
 
 /// One fish in `{root}/tracker/status`.
@@ -63,6 +65,9 @@ pub struct TrackerStatus {
     /// Poses not published because the Zenoh side fell behind.
     pub dropped: u64,
     pub fish: Vec<FishTrackStatus>,
+    /// The calibration's reprojection error (rms over its points, mm): what
+    /// `shoal track --check` prints.
+    pub calibration_rms_mm: Option<f64>,
     /// Set once the stream has ended or failed, with why.
     pub ended: Option<String>,
     pub t_s: f64,
@@ -195,6 +200,7 @@ pub async fn run(
                 quality: None,
             })
             .collect(),
+        calibration_rms_mm: config.calibration_rms_mm,
         ended: None,
         t_s: now_s(),
     };

@@ -176,6 +176,7 @@ fn fly_and_film(conditions: Conditions, subsample: bool) {
     let (mut pos_err, mut head_err) = (Vec::new(), Vec::new());
     let mut lost_while_hidden = 0;
     let mut hidden_frames = 0;
+    let (mut by_hand, mut by_fish) = (0u32, 0u32);
     let mut lost_in_view = 0;
     let mut frames = 0;
     for servo_frame in 0..200u32 {
@@ -200,11 +201,15 @@ fn fly_and_film(conditions: Conditions, subsample: bool) {
         }
         frames += 1;
         let t_frame = t + 0.02 - 0.0075;
-        // The hand sweeps over fish 4 from 1.5 s to 2.5 s.
-        let hand = (1.5..2.5).contains(&t).then(|| Occluder {
-            x_m: 1.2 + 0.8 * (t - 1.5),
-            y_m: 0.8,
-            radius_m: 0.09,
+        // A hand sweeps over fish 4 from 1.5 s to 2.5 s (from 0.3 m on one
+        // side of its head to 0.3 m on the other, wherever the fish is).
+        let hand = (1.5..2.5).contains(&t).then(|| {
+            let f4 = &exposures[3][1];
+            Occluder {
+                x_m: f4.x_m - 0.3 + 0.6 * (t - 1.5),
+                y_m: f4.y_m + 0.04,
+                radius_m: 0.09,
+            }
         });
         let pictures: Vec<FishPicture> = fish
             .iter()
@@ -249,6 +254,8 @@ fn fly_and_film(conditions: Conditions, subsample: bool) {
             });
             let hidden = covered_by_hand || covered_by_fish;
             hidden_frames += u32::from(hidden);
+            by_hand += u32::from(covered_by_hand);
+            by_fish += u32::from(covered_by_fish);
             match *s {
                 Seen::Found {
                     id,
@@ -300,7 +307,12 @@ fn fly_and_film(conditions: Conditions, subsample: bool) {
     );
     assert!(p95 <= 3.0, "position p95 {p95:.2} mm");
     assert!(h95 <= 2.0, "heading p95 {h95:.2} deg");
-    // The hand and the crossing did hide dots, and the tracker said so.
+    // The hand and a fish swimming over another did hide dots (so the
+    // crossing happened), and the tracker said so, never swapping them.
+    assert!(
+        by_hand >= 3 && by_fish >= 1,
+        "hidden by the hand {by_hand}, by a fish {by_fish}"
+    );
     assert!(
         hidden_frames >= 5 && lost_while_hidden >= 5,
         "{hidden_frames} hidden, {lost_while_hidden} lost"
