@@ -41,6 +41,60 @@ impl Up {
     }
 }
 
+impl Up {
+    /// `shoal up --http <free port> --no-zenoh-listen <args>`, until it prints
+    /// its dashboard line: the child, the address, the operator token, and the
+    /// lines it printed before (its stdout is drained from then on).
+    async fn start(args: &[&std::ffi::OsStr]) -> (Up, String, String, Vec<String>) {
+        let port = std::net::TcpListener::bind("127.0.0.1:0")
+            .and_then(|l| l.local_addr())
+            .unwrap()
+            .port();
+        let addr = format!("127.0.0.1:{port}");
+        let child = Command::new(env!("CARGO_BIN_EXE_shoal"))
+            .args(["up", "--http", &addr, "--no-zenoh-listen"])
+            .args(args)
+            .env("RUST_LOG", "warn")
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .kill_on_drop(true)
+            .spawn()
+            .expect("shoal up starts");
+        let (up, stdout) = Up::watch(child);
+        let mut lines = BufReader::new(stdout).lines();
+        let mut before = Vec::new();
+        let token = timeout(Duration::from_secs(30), async {
+            while let Some(l) = lines.next_line().await.expect("stdout") {
+                if let Some(url) = l.strip_prefix("dashboard: ") {
+                    assert!(url.starts_with(&format!("http://{addr}/")), "{l}");
+                    let (_, t) = url.split_once("#token=").expect("a token in the URL");
+                    return t.to_string();
+                }
+                before.push(l);
+            }
+            panic!("shoal up ended its stdout without a dashboard line");
+        })
+        .await
+        .expect("a dashboard line within 30 s");
+        // Keep draining stdout, so the child never blocks on a full pipe.
+        tokio::spawn(async move { while let Ok(Some(_)) = lines.next_line().await {} });
+        (up, addr, token, before)
+    }
+
+    /// Ctrl-C, and a clean exit within 10 s.
+    async fn interrupt(mut self) {
+        let pid = self.child.id().expect("still running") as i32;
+        nix::sys::signal::kill(nix::unistd::Pid::from_raw(pid), nix::sys::signal::SIGINT)
+            .expect("SIGINT");
+        let status = timeout(Duration::from_secs(10), self.child.wait())
+            .await
+            .expect("shoal up exits within 10 s of SIGINT")
+            .expect("wait");
+        assert!(status.success(), "shoal up exited with {status}");
+    }
+}
+
 impl Drop for Up {
     fn drop(&mut self) {
         if std::thread::panicking() {
@@ -118,39 +172,9 @@ fn moved(a: &Value, b: &Value) -> f64 {
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn up_serves_three_sim_fish_that_swim_and_stops_on_sigint() {
-    let port = std::net::TcpListener::bind("127.0.0.1:0")
-        .and_then(|l| l.local_addr())
-        .unwrap()
-        .port();
-    let addr = format!("127.0.0.1:{port}");
-    let child = Command::new(env!("CARGO_BIN_EXE_shoal"))
-        .args(["up", "--sim", "3", "--http", &addr, "--no-zenoh-listen"])
-        .env("RUST_LOG", "warn")
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .kill_on_drop(true)
-        .spawn()
-        .expect("shoal up starts");
-    let (up, stdout) = Up::watch(child);
-
-    // The dashboard line carries the operator token.
-    let mut lines = BufReader::new(stdout).lines();
-    let token = timeout(Duration::from_secs(30), async {
-        while let Some(l) = lines.next_line().await.expect("stdout") {
-            if let Some(url) = l.strip_prefix("dashboard: ") {
-                assert!(url.starts_with(&format!("http://{addr}/")), "{l}");
-                let (_, t) = url.split_once("#token=").expect("a token in the URL");
-                return t.to_string();
-            }
-        }
-        panic!("shoal up ended its stdout without a dashboard line");
-    })
-    .await
-    .expect("a dashboard line within 30 s");
+    let args = ["--sim", "3"].map(std::ffi::OsStr::new);
+    let (up, addr, token, _) = Up::start(&args).await;
     assert!(token.len() >= 16, "{token:?}");
-    // Keep draining stdout, so the child never blocks on a full pipe.
-    tokio::spawn(async move { while let Ok(Some(_)) = lines.next_line().await {} });
 
     // Three fish, links up.
     let deadline = Instant::now() + Duration::from_secs(20);
@@ -294,15 +318,7 @@ async fn up_serves_three_sim_fish_that_swim_and_stops_on_sigint() {
     drop(ws);
 
     // Ctrl-C: a clean exit, within 10 s.
-    let mut up = up;
-    let pid = up.child.id().expect("still running") as i32;
-    nix::sys::signal::kill(nix::unistd::Pid::from_raw(pid), nix::sys::signal::SIGINT)
-        .expect("SIGINT");
-    let status = timeout(Duration::from_secs(10), up.child.wait())
-        .await
-        .expect("shoal up exits within 10 s of SIGINT")
-        .expect("wait");
-    assert!(status.success(), "shoal up exited with {status}");
+    up.interrupt().await;
 }
 
 /// `shoal up --firmware`: the same system with the fish's real firmware on
@@ -319,44 +335,22 @@ async fn up_with_firmware_swims_emulated_nanos_and_stops_their_runners() {
             return;
         }
     };
-    let port = std::net::TcpListener::bind("127.0.0.1:0")
-        .and_then(|l| l.local_addr())
-        .unwrap()
-        .port();
-    let addr = format!("127.0.0.1:{port}");
-    let child = Command::new(env!("CARGO_BIN_EXE_shoal"))
-        .args(["up", "--sim", "2", "--http", &addr, "--no-zenoh-listen"])
-        .arg("--firmware")
-        .arg(&build.elf)
-        .env("RUST_LOG", "warn")
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .kill_on_drop(true)
-        .spawn()
-        .expect("shoal up starts");
-    let (mut up, stdout) = Up::watch(child);
-    let mut lines = BufReader::new(stdout).lines();
-    let mut pids = Vec::new();
-    let token = timeout(Duration::from_secs(30), async {
-        while let Some(l) = lines.next_line().await.expect("stdout") {
-            if let Some(pid) = l
-                .strip_suffix(')')
+    let args = [
+        std::ffi::OsStr::new("--sim"),
+        "2".as_ref(),
+        "--firmware".as_ref(),
+        build.elf.as_os_str(),
+    ];
+    let (mut up, addr, token, printed) = Up::start(&args).await;
+    let pids: Vec<u32> = printed
+        .iter()
+        .filter_map(|l| {
+            l.strip_suffix(')')
                 .and_then(|l| l.split_once("(emulated Nano, runner pid "))
-            {
-                pids.push(pid.1.parse::<u32>().expect("a pid"));
-            }
-            if let Some(url) = l.strip_prefix("dashboard: ") {
-                let (_, t) = url.split_once("#token=").expect("a token in the URL");
-                return t.to_string();
-            }
-        }
-        panic!("shoal up ended its stdout without a dashboard line");
-    })
-    .await
-    .expect("a dashboard line within 30 s");
+        })
+        .map(|(_, pid)| pid.parse::<u32>().expect("a pid"))
+        .collect();
     assert_eq!(pids.len(), 2, "one runner per fish");
-    tokio::spawn(async move { while let Ok(Some(_)) = lines.next_line().await {} });
 
     let deadline = Instant::now() + Duration::from_secs(20);
     let before = loop {
@@ -433,41 +427,8 @@ async fn up_with_firmware_swims_emulated_nanos_and_stops_their_runners() {
 /// camera sees it move.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn up_with_camera_tracks_the_fish_in_the_frames() {
-    let port = std::net::TcpListener::bind("127.0.0.1:0")
-        .and_then(|l| l.local_addr())
-        .unwrap()
-        .port();
-    let addr = format!("127.0.0.1:{port}");
-    let child = Command::new(env!("CARGO_BIN_EXE_shoal"))
-        .args([
-            "up",
-            "--sim",
-            "2",
-            "--camera",
-            "--http",
-            &addr,
-            "--no-zenoh-listen",
-        ])
-        .env("RUST_LOG", "warn")
-        .stdin(Stdio::null())
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .kill_on_drop(true)
-        .spawn()
-        .expect("shoal up starts");
-    let (up, stdout) = Up::watch(child);
-    let mut lines = BufReader::new(stdout).lines();
-    let token = timeout(Duration::from_secs(30), async {
-        while let Some(l) = lines.next_line().await.expect("stdout") {
-            if let Some(url) = l.strip_prefix("dashboard: ") {
-                return url.split_once("#token=").expect("a token").1.to_string();
-            }
-        }
-        panic!("no dashboard line");
-    })
-    .await
-    .expect("a dashboard line within 30 s");
-    tokio::spawn(async move { while let Ok(Some(_)) = lines.next_line().await {} });
+    let args = ["--sim", "2", "--camera"].map(std::ffi::OsStr::new);
+    let (up, addr, token, _) = Up::start(&args).await;
 
     // Both fish seen by the tracker, where the sim started them.
     let observed = |body: &Value, id: u64| {
@@ -522,13 +483,5 @@ async fn up_with_camera_tracks_the_fish_in_the_frames() {
         );
         tokio::time::sleep(Duration::from_millis(200)).await;
     }
-    let mut up = up;
-    let pid = up.child.id().expect("still running") as i32;
-    nix::sys::signal::kill(nix::unistd::Pid::from_raw(pid), nix::sys::signal::SIGINT)
-        .expect("SIGINT");
-    let status = timeout(Duration::from_secs(10), up.child.wait())
-        .await
-        .expect("shoal up exits within 10 s of SIGINT")
-        .expect("wait");
-    assert!(status.success(), "shoal up exited with {status}");
+    up.interrupt().await;
 }

@@ -433,33 +433,11 @@ mod tests {
     fn the_fit_recovers_the_camera_and_its_distortion_from_clicked_points() {
         let truth = model();
         // The corners, the mid-edges and the middle, clicked to +-0.3 px.
-        let tank = [
-            [0.0, 0.0],
-            [2.0, 0.0],
-            [2.0, 1.0],
-            [0.0, 1.0],
-            [1.0, 0.0],
-            [2.0, 0.5],
-            [1.0, 1.0],
-            [0.0, 0.5],
-            [1.0, 0.5],
-        ];
+        let mut cal = Calibration::of_model(&truth, [2.0, 1.0]);
         let jitter = [0.3, -0.2, 0.1, -0.3, 0.25, 0.0, -0.1, 0.2, -0.25];
-        let cal = Calibration {
-            image_px: [1280, 720],
-            k1: None,
-            points: tank
-                .iter()
-                .zip(jitter)
-                .map(|(&t, j)| {
-                    let p = truth.tank_to_px(t);
-                    PointPair {
-                        px: [p[0] + j, p[1] - j],
-                        tank_m: t,
-                    }
-                })
-                .collect(),
-        };
+        for (p, j) in cal.points.iter_mut().zip(jitter) {
+            p.px = [p.px[0] + j, p.px[1] - j];
+        }
         let (fitted, fit) = cal.fit().unwrap();
         assert!(
             (fit.k1 - truth.k1()).abs() < 0.01,

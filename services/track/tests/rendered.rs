@@ -5,7 +5,6 @@
 //! clicked points. Scored against the poses the frames were rendered from.
 
 use shoal_proto::FishId;
-use shoal_track::camera::PointPair;
 use shoal_track::markers::colour;
 use shoal_track::{
     BodyPose, Calibration, CameraModel, Conditions, FishMarkers, FishPicture, MarkerLayout,
@@ -21,33 +20,13 @@ const TANK: [f64; 2] = [2.0, 1.0];
 /// to within half a pixel.
 fn cameras() -> (CameraModel, CameraModel) {
     let truth = CameraModel::overhead(1280, 720, TANK, 0.92, -2.0, 0.05, -0.08).unwrap();
-    let tank = [
-        [0.0, 0.0],
-        [2.0, 0.0],
-        [2.0, 1.0],
-        [0.0, 1.0],
-        [1.0, 0.0],
-        [2.0, 0.5],
-        [1.0, 1.0],
-        [0.0, 0.5],
-        [1.0, 0.5],
-    ];
+    // The nine points where this camera shows them, then each clicked a
+    // fraction of a pixel off.
+    let mut cal = Calibration::of_model(&truth, TANK);
     let click = [0.4, -0.3, 0.2, -0.1, 0.3, -0.4, 0.1, 0.0, -0.2];
-    let cal = Calibration {
-        image_px: [1280, 720],
-        k1: None,
-        points: tank
-            .iter()
-            .zip(click)
-            .map(|(&t, e)| {
-                let p = truth.tank_to_px(t);
-                PointPair {
-                    px: [p[0] + e, p[1] - 0.5 * e],
-                    tank_m: t,
-                }
-            })
-            .collect(),
-    };
+    for (p, e) in cal.points.iter_mut().zip(click) {
+        p.px = [p.px[0] + e, p.px[1] - 0.5 * e];
+    }
     let (fitted, fit) = cal.fit().unwrap();
     assert!(fit.rms_mm < 1.0, "calibration {fit:?}");
     (truth, fitted)
