@@ -645,6 +645,48 @@ async fn run_operator(client: &fantoccini::Client, stack: &mut Stack) -> R {
         return Err("the page reloaded to take the new token".into());
     }
 
+    // No camera tracker: no camera pill. Then one reports fish 2 lost: the
+    // pill says so, and the event log names the fish.
+    if js(client, "return document.getElementById('camera').hidden").await != json!(true) {
+        return Err("a camera pill without a camera tracker".into());
+    }
+    let tracker = shoal_proto::messages::TrackerStatus {
+        frames: 500,
+        fps: 25.0,
+        latency_ms_p50: 8.0,
+        latency_ms_max: 15.0,
+        dropped: 0,
+        fish: [(1, "tracked", 0), (2, "lost", 9)]
+            .map(
+                |(id, state, lost_frames)| shoal_proto::messages::FishTrackStatus {
+                    fish: shoal_proto::FishId::new(id).unwrap(),
+                    state: state.into(),
+                    lost_frames,
+                    quality: Some(0.9),
+                },
+            )
+            .to_vec(),
+        calibration_rms_mm: Some(0.4),
+        ended: None,
+        t_s: 1.0,
+    };
+    let key = shoal_proto::Keys::default().tracker_status();
+    eventually(
+        Duration::from_secs(10),
+        "the camera pill naming fish 2 lost",
+        || async {
+            shoal_e2e::gateway_support::put_json(&stack.rig.client, &key, &tracker).await;
+            tokio::time::sleep(Duration::from_millis(300)).await;
+            let pill = text(client, "#camera").await;
+            let logged = text(client, "#events").await;
+            (pill.contains("lost: fish 2")
+                && pill.contains("25 fps")
+                && logged.contains("Camera: fish 2 lost"))
+            .then_some(())
+        },
+    )
+    .await;
+
     // Selecting a fish in the list selects it for commands; by mouse and by
     // keyboard; no click lost to the list's refreshes (14 of 40 were).
     let mut lost = Vec::new();

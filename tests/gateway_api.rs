@@ -421,6 +421,40 @@ async fn health_fleet_and_twin_reads() {
         Some("id"),
     );
 
+    // The camera tracker: none yet, then what it says.
+    let r = h.get("/api/tracker").await;
+    problem(&r, StatusCode::NOT_FOUND, None);
+    assert!(r.text.contains("shoal track"), "{}", r.text);
+    let status = shoal_proto::messages::TrackerStatus {
+        frames: 250,
+        fps: 25.0,
+        latency_ms_p50: 6.5,
+        latency_ms_max: 11.0,
+        dropped: 0,
+        fish: vec![shoal_proto::messages::FishTrackStatus {
+            fish: fid(1),
+            state: "lost".into(),
+            lost_frames: 12,
+            quality: Some(0.9),
+        }],
+        calibration_rms_mm: Some(0.4),
+        ended: None,
+        t_s: 1.0,
+    };
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(5);
+    let r = loop {
+        put_json(&h.feeder, &h.keys.tracker_status(), &status).await;
+        let r = h.get("/api/tracker").await;
+        if r.status == StatusCode::OK || std::time::Instant::now() > deadline {
+            break r;
+        }
+        tokio::time::sleep(std::time::Duration::from_millis(100)).await;
+    };
+    assert_eq!(r.status, StatusCode::OK, "{}", r.text);
+    assert_eq!(r.body["status"]["fish"][0]["state"], "lost", "{}", r.text);
+    assert_eq!(r.body["status"]["calibration_rms_mm"], 0.4);
+    assert!(r.body["age_s"].as_f64().unwrap() < 5.0);
+
     // Unknown routes and methods are problems too.
     problem(&h.get("/api/nope").await, StatusCode::NOT_FOUND, None);
     problem(

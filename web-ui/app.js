@@ -11,6 +11,7 @@ import { drawTank, setTank, metresAt } from "./tank.js";
 import { drawPlots, record, view } from "./plots.js";
 import { setupDrive, tick as driveTick } from "./drive.js";
 import { setupReplay, loadLogs, tick as replayTick } from "./replay.js";
+import { cameraHealth } from "./health.js";
 
 const TRAIL_POINTS = 300;      // head positions kept per fish
 const $ = (id) => document.getElementById(id);
@@ -450,6 +451,7 @@ function onEvent(e) {
     }
     case "telemetry": entry(e.fish).telemetry = e.data; fleetDirty = true; break;
     case "observed": entry(e.fish).observed = e.data; break;
+    case "tracker": tracker = { status: e.data, receivedS: nowS() }; showCamera(); break;
     case "mission": entry(e.fish); remember(e.data); break;
     // The stream dropped events for this slow tab: read the state afresh.
     case "lagged": loadFleet(); loadMissions(); break;
@@ -540,6 +542,30 @@ function frame(now) {
   requestAnimationFrame(frame);
 }
 
+// The camera tracker, when there is one: a pill in the bar, and the fish it
+// cannot see named in the event log when it loses them.
+let tracker = null;            // {status, receivedS}
+let cameraLost = new Set();
+function showCamera() {
+  const h = tracker && cameraHealth(tracker.status, nowS() - tracker.receivedS);
+  const p = $("camera");
+  p.hidden = !h;
+  if (!h) return;
+  p.textContent = h.words;
+  p.className = "pill " + (h.level === "ok" ? "pill-ok" : h.level === "warn" ? "pill-warn" : "pill-bad");
+  const lost = new Set(h.lost);
+  for (const id of lost) if (!cameraLost.has(id)) log("Camera: fish " + id + " lost (hidden, or out of view)", "bad");
+  for (const id of cameraLost) if (!lost.has(id)) log("Camera: fish " + id + " seen again", "ok");
+  cameraLost = lost;
+}
+async function loadTracker() {
+  try {
+    const r = await api("GET", "/api/tracker");
+    if (r && r.status) tracker = { status: r.status, receivedS: nowS() - r.age_s };
+  } catch (_) { /* 404: no tracker; the pill stays hidden */ }
+  showCamera();
+}
+
 // The configured tank: its size sets the drawing and the canvas's aspect.
 async function loadConfig() {
   try {
@@ -558,6 +584,8 @@ loadLatch();
 setInterval(loadLatch, 2000);
 loadFleet();
 loadMissions();
+loadTracker();
+setInterval(showCamera, 1000);     // a tracker that falls silent turns red
 connect();
 setInterval(loadFleet, 5000);      // link ages, staleness, fish a stream gap missed
 requestAnimationFrame(frame);

@@ -13,6 +13,8 @@ export const LIMITS = {
   crcWarn: 3,            // ...a few are radio noise, more is a failing link
   twinStaleS: 1.0,       // s without a twin state
   observedStaleS: 1.0,   // s without a camera pose
+  trackerSilentS: 3.0,   // s without the camera tracker's status (it says once a second)
+  trackerSlowFps: 10,    // frames per second below which the camera's poses lag
 };
 
 const rank = { ok: 0, warn: 1, bad: 2 };
@@ -73,4 +75,24 @@ export function outside(x, y, lengthM, widthM) {
   if (y < 0) off.push((-y).toFixed(2) + " m below y = 0");
   if (y > widthM) off.push((y - widthM).toFixed(2) + " m past y = " + widthM);
   return off.length ? "outside the tank: " + off.join(", ") : null;
+}
+
+/// The camera tracker (`GET /api/tracker`, the stream's "tracker" events) in
+/// a word: its level, its words and the fish it has lost. `status` is its
+/// TrackerStatus, `ageS` how long ago it came; null: no tracker (the pill
+/// stays hidden).
+export function cameraHealth(status, ageS) {
+  if (!status) return null;
+  if (ageS > LIMITS.trackerSilentS) return { level: "bad", words: "camera silent for " + ageS.toFixed(0) + " s", lost: [] };
+  if (status.ended) return { level: "bad", words: "camera stopped: " + status.ended, lost: [] };
+  const lost = status.fish.filter((f) => f.state !== "tracked").map((f) => f.fish);
+  let level = lost.length ? "warn" : "ok";
+  const words = ["camera " + status.fps.toFixed(0) + " fps", status.latency_ms_p50.toFixed(0) + " ms"];
+  if (status.fps < LIMITS.trackerSlowFps) { level = "warn"; words[0] += " (slow)"; }
+  if (lost.length) words.push("lost: fish " + lost.join(", "));
+  else words.push(status.fish.length + " tracked");
+  if (status.calibration_rms_mm !== null && status.calibration_rms_mm !== undefined) {
+    words.push("calibration " + status.calibration_rms_mm.toFixed(1) + " mm");
+  }
+  return { level, words: words.join(" · "), lost };
 }

@@ -254,6 +254,44 @@ pub struct ObservedPose {
     pub quality: Option<f64>,
 }
 
+/// One fish in [`TrackerStatus`].
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemas", derive(schemars::JsonSchema))]
+pub struct FishTrackStatus {
+    pub fish: FishId,
+    /// "tracked" (found in the last frame) or "lost".
+    pub state: String,
+    /// Frames in a row it has not been found (0 while tracked).
+    pub lost_frames: u32,
+    /// The quality (0..1) of its last pose.
+    pub quality: Option<f64>,
+}
+
+/// `shoal/tracker/status`: what `shoal track` sees, once a second.
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemas", derive(schemars::JsonSchema))]
+pub struct TrackerStatus {
+    /// Frames tracked since start.
+    pub frames: u64,
+    /// Frames tracked per second over the last status period.
+    pub fps: f64,
+    /// From a frame's time to its poses leaving (ms): the last period's
+    /// median and worst.
+    pub latency_ms_p50: f64,
+    pub latency_ms_max: f64,
+    /// Poses not published because the Zenoh side failed them.
+    pub dropped: u64,
+    pub fish: Vec<FishTrackStatus>,
+    /// The calibration's reprojection error (rms over its points, mm).
+    pub calibration_rms_mm: Option<f64>,
+    /// Set once the stream of frames has ended or failed, with why.
+    pub ended: Option<String>,
+    /// When this status was published (UNIX seconds).
+    pub t_s: f64,
+}
+
 /// `shoal/fish/{id}/sim/truth`: where a simulated fish really is (its physics),
 /// without the overhead camera's noise: the ground truth tests and benchmarks
 /// score the twin against. Published beside `observed`, at the tracker's rate.

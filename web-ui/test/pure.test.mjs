@@ -2,7 +2,7 @@
 //   node --test web-ui/test/
 import { test } from "node:test";
 import assert from "node:assert/strict";
-import { linkHealth, recentCount, twinFreshness, outside, LIMITS } from "../health.js";
+import { linkHealth, recentCount, twinFreshness, outside, cameraHealth, LIMITS } from "../health.js";
 import { niceTicks, tickLabel } from "../draw.js";
 
 const up = { state: "up", packet_loss: 0, heard_ago_s: 0.1 };
@@ -66,4 +66,20 @@ test("ticks are round and their labels carry the decimals they need", () => {
   const h = niceTicks(-10, 0, 5);
   assert.deepEqual(h.ticks, [-10, -8, -6, -4, -2, 0]);
   assert.equal(tickLabel(-4, h.step), "-4");
+});
+
+test("the camera's pill: hidden without a tracker, its lost fish named, silent when it stops", () => {
+  assert.equal(cameraHealth(null, 0), null);
+  const status = { frames: 100, fps: 25, latency_ms_p50: 7.4, latency_ms_max: 12, dropped: 0, ended: null, t_s: 1,
+    calibration_rms_mm: 0.42,
+    fish: [{ fish: 1, state: "tracked", lost_frames: 0, quality: 0.9 }, { fish: 2, state: "lost", lost_frames: 14, quality: 0.8 }] };
+  const h = cameraHealth(status, 0.5);
+  assert.equal(h.level, "warn");
+  assert.deepEqual(h.lost, [2]);
+  assert.equal(h.words, "camera 25 fps · 7 ms · lost: fish 2 · calibration 0.4 mm");
+  const ok = cameraHealth({ ...status, fish: [status.fish[0]] }, 0.5);
+  assert.equal(ok.level, "ok");
+  assert.match(ok.words, /1 tracked/);
+  assert.equal(cameraHealth(status, 5).level, "bad");
+  assert.match(cameraHealth({ ...status, ended: "the stream of frames ended" }, 0).words, /camera stopped/);
 });

@@ -887,6 +887,37 @@ pub async fn config(_: Reader, State(state): State<AppState>) -> Json<ConfigResp
     })
 }
 
+/// `GET /api/tracker`: the camera tracker's last status.
+#[derive(Debug, Clone, Serialize, Deserialize, utoipa::ToSchema)]
+pub struct TrackerReport {
+    /// Seconds since the gateway heard it (it is published once a second:
+    /// over ~3 s, the tracker has stopped).
+    pub age_s: f64,
+    pub status: shoal_proto::messages::TrackerStatus,
+}
+
+#[utoipa::path(get, path = "/api/tracker", tag = "fleet",
+    responses(
+        (status = 200, description = "What the overhead camera's tracker (`shoal track`) last said: each fish tracked or lost, frame rate, latency, the calibration's error", body = TrackerReport),
+        (status = 404, description = "No tracker has reported", body = Problem, content_type = "application/problem+json"),
+        (status = 401, description = "Reads need a token here", body = Problem, content_type = "application/problem+json"),
+    ))]
+pub async fn tracker(
+    _: Reader,
+    State(state): State<AppState>,
+) -> Result<Json<TrackerReport>, Problem> {
+    let (age_s, status) = state.inner.fleet.tracker().ok_or_else(|| {
+        Problem::new(
+            StatusCode::NOT_FOUND,
+            format!(
+                "no camera tracker has reported on {} (is `shoal track` running?)",
+                state.inner.config.keys.tracker_status()
+            ),
+        )
+    })?;
+    Ok(Json(TrackerReport { age_s, status }))
+}
+
 #[utoipa::path(get, path = "/api/openapi.json", tag = "fleet",
     responses((status = 200, description = "This document")))]
 pub async fn openapi() -> impl IntoResponse {

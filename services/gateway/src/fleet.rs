@@ -12,7 +12,8 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 use axum::body::Bytes;
 use axum::extract::ws::Utf8Bytes;
 use shoal_proto::messages::{
-    LinkState, LinkStatus, Mission, MissionState, ObservedPose, Telemetry, TwinSnapshot,
+    LinkState, LinkStatus, Mission, MissionState, ObservedPose, Telemetry, TrackerStatus,
+    TwinSnapshot,
 };
 use shoal_proto::{FishId, Topic};
 use tokio::sync::broadcast;
@@ -57,6 +58,8 @@ pub struct Fleet {
     link_stale: Duration,
     /// Samples received per topic, and samples refused as unreadable.
     pub samples: Mutex<BTreeMap<&'static str, (u64, u64)>>,
+    /// The camera tracker's last status (`{root}/tracker/status`), and when.
+    tracker: RwLock<Option<(Instant, TrackerStatus)>>,
 }
 
 impl Fleet {
@@ -68,7 +71,32 @@ impl Fleet {
             events,
             link_stale,
             samples: Mutex::default(),
+            tracker: RwLock::default(),
         }
+    }
+
+    /// A `{root}/tracker/status` sample: kept, and sent to the stream as
+    /// `{"type": "tracker", "data": {...}}`. Unreadable ones are dropped.
+    pub fn ingest_tracker(&self, payload: &[u8]) {
+        let Ok(status) = serde_json::from_slice::<TrackerStatus>(payload) else {
+            tracing::debug!("dropped an unreadable tracker status");
+            return;
+        };
+        *self.tracker.write().unwrap_or_else(|e| e.into_inner()) = Some((Instant::now(), status));
+        if self.events.receiver_count() > 0 {
+            let s = format!(
+                r#"{{"type":"tracker","data":{}}}"#,
+                String::from_utf8_lossy(payload)
+            );
+            let _ = self.events.send(Utf8Bytes::from(s));
+        }
+    }
+
+    /// The tracker's last status and how long ago it came (None: never).
+    pub fn tracker(&self) -> Option<(f64, TrackerStatus)> {
+        let t = self.tracker.read().unwrap_or_else(|e| e.into_inner());
+        t.as_ref()
+            .map(|(at, s)| (at.elapsed().as_secs_f64(), s.clone()))
     }
 
     pub fn subscribe(&self) -> broadcast::Receiver<Utf8Bytes> {

@@ -214,6 +214,25 @@ impl AppState {
                 }
             }
         });
+        // The camera tracker's status, for `GET /api/tracker` and the stream.
+        let tracker_sub = state
+            .inner
+            .session
+            .declare_subscriber(state.inner.config.keys.tracker_status())
+            .await
+            .map_err(GatewayError::Zenoh)?;
+        let (s4, stop4) = (state.clone(), state.inner.shutdown.clone());
+        tokio::spawn(async move {
+            loop {
+                tokio::select! {
+                    _ = stop4.cancelled() => break,
+                    sample = tracker_sub.recv_async() => {
+                        let Ok(sample) = sample else { break };
+                        s4.inner.fleet.ingest_tracker(&sample.payload().to_bytes());
+                    }
+                }
+            }
+        });
         // The tank: latched by the missions service (a put, and a queryable).
         let tank_sub = state
             .inner
@@ -372,6 +391,7 @@ pub fn app(state: AppState) -> Router {
         .route("/api/fleet/estop", post(api::estop))
         .route("/api/fleet/estop/reset", post(api::reset_estop))
         .route("/api/config", get(api::config))
+        .route("/api/tracker", get(api::tracker))
         .route("/api/logs", get(api::list_logs))
         .route("/api/logs/{name}", get(api::download_log))
         .route("/api/logs/{name}/timeline", get(api::log_timeline))

@@ -83,8 +83,10 @@ pub struct Catalog {
     estop: SchemaSpec,
     status: SchemaSpec,
     checkpoint: SchemaSpec,
+    tracker: SchemaSpec,
     status_key: String,
     estop_key: String,
+    tracker_key: String,
 }
 
 fn spec(name: &'static str, schema: &Schema) -> SchemaSpec {
@@ -135,8 +137,13 @@ impl Catalog {
                 "shoal.TwinCheckpoint",
                 &schemas::root::<shoal_twin_service::service::ServiceCheckpoint>(),
             ),
+            tracker: spec(
+                "shoal.TrackerStatus",
+                &schemas::root::<shoal_proto::messages::TrackerStatus>(),
+            ),
             status_key: keys.recorder_status(),
             estop_key: keys.estop(),
+            tracker_key: keys.tracker_status(),
         }
     }
 
@@ -162,6 +169,9 @@ impl Catalog {
         }
         if key == self.estop_key {
             return KeyClass::Json(self.estop.clone());
+        }
+        if key == self.tracker_key {
+            return KeyClass::Json(self.tracker.clone());
         }
         if self.is_residual(key) {
             return KeyClass::Json(self.residual.clone());
@@ -214,6 +224,7 @@ impl Catalog {
             &self.estop,
             &self.status,
             &self.checkpoint,
+            &self.tracker,
         ]
     }
 }

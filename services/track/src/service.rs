@@ -14,9 +14,9 @@
 use std::io::Read;
 use std::path::PathBuf;
 
-use serde::{Deserialize, Serialize};
 use shoal_proto::messages::ObservedPose;
-use shoal_proto::{FishId, Keys, Topic};
+pub use shoal_proto::messages::{FishTrackStatus, TrackerStatus};
+use shoal_proto::{Keys, Topic};
 use tokio::sync::mpsc;
 use tokio_util::sync::CancellationToken;
 use zenoh::Session;
@@ -38,39 +38,6 @@ pub struct TrackServiceConfig {
     pub keys: Keys,
     /// The calibration's rms reprojection error, for the status.
     pub calibration_rms_mm: Option<f64>,
-}
-
-/// One fish in `{root}/tracker/status`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct FishTrackStatus {
-    pub fish: FishId,
-    /// "tracked" or "lost".
-    pub state: String,
-    /// Frames in a row it has not been found (0 while tracked).
-    pub lost_frames: u32,
-    /// The quality of its last pose (0..1).
-    pub quality: Option<f64>,
-}
-
-/// `{root}/tracker/status`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct TrackerStatus {
-    pub frames: u64,
-    /// Frames tracked per second over the last status period.
-    pub fps: f64,
-    /// From a frame's time to its poses leaving (ms): the last period's
-    /// median and worst.
-    pub latency_ms_p50: f64,
-    pub latency_ms_max: f64,
-    /// Poses not published because the Zenoh side fell behind.
-    pub dropped: u64,
-    pub fish: Vec<FishTrackStatus>,
-    /// The calibration's reprojection error (rms over its points, mm): what
-    /// `shoal track --check` prints.
-    pub calibration_rms_mm: Option<f64>,
-    /// Set once the stream has ended or failed, with why.
-    pub ended: Option<String>,
-    pub t_s: f64,
 }
 
 #[derive(Debug, thiserror::Error)]
