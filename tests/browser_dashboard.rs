@@ -1172,3 +1172,146 @@ for (const e of [...ids.map((i) => document.getElementById(i)), ...document.quer
 }
 return out;
 "#;
+
+/// Issue 17: the camera calibrated on the dashboard. The simulated world's
+/// camera films the tank (tilted, rolled, a distorting lens) into a FIFO,
+/// `shoal track`'s service reads it; the page takes a still from the tracker,
+/// the operator clicks the nine tank points on it, the gateway fits them, and
+/// the page offers the file `shoal track --calibration` reads.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn dashboard_calibrates_the_camera_on_a_still() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    if !have_chromedriver() {
+        return;
+    }
+    let _ = rustls::crypto::aws_lc_rs::default_provider().install_default();
+    let dir = tempfile::tempdir().unwrap();
+    let fifo = dir.path().join("camera.y4m");
+    assert!(std::process::Command::new("mkfifo")
+        .arg(&fifo)
+        .status()
+        .unwrap()
+        .success());
+    let tank = [2.0, 1.0];
+    let camera = shoal_sim::world_camera::mounted(tank);
+    let rig = Rig::start_filmed(
+        1,
+        ChannelConfig::default(),
+        shoal_e2e::timing(),
+        shoal_sim::PhysicsConfig::default(),
+        shoal_sim::world_camera::WorldCameraConfig {
+            path: fifo.clone(),
+            rate_hz: 10,
+            camera: camera.clone(),
+            tank_m: tank,
+            seed: 2,
+        },
+    )
+    .await;
+    let stop = CancellationToken::new();
+    let (model, _) =
+        shoal_track::camera::fit(&shoal_track::camera::calibration_of(&camera, tank)).unwrap();
+    let tracker = tokio::spawn(shoal_track::service::run(
+        shoal_track::service::TrackServiceConfig {
+            input: fifo,
+            camera: model,
+            fish: vec![shoal_track::FishMarkers {
+                id: shoal_proto::FishId::new(1).unwrap(),
+                colour: shoal_sim::world_camera::colour_of(shoal_proto::FishId::new(1).unwrap()).1,
+            }],
+            tracker: shoal_track::TrackerConfig::default(),
+            keys: shoal_proto::Keys::default(),
+            calibration_rms_mm: None,
+        },
+        rig.client.clone(),
+        stop.clone(),
+    ));
+    let config = GatewayConfig::new(
+        "127.0.0.1:0".parse().unwrap(),
+        Token::new(OPERATOR).unwrap(),
+    );
+    let state = AppState::connect(config, rig.client.clone(), stop.clone())
+        .await
+        .unwrap();
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let addr = listener.local_addr().unwrap();
+    let server = tokio::spawn(shoal_gateway::serve(state, listener, stop.clone()));
+    let (client, driver, _profile) = launch((1400, 1000)).await;
+
+    let result: R = async {
+        client
+            .goto(&format!("http://{addr}/#token={OPERATOR}"))
+            .await
+            .map_err(|e| format!("open the dashboard: {e}"))?;
+        // The tracker sees the fish: the camera pill is up.
+        eventually(Duration::from_secs(20), "the camera pill", || async {
+            text(&client, "#camera").await.contains("1 tracked").then_some(())
+        })
+        .await;
+        click(&client, "#cal-still").await?;
+        let shown = tokio::time::timeout(Duration::from_secs(15), async {
+            while js(&client, "return document.getElementById('cal').hidden").await != json!(false) {
+                tokio::time::sleep(Duration::from_millis(100)).await;
+            }
+        })
+        .await;
+        if shown.is_err() {
+            return Err(format!("no still frame shown: {}", text(&client, "#cal-result").await));
+        }
+        // Click the nine points where this camera shows them (a click is
+        // where the mouse is, to the CSS pixel's fraction).
+        let pts = shoal_track::camera::calibration_of(&camera, tank);
+        for p in &pts.points {
+            client
+                .execute(
+                    "const c = document.getElementById('cal-image'), r = c.getBoundingClientRect();
+                     c.dispatchEvent(new MouseEvent('click', { bubbles: true,
+                       clientX: r.left + arguments[0] * r.width / 1280, clientY: r.top + arguments[1] * r.height / 720 }));",
+                    vec![json!(p.px[0]), json!(p.px[1])],
+                )
+                .await
+                .map_err(|e| e.to_string())?;
+        }
+        if count(&client, "#cal-points li").await != 9 {
+            return Err(format!("{} points listed, 9 clicked", count(&client, "#cal-points li").await));
+        }
+        click(&client, "#cal-fit").await?;
+        let fit = eventually(Duration::from_secs(10), "the fit", || async {
+            let t = text(&client, "#cal-result").await;
+            t.contains("Fits to").then_some(t)
+        })
+        .await;
+        let rms: f64 = fit
+            .split("Fits to ")
+            .nth(1)
+            .and_then(|r| r.split(" mm").next())
+            .and_then(|v| v.parse().ok())
+            .ok_or(format!("no rms in {fit:?}"))?;
+        if rms > 1.0 {
+            return Err(format!("clicked exactly, the fit is {rms} mm off: {fit}"));
+        }
+        let href = js(&client, "return decodeURIComponent(document.getElementById('cal-download').href)").await;
+        let href = href.as_str().unwrap_or_default();
+        let toml_text = href.split_once(',').map(|(_, t)| t).unwrap_or_default();
+        let cal: shoal_proto::messages::CameraCalibration =
+            toml::from_str(toml_text).map_err(|e| format!("the download is not a calibration: {e}: {toml_text}"))?;
+        let (_, again) = shoal_track::camera::fit(&cal).map_err(|e| e.to_string())?;
+        if cal.points.len() != 9 || again.rms_mm > 1.0 {
+            return Err(format!("the downloaded file fits to {} mm over {} points", again.rms_mm, cal.points.len()));
+        }
+        if let Ok(png) = client.screenshot().await {
+            let _ = std::fs::write(artifacts().join("dashboard-calibration.png"), png);
+        }
+        Ok(())
+    }
+    .await;
+    let _ = client.close().await;
+    drop(driver);
+    stop.cancel();
+    let _ = tokio::time::timeout(Duration::from_secs(5), server).await;
+    let _ = tokio::time::timeout(Duration::from_secs(5), tracker).await;
+    rig.shutdown().await;
+    if let Err(e) = result {
+        panic!("{e}");
+    }
+}

@@ -12,7 +12,7 @@ use shoal_proto::{Keys, Topic};
 use shoal_sim::world_camera::{colour_of, mounted, WorldCameraConfig};
 use shoal_sim::ChannelConfig;
 use shoal_track::service::{TrackServiceConfig, TrackerStatus};
-use shoal_track::{Calibration, FishMarkers, TrackerConfig};
+use shoal_track::{FishMarkers, TrackerConfig};
 use tokio_util::sync::CancellationToken;
 
 const TANK: [f64; 2] = [2.0, 1.0];
@@ -42,7 +42,8 @@ async fn the_tracker_sees_swimming_fish_through_the_simulated_camera() {
     )
     .await;
     // The operator's calibration: the nine points where this camera shows them.
-    let (fitted, fit) = Calibration::of_model(&camera, TANK).fit().unwrap();
+    let (fitted, fit) =
+        shoal_track::camera::fit(&shoal_track::camera::calibration_of(&camera, TANK)).unwrap();
     assert!(fit.rms_mm < 0.5, "{fit:?}");
     let fish: Vec<FishMarkers> = [1u8, 2]
         .iter()

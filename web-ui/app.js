@@ -12,6 +12,7 @@ import { drawPlots, record, view } from "./plots.js";
 import { setupDrive, tick as driveTick } from "./drive.js";
 import { setupReplay, loadLogs, tick as replayTick } from "./replay.js";
 import { cameraHealth } from "./health.js";
+import { setupCalibration } from "./calibrate.js";
 
 const TRAIL_POINTS = 300;      // head positions kept per fish
 const $ = (id) => document.getElementById(id);
@@ -572,11 +573,15 @@ async function loadConfig() {
     const c = await api("GET", "/api/config");
     if (c && c.tank && c.tank.length_m > 0 && c.tank.width_m > 0) {
       setTank(c.tank.length_m, c.tank.width_m, c.tank.margin_m);
+      tankKnown(c.tank.length_m, c.tank.width_m);
       $("tank-size").textContent = c.tank.length_m + " m × " + c.tank.width_m + " m";
     }
   } catch (_) { /* keep the default: the stream's pill reports the gateway's state */ }
 }
 
+// The calibration panel learns the tank's size with the rest of the page.
+let tankKnown = () => {};
+setupCalibration((f) => { tankKnown = f; });
 readToken();
 loadConfig();
 loadLogs();

@@ -185,6 +185,12 @@ impl Keys {
         format!("{}/tracker/status", self.root)
     }
 
+    /// `{root}/tracker/still`: a queryable answering the camera's latest frame
+    /// as a BMP (`image/bmp`), to click calibration points on.
+    pub fn tracker_still(&self) -> String {
+        format!("{}/tracker/still", self.root)
+    }
+
     /// `{root}/fish/{id}/sim/truth`: a simulated fish's true pose, without the
     /// camera's noise (`SimTruth`), to score the twin against; a real tank has none.
     pub fn sim_truth(&self, id: FishId) -> String {

@@ -254,6 +254,48 @@ pub struct ObservedPose {
     pub quality: Option<f64>,
 }
 
+/// One correspondence: a pixel and the tank point it shows.
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CalibrationPoint {
+    /// In the image, pixels from the top-left corner (x right, y down).
+    pub px: [f64; 2],
+    /// On the tank's floor, metres in the tank frame (origin at a corner).
+    pub tank_m: [f64; 2],
+}
+
+/// A camera's calibration to the tank (`shoal track --calibration FILE`,
+/// `POST /api/camera/calibration`): points of known tank position and where
+/// the image shows them (docs/tracking.md).
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CameraCalibration {
+    /// The image size the points were clicked on (width, height).
+    pub image_px: [u32; 2],
+    /// Radial distortion; absent: fitted when there are at least
+    /// 6 points (`shoal_track::camera::MIN_POINTS_FOR_K1`), else 0 (a pinhole).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub k1: Option<f64>,
+    pub points: Vec<CalibrationPoint>,
+}
+
+/// How well a camera model fits its calibration points.
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CalibrationFit {
+    /// Per point: where its pixel lands on the tank, minus where it is (mm).
+    pub residual_mm: Vec<f64>,
+    pub rms_mm: f64,
+    pub max_mm: f64,
+    /// The distortion used (given or fitted).
+    pub k1: f64,
+    /// With exactly four points the homography passes through all of them:
+    /// the residual says nothing. Add points (mid-edges, a ruler) to check.
+    pub exact: bool,
+}
+
 /// One fish in [`TrackerStatus`].
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -83,3 +83,15 @@ test("the camera's pill: hidden without a tracker, its lost fish named, silent w
   assert.equal(cameraHealth(status, 5).level, "bad");
   assert.match(cameraHealth({ ...status, ended: "the stream of frames ended" }, 0).words, /camera stopped/);
 });
+
+test("the calibration's points and its file", async () => {
+  // calibrate.js imports api.js, which reads the page only when called.
+  const { tankPoints, calibrationToml } = await import("../calibrate.js");
+  const pts = tankPoints(2, 1);
+  assert.equal(pts.length, 9);
+  assert.deepEqual(pts[2][1], [2, 1]);
+  assert.deepEqual(pts[8][1], [1, 0.5]);
+  const toml = calibrationToml({ image_px: [1280, 720], points: [{ px: [63.25, 689], tank_m: [0, 0] }] });
+  assert.match(toml, /image_px = \[1280, 720\]/);
+  assert.match(toml, /\[\[points\]\]\npx = \[63.25, 689.0\]\ntank_m = \[0.0, 0.0\]/);
+});

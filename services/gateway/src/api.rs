@@ -918,6 +918,59 @@ pub async fn tracker(
     Ok(Json(TrackerReport { age_s, status }))
 }
 
+#[utoipa::path(get, path = "/api/camera/still", tag = "camera",
+    responses(
+        (status = 200, description = "The overhead camera's latest frame, as the tracker has it (24-bit BMP): to click calibration points on", content_type = "image/bmp"),
+        (status = 503, description = "No camera tracker answers, or it has no frame yet", body = Problem, content_type = "application/problem+json"),
+        (status = 401, description = "Reads need a token here", body = Problem, content_type = "application/problem+json"),
+    ))]
+pub async fn camera_still(_: Reader, State(state): State<AppState>) -> Result<Response, Problem> {
+    let inner = &state.inner;
+    let bmp = crate::missions::query_service(
+        &inner.session,
+        "the camera tracker (shoal track)",
+        &inner.config.keys.tracker_still(),
+        None,
+        inner.config.missions_timeout.max(Duration::from_secs(5)),
+    )
+    .await?;
+    Ok((
+        [
+            (header::CONTENT_TYPE, "image/bmp"),
+            (header::CACHE_CONTROL, "no-store"),
+        ],
+        bmp,
+    )
+        .into_response())
+}
+
+#[utoipa::path(post, path = "/api/camera/calibration", tag = "camera",
+    request_body = shoal_proto::messages::CameraCalibration,
+    responses(
+        (status = 200, description = "How well the camera model fits the points: each point's residual on the tank (mm), the rms and worst, the lens's k1 (given, or fitted from 6+ points)", body = shoal_proto::messages::CalibrationFit),
+        (status = 400, description = "The points cannot calibrate a camera (too few, on a line, not numbers): which, and why", body = Problem, content_type = "application/problem+json"),
+        (status = 401, description = "Reads need a token here", body = Problem, content_type = "application/problem+json"),
+    ))]
+pub async fn camera_calibration(
+    _: Reader,
+    body: Bytes,
+) -> Result<Json<shoal_proto::messages::CalibrationFit>, Problem> {
+    let cal: shoal_proto::messages::CameraCalibration = serde_json::from_slice(&body).map_err(|e| {
+        Problem::new(
+            StatusCode::BAD_REQUEST,
+            format!("not a camera calibration ({{\"image_px\": [w, h], \"points\": [{{\"px\": [u, v], \"tank_m\": [x, y]}}...]}}): {e}"),
+        )
+    })?;
+    // A pure computation (an SVD per k1 tried): off the async workers.
+    let fitted = tokio::task::spawn_blocking(move || shoal_track::camera::fit(&cal))
+        .await
+        .map_err(|e| Problem::new(StatusCode::INTERNAL_SERVER_ERROR, e.to_string()))?;
+    match fitted {
+        Ok((_, fit)) => Ok(Json(fit)),
+        Err(e) => Err(Problem::new(StatusCode::BAD_REQUEST, e.to_string())),
+    }
+}
+
 #[utoipa::path(get, path = "/api/openapi.json", tag = "fleet",
     responses((status = 200, description = "This document")))]
 pub async fn openapi() -> impl IntoResponse {

@@ -392,6 +392,8 @@ pub fn app(state: AppState) -> Router {
         .route("/api/fleet/estop/reset", post(api::reset_estop))
         .route("/api/config", get(api::config))
         .route("/api/tracker", get(api::tracker))
+        .route("/api/camera/still", get(api::camera_still))
+        .route("/api/camera/calibration", post(api::camera_calibration))
         .route("/api/logs", get(api::list_logs))
         .route("/api/logs/{name}", get(api::download_log))
         .route("/api/logs/{name}/timeline", get(api::log_timeline))

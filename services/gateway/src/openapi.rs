@@ -34,6 +34,8 @@ use crate::api;
         api::config,
         api::list_logs,
         api::tracker,
+        api::camera_still,
+        api::camera_calibration,
         api::log_timeline,
         api::download_log,
         api::openapi,
@@ -54,6 +56,9 @@ use crate::api;
         api::TrackerReport,
         shoal_proto::messages::TrackerStatus,
         shoal_proto::messages::FishTrackStatus,
+        shoal_proto::messages::CameraCalibration,
+        shoal_proto::messages::CalibrationPoint,
+        shoal_proto::messages::CalibrationFit,
         shoal_proto::messages::Timeline,
         shoal_proto::messages::TimelineTwin,
         shoal_proto::messages::TimelinePose,
@@ -77,6 +82,7 @@ use crate::api;
         (name = "fleet", description = "Fish, their links and twins; the e-stop"),
         (name = "missions", description = "Swim, turn, goto, stop, drive; fleet missions"),
         (name = "logs", description = "The recorder's MCAP logs, and one on a timeline for the dashboard's replay"),
+        (name = "camera", description = "The overhead camera's tracker: a still frame, and checking a calibration"),
     )
 )]
 struct ApiDoc;

@@ -25,6 +25,11 @@ pub const FILES: &[(&str, &str, &str)] = &[
     ("/events.js", include_str!("../../../web-ui/events.js"), JS),
     ("/draw.js", include_str!("../../../web-ui/draw.js"), JS),
     (
+        "/calibrate.js",
+        include_str!("../../../web-ui/calibrate.js"),
+        JS,
+    ),
+    (
         "/favicon.svg",
         include_str!("../../../web-ui/favicon.svg"),
         SVG,
@@ -37,7 +42,7 @@ const JS: &str = "text/javascript; charset=utf-8";
 const SVG: &str = "image/svg+xml";
 
 /// Only our own scripts and styles; the page talks to this origin alone.
-const CSP: &str = "default-src 'self'; script-src 'self'; style-src 'self'; img-src 'self' data:; connect-src 'self'; frame-ancestors 'none'; base-uri 'none'";
+const CSP: &str = "default-src 'self'; script-src 'self'; style-src 'self'; img-src 'self' data: blob:; connect-src 'self'; frame-ancestors 'none'; base-uri 'none'";
 
 fn file(body: &'static str, content_type: &'static str) -> Response {
     let mut r = (StatusCode::OK, body).into_response();

@@ -200,8 +200,8 @@ pub async fn run(args: SimArgs, shutdown: CancellationToken) -> anyhow::Result<(
                 let tank_m = [tank.length_m, tank.width_m];
                 let camera = shoal_sim::world_camera::mounted(tank_m);
                 if let Some(out) = &args.camera_calibration {
-                    let cal = shoal_track::Calibration::of_model(&camera, tank_m);
-                    std::fs::write(out, cal.to_toml())
+                    let cal = shoal_track::camera::calibration_of(&camera, tank_m);
+                    std::fs::write(out, shoal_track::camera::calibration_toml(&cal))
                         .map_err(|e| anyhow::anyhow!("cannot write {}: {e}", out.display()))?;
                 }
                 Some(shoal_sim::world_camera::WorldCameraConfig {

@@ -7,7 +7,7 @@ use std::path::PathBuf;
 use anyhow::Context;
 use shoal_proto::{FishId, Keys};
 use shoal_track::service::TrackServiceConfig;
-use shoal_track::{Calibration, FishMarkers, TrackerConfig};
+use shoal_track::{FishMarkers, TrackerConfig};
 use tokio_util::sync::CancellationToken;
 
 use crate::zenoh_args::ZenohArgs;
@@ -78,9 +78,8 @@ pub fn parse_fish(spec: &str) -> anyhow::Result<Vec<FishMarkers>> {
 }
 
 pub async fn run(args: TrackArgs, shutdown: CancellationToken) -> anyhow::Result<()> {
-    let calibration = Calibration::load(&args.calibration)?;
-    let (camera, fit) = calibration
-        .fit()
+    let calibration = shoal_track::camera::load_calibration(&args.calibration)?;
+    let (camera, fit) = shoal_track::camera::fit(&calibration)
         .with_context(|| format!("calibration {}", args.calibration.display()))?;
     eprintln!(
         "calibration {}: {} points, k1 {:.4}, reprojection rms {:.2} mm, worst {:.2} mm{}",

@@ -231,7 +231,8 @@ pub async fn run(args: UpArgs, shutdown: CancellationToken) -> anyhow::Result<()
     let stop = shutdown.clone();
     tasks.spawn(async move { Ok(shoal_gateway::run(gateway, s, stop).await?) });
     if let Some(c) = &sim.camera {
-        let (camera, fit) = shoal_track::Calibration::of_model(&c.camera, c.tank_m).fit()?;
+        let (camera, fit) =
+            shoal_track::camera::fit(&shoal_track::camera::calibration_of(&c.camera, c.tank_m))?;
         let config = shoal_track::service::TrackServiceConfig {
             input: c.path.clone(),
             camera,

@@ -8,30 +8,7 @@
 //! on the tank.
 
 use nalgebra::{DMatrix, Matrix3, Vector3};
-use serde::{Deserialize, Serialize};
-
-/// One correspondence: a pixel and the tank point it shows.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct PointPair {
-    /// In the image, pixels from the top-left corner (x right, y down).
-    pub px: [f64; 2],
-    /// On the tank's floor, metres in the tank frame (origin at a corner).
-    pub tank_m: [f64; 2],
-}
-
-/// A calibration as saved: what was clicked, and what was fitted from it.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct Calibration {
-    /// The image size the points were clicked on (width, height).
-    pub image_px: [u32; 2],
-    /// Radial distortion; absent: fitted when there are at least
-    /// [`MIN_POINTS_FOR_K1`] points, else 0 (a pinhole).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub k1: Option<f64>,
-    pub points: Vec<PointPair>,
-}
+pub use shoal_proto::messages::{CalibrationFit, CalibrationPoint, CameraCalibration};
 
 /// With fewer points, `k1` cannot be told from the homography's own freedom.
 pub const MIN_POINTS_FOR_K1: usize = 6;
@@ -51,20 +28,6 @@ pub enum CalibrationError {
     BadK1(f64),
     #[error("cannot read the calibration {path}: {why}")]
     Read { path: String, why: String },
-}
-
-/// How well a camera model fits its calibration points.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct Fit {
-    /// Per point: where its pixel lands on the tank, minus where it is (mm).
-    pub residual_mm: Vec<f64>,
-    pub rms_mm: f64,
-    pub max_mm: f64,
-    /// The distortion used (given or fitted).
-    pub k1: f64,
-    /// With exactly four points the homography passes through all of them:
-    /// the residual says nothing. Add points (mid-edges, a ruler) to check.
-    pub exact: bool,
 }
 
 /// Tank floor (m) <-> image (px).
@@ -199,146 +162,148 @@ impl CameraModel {
     }
 }
 
-impl Calibration {
-    /// Read a calibration file (TOML).
-    pub fn load(path: &std::path::Path) -> Result<Self, CalibrationError> {
-        let read = |why: String| CalibrationError::Read {
-            path: path.display().to_string(),
-            why,
-        };
-        let text = std::fs::read_to_string(path).map_err(|e| read(e.to_string()))?;
-        toml::from_str(&text).map_err(|e| read(e.to_string()))
-    }
+/// Read a calibration file (TOML).
+pub fn load_calibration(path: &std::path::Path) -> Result<CameraCalibration, CalibrationError> {
+    let read = |why: String| CalibrationError::Read {
+        path: path.display().to_string(),
+        why,
+    };
+    let text = std::fs::read_to_string(path).map_err(|e| read(e.to_string()))?;
+    toml::from_str(&text).map_err(|e| read(e.to_string()))
+}
 
-    /// The calibration as a file (TOML).
-    pub fn to_toml(&self) -> String {
-        toml::to_string_pretty(self).unwrap_or_default()
-    }
+/// The calibration as a file (TOML).
+pub fn calibration_toml(cal: &CameraCalibration) -> String {
+    toml::to_string_pretty(cal).unwrap_or_default()
+}
 
-    /// The four inner corners of a `tank_m` tank at these pixels, in the
-    /// order (0, 0), (L, 0), (L, W), (0, W).
-    pub fn from_corners(image_px: [u32; 2], tank_m: [f64; 2], corners_px: [[f64; 2]; 4]) -> Self {
-        let t = [
-            [0.0, 0.0],
-            [tank_m[0], 0.0],
-            [tank_m[0], tank_m[1]],
-            [0.0, tank_m[1]],
-        ];
-        Self {
-            image_px,
-            k1: None,
-            points: corners_px
-                .iter()
-                .zip(t)
-                .map(|(&px, tank_m)| PointPair { px, tank_m })
-                .collect(),
+/// The four inner corners of a `tank_m` tank at these pixels, in the
+/// order (0, 0), (L, 0), (L, W), (0, W).
+pub fn from_corners(
+    image_px: [u32; 2],
+    tank_m: [f64; 2],
+    corners_px: [[f64; 2]; 4],
+) -> CameraCalibration {
+    let t = [
+        [0.0, 0.0],
+        [tank_m[0], 0.0],
+        [tank_m[0], tank_m[1]],
+        [0.0, tank_m[1]],
+    ];
+    CameraCalibration {
+        image_px,
+        k1: None,
+        points: corners_px
+            .iter()
+            .zip(t)
+            .map(|(&px, tank_m)| CalibrationPoint { px, tank_m })
+            .collect(),
+    }
+}
+
+/// The points a camera model shows the tank's corners, mid-edges and
+/// middle at: a perfect click of nine points (what `shoal sim
+/// --camera-calibration` writes for its simulated camera; an operator
+/// clicks them on a still frame instead).
+pub fn calibration_of(model: &CameraModel, tank_m: [f64; 2]) -> CameraCalibration {
+    let [l, w] = tank_m;
+    let tank = [
+        [0.0, 0.0],
+        [l, 0.0],
+        [l, w],
+        [0.0, w],
+        [0.5 * l, 0.0],
+        [l, 0.5 * w],
+        [0.5 * l, w],
+        [0.0, 0.5 * w],
+        [0.5 * l, 0.5 * w],
+    ];
+    CameraCalibration {
+        image_px: [model.width, model.height],
+        k1: None,
+        points: tank
+            .iter()
+            .map(|&t| CalibrationPoint {
+                px: model.tank_to_px(t),
+                tank_m: t,
+            })
+            .collect(),
+    }
+}
+
+/// Fit the camera model to the points; say how well it fits.
+pub fn fit(cal: &CameraCalibration) -> Result<(CameraModel, CalibrationFit), CalibrationError> {
+    let n = cal.points.len();
+    if n < 4 {
+        return Err(CalibrationError::TooFewPoints(n));
+    }
+    for (index, p) in cal.points.iter().enumerate() {
+        if !p.px.iter().all(|v| v.is_finite()) {
+            return Err(CalibrationError::NotFinite { index, what: "px" });
+        }
+        if !p.tank_m.iter().all(|v| v.is_finite()) {
+            return Err(CalibrationError::NotFinite {
+                index,
+                what: "tank_m",
+            });
         }
     }
-
-    /// The points a camera model shows the tank's corners, mid-edges and
-    /// middle at: a perfect click of nine points (what `shoal sim
-    /// --camera-calibration` writes for its simulated camera; an operator
-    /// clicks them on a still frame instead).
-    pub fn of_model(model: &CameraModel, tank_m: [f64; 2]) -> Self {
-        let [l, w] = tank_m;
-        let tank = [
-            [0.0, 0.0],
-            [l, 0.0],
-            [l, w],
-            [0.0, w],
-            [0.5 * l, 0.0],
-            [l, 0.5 * w],
-            [0.5 * l, w],
-            [0.0, 0.5 * w],
-            [0.5 * l, 0.5 * w],
-        ];
-        Self {
-            image_px: [model.width, model.height],
-            k1: None,
-            points: tank
-                .iter()
-                .map(|&t| PointPair {
-                    px: model.tank_to_px(t),
-                    tank_m: t,
-                })
-                .collect(),
-        }
-    }
-
-    /// Fit the camera model to the points; say how well it fits.
-    pub fn fit(&self) -> Result<(CameraModel, Fit), CalibrationError> {
-        let n = self.points.len();
-        if n < 4 {
-            return Err(CalibrationError::TooFewPoints(n));
-        }
-        for (index, p) in self.points.iter().enumerate() {
-            if !p.px.iter().all(|v| v.is_finite()) {
-                return Err(CalibrationError::NotFinite { index, what: "px" });
-            }
-            if !p.tank_m.iter().all(|v| v.is_finite()) {
-                return Err(CalibrationError::NotFinite {
-                    index,
-                    what: "tank_m",
-                });
-            }
-        }
-        let [w, h] = self.image_px;
-        let with_k1 = |k1: f64| -> Result<(CameraModel, Fit), CalibrationError> {
-            // Undistort the clicked pixels with k1, then fit the plane.
-            let probe = CameraModel::new(w, h, Matrix3::identity(), k1)?;
-            let undist: Vec<[f64; 2]> = self.points.iter().map(|p| probe.undistort(p.px)).collect();
-            let tank: Vec<[f64; 2]> = self.points.iter().map(|p| p.tank_m).collect();
-            let hom = homography(&tank, &undist).ok_or(CalibrationError::Degenerate)?;
-            let model = CameraModel::new(w, h, hom, k1)?;
-            let residual_mm: Vec<f64> = self
-                .points
-                .iter()
-                .map(|p| {
-                    let q = model.px_to_tank(p.px);
-                    1000.0 * (q[0] - p.tank_m[0]).hypot(q[1] - p.tank_m[1])
-                })
-                .collect();
-            let rms_mm = (residual_mm.iter().map(|r| r * r).sum::<f64>() / n as f64).sqrt();
-            let max_mm = residual_mm.iter().copied().fold(0.0, f64::max);
-            Ok((
-                model,
-                Fit {
-                    residual_mm,
-                    rms_mm,
-                    max_mm,
-                    k1,
-                    exact: n == 4,
-                },
-            ))
-        };
-        match self.k1 {
-            Some(k1) => with_k1(k1),
-            None if n < MIN_POINTS_FOR_K1 => with_k1(0.0),
-            None => {
-                // Golden-section search of k1 on the rms residual: one
-                // parameter, smooth, and a lens is within +-0.5.
-                let cost = |k: f64| with_k1(k).map_or(f64::INFINITY, |(_, f)| f.rms_mm);
-                let g = 0.5 * (5f64.sqrt() - 1.0);
-                let (mut a, mut b) = (-0.5, 0.5);
-                let (mut c, mut d) = (b - g * (b - a), a + g * (b - a));
-                let (mut fc, mut fd) = (cost(c), cost(d));
-                for _ in 0..60 {
-                    if fc < fd {
-                        b = d;
-                        d = c;
-                        fd = fc;
-                        c = b - g * (b - a);
-                        fc = cost(c);
-                    } else {
-                        a = c;
-                        c = d;
-                        fc = fd;
-                        d = a + g * (b - a);
-                        fd = cost(d);
-                    }
+    let [w, h] = cal.image_px;
+    let with_k1 = |k1: f64| -> Result<(CameraModel, CalibrationFit), CalibrationError> {
+        // Undistort the clicked pixels with k1, then fit the plane.
+        let probe = CameraModel::new(w, h, Matrix3::identity(), k1)?;
+        let undist: Vec<[f64; 2]> = cal.points.iter().map(|p| probe.undistort(p.px)).collect();
+        let tank: Vec<[f64; 2]> = cal.points.iter().map(|p| p.tank_m).collect();
+        let hom = homography(&tank, &undist).ok_or(CalibrationError::Degenerate)?;
+        let model = CameraModel::new(w, h, hom, k1)?;
+        let residual_mm: Vec<f64> = cal
+            .points
+            .iter()
+            .map(|p| {
+                let q = model.px_to_tank(p.px);
+                1000.0 * (q[0] - p.tank_m[0]).hypot(q[1] - p.tank_m[1])
+            })
+            .collect();
+        let rms_mm = (residual_mm.iter().map(|r| r * r).sum::<f64>() / n as f64).sqrt();
+        let max_mm = residual_mm.iter().copied().fold(0.0, f64::max);
+        Ok((
+            model,
+            CalibrationFit {
+                residual_mm,
+                rms_mm,
+                max_mm,
+                k1,
+                exact: n == 4,
+            },
+        ))
+    };
+    match cal.k1 {
+        Some(k1) => with_k1(k1),
+        None if n < MIN_POINTS_FOR_K1 => with_k1(0.0),
+        None => {
+            // Golden-section search of k1 on the rms residual: one
+            // parameter, smooth, and a lens is within +-0.5.
+            let cost = |k: f64| with_k1(k).map_or(f64::INFINITY, |(_, f)| f.rms_mm);
+            let g = 0.5 * (5f64.sqrt() - 1.0);
+            let (mut a, mut b) = (-0.5, 0.5);
+            let (mut c, mut d) = (b - g * (b - a), a + g * (b - a));
+            let (mut fc, mut fd) = (cost(c), cost(d));
+            for _ in 0..60 {
+                if fc < fd {
+                    b = d;
+                    d = c;
+                    fd = fc;
+                    c = b - g * (b - a);
+                    fc = cost(c);
+                } else {
+                    a = c;
+                    c = d;
+                    fc = fd;
+                    d = a + g * (b - a);
+                    fd = cost(d);
                 }
-                with_k1(0.5 * (a + b))
             }
+            with_k1(0.5 * (a + b))
         }
     }
 }
@@ -433,12 +398,12 @@ mod tests {
     fn the_fit_recovers_the_camera_and_its_distortion_from_clicked_points() {
         let truth = model();
         // The corners, the mid-edges and the middle, clicked to +-0.3 px.
-        let mut cal = Calibration::of_model(&truth, [2.0, 1.0]);
+        let mut cal = calibration_of(&truth, [2.0, 1.0]);
         let jitter = [0.3, -0.2, 0.1, -0.3, 0.25, 0.0, -0.1, 0.2, -0.25];
         for (p, j) in cal.points.iter_mut().zip(jitter) {
             p.px = [p.px[0] + j, p.px[1] - j];
         }
-        let (fitted, fit) = cal.fit().unwrap();
+        let (fitted, fit) = super::fit(&cal).unwrap();
         assert!(
             (fit.k1 - truth.k1()).abs() < 0.01,
             "k1 {} vs {}",
@@ -452,11 +417,11 @@ mod tests {
             assert!(e < 1.0, "{p:?}: {e:.2} mm");
         }
         // Without the distortion, the same points fit worse: the check sees it.
-        let pinhole = Calibration {
+        let pinhole = CameraCalibration {
             k1: Some(0.0),
             ..cal.clone()
         };
-        let (_, f0) = pinhole.fit().unwrap();
+        let (_, f0) = super::fit(&pinhole).unwrap();
         assert!(
             f0.rms_mm > 3.0 * fit.rms_mm,
             "{} vs {}",
@@ -464,15 +429,15 @@ mod tests {
             fit.rms_mm
         );
         // The file round-trips.
-        let back: Calibration = toml::from_str(&cal.to_toml()).unwrap();
+        let back: CameraCalibration = toml::from_str(&calibration_toml(&cal)).unwrap();
         assert_eq!(back, cal);
     }
 
     #[test]
     fn bad_calibrations_are_named() {
-        let c = Calibration::from_corners([1280, 720], [2.0, 1.0], [[0.0; 2]; 4]);
-        assert_eq!(c.fit().unwrap_err(), CalibrationError::Degenerate);
-        let mut c = Calibration::from_corners(
+        let c = from_corners([1280, 720], [2.0, 1.0], [[0.0; 2]; 4]);
+        assert_eq!(super::fit(&c).unwrap_err(), CalibrationError::Degenerate);
+        let mut c = from_corners(
             [1280, 720],
             [2.0, 1.0],
             [
@@ -482,25 +447,28 @@ mod tests {
                 [100.0, 60.0],
             ],
         );
-        let (_, fit) = c.fit().unwrap();
+        let (_, fit) = super::fit(&c).unwrap();
         assert!(fit.exact && fit.max_mm < 1e-6, "{fit:?}");
         c.points.truncate(3);
-        assert_eq!(c.fit().unwrap_err(), CalibrationError::TooFewPoints(3));
-        c.points.push(PointPair {
+        assert_eq!(
+            super::fit(&c).unwrap_err(),
+            CalibrationError::TooFewPoints(3)
+        );
+        c.points.push(CalibrationPoint {
             px: [f64::NAN, 1.0],
             tank_m: [0.0, 0.0],
         });
-        c.points.push(PointPair {
+        c.points.push(CalibrationPoint {
             px: [1.0, 1.0],
             tank_m: [0.0, 0.0],
         });
         assert!(matches!(
-            c.fit().unwrap_err(),
+            super::fit(&c).unwrap_err(),
             CalibrationError::NotFinite { index: 3, .. }
         ));
-        let bad_k1 = Calibration {
+        let bad_k1 = CameraCalibration {
             k1: Some(3.0),
-            ..Calibration::from_corners(
+            ..from_corners(
                 [1280, 720],
                 [2.0, 1.0],
                 [
@@ -511,6 +479,9 @@ mod tests {
                 ],
             )
         };
-        assert_eq!(bad_k1.fit().unwrap_err(), CalibrationError::BadK1(3.0));
+        assert_eq!(
+            super::fit(&bad_k1).unwrap_err(),
+            CalibrationError::BadK1(3.0)
+        );
     }
 }

@@ -101,6 +101,51 @@ impl Frame {
     }
 }
 
+impl Frame {
+    /// The frame as a 24-bit BMP (what a browser shows with no decoder of
+    /// ours: the dashboard's still for clicking calibration points). BT.601
+    /// full range back to RGB; 4:2:0 chroma taken from its 2 x 2 block.
+    pub fn to_bmp(&self) -> Vec<u8> {
+        let (w, h) = (self.width, self.height);
+        let row = (3 * w).div_ceil(4) * 4;
+        let size = 54 + row * h;
+        let mut out = Vec::with_capacity(size);
+        let le32 = |out: &mut Vec<u8>, v: u32| out.extend_from_slice(&v.to_le_bytes());
+        out.extend_from_slice(b"BM");
+        le32(&mut out, size as u32);
+        le32(&mut out, 0);
+        le32(&mut out, 54);
+        le32(&mut out, 40);
+        le32(&mut out, w as u32);
+        le32(&mut out, h as u32);
+        out.extend_from_slice(&1u16.to_le_bytes());
+        out.extend_from_slice(&24u16.to_le_bytes());
+        for v in [0u32, (row * h) as u32, 2835, 2835, 0, 0] {
+            le32(&mut out, v);
+        }
+        let (cw, _) = self.chroma_size();
+        let s = self.chroma_shift;
+        // Bottom-up rows, BGR.
+        for y in (0..h).rev() {
+            let start = out.len();
+            for x in 0..w {
+                let yy = f32::from(self.y[y * w + x]);
+                let c = (y >> s) * cw + (x >> s);
+                let u = f32::from(self.u[c]) - 128.0;
+                let v = f32::from(self.v[c]) - 128.0;
+                let r = yy + 1.402 * v;
+                let g = yy - 0.344_136 * u - 0.714_136 * v;
+                let b = yy + 1.772 * u;
+                for ch in [b, g, r] {
+                    out.push(ch.round().clamp(0.0, 255.0) as u8);
+                }
+            }
+            out.resize(start + row, 0);
+        }
+        out
+    }
+}
+
 /// BT.601 full-range RGB (0..255) to YUV (U and V about 128): JPEG's, and
 /// what ffmpeg's `yuvj444p` holds.
 pub fn rgb_to_yuv([r, g, b]: [f64; 3]) -> [f64; 3] {
@@ -236,6 +281,21 @@ mod tests {
         assert_eq!(r.next_frame().unwrap().unwrap(), a);
         assert_eq!(r.next_frame().unwrap().unwrap(), b);
         assert!(r.next_frame().unwrap().is_none());
+        // A still for the browser: a BMP of the right size, colours kept.
+        let bmp = a.to_bmp();
+        assert_eq!(&bmp[..2], b"BM");
+        assert_eq!(bmp.len(), 54 + 64 * 3 * 32);
+        // Bottom-up: the first pixel written is the last row's first, i = 31 * 64.
+        let px = 31 * 64;
+        let (b, g, r) = (bmp[54], bmp[55], bmp[56]);
+        let want = [(px % 256) as i32, 100, 200];
+        for (got, want) in [r, g, b].iter().zip(want) {
+            assert!(
+                (i32::from(*got) - want).abs() <= 2,
+                "{:?} vs {want:?}",
+                (r, g, b)
+            );
+        }
         // Garbage is named, not a panic.
         assert!(matches!(
             FrameReader::new(&b"GIF89a"[..]),

@@ -22,7 +22,7 @@ pub mod service;
 pub mod synth;
 pub mod tracker;
 
-pub use camera::{Calibration, CameraModel};
+pub use camera::{CameraCalibration, CameraModel};
 pub use frame::{Frame, FrameReader, FrameWriter};
 pub use markers::{MarkerLayout, PALETTE};
 pub use synth::{BodyPose, Conditions, FishPicture, Occluder, SyntheticCamera};

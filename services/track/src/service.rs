@@ -13,6 +13,7 @@
 
 use std::io::Read;
 use std::path::PathBuf;
+use std::sync::{Arc, Mutex};
 
 use shoal_proto::messages::ObservedPose;
 pub use shoal_proto::messages::{FishTrackStatus, TrackerStatus};
@@ -21,7 +22,7 @@ use tokio::sync::mpsc;
 use tokio_util::sync::CancellationToken;
 use zenoh::Session;
 
-use crate::frame::FrameReader;
+use crate::frame::{Frame, FrameReader};
 use crate::tracker::{FishMarkers, Seen, Tracker, TrackerConfig};
 use crate::CameraModel;
 
@@ -95,7 +96,19 @@ pub async fn run(
             why: e.to_string(),
         })?;
 
+    // The latest frame, for `{root}/tracker/still` (moved in, not copied:
+    // every frame read is a new one anyway).
+    let latest: Arc<Mutex<Option<Frame>>> = Arc::default();
+    let still_key = config.keys.tracker_still();
+    let still = session
+        .declare_queryable(still_key.clone())
+        .await
+        .map_err(|e| TrackError::Zenoh {
+            key: still_key,
+            why: e.to_string(),
+        })?;
     let (tx, mut rx) = mpsc::channel::<Result<Tracked, String>>(8);
+    let last = Arc::clone(&latest);
     let input = config.input.clone();
     let stop = shutdown.clone();
     let (w, h) = (config.camera.width as usize, config.camera.height as usize);
@@ -137,6 +150,7 @@ pub async fn run(
                     Ok(Some(frame)) => {
                         let t_s = frame.t_s.unwrap_or_else(now_s);
                         let out = tracker.track(&frame, t_s).map(|seen| Tracked { t_s, seen });
+                        *last.lock().unwrap_or_else(|p| p.into_inner()) = Some(frame);
                         if tx.blocking_send(out).is_err() {
                             return;
                         }
@@ -189,6 +203,19 @@ pub async fn run(
     loop {
         tokio::select! {
             _ = shutdown.cancelled() => break,
+            q = still.recv_async() => if let Ok(q) = q {
+                let frame = latest.lock().unwrap_or_else(|p| p.into_inner()).clone();
+                let sent = match frame {
+                    Some(f) => {
+                        let bmp = tokio::task::spawn_blocking(move || f.to_bmp()).await.unwrap_or_default();
+                        q.reply(q.key_expr(), bmp).encoding(zenoh::bytes::Encoding::IMAGE_BMP).await
+                    }
+                    None => q.reply_err(r#"{"error":"no frame yet: the camera has sent nothing","status":503}"#).await,
+                };
+                if let Err(e) = sent {
+                    tracing::warn!("cannot answer a still: {e}");
+                }
+            },
             _ = tick.tick() => {
                 let secs = period_start.elapsed().as_secs_f64();
                 let json = publish_status(&mut status, &mut latencies, period_frames, secs);

@@ -7,8 +7,8 @@
 use shoal_proto::FishId;
 use shoal_track::markers::colour;
 use shoal_track::{
-    BodyPose, Calibration, CameraModel, Conditions, FishMarkers, FishPicture, MarkerLayout,
-    Occluder, Seen, SyntheticCamera, Tracker, TrackerConfig,
+    BodyPose, CameraModel, Conditions, FishMarkers, FishPicture, MarkerLayout, Occluder, Seen,
+    SyntheticCamera, Tracker, TrackerConfig,
 };
 use shoal_twin::gait::GaitGenerator;
 use shoal_twin::{FishParams, Gait, TurnDirection, Twin};
@@ -22,12 +22,12 @@ fn cameras() -> (CameraModel, CameraModel) {
     let truth = CameraModel::overhead(1280, 720, TANK, 0.92, -2.0, 0.05, -0.08).unwrap();
     // The nine points where this camera shows them, then each clicked a
     // fraction of a pixel off.
-    let mut cal = Calibration::of_model(&truth, TANK);
+    let mut cal = shoal_track::camera::calibration_of(&truth, TANK);
     let click = [0.4, -0.3, 0.2, -0.1, 0.3, -0.4, 0.1, 0.0, -0.2];
     for (p, e) in cal.points.iter_mut().zip(click) {
         p.px = [p.px[0] + e, p.px[1] - 0.5 * e];
     }
-    let (fitted, fit) = cal.fit().unwrap();
+    let (fitted, fit) = shoal_track::camera::fit(&cal).unwrap();
     assert!(fit.rms_mm < 1.0, "calibration {fit:?}");
     (truth, fitted)
 }
