@@ -129,10 +129,13 @@ impl Frame {
         for y in (0..h).rev() {
             let start = out.len();
             for x in 0..w {
-                let yy = f32::from(self.y[y * w + x]);
+                // A frame with short planes (never one the reader made)
+                // shows grey there rather than panic.
+                let at = |plane: &[u8], i: usize| f32::from(plane.get(i).copied().unwrap_or(128));
+                let yy = at(&self.y, y * w + x);
                 let c = (y >> s) * cw + (x >> s);
-                let u = f32::from(self.u[c]) - 128.0;
-                let v = f32::from(self.v[c]) - 128.0;
+                let u = at(&self.u, c) - 128.0;
+                let v = at(&self.v, c) - 128.0;
                 let r = yy + 1.402 * v;
                 let g = yy - 0.344_136 * u - 0.714_136 * v;
                 let b = yy + 1.772 * u;
