@@ -33,3 +33,12 @@ pub use keys::{Keys, Topic};
 pub use secret::FishKey;
 pub use shoal_twin::gait::{Gait, TurnDirection};
 pub use tank::Tank;
+
+/// The clock every time in shoal's messages is on (`t_s`, `received_s`, ...):
+/// seconds since the UNIX epoch, now (0 from a clock set before 1970).
+pub fn now_s() -> f64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs_f64())
+        .unwrap_or(0.0)
+}

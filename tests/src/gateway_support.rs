@@ -8,12 +8,7 @@ use shoal_proto::FishId;
 use zenoh::bytes::Encoding;
 use zenoh::Session;
 
-pub fn now_s() -> f64 {
-    std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map(|d| d.as_secs_f64())
-        .unwrap_or(0.0)
-}
+pub use shoal_proto::now_s;
 
 /// A plausible twin state of a fish at rest at (x, y), heading `heading_deg`.
 pub fn twin_snapshot(id: u8, x_m: f64, y_m: f64, heading_deg: f64) -> TwinSnapshot {

@@ -76,12 +76,7 @@ pub(crate) struct Link {
     acked_gait: Option<Gait>,
 }
 
-fn now_s() -> f64 {
-    SystemTime::now()
-        .duration_since(UNIX_EPOCH)
-        .map(|d| d.as_secs_f64())
-        .unwrap_or(0.0)
-}
+use shoal_proto::now_s;
 
 async fn sleep_until_opt(at: Option<Instant>) {
     match at {

@@ -7,7 +7,7 @@
 
 use std::collections::BTreeMap;
 use std::sync::{Mutex, RwLock};
-use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+use std::time::{Duration, Instant};
 
 use axum::body::Bytes;
 use axum::extract::ws::Utf8Bytes;
@@ -24,13 +24,7 @@ use crate::api::{FishSummary, LinkSummary, TwinSummary};
 /// finished ones are forgotten beyond this (the missions service keeps history).
 const MAX_MISSIONS: usize = 10_000;
 
-/// Seconds since the UNIX epoch, now.
-pub fn now_s() -> f64 {
-    SystemTime::now()
-        .duration_since(UNIX_EPOCH)
-        .map(|d| d.as_secs_f64())
-        .unwrap_or(0.0)
-}
+pub use shoal_proto::now_s;
 
 #[derive(Default)]
 struct FishEntry {

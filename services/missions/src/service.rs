@@ -7,7 +7,7 @@
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
-use std::time::{Duration, SystemTime, UNIX_EPOCH};
+use std::time::Duration;
 
 use shoal_proto::messages::{
     CmdOutcome, CmdState, Estop, EstopLatch, LinkState, LinkStatus, Mission, MissionRequest,
@@ -108,12 +108,7 @@ enum Event {
     },
 }
 
-fn now_s() -> f64 {
-    SystemTime::now()
-        .duration_since(UNIX_EPOCH)
-        .map(|d| d.as_secs_f64())
-        .unwrap_or(0.0)
-}
+use shoal_proto::now_s;
 
 /// What the executor knows of one fish.
 #[derive(Default)]

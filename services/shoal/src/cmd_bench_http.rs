@@ -23,12 +23,7 @@ use tokio_util::sync::CancellationToken;
 
 use crate::cmd_bench::private_session;
 
-fn now_s() -> f64 {
-    std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map(|d| d.as_secs_f64())
-        .unwrap_or(0.0)
-}
+use shoal_proto::now_s;
 
 /// A twin state the size the twin service publishes (11 midline points).
 fn snapshot(id: FishId, t_s: f64) -> TwinSnapshot {

@@ -23,12 +23,7 @@ pub(crate) struct Camera {
     frames: Option<tokio::time::Interval>,
 }
 
-pub(crate) fn now_s() -> f64 {
-    std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map(|d| d.as_secs_f64())
-        .unwrap_or(0.0)
-}
+pub(crate) use shoal_proto::now_s;
 
 impl Camera {
     /// Declare the publishers (none without a tracker: then [`Camera::frame`]

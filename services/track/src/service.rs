@@ -57,13 +57,7 @@ struct Tracked {
     seen: Vec<Seen>,
 }
 
-/// The clock `observed` is stamped with everywhere in shoal: UNIX seconds.
-fn now_s() -> f64 {
-    std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map(|d| d.as_secs_f64())
-        .unwrap_or(0.0)
-}
+use shoal_proto::now_s;
 
 /// Track until the stream ends or `shutdown`. Returns the last status.
 pub async fn run(

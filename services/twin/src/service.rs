@@ -109,12 +109,7 @@ pub struct ServiceCheckpoint {
     pub checkpoint: Checkpoint,
 }
 
-fn now_s() -> f64 {
-    std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map(|d| d.as_secs_f64())
-        .unwrap_or(0.0)
-}
+use shoal_proto::now_s;
 
 /// Inputs, in the order Zenoh delivered them (one channel for all keys, so the
 /// lockstep sees servo and telemetry interleaved as they arrived).
