@@ -541,7 +541,10 @@ async fn run_dashboard(client: &fantoccini::Client, rig: &Rig, base: &str) -> R 
     })
     .await;
 
-    // Goto: a click in the tank picks the point (the canvas centre is (1, 0.5) m).
+    // Goto: a click in the tank picks the point (the canvas centre is (1, 0.5) m;
+    // the field holds another value first: (1, 0.5) is also the default).
+    set(client, "#goto-x", "1.7").await?;
+    set(client, "#goto-y", "0.2").await?;
     click(client, "#tank").await?;
     let (x, y) = (
         text_value(client, "#goto-x").await,

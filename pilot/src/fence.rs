@@ -335,6 +335,66 @@ mod tests {
         assert!(matches!(v, FenceVerdict::CutShort { .. }), "{v:?}");
     }
 
+    /// The value of the dashboard's input `id` (web-ui/index.html).
+    fn dashboard_default(id: &str) -> f64 {
+        let page = include_str!("../../web-ui/index.html");
+        let at = page.find(&format!("id=\"{id}\"")).expect(id);
+        let tag = &page[at..at + page[at..].find('>').expect("a tag's end")];
+        let v = tag
+            .split("value=\"")
+            .nth(1)
+            .and_then(|v| v.split('"').next())
+            .expect("a value");
+        v.parse().expect("a number")
+    }
+
+    /// Issue 12.6: what the dashboard offers before the operator types
+    /// anything runs from where `shoal up` puts its three fish (at rest at
+    /// x = 0.3 m, y = W n / 4, facing +x: `shoal_sim::start_position`): the
+    /// swim (cut short: the tank is 2 m long), the turn either way, the goto.
+    /// A 90 deg turn and a goto to (1.5, 0.5) were the defaults and were
+    /// refused from there: the turn travels ~1 m, the goto glides on into the
+    /// far wall.
+    #[test]
+    fn the_dashboards_defaults_run_from_the_start_poses() {
+        let tank = Tank::default();
+        let setup = FlightSetup::default();
+        let swim = MissionRequest::Swim {
+            frequency_hz: dashboard_default("swim-frequency"),
+            amplitude_deg: dashboard_default("swim-amplitude"),
+            bias_deg: 0.0,
+            duration_s: Some(dashboard_default("swim-duration")),
+            distance_m: None,
+        };
+        let angle_deg = dashboard_default("turn-angle");
+        let goto = MissionRequest::Goto {
+            x_m: dashboard_default("goto-x"),
+            y_m: dashboard_default("goto-y"),
+        };
+        for n in 1..=3 {
+            let start = at(0.3, tank.width_m * f64::from(n) / 4.0, 0.0);
+            let missions = [
+                swim,
+                MissionRequest::Turn {
+                    direction: TurnDirection::Left,
+                    angle_deg,
+                },
+                MissionRequest::Turn {
+                    direction: TurnDirection::Right,
+                    angle_deg,
+                },
+                goto,
+            ];
+            for m in missions {
+                let (v, _) = judge(&start, m, &tank, &setup);
+                assert!(
+                    matches!(v, FenceVerdict::Fits | FenceVerdict::CutShort { .. }),
+                    "fish {n}: {m:?}: {v:?}"
+                );
+            }
+        }
+    }
+
     #[test]
     fn a_fish_facing_a_wall_can_always_be_brought_back_to_the_middle() {
         let tank = Tank::default();
