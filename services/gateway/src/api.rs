@@ -4,7 +4,8 @@
 use std::time::Duration;
 
 use axum::body::{Body, Bytes};
-use axum::extract::{Path, RawQuery, State};
+use axum::extract::rejection::QueryRejection;
+use axum::extract::{Path, Query, RawQuery, State};
 use axum::http::{header, HeaderValue, StatusCode};
 use axum::response::{IntoResponse, Response};
 use axum::Json;
@@ -323,37 +324,29 @@ pub async fn post_fish_mission(
     State(state): State<AppState>,
     Path(id): Path<String>,
     body: Bytes,
-) -> Response {
-    let result = async {
-        let id = known_fish(&state, &id)?;
-        let v = validate::json_body(&body)?;
-        let mission = validate::mission(&v, "", &state.tank().0)?;
-        let mut created = submit(
-            &state,
-            MissionSubmit {
-                fish: vec![id],
-                mission,
-            },
+) -> Result<Response, Problem> {
+    let id = known_fish(&state, &id)?;
+    let v = validate::json_body(&body)?;
+    let mission = validate::mission(&v, "", &state.tank().0)?;
+    let mut created = submit(
+        &state,
+        MissionSubmit {
+            fish: vec![id],
+            mission,
+        },
+    )
+    .await?;
+    let m = created.pop().ok_or_else(|| {
+        Problem::new(
+            StatusCode::BAD_GATEWAY,
+            "the missions service answered with no mission",
         )
-        .await?;
-        created.pop().ok_or_else(|| {
-            Problem::new(
-                StatusCode::BAD_GATEWAY,
-                "the missions service answered with no mission",
-            )
-        })
+    })?;
+    let mut r = json_response(StatusCode::CREATED, &m);
+    if let Ok(loc) = HeaderValue::from_str(&format!("/api/missions/{}", m.id)) {
+        r.headers_mut().insert(header::LOCATION, loc);
     }
-    .await;
-    match result {
-        Ok(m) => {
-            let mut r = json_response(StatusCode::CREATED, &m);
-            if let Ok(loc) = HeaderValue::from_str(&format!("/api/missions/{}", m.id)) {
-                r.headers_mut().insert(header::LOCATION, loc);
-            }
-            r
-        }
-        Err(p) => p.into_response(),
-    }
+    Ok(r)
 }
 
 /// The body of `POST /api/fish/{id}/predict` (for the OpenAPI document).
@@ -386,101 +379,97 @@ pub async fn post_fish_predict(
     Path(id): Path<String>,
     RawQuery(query): RawQuery,
     body: Bytes,
-) -> Response {
-    let result = async {
-        let id = known_fish(&state, &id)?;
-        let mut horizon_s = None;
-        for pair in query
-            .as_deref()
-            .unwrap_or("")
-            .split('&')
-            .filter(|p| !p.is_empty())
-        {
-            let (k, v) = pair.split_once('=').unwrap_or((pair, ""));
-            let shown: String = v.chars().take(40).collect();
-            match k {
-                "horizon_s" => match v.parse::<f64>() {
-                    Ok(h) if h.is_finite() && (0.1..=600.0).contains(&h) => horizon_s = Some(h),
-                    _ => {
-                        return Err(Problem::bad_request(format!(
-                            "horizon_s = {shown} is out of range: a number of seconds, 0.1..=600"
-                        ))
-                        .field("horizon_s")
-                        .value(shown))
-                    }
-                },
-                other => {
+) -> Result<Response, Problem> {
+    let id = known_fish(&state, &id)?;
+    let mut horizon_s = None;
+    for pair in query
+        .as_deref()
+        .unwrap_or("")
+        .split('&')
+        .filter(|p| !p.is_empty())
+    {
+        let (k, v) = pair.split_once('=').unwrap_or((pair, ""));
+        let shown: String = v.chars().take(40).collect();
+        match k {
+            "horizon_s" => match v.parse::<f64>() {
+                Ok(h) if h.is_finite() && (0.1..=600.0).contains(&h) => horizon_s = Some(h),
+                _ => {
                     return Err(Problem::bad_request(format!(
-                        "{} is not a parameter of /api/fish/{{id}}/predict: use horizon_s=",
-                        other.chars().take(40).collect::<String>()
+                        "horizon_s = {shown} is out of range: a number of seconds, 0.1..=600"
                     ))
-                    .field(other.chars().take(40).collect::<String>()))
+                    .field("horizon_s")
+                    .value(shown))
                 }
+            },
+            other => {
+                return Err(Problem::bad_request(format!(
+                    "{} is not a parameter of /api/fish/{{id}}/predict: use horizon_s=",
+                    other.chars().take(40).collect::<String>()
+                ))
+                .field(other.chars().take(40).collect::<String>()))
             }
         }
-        let v = validate::json_body(&body)?;
-        let tank = state.tank().0;
-        // A mission, or a program of gaits: {"gaits": [{"gait": .., "duration_s": ..}]}.
-        let (mission, gaits) = match v.get("gaits") {
-            Some(program) => {
-                if let Some(other) = v
-                    .as_object()
-                    .and_then(|o| o.keys().find(|k| k.as_str() != "gaits"))
-                {
-                    return Err(Problem::bad_request(format!(
-                        "{other} is not a field of a gait program: give {{\"gaits\": [...]}} alone, or a mission"
-                    ))
-                    .field(other.clone()));
-                }
-                let gaits: Vec<shoal_proto::messages::TimedGait> =
-                    serde_json::from_value(program.clone()).map_err(|e| {
-                        Problem::bad_request(format!(
-                            "gaits is not a list of {{\"gait\", \"duration_s\"}}: {e}"
-                        ))
-                        .field("gaits")
-                    })?;
-                if gaits.is_empty() {
-                    return Err(Problem::bad_request("gaits is empty: give at least one gait")
-                        .field("gaits"));
-                }
-                shoal_proto::messages::PredictRequest::validate_gaits(
-                    &gaits,
-                    &shoal_twin::ActiveBodyParams::default(),
-                )
-                .map_err(|e| Problem::bad_request(e).field("gaits"))?;
-                (None, gaits)
+    }
+    let v = validate::json_body(&body)?;
+    let tank = state.tank().0;
+    // A mission, or a program of gaits: {"gaits": [{"gait": .., "duration_s": ..}]}.
+    let (mission, gaits) = match v.get("gaits") {
+        Some(program) => {
+            if let Some(other) = v
+                .as_object()
+                .and_then(|o| o.keys().find(|k| k.as_str() != "gaits"))
+            {
+                return Err(Problem::bad_request(format!(
+                    "{other} is not a field of a gait program: give {{\"gaits\": [...]}} alone, or a mission"
+                ))
+                .field(other.clone()));
             }
-            None => (Some(validate::mission(&v, "", &tank)?), Vec::new()),
-        };
-        let request = shoal_proto::messages::PredictRequest {
-            mission,
-            gaits,
-            horizon_s,
-            tank: Some(tank),
-        };
-        let payload = serde_json::to_vec(&request)
-            .map_err(|e| Problem::new(StatusCode::INTERNAL_SERVER_ERROR, e.to_string()))?;
-        let inner = &state.inner;
-        let bytes = crate::missions::query_service(
-            &inner.session,
-            "the twin service",
-            &inner.config.keys.twin_predict(id),
-            Some(payload),
-            inner.config.missions_timeout,
-        )
-        .await?;
+            let gaits: Vec<shoal_proto::messages::TimedGait> =
+                serde_json::from_value(program.clone()).map_err(|e| {
+                    Problem::bad_request(format!(
+                        "gaits is not a list of {{\"gait\", \"duration_s\"}}: {e}"
+                    ))
+                    .field("gaits")
+                })?;
+            if gaits.is_empty() {
+                return Err(
+                    Problem::bad_request("gaits is empty: give at least one gait").field("gaits"),
+                );
+            }
+            shoal_proto::messages::PredictRequest::validate_gaits(
+                &gaits,
+                &shoal_twin::ActiveBodyParams::default(),
+            )
+            .map_err(|e| Problem::bad_request(e).field("gaits"))?;
+            (None, gaits)
+        }
+        None => (Some(validate::mission(&v, "", &tank)?), Vec::new()),
+    };
+    let request = shoal_proto::messages::PredictRequest {
+        mission,
+        gaits,
+        horizon_s,
+        tank: Some(tank),
+    };
+    let payload = serde_json::to_vec(&request)
+        .map_err(|e| Problem::new(StatusCode::INTERNAL_SERVER_ERROR, e.to_string()))?;
+    let inner = &state.inner;
+    let bytes = crate::missions::query_service(
+        &inner.session,
+        "the twin service",
+        &inner.config.keys.twin_predict(id),
+        Some(payload),
+        inner.config.missions_timeout,
+    )
+    .await?;
+    let prediction =
         serde_json::from_slice::<shoal_proto::messages::Prediction>(&bytes).map_err(|e| {
             Problem::new(
                 StatusCode::BAD_GATEWAY,
                 format!("the twin service's answer is not a prediction: {e}"),
             )
-        })
-    }
-    .await;
-    match result {
-        Ok(p) => json_response(StatusCode::OK, &p),
-        Err(p) => p.into_response(),
-    }
+        })?;
+    Ok(json_response(StatusCode::OK, &prediction))
 }
 
 #[utoipa::path(post, path = "/api/fleet/missions", tag = "missions",
@@ -500,63 +489,54 @@ pub async fn post_fleet_mission(
     _: Operator,
     State(state): State<AppState>,
     body: Bytes,
-) -> Response {
-    let result = async {
-        let v = validate::json_body(&body)?;
-        let obj = v.as_object().ok_or_else(|| {
-            Problem::bad_request(
-                "the body must be a JSON object {\"fish\": [ids], \"mission\": {...}}",
-            )
-        })?;
-        if let Some(extra) = obj.keys().find(|k| *k != "fish" && *k != "mission") {
-            return Err(Problem::bad_request(format!(
-                "{extra} is not a field of a fleet mission: its fields are fish, mission"
-            ))
-            .field(extra.clone()));
-        }
-        let fish_v = obj.get("fish").ok_or_else(|| {
-            Problem::bad_request("fish is missing: a list of fish ids, e.g. [1, 2, 3]")
-                .field("fish")
-        })?;
-        let list = fish_v.as_array().filter(|a| !a.is_empty()).ok_or_else(|| {
-            Problem::bad_request(format!(
-                "fish = {fish_v} is not valid: it must be a non-empty list of fish ids"
-            ))
-            .field("fish")
-            .value(fish_v.clone())
-        })?;
-        let mut fish = Vec::with_capacity(list.len());
-        for (i, f) in list.iter().enumerate() {
-            let field = format!("fish[{i}]");
-            let id = validate::fish_id(&f.to_string(), &field)?;
-            if fish.contains(&id) {
-                return Err(
-                    Problem::bad_request(format!("{field} = {id} is listed twice"))
-                        .field(field)
-                        .value(id.get()),
-                );
-            }
-            if !state.inner.fleet.is_known(id) {
-                return Err(Problem::not_found(format!(
-                    "{field} = {id}: fish {id} is unknown (known fish: {})",
-                    list_ids(&state.inner.fleet.ids())
-                ))
-                .field(field)
-                .value(id.get()));
-            }
-            fish.push(id);
-        }
-        let mission_v = obj.get("mission").ok_or_else(|| {
-            Problem::bad_request("mission is missing: e.g. {\"kind\":\"stop\"}").field("mission")
-        })?;
-        let mission = validate::mission(mission_v, "mission.", &state.tank().0)?;
-        submit(&state, MissionSubmit { fish, mission }).await
+) -> Result<Response, Problem> {
+    let v = validate::json_body(&body)?;
+    let obj = v.as_object().ok_or_else(|| {
+        Problem::bad_request("the body must be a JSON object {\"fish\": [ids], \"mission\": {...}}")
+    })?;
+    if let Some(extra) = obj.keys().find(|k| *k != "fish" && *k != "mission") {
+        return Err(Problem::bad_request(format!(
+            "{extra} is not a field of a fleet mission: its fields are fish, mission"
+        ))
+        .field(extra.clone()));
     }
-    .await;
-    match result {
-        Ok(ms) => json_response(StatusCode::CREATED, &ms),
-        Err(p) => p.into_response(),
+    let fish_v = obj.get("fish").ok_or_else(|| {
+        Problem::bad_request("fish is missing: a list of fish ids, e.g. [1, 2, 3]").field("fish")
+    })?;
+    let list = fish_v.as_array().filter(|a| !a.is_empty()).ok_or_else(|| {
+        Problem::bad_request(format!(
+            "fish = {fish_v} is not valid: it must be a non-empty list of fish ids"
+        ))
+        .field("fish")
+        .value(fish_v.clone())
+    })?;
+    let mut fish = Vec::with_capacity(list.len());
+    for (i, f) in list.iter().enumerate() {
+        let field = format!("fish[{i}]");
+        let id = validate::fish_id(&f.to_string(), &field)?;
+        if fish.contains(&id) {
+            return Err(
+                Problem::bad_request(format!("{field} = {id} is listed twice"))
+                    .field(field)
+                    .value(id.get()),
+            );
+        }
+        if !state.inner.fleet.is_known(id) {
+            return Err(Problem::not_found(format!(
+                "{field} = {id}: fish {id} is unknown (known fish: {})",
+                list_ids(&state.inner.fleet.ids())
+            ))
+            .field(field)
+            .value(id.get()));
+        }
+        fish.push(id);
     }
+    let mission_v = obj.get("mission").ok_or_else(|| {
+        Problem::bad_request("mission is missing: e.g. {\"kind\":\"stop\"}").field("mission")
+    })?;
+    let mission = validate::mission(mission_v, "mission.", &state.tank().0)?;
+    let ms = submit(&state, MissionSubmit { fish, mission }).await?;
+    Ok(json_response(StatusCode::CREATED, &ms))
 }
 
 #[utoipa::path(get, path = "/api/missions", tag = "missions",
@@ -572,53 +552,56 @@ pub async fn post_fleet_mission(
 pub async fn list_missions(
     _: Reader,
     State(state): State<AppState>,
-    RawQuery(query): RawQuery,
-) -> Response {
-    let result = async {
-        let mut params = Vec::new();
-        for pair in query.as_deref().unwrap_or("").split('&').filter(|p| !p.is_empty()) {
-            let (k, v) = pair.split_once('=').unwrap_or((pair, ""));
-            match k {
-                "fish" => {
-                    let id = validate::fish_id(v, "fish")?;
-                    params.push(format!("fish={id}"));
-                }
-                "state" => {
-                    let s: MissionState = serde_json::from_value(serde_json::Value::String(v.into()))
-                        .map_err(|_| {
-                            Problem::bad_request(format!(
-                                "state = \"{}\" is not a mission state: it must be one of queued, running, succeeded, failed, aborted",
-                                v.chars().take(40).collect::<String>()
-                            ))
-                            .field("state")
-                            .value(v.chars().take(40).collect::<String>())
-                        })?;
-                    let name = serde_json::to_value(s).ok().and_then(|v| v.as_str().map(String::from)).unwrap_or_default();
-                    params.push(format!("state={name}"));
-                }
-                other => {
-                    return Err(Problem::bad_request(format!(
-                        "{} is not a filter of /api/missions: use fish= or state=",
-                        other.chars().take(40).collect::<String>()
-                    ))
-                    .field(other.chars().take(40).collect::<String>()))
-                }
+    query: Result<Query<Vec<(String, String)>>, QueryRejection>,
+) -> Result<Response, Problem> {
+    // axum decodes the query (percent-escapes, `+`); the filters are checked here.
+    let Query(pairs) = query.map_err(|e| Problem::bad_request(e.body_text()))?;
+    let mut params = Vec::new();
+    for (k, v) in &pairs {
+        let (k, v) = (k.as_str(), v.as_str());
+        match k {
+            "fish" => {
+                let id = validate::fish_id(v, "fish")?;
+                params.push(format!("fish={id}"));
+            }
+            "state" => {
+                let s: MissionState = serde_json::from_value(serde_json::Value::String(v.into()))
+                    .map_err(|_| {
+                        Problem::bad_request(format!(
+                            "state = \"{}\" is not a mission state: it must be one of queued, running, succeeded, failed, aborted",
+                            v.chars().take(40).collect::<String>()
+                        ))
+                        .field("state")
+                        .value(v.chars().take(40).collect::<String>())
+                    })?;
+                let name = serde_json::to_value(s)
+                    .ok()
+                    .and_then(|v| v.as_str().map(String::from))
+                    .unwrap_or_default();
+                params.push(format!("state={name}"));
+            }
+            other => {
+                return Err(Problem::bad_request(format!(
+                    "{} is not a filter of /api/missions: use fish= or state=",
+                    other.chars().take(40).collect::<String>()
+                ))
+                .field(other.chars().take(40).collect::<String>()))
             }
         }
-        let mut selector = state.inner.config.keys.missions_list();
-        if !params.is_empty() {
-            selector.push('?');
-            selector.push_str(&params.join(";"));
-        }
-        let ms = crate::missions::list(&state.inner.session, &selector, state.inner.config.missions_timeout).await?;
-        state.inner.fleet.remember_missions(&ms);
-        Ok(ms)
     }
-    .await;
-    match result {
-        Ok(ms) => json_response(StatusCode::OK, &ms),
-        Err(p) => p.into_response(),
+    let mut selector = state.inner.config.keys.missions_list();
+    if !params.is_empty() {
+        selector.push('?');
+        selector.push_str(&params.join(";"));
     }
+    let ms = crate::missions::list(
+        &state.inner.session,
+        &selector,
+        state.inner.config.missions_timeout,
+    )
+    .await?;
+    state.inner.fleet.remember_missions(&ms);
+    Ok(json_response(StatusCode::OK, &ms))
 }
 
 #[utoipa::path(get, path = "/api/missions/{mission_id}", tag = "missions",
@@ -632,26 +615,20 @@ pub async fn get_mission(
     _: Reader,
     State(state): State<AppState>,
     Path(mission_id): Path<String>,
-) -> Response {
-    let result = async {
-        let id = validate::mission_id(&mission_id)?;
-        let ms = crate::missions::list(
-            &state.inner.session,
-            &state.inner.config.keys.missions_list(),
-            state.inner.config.missions_timeout,
-        )
-        .await?;
-        ms.into_iter().find(|m| m.id == id).ok_or_else(|| {
-            Problem::not_found(format!("mission {id} is unknown to the missions service"))
-                .field("mission_id")
-                .value(id)
-        })
-    }
-    .await;
-    match result {
-        Ok(m) => json_response(StatusCode::OK, &m),
-        Err(p) => p.into_response(),
-    }
+) -> Result<Response, Problem> {
+    let id = validate::mission_id(&mission_id)?;
+    let ms = crate::missions::list(
+        &state.inner.session,
+        &state.inner.config.keys.missions_list(),
+        state.inner.config.missions_timeout,
+    )
+    .await?;
+    let m = ms.into_iter().find(|m| m.id == id).ok_or_else(|| {
+        Problem::not_found(format!("mission {id} is unknown to the missions service"))
+            .field("mission_id")
+            .value(id)
+    })?;
+    Ok(json_response(StatusCode::OK, &m))
 }
 
 #[utoipa::path(delete, path = "/api/missions/{mission_id}", tag = "missions",
@@ -668,7 +645,7 @@ pub async fn abort_mission(
     _: Operator,
     State(state): State<AppState>,
     Path(mission_id): Path<String>,
-) -> Response {
+) -> Result<Response, Problem> {
     // Like the e-stop, an abort is not cancelled with the client's connection.
     let result = tokio::spawn(async move {
         let id = validate::mission_id(&mission_id)?;
@@ -695,16 +672,14 @@ pub async fn abort_mission(
         tracing::info!(mission = %m.id, "mission abort requested");
         Ok::<_, Problem>(m)
     })
-    .await;
-    match result {
-        Ok(Ok(m)) => json_response(StatusCode::OK, &m),
-        Ok(Err(p)) => p.into_response(),
-        Err(e) => Problem::new(
+    .await
+    .map_err(|e| {
+        Problem::new(
             StatusCode::INTERNAL_SERVER_ERROR,
             format!("the abort task failed: {e}"),
         )
-        .into_response(),
-    }
+    })?;
+    Ok(json_response(StatusCode::OK, &result?))
 }
 
 #[utoipa::path(post, path = "/api/fleet/estop", tag = "fleet",
