@@ -105,8 +105,11 @@ async fn at_ten_percent_byte_loss_a_command_still_arrives_exactly_once() {
     // the fish runs the command. What must hold is that it ran it once.
     assert!(fw_after.commands_applied == 1);
     // The link saw what the channel did (a status published after the command).
-    let status = wait_for::<LinkStatus>(&link, 3 * SECOND, |l| l.cmds_sent == 1).await;
-    assert!(status.framing_errors + status.crc_errors > 0, "{status:?}");
+    let status = wait_for::<LinkStatus>(&link, 3 * SECOND, |l| l.counters.cmds_sent == 1).await;
+    assert!(
+        status.counters.framing_errors + status.counters.crc_errors > 0,
+        "{status:?}"
+    );
     eprintln!(
         "10% byte loss: outcome {:?} after {} attempts; fish saw {} duplicates; link {:?}",
         outcome.state, outcome.attempts, fw.duplicates, status
@@ -121,9 +124,9 @@ async fn a_wrong_key_is_rejected_and_counted() {
     })
     .await;
     let link = rig.subscribe(1, Topic::Link).await;
-    let status = wait_for::<LinkStatus>(&link, 5 * SECOND, |l| l.mac_rejects >= 5).await;
+    let status = wait_for::<LinkStatus>(&link, 5 * SECOND, |l| l.counters.mac_rejects >= 5).await;
     assert_eq!(status.state, LinkState::Lost, "never up with the wrong key");
-    assert_eq!(status.frames_rx, 0);
+    assert_eq!(status.counters.frames_rx, 0);
     // And the fish refuses the bridge's frames in turn.
     let s = wait_fish(rig.fish(1), 3 * SECOND, "rejecting", |s| {
         s.firmware.mac_rejects >= 2
@@ -196,7 +199,8 @@ async fn replayed_frames_are_rejected_both_ways() {
         to_ground: true,
         bytes: recorded_rx,
     });
-    let status = wait_for::<LinkStatus>(&link, 3 * SECOND, |l| l.replay_rejects >= 1).await;
+    let status =
+        wait_for::<LinkStatus>(&link, 3 * SECOND, |l| l.counters.replay_rejects >= 1).await;
     assert_eq!(status.state, LinkState::Up);
     rig.shutdown().await;
 }
@@ -232,7 +236,7 @@ async fn unplug_then_replug_recovers_within_a_second() {
         took < Duration::from_millis(1500),
         "link took {took:?} to come back"
     );
-    assert!(up.port_opens >= 2);
+    assert!(up.counters.port_opens >= 2);
 
     let outcome = rig
         .command(1, json!({"kind": "servo", "servo_deg": 3.0}), 5 * SECOND)
@@ -348,8 +352,10 @@ async fn garbage_on_the_line_never_stops_the_bridge() {
         });
         tokio::time::sleep(Duration::from_millis(120)).await;
     }
-    let status =
-        wait_for::<LinkStatus>(&link, 3 * SECOND, |l| l.framing_errors + l.crc_errors > 3).await;
+    let status = wait_for::<LinkStatus>(&link, 3 * SECOND, |l| {
+        l.counters.framing_errors + l.counters.crc_errors > 3
+    })
+    .await;
     eprintln!("after noise: {status:?}");
 
     let outcome = rig
@@ -357,9 +363,11 @@ async fn garbage_on_the_line_never_stops_the_bridge() {
         .await;
     assert_eq!(outcome.state, CmdState::Acked, "{outcome:?}");
     // The noise jammed the channel (more bytes than 960 B/s): telemetry resumes.
-    let after = wait_for::<LinkStatus>(&link, 3 * SECOND, |l| l.cmds_acked >= 1).await;
-    let resumed =
-        wait_for::<LinkStatus>(&link, 5 * SECOND, |l| l.frames_rx >= after.frames_rx + 10).await;
+    let after = wait_for::<LinkStatus>(&link, 3 * SECOND, |l| l.counters.cmds_acked >= 1).await;
+    let resumed = wait_for::<LinkStatus>(&link, 5 * SECOND, |l| {
+        l.counters.frames_rx >= after.counters.frames_rx + 10
+    })
+    .await;
     assert_eq!(resumed.state, LinkState::Up, "{resumed:?}");
     rig.shutdown().await;
 }
@@ -424,7 +432,7 @@ async fn hello_command_and_servo(kind: FishKind) {
     let observed = rig.subscribe(1, Topic::Observed).await;
     let up = wait_for::<LinkStatus>(&link, 5 * SECOND, |l| l.state == LinkState::Up).await;
     assert_eq!(
-        up.mac_rejects + up.crc_errors + up.replay_rejects,
+        up.counters.mac_rejects + up.counters.crc_errors + up.counters.replay_rejects,
         0,
         "{up:?}"
     );
@@ -609,8 +617,8 @@ async fn retried_command_applied_once(kind: FishKind) {
         &expected[..],
         "one blend, applied once"
     );
-    let status = wait_for::<LinkStatus>(&link, 3 * SECOND, |l| l.cmds_acked == 1).await;
-    assert!(status.retries >= 1, "{status:?}");
+    let status = wait_for::<LinkStatus>(&link, 3 * SECOND, |l| l.counters.cmds_acked == 1).await;
+    assert!(status.counters.retries >= 1, "{status:?}");
     eprintln!(
         "{kind:?}: acked after {} attempts; the blend is one application",
         outcome.attempts
@@ -629,9 +637,9 @@ async fn wrong_key(kind: FishKind) {
         return;
     };
     let link = rig.subscribe(1, Topic::Link).await;
-    let status = wait_for::<LinkStatus>(&link, 5 * SECOND, |l| l.mac_rejects >= 5).await;
+    let status = wait_for::<LinkStatus>(&link, 5 * SECOND, |l| l.counters.mac_rejects >= 5).await;
     assert_eq!(status.state, LinkState::Lost, "never up with the wrong key");
-    assert_eq!(status.frames_rx, 0);
+    assert_eq!(status.counters.frames_rx, 0);
     // The fish refused the bridge's frames in turn and stayed in its boot
     // failsafe, straight: ask it, with the right key.
     rig.stop_bridge().await;

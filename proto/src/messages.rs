@@ -63,17 +63,13 @@ pub enum LinkState {
     Lost,
 }
 
-/// `shoal/fish/{id}/link`: published on every change and once a second.
+/// A radio link's counters since its bridge started: in `LinkStatus` (the
+/// bridge's), `GET /api/fish`'s link summary (the gateway's) and the metrics,
+/// one type for all three (flattened into each: the JSON has them at the top).
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "schemas", derive(schemars::JsonSchema))]
-pub struct LinkStatus {
-    pub fish: FishId,
-    pub state: LinkState,
-    /// Why the link is lost, in words (port missing, silence), when it is.
-    pub reason: Option<String>,
-    /// The serial port (path) of this fish.
-    pub port: String,
+pub struct LinkCounters {
     pub frames_rx: u64,
     pub frames_tx: u64,
     pub bytes_rx: u64,
@@ -91,6 +87,34 @@ pub struct LinkStatus {
     pub retries: u64,
     /// Port (re)opens that succeeded.
     pub port_opens: u64,
+}
+
+impl LinkCounters {
+    /// frames_lost / (frames_rx + frames_lost): the share of the fish's
+    /// frames that never arrived, 0..1 (0 before any).
+    pub fn packet_loss(&self) -> f64 {
+        let heard = self.frames_rx + self.frames_lost;
+        if heard == 0 {
+            0.0
+        } else {
+            self.frames_lost as f64 / heard as f64
+        }
+    }
+}
+
+/// `shoal/fish/{id}/link`: published on every change and once a second.
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemas", derive(schemars::JsonSchema))]
+pub struct LinkStatus {
+    pub fish: FishId,
+    pub state: LinkState,
+    /// Why the link is lost, in words (port missing, silence), when it is.
+    pub reason: Option<String>,
+    /// The serial port (path) of this fish.
+    pub port: String,
+    #[serde(flatten)]
+    pub counters: LinkCounters,
     /// When the last valid frame arrived, if ever.
     pub last_heard_s: Option<f64>,
     /// When this status was published.

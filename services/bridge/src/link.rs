@@ -5,7 +5,9 @@
 use std::time::{SystemTime, UNIX_EPOCH};
 
 use bytes::{Bytes, BytesMut};
-use shoal_proto::messages::{CmdOutcome, CmdState, LinkState, LinkStatus, ServoBatch, Telemetry};
+use shoal_proto::messages::{
+    CmdOutcome, CmdState, LinkCounters, LinkState, LinkStatus, ServoBatch, Telemetry,
+};
 use shoal_proto::wire::{message::deg, Direction};
 use shoal_proto::wire::{
     Accepted, AckCode, FrameOpener, FrameSealer, Inbound, Message, RejectKind, TelemetryReport,
@@ -131,21 +133,7 @@ impl Link {
             state: LinkState::Lost,
             reason: Some("not opened yet".into()),
             port: cfg.port.clone(),
-            frames_rx: 0,
-            frames_tx: 0,
-            bytes_rx: 0,
-            bytes_tx: 0,
-            frames_lost: 0,
-            framing_errors: 0,
-            crc_errors: 0,
-            mac_rejects: 0,
-            replay_rejects: 0,
-            malformed: 0,
-            cmds_sent: 0,
-            cmds_acked: 0,
-            cmds_failed: 0,
-            retries: 0,
-            port_opens: 0,
+            counters: LinkCounters::default(),
             last_heard_s: None,
             t_s: now_s(),
         };
@@ -188,7 +176,7 @@ impl Link {
                     }
                     failures = 0;
                     backoff = self.timing.reopen_min;
-                    self.status.port_opens += 1;
+                    self.status.counters.port_opens += 1;
                     if self.status.state != LinkState::Up {
                         self.status.reason =
                             Some("port open; nothing heard from the fish yet".into());
@@ -267,7 +255,7 @@ impl Link {
                 r = rd.read(&mut buf) => match r {
                     Ok(0) => return PortEnd::Lost("end of file".into()),
                     Ok(n) => {
-                        self.status.bytes_rx += n as u64;
+                        self.status.counters.bytes_rx += n as u64;
                         rx.extend_from_slice(&buf[..n]);
                         // The opener reports bad frames as items; it never fails.
                         while let Ok(Some(inbound)) = self.opener.decode(&mut rx) {
@@ -313,8 +301,8 @@ impl Link {
             .map_err(|e| std::io::Error::new(std::io::ErrorKind::InvalidInput, e.to_string()))?;
         wr.write_all(&bytes).await?;
         self.last_tx = Instant::now();
-        self.status.frames_tx += 1;
-        self.status.bytes_tx += bytes.len() as u64;
+        self.status.counters.frames_tx += 1;
+        self.status.counters.bytes_tx += bytes.len() as u64;
         // Forensics: the frame as sent, without its delimiter.
         let _ = self
             .out
@@ -354,7 +342,7 @@ impl Link {
             deadline: now + self.timing.cmd_timeout,
             reply: req.reply,
         });
-        self.status.cmds_sent += 1;
+        self.status.counters.cmds_sent += 1;
         self.send(wr, message).await
     }
 
@@ -375,7 +363,7 @@ impl Link {
         }
         p.attempts += 1;
         p.next_retry = now + self.timing.retry;
-        self.status.retries += 1;
+        self.status.counters.retries += 1;
         let msg = p.message.clone();
         self.pending = Some(p);
         self.send(wr, msg).await
@@ -389,8 +377,8 @@ impl Link {
         error: Option<String>,
     ) {
         match state {
-            CmdState::Acked => self.status.cmds_acked += 1,
-            CmdState::Failed | CmdState::Refused => self.status.cmds_failed += 1,
+            CmdState::Acked => self.status.counters.cmds_acked += 1,
+            CmdState::Failed | CmdState::Refused => self.status.counters.cmds_failed += 1,
             CmdState::Superseded => {}
         }
         let outcome = CmdOutcome {
@@ -428,7 +416,7 @@ impl Link {
     }
 
     async fn refuse(&mut self, req: CmdRequest, why: &str) {
-        self.status.cmds_failed += 1;
+        self.status.counters.cmds_failed += 1;
         let message = Message::command(0, &req.gait);
         let outcome = CmdOutcome {
             fish: self.cfg.id,
@@ -456,19 +444,19 @@ impl Link {
             Err(e) => {
                 tracing::debug!(fish = %self.cfg.id, "frame rejected: {e}");
                 match e.kind() {
-                    RejectKind::Framing => self.status.framing_errors += 1,
-                    RejectKind::Crc => self.status.crc_errors += 1,
-                    RejectKind::Mac => self.status.mac_rejects += 1,
-                    RejectKind::Replay => self.status.replay_rejects += 1,
-                    RejectKind::Malformed => self.status.malformed += 1,
+                    RejectKind::Framing => self.status.counters.framing_errors += 1,
+                    RejectKind::Crc => self.status.counters.crc_errors += 1,
+                    RejectKind::Mac => self.status.counters.mac_rejects += 1,
+                    RejectKind::Replay => self.status.counters.replay_rejects += 1,
+                    RejectKind::Malformed => self.status.counters.malformed += 1,
                 }
             }
         }
     }
 
     async fn on_frame(&mut self, accepted: Accepted) {
-        self.status.frames_rx += 1;
-        self.status.frames_lost += accepted.missed;
+        self.status.counters.frames_rx += 1;
+        self.status.counters.frames_lost += accepted.missed;
         self.last_heard = Some(Instant::now());
         self.status.last_heard_s = Some(now_s());
         if self.status.state != LinkState::Up {
@@ -503,7 +491,7 @@ impl Link {
             }
             other => {
                 tracing::debug!(fish = %self.cfg.id, "unexpected {} from the fish", other.name());
-                self.status.malformed += 1;
+                self.status.counters.malformed += 1;
             }
         }
     }

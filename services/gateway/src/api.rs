@@ -46,21 +46,11 @@ pub struct LinkSummary {
     pub reason: Option<String>,
     /// The fish's serial port, once a bridge has reported it.
     pub port: Option<String>,
-    pub frames_rx: u64,
-    pub frames_tx: u64,
-    /// Frames the fish sent that never arrived.
-    pub frames_lost: u64,
+    /// The bridge's counters, as it last reported them.
+    #[serde(flatten)]
+    pub counters: shoal_proto::messages::LinkCounters,
     /// frames_lost / (frames_rx + frames_lost), 0..1.
     pub packet_loss: f64,
-    pub framing_errors: u64,
-    pub crc_errors: u64,
-    pub mac_rejects: u64,
-    pub replay_rejects: u64,
-    pub malformed: u64,
-    pub cmds_sent: u64,
-    pub cmds_acked: u64,
-    pub cmds_failed: u64,
-    pub retries: u64,
     /// When the bridge last heard a valid frame (seconds since the UNIX epoch).
     pub last_heard_s: Option<f64>,
     /// Seconds since then.
@@ -73,19 +63,8 @@ impl LinkSummary {
             state: LinkState::Lost,
             reason: Some("no bridge has reported this fish's link yet".into()),
             port: None,
-            frames_rx: 0,
-            frames_tx: 0,
-            frames_lost: 0,
+            counters: Default::default(),
             packet_loss: 0.0,
-            framing_errors: 0,
-            crc_errors: 0,
-            mac_rejects: 0,
-            replay_rejects: 0,
-            malformed: 0,
-            cmds_sent: 0,
-            cmds_acked: 0,
-            cmds_failed: 0,
-            retries: 0,
             last_heard_s: None,
             heard_ago_s: None,
         }

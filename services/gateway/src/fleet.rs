@@ -297,7 +297,6 @@ impl Fleet {
         let link = match (&e.link, e.link_at) {
             (Some(l), Some(at)) => {
                 let stale = at.elapsed() > self.link_stale;
-                let heard = l.frames_rx + l.frames_lost;
                 LinkSummary {
                     state: if stale { LinkState::Lost } else { l.state },
                     reason: if stale {
@@ -309,23 +308,8 @@ impl Fleet {
                         l.reason.clone()
                     },
                     port: Some(l.port.clone()),
-                    frames_rx: l.frames_rx,
-                    frames_tx: l.frames_tx,
-                    frames_lost: l.frames_lost,
-                    packet_loss: if heard == 0 {
-                        0.0
-                    } else {
-                        l.frames_lost as f64 / heard as f64
-                    },
-                    framing_errors: l.framing_errors,
-                    crc_errors: l.crc_errors,
-                    mac_rejects: l.mac_rejects,
-                    replay_rejects: l.replay_rejects,
-                    malformed: l.malformed,
-                    cmds_sent: l.cmds_sent,
-                    cmds_acked: l.cmds_acked,
-                    cmds_failed: l.cmds_failed,
-                    retries: l.retries,
+                    counters: l.counters.clone(),
+                    packet_loss: l.counters.packet_loss(),
                     last_heard_s: l.last_heard_s,
                     heard_ago_s: l.last_heard_s.map(|t| (now - t).max(0.0)),
                 }

@@ -121,34 +121,42 @@ fn render(state: &AppState, out: &mut String) {
     type Field = fn(&shoal_proto::messages::LinkStatus) -> u64;
     let counters: [(&str, &str, Field); 13] = [
         ("frames_rx", "Valid frames received from the fish.", |l| {
-            l.frames_rx
+            l.counters.frames_rx
         }),
-        ("frames_tx", "Frames sent to the fish.", |l| l.frames_tx),
+        ("frames_tx", "Frames sent to the fish.", |l| {
+            l.counters.frames_tx
+        }),
         (
             "frames_lost",
             "Frames the fish sent that never arrived.",
-            |l| l.frames_lost,
+            |l| l.counters.frames_lost,
         ),
-        ("bytes_rx", "Bytes received from the radio.", |l| l.bytes_rx),
-        ("bytes_tx", "Bytes sent on the radio.", |l| l.bytes_tx),
+        ("bytes_rx", "Bytes received from the radio.", |l| {
+            l.counters.bytes_rx
+        }),
+        ("bytes_tx", "Bytes sent on the radio.", |l| {
+            l.counters.bytes_tx
+        }),
         ("framing_errors", "Frames dropped for bad framing.", |l| {
-            l.framing_errors
+            l.counters.framing_errors
         }),
         ("crc_errors", "Frames dropped for a bad CRC.", |l| {
-            l.crc_errors
+            l.counters.crc_errors
         }),
         ("mac_rejects", "Frames dropped for a bad MAC.", |l| {
-            l.mac_rejects
+            l.counters.mac_rejects
         }),
         ("replay_rejects", "Frames dropped as replays.", |l| {
-            l.replay_rejects
+            l.counters.replay_rejects
         }),
-        ("cmds_sent", "Commands sent.", |l| l.cmds_sent),
-        ("cmds_acked", "Commands acknowledged.", |l| l.cmds_acked),
+        ("cmds_sent", "Commands sent.", |l| l.counters.cmds_sent),
+        ("cmds_acked", "Commands acknowledged.", |l| {
+            l.counters.cmds_acked
+        }),
         ("cmds_failed", "Commands never acknowledged.", |l| {
-            l.cmds_failed
+            l.counters.cmds_failed
         }),
-        ("retries", "Command retries.", |l| l.retries),
+        ("retries", "Command retries.", |l| l.counters.retries),
     ];
     for (name, help, get) in counters {
         let _ = writeln!(out, "# HELP shoal_link_{name}_total {help}");
