@@ -34,6 +34,10 @@ use tokio::sync::{mpsc, oneshot};
 use tokio::task::JoinSet;
 use tokio_util::sync::CancellationToken;
 use zenoh::bytes::Encoding;
+use zenoh::handlers::FifoChannelHandler;
+use zenoh::pubsub::Subscriber;
+use zenoh::query::{Query, Queryable};
+use zenoh::sample::Sample;
 use zenoh::Session;
 
 pub use config::{
@@ -75,22 +79,27 @@ pub async fn run(
             config.keys.clone(),
         )
         .await?;
+        // Declared here, not in the task: a declaration that fails fails the
+        // bridge, rather than leave a fish that looks served and hears nothing.
+        let key = config.keys.fish(fish.id, Topic::Cmd);
+        let cmd = Cmd {
+            sub: session.declare_subscriber(&key).await?,
+            queryable: session.declare_queryable(&key).await?,
+            key,
+        };
         tasks.spawn(link.run(rx, shutdown.clone()));
         tasks.spawn(serve_commands(
             fish.id,
             tx,
-            session.clone(),
+            cmd,
             config.clone(),
             shutdown.clone(),
         ));
         tracing::info!(fish = %fish.id, port = %fish.port, baud = fish.baud, "serving");
     }
-    tasks.spawn(serve_estop(
-        senders,
-        session.clone(),
-        config.clone(),
-        shutdown.clone(),
-    ));
+    // The e-stop above all: a bridge that cannot hear it does not run.
+    let estop = session.declare_subscriber(config.keys.estop()).await?;
+    tasks.spawn(serve_estop(senders, estop, shutdown.clone()));
     while let Some(r) = tasks.join_next().await {
         if let Err(e) = r {
             tracing::error!("a bridge task failed: {e}");
@@ -99,25 +108,26 @@ pub async fn run(
     Ok(())
 }
 
+/// One fish's `cmd` key: its subscriber (puts) and queryable (gets).
+struct Cmd {
+    key: String,
+    sub: Subscriber<FifoChannelHandler<Sample>>,
+    queryable: Queryable<FifoChannelHandler<Query>>,
+}
+
 /// `cmd` puts and queries for one fish.
 async fn serve_commands(
     id: FishId,
     tx: mpsc::Sender<CmdRequest>,
-    session: Session,
+    cmd: Cmd,
     config: BridgeConfig,
     shutdown: CancellationToken,
 ) {
-    let key = config.keys.fish(id, Topic::Cmd);
-    let (sub, queryable) = match (
-        session.declare_subscriber(&key).await,
-        session.declare_queryable(&key).await,
-    ) {
-        (Ok(s), Ok(q)) => (s, q),
-        (Err(e), _) | (_, Err(e)) => {
-            tracing::error!(fish = %id, "cannot subscribe to {key}: {e}");
-            return;
-        }
-    };
+    let Cmd {
+        key,
+        sub,
+        queryable,
+    } = cmd;
     loop {
         tokio::select! {
             _ = shutdown.cancelled() => break,
@@ -164,18 +174,9 @@ async fn serve_commands(
 /// `fleet/estop`: stop every fish this bridge serves, whatever the payload.
 async fn serve_estop(
     links: BTreeMap<FishId, mpsc::Sender<CmdRequest>>,
-    session: Session,
-    config: BridgeConfig,
+    sub: Subscriber<FifoChannelHandler<Sample>>,
     shutdown: CancellationToken,
 ) {
-    let key = config.keys.estop();
-    let sub = match session.declare_subscriber(&key).await {
-        Ok(s) => s,
-        Err(e) => {
-            tracing::error!("cannot subscribe to {key}: {e}");
-            return;
-        }
-    };
     loop {
         tokio::select! {
             _ = shutdown.cancelled() => break,

@@ -18,6 +18,10 @@ use tokio::sync::{mpsc, oneshot};
 use tokio::time::Instant;
 use tokio_util::sync::CancellationToken;
 use zenoh::bytes::Encoding;
+use zenoh::handlers::FifoChannelHandler;
+use zenoh::pubsub::Subscriber;
+use zenoh::query::{Query, Queryable};
+use zenoh::sample::Sample;
 use zenoh::Session;
 
 use crate::journal::{Journal, JournalError};
@@ -197,54 +201,57 @@ pub async fn run(
 ) -> Result<(), MissionsServiceError> {
     let (tx, mut rx) = mpsc::channel::<Event>(1024);
     let keys = config.keys.clone();
+    // Every declaration before any task: one that fails fails the service
+    // (it would otherwise look alive and be deaf).
+    let tank_queryable = session.declare_queryable(keys.config_tank()).await?;
+    let queries = Queries {
+        new: session.declare_queryable(keys.missions_new()).await?,
+        list: session.declare_queryable(keys.missions_list()).await?,
+        abort: session.declare_queryable(keys.missions_abort()).await?,
+        latch: session.declare_queryable(keys.missions_estop()).await?,
+        reset: session
+            .declare_queryable(keys.missions_estop_reset())
+            .await?,
+    };
+    let twins = session
+        .declare_subscriber(keys.every_fish(Topic::Twin))
+        .await?;
+    let observed = session
+        .declare_subscriber(keys.every_fish(Topic::Observed))
+        .await?;
+    let links = session
+        .declare_subscriber(keys.every_fish(Topic::Link))
+        .await?;
+    let estops = session.declare_subscriber(keys.estop()).await?;
     let mut tasks = tokio::task::JoinSet::new();
     tasks.spawn(serve_tank(
         session.clone(),
-        keys.clone(),
+        tank_queryable,
+        keys.config_tank(),
         config.tank,
         shutdown.clone(),
     ));
+    tasks.spawn(forward_samples(twins, tx.clone(), shutdown.clone(), |b| {
+        serde_json::from_slice(b).ok().map(Event::Twin)
+    }));
     tasks.spawn(forward_samples(
-        session.clone(),
-        keys.every_fish(Topic::Twin),
-        tx.clone(),
-        shutdown.clone(),
-        |b| serde_json::from_slice(b).ok().map(Event::Twin),
-    ));
-    tasks.spawn(forward_samples(
-        session.clone(),
-        keys.every_fish(Topic::Observed),
+        observed,
         tx.clone(),
         shutdown.clone(),
         |b| serde_json::from_slice(b).ok().map(Event::Observed),
     ));
-    tasks.spawn(forward_samples(
-        session.clone(),
-        keys.every_fish(Topic::Link),
-        tx.clone(),
-        shutdown.clone(),
-        |b| serde_json::from_slice(b).ok().map(Event::Link),
-    ));
-    tasks.spawn(forward_samples(
-        session.clone(),
-        keys.estop(),
-        tx.clone(),
-        shutdown.clone(),
-        |b| {
-            // An e-stop whatever its payload: a stop is never refused.
-            let e = serde_json::from_slice::<Estop>(b).unwrap_or_else(|_| Estop {
-                source: "unknown".into(),
-                reason: None,
-            });
-            Some(Event::Estop(e))
-        },
-    ));
-    tasks.spawn(serve_queries(
-        session.clone(),
-        keys.clone(),
-        tx.clone(),
-        shutdown.clone(),
-    ));
+    tasks.spawn(forward_samples(links, tx.clone(), shutdown.clone(), |b| {
+        serde_json::from_slice(b).ok().map(Event::Link)
+    }));
+    tasks.spawn(forward_samples(estops, tx.clone(), shutdown.clone(), |b| {
+        // An e-stop whatever its payload: a stop is never refused.
+        let e = serde_json::from_slice::<Estop>(b).unwrap_or_else(|_| Estop {
+            source: "unknown".into(),
+            reason: None,
+        });
+        Some(Event::Estop(e))
+    }));
+    tasks.spawn(serve_queries(queries, tx.clone(), shutdown.clone()));
 
     let id_prefix = format!("{:x}", (now_s() as u64) & 0xff_ffff);
     let journal = config.state_dir.as_deref().map(Journal::open).transpose()?;
@@ -312,21 +319,13 @@ pub async fn run(
     Ok(())
 }
 
-/// Subscribe to `key` and forward what `parse` makes of each sample.
+/// Forward what `parse` makes of each sample of `sub`.
 async fn forward_samples(
-    session: Session,
-    key: String,
+    sub: Subscriber<FifoChannelHandler<Sample>>,
     tx: mpsc::Sender<Event>,
     shutdown: CancellationToken,
     parse: fn(&[u8]) -> Option<Event>,
 ) {
-    let sub = match session.declare_subscriber(&key).await {
-        Ok(s) => s,
-        Err(e) => {
-            tracing::error!("cannot subscribe to {key}: {e}");
-            return;
-        }
-    };
     loop {
         tokio::select! {
             _ = shutdown.cancelled() => break,
@@ -351,19 +350,12 @@ fn error_json(e: &MissionError) -> String {
 /// later), until shutdown.
 async fn serve_tank(
     session: Session,
-    keys: Keys,
+    queryable: Queryable<FifoChannelHandler<Query>>,
+    key: String,
     tank: shoal_proto::Tank,
     shutdown: CancellationToken,
 ) {
-    let key = keys.config_tank();
     let json = serde_json::to_vec(&tank).unwrap_or_default();
-    let queryable = match session.declare_queryable(&key).await {
-        Ok(q) => q,
-        Err(e) => {
-            tracing::error!("cannot declare the tank queryable on {key}: {e}");
-            return;
-        }
-    };
     if let Err(e) = session
         .put(&key, json.clone())
         .encoding(Encoding::APPLICATION_JSON)
@@ -382,26 +374,24 @@ async fn serve_tank(
     }
 }
 
-/// The three queryables: new, list, abort.
-async fn serve_queries(
-    session: Session,
-    keys: Keys,
-    tx: mpsc::Sender<Event>,
-    shutdown: CancellationToken,
-) {
-    let (new, list, abort, latch, reset) = match (
-        session.declare_queryable(keys.missions_new()).await,
-        session.declare_queryable(keys.missions_list()).await,
-        session.declare_queryable(keys.missions_abort()).await,
-        session.declare_queryable(keys.missions_estop()).await,
-        session.declare_queryable(keys.missions_estop_reset()).await,
-    ) {
-        (Ok(a), Ok(b), Ok(c), Ok(d), Ok(e)) => (a, b, c, d, e),
-        _ => {
-            tracing::error!("cannot declare the missions queryables");
-            return;
-        }
-    };
+/// The missions service's queryables, declared.
+struct Queries {
+    new: Queryable<FifoChannelHandler<Query>>,
+    list: Queryable<FifoChannelHandler<Query>>,
+    abort: Queryable<FifoChannelHandler<Query>>,
+    latch: Queryable<FifoChannelHandler<Query>>,
+    reset: Queryable<FifoChannelHandler<Query>>,
+}
+
+/// Answer the queryables: new, list, abort, the latch and its reset.
+async fn serve_queries(q: Queries, tx: mpsc::Sender<Event>, shutdown: CancellationToken) {
+    let Queries {
+        new,
+        list,
+        abort,
+        latch,
+        reset,
+    } = q;
     loop {
         tokio::select! {
             _ = shutdown.cancelled() => break,
