@@ -42,3 +42,13 @@ pub fn now_s() -> f64 {
         .map(|d| d.as_secs_f64())
         .unwrap_or(0.0)
 }
+
+/// The version of the messages' meanings (their JSON fields and what they
+/// mean), recorded in every MCAP file (a metadata record `shoal` with
+/// `schema_version`), so a log says which meaning its fields have:
+/// - 1 (files without the record, before 2026-12-20): `TwinSnapshot.strouhal`
+///   and `froude_efficiency` changed meaning in place during it;
+/// - 2: `ObservedPose.quality` (optional), `shoal/tracker/status`
+///   (`TrackerStatus`); `LinkStatus`'s fields unchanged (now one
+///   `LinkCounters` flattened into it).
+pub const SCHEMA_VERSION: u32 = 2;

@@ -124,6 +124,54 @@ pub struct LogInfo {
     pub channels: Vec<ChannelInfo>,
     /// Schema names, each once.
     pub schemas: Vec<String>,
+    /// The messages' schema version the recorder wrote
+    /// (`shoal_proto::SCHEMA_VERSION`); None: a file from before versions
+    /// were recorded (version 1).
+    pub schema_version: Option<u32>,
+}
+
+/// The metadata record the recorder writes first in every file.
+pub fn schema_metadata() -> mcap::records::Metadata {
+    mcap::records::Metadata {
+        name: "shoal".into(),
+        metadata: [
+            (
+                "schema_version".to_string(),
+                shoal_proto::SCHEMA_VERSION.to_string(),
+            ),
+            ("shoal".to_string(), env!("CARGO_PKG_VERSION").to_string()),
+        ]
+        .into_iter()
+        .collect(),
+    }
+}
+
+/// The schema version in a file's `shoal` metadata record (written right
+/// after its header, so the first 64 KiB hold it; a cut file has it too).
+pub fn schema_version(path: &Path) -> Option<u32> {
+    use std::io::Read;
+    let mut head = Vec::new();
+    File::open(path)
+        .ok()?
+        .take(64 * 1024)
+        .read_to_end(&mut head)
+        .ok()?;
+    let reader = mcap::read::LinearReader::new_with_options(
+        &head,
+        mcap::read::Options::IgnoreEndMagic.into(),
+    )
+    .ok()?;
+    for record in reader {
+        match record {
+            Ok(mcap::records::Record::Metadata(m)) if m.name == "shoal" => {
+                return m.metadata.get("schema_version")?.parse().ok();
+            }
+            // The metadata comes before any data: past the first chunk, none.
+            Ok(mcap::records::Record::Chunk { .. }) | Err(_) => return None,
+            Ok(_) => {}
+        }
+    }
+    None
 }
 
 pub fn info(path: &Path) -> Result<LogInfo, ReadError> {
@@ -165,6 +213,7 @@ pub fn info(path: &Path) -> Result<LogInfo, ReadError> {
         },
         channels,
         schemas,
+        schema_version: schema_version(path),
     })
 }
 
@@ -206,6 +255,12 @@ pub fn recover(input: &Path, output: &Path) -> Result<RecoverReport, ReadError> 
         ))
         .create(BufWriter::new(file))
         .map_err(|e| werr(describe(&e)))?;
+    // The input's schema version goes with its messages.
+    if let Some(v) = schema_version(input) {
+        let mut meta = schema_metadata();
+        meta.metadata.insert("schema_version".into(), v.to_string());
+        out.write_metadata(&meta).map_err(|e| werr(describe(&e)))?;
+    }
     let mut messages = 0u64;
     let mut channels = std::collections::HashSet::new();
     let mut write_error = None;

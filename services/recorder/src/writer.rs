@@ -239,6 +239,11 @@ impl Writer {
                 .library(format!("shoal-recorder/{}", env!("CARGO_PKG_VERSION")))
                 .create(w)
                 .map_err(|e| format!("writing {}: {}", path.display(), chain(&e)))?;
+            let mut mcap = mcap;
+            // Which meaning the messages' fields have (proto's SCHEMA_VERSION),
+            // first in the file so a reader finds it without the summary.
+            mcap.write_metadata(&crate::read::schema_metadata())
+                .map_err(|e| format!("writing {}: {}", path.display(), chain(&e)))?;
             Ok((mcap, size))
         })();
         match result {

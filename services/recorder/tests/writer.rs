@@ -89,6 +89,7 @@ fn rotation_by_size_splits_without_gap_or_duplicate() {
     for f in &files {
         let i = info(f).unwrap();
         assert!(i.complete, "{f:?} was finished: {:?}", i.error);
+        assert_eq!(i.schema_version, Some(shoal_proto::SCHEMA_VERSION), "{f:?}");
         let cut = for_each_message(f, |m| {
             let e = next.entry(m.channel.topic.clone()).or_insert(1);
             assert_eq!(m.sequence, *e, "{} in {f:?}", m.channel.topic);
@@ -98,6 +99,20 @@ fn rotation_by_size_splits_without_gap_or_duplicate() {
         .unwrap();
         assert_eq!(cut, None);
     }
+    // A file cut mid-write (a crash) still says its schema version, and the
+    // recovered copy keeps it.
+    let bytes = std::fs::read(&files[0]).unwrap();
+    let cut_file = dir.path().join("cut.mcap");
+    std::fs::write(&cut_file, &bytes[..bytes.len() / 2]).unwrap();
+    let cut_info = info(&cut_file).unwrap();
+    assert!(!cut_info.complete);
+    assert_eq!(cut_info.schema_version, Some(shoal_proto::SCHEMA_VERSION));
+    let recovered = dir.path().join("recovered.mcap");
+    shoal_recorder::read::recover(&cut_file, &recovered).unwrap();
+    assert_eq!(
+        info(&recovered).unwrap().schema_version,
+        Some(shoal_proto::SCHEMA_VERSION)
+    );
     assert_eq!(total, 2 * n);
     assert_eq!(next["shoal/fish/1/servo"], n as u32 + 1);
 }

@@ -263,6 +263,11 @@ fn the_system_as_separate_processes_survives_a_twin_crash_and_a_gateway_restart(
         assert!(text.contains(topic), "{topic} is not in the log: {text}");
     }
     assert_eq!(info["complete"], true);
+    assert_eq!(
+        info["schema_version"],
+        shoal_proto::SCHEMA_VERSION,
+        "{text}"
+    );
     let (start_s, end_s) = (
         info["start_ns"].as_f64().unwrap() / 1e9,
         info["end_ns"].as_f64().unwrap() / 1e9,
