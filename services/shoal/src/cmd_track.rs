@@ -14,10 +14,11 @@ use crate::zenoh_args::ZenohArgs;
 
 #[derive(Debug, clap::Args)]
 #[command(
-    after_help = "Examples:\n  ffmpeg -f v4l2 -video_size 1280x720 -i /dev/video0 -pix_fmt yuv444p -f yuv4mpegpipe - \\\n    | shoal track --input - --calibration tank.toml --fish 1=red,2=yellow\n  shoal sim --fish 2 --fleet-file fleet.toml --camera /tmp/cam.y4m --camera-calibration cam.toml &\n  shoal track --input /tmp/cam.y4m --calibration cam.toml --fish 2\n  shoal track --calibration tank.toml --check     (fit the calibration, print its error, exit)"
+    after_help = "Examples:\n  shoal track --input /dev/video0 --calibration tank.toml --fish 3     (a V4L2 camera giving YUYV, UYVY, NV12 or YU12)\n  ffmpeg -f v4l2 -video_size 1280x720 -i /dev/video0 -pix_fmt yuv444p -f yuv4mpegpipe - \\\n    | shoal track --input - --calibration tank.toml --fish 1=red,2=yellow\n  shoal sim --fish 2 --fleet-file fleet.toml --camera /tmp/cam.y4m --camera-calibration cam.toml &\n  shoal track --input /tmp/cam.y4m --calibration cam.toml --fish 2\n  shoal track --calibration tank.toml --check     (fit the calibration, print its error, exit)"
 )]
 pub struct TrackArgs {
-    /// The frames: a YUV4MPEG2 file or FIFO, or - for standard input.
+    /// The frames: a V4L2 camera (/dev/video0, uncompressed YUV), a
+    /// YUV4MPEG2 file or FIFO, or - for standard input.
     #[arg(long, value_name = "PATH", default_value = "-")]
     pub input: PathBuf,
     /// The camera's calibration (TOML: image_px, points of known tank

@@ -6,11 +6,11 @@
 //! ffmpeg -f v4l2 -video_size 1280x720 -i /dev/video0 -pix_fmt yuv444p -f yuv4mpegpipe - | shoal track ...
 //! ```
 //!
-//! Why not a V4L2 crate in shoal itself: the `v4l` crate needs libv4l or
-//! bindgen and libclang at build time, for every user, for one kind of camera;
-//! a pipe takes every camera ffmpeg knows (and a recorded video) with no new
-//! dependency, and is the same path the tests drive. 4:4:4 and 4:2:0 chroma are
-//! read (4:2:0 halves the chroma resolution the markers are found in).
+//! A V4L2 camera giving uncompressed YUV is also read directly
+//! ([`crate::v4l2`]); the pipe takes every other camera ffmpeg knows (MJPEG
+//! webcams, GigE, GStreamer sources) and a recorded video, and is the path the
+//! tests drive. 4:4:4 and 4:2:0 chroma are read (4:2:0 halves the chroma
+//! resolution the markers are found in).
 //!
 //! A frame may carry the time it was taken as a Y4M frame parameter
 //! `XSHOAL_T=<UNIX seconds>` (the synthetic camera writes it; ffmpeg does not,

@@ -7,6 +7,7 @@
 //! - [`markers`]: what each fish wears (two dots of its colour on the head).
 //! - [`frame`]: frames, and the YUV4MPEG2 stream they arrive in (from ffmpeg,
 //!   from a file, from the synthetic camera).
+//! - [`v4l2`]: frames straight from a V4L2 camera (`/dev/video0`).
 //! - [`tracker`]: frames to poses, fish by fish, or "lost".
 //! - [`synth`]: the synthetic camera the simulator and the tests render the
 //!   simulated world with.
@@ -21,6 +22,7 @@ pub mod markers;
 pub mod service;
 pub mod synth;
 pub mod tracker;
+pub mod v4l2;
 
 pub use camera::{CameraCalibration, CameraModel};
 pub use frame::{Frame, FrameReader, FrameWriter};

@@ -1,5 +1,6 @@
-//! `shoal track` as a service: frames from a YUV4MPEG2 stream (a camera through
-//! ffmpeg, a file, the simulator's camera through a FIFO), each fish found in
+//! `shoal track` as a service: frames from a V4L2 camera (`/dev/video0`) or a
+//! YUV4MPEG2 stream (a camera through ffmpeg, a file, the simulator's camera
+//! through a FIFO), each fish found in
 //! each frame, its pose published on `{root}/fish/{id}/observed` with the
 //! frame's time and a quality; nothing for a fish that is not found (the
 //! twin runs on its prediction meanwhile, and the dashboard shows the camera's
@@ -12,7 +13,7 @@
 //! network drops poses (counted), never stalls the camera.
 
 use std::io::Read;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
 
 use shoal_proto::messages::ObservedPose;
@@ -31,7 +32,8 @@ pub const SOURCE: &str = "shoal-track";
 
 #[derive(Debug, Clone)]
 pub struct TrackServiceConfig {
-    /// A `.y4m` file or FIFO; `-` reads standard input.
+    /// A `.y4m` file or FIFO, a V4L2 camera (`/dev/video0`); `-` reads
+    /// standard input.
     pub input: PathBuf,
     pub camera: CameraModel,
     pub fish: Vec<FishMarkers>,
@@ -49,6 +51,53 @@ pub enum TrackError {
     Stream(String),
     #[error("cannot declare {key}: {why}")]
     Zenoh { key: String, why: String },
+}
+
+/// Where frames come from: a YUV4MPEG2 stream or a V4L2 camera.
+enum Frames {
+    Stream(FrameReader<Box<dyn Read + Send>>),
+    #[cfg(target_os = "linux")]
+    Camera(crate::v4l2::V4l2Camera),
+}
+
+impl Frames {
+    /// The next frame; None when a stream ends (a camera never does).
+    fn next(&mut self) -> Result<Option<Frame>, String> {
+        match self {
+            Frames::Stream(r) => r.next_frame().map_err(|e| e.to_string()),
+            #[cfg(target_os = "linux")]
+            Frames::Camera(c) => c.next_frame().map(Some),
+        }
+    }
+}
+
+/// Opens `input`: `-` (standard input), a character device (a V4L2 camera),
+/// or a `.y4m` file or FIFO (which blocks until its writer opens it). The
+/// frames must be `size` (the calibration's).
+fn open_frames(input: &Path, (w, h): (usize, usize)) -> Result<Frames, String> {
+    #[cfg(target_os = "linux")]
+    {
+        use std::os::unix::fs::FileTypeExt;
+        if std::fs::metadata(input).is_ok_and(|m| m.file_type().is_char_device()) {
+            return crate::v4l2::V4l2Camera::open(input, w as u32, h as u32).map(Frames::Camera);
+        }
+    }
+    let source: Box<dyn Read + Send> = if input.as_os_str() == "-" {
+        Box::new(std::io::stdin())
+    } else {
+        let f = std::fs::File::open(input)
+            .map_err(|e| format!("cannot open the frames {}: {e}", input.display()))?;
+        Box::new(std::io::BufReader::with_capacity(1 << 20, f))
+    };
+    let reader = FrameReader::new(source).map_err(|e| e.to_string())?;
+    if reader.size() != (w, h) {
+        return Err(format!(
+            "the frames are {} x {} px, the calibration is for {w} x {h}",
+            reader.size().0,
+            reader.size().1
+        ));
+    }
+    Ok(Frames::Stream(reader))
 }
 
 /// What the tracking thread hands over, per frame.
@@ -110,37 +159,15 @@ pub async fn run(
     let reader = std::thread::Builder::new()
         .name("shoal-track".into())
         .spawn(move || {
-            let source: Box<dyn Read + Send> = if input.as_os_str() == "-" {
-                Box::new(std::io::stdin())
-            } else {
-                match std::fs::File::open(&input) {
-                    Ok(f) => Box::new(std::io::BufReader::with_capacity(1 << 20, f)),
-                    Err(e) => {
-                        let _ = tx.blocking_send(Err(format!(
-                            "cannot open the frames {}: {e}",
-                            input.display()
-                        )));
-                        return;
-                    }
-                }
-            };
-            let mut frames = match FrameReader::new(source) {
-                Ok(r) if r.size() == (w, h) => r,
-                Ok(r) => {
-                    let _ = tx.blocking_send(Err(format!(
-                        "the frames are {} x {} px, the calibration is for {w} x {h}",
-                        r.size().0,
-                        r.size().1
-                    )));
-                    return;
-                }
+            let mut frames = match open_frames(&input, (w, h)) {
+                Ok(frames) => frames,
                 Err(e) => {
-                    let _ = tx.blocking_send(Err(e.to_string()));
+                    let _ = tx.blocking_send(Err(e));
                     return;
                 }
             };
             while !stop.is_cancelled() {
-                match frames.next_frame() {
+                match frames.next() {
                     Ok(Some(frame)) => {
                         let t_s = frame.t_s.unwrap_or_else(now_s);
                         let out = tracker.track(&frame, t_s).map(|seen| Tracked { t_s, seen });
@@ -151,7 +178,7 @@ pub async fn run(
                     }
                     Ok(None) => return,
                     Err(e) => {
-                        let _ = tx.blocking_send(Err(e.to_string()));
+                        let _ = tx.blocking_send(Err(e));
                         return;
                     }
                 }
