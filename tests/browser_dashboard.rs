@@ -605,6 +605,19 @@ async fn dashboard_tells_the_operator_the_truth() {
     }
 }
 
+/// The mission id of a running swim's row in the missions table, but those
+/// in `not`.
+async fn running_swim(client: &fantoccini::Client, not: &[String]) -> Option<String> {
+    let not = serde_json::to_string(not).unwrap_or_default();
+    let script = format!(
+        "const not = {not}; \
+         const r = [...document.querySelectorAll('#missions tbody tr[data-state=running]')] \
+           .find((r) => r.children[2].textContent.startsWith('Swim') && !not.includes(r.dataset.mission)); \
+         return r ? r.dataset.mission : null"
+    );
+    js(client, &script).await.as_str().map(str::to_string)
+}
+
 async fn js(client: &fantoccini::Client, script: &str) -> serde_json::Value {
     client
         .execute(script, vec![])
@@ -817,8 +830,8 @@ async fn run_operator(client: &fantoccini::Client, stack: &mut Stack) -> R {
     // A swim ended by the operator's Stop reads "stopped", not a red "aborted".
     set(client, "#swim-duration", "").await?;
     click(client, "#swim-submit").await?;
-    eventually(Duration::from_secs(10), "the swim running", || async {
-        (count(client, "#missions tbody tr[data-state=running]").await == 1).then_some(())
+    let first_swim = eventually(Duration::from_secs(10), "the swim running", || async {
+        running_swim(client, &[]).await
     })
     .await;
     click(client, "#stop").await?;
@@ -836,20 +849,16 @@ async fn run_operator(client: &fantoccini::Client, stack: &mut Stack) -> R {
     .await;
 
     // The abort button of a running mission's row (rows are kept, not
-    // rebuilt, so the click lands).
+    // rebuilt, so the click lands). The swim's own row: the Stop above is a
+    // mission too, running for a moment (CI once clicked its row's button as
+    // the Stop ended and the button hid).
     click(client, "#swim-submit").await?;
-    eventually(Duration::from_secs(10), "a second swim running", || async {
-        (count(client, "#missions tbody tr[data-state=running]").await == 1).then_some(())
+    let running = eventually(Duration::from_secs(10), "a second swim running", || async {
+        running_swim(client, std::slice::from_ref(&first_swim)).await
     })
     .await;
-    let running = js(
-        client,
-        "return document.querySelector('#missions tbody tr[data-state=running]').dataset.mission",
-    )
-    .await;
-    let running = running.as_str().unwrap_or("").to_string();
-    click(client, "#missions tbody tr[data-state=running] button").await?;
     let row = format!("#missions tbody tr[data-mission=\"{running}\"]");
+    click(client, &format!("{row} button")).await?;
     eventually(
         Duration::from_secs(10),
         "the swim aborted from its row",
