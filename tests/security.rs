@@ -106,7 +106,7 @@ async fn only_missions_and_the_gateway_may_command_a_fish() {
     // A simulated fish and the bridge, which joins as CN=bridge.
     let stop = CancellationToken::new();
     let id = FishId::new(1).unwrap();
-    let key = shoal_sim::random_key();
+    let key = shoal_proto::FishKey::generate().expect("a random key");
     let port_link = dir.path().join("fish-1");
     let fish = shoal_sim::fish::spawn(
         SimFishConfig {

@@ -9,8 +9,9 @@
 //! key = "<64 hex digits>"
 //! ```
 //!
-//! Only the format lives here (no I/O): `shoal sim` writes it, the bridge reads it
-//! and refuses one that others can read.
+//! `shoal fleet`, `shoal sim` and `shoal up` write it ([`FleetFile::write`]:
+//! 0600, atomically); the bridge reads it ([`FleetFile::read`]) and refuses one
+//! that others can read.
 
 use serde::{Deserialize, Deserializer, Serialize, Serializer};
 
@@ -86,6 +87,21 @@ impl FleetFile {
             }
         }
         Ok(fleet)
+    }
+
+    /// Read and check a fleet file, refusing one that others can read.
+    pub fn read(path: &std::path::Path) -> Result<FleetFile, String> {
+        let text = crate::files::read_secret(path).map_err(|e| e.to_string())?;
+        FleetFile::parse(&text).map_err(|e| format!("{}: {e}", path.display()))
+    }
+
+    /// Write it readable by its owner only (0600), atomically and durably.
+    pub fn write(&self, path: &std::path::Path) -> std::io::Result<()> {
+        crate::files::write_atomically(
+            path,
+            self.to_toml().as_bytes(),
+            crate::files::Access::Private,
+        )
     }
 
     pub fn to_toml(&self) -> String {

@@ -1,8 +1,15 @@
 //! shoal-proto: everything two shoal components must agree on, and nothing else.
-//! No tokio runtime and no I/O: the radio codec is a pure byte transformation that
-//! plugs into `tokio_util::codec` framing.
+//! No tokio runtime, and no I/O but [`files`]' two rules: the radio codec is a
+//! pure byte transformation that plugs into `tokio_util::codec` framing.
 //!
 //! # Layout
+//! - [`files`]: atomic, durable writes and private secret files (the fleet file,
+//!   keys, tokens, the journal, checkpoints): one rule for every writer.
+//! - [`fleet`]: the fleet file (which fish, their radios, their keys).
+//! - [`mission`]: mission requests checked against the hardware and the tank,
+//!   and the error the missions service answers with (both sides of its query).
+//! - [`gait`]: gaits (the `cmd` contract), their waveforms and the hardware's
+//!   limits, which the firmware, the sim, the twin and the missions share.
 //! - [`ids`]: [`FishId`], the 1..=250 fish address used on the radio and in keys.
 //! - [`keys`]: typed builders for the Zenoh key expressions of DESIGN §2; no other
 //!   crate formats a key string by hand.
@@ -16,10 +23,13 @@
 //! - [`wire`]: the radio wire format (docs/protocol.md): framing, CRC, MAC, replay
 //!   counter, message payloads, and the codec.
 
+pub mod files;
 pub mod fleet;
+pub mod gait;
 pub mod ids;
 pub mod keys;
 pub mod messages;
+pub mod mission;
 #[cfg(feature = "openapi")]
 pub mod openapi;
 #[cfg(feature = "schemas")]
@@ -28,10 +38,10 @@ pub mod secret;
 pub mod tank;
 pub mod wire;
 
+pub use gait::{Gait, TurnDirection};
 pub use ids::FishId;
 pub use keys::{Keys, Topic};
 pub use secret::FishKey;
-pub use shoal_twin::gait::{Gait, TurnDirection};
 pub use tank::Tank;
 
 /// The clock every time in shoal's messages is on (`t_s`, `received_s`, ...):

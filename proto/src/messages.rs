@@ -1,8 +1,8 @@
 //! JSON payloads on Zenoh (DESIGN §2). Units are in the field names. Times `_s`
 //! without another qualifier are seconds since the UNIX epoch.
 
+use crate::gait::Gait;
 use serde::{Deserialize, Serialize};
-use shoal_twin::gait::Gait;
 
 use crate::ids::FishId;
 use crate::wire::{AckCode, GaitKind};
@@ -183,10 +183,11 @@ pub struct EstopLatch {
 
 /// Parse a `cmd` payload, refusing anything the hardware cannot do with an
 /// error that names the field and the limit.
-pub fn parse_cmd(payload: &[u8], body: &shoal_twin::ActiveBodyParams) -> Result<Gait, String> {
+/// `max_servo_deg`: the fish's servo reach (shoal-twin's `gait::max_servo_deg`).
+pub fn parse_cmd(payload: &[u8], max_servo_deg: f64) -> Result<Gait, String> {
     let gait: Gait =
         serde_json::from_slice(payload).map_err(|e| format!("cmd is not a valid gait: {e}"))?;
-    gait.validate(body).map_err(|e| e.to_string())?;
+    gait.validate(max_servo_deg).map_err(|e| e.to_string())?;
     Ok(gait)
 }
 
@@ -467,7 +468,7 @@ pub enum MissionRequest {
             schemars(schema_with = "crate::schemas::turn_direction")
         )]
         #[cfg_attr(feature = "openapi", schema(value_type = crate::openapi::TurnDirection))]
-        direction: shoal_twin::TurnDirection,
+        direction: crate::TurnDirection,
         #[cfg_attr(feature = "openapi", schema(exclusive_minimum = 0.0, maximum = 360.0))]
         angle_deg: f64,
     },
@@ -621,12 +622,9 @@ pub struct PredictRequest {
 
 impl PredictRequest {
     /// A program of gaits that can be flown: at most [`MAX_PROGRAM_GAITS`],
-    /// each valid for `body` and lasting 0 < d, all together at most
+    /// each valid for a servo reaching `max_servo_deg` and lasting 0 < d, all together at most
     /// [`MAX_PROGRAM_S`]. The error names the gait and the value.
-    pub fn validate_gaits(
-        gaits: &[TimedGait],
-        body: &shoal_twin::ActiveBodyParams,
-    ) -> Result<(), String> {
+    pub fn validate_gaits(gaits: &[TimedGait], max_servo_deg: f64) -> Result<(), String> {
         if gaits.len() > MAX_PROGRAM_GAITS {
             return Err(format!(
                 "gaits: {} gaits, at most {MAX_PROGRAM_GAITS}",
@@ -642,7 +640,7 @@ impl PredictRequest {
                 ));
             }
             g.gait
-                .validate(body)
+                .validate(max_servo_deg)
                 .map_err(|e| format!("gaits[{i}].gait: {e}"))?;
             total += g.duration_s;
         }

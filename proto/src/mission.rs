@@ -1,12 +1,19 @@
 //! Refusing what a fish cannot do, with an error a person can act on: it names
 //! the field, the value and the limit. Nothing is clamped silently.
+//!
+//! Both sides of the missions service's query protocol use it: the gateway
+//! checks a request before it asks (a 400 without a round trip), the missions
+//! service checks it again (a Zenoh client may ask directly) and answers with
+//! a [`MissionError`], which the gateway turns into a problem+json.
 
 use serde::{Deserialize, Serialize};
-use shoal_proto::messages::MissionRequest;
-use shoal_twin::{ActiveBodyParams, Gait};
 
-/// The tank (one type for the whole system: shoal-proto's).
-pub use shoal_proto::Tank;
+use crate::gait::Gait;
+use crate::messages::MissionRequest;
+pub use crate::Tank;
+
+/// A mission's gaits are swims: the limit of a raw servo hold never applies.
+const NO_SERVO_HOLD: f64 = f64::INFINITY;
 
 /// A refused request: what the REST API turns into a problem+json.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, thiserror::Error)]
@@ -23,12 +30,12 @@ pub struct MissionError {
     /// A mission that fits from where the fish is, to submit as it is (the
     /// fence's advice, on a 409).
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub instead: Option<shoal_proto::messages::MissionRequest>,
+    pub instead: Option<MissionRequest>,
 }
 
 impl MissionError {
     /// Say what to do instead.
-    pub fn instead(mut self, mission: Option<shoal_proto::messages::MissionRequest>) -> Self {
+    pub fn instead(mut self, mission: Option<MissionRequest>) -> Self {
         self.instead = mission;
         self
     }
@@ -85,7 +92,7 @@ pub fn validate(req: &MissionRequest, tank: &Tank) -> Result<(), MissionError> {
                 amplitude_deg,
                 bias_deg,
             }
-            .validate(&ActiveBodyParams::default())
+            .validate(NO_SERVO_HOLD)
             .map_err(|e| MissionError::bad(e.field, e.to_string()))?;
             if duration_s.is_some() && distance_m.is_some() {
                 return Err(MissionError::bad(
@@ -129,7 +136,7 @@ pub fn validate(req: &MissionRequest, tank: &Tank) -> Result<(), MissionError> {
             amplitude_deg,
             bias_deg,
         }
-        .validate(&ActiveBodyParams::default())
+        .validate(NO_SERVO_HOLD)
         .map_err(|e| MissionError::bad(e.field, e.to_string())),
     }
 }
@@ -137,7 +144,7 @@ pub fn validate(req: &MissionRequest, tank: &Tank) -> Result<(), MissionError> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use shoal_proto::TurnDirection;
+    use crate::TurnDirection;
 
     #[test]
     fn errors_name_the_field_and_the_limit() {

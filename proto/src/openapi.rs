@@ -25,7 +25,7 @@ impl utoipa::ToSchema for crate::FishId {
 }
 
 /// Which way to turn, seen from above with the fish's head forward
-/// (schema of `shoal_twin::TurnDirection`).
+/// (schema of `shoal_proto::TurnDirection`).
 #[derive(utoipa::ToSchema)]
 #[schema(rename_all = "snake_case")]
 pub enum TurnDirection {

@@ -4,9 +4,10 @@
 //! encoding), where Foxglove and `mcap` tools use them to decode the messages.
 //!
 //! Most types derive `schemars::JsonSchema` behind this crate's `schemas` feature.
-//! The gait types live in shoal-twin (a pure model crate that does not depend on
-//! schemars), so their schemas are written here by hand, field for field from
-//! their serde attributes; a test checks them against real payloads.
+//! The gait types' schemas are written here by hand, field for field from
+//! their serde attributes (from when the types lived in shoal-twin); a test
+//! checks them against real payloads. Now that `gait.rs` is this crate's, they
+//! could be derived like the rest.
 
 use std::borrow::Cow;
 

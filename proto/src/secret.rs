@@ -18,6 +18,15 @@ pub enum KeyError {
 }
 
 impl FishKey {
+    /// A fresh key from the operating system's random source (what
+    /// `shoal fleet add`, `shoal sim` and `shoal up` give each fish).
+    pub fn generate() -> std::io::Result<Self> {
+        let mut k = [0u8; 32];
+        getrandom::getrandom(&mut k)
+            .map_err(|e| std::io::Error::other(format!("no random source for a key: {e}")))?;
+        Ok(Self(k))
+    }
+
     pub fn from_bytes(bytes: [u8; 32]) -> Self {
         Self(bytes)
     }

@@ -153,7 +153,7 @@ impl Rig {
         let mut links = Vec::new();
         for i in 1..=n {
             let id = FishId::new(i).unwrap();
-            let key = shoal_sim::random_key();
+            let key = shoal_proto::FishKey::generate().expect("a random key");
             let port_link = dir.path().join(format!("fish-{i}"));
             let cfg = SimFishConfig {
                 id,
@@ -680,7 +680,7 @@ impl Rig {
         let mut links = Vec::new();
         for i in 1..=n {
             let id = FishId::new(i).unwrap();
-            let key = shoal_sim::random_key();
+            let key = shoal_proto::FishKey::generate().expect("a random key");
             let port_link = dir.path().join(format!("fish-{i}"));
             let cfg = shoal_sim::EmulatedFishConfig {
                 id,

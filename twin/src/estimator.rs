@@ -20,9 +20,9 @@
 //! innovations give the same twin, bit for bit (what `shoal replay --twin`
 //! relies on; the service records each innovation it applies).
 
+use crate::Twin;
 use nalgebra::{Matrix3, Matrix3x6, Matrix6, Vector3, Vector6};
 use serde::{Deserialize, Serialize};
-use shoal_twin::Twin;
 
 /// Tunables of the filter. Part of the checkpoint, so a replay uses the same.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -251,7 +251,7 @@ impl Estimator {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use shoal_twin::FishParams;
+    use crate::FishParams;
 
     #[test]
     fn an_offset_twin_is_pulled_onto_the_observations_and_an_outlier_is_gated() {

@@ -1,13 +1,8 @@
 //! The gait generator: the one implementation of the tail waveforms, run by the
 //! fish firmware (the simulated fish) to command its servo at the servo frame rate,
 //! and by the twin to predict what a fish does while its telemetry is missing.
-//!
-//! A gait is described in the active-body bending angle Phi (the paper's
-//! "flapping amplitude"), mapped through eq. (4) to the servo angle:
-//! - swim: Phi(t) = A sin(2 pi f t) + bias (Section III);
-//! - turn: repeated cycles of a fast *beat* (bend to the beat angle) and a slow
-//!   *restore* (return to straight), as in Fig. 15;
-//! - stop: straight; servo: hold a raw servo angle (tests, manual control).
+//! The gaits themselves, their waveforms and the hardware's limits are the
+//! contract's (shoal-proto's `gait`, re-exported here).
 //!
 //! Changing gait never makes the servo jump: the old waveform keeps running and is
 //! cross-faded into the new one with a smoothstep over a blend time, so position
@@ -16,215 +11,33 @@
 //! Outputs are quantised to [`SERVO_RESOLUTION_DEG`], the resolution of the servo
 //! angle on the radio, so the firmware and the twin's prediction produce the very
 //! same numbers.
-//!
-//! Sign convention: positive Phi bends the active body so that the tail moves to
-//! the fish's left (port). A left turn beats to positive Phi.
 
 use serde::{Deserialize, Serialize};
+
+pub use shoal_proto::gait::{
+    Gait, GaitError, TurnDirection, MAX_FREQUENCY_HZ, MAX_PHI_DEG, SERVO_RATE_HZ,
+    SERVO_RESOLUTION_DEG, SERVO_STEPS_PER_DEG,
+};
 
 use crate::params::ActiveBodyParams;
 use crate::reel;
 
-/// Servo frame rate of the firmware: one commanded servo angle every 20 ms.
-pub const SERVO_RATE_HZ: u32 = 50;
-/// Resolution of a commanded servo angle (the radio carries tenths of a degree).
-pub const SERVO_RESOLUTION_DEG: f64 = 0.1;
-/// Servo steps per degree: the radio's integer servo unit is 1 / this.
-pub const SERVO_STEPS_PER_DEG: f64 = 10.0;
-/// Largest bend of the active body, |Phi|, the hardware allows (amplitudes tested
-/// in the paper: 10-80 deg).
-pub const MAX_PHI_DEG: f64 = 80.0;
-/// Fastest flapping the hardware is specified for.
-pub const MAX_FREQUENCY_HZ: f64 = 3.5;
 /// Cross-fade time used by [`GaitGenerator::set`].
 pub const DEFAULT_BLEND_S: f64 = 0.3;
 
-/// Which way to turn, seen from above with the fish's head forward.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[cfg_attr(feature = "schemas", derive(schemars::JsonSchema))]
-#[serde(rename_all = "snake_case")]
-pub enum TurnDirection {
-    Left,
-    Right,
+/// The servo angle that bends `body` by [`MAX_PHI_DEG`] (eq. 4): the limit
+/// [`Gait::validate`] holds a raw servo command to.
+pub fn max_servo_deg(body: &ActiveBodyParams) -> f64 {
+    reel::servo_deg_from_phi_deg(body, MAX_PHI_DEG)
 }
 
-impl TurnDirection {
-    /// Sign of Phi during the beat.
-    pub fn sign(self) -> f64 {
-        match self {
-            TurnDirection::Left => 1.0,
-            TurnDirection::Right => -1.0,
-        }
+/// The servo angle (deg, not quantised) `gait` asks for `t_s` into it.
+fn servo_deg_at(gait: &Gait, body: &ActiveBodyParams, t_s: f64) -> f64 {
+    match (gait, gait.phi_deg_at(t_s)) {
+        (Gait::Servo { servo_deg }, _) => *servo_deg,
+        (_, Some(phi)) => reel::servo_deg_from_phi_deg(body, phi),
+        (_, None) => 0.0,
     }
-}
-
-/// What the tail should do.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[cfg_attr(feature = "schemas", derive(schemars::JsonSchema))]
-#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
-pub enum Gait {
-    /// Tail straight.
-    Stop,
-    /// Phi(t) = amplitude sin(2 pi frequency t) + bias. A bias steers while swimming.
-    Swim {
-        frequency_hz: f64,
-        amplitude_deg: f64,
-        #[serde(default)]
-        bias_deg: f64,
-    },
-    /// Beat to `beat_angle_deg` in `beat_s`, restore to straight in `restore_s`, repeat.
-    /// Fields left out of JSON default to [`Gait::paper_turn`]'s.
-    Turn {
-        direction: TurnDirection,
-        #[serde(default = "paper_beat_angle_deg")]
-        beat_angle_deg: f64,
-        #[serde(default = "paper_beat_s")]
-        beat_s: f64,
-        #[serde(default = "paper_restore_s")]
-        restore_s: f64,
-    },
-    /// Hold one servo angle.
-    Servo { servo_deg: f64 },
-}
-
-// The paper's turn (Fig. 15), the default of a turn's unspecified fields.
-fn paper_beat_angle_deg() -> f64 {
-    // Retuned by the twin (was 60): the calibrated twin turns closest to the
-    // paper's 45 deg per beat / 38 deg per cycle with the full 80 deg bend.
-    80.0
-}
-fn paper_beat_s() -> f64 {
-    0.167
-}
-fn paper_restore_s() -> f64 {
-    0.541
-}
-
-/// A gait parameter outside what the hardware can do. Never clamped silently.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-#[error("{field} = {value} is out of range: it must be within {min}..={max} {unit}")]
-pub struct GaitError {
-    pub field: &'static str,
-    pub value: f64,
-    pub min: f64,
-    pub max: f64,
-    pub unit: &'static str,
-}
-
-fn check(
-    field: &'static str,
-    value: f64,
-    min: f64,
-    max: f64,
-    unit: &'static str,
-) -> Result<(), GaitError> {
-    // `contains` is false for NaN, so NaN is refused too.
-    if (min..=max).contains(&value) {
-        Ok(())
-    } else {
-        Err(GaitError {
-            field,
-            value,
-            min,
-            max,
-            unit,
-        })
-    }
-}
-
-impl Gait {
-    /// The turn of the paper's best result (Fig. 15): 45 deg in a ~167 ms beat,
-    /// ~708 ms a cycle.
-    pub fn paper_turn(direction: TurnDirection) -> Gait {
-        Gait::Turn {
-            direction,
-            beat_angle_deg: paper_beat_angle_deg(),
-            beat_s: paper_beat_s(),
-            restore_s: paper_restore_s(),
-        }
-    }
-
-    /// Refuse anything the hardware cannot do, naming the field and the limit.
-    pub fn validate(&self, body: &ActiveBodyParams) -> Result<(), GaitError> {
-        match *self {
-            Gait::Stop => Ok(()),
-            Gait::Swim {
-                frequency_hz,
-                amplitude_deg,
-                bias_deg,
-            } => {
-                check("frequency_hz", frequency_hz, 0.0, MAX_FREQUENCY_HZ, "Hz")?;
-                check("amplitude_deg", amplitude_deg, 0.0, MAX_PHI_DEG, "deg")?;
-                let room = MAX_PHI_DEG - amplitude_deg;
-                check(
-                    "bias_deg",
-                    bias_deg,
-                    -room,
-                    room,
-                    "deg (|bias| + amplitude <= 80)",
-                )
-            }
-            Gait::Turn {
-                beat_angle_deg,
-                beat_s,
-                restore_s,
-                ..
-            } => {
-                check("beat_angle_deg", beat_angle_deg, 0.0, MAX_PHI_DEG, "deg")?;
-                check("beat_s", beat_s, 0.04, 2.0, "s")?;
-                check("restore_s", restore_s, 0.04, 5.0, "s")
-            }
-            Gait::Servo { servo_deg } => {
-                let max = reel::servo_deg_from_phi_deg(body, MAX_PHI_DEG);
-                // Round the limit to the radio's resolution so the limit itself is sendable.
-                let max = (max * SERVO_STEPS_PER_DEG).floor() / SERVO_STEPS_PER_DEG;
-                check("servo_deg", servo_deg, -max, max, "deg")
-            }
-        }
-    }
-
-    /// Phi (deg) at `t_s` seconds into this gait, or None for a raw servo hold.
-    fn phi_deg_at(&self, t_s: f64) -> Option<f64> {
-        match *self {
-            Gait::Stop => Some(0.0),
-            Gait::Swim {
-                frequency_hz,
-                amplitude_deg,
-                bias_deg,
-            } => {
-                Some(amplitude_deg * (std::f64::consts::TAU * frequency_hz * t_s).sin() + bias_deg)
-            }
-            Gait::Turn {
-                direction,
-                beat_angle_deg,
-                beat_s,
-                restore_s,
-            } => {
-                let cycle = beat_s + restore_s;
-                let c = t_s.rem_euclid(cycle);
-                let bend = if c < beat_s {
-                    half_cosine(c / beat_s)
-                } else {
-                    1.0 - half_cosine((c - beat_s) / restore_s)
-                };
-                Some(direction.sign() * beat_angle_deg * bend)
-            }
-            Gait::Servo { .. } => None,
-        }
-    }
-
-    fn servo_deg_at(&self, body: &ActiveBodyParams, t_s: f64) -> f64 {
-        match (self, self.phi_deg_at(t_s)) {
-            (Gait::Servo { servo_deg }, _) => *servo_deg,
-            (_, Some(phi)) => reel::servo_deg_from_phi_deg(body, phi),
-            (_, None) => 0.0,
-        }
-    }
-}
-
-/// 0 -> 1 with zero slope at both ends.
-fn half_cosine(x: f64) -> f64 {
-    0.5 - 0.5 * (std::f64::consts::PI * x.clamp(0.0, 1.0)).cos()
 }
 
 /// A gait and the servo tick it started on.
@@ -320,7 +133,7 @@ impl GaitGenerator {
     fn servo_deg_at_tick(&self, tick: u64) -> f64 {
         let eval = |seg: &Segment| {
             let t_s = (tick - seg.start_tick) as f64 * self.period_s;
-            seg.gait.servo_deg_at(&self.body, t_s)
+            servo_deg_at(&seg.gait, &self.body, t_s)
         };
         let new = eval(&self.current);
         match &self.previous {
@@ -454,28 +267,11 @@ mod tests {
     }
 
     #[test]
-    fn validation_names_the_field_and_the_limit() {
+    fn a_servo_hold_is_limited_to_the_reach_of_eq4() {
         let body = ActiveBodyParams::default();
-        let e = Gait::Swim {
-            frequency_hz: 2.0,
-            amplitude_deg: 120.0,
-            bias_deg: 0.0,
-        }
-        .validate(&body)
-        .unwrap_err();
-        assert_eq!(e.field, "amplitude_deg");
-        assert!(e.to_string().contains("amplitude_deg = 120"), "{e}");
-        assert!(e.to_string().contains("0..=80"), "{e}");
-        let e = Gait::Swim {
-            frequency_hz: f64::NAN,
-            amplitude_deg: 10.0,
-            bias_deg: 0.0,
-        }
-        .validate(&body)
-        .unwrap_err();
-        assert_eq!(e.field, "frequency_hz");
-        assert!(Gait::Servo { servo_deg: 39.8 }.validate(&body).is_ok());
-        assert!(Gait::Servo { servo_deg: 45.0 }.validate(&body).is_err());
+        let max = max_servo_deg(&body);
+        assert!(Gait::Servo { servo_deg: 39.8 }.validate(max).is_ok());
+        assert!(Gait::Servo { servo_deg: 45.0 }.validate(max).is_err());
     }
 
     #[test]

@@ -21,13 +21,20 @@
 //! - [`design`]: the tail design procedure, Steps 1-3 of Section II.
 //! - [`spline`]: the smooth tail midline of Fig. 9(b).
 //! - [`walls`]: the tank's rigid walls and the body's contact with them.
+//! - [`lockstep`]: one fish's twin as the twin service runs it: stepped by the
+//!   servo batches the fish reported (shoal-proto's messages), gaps filled,
+//!   predictions, checkpoints; what `shoal replay --twin` re-runs.
+//! - [`estimator`]: the error-state Kalman filter (nalgebra) that corrects a
+//!   lockstep by the tracker's observations.
 
 pub mod active;
 pub mod cycle;
 pub mod design;
+pub mod estimator;
 pub mod experiments;
 pub mod gait;
 mod linalg;
+pub mod lockstep;
 pub mod params;
 pub mod prbm;
 pub mod reel;

@@ -30,9 +30,9 @@ use shoal_proto::messages::{
 };
 
 use crate::estimator::{Estimator, EstimatorOptions, Update};
+use crate::gait::{GaitGenerator, DEFAULT_BLEND_S};
+use crate::{FishParams, Gait, Twin, Walls};
 use shoal_proto::FishId;
-use shoal_twin::gait::{GaitGenerator, DEFAULT_BLEND_S};
-use shoal_twin::{FishParams, Gait, Twin, Walls};
 
 /// Format of [`Checkpoint`]; bumped when a checkpoint of the previous format can
 /// no longer be read. Fields added with serde defaults (as `at_start` and
@@ -81,7 +81,7 @@ pub struct LockstepOptions {
     /// Place the twin where the tracker first sees the fish, if the fish has
     /// not swum yet (its twin is still at the configured start pose).
     pub start_from_observed: bool,
-    /// The tank's walls, resolved after every step (`shoal_twin::walls`, the
+    /// The tank's walls, resolved after every step (`crate::walls`, the
     /// model the simulated world uses): a fish pressed against the glass is
     /// held there in its twin too. None: open water (and checkpoints written
     /// before walls existed, so that they replay as they ran).
@@ -104,6 +104,31 @@ impl Default for LockstepOptions {
             estimator: None,
         }
     }
+}
+
+impl LockstepOptions {
+    /// What the twin service runs with (and `shoal replay --twin` re-runs a
+    /// log with): the paper's tank's walls and the estimator on. (A bare
+    /// `LockstepOptions::default()` is open loop in open water, as
+    /// checkpoints from before both were.)
+    pub fn in_the_tank() -> Self {
+        Self {
+            walls: Some(Walls::default()),
+            estimator: Some(EstimatorOptions::default()),
+            ..Self::default()
+        }
+    }
+}
+
+/// The payload of `twin/checkpoint` and of `fish-{id}.json`: a lockstep and
+/// when it was saved (the newest of disk and Zenoh wins when the twin service
+/// starts; `shoal replay --twin` resumes from one).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemas", derive(schemars::JsonSchema))]
+pub struct ServiceCheckpoint {
+    /// UNIX seconds.
+    pub saved_s: f64,
+    pub checkpoint: Checkpoint,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -204,7 +229,7 @@ impl Lockstep {
             samples: 0,
             filled: 0,
             recent_servo_deg: [None, None],
-            period_s: 1.0 / f64::from(shoal_twin::gait::SERVO_RATE_HZ),
+            period_s: 1.0 / f64::from(crate::gait::SERVO_RATE_HZ),
             gait: None,
             gait_tick: None,
             at_start: true,
@@ -787,7 +812,7 @@ mod tests {
 
     /// A fish's stream: `n` batches of 5 from a generator running `gait`.
     fn stream(gait: Gait, n: usize) -> Vec<ServoBatch> {
-        let mut g = GaitGenerator::new(shoal_twin::ActiveBodyParams::default());
+        let mut g = GaitGenerator::new(crate::ActiveBodyParams::default());
         g.set(gait);
         (0..n)
             .map(|b| ServoBatch {
@@ -940,7 +965,7 @@ mod tests {
     fn a_long_gap_in_which_the_fish_failsafed_is_filled_with_the_failsafe() {
         // The fish swims 3 s, loses the link at tick 150, and its failsafe
         // straightens the tail 1 s later; reports resume at tick 300.
-        let body = shoal_twin::ActiveBodyParams::default();
+        let body = crate::ActiveBodyParams::default();
         let mut g = GaitGenerator::new(body);
         g.set(swim());
         let samples: Vec<f64> = (0..400)

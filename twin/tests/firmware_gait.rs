@@ -189,7 +189,9 @@ fn compare(name: &str, cmds: &[(u64, Cmd)], ticks: u64, tally: &mut Tally) {
     let mut script = String::new();
     for (at, c) in cmds {
         assert!(
-            c.gait().validate(&body).is_ok(),
+            c.gait()
+                .validate(shoal_twin::gait::max_servo_deg(&body))
+                .is_ok(),
             "{name}: test command {c:?} is not a valid gait"
         );
         script += &format!("at {at} {}\n", c.script());
@@ -417,7 +419,10 @@ fn random_sequences() {
             let c = random_cmd(&mut rng);
             // The exact |bias| + amplitude = 80 deg boundary is refused by some
             // of gait.rs's f64 comparisons; the Rust fish would refuse those.
-            if c.gait().validate(&body).is_ok() {
+            if c.gait()
+                .validate(shoal_twin::gait::max_servo_deg(&body))
+                .is_ok()
+            {
                 cmds.push((t, c));
             }
             // Gaps shorter than the 15- and 25-tick blends interrupt them.
@@ -499,7 +504,10 @@ fn range_checks_agree() {
     assert_eq!(verdicts.len(), cmds.len());
     let mut f64_boundary = 0;
     for (c, v) in cmds.iter().zip(&verdicts) {
-        let rust_ok = c.gait().validate(&body).is_ok();
+        let rust_ok = c
+            .gait()
+            .validate(shoal_twin::gait::max_servo_deg(&body))
+            .is_ok();
         let c_ok = v == "valid";
         if rust_ok == c_ok {
             continue;

@@ -18,8 +18,8 @@
 //! an i8 difference), absolute (i16 each) when some difference does not fit an i8.
 //! The count follows from the payload length. At most [`MAX_SERVO_SAMPLES`].
 
+use crate::gait::{Gait, TurnDirection};
 use serde::{Deserialize, Serialize};
-use shoal_twin::gait::{Gait, TurnDirection};
 
 use super::FrameError;
 

@@ -1,7 +1,6 @@
 //! What a bridge serves: fish, ports, keys, timing. Keys come from a fleet file
 //! or a key file that only its owner can read; the bridge refuses any other.
 
-use std::os::unix::fs::PermissionsExt;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
@@ -92,20 +91,10 @@ pub enum ConfigError {
 
 /// Read a file that holds secrets, refusing one that group or others can read.
 fn read_secret_file(path: &Path) -> Result<String, ConfigError> {
-    let meta = std::fs::metadata(path).map_err(|source| ConfigError::Read {
-        path: path.into(),
-        source,
-    })?;
-    let mode = meta.permissions().mode() & 0o777;
-    if mode & 0o077 != 0 {
-        return Err(ConfigError::Permissions {
-            path: path.into(),
-            mode,
-        });
-    }
-    std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
-        path: path.into(),
-        source,
+    use shoal_proto::files::{read_secret, SecretFileError};
+    read_secret(path).map_err(|e| match e {
+        SecretFileError::Read { path, source } => ConfigError::Read { path, source },
+        SecretFileError::Exposed { path, mode } => ConfigError::Permissions { path, mode },
     })
 }
 

@@ -128,12 +128,13 @@ async fn serve_commands(
         sub,
         queryable,
     } = cmd;
+    let max_servo_deg = shoal_twin::gait::max_servo_deg(&config.body);
     loop {
         tokio::select! {
             _ = shutdown.cancelled() => break,
             sample = sub.recv_async() => {
                 let Ok(sample) = sample else { break };
-                match parse_cmd(&sample.payload().to_bytes(), &config.body) {
+                match parse_cmd(&sample.payload().to_bytes(), max_servo_deg) {
                     Ok(gait) => {
                         if tx.send(CmdRequest { gait, reply: None }).await.is_err() {
                             break;
@@ -145,7 +146,7 @@ async fn serve_commands(
             query = queryable.recv_async() => {
                 let Ok(query) = query else { break };
                 let payload = query.payload().map(|p| p.to_bytes().to_vec()).unwrap_or_default();
-                match parse_cmd(&payload, &config.body) {
+                match parse_cmd(&payload, max_servo_deg) {
                     Ok(gait) => {
                         let (reply_tx, reply_rx) = oneshot::channel();
                         if tx.send(CmdRequest { gait, reply: Some(reply_tx) }).await.is_err() {

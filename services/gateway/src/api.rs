@@ -417,7 +417,7 @@ pub async fn post_fish_predict(
             }
             shoal_proto::messages::PredictRequest::validate_gaits(
                 &gaits,
-                &shoal_twin::ActiveBodyParams::default(),
+                shoal_twin::gait::max_servo_deg(&shoal_twin::ActiveBodyParams::default()),
             )
             .map_err(|e| Problem::bad_request(e).field("gaits"))?;
             (None, gaits)

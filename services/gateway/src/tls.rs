@@ -22,18 +22,7 @@ fn read(path: &Path, what: &str) -> Result<Vec<u8>, String> {
 
 /// An acceptor for `files`, or an error that names the file and what is wrong.
 pub fn acceptor(files: &TlsFiles) -> Result<TlsAcceptor, String> {
-    use std::os::unix::fs::PermissionsExt;
-    let mode = std::fs::metadata(&files.key)
-        .map_err(|e| format!("cannot read the TLS key {}: {e}", files.key.display()))?
-        .permissions()
-        .mode();
-    if mode & 0o077 != 0 {
-        return Err(format!(
-            "the TLS key {} is readable by others (mode {:o}): chmod 600 it",
-            files.key.display(),
-            mode & 0o777
-        ));
-    }
+    shoal_proto::files::check_private(&files.key).map_err(|e| format!("the TLS key: {e}"))?;
     let certs = rustls_pemfile::certs(&mut read(&files.cert, "certificate")?.as_slice())
         .collect::<Result<Vec<_>, _>>()
         .map_err(|e| {

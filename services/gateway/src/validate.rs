@@ -1,7 +1,7 @@
 //! Request checks done in the gateway, before anything reaches Zenoh, so that a
 //! bad request gets an answer that names the field and the value even when the
 //! missions service is down. The ranges are the missions service's own checks
-//! (`shoal_missions::validate`): the hardware limits of shoal-twin (amplitude 0-80
+//! (`shoal_proto::mission`): the hardware limits of shoal-twin (amplitude 0-80
 //! deg, frequency 0-3.5 Hz), turns up to 360 deg, gotos inside the tank's
 //! geofence; never clamped. This module adds the structural checks (kind, field
 //! names and types) that give a REST client a precise answer.
@@ -146,7 +146,7 @@ pub fn mission(v: &Value, at: &str, tank: &Tank) -> Result<MissionRequest, Probl
 /// hardware limits of shoal-twin, and the tank the missions service published
 /// (`{root}/config/tank`) with its geofence margin.
 fn check_ranges(req: &MissionRequest, at: &str, tank: &Tank) -> Result<(), Problem> {
-    shoal_missions::validate::validate(req, tank).map_err(|e| {
+    shoal_proto::mission::validate(req, tank).map_err(|e| {
         let problem = Problem::bad_request(format!("{at}{}", e.error));
         match e.field {
             Some(f) => problem.field(format!("{at}{f}")),

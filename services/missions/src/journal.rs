@@ -8,7 +8,6 @@
 //! it is moved aside (`missions.json.unreadable-<unix seconds>`) and named in the
 //! error, and the service starts with an empty one.
 
-use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use shoal_proto::messages::{EstopLatch, Mission};
@@ -144,23 +143,14 @@ impl Journal {
 }
 
 /// A temporary file, synced, renamed over `path`, then the directory synced: a
-/// power cut leaves the old file or the new one.
+/// power cut leaves the old file or the new one (shoal-proto's one rule).
 fn write_durably(path: &Path, bytes: &[u8]) -> Result<(), JournalError> {
-    let io = |source| JournalError::Io {
-        path: path.to_path_buf(),
-        source,
-    };
-    let tmp = path.with_extension("json.tmp");
-    let mut f = std::fs::File::create(&tmp).map_err(io)?;
-    f.write_all(bytes).map_err(io)?;
-    f.sync_all().map_err(io)?;
-    std::fs::rename(&tmp, path).map_err(io)?;
-    if let Some(dir) = path.parent() {
-        std::fs::File::open(dir)
-            .and_then(|d| d.sync_all())
-            .map_err(io)?;
-    }
-    Ok(())
+    shoal_proto::files::write_atomically(path, bytes, shoal_proto::files::Access::Shared).map_err(
+        |source| JournalError::Io {
+            path: path.to_path_buf(),
+            source,
+        },
+    )
 }
 
 #[cfg(test)]

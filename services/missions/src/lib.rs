@@ -22,7 +22,8 @@
 //! # Layout
 //! - `shoal_pilot` (its own crate): the pure controllers, the predictor and
 //!   the fence, shared with the twin service.
-//! - [`validate`]: limits and the tank; errors that name the field.
+//! - [`validate`] (shoal-proto's `mission`): limits and the tank; errors that
+//!   name the field.
 //! - [`service`]: the executor and its Zenoh endpoints; `run(config, session, shutdown)`.
 //! - [`journal`]: the missions on disk, for restarts.
 //! - [`prediction`]: the fence's question to the twin service, and the
@@ -41,7 +42,8 @@
 pub mod journal;
 pub mod prediction;
 pub mod service;
-pub mod validate;
+/// The checks live in shoal-proto, shared with the gateway.
+pub use shoal_proto::mission as validate;
 
 pub use service::{command, run, MissionsConfig, MissionsServiceError};
 pub use shoal_pilot::ControlParams;

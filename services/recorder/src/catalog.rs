@@ -135,7 +135,7 @@ impl Catalog {
             // twin's parameters and state): `replay --twin` seeds from it.
             checkpoint: spec(
                 "shoal.TwinCheckpoint",
-                &schemas::root::<shoal_twin_service::service::ServiceCheckpoint>(),
+                &schemas::root::<shoal_twin::lockstep::ServiceCheckpoint>(),
             ),
             tracker: spec(
                 "shoal.TrackerStatus",

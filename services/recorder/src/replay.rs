@@ -483,8 +483,7 @@ pub fn rerun_twin_service(files: &[PathBuf], keys: &Keys) -> Result<TwinReport, 
         ServoBatch, Telemetry, TwinAssimilation, TwinPlacement, TwinSnapshot, TwinSource,
     };
     use shoal_proto::{FishId, Topic};
-    use shoal_twin_service::lockstep::{Lockstep, Pose};
-    use shoal_twin_service::service::ServiceCheckpoint;
+    use shoal_twin::lockstep::{Lockstep, LockstepOptions, Pose, ServiceCheckpoint};
     use std::collections::{BTreeMap, VecDeque};
 
     // Pass 1: the first confirmed tick of every fish's logged twin, the
@@ -603,15 +602,14 @@ pub fn rerun_twin_service(files: &[PathBuf], keys: &Keys) -> Result<TwinReport, 
         // The parameters the service published for this fish (never silently
         // the defaults: the report says which), and the service's default
         // options (walls, estimator).
-        let service = shoal_twin_service::TwinConfig::default();
         let (params, params_from) = match logged_params.remove(&id) {
             Some(p) => (p, "the logged twin/params".to_string()),
             None => (
-                service.params.clone(),
+                shoal_twin::FishParams::default(),
                 "the defaults: no twin/params or checkpoint in the log".to_string(),
             ),
         };
-        Lockstep::with_options(id, params, Pose::default(), service.options)
+        Lockstep::with_options(id, params, Pose::default(), LockstepOptions::in_the_tank())
             .map(|lockstep| {
                 Box::new(Rerun {
                     lockstep,

@@ -101,7 +101,7 @@ pub async fn fleet(
         let _in_sim = sim_rt.enter();
         for i in 1..=n {
             let id = FishId::new(i)?;
-            let key = shoal_sim::random_key();
+            let key = shoal_proto::FishKey::generate()?;
             let port = dir.join(format!("fish-{i}"));
             let cfg = SimFishConfig {
                 id,

@@ -153,7 +153,7 @@ async fn link(seconds: f64, shutdown: CancellationToken) -> anyhow::Result<()> {
     let dir = std::env::temp_dir().join(format!("shoal-bench-{}", std::process::id()));
     std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
     let id = FishId::new(1)?;
-    let key = shoal_sim::random_key();
+    let key = shoal_proto::FishKey::generate()?;
     let port = dir.join("fish-1");
     let stop = shutdown.child_token();
     let fish = shoal_sim::fish::spawn(

@@ -1,8 +1,6 @@
 //! `shoal fleet`: provisioning. Adds fish with fresh keys to a fleet file (mode
 //! 0600) and writes the matching C header for the firmware build.
 
-use std::io::Write as _;
-use std::os::unix::fs::{OpenOptionsExt, PermissionsExt};
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context};
@@ -43,30 +41,12 @@ fn load(path: &Path) -> anyhow::Result<FleetFile> {
     if !path.exists() {
         return Ok(FleetFile { fish: Vec::new() });
     }
-    let mode = std::fs::metadata(path)?.permissions().mode() & 0o777;
-    if mode & 0o077 != 0 {
-        bail!(
-            "{} holds secret keys but others can read it (mode {mode:04o}); run `chmod 600 {}`",
-            path.display(),
-            path.display()
-        );
-    }
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-    FleetFile::parse(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))
+    FleetFile::read(path).map_err(anyhow::Error::msg)
 }
 
 fn write_private(path: &Path, text: &str) -> anyhow::Result<()> {
-    let mut f = std::fs::OpenOptions::new()
-        .write(true)
-        .create(true)
-        .truncate(true)
-        .mode(0o600)
-        .open(path)
-        .with_context(|| format!("writing {}", path.display()))?;
-    f.set_permissions(std::fs::Permissions::from_mode(0o600))?;
-    f.write_all(text.as_bytes())?;
-    Ok(())
+    shoal_proto::files::write_atomically(path, text.as_bytes(), shoal_proto::files::Access::Private)
+        .with_context(|| format!("writing {}", path.display()))
 }
 
 pub fn run(args: FleetArgs) -> anyhow::Result<()> {
@@ -82,7 +62,7 @@ pub fn run(args: FleetArgs) -> anyhow::Result<()> {
             if fleet.fish.iter().any(|f| f.id == fish) {
                 bail!("--fish {fish}: {} already has fish {fish}; remove it first to give it a new key", fleet_file.display());
             }
-            let key = shoal_sim::random_key();
+            let key = shoal_proto::FishKey::generate()?;
             if let Some(path) = &firmware_header {
                 let bytes: Vec<String> = (0..32)
                     .map(|i| format!("0x{}", &key.to_hex()[2 * i..2 * i + 2]))
@@ -104,7 +84,8 @@ pub fn run(args: FleetArgs) -> anyhow::Result<()> {
             fleet.fish.sort_by_key(|f| f.id);
             // Validate what we are about to write (baud, duplicates).
             FleetFile::parse(&fleet.to_toml()).map_err(|e| anyhow::anyhow!("{e}"))?;
-            shoal_sim::write_fleet_file(&fleet_file, &fleet)
+            fleet
+                .write(&fleet_file)
                 .with_context(|| format!("writing {}", fleet_file.display()))?;
             println!(
                 "fish {fish} on {port} added to {} (mode 0600)",

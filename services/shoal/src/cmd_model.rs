@@ -123,7 +123,9 @@ fn check_gait(frequency_hz: f64, amplitude_deg: f64) -> anyhow::Result<()> {
         amplitude_deg,
         bias_deg: 0.0,
     };
-    if let Err(e) = gait.validate(&shoal_twin::ActiveBodyParams::default()) {
+    if let Err(e) = gait.validate(shoal_twin::gait::max_servo_deg(
+        &shoal_twin::ActiveBodyParams::default(),
+    )) {
         bail!(
             "--{} (hardware limits: 0..={MAX_FREQUENCY_HZ} Hz, 0..={MAX_PHI_DEG} deg)",
             e.to_string().replace('_', "-")

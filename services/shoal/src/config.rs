@@ -38,7 +38,6 @@
 //! ```
 
 use std::ffi::OsString;
-use std::os::unix::fs::PermissionsExt;
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context};
@@ -133,9 +132,9 @@ impl ShoalConfig {
         })?;
         let holds_secret =
             config.gateway.operator_token.is_some() || config.gateway.viewer_token.is_some();
-        let mode = std::fs::metadata(path)?.permissions().mode() & 0o777;
-        if holds_secret && mode & 0o077 != 0 {
-            bail!("config {} holds a token but others can read it (mode {mode:04o}); run `chmod 600 {}`", path.display(), path.display());
+        if holds_secret {
+            // It holds a token.
+            shoal_proto::files::check_private(path).map_err(|e| anyhow::anyhow!("config {e}"))?;
         }
         Ok(config)
     }

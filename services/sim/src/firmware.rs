@@ -191,7 +191,10 @@ impl Firmware {
             AckCode::Ok
         } else {
             match msg.commanded_gait() {
-                Some(g) if g.validate(&self.config.body).is_ok() => {
+                Some(g)
+                    if g.validate(shoal_twin::gait::max_servo_deg(&self.config.body))
+                        .is_ok() =>
+                {
                     self.gait.set(g);
                     self.last_cmd_id = Some(cmd_id);
                     self.status.commands_applied += 1;

@@ -42,9 +42,6 @@ pub mod physics;
 pub mod pty;
 pub mod world_camera;
 
-use std::fs::OpenOptions;
-use std::io::Write as _;
-use std::os::unix::fs::{OpenOptionsExt, PermissionsExt};
 use std::path::{Path, PathBuf};
 
 use shoal_proto::fleet::{FleetEntry, FleetFile, DEFAULT_BAUD};
@@ -104,18 +101,13 @@ pub enum SimError {
         path: PathBuf,
         source: std::io::Error,
     },
+    #[error("no key for fish {id}: {source}")]
+    Key { id: FishId, source: std::io::Error },
     #[error("could not write fleet file {path}: {source}")]
     FleetFile {
         path: PathBuf,
         source: std::io::Error,
     },
-}
-
-/// A fresh random key from the OS.
-pub fn random_key() -> FishKey {
-    let mut k = [0u8; 32];
-    rand::Rng::fill(&mut rand::rngs::OsRng, &mut k);
-    FishKey::from_bytes(k)
 }
 
 /// The walls of `tank` (its geofence margin is the missions' business, not
@@ -129,22 +121,6 @@ pub fn walls_of(tank: &Tank) -> shoal_twin::Walls {
 /// `shoal up` gives the twin service the same poses.
 pub fn start_position(n: u8, count: u8, tank: &Tank) -> (f64, f64) {
     (0.3, tank.width_m * f64::from(n) / (f64::from(count) + 1.0))
-}
-
-/// Write a fleet file readable by its owner only (0600), atomically.
-pub fn write_fleet_file(path: &Path, fleet: &FleetFile) -> std::io::Result<()> {
-    let tmp = path.with_extension("tmp-0600");
-    let _ = std::fs::remove_file(&tmp);
-    let mut f = OpenOptions::new()
-        .write(true)
-        .create_new(true)
-        .mode(0o600)
-        .open(&tmp)?;
-    // mode() is filtered by the umask; make sure of 0600 whatever it is.
-    f.set_permissions(std::fs::Permissions::from_mode(0o600))?;
-    f.write_all(fleet.to_toml().as_bytes())?;
-    f.sync_all()?;
-    std::fs::rename(&tmp, path)
 }
 
 /// One fish of a fleet started by [`start`]: the Rust firmware behind the
@@ -237,10 +213,12 @@ pub async fn start(
         _ => Ok(()),
     });
     let written = started.and_then(|()| {
-        write_fleet_file(&config.fleet_file, &fleet).map_err(|source| SimError::FleetFile {
-            path: config.fleet_file.clone(),
-            source,
-        })
+        fleet
+            .write(&config.fleet_file)
+            .map_err(|source| SimError::FleetFile {
+                path: config.fleet_file.clone(),
+                source,
+            })
     });
     if let Err(e) = written {
         fleet_stop.cancel();
@@ -263,7 +241,7 @@ async fn start_each(
     for n in 1..=config.count {
         let id = FishId::new(n).map_err(|_| SimError::Count(config.count))?;
         let port_link = config.port_dir.join(format!("fish-{n}"));
-        let key = random_key();
+        let key = FishKey::generate().map_err(|source| SimError::Key { id, source })?;
         let seed = config.seed.wrapping_add(u64::from(n));
         let tracker = session.map(|s| Tracker {
             session: s.clone(),

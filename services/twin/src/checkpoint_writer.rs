@@ -137,10 +137,6 @@ fn writer_loop(dir: &Path, shared: &Shared) {
                 tracing::warn!(fish = %id, "cannot write checkpoint to {}: {e}", dir.display());
             }
         }
-        // The renames are durable once the directory is.
-        if let Err(e) = std::fs::File::open(dir).and_then(|d| d.sync_all()) {
-            tracing::warn!("cannot sync checkpoint directory {}: {e}", dir.display());
-        }
         shared.written.fetch_add(1, Ordering::Relaxed);
     }
 }
@@ -149,16 +145,9 @@ pub fn checkpoint_path(dir: &Path, id: FishId) -> PathBuf {
     dir.join(format!("fish-{id}.json"))
 }
 
-/// A temporary file, synced, renamed over `path`.
+/// Atomically and durably (shoal-proto's one rule for every file shoal writes).
 fn write_atomically(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
-    let tmp = path.with_extension("json.tmp");
-    {
-        use std::io::Write as _;
-        let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(bytes)?;
-        f.sync_all()?;
-    }
-    std::fs::rename(&tmp, path)
+    shoal_proto::files::write_atomically(path, bytes, shoal_proto::files::Access::Shared)
 }
 
 #[cfg(test)]

@@ -18,14 +18,15 @@
 //!   [`shoal_proto::messages::Prediction`]).
 //!
 //! # Layout
-//! - [`lockstep`]: [`Lockstep`], one fish's twin: pure, deterministic, stepped by
-//!   the servo batches; gap filling, prediction, checkpoints. What `shoal replay
-//!   --twin` re-runs.
+//! - [`lockstep`] (shoal-twin's): [`Lockstep`], one fish's twin: pure,
+//!   deterministic, stepped by the servo batches; gap filling, prediction,
+//!   checkpoints. What `shoal replay --twin` re-runs.
 //! - [`service`]: [`run`]: Zenoh in and out, one lockstep per fish (created on its
 //!   first batch, resumed from the newest checkpoint found on disk or on Zenoh),
 //!   prediction while samples are missing, residuals, checkpoints.
-//! - [`estimator`]: the error-state Kalman filter that corrects each twin by
-//!   the tracker's observations (gated, recorded, replayed bit for bit).
+//! - [`estimator`] (shoal-twin's): the error-state Kalman filter that corrects
+//!   each twin by the tracker's observations (gated, recorded, replayed bit for
+//!   bit).
 //! - [`scene`]: the `foxglove.SceneUpdate` JSON of a twin state.
 //! - [`predict`]: the `twin/predict` answer, flown with `shoal_pilot`.
 //!
@@ -52,11 +53,13 @@
 //!   counted in the log; a dropped servo batch is a gap the twin fills as above.
 
 pub mod checkpoint_writer;
-pub mod estimator;
-pub mod lockstep;
 pub mod predict;
 pub mod scene;
 pub mod service;
 
 pub use lockstep::{Checkpoint, Lockstep, LockstepError, LockstepOptions, Pose, Predictor};
-pub use service::{run, ServiceCheckpoint, TwinConfig, TwinError};
+pub use service::{run, TwinConfig, TwinError};
+/// The lockstep and its estimator are shoal-twin's (pure, and what `shoal
+/// replay --twin` re-runs without this service).
+pub use shoal_twin::lockstep::ServiceCheckpoint;
+pub use shoal_twin::{estimator, lockstep};

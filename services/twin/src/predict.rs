@@ -62,7 +62,10 @@ pub fn predict(
     let (fence, flight) = match (&request.mission, request.gaits.as_slice()) {
         (Some(mission), []) => shoal_pilot::judge(&start, *mission, &tank, &setup),
         (None, gaits) if !gaits.is_empty() => {
-            PredictRequest::validate_gaits(gaits, &lockstep.twin().params().active_body)?;
+            PredictRequest::validate_gaits(
+                gaits,
+                shoal_twin::gait::max_servo_deg(&lockstep.twin().params().active_body),
+            )?;
             let program: Vec<_> = gaits.iter().map(|g| (g.gait, g.duration_s)).collect();
             shoal_pilot::fence::judge_gaits(&start, &program, &tank, &setup)
         }

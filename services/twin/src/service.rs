@@ -8,7 +8,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
 
-use serde::{Deserialize, Serialize};
+use serde::Serialize;
 use shoal_proto::messages::{
     ObservedPose, PredictRequest, ServoBatch, Telemetry, TwinResidual, TwinSnapshot,
 };
@@ -23,7 +23,7 @@ use zenoh::pubsub::Publisher;
 use zenoh::Session;
 
 use crate::checkpoint_writer::{Batch, CheckpointWriter};
-use crate::lockstep::{Checkpoint, Lockstep, LockstepError, LockstepOptions, Pose, Predictor};
+use crate::lockstep::{Lockstep, LockstepError, LockstepOptions, Pose, Predictor};
 use crate::scene::scene_update;
 
 /// What the service needs to know. `TwinConfig::default()` is the fleet default.
@@ -65,14 +65,7 @@ impl Default for TwinConfig {
             params: FishParams::default(),
             start_poses: BTreeMap::new(),
             default_start: Pose::default(),
-            // The paper's tank's walls and the estimator on: the service's
-            // defaults (a bare `LockstepOptions` is open loop in open water,
-            // as checkpoints from before both were).
-            options: LockstepOptions {
-                walls: Some(shoal_twin::Walls::default()),
-                estimator: Some(crate::estimator::EstimatorOptions::default()),
-                ..LockstepOptions::default()
-            },
+            options: LockstepOptions::in_the_tank(),
             state_dir: None,
             predict_after: Duration::from_millis(250),
             predict_period: Duration::from_millis(40),
@@ -99,15 +92,7 @@ pub enum TwinError {
     },
 }
 
-/// The payload of `twin/checkpoint` and of `fish-{id}.json`: a lockstep and when
-/// it was saved (the newest of disk and Zenoh wins at start).
-#[derive(Debug, Clone, Serialize, Deserialize)]
-#[cfg_attr(feature = "schemas", derive(schemars::JsonSchema))]
-pub struct ServiceCheckpoint {
-    /// UNIX seconds.
-    pub saved_s: f64,
-    pub checkpoint: Checkpoint,
-}
+pub use shoal_twin::lockstep::ServiceCheckpoint;
 
 use shoal_proto::now_s;
 
