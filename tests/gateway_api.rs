@@ -239,7 +239,7 @@ impl Harness {
         )
         .await;
         let observed = ObservedPose {
-            id: fid(1),
+            fish: fid(1),
             t_s: 1.0,
             x_m: 0.52,
             y_m: 0.49,
@@ -365,7 +365,7 @@ async fn health_fleet_and_twin_reads() {
     assert_eq!(fish.len(), 3);
     for (i, f) in fish.iter().enumerate() {
         let id = i as u64 + 1;
-        assert_eq!(f["id"], id);
+        assert_eq!(f["fish"], id);
         assert_eq!(f["name"], format!("Fish {id}"));
         assert_eq!(f["link"]["state"], "up", "{f}");
         assert_eq!(f["link"]["frames_rx"], 100);
@@ -385,7 +385,7 @@ async fn health_fleet_and_twin_reads() {
 
     let r = h.get("/api/fish/2").await;
     assert_eq!(r.status, StatusCode::OK);
-    assert_eq!(r.body["id"], 2);
+    assert_eq!(r.body["fish"], 2);
     problem(
         &h.get("/api/fish/9").await,
         StatusCode::NOT_FOUND,
@@ -1360,7 +1360,7 @@ async fn websocket_streams_events_and_closes_on_shutdown() {
         match ev["type"].as_str().unwrap() {
             "twin" if ev["fish"] == 2 => {
                 let t: TwinSnapshot = serde_json::from_value(ev["data"].clone()).unwrap();
-                assert_eq!(t.id, fid(2));
+                assert_eq!(t.fish, fid(2));
                 twin = true
             }
             "link" => {

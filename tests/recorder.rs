@@ -44,7 +44,7 @@ async fn put_json(s: &Session, key: &str, v: &impl serde::Serialize) {
 
 fn twin_state(id: FishId, tick: u64) -> TwinSnapshot {
     TwinSnapshot {
-        id,
+        fish: id,
         t_s: tick as f64 * 0.02,
         tick,
         x_m: 0.5,
@@ -72,7 +72,7 @@ async fn publish_the_other_types(s: &Session, id: FishId) {
     let keys = shoal_proto::Keys::default();
     put_json(s, &keys.fish(id, Topic::Twin), &twin_state(id, 100)).await;
     let observed = ObservedPose {
-        id,
+        fish: id,
         t_s: 1.0,
         x_m: 0.5,
         y_m: 0.3,
@@ -82,7 +82,7 @@ async fn publish_the_other_types(s: &Session, id: FishId) {
     };
     put_json(s, &keys.fish(id, Topic::Observed), &observed).await;
     let residual = TwinResidual {
-        id,
+        fish: id,
         t_s: 1.0,
         position_error_m: 0.01,
         heading_error_deg: 1.5,

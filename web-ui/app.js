@@ -355,7 +355,7 @@ function renderMissions() {
 
 // --- fleet reads -------------------------------------------------------------
 function takeSummary(s) {
-  const f = entry(s.id);
+  const f = entry(s.fish);
   f.summary = s;
   if (s.observed) f.observed = s.observed;
   if (s.mission) remember(s.mission);
@@ -441,7 +441,7 @@ function onEvent(e) {
       const f = entry(e.fish);
       const l = e.data, heard = l.frames_rx + l.frames_lost;
       const before = f.summary && f.summary.link && f.summary.link.state;
-      f.summary = f.summary || { id: e.fish };
+      f.summary = f.summary || { fish: e.fish };
       f.summary.link = Object.assign({}, f.summary.link, l, { packet_loss: heard ? l.frames_lost / heard : 0 });
       // When the bridge last heard the fish, on this page's clock.
       if (l.last_heard_s !== null && l.last_heard_s !== undefined) f.linkHeardS = nowS() - Math.max(0, l.t_s - l.last_heard_s);

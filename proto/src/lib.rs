@@ -60,5 +60,7 @@ pub fn now_s() -> f64 {
 ///   and `froude_efficiency` changed meaning in place during it;
 /// - 2: `ObservedPose.quality` (optional), `shoal/tracker/status`
 ///   (`TrackerStatus`); `LinkStatus`'s fields unchanged (now one
-///   `LinkCounters` flattened into it).
-pub const SCHEMA_VERSION: u32 = 2;
+///   `LinkCounters` flattened into it);
+/// - 3: the fish is `fish` in `TwinSnapshot`, `ObservedPose`, `SimTruth` and
+///   `TwinResidual` (was `id`; `id` is still read, so older logs replay).
+pub const SCHEMA_VERSION: u32 = 3;

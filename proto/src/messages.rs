@@ -209,7 +209,9 @@ pub enum TwinSource {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "schemas", derive(schemars::JsonSchema))]
 pub struct TwinSnapshot {
-    pub id: FishId,
+    /// The fish (`id` in logs of schema version 2 and before: still read).
+    #[serde(alias = "id")]
+    pub fish: FishId,
     /// Twin time: seconds of fish time (servo ticks x period) since the twin started.
     pub t_s: f64,
     /// Servo tick of the fish this state is at.
@@ -264,7 +266,9 @@ pub struct TwinEstimate {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "schemas", derive(schemars::JsonSchema))]
 pub struct ObservedPose {
-    pub id: FishId,
+    /// The fish (`id` in logs of schema version 2 and before: still read).
+    #[serde(alias = "id")]
+    pub fish: FishId,
     /// When the pose was taken.
     pub t_s: f64,
     pub x_m: f64,
@@ -366,7 +370,9 @@ pub struct TrackerStatus {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "schemas", derive(schemars::JsonSchema))]
 pub struct SimTruth {
-    pub id: FishId,
+    /// The fish (`id` in logs of schema version 2 and before: still read).
+    #[serde(alias = "id")]
+    pub fish: FishId,
     /// When: the same clock as [`ObservedPose::t_s`] (UNIX seconds), so the two
     /// can be paired.
     pub t_s: f64,
@@ -429,7 +435,9 @@ pub struct TwinAssimilation {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "schemas", derive(schemars::JsonSchema))]
 pub struct TwinResidual {
-    pub id: FishId,
+    /// The fish (`id` in logs of schema version 2 and before: still read).
+    #[serde(alias = "id")]
+    pub fish: FishId,
     pub t_s: f64,
     pub position_error_m: f64,
     /// Twin heading minus observed heading, wrapped to (-180, 180].
@@ -797,4 +805,21 @@ pub struct Timeline {
     pub messages: u64,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub cut: Option<String>,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Schema version 3 renamed the fish's field `id` to `fish`: logs of
+    /// version 2 and before still read, and what is written says `fish`.
+    #[test]
+    fn poses_of_older_logs_still_read_and_new_ones_say_fish() {
+        let old = r#"{"id": 3, "t_s": 1.5, "x_m": 0.4, "y_m": 0.6, "heading_deg": 12.0, "source": "camera"}"#;
+        let pose: ObservedPose = serde_json::from_str(old).expect("a version-2 pose");
+        assert_eq!(pose.fish.get(), 3);
+        let written = serde_json::to_value(&pose).unwrap();
+        assert_eq!(written["fish"], 3);
+        assert!(written.get("id").is_none(), "{written}");
+    }
 }

@@ -123,7 +123,7 @@ mod tests {
             .unwrap()
             .contains(&"heading_deg".into()));
         let t = serde_json::to_value(root::<crate::messages::SimTruth>()).unwrap();
-        for field in ["id", "t_s", "x_m", "y_m", "heading_deg", "speed_m_s"] {
+        for field in ["fish", "t_s", "x_m", "y_m", "heading_deg", "speed_m_s"] {
             assert!(
                 t["required"].as_array().unwrap().contains(&field.into()),
                 "{field}: {t}"

@@ -20,7 +20,7 @@ pub fn twin_snapshot(id: u8, x_m: f64, y_m: f64, heading_deg: f64) -> TwinSnapsh
         midline.push([x_m - d * c, y_m - d * s]);
     }
     TwinSnapshot {
-        id: FishId::new(id).unwrap(),
+        fish: FishId::new(id).unwrap(),
         t_s: 1.0,
         tick: 50,
         x_m,

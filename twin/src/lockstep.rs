@@ -291,7 +291,7 @@ impl Lockstep {
     /// differently.
     pub fn on_observed(&mut self, o: &ObservedPose) -> Option<TwinPlacement> {
         let finite = o.x_m.is_finite() && o.y_m.is_finite() && o.heading_deg.is_finite();
-        if o.id != self.id || !self.options.start_from_observed || !self.at_start || !finite {
+        if o.fish != self.id || !self.options.start_from_observed || !self.at_start || !finite {
             return None;
         }
         if let Some(p) = &self.placed {
@@ -771,7 +771,7 @@ impl Predictor {
 pub fn snapshot(id: FishId, twin: &Twin, tick: u64, source: TwinSource) -> TwinSnapshot {
     let s = twin.state();
     TwinSnapshot {
-        id,
+        fish: id,
         t_s: s.t_s,
         tick,
         x_m: s.x_m,
@@ -863,7 +863,7 @@ mod tests {
 
     fn seen(x_m: f64, y_m: f64, heading_deg: f64) -> ObservedPose {
         ObservedPose {
-            id: id(),
+            fish: id(),
             t_s: 0.0,
             x_m,
             y_m,
@@ -922,7 +922,7 @@ mod tests {
         let mut e = Lockstep::new(id(), FishParams::default(), Pose::default()).unwrap();
         assert!(e
             .on_observed(&ObservedPose {
-                id: FishId::new(9).unwrap(),
+                fish: FishId::new(9).unwrap(),
                 ..seen(1.2, 0.4, 90.0)
             })
             .is_none());

@@ -90,7 +90,7 @@ pub struct TwinSummary {
 /// One fish of `GET /api/fish`.
 #[derive(Debug, Clone, Serialize, Deserialize, utoipa::ToSchema)]
 pub struct FishSummary {
-    pub id: FishId,
+    pub fish: FishId,
     /// "Fish N", as the dashboard labels it.
     pub name: String,
     pub link: LinkSummary,

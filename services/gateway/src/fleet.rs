@@ -329,7 +329,7 @@ impl Fleet {
             age_s: e.twin_at.map(|a| a.elapsed().as_secs_f64()).unwrap_or(0.0),
         });
         FishSummary {
-            id,
+            fish: id,
             name: format!("Fish {id}"),
             link,
             battery_v: e.telemetry.as_ref().map(|t| t.battery_v),

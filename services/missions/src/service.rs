@@ -595,7 +595,7 @@ impl Executor {
                     y_m: t.y_m,
                     heading_deg: t.heading_deg,
                 };
-                let f = self.fish.entry(t.id).or_default();
+                let f = self.fish.entry(t.fish).or_default();
                 f.twin = Some((pose, Instant::now()));
                 f.heading.push(t.t_s, t.heading_deg);
             }
@@ -605,7 +605,7 @@ impl Executor {
                     y_m: o.y_m,
                     heading_deg: o.heading_deg,
                 };
-                self.fish.entry(o.id).or_default().observed = Some((pose, Instant::now()));
+                self.fish.entry(o.fish).or_default().observed = Some((pose, Instant::now()));
             }
             Event::Link(l) => {
                 self.fish.entry(l.fish).or_default().link = Some((l.state, l.reason));

@@ -76,7 +76,7 @@ fn fish_traffic(id: FishId, tick: u64) -> Vec<(Topic, u32, Vec<u8>, bool)> {
         t_s: 1.7e9,
     };
     let twin = TwinSnapshot {
-        id,
+        fish: id,
         t_s: tick as f64 * 0.02,
         tick,
         x_m: 1.234_567_891,

@@ -298,7 +298,7 @@ mod tests {
 
     fn twin(id: u8, x: f64) -> TwinSnapshot {
         TwinSnapshot {
-            id: FishId::new(id).unwrap(),
+            fish: FishId::new(id).unwrap(),
             t_s: 0.0,
             tick: 0,
             x_m: x,

@@ -211,7 +211,7 @@ struct FakeTwin {
 
 fn fake_state(id: shoal_proto::FishId, tick: u64, x_m: f64) -> shoal_proto::messages::TwinSnapshot {
     shoal_proto::messages::TwinSnapshot {
-        id,
+        fish: id,
         t_s: tick as f64 * 0.02,
         tick,
         x_m,

@@ -28,7 +28,7 @@ use shoal_proto::now_s;
 /// A twin state the size the twin service publishes (11 midline points).
 fn snapshot(id: FishId, t_s: f64) -> TwinSnapshot {
     TwinSnapshot {
-        id,
+        fish: id,
         t_s,
         tick: 500,
         x_m: 1.0,

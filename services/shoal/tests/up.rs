@@ -433,7 +433,7 @@ async fn up_with_camera_tracks_the_fish_in_the_frames() {
     // Both fish seen by the tracker, where the sim started them.
     let observed = |body: &Value, id: u64| {
         body.as_array()
-            .and_then(|a| a.iter().find(|f| f["id"] == id))
+            .and_then(|a| a.iter().find(|f| f["fish"] == id))
             .map(|f| f["observed"].clone())
             .filter(|o| o["source"] == "shoal-track")
     };

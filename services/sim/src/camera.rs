@@ -109,7 +109,7 @@ impl Camera {
             // frame, before it is published.
             let truth = physics.pose();
             let msg = shoal_proto::messages::SimTruth {
-                id,
+                fish: id,
                 t_s,
                 sim_t_s: truth.t_s,
                 tick,
@@ -128,7 +128,7 @@ impl Camera {
         if let Some(p) = &self.observed {
             let (x_m, y_m, heading_deg) = physics.observe();
             let pose = shoal_proto::messages::ObservedPose {
-                id,
+                fish: id,
                 t_s,
                 x_m,
                 y_m,

@@ -98,7 +98,7 @@ async fn a_simulated_fish_publishes_its_true_pose_beside_the_observed_one() {
     assert!(truths.len() >= 30, "~30 Hz: {}", truths.len());
     assert!(truths.len().abs_diff(observed.len()) <= 3, "the same rate");
     for t in &truths {
-        assert_eq!(t.id, id);
+        assert_eq!(t.fish, id);
         // An idle fish: exactly where it was put, no noise, at rest.
         assert!(
             (t.x_m - 1.2).abs() < 1e-6 && (t.y_m - 0.4).abs() < 1e-6,

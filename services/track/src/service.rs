@@ -267,7 +267,7 @@ pub async fn run(
                                 entry.lost_frames = 0;
                                 entry.quality = Some(quality);
                                 let pose = ObservedPose {
-                                    id,
+                                    fish: id,
                                     t_s: tracked.t_s,
                                     x_m,
                                     y_m,

@@ -153,7 +153,7 @@ pub fn scene_update(s: &TwinSnapshot, wall_s: f64) -> SceneUpdate {
         entities: vec![SceneEntity {
             timestamp: Time::from_s(wall_s),
             frame_id: FRAME_ID.into(),
-            id: format!("fish-{}", s.id),
+            id: format!("fish-{}", s.fish),
             lifetime: Time { sec: 0, nsec: 0 },
             frame_locked: false,
             metadata: Vec::new(),

@@ -188,7 +188,7 @@ impl Fish {
     async fn place_from_observation(&mut self, o: &ObservedPose) {
         if let Some(p) = self.lockstep.on_observed(o) {
             tracing::info!(
-                fish = %o.id,
+                fish = %o.fish,
                 "twin placed where {} sees the fish: ({:.3}, {:.3}) m, {:.1} deg",
                 o.source,
                 o.x_m,
@@ -253,7 +253,7 @@ impl Fish {
             let y = a.y_m + f * (b.y_m - a.y_m);
             let h = a.heading_deg + f * wrap_deg(b.heading_deg - a.heading_deg);
             let residual = TwinResidual {
-                id: self.lockstep.id(),
+                fish: self.lockstep.id(),
                 t_s: obs.t_s,
                 position_error_m: (x - obs.x_m).hypot(y - obs.y_m),
                 heading_error_deg: wrap_deg(h - obs.heading_deg),
@@ -719,13 +719,13 @@ async fn on_input(
         },
         Input::Observed(bytes) => match serde_json::from_slice::<ObservedPose>(&bytes) {
             Ok(o) => {
-                if let Some(fish) = fleet.get_mut(&o.id) {
+                if let Some(fish) = fleet.get_mut(&o.fish) {
                     fish.place_from_observation(&o).await;
                     fish.pending_obs.push_back(o);
                     fish.residuals().await;
                 } else {
                     // No twin yet (resumed or new): it starts from the latest.
-                    seen.insert(o.id, o);
+                    seen.insert(o.fish, o);
                 }
             }
             Err(e) => tracing::warn!("observed pose refused: {e}"),
