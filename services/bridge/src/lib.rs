@@ -14,7 +14,8 @@
 //!
 //! # Layout
 //! - [`config`]: fish, ports, keys (fleet file or key file), timing.
-//! - `link`: one fish's link task.
+//! - `link`: one fish's link task: ack, retry, heartbeat, link loss; it opens
+//!   its port through `port` (tokio-serial) and speaks through `sink` (Zenoh).
 //! - [`run`]: the service: one link task per fish, Zenoh subscribers and queryables.
 //!
 //! # Known limitations
@@ -24,7 +25,9 @@
 
 pub mod config;
 mod link;
+mod port;
 pub mod port_lock;
+mod sink;
 
 use std::collections::BTreeMap;
 
@@ -44,6 +47,8 @@ pub use config::{
     load_fleet_file, single_fish, BridgeConfig, ConfigError, FishLinkConfig, LinkTiming,
 };
 use link::{CmdRequest, Link};
+use port::SerialOpener;
+use sink::ZenohSink;
 
 #[derive(Debug, thiserror::Error)]
 pub enum BridgeError {
@@ -72,13 +77,8 @@ pub async fn run(
         }
         let (tx, rx) = mpsc::channel(16);
         senders.insert(fish.id, tx.clone());
-        let link = Link::new(
-            fish.clone(),
-            config.timing,
-            session.clone(),
-            config.keys.clone(),
-        )
-        .await?;
+        let sink = ZenohSink::new(fish.id, session.clone(), &config.keys).await?;
+        let link = Link::new(fish.clone(), config.timing, SerialOpener, sink);
         // Declared here, not in the task: a declaration that fails fails the
         // bridge, rather than leave a fish that looks served and hears nothing.
         let key = config.keys.fish(fish.id, Topic::Cmd);

@@ -1,10 +1,16 @@
 //! One fish's radio link: opens its serial port (reopening it when it vanishes),
-//! turns frames into Zenoh samples and Zenoh commands into frames, with acks,
-//! retries and heartbeats.
+//! turns frames into events and commands into frames, with acks, retries and
+//! heartbeats.
+//!
+//! The link knows neither Zenoh nor tokio-serial: it opens its port through a
+//! [`PortOpener`] and says what happened through a [`LinkSink`]. In service
+//! those are the serial port and the fish's Zenoh publishers; in the unit tests
+//! (`link/tests.rs`) an in-memory pipe to a scripted fish and a channel, so the
+//! ack, retry, heartbeat, supersede and link-loss logic runs in virtual time.
 
 use std::time::{SystemTime, UNIX_EPOCH};
 
-use bytes::{Bytes, BytesMut};
+use bytes::BytesMut;
 use shoal_proto::messages::{
     CmdOutcome, CmdState, LinkCounters, LinkState, LinkStatus, ServoBatch, Telemetry,
 };
@@ -12,20 +18,17 @@ use shoal_proto::wire::{message::deg, Direction};
 use shoal_proto::wire::{
     Accepted, AckCode, FrameOpener, FrameSealer, Inbound, Message, RejectKind, TelemetryReport,
 };
-use shoal_proto::{Gait, Keys, Topic};
+use shoal_proto::Gait;
 use shoal_twin::gait::SERVO_RATE_HZ;
-use tokio::io::{AsyncReadExt, AsyncWriteExt, ReadHalf, WriteHalf};
+use tokio::io::{AsyncReadExt, AsyncWriteExt, WriteHalf};
 use tokio::sync::{mpsc, oneshot};
 use tokio::time::{Instant, MissedTickBehavior};
-use tokio_serial::{SerialPortBuilderExt, SerialStream};
 use tokio_util::codec::Decoder;
 use tokio_util::sync::CancellationToken;
-use zenoh::bytes::Encoding;
-use zenoh::liveliness::LivelinessToken;
-use zenoh::pubsub::Publisher;
-use zenoh::Session;
 
 use crate::config::{FishLinkConfig, LinkTiming};
+use crate::port::PortOpener;
+use crate::sink::{LinkEvent, LinkSink};
 
 /// A command for this fish, from Zenoh (a put, or a query waiting for the outcome).
 pub(crate) struct CmdRequest {
@@ -44,28 +47,14 @@ struct Pending {
     reply: Option<oneshot::Sender<CmdOutcome>>,
 }
 
-/// Zenoh publishers of one fish.
-struct Outputs {
-    servo: Publisher<'static>,
-    telemetry: Publisher<'static>,
-    link: Publisher<'static>,
-    radio_rx: Publisher<'static>,
-    radio_tx: Publisher<'static>,
-    /// Every command's outcome (a query's reply is not recorded; this is).
-    cmd_outcome: Publisher<'static>,
-}
-
-pub(crate) struct Link {
+pub(crate) struct Link<O: PortOpener, S: LinkSink> {
     cfg: FishLinkConfig,
     timing: LinkTiming,
-    session: Session,
-    keys: Keys,
-    out: Outputs,
+    ports: O,
+    sink: S,
     opener: FrameOpener,
     sealer: FrameSealer,
     status: LinkStatus,
-    /// Held while the fish is heard: other services watch `alive` for presence.
-    alive: Option<LivelinessToken>,
     pending: Option<Pending>,
     next_cmd_id: u8,
     last_heard: Option<Instant>,
@@ -93,35 +82,9 @@ enum PortEnd {
     Lost(String),
 }
 
-impl Link {
-    pub(crate) async fn new(
-        cfg: FishLinkConfig,
-        timing: LinkTiming,
-        session: Session,
-        keys: Keys,
-    ) -> Result<Link, zenoh::Error> {
+impl<O: PortOpener, S: LinkSink> Link<O, S> {
+    pub(crate) fn new(cfg: FishLinkConfig, timing: LinkTiming, ports: O, sink: S) -> Self {
         let id = cfg.id;
-        let json = |t: Topic| {
-            session
-                .declare_publisher(keys.fish(id, t))
-                .encoding(Encoding::APPLICATION_JSON)
-        };
-        let bin = |t: Topic| {
-            session
-                .declare_publisher(keys.fish(id, t))
-                .encoding(Encoding::APPLICATION_OCTET_STREAM)
-        };
-        let out = Outputs {
-            servo: json(Topic::Servo).await?,
-            telemetry: json(Topic::Telemetry).await?,
-            link: json(Topic::Link).await?,
-            radio_rx: bin(Topic::RadioRx).await?,
-            radio_tx: bin(Topic::RadioTx).await?,
-            cmd_outcome: session
-                .declare_publisher(keys.cmd_outcome(id))
-                .encoding(Encoding::APPLICATION_JSON)
-                .await?,
-        };
         // The ground's epoch is the UNIX time: a restarted bridge numbers its frames
         // above any frame a previous run sent (docs/protocol.md, replay protection).
         let epoch = SystemTime::now()
@@ -137,16 +100,14 @@ impl Link {
             last_heard_s: None,
             t_s: now_s(),
         };
-        Ok(Link {
+        Link {
             opener: FrameOpener::new(cfg.key.clone(), id, Direction::ToGround),
             sealer: FrameSealer::new(cfg.key.clone(), id, Direction::ToFish, epoch),
             cfg,
             timing,
-            session,
-            keys,
-            out,
+            ports,
+            sink,
             status,
-            alive: None,
             pending: None,
             next_cmd_id: 1,
             last_heard: None,
@@ -155,7 +116,7 @@ impl Link {
             fish_counters_raw: None,
             fish_counters: [0; 3],
             acked_gait: None,
-        })
+        }
     }
 
     /// Serve the link until shutdown: open, run, and reopen the port.
@@ -168,7 +129,7 @@ impl Link {
         let mut backoff = self.timing.reopen_min;
         let mut failures: u64 = 0;
         loop {
-            let opened = tokio_serial::new(&self.cfg.port, self.cfg.baud).open_native_async();
+            let opened = self.ports.open(&self.cfg.port, self.cfg.baud);
             match opened {
                 Ok(port) => {
                     if failures > 0 {
@@ -191,7 +152,6 @@ impl Link {
                     }
                 }
                 Err(e) => {
-                    let e = crate::port_lock::explain_open_error(&self.cfg.port, &e);
                     failures += 1;
                     // One line per failure, thinning out while the port stays away.
                     if failures <= 3 || failures % 50 == 0 {
@@ -231,12 +191,11 @@ impl Link {
 
     async fn serve_port(
         &mut self,
-        port: SerialStream,
+        port: O::Port,
         cmds: &mut mpsc::Receiver<CmdRequest>,
         shutdown: &CancellationToken,
     ) -> PortEnd {
-        let (mut rd, mut wr): (ReadHalf<SerialStream>, WriteHalf<SerialStream>) =
-            tokio::io::split(port);
+        let (mut rd, mut wr) = tokio::io::split(port);
         let mut rx = BytesMut::with_capacity(256);
         let mut buf = [0u8; 256];
         let mut heartbeat = tokio::time::interval(self.timing.heartbeat);
@@ -290,11 +249,7 @@ impl Link {
         }
     }
 
-    async fn send(
-        &mut self,
-        wr: &mut WriteHalf<SerialStream>,
-        msg: Message,
-    ) -> std::io::Result<()> {
+    async fn send(&mut self, wr: &mut WriteHalf<O::Port>, msg: Message) -> std::io::Result<()> {
         let bytes = self
             .sealer
             .seal(msg)
@@ -304,10 +259,8 @@ impl Link {
         self.status.counters.frames_tx += 1;
         self.status.counters.bytes_tx += bytes.len() as u64;
         // Forensics: the frame as sent, without its delimiter.
-        let _ = self
-            .out
-            .radio_tx
-            .put(bytes[..bytes.len() - 1].to_vec())
+        self.sink
+            .emit(LinkEvent::RadioTx(bytes[..bytes.len() - 1].to_vec()))
             .await;
         Ok(())
     }
@@ -315,7 +268,7 @@ impl Link {
     async fn start_command(
         &mut self,
         req: CmdRequest,
-        wr: &mut WriteHalf<SerialStream>,
+        wr: &mut WriteHalf<O::Port>,
     ) -> std::io::Result<()> {
         if let Some(old) = self.pending.take() {
             // Gait commands set state: the newest one wins.
@@ -346,7 +299,7 @@ impl Link {
         self.send(wr, message).await
     }
 
-    async fn retry(&mut self, wr: &mut WriteHalf<SerialStream>) -> std::io::Result<()> {
+    async fn retry(&mut self, wr: &mut WriteHalf<O::Port>) -> std::io::Result<()> {
         let Some(mut p) = self.pending.take() else {
             return Ok(());
         };
@@ -397,15 +350,8 @@ impl Link {
     }
 
     /// On `cmd/outcome`, for the log: a query's reply reaches only its asker.
-    async fn publish_outcome(&self, outcome: &CmdOutcome) {
-        match serde_json::to_vec(outcome) {
-            Ok(json) => {
-                if let Err(e) = self.out.cmd_outcome.put(json).await {
-                    tracing::warn!(fish = %self.cfg.id, "cannot publish a command outcome: {e}");
-                }
-            }
-            Err(e) => tracing::error!("cannot encode a command outcome: {e}"),
-        }
+    async fn publish_outcome(&mut self, outcome: &CmdOutcome) {
+        self.sink.emit(LinkEvent::Outcome(outcome.clone())).await;
     }
 
     async fn fail_pending(&mut self, why: &str) {
@@ -434,10 +380,8 @@ impl Link {
     }
 
     async fn on_inbound(&mut self, inbound: Inbound) {
-        let _ = self
-            .out
-            .radio_rx
-            .put(Bytes::clone(&inbound.raw).to_vec())
+        self.sink
+            .emit(LinkEvent::RadioRx(inbound.raw.to_vec()))
             .await;
         match inbound.verdict {
             Ok(accepted) => self.on_frame(accepted).await,
@@ -517,7 +461,7 @@ impl Link {
                 servo_deg: servo_deg.clone(),
                 gap_ticks,
             };
-            self.put_json(Topic::Servo, &batch).await;
+            self.sink.emit(LinkEvent::Servo(batch)).await;
         }
         if t.failsafe {
             self.acked_gait = Some(Gait::Stop);
@@ -535,38 +479,15 @@ impl Link {
             fish_replay_rejects: self.fish_counters[2],
             servo_deg,
         };
-        self.put_json(Topic::Telemetry, &telemetry).await;
-    }
-
-    async fn put_json<T: serde::Serialize>(&self, topic: Topic, value: &T) {
-        let publisher = match topic {
-            Topic::Servo => &self.out.servo,
-            Topic::Telemetry => &self.out.telemetry,
-            _ => &self.out.link,
-        };
-        match serde_json::to_vec(value) {
-            Ok(json) => {
-                if let Err(e) = publisher.put(json).await {
-                    tracing::warn!(fish = %self.cfg.id, "cannot publish {}: {e}", topic.leaf());
-                }
-            }
-            Err(e) => tracing::error!(fish = %self.cfg.id, "cannot encode {}: {e}", topic.leaf()),
-        }
+        self.sink.emit(LinkEvent::Telemetry(telemetry)).await;
     }
 
     async fn set_up(&mut self) {
         self.status.state = LinkState::Up;
         self.status.reason = None;
         tracing::info!(fish = %self.cfg.id, port = %self.cfg.port, "link up");
-        match self
-            .session
-            .liveliness()
-            .declare_token(self.keys.fish(self.cfg.id, Topic::Alive))
-            .await
-        {
-            Ok(token) => self.alive = Some(token),
-            Err(e) => tracing::warn!(fish = %self.cfg.id, "cannot declare liveliness: {e}"),
-        }
+        // Other services watch `alive` for presence: held while the fish is heard.
+        self.sink.emit(LinkEvent::Alive(true)).await;
         self.publish_status().await;
     }
 
@@ -577,8 +498,8 @@ impl Link {
             tracing::warn!(fish = %self.cfg.id, "link lost: {reason}");
         }
         self.status.reason = Some(reason);
-        if let Some(token) = self.alive.take() {
-            let _ = token.undeclare().await;
+        if was_up {
+            self.sink.emit(LinkEvent::Alive(false)).await;
         }
         self.last_heard = None;
         self.publish_status().await;
@@ -586,8 +507,7 @@ impl Link {
 
     async fn publish_status(&mut self) {
         self.status.t_s = now_s();
-        let status = self.status.clone();
-        self.put_json(Topic::Link, &status).await;
+        self.sink.emit(LinkEvent::Status(self.status.clone())).await;
     }
 }
 
@@ -609,7 +529,10 @@ fn unwrap_tick(expected: Option<u64>, tick16: u16) -> (u64, u64) {
 }
 
 #[cfg(test)]
-mod tests {
+mod tests;
+
+#[cfg(test)]
+mod tick_tests {
     use super::unwrap_tick;
 
     #[test]
