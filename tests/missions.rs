@@ -645,8 +645,22 @@ async fn a_restarted_missions_service_keeps_its_list_and_stops_what_a_crash_left
         s.firmware.servo_deg.abs() > 5.0
     })
     .await;
-    // A control tick writes the journal (every 40 ms).
-    tokio::time::sleep(Duration::from_millis(200)).await;
+    // A control tick writes the journal (every 40 ms): wait until it shows
+    // the swim running, then crash.
+    let journal = shoal_missions::journal::Journal::open(dir.path()).unwrap();
+    let deadline = Instant::now() + 5 * SECOND;
+    while !journal
+        .load()
+        .unwrap_or_default()
+        .iter()
+        .any(|m| m.id == swim[0].id && m.state == MissionState::Running)
+    {
+        assert!(
+            Instant::now() < deadline,
+            "the journal never showed the swim running"
+        );
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
     missions.crash().await;
     // Nobody stops the fish: its tail keeps flapping (the bridge's heartbeats
     // keep its failsafe away).

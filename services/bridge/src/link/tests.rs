@@ -202,6 +202,15 @@ impl Rig {
         (rig, fish)
     }
 
+    /// A link whose fish has reported: the link is up.
+    async fn up() -> (Rig, Fish) {
+        let (mut rig, fish) = Rig::start(true);
+        let mut fish = fish.expect("a port");
+        fish.report().await;
+        rig.status(LinkState::Up).await;
+        (rig, fish)
+    }
+
     /// Ask for a gait; the outcome arrives on the receiver.
     async fn command(&self, gait: Gait) -> oneshot::Receiver<CmdOutcome> {
         let (reply, outcome) = oneshot::channel();
@@ -293,10 +302,7 @@ async fn a_report_brings_the_link_up_with_the_servo_angles_and_liveliness() {
 
 #[tokio::test(start_paused = true)]
 async fn a_command_is_sent_once_and_answered_with_the_ack() {
-    let (mut rig, fish) = Rig::start(true);
-    let mut fish = fish.unwrap();
-    fish.report().await;
-    rig.status(LinkState::Up).await;
+    let (mut rig, mut fish) = Rig::up().await;
     let outcome = rig.command(swim()).await;
     let (_, cmd_id, message) = fish.next_command().await;
     assert_eq!(message, Message::command(cmd_id, &swim()));
@@ -321,10 +327,7 @@ async fn a_command_is_sent_once_and_answered_with_the_ack() {
 
 #[tokio::test(start_paused = true)]
 async fn an_unacked_command_is_sent_again_with_its_id_every_retry_period() {
-    let (mut rig, fish) = Rig::start(true);
-    let mut fish = fish.unwrap();
-    fish.report().await;
-    rig.status(LinkState::Up).await;
+    let (rig, mut fish) = Rig::up().await;
     let outcome = rig.command(swim()).await;
     // The first two copies are lost on the air; the third is acked.
     let (t1, id1, m1) = fish.next_command().await;
@@ -342,10 +345,7 @@ async fn an_unacked_command_is_sent_again_with_its_id_every_retry_period() {
 
 #[tokio::test(start_paused = true)]
 async fn a_command_never_acked_fails_at_its_deadline_saying_so() {
-    let (mut rig, fish) = Rig::start(true);
-    let mut fish = fish.unwrap();
-    fish.report().await;
-    rig.status(LinkState::Up).await;
+    let (mut rig, mut fish) = Rig::up().await;
     let asked = Instant::now();
     let outcome = rig.command(swim()).await;
     // The fish hears every copy and never answers (it keeps reporting, so the
@@ -388,10 +388,7 @@ async fn a_command_never_acked_fails_at_its_deadline_saying_so() {
 
 #[tokio::test(start_paused = true)]
 async fn a_newer_command_supersedes_the_one_waiting_for_its_ack() {
-    let (mut rig, fish) = Rig::start(true);
-    let mut fish = fish.unwrap();
-    fish.report().await;
-    rig.status(LinkState::Up).await;
+    let (rig, mut fish) = Rig::up().await;
     let first = rig.command(swim()).await;
     let (_, first_id, _) = fish.next_command().await;
     let second = rig.command(Gait::Stop).await;
@@ -453,10 +450,7 @@ async fn a_silent_fish_is_lost_after_the_link_timeout_and_found_again() {
 
 #[tokio::test(start_paused = true)]
 async fn a_vanished_port_fails_the_waiting_command_and_is_reopened() {
-    let (mut rig, fish) = Rig::start(true);
-    let mut fish = fish.unwrap();
-    fish.report().await;
-    rig.status(LinkState::Up).await;
+    let (mut rig, mut fish) = Rig::up().await;
     let outcome = rig.command(swim()).await;
     fish.next_command().await;
     // The USB radio is pulled: its end of the pipe goes away.
@@ -502,10 +496,7 @@ async fn a_port_that_never_opens_is_reported_and_retried_with_backoff() {
 
 #[tokio::test(start_paused = true)]
 async fn stopping_the_bridge_fails_the_waiting_command_and_drops_the_link() {
-    let (mut rig, fish) = Rig::start(true);
-    let mut fish = fish.unwrap();
-    fish.report().await;
-    rig.status(LinkState::Up).await;
+    let (rig, mut fish) = Rig::up().await;
     let outcome = rig.command(swim()).await;
     fish.next_command().await;
     let events = rig.stop().await;
