@@ -35,10 +35,6 @@ pub struct Telemetry {
     pub tick: u64,
     pub gait: GaitKind,
     /// The last gait the fish acknowledged, as it runs it (rounded to radio units).
-    #[cfg_attr(
-        feature = "schemas",
-        schemars(schema_with = "crate::schemas::gait_or_null")
-    )]
     #[cfg_attr(feature = "openapi", schema(value_type = Option<Object>))]
     pub acked_gait: Option<Gait>,
     pub failsafe: bool,
@@ -134,7 +130,6 @@ pub struct CmdOutcome {
     /// Radio attempts made (1 = no retry).
     pub attempts: u32,
     /// The gait as the fish runs it (after rounding to radio units).
-    #[cfg_attr(feature = "schemas", schemars(schema_with = "crate::schemas::gait"))]
     pub gait: Gait,
     /// Why it failed, in words, when it did.
     pub error: Option<String>,
@@ -471,10 +466,6 @@ pub enum MissionRequest {
     },
     /// Turn by an angle, closed on the heading.
     Turn {
-        #[cfg_attr(
-            feature = "schemas",
-            schemars(schema_with = "crate::schemas::turn_direction")
-        )]
         #[cfg_attr(feature = "openapi", schema(value_type = crate::openapi::TurnDirection))]
         direction: crate::TurnDirection,
         #[cfg_attr(feature = "openapi", schema(exclusive_minimum = 0.0, maximum = 360.0))]
@@ -591,7 +582,6 @@ pub struct MissionSubmit {
 #[cfg_attr(feature = "schemas", derive(schemars::JsonSchema))]
 #[serde(deny_unknown_fields)]
 pub struct TimedGait {
-    #[cfg_attr(feature = "schemas", schemars(schema_with = "crate::schemas::gait"))]
     #[cfg_attr(feature = "openapi", schema(value_type = Object))]
     pub gait: Gait,
     pub duration_s: f64,

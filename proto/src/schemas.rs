@@ -3,11 +3,9 @@
 //! describes. The recorder writes them into MCAP files (`jsonschema` schema
 //! encoding), where Foxglove and `mcap` tools use them to decode the messages.
 //!
-//! Most types derive `schemars::JsonSchema` behind this crate's `schemas` feature.
-//! The gait types' schemas are written here by hand, field for field from
-//! their serde attributes (from when the types lived in shoal-twin); a test
-//! checks them against real payloads. Now that `gait.rs` is this crate's, they
-//! could be derived like the rest.
+//! Every type derives `schemars::JsonSchema` behind this crate's `schemas`
+//! feature (the gaits too, now that they live here: their schemas were once
+//! written by hand); only [`FishId`]'s is written here, for its range.
 
 use std::borrow::Cow;
 
@@ -30,76 +28,9 @@ impl JsonSchema for FishId {
     }
 }
 
-/// [`crate::TurnDirection`]: `"left"` or `"right"`.
-pub fn turn_direction(_: &mut SchemaGenerator) -> Schema {
-    json_schema!({
-        "description": "Which way to turn, seen from above with the head forward.",
-        "type": "string",
-        "enum": ["left", "right"],
-    })
-}
-
-/// [`crate::Gait`], internally tagged by `kind`, unknown fields refused.
-pub fn gait(_: &mut SchemaGenerator) -> Schema {
-    let num = || json_schema!({"type": "number"});
-    json_schema!({
-        "description": "A gait: what the tail should do (angles in degrees, times in seconds).",
-        "oneOf": [
-            {
-                "type": "object",
-                "properties": {"kind": {"const": "stop"}},
-                "required": ["kind"],
-                "additionalProperties": false,
-            },
-            {
-                "type": "object",
-                "properties": {
-                    "kind": {"const": "swim"},
-                    "frequency_hz": num(),
-                    "amplitude_deg": num(),
-                    "bias_deg": num(),
-                },
-                "required": ["kind", "frequency_hz", "amplitude_deg"],
-                "additionalProperties": false,
-            },
-            {
-                "type": "object",
-                "properties": {
-                    "kind": {"const": "turn"},
-                    "direction": {"type": "string", "enum": ["left", "right"]},
-                    "beat_angle_deg": num(),
-                    "beat_s": num(),
-                    "restore_s": num(),
-                },
-                "required": ["kind", "direction"],
-                "additionalProperties": false,
-            },
-            {
-                "type": "object",
-                "properties": {"kind": {"const": "servo"}, "servo_deg": num()},
-                "required": ["kind", "servo_deg"],
-                "additionalProperties": false,
-            },
-        ],
-    })
-}
-
-/// `Option<Gait>`: a gait or `null`.
-pub fn gait_or_null(generator: &mut SchemaGenerator) -> Schema {
-    let g = gait(generator);
-    json_schema!({"anyOf": [g, {"type": "null"}]})
-}
-
 /// A root schema for a `cmd` payload (a [`crate::Gait`]).
 pub fn gait_root() -> Schema {
-    let mut generator = SchemaGenerator::default();
-    let mut s = gait(&mut generator);
-    s.insert(
-        "$schema".into(),
-        "https://json-schema.org/draft/2020-12/schema".into(),
-    );
-    s.insert("title".into(), "Gait".into());
-    s
+    root::<crate::Gait>()
 }
 
 /// The root schema of a type that derives `JsonSchema`.
@@ -130,6 +61,16 @@ mod tests {
             );
         }
         let g = serde_json::to_value(gait_root()).unwrap();
-        assert_eq!(g["oneOf"].as_array().unwrap().len(), 4);
+        let variants = g["oneOf"].as_array().unwrap();
+        assert_eq!(variants.len(), 4, "{g}");
+        // Internally tagged by `kind`, unknown fields refused, defaults optional.
+        let swim = variants
+            .iter()
+            .find(|v| v["properties"]["kind"]["const"] == "swim")
+            .expect("a swim variant");
+        assert_eq!(swim["additionalProperties"], false, "{swim}");
+        let required = swim["required"].as_array().unwrap();
+        assert!(required.contains(&"frequency_hz".into()), "{swim}");
+        assert!(!required.contains(&"bias_deg".into()), "{swim}");
     }
 }
