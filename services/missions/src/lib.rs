@@ -24,7 +24,11 @@
 //!   the fence, shared with the twin service.
 //! - [`validate`] (shoal-proto's `mission`): limits and the tank; errors that
 //!   name the field.
-//! - [`service`]: the executor and its Zenoh endpoints; `run(config, session, shutdown)`.
+//! - [`executor`]: the pure core: every mission's state and rule, fed plain
+//!   values (requests, poses, links, command outcomes, the time) and saying
+//!   what to do as effects; unit-tested without Zenoh or a clock.
+//! - [`service`]: the executor wired to Zenoh and the journal;
+//!   `run(config, session, shutdown)`.
 //! - [`journal`]: the missions on disk, for restarts.
 //! - [`prediction`]: the fence's question to the twin service, and the
 //!   fallback from rest when no twin answers.
@@ -39,6 +43,7 @@
 //! - Turn corrections use a gain table measured on the calibrated twin; a real
 //!   fish that turns very differently needs more corrective beats (up to 5 extra).
 
+pub mod executor;
 pub mod journal;
 pub mod prediction;
 pub mod service;

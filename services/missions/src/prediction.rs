@@ -13,6 +13,58 @@ use shoal_proto::{FishId, Keys, Tank};
 use shoal_twin::{FishParams, Walls};
 use zenoh::Session;
 
+use crate::executor::{Flight, Flights};
+use crate::validate::MissionError;
+
+/// Fly `mission` for every fish of a submission at once, each on its live
+/// twin, or from rest at its `pose` when no twin answers (a fish with neither
+/// is not judged: None).
+pub async fn fly(
+    session: &Session,
+    keys: &Keys,
+    mission: MissionRequest,
+    fish: &[(FishId, Option<Pose>)],
+    tank: Tank,
+    control: ControlParams,
+    timeout: Duration,
+) -> Flights {
+    let asks = fish
+        .iter()
+        .map(|&(f, _)| ask_twin(session, keys, f, mission, tank, timeout));
+    let answers = futures::future::join_all(asks).await;
+    let mut flights = Vec::new();
+    for (&(f, pose), answer) in fish.iter().zip(answers) {
+        let why = match answer {
+            Ok(p) => {
+                flights.push(Some(Flight {
+                    verdict: p.fence,
+                    planned_beyond_m: planned_beyond_m(&tank, &p.path),
+                }));
+                continue;
+            }
+            Err(why) => why,
+        };
+        let Some(pose) = pose else {
+            tracing::warn!("fish {f}: {why}; no pose either, so not judged");
+            flights.push(None);
+            continue;
+        };
+        tracing::warn!("fish {f}: {why}; judged from rest at its pose");
+        // A few to tens of milliseconds of model: off the async workers.
+        let flown = tokio::task::spawn_blocking(move || from_rest(pose, mission, &tank, control))
+            .await
+            .map_err(|e| format!("the flight from rest did not finish: {e}"))
+            .and_then(|r| r);
+        let (verdict, planned_beyond_m) =
+            flown.map_err(|e| MissionError::bad("mission", format!("cannot fly it: {e}")))?;
+        flights.push(Some(Flight {
+            verdict,
+            planned_beyond_m,
+        }));
+    }
+    Ok(flights)
+}
+
 /// Ask the fish's twin for a prediction of `mission` in `tank`.
 pub async fn ask_twin(
     session: &Session,

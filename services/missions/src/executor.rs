@@ -1,0 +1,902 @@
+//! The executor's core: every mission's state and every decision about it,
+//! with no I/O and no clock of its own.
+//!
+//! It is fed plain values (a submission, a pose, a link status, the bridge's
+//! answer to a command, the time) and says what should happen as
+//! [`Effect`]s (publish this mission, send this gait, write the journal,
+//! answer that request), which the service ([`crate::service`]) carries out on
+//! Zenoh and on disk. The shape is that of quinn-proto and str0m: a state
+//! machine the network is plugged into, so its rules (who replaces whom, what
+//! fails a mission, what the e-stop refuses, what a restart does) are unit
+//! tested with plain values in no time, and the end-to-end tests are left to
+//! prove the plumbing.
+//!
+//! Time is an argument: `now_s`, seconds on the service's clock (wall-clock
+//! seconds that never step back; see `service::Clock`), used for the
+//! missions' stamps, the controllers and the age of poses alike.
+//!
+//! # Submissions and the fence
+//! A submission is checked ([`Executor::admit`]) and given a [`Ticket`]; when
+//! the fence must judge it, the service flies it on the fish's twins (a Zenoh
+//! query, up to `predict_timeout`) while the control ticks go on, and hands
+//! back the flights ([`Executor::fenced`]). Submissions take effect in the order
+//! they were admitted for any fish they share (a stop asked after a swim is
+//! never overtaken by that swim's slower prediction); those for other fish do
+//! not wait. The checks are made again when a submission takes effect: an
+//! e-stop that latched meanwhile refuses it.
+
+use std::collections::{BTreeMap, VecDeque};
+
+use shoal_pilot::control::MeanHeading;
+use shoal_pilot::{Controller, Pose, Step};
+use shoal_proto::messages::{
+    CmdOutcome, CmdState, Estop, EstopLatch, FenceVerdict, LinkState, LinkStatus, Mission,
+    MissionRequest, MissionState, MissionSubmit, ObservedPose, TwinSnapshot,
+};
+use shoal_proto::{FishId, Gait};
+
+use crate::service::MissionsConfig;
+use crate::validate::{validate, MissionError};
+
+/// What the executor asks the service to do, in this order.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Effect {
+    /// Put the mission's new state on `shoal/fish/{id}/mission`.
+    Publish(Mission),
+    /// Put the e-stop latch on `shoal/missions/estop` and keep it beside the
+    /// journal (a latch survives a restart).
+    PublishLatch(EstopLatch),
+    /// Write these missions to the journal (all of them, in creation order).
+    /// If that fails, tell [`Executor::journal_failed`]: the next tick tries
+    /// again.
+    SaveJournal(Vec<Mission>),
+    /// Send `gait` to `fish` through its bridge and hand the outcome to
+    /// [`Executor::cmd_done`] with `mission` and `first`.
+    Command {
+        mission: String,
+        fish: FishId,
+        gait: Gait,
+        first: bool,
+    },
+    /// Answer the submission of this ticket.
+    Reply(Ticket, Result<Vec<Mission>, MissionError>),
+}
+
+/// A submission admitted and not yet answered.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub struct Ticket(pub u64);
+
+/// What [`Executor::admit`] says about a submission it accepted.
+#[derive(Debug)]
+pub struct Admitted {
+    pub ticket: Ticket,
+    /// The fish to fly it on and, for each, its last fresh pose (to fly it
+    /// from rest if no twin answers). None: the fence does not judge this
+    /// submission; it has been carried out already (see the effects).
+    pub fence: Option<Vec<(FishId, Option<Pose>)>>,
+}
+
+/// One fish's flight of a submission, as the fence judged it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Flight {
+    pub verdict: FenceVerdict,
+    /// How far outside the tank's margin rectangle the flight takes O' (0:
+    /// never): the running geofence allows the mission that much.
+    pub planned_beyond_m: f64,
+}
+
+/// The fence's word, per fish in the submission's order (None: that fish
+/// could not be judged, having neither a twin nor a pose), or why the
+/// submission could not be flown at all.
+pub type Flights = Result<Vec<Option<Flight>>, MissionError>;
+
+/// What the executor knows of one fish.
+#[derive(Default)]
+struct FishState {
+    /// The twin's pose and when it came.
+    twin: Option<(Pose, f64)>,
+    /// The twin's heading over its last second: a turn is measured from the
+    /// way the fish is going, not from its head's swing.
+    heading: MeanHeading,
+    observed: Option<(Pose, f64)>,
+    link: Option<(LinkState, Option<String>)>,
+    /// The fish's running or queued mission.
+    active: Option<String>,
+}
+
+/// A mission that has not finished.
+struct Active {
+    ctl: Controller,
+    /// Last gait sent, so a final stop is not sent twice.
+    last_sent: Option<Gait>,
+    /// Said when it succeeds (a swim the fence cut short says so).
+    note: Option<String>,
+    /// How far outside the geofence (the margin's rectangle) the fish's O'
+    /// was when the mission first saw it (0 inside).
+    start_beyond_m: Option<f64>,
+    /// How far outside it the accepted flight was predicted to take O' (0:
+    /// never): the way back from a wall may brush it, and the fence allowed
+    /// that.
+    planned_beyond_m: f64,
+}
+
+/// The fence's word on one fish of a submission, once judged.
+#[derive(Debug, Default)]
+struct Judged {
+    /// The cut-short swim it must run instead, and why.
+    cut: Option<(MissionRequest, String)>,
+    planned_beyond_m: f64,
+}
+
+/// A submission waiting for its flights or for an earlier one of its fish.
+struct Pending {
+    ticket: Ticket,
+    submit: MissionSubmit,
+    flights: Option<Flights>,
+}
+
+/// The geofence's tolerance beyond the mission's envelope: the twin's error
+/// over a mission and the head's recoil.
+const GEOFENCE_TOLERANCE_M: f64 = 0.02;
+
+/// The geofence: a mission that started with O' `start_beyond_m` outside the
+/// margin rectangle (0: inside), and whose accepted flight was predicted to
+/// take it `planned_beyond_m` outside, has broken it with O' now `beyond_m`
+/// outside. A mission planned and started inside fails on leaving the
+/// rectangle at all; one that started in the margin (a fish that crept there)
+/// or was allowed to brush a wall on its way back fails only for going
+/// further out than that envelope by more than the tolerance. A safety
+/// monitor of the plan: the fish is not doing what was accepted.
+fn geofence_broken(start_beyond_m: f64, planned_beyond_m: f64, beyond_m: f64) -> bool {
+    let envelope = start_beyond_m.max(planned_beyond_m);
+    let limit = if envelope > 0.0 {
+        envelope + GEOFENCE_TOLERANCE_M
+    } else {
+        0.0
+    };
+    beyond_m > limit
+}
+
+/// Every mission and what it is waiting for.
+pub struct Executor {
+    config: MissionsConfig,
+    fish: BTreeMap<FishId, FishState>,
+    missions: BTreeMap<String, Mission>,
+    /// Creation order, for the list and for trimming history.
+    order: Vec<String>,
+    active: BTreeMap<String, Active>,
+    next_id: u64,
+    id_prefix: String,
+    next_ticket: u64,
+    pending: VecDeque<Pending>,
+    /// Missions changed since the journal was last written (written on the
+    /// next tick, so a burst of fleet changes is one write).
+    dirty: bool,
+    /// Set by an e-stop, cleared only by a reset: no mission but a stop starts
+    /// while it is latched.
+    latch: EstopLatch,
+    effects: Vec<Effect>,
+}
+
+impl Executor {
+    /// An executor with no missions. `id_prefix` starts every mission id
+    /// (`m{prefix}-{n}`, groups `g{prefix}-{n}`); `latch` is the e-stop latch
+    /// as it was left (the journal's), published at once.
+    pub fn new(config: MissionsConfig, id_prefix: String, latch: EstopLatch) -> Self {
+        let mut ex = Self {
+            config,
+            fish: BTreeMap::new(),
+            missions: BTreeMap::new(),
+            order: Vec::new(),
+            active: BTreeMap::new(),
+            next_id: 1,
+            id_prefix,
+            next_ticket: 1,
+            pending: VecDeque::new(),
+            dirty: false,
+            latch,
+            effects: Vec::new(),
+        };
+        ex.effects.push(Effect::PublishLatch(ex.latch.clone()));
+        ex
+    }
+
+    /// What to do, in order, since the last call.
+    pub fn take_effects(&mut self) -> Vec<Effect> {
+        std::mem::take(&mut self.effects)
+    }
+
+    /// Take back the missions of the journal. Any still queued or running was
+    /// left so by a crash: its fish has been swimming its last gait with nobody
+    /// watching the walls, so fail the mission, say why, and stop the fish.
+    pub fn recover(&mut self, missions: Vec<Mission>, now_s: f64) {
+        let mut left = 0;
+        for mut m in missions {
+            if self.missions.contains_key(&m.id) {
+                continue;
+            }
+            if !m.state.is_final() {
+                left += 1;
+                let was = format!("{:?}", m.state).to_lowercase();
+                m.state = MissionState::Failed;
+                m.reason = Some(format!(
+                    "the missions service restarted while this mission was {was}; \
+                     its fish was told to stop"
+                ));
+                m.ended_s = Some(now_s);
+                self.publish(&m);
+                // Not an active mission: the stop's outcome is only logged.
+                self.command(&m.id, m.fish, Gait::Stop, false);
+            }
+            self.order.push(m.id.clone());
+            self.missions.insert(m.id.clone(), m);
+        }
+        if !self.missions.is_empty() {
+            tracing::info!(
+                "{} missions from the journal; {left} left unfinished by the last run were failed and their fish stopped",
+                self.missions.len()
+            );
+        }
+        // New ids never repeat a recovered one: the prefix (24 bits of the start
+        // second) can recur, so start past the highest number under it.
+        let prefix = self.id_prefix.as_str();
+        let under_prefix = |id: &str| -> Option<u64> {
+            let rest = id.strip_prefix('m').or_else(|| id.strip_prefix('g'))?;
+            let (p, n) = rest.rsplit_once('-')?;
+            (p == prefix).then(|| n.parse().ok()).flatten()
+        };
+        let highest = self
+            .missions
+            .values()
+            .flat_map(|m| [Some(m.id.as_str()), m.group.as_deref()])
+            .flatten()
+            .filter_map(under_prefix)
+            .max();
+        if let Some(n) = highest {
+            self.next_id = self.next_id.max(n + 1);
+        }
+        self.dirty = left > 0;
+        self.save_journal();
+    }
+
+    /// The journal could not be written: try again on the next tick.
+    pub fn journal_failed(&mut self) {
+        self.dirty = true;
+    }
+
+    /// The e-stop latch as it is.
+    pub fn latch(&self) -> &EstopLatch {
+        &self.latch
+    }
+
+    /// The missions in creation order, of one fish and in one state if given.
+    pub fn list(&self, fish: Option<FishId>, state: Option<MissionState>) -> Vec<Mission> {
+        self.order
+            .iter()
+            .filter_map(|id| self.missions.get(id))
+            .filter(|m| fish.is_none_or(|f| m.fish == f) && state.is_none_or(|s| m.state == s))
+            .cloned()
+            .collect()
+    }
+
+    pub fn twin(&mut self, t: &TwinSnapshot, now_s: f64) {
+        let f = self.fish.entry(t.fish).or_default();
+        f.twin = Some((pose(t.x_m, t.y_m, t.heading_deg), now_s));
+        f.heading.push(t.t_s, t.heading_deg);
+    }
+
+    pub fn observed(&mut self, o: &ObservedPose, now_s: f64) {
+        self.fish.entry(o.fish).or_default().observed =
+            Some((pose(o.x_m, o.y_m, o.heading_deg), now_s));
+    }
+
+    pub fn link(&mut self, l: LinkStatus) {
+        self.fish.entry(l.fish).or_default().link = Some((l.state, l.reason));
+    }
+
+    /// An e-stop: abort every mission and latch until a reset. Stopping the
+    /// fish is the bridges' part (they take the e-stop themselves).
+    pub fn estop(&mut self, Estop { source, reason }: Estop, now_s: f64) {
+        tracing::warn!(
+            "e-stop from {source}: aborting {} missions; latched until a reset",
+            self.active.len()
+        );
+        if !self.latch.latched {
+            self.latch = EstopLatch {
+                latched: true,
+                source: Some(source.clone()),
+                reason,
+                since_s: Some(now_s),
+            };
+            self.effects.push(Effect::PublishLatch(self.latch.clone()));
+        }
+        let why = format!("e-stop ({source})");
+        for id in self.active.keys().cloned().collect::<Vec<_>>() {
+            self.finish(&id, MissionState::Aborted, Some(why.clone()), now_s);
+        }
+    }
+
+    /// Reset the e-stop latch; returns it as it was.
+    pub fn reset_estop(&mut self) -> EstopLatch {
+        let was = std::mem::take(&mut self.latch);
+        if was.latched {
+            tracing::warn!("e-stop latch reset: missions may start again");
+        }
+        self.effects.push(Effect::PublishLatch(self.latch.clone()));
+        was
+    }
+
+    /// The operator aborts a mission: it ends and its fish is stopped. A
+    /// finished one is returned as it is.
+    pub fn abort(&mut self, id: &str, now_s: f64) -> Result<Mission, MissionError> {
+        let m = self
+            .missions
+            .get(id)
+            .ok_or_else(|| MissionError::not_found("id", format!("no mission {id}")))?;
+        if m.state.is_final() {
+            return Ok(m.clone());
+        }
+        let fish = m.fish;
+        self.finish(
+            id,
+            MissionState::Aborted,
+            Some("aborted by the operator".into()),
+            now_s,
+        );
+        self.command(id, fish, Gait::Stop, false);
+        Ok(self.missions[id].clone())
+    }
+
+    /// Check a submission and queue it. If the fence must judge it, fly it on
+    /// the fish of [`Admitted::fence`] and hand the flights to
+    /// [`Executor::fenced`]; if not, it has been carried out (or waits for an
+    /// earlier submission of one of its fish) and the effects answer it.
+    pub fn admit(&mut self, submit: MissionSubmit, now_s: f64) -> Result<Admitted, MissionError> {
+        self.check(&submit)?;
+        let ticket = Ticket(self.next_ticket);
+        self.next_ticket += 1;
+        let fenced = self.config.fence && !matches!(submit.mission, MissionRequest::Stop);
+        let fence = fenced.then(|| {
+            submit
+                .fish
+                .iter()
+                .map(|&f| (f, self.pose(f, now_s)))
+                .collect()
+        });
+        let flights = (!fenced).then(|| Ok(submit.fish.iter().map(|_| None).collect()));
+        self.pending.push_back(Pending {
+            ticket,
+            submit,
+            flights,
+        });
+        self.apply_ready(now_s);
+        Ok(Admitted { ticket, fence })
+    }
+
+    /// The flights of an admitted submission: it takes effect now, or once
+    /// the earlier submissions of its fish have.
+    pub fn fenced(&mut self, ticket: Ticket, flights: Flights, now_s: f64) {
+        if let Some(p) = self.pending.iter_mut().find(|p| p.ticket == ticket) {
+            p.flights = Some(flights);
+        }
+        self.apply_ready(now_s);
+    }
+
+    /// The bridge's answer to a command the executor asked for.
+    pub fn cmd_done(
+        &mut self,
+        id: &str,
+        first: bool,
+        outcome: Result<CmdOutcome, String>,
+        now_s: f64,
+    ) {
+        if !self.active.contains_key(id) {
+            return; // the mission ended meanwhile
+        }
+        match outcome {
+            Ok(o) if o.state == CmdState::Acked => {
+                if first {
+                    if let Some(m) = self.missions.get_mut(id) {
+                        m.state = MissionState::Running;
+                        m.started_s = Some(now_s);
+                        let m = m.clone();
+                        self.publish(&m);
+                    }
+                }
+            }
+            // A newer command for the same fish took its place: not a failure.
+            Ok(o) if o.state == CmdState::Superseded => {}
+            Ok(o) => {
+                let why = o.error.unwrap_or_else(|| format!("command {:?}", o.state));
+                self.finish(
+                    id,
+                    MissionState::Failed,
+                    Some(format!("the fish did not take the command: {why}")),
+                    now_s,
+                );
+            }
+            Err(e) => self.finish(id, MissionState::Failed, Some(e), now_s),
+        }
+    }
+
+    /// A control tick: step every running mission, then write the journal if
+    /// anything changed.
+    pub fn tick(&mut self, now_s: f64) {
+        for id in self.active.keys().cloned().collect::<Vec<_>>() {
+            self.step(&id, now_s);
+        }
+        self.save_journal();
+    }
+
+    /// The service stops: abort what is left (the fish are not stopped: a
+    /// stopped missions service must not touch the fleet; their gaits go on
+    /// until another mission, an e-stop or their failsafe) and write the
+    /// journal.
+    pub fn shut_down(&mut self, now_s: f64) {
+        for id in self.active.keys().cloned().collect::<Vec<_>>() {
+            self.finish(
+                &id,
+                MissionState::Aborted,
+                Some("the missions service stopped".into()),
+                now_s,
+            );
+        }
+        let stopping = MissionError {
+            error: "missions service stopping".into(),
+            field: None,
+            status: 503,
+            instead: None,
+        };
+        for p in std::mem::take(&mut self.pending) {
+            self.effects
+                .push(Effect::Reply(p.ticket, Err(stopping.clone())));
+        }
+        self.save_journal();
+    }
+
+    /// The checks made when a submission is admitted and again when it takes
+    /// effect.
+    fn check(&self, submit: &MissionSubmit) -> Result<(), MissionError> {
+        if submit.fish.is_empty() {
+            return Err(MissionError::bad(
+                "fish",
+                "a mission needs at least one fish".into(),
+            ));
+        }
+        validate(&submit.mission, &self.config.tank)?;
+        if self.latch.latched && !matches!(submit.mission, MissionRequest::Stop) {
+            let l = &self.latch;
+            return Err(MissionError::conflict(
+                "mission",
+                format!(
+                    "the fleet is e-stopped ({} {}): no mission but a stop starts until \
+                     an operator resets the e-stop (POST /api/fleet/estop/reset)",
+                    l.source.as_deref().unwrap_or("unknown"),
+                    l.reason
+                        .as_deref()
+                        .map(|r| format!("\"{r}\""))
+                        .unwrap_or_default()
+                ),
+            ));
+        }
+        for (i, id) in submit.fish.iter().enumerate() {
+            if !self.known(*id) {
+                return Err(MissionError::not_found(
+                    "fish",
+                    format!("fish {id} is unknown: no bridge has reported it"),
+                ));
+            }
+            if submit.fish[..i].contains(id) {
+                return Err(MissionError::bad(
+                    "fish",
+                    format!("fish {id} is listed twice"),
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    fn known(&self, id: FishId) -> bool {
+        match &self.config.fleet {
+            Some(fleet) => fleet.contains(&id),
+            None => self.fish.get(&id).is_some_and(|f| f.link.is_some()),
+        }
+    }
+
+    /// Carry out, in admission order, every pending submission that has its
+    /// flights and no earlier pending submission sharing a fish.
+    fn apply_ready(&mut self, now_s: f64) {
+        let mut i = 0;
+        while i < self.pending.len() {
+            let blocked = self.pending.iter().take(i).any(|earlier| {
+                earlier
+                    .submit
+                    .fish
+                    .iter()
+                    .any(|f| self.pending[i].submit.fish.contains(f))
+            });
+            if blocked || self.pending[i].flights.is_none() {
+                i += 1;
+                continue;
+            }
+            let Some(Pending {
+                ticket,
+                submit,
+                flights,
+            }) = self.pending.remove(i)
+            else {
+                break;
+            };
+            let flights = flights.unwrap_or_else(|| Ok(Vec::new()));
+            let answer = self.take_effect(submit, flights, now_s);
+            self.effects.push(Effect::Reply(ticket, answer));
+            // An earlier entry can only have been blocked by ones before it:
+            // go on from the same place.
+        }
+    }
+
+    /// A submission takes effect: checked again, judged, then a drive renewed
+    /// or new missions created and their first gaits sent.
+    fn take_effect(
+        &mut self,
+        submit: MissionSubmit,
+        flights: Flights,
+        now_s: f64,
+    ) -> Result<Vec<Mission>, MissionError> {
+        self.check(&submit)?;
+        let flights = flights?;
+        let mut judged = Vec::new();
+        for (i, &fish) in submit.fish.iter().enumerate() {
+            let flight = flights.get(i).cloned().flatten();
+            judged.push(self.judge(fish, submit.mission, flight)?);
+        }
+        if let Some(renewed) = self.renew_drives(&submit, &judged, now_s) {
+            return Ok(renewed);
+        }
+        let group =
+            (submit.fish.len() > 1).then(|| format!("g{}-{}", self.id_prefix, self.next_id));
+        let mut created = Vec::new();
+        let mut first_commands = Vec::new();
+        for (&fish, judged) in submit.fish.iter().zip(judged) {
+            let id = format!("m{}-{}", self.id_prefix, self.next_id);
+            self.next_id += 1;
+            // A new mission for a fish replaces its running one.
+            if let Some(old) = self.fish.get(&fish).and_then(|f| f.active.clone()) {
+                self.finish(
+                    &old,
+                    MissionState::Aborted,
+                    Some(format!("replaced by mission {id}")),
+                    now_s,
+                );
+            }
+            let mission = Mission {
+                id: id.clone(),
+                fish,
+                request: submit.mission,
+                state: MissionState::Queued,
+                reason: None,
+                created_s: now_s,
+                started_s: None,
+                ended_s: None,
+                group: group.clone(),
+            };
+            // A swim the fence cut short runs the shorter duration.
+            let (run, note) = match judged.cut {
+                Some((run, note)) => (run, Some(note)),
+                None => (submit.mission, None),
+            };
+            let mut ctl = Controller::new(run, self.config.control);
+            if let Some(mean) = self.fish.get(&fish).and_then(|f| f.heading.mean_deg()) {
+                ctl.set_mean_heading(mean);
+            }
+            let first = ctl.first_gait();
+            self.active.insert(
+                id.clone(),
+                Active {
+                    ctl,
+                    last_sent: None,
+                    note,
+                    start_beyond_m: None,
+                    planned_beyond_m: judged.planned_beyond_m,
+                },
+            );
+            self.fish.entry(fish).or_default().active = Some(id.clone());
+            self.insert(mission.clone());
+            created.push(mission);
+            first_commands.push((id, fish, first));
+        }
+        // On disk before any fish moves: a crash from here on leaves a journal
+        // that tells the next run which fish to stop.
+        self.save_journal();
+        // All fish of a fleet mission get their command at once, in parallel.
+        for (id, fish, gait) in first_commands {
+            self.command(&id, fish, gait, true);
+        }
+        Ok(created)
+    }
+
+    /// The fence's verdict on one fish, as the mission it runs: as asked, a
+    /// cut-short swim, or a refusal with the fence's advice.
+    fn judge(
+        &self,
+        fish: FishId,
+        mission: MissionRequest,
+        flight: Option<Flight>,
+    ) -> Result<Judged, MissionError> {
+        let Some(Flight {
+            verdict,
+            planned_beyond_m,
+        }) = flight
+        else {
+            return Ok(Judged::default());
+        };
+        match verdict {
+            FenceVerdict::Fits => Ok(Judged {
+                cut: None,
+                planned_beyond_m,
+            }),
+            FenceVerdict::CutShort { duration_s, reason } => {
+                let MissionRequest::Swim {
+                    frequency_hz,
+                    amplitude_deg,
+                    bias_deg,
+                    distance_m,
+                    ..
+                } = mission
+                else {
+                    return Err(MissionError::conflict(
+                        "mission",
+                        format!(
+                            "fish {fish}: the fence cut short a mission that is not a swim: {reason}"
+                        ),
+                    ));
+                };
+                let run = MissionRequest::Swim {
+                    frequency_hz,
+                    amplitude_deg,
+                    bias_deg,
+                    duration_s: Some(duration_s),
+                    distance_m,
+                };
+                Ok(Judged {
+                    cut: Some((run, format!("fish {fish}: {reason}"))),
+                    planned_beyond_m,
+                })
+            }
+            FenceVerdict::Refused {
+                reason,
+                advice,
+                instead,
+            } => {
+                let t = &self.config.tank;
+                Err(MissionError::conflict(
+                    "fish",
+                    format!(
+                        "fish {fish}: {reason} (the tank is {} x {} m, margin {} m); {}",
+                        t.length_m,
+                        t.width_m,
+                        t.margin_m,
+                        advice.unwrap_or_else(|| {
+                            "no turn or goto was found that fits from here: stop the fish and let it come to rest".into()
+                        })
+                    ),
+                )
+                .instead(instead))
+            }
+        }
+    }
+
+    /// A drive for fish that are all driving already renews their drives in
+    /// place (same missions, new parameters, the lease started again) and
+    /// returns them; anything else is a new mission (None).
+    fn renew_drives(
+        &mut self,
+        submit: &MissionSubmit,
+        judged: &[Judged],
+        now_s: f64,
+    ) -> Option<Vec<Mission>> {
+        if !matches!(submit.mission, MissionRequest::Drive { .. }) {
+            return None;
+        }
+        let driving: Vec<String> = submit
+            .fish
+            .iter()
+            .filter_map(|fish| self.fish.get(fish).and_then(|f| f.active.clone()))
+            .filter(|id| self.active.get(id).is_some_and(|a| a.ctl.is_drive()))
+            .collect();
+        if driving.len() != submit.fish.len() {
+            return None;
+        }
+        let mut renewed = Vec::new();
+        for (id, judged) in driving.iter().zip(judged) {
+            let Some(active) = self.active.get_mut(id) else {
+                continue;
+            };
+            let gait = active.ctl.renew(submit.mission, now_s);
+            active.planned_beyond_m = active.planned_beyond_m.max(judged.planned_beyond_m);
+            let Some(m) = self.missions.get_mut(id) else {
+                continue;
+            };
+            let changed = m.request != submit.mission;
+            m.request = submit.mission;
+            let (m, fish) = (m.clone(), m.fish);
+            if changed {
+                self.publish(&m);
+            }
+            if let Some(gait) = gait {
+                self.command(id, fish, gait, false);
+            }
+            renewed.push(m);
+        }
+        Some(renewed)
+    }
+
+    fn insert(&mut self, mission: Mission) {
+        self.order.push(mission.id.clone());
+        self.missions.insert(mission.id.clone(), mission.clone());
+        // Trim finished missions beyond the history length.
+        while self.order.len() > self.config.history {
+            let oldest = &self.order[0];
+            if !self
+                .missions
+                .get(oldest)
+                .is_some_and(|m| m.state.is_final())
+            {
+                break;
+            }
+            let oldest = self.order.remove(0);
+            self.missions.remove(&oldest);
+        }
+        self.publish(&mission);
+    }
+
+    /// Publish a mission's new state (and note it for the journal).
+    fn publish(&mut self, m: &Mission) {
+        self.dirty = true;
+        self.effects.push(Effect::Publish(m.clone()));
+    }
+
+    fn command(&mut self, mission: &str, fish: FishId, gait: Gait, first: bool) {
+        if let Some(a) = self.active.get_mut(mission) {
+            a.last_sent = Some(gait);
+        }
+        self.effects.push(Effect::Command {
+            mission: mission.to_string(),
+            fish,
+            gait,
+            first,
+        });
+    }
+
+    fn save_journal(&mut self) {
+        if !self.dirty {
+            return;
+        }
+        self.dirty = false;
+        let list = self
+            .order
+            .iter()
+            .filter_map(|id| self.missions.get(id))
+            .cloned()
+            .collect();
+        self.effects.push(Effect::SaveJournal(list));
+    }
+
+    fn finish(&mut self, id: &str, state: MissionState, reason: Option<String>, now_s: f64) {
+        self.active.remove(id);
+        let Some(m) = self.missions.get_mut(id) else {
+            return;
+        };
+        if m.state.is_final() {
+            return;
+        }
+        m.state = state;
+        m.reason = reason;
+        m.ended_s = Some(now_s);
+        let m = m.clone();
+        if let Some(f) = self.fish.get_mut(&m.fish) {
+            if f.active.as_deref() == Some(id) {
+                f.active = None;
+            }
+        }
+        tracing::info!(mission = %m.id, fish = %m.fish, "mission {:?}{}", m.state, m.reason.as_deref().map(|r| format!(": {r}")).unwrap_or_default());
+        self.publish(&m);
+    }
+
+    /// Where a fish is: its twin's pose (assimilated: the tracker's poses
+    /// corrected into it, without their noise, and what the fence's
+    /// predictions flew the controller on), else the camera's if recent.
+    fn pose(&self, fish: FishId, now_s: f64) -> Option<Pose> {
+        let f = self.fish.get(&fish)?;
+        let max_age = self.config.pose_max_age.as_secs_f64();
+        let fresh =
+            |p: &Option<(Pose, f64)>| p.filter(|(_, t)| now_s - t <= max_age).map(|(p, _)| p);
+        fresh(&f.twin).or_else(|| fresh(&f.observed))
+    }
+
+    /// One control tick of one mission: link loss and the geofence fail it
+    /// and stop the fish; else its controller says what to send.
+    fn step(&mut self, id: &str, now_s: f64) {
+        let Some(m) = self.missions.get(id) else {
+            return;
+        };
+        if m.state != MissionState::Running {
+            return;
+        }
+        let fish = m.fish;
+        // A stop is already what the geofence would do: a fish coasting
+        // past the fence while it stops is not a failed stop.
+        let stopping = matches!(m.request, MissionRequest::Stop);
+        if let Some((LinkState::Lost, reason)) = self.fish.get(&fish).and_then(|f| f.link.clone()) {
+            let why = format!("link to fish {fish} lost: {}", reason.unwrap_or_default());
+            self.fail_and_stop(id, fish, why, now_s);
+            return;
+        }
+        let pose = self.pose(fish, now_s);
+        if let Some(p) = pose.filter(|_| !stopping) {
+            if let Some(why) = self.geofence(id, fish, p) {
+                self.fail_and_stop(id, fish, why, now_s);
+                return;
+            }
+        }
+        let Some(active) = self.active.get_mut(id) else {
+            return;
+        };
+        match active.ctl.step(now_s, pose) {
+            Step::Run(None) => {}
+            Step::Run(Some(gait)) => self.command(id, fish, gait, false),
+            Step::Done(gait) => {
+                let resend = active.last_sent != Some(gait);
+                let note = active.note.take();
+                self.finish(id, MissionState::Succeeded, note, now_s);
+                if resend {
+                    self.command(id, fish, gait, false);
+                }
+            }
+            Step::Fail(why) => self.fail_and_stop(id, fish, why, now_s),
+        }
+    }
+
+    /// Why the mission's fish at `p` has broken the geofence, if it has.
+    fn geofence(&mut self, id: &str, fish: FishId, p: Pose) -> Option<String> {
+        let t = self.config.tank;
+        let beyond = t.beyond_margin(p.x_m, p.y_m);
+        let active = self.active.get_mut(id)?;
+        let start = *active.start_beyond_m.get_or_insert(beyond.max(0.0));
+        let planned = active.planned_beyond_m;
+        if !geofence_broken(start, planned, beyond) {
+            return None;
+        }
+        let envelope = start.max(planned);
+        Some(format!(
+            "geofence: fish {fish} at ({:.2}, {:.2}) m left the tank area {:.2}..{:.2} x {:.2}..{:.2} m{}",
+            p.x_m,
+            p.y_m,
+            t.margin_m,
+            t.length_m - t.margin_m,
+            t.margin_m,
+            t.width_m - t.margin_m,
+            if envelope > 0.0 {
+                format!(" further than the {envelope:.3} m beyond it the mission started or was planned at")
+            } else {
+                String::new()
+            }
+        ))
+    }
+
+    fn fail_and_stop(&mut self, id: &str, fish: FishId, why: String, now_s: f64) {
+        self.finish(id, MissionState::Failed, Some(why), now_s);
+        self.command(id, fish, Gait::Stop, false);
+    }
+}
+
+fn pose(x_m: f64, y_m: f64, heading_deg: f64) -> Pose {
+    Pose {
+        x_m,
+        y_m,
+        heading_deg,
+    }
+}
+
+#[cfg(test)]
+mod tests;
