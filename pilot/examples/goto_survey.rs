@@ -7,6 +7,7 @@
 use shoal_pilot::predict::{fly, FlightSetup, FlightStart};
 use shoal_pilot::{judge, MeanHeading, Pose};
 use shoal_proto::messages::{FenceVerdict, MissionRequest};
+use shoal_proto::stats::percentile;
 use shoal_proto::Tank;
 use shoal_twin::{FishParams, Gait, TurnDirection};
 
@@ -25,13 +26,6 @@ fn start(pose: Pose, program: &[(Gait, f64)]) -> FlightStart {
     }
     from.mean_heading_deg = mean.mean_deg();
     from
-}
-
-fn percentile(v: &mut [f64], q: f64) -> f64 {
-    v.sort_by(f64::total_cmp);
-    v.get(((v.len() as f64 - 1.0) * q).round() as usize)
-        .copied()
-        .unwrap_or(f64::NAN)
 }
 
 fn main() {

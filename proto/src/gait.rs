@@ -35,6 +35,7 @@ pub const MAX_FREQUENCY_HZ: f64 = 3.5;
 /// Which way to turn, seen from above with the fish's head forward.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[cfg_attr(feature = "schemas", derive(schemars::JsonSchema))]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum TurnDirection {
     Left,
@@ -54,15 +55,20 @@ impl TurnDirection {
 /// What the tail should do.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "schemas", derive(schemars::JsonSchema))]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum Gait {
     /// Tail straight.
     Stop,
     /// Phi(t) = amplitude sin(2 pi frequency t) + bias. A bias steers while swimming.
     Swim {
+        #[cfg_attr(feature = "openapi", schema(minimum = 0.0, maximum = 3.5))]
         frequency_hz: f64,
+        #[cfg_attr(feature = "openapi", schema(minimum = 0.0, maximum = 80.0))]
         amplitude_deg: f64,
+        /// |bias_deg| + amplitude_deg <= 80.
         #[serde(default)]
+        #[cfg_attr(feature = "openapi", schema(minimum = -80.0, maximum = 80.0))]
         bias_deg: f64,
     },
     /// Beat to `beat_angle_deg` in `beat_s`, restore to straight in `restore_s`, repeat.
@@ -70,10 +76,13 @@ pub enum Gait {
     Turn {
         direction: TurnDirection,
         #[serde(default = "paper_beat_angle_deg")]
+        #[cfg_attr(feature = "openapi", schema(minimum = 0.0, maximum = 80.0))]
         beat_angle_deg: f64,
         #[serde(default = "paper_beat_s")]
+        #[cfg_attr(feature = "openapi", schema(minimum = 0.04, maximum = 2.0))]
         beat_s: f64,
         #[serde(default = "paper_restore_s")]
+        #[cfg_attr(feature = "openapi", schema(minimum = 0.04, maximum = 5.0))]
         restore_s: f64,
     },
     /// Hold one servo angle.

@@ -35,6 +35,7 @@ pub mod openapi;
 #[cfg(feature = "schemas")]
 pub mod schemas;
 pub mod secret;
+pub mod stats;
 pub mod tank;
 pub mod wire;
 

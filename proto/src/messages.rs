@@ -466,7 +466,6 @@ pub enum MissionRequest {
     },
     /// Turn by an angle, closed on the heading.
     Turn {
-        #[cfg_attr(feature = "openapi", schema(value_type = crate::openapi::TurnDirection))]
         direction: crate::TurnDirection,
         #[cfg_attr(feature = "openapi", schema(exclusive_minimum = 0.0, maximum = 360.0))]
         angle_deg: f64,
@@ -582,7 +581,6 @@ pub struct MissionSubmit {
 #[cfg_attr(feature = "schemas", derive(schemars::JsonSchema))]
 #[serde(deny_unknown_fields)]
 pub struct TimedGait {
-    #[cfg_attr(feature = "openapi", schema(value_type = Object))]
     pub gait: Gait,
     pub duration_s: f64,
 }

@@ -1,6 +1,6 @@
-//! OpenAPI schemas (utoipa) for the REST-facing types that are not derived in
-//! place: [`crate::FishId`] (a validated integer) and shoal-twin's turn direction
-//! (shoal-twin stays free of any web dependency). Only with the `openapi` feature.
+//! The OpenAPI schema (utoipa) of the one REST-facing type that is not derived
+//! in place: [`crate::FishId`] (a validated integer). Only with the `openapi`
+//! feature.
 
 use std::borrow::Cow;
 
@@ -22,13 +22,4 @@ impl utoipa::ToSchema for crate::FishId {
     fn name() -> Cow<'static, str> {
         Cow::Borrowed("FishId")
     }
-}
-
-/// Which way to turn, seen from above with the fish's head forward
-/// (schema of `shoal_proto::TurnDirection`).
-#[derive(utoipa::ToSchema)]
-#[schema(rename_all = "snake_case")]
-pub enum TurnDirection {
-    Left,
-    Right,
 }

@@ -72,6 +72,8 @@ use crate::api;
         shoal_proto::messages::FlightEvent,
         shoal_proto::messages::FenceVerdict,
         shoal_proto::messages::TimedGait,
+        shoal_proto::Gait,
+        shoal_proto::TurnDirection,
         api::PredictBody,
         shoal_proto::messages::LinkStatus,
         shoal_proto::messages::Telemetry,

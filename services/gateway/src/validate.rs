@@ -4,7 +4,11 @@
 //! (`shoal_proto::mission`): the hardware limits of shoal-twin (amplitude 0-80
 //! deg, frequency 0-3.5 Hz), turns up to 360 deg, gotos inside the tank's
 //! geofence; never clamped. This module adds the structural checks (kind, field
-//! names and types) that give a REST client a precise answer.
+//! names and types) that give a REST client a precise answer; the kinds, their
+//! fields and types are read from the OpenAPI document's `MissionRequest`, the
+//! same derive of the same type the document serves.
+
+use std::sync::OnceLock;
 
 use serde_json::{Map, Value};
 use shoal_proto::messages::MissionRequest;
@@ -13,37 +17,103 @@ use shoal_proto::Tank;
 
 use crate::problem::Problem;
 
-const KINDS: &str = "swim, turn, goto, stop, drive";
-
-#[derive(Clone, Copy, PartialEq)]
+/// What a field of a mission takes.
+#[derive(Debug, Clone, PartialEq)]
 enum Ty {
     Number,
-    Direction,
+    /// One of these strings (an enum such as the turn's direction).
+    OneOf(Vec<String>),
+    /// A shape this check does not know: left to serde's word.
+    Any,
 }
 
-/// The fields of each kind: (name, type, required).
-fn fields(kind: &str) -> Option<&'static [(&'static str, Ty, bool)]> {
-    Some(match kind {
-        "swim" => &[
-            ("frequency_hz", Ty::Number, true),
-            ("amplitude_deg", Ty::Number, true),
-            ("bias_deg", Ty::Number, false),
-            ("duration_s", Ty::Number, false),
-            ("distance_m", Ty::Number, false),
-        ],
-        "turn" => &[
-            ("direction", Ty::Direction, true),
-            ("angle_deg", Ty::Number, true),
-        ],
-        "goto" => &[("x_m", Ty::Number, true), ("y_m", Ty::Number, true)],
-        "stop" => &[],
-        "drive" => &[
-            ("frequency_hz", Ty::Number, true),
-            ("amplitude_deg", Ty::Number, true),
-            ("bias_deg", Ty::Number, false),
-        ],
-        _ => return None,
-    })
+#[derive(Debug, Clone, PartialEq)]
+struct Field {
+    name: String,
+    ty: Ty,
+}
+
+/// One mission kind: its fields (in the document's order) and those it needs
+/// (in the type's order).
+#[derive(Debug, Clone, PartialEq)]
+struct Kind {
+    name: String,
+    fields: Vec<Field>,
+    required: Vec<String>,
+}
+
+/// The mission kinds and their fields, read once from the OpenAPI document
+/// the gateway serves (utoipa's derive of shoal-proto's `MissionRequest`), so
+/// these checks and the document cannot drift apart from the type.
+fn kinds() -> &'static [Kind] {
+    static KINDS: OnceLock<Vec<Kind>> = OnceLock::new();
+    KINDS.get_or_init(|| kinds_of(&crate::openapi::document()))
+}
+
+/// The kinds of the document's `MissionRequest` (`oneOf` objects tagged by
+/// `kind`), with `$ref`s to string enums resolved.
+fn kinds_of(doc: &Value) -> Vec<Kind> {
+    let schemas = &doc["components"]["schemas"];
+    let strings = |v: &Value| -> Vec<String> {
+        v.as_array()
+            .map(|a| {
+                a.iter()
+                    .filter_map(|s| s.as_str().map(String::from))
+                    .collect()
+            })
+            .unwrap_or_default()
+    };
+    let ty_of = |prop: &Value| -> Ty {
+        let prop = match prop["$ref"].as_str() {
+            Some(r) => &schemas[r.trim_start_matches("#/components/schemas/")],
+            None => prop,
+        };
+        let types = match &prop["type"] {
+            Value::String(t) => vec![t.clone()],
+            other => strings(other),
+        };
+        if !prop["enum"].is_null() && types.iter().any(|t| t == "string") {
+            Ty::OneOf(strings(&prop["enum"]))
+        } else if types.iter().any(|t| t == "number") {
+            Ty::Number
+        } else {
+            Ty::Any
+        }
+    };
+    let variants = schemas["MissionRequest"]["oneOf"].as_array();
+    variants
+        .into_iter()
+        .flatten()
+        .filter_map(|v| {
+            let props = v["properties"].as_object()?;
+            let name = props.get("kind")?["enum"][0].as_str()?.to_string();
+            let fields = props
+                .iter()
+                .filter(|(n, _)| *n != "kind")
+                .map(|(n, p)| Field {
+                    name: n.clone(),
+                    ty: ty_of(p),
+                })
+                .collect();
+            let required = strings(&v["required"])
+                .into_iter()
+                .filter(|n| n != "kind")
+                .collect();
+            Some(Kind {
+                name,
+                fields,
+                required,
+            })
+        })
+        .collect()
+}
+
+fn kind_names() -> String {
+    kinds()
+        .iter()
+        .map(|k| k.name.as_str())
+        .collect::<Vec<_>>()
+        .join(", ")
 }
 
 /// Parse a JSON body, or a 400 that says why.
@@ -62,12 +132,13 @@ pub fn json_body(body: &[u8]) -> Result<Value, Problem> {
 pub fn mission(v: &Value, at: &str, tank: &Tank) -> Result<MissionRequest, Problem> {
     let obj: &Map<String, Value> = v.as_object().ok_or_else(|| {
         Problem::bad_request(format!(
-            "{} must be a JSON object with a \"kind\" ({KINDS})",
+            "{} must be a JSON object with a \"kind\" ({})",
             if at.is_empty() {
                 "the body"
             } else {
                 at.trim_end_matches('.')
-            }
+            },
+            kind_names()
         ))
         .field(at.trim_end_matches('.').to_string())
     })?;
@@ -75,22 +146,25 @@ pub fn mission(v: &Value, at: &str, tank: &Tank) -> Result<MissionRequest, Probl
     let kind = match obj.get("kind") {
         None => {
             return Err(Problem::bad_request(format!(
-                "{kind_field} is missing: it must be one of {KINDS}"
+                "{kind_field} is missing: it must be one of {}",
+                kind_names()
             ))
             .field(kind_field))
         }
         Some(Value::String(k)) => k.as_str(),
         Some(other) => {
             return Err(Problem::bad_request(format!(
-                "{kind_field} = {other} is not a mission kind: it must be one of {KINDS}"
+                "{kind_field} = {other} is not a mission kind: it must be one of {}",
+                kind_names()
             ))
             .field(kind_field)
             .value(other.clone()))
         }
     };
-    let Some(spec) = fields(kind) else {
+    let Some(spec) = kinds().iter().find(|k| k.name == kind) else {
         return Err(Problem::bad_request(format!(
-            "{kind_field} = \"{kind}\" is not a mission kind: it must be one of {KINDS}"
+            "{kind_field} = \"{kind}\" is not a mission kind: it must be one of {}",
+            kind_names()
         ))
         .field(kind_field)
         .value(kind));
@@ -99,8 +173,8 @@ pub fn mission(v: &Value, at: &str, tank: &Tank) -> Result<MissionRequest, Probl
         if name == "kind" {
             continue;
         }
-        let Some((_, ty, _)) = spec.iter().find(|(n, _, _)| n == name) else {
-            let known: Vec<&str> = spec.iter().map(|(n, _, _)| *n).collect();
+        let Some(field) = spec.fields.iter().find(|f| &f.name == name) else {
+            let known: Vec<&str> = spec.fields.iter().map(|f| f.name.as_str()).collect();
             return Err(Problem::bad_request(format!(
                 "{at}{name} is not a field of a {kind} mission{}",
                 if known.is_empty() {
@@ -112,15 +186,15 @@ pub fn mission(v: &Value, at: &str, tank: &Tank) -> Result<MissionRequest, Probl
             .field(format!("{at}{name}"))
             .value(value.clone()));
         };
-        let ok = match ty {
-            Ty::Number => value.is_number(),
-            Ty::Direction => matches!(value.as_str(), Some("left" | "right")),
+        let want = match &field.ty {
+            Ty::Number if !value.is_number() => Some("a number".to_string()),
+            Ty::OneOf(names) if !value.as_str().is_some_and(|v| names.iter().any(|n| n == v)) => {
+                let quoted: Vec<String> = names.iter().map(|n| format!("\"{n}\"")).collect();
+                Some(format!("one of {}", quoted.join(", ")))
+            }
+            _ => None,
         };
-        if !ok {
-            let want = match ty {
-                Ty::Number => "a number",
-                Ty::Direction => "\"left\" or \"right\"",
-            };
+        if let Some(want) = want {
             return Err(Problem::bad_request(format!(
                 "{at}{name} = {value} is not valid: it must be {want}"
             ))
@@ -128,13 +202,11 @@ pub fn mission(v: &Value, at: &str, tank: &Tank) -> Result<MissionRequest, Probl
             .value(value.clone()));
         }
     }
-    for (name, _, required) in spec {
-        if *required && !obj.contains_key(*name) {
-            return Err(Problem::bad_request(format!(
-                "{at}{name} is missing: a {kind} mission needs it"
-            ))
-            .field(format!("{at}{name}")));
-        }
+    if let Some(name) = spec.required.iter().find(|n| !obj.contains_key(*n)) {
+        return Err(Problem::bad_request(format!(
+            "{at}{name} is missing: a {kind} mission needs it"
+        ))
+        .field(format!("{at}{name}")));
     }
     let req: MissionRequest = serde_json::from_value(v.clone())
         .map_err(|e| Problem::bad_request(format!("the {kind} mission is not valid: {e}")))?;
@@ -215,6 +287,37 @@ mod tests {
     }
 
     #[test]
+    fn the_kinds_are_the_types_as_the_document_has_them() {
+        let names: Vec<&str> = kinds().iter().map(|k| k.name.as_str()).collect();
+        assert_eq!(names, ["swim", "turn", "goto", "stop", "drive"]);
+        let turn = &kinds()[1];
+        assert_eq!(turn.required, ["direction", "angle_deg"]);
+        let direction = turn.fields.iter().find(|f| f.name == "direction").unwrap();
+        assert_eq!(direction.ty, Ty::OneOf(vec!["left".into(), "right".into()]));
+        // Every field of every kind is one this check knows how to judge.
+        for k in kinds() {
+            for f in &k.fields {
+                assert_ne!(f.ty, Ty::Any, "{}.{}", k.name, f.name);
+            }
+        }
+        let swim = &kinds()[0];
+        let mut fields: Vec<&str> = swim.fields.iter().map(|f| f.name.as_str()).collect();
+        fields.sort();
+        assert_eq!(
+            fields,
+            [
+                "amplitude_deg",
+                "bias_deg",
+                "distance_m",
+                "duration_s",
+                "frequency_hz"
+            ]
+        );
+        assert_eq!(swim.required, ["frequency_hz", "amplitude_deg"]);
+        assert!(kinds()[3].fields.is_empty(), "a stop takes no fields");
+    }
+
+    #[test]
     fn kinds_and_shapes() {
         let e = mission(&json!({"kind":"dance"}), "", &Tank::default()).unwrap_err();
         assert_eq!(e.field.as_deref(), Some("kind"));
@@ -233,6 +336,11 @@ mod tests {
         )
         .unwrap_err();
         assert_eq!(e.field.as_deref(), Some("direction"));
+        assert!(
+            e.detail.contains(r#"it must be one of "left", "right""#),
+            "{}",
+            e.detail
+        );
         let e = mission(
             &json!({"kind":"goto","x_m":2.5,"y_m":0.5}),
             "",

@@ -11,6 +11,7 @@ use std::time::Duration;
 
 use anyhow::Context;
 use shoal_bridge::{BridgeConfig, FishLinkConfig};
+use shoal_proto::stats::percentile;
 use shoal_proto::{FishId, Keys, Topic};
 use shoal_sim::{
     ChannelConfig, FirmwareConfig, PhysicsConfig, SimFishConfig, SimFishHandle, Tracker,
@@ -60,14 +61,6 @@ fn cpu_by_group() -> BTreeMap<String, f64> {
         *out.entry(group.to_string()).or_default() += ns / 1e9;
     }
     out
-}
-
-fn percentile(sorted: &[f64], p: f64) -> f64 {
-    if sorted.is_empty() {
-        return f64::NAN;
-    }
-    let i = ((p / 100.0) * (sorted.len() - 1) as f64).round() as usize;
-    sorted[i.min(sorted.len() - 1)]
 }
 
 pub async fn fleet(
@@ -244,8 +237,8 @@ pub async fn fleet(
     println!("  twin service per servo sample: {twin_us_per_sample:.1} us ({samples_per_s:.0} samples/s)");
     println!(
         "  cmd latency, Zenoh put -> first byte on the PTY: p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms",
-        percentile(&latencies_ms, 50.0),
-        percentile(&latencies_ms, 99.0),
+        percentile(&mut latencies_ms, 0.5),
+        percentile(&mut latencies_ms, 0.99),
         latencies_ms.last().copied().unwrap_or(f64::NAN)
     );
     println!(
@@ -257,8 +250,8 @@ pub async fn fleet(
             "stack_cpu_cores": stack,
             "twin_us_per_sample": twin_us_per_sample,
             "cmd_latency_ms": {
-                "p50": percentile(&latencies_ms, 50.0),
-                "p99": percentile(&latencies_ms, 99.0),
+                "p50": percentile(&mut latencies_ms, 0.5),
+                "p99": percentile(&mut latencies_ms, 0.99),
                 "max": latencies_ms.last(),
                 "count": latencies_ms.len(),
                 "missed": missed,

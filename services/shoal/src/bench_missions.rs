@@ -25,6 +25,7 @@ use shoal_missions::MissionsConfig;
 use shoal_proto::messages::{
     Mission, MissionRequest, MissionState, MissionSubmit, SimTruth, TwinSnapshot, TwinSource,
 };
+use shoal_proto::stats::percentile;
 use shoal_proto::{FishId, Keys, Tank, Topic, TurnDirection};
 use shoal_sim::{ChannelConfig, FirmwareConfig, SimConfig};
 use shoal_twin_service::TwinConfig;
@@ -76,14 +77,6 @@ pub struct CampaignReport {
     pub twin_error_mm_p50: f64,
     pub twin_error_mm_p95: f64,
     pub twin_pairs: usize,
-}
-
-fn percentile(v: &mut [f64], p: f64) -> f64 {
-    if v.is_empty() {
-        return f64::NAN;
-    }
-    v.sort_by(f64::total_cmp);
-    v[(((v.len() - 1) as f64) * p / 100.0).round() as usize]
 }
 
 fn random_mission(rng: &mut StdRng, tank: &Tank) -> MissionRequest {
@@ -490,12 +483,12 @@ pub async fn missions(campaign: Campaign, shutdown: CancellationToken) -> anyhow
         }
     }
     report.turns_measured = turn_err.len();
-    report.turn_error_deg_p50 = percentile(&mut turn_err, 50.0);
-    report.turn_error_deg_p90 = percentile(&mut turn_err, 90.0);
+    report.turn_error_deg_p50 = percentile(&mut turn_err, 0.5);
+    report.turn_error_deg_p90 = percentile(&mut turn_err, 0.9);
     report.gotos_measured = goto_err.len();
-    report.goto_error_m_p50 = percentile(&mut goto_err, 50.0);
-    report.goto_error_m_p90 = percentile(&mut goto_err, 90.0);
-    report.goto_speed_m_s_p50 = percentile(&mut goto_speed, 50.0);
+    report.goto_error_m_p50 = percentile(&mut goto_err, 0.5);
+    report.goto_error_m_p90 = percentile(&mut goto_err, 0.9);
+    report.goto_speed_m_s_p50 = percentile(&mut goto_speed, 0.5);
     // Walls: the tracker's rate is 30 Hz per fish.
     let frame_s = 1.0 / shoal_sim::PhysicsConfig::default().tracker_rate_hz;
     report.wall_contact_s =
@@ -516,8 +509,8 @@ pub async fn missions(campaign: Campaign, shutdown: CancellationToken) -> anyhow
         })
         .collect();
     report.twin_pairs = twin_err.len();
-    report.twin_error_mm_p50 = percentile(&mut twin_err, 50.0);
-    report.twin_error_mm_p95 = percentile(&mut twin_err, 95.0);
+    report.twin_error_mm_p50 = percentile(&mut twin_err, 0.5);
+    report.twin_error_mm_p95 = percentile(&mut twin_err, 0.95);
 
     println!(
         "{} fish, {:.0} s, seed {}: {} missions submitted, {} accepted ({} cut short), refused {:?}",

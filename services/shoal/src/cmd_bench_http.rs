@@ -24,6 +24,7 @@ use tokio_util::sync::CancellationToken;
 use crate::cmd_bench::private_session;
 
 use shoal_proto::now_s;
+use shoal_proto::stats::percentile;
 
 /// A twin state the size the twin service publishes (11 midline points).
 fn snapshot(id: FishId, t_s: f64) -> TwinSnapshot {
@@ -111,14 +112,6 @@ async fn publish_twins(served: &Served, fish: u8) -> anyhow::Result<()> {
         }
         tokio::time::sleep(Duration::from_millis(20)).await;
     }
-}
-
-fn percentile(sorted: &[u32], p: f64) -> f64 {
-    if sorted.is_empty() {
-        return f64::NAN;
-    }
-    let i = ((sorted.len() as f64 - 1.0) * p).round() as usize;
-    f64::from(sorted[i]) / 1000.0
 }
 
 /// One keep-alive connection: requests back to back until `until`; latencies in us.
@@ -228,7 +221,8 @@ pub async fn http(
         all.extend(t.await??);
     }
     let elapsed = start.elapsed().as_secs_f64();
-    all.sort_unstable();
+    // Latencies were kept in microseconds; reported in milliseconds.
+    let mut all_ms: Vec<f64> = all.iter().map(|&us| f64::from(us) / 1e3).collect();
     let result = serde_json::json!({
         "bench": "http_get_twin",
         "connections": connections,
@@ -237,11 +231,11 @@ pub async fn http(
         "requests": all.len(),
         "requests_per_s": (all.len() as f64 / elapsed).round(),
         "latency_ms": {
-            "p50": percentile(&all, 0.50),
-            "p90": percentile(&all, 0.90),
-            "p99": percentile(&all, 0.99),
-            "p999": percentile(&all, 0.999),
-            "max": percentile(&all, 1.0),
+            "p50": percentile(&mut all_ms, 0.50),
+            "p90": percentile(&mut all_ms, 0.90),
+            "p99": percentile(&mut all_ms, 0.99),
+            "p999": percentile(&mut all_ms, 0.999),
+            "max": percentile(&mut all_ms, 1.0),
         },
         "cores": std::thread::available_parallelism().map(|n| n.get()).unwrap_or(0),
     });
@@ -342,7 +336,7 @@ pub async fn ws(
         missed += m;
         lat.extend(l);
     }
-    lat.sort_unstable();
+    let mut lat_ms: Vec<f64> = lat.iter().map(|&us| f64::from(us) / 1e3).collect();
     let min = per_client.iter().min().copied().unwrap_or(0);
     let result = serde_json::json!({
         "bench": "ws_fanout",
@@ -356,9 +350,9 @@ pub async fn ws(
         "delivered_fraction_min": min as f64 / published.max(1) as f64,
         "lagged_missed": missed,
         "latency_ms": {
-            "p50": percentile(&lat, 0.50),
-            "p99": percentile(&lat, 0.99),
-            "max": percentile(&lat, 1.0),
+            "p50": percentile(&mut lat_ms, 0.50),
+            "p99": percentile(&mut lat_ms, 0.99),
+            "max": percentile(&mut lat_ms, 1.0),
         },
     });
     println!("{result}");

@@ -4,6 +4,7 @@
 //! the water), found again by the tracker through a calibration fitted from
 //! clicked points. Scored against the poses the frames were rendered from.
 
+use shoal_proto::stats::percentile;
 use shoal_proto::FishId;
 use shoal_track::markers::colour;
 use shoal_track::{
@@ -78,11 +79,6 @@ fn swim(f: f64, a: f64, bias: f64) -> Gait {
         amplitude_deg: a,
         bias_deg: bias,
     }
-}
-
-fn percentile(v: &mut [f64], q: f64) -> f64 {
-    v.sort_by(f64::total_cmp);
-    v[((v.len() as f64 - 1.0) * q).round() as usize]
 }
 
 #[test]

@@ -7,6 +7,7 @@ use std::collections::BTreeMap;
 use std::path::PathBuf;
 
 use shoal_proto::messages::{ObservedPose, ServoBatch};
+use shoal_proto::stats::percentile;
 use shoal_proto::{FishId, Keys, Tank, Topic};
 use shoal_twin::FishParams;
 
@@ -120,11 +121,11 @@ pub fn load(files: &[PathBuf], keys: &Keys, fish: FishId) -> Result<Recording, R
             }
         })?;
     }
-    let (servo_deg, held_ticks, period_s, starts) = samples(&batches);
+    let (servo_deg, held_ticks, period_s, mut starts) = samples(&batches);
     if servo_deg.is_empty() {
         return Err(RecordingError::NoSamples { fish });
     }
-    let start_wall_s = percentile(starts, 0.1) - LINK_DELAY_S;
+    let start_wall_s = percentile(&mut starts, 0.1) - LINK_DELAY_S;
     let end_wall_s = start_wall_s + servo_deg.len() as f64 * period_s;
     observations.retain(|o| o.t_s >= start_wall_s && o.t_s <= end_wall_s);
     observations.sort_by(|a, b| a.t_s.total_cmp(&b.t_s));
@@ -201,11 +202,6 @@ fn samples(batches: &[(f64, ServoBatch)]) -> (Vec<f64>, u64, f64, Vec<f64>) {
         })
         .collect();
     (out, held, period_s, starts)
-}
-
-fn percentile(mut v: Vec<f64>, q: f64) -> f64 {
-    v.sort_by(f64::total_cmp);
-    v[((v.len() - 1) as f64 * q).round() as usize]
 }
 
 #[cfg(test)]
