@@ -253,26 +253,19 @@ impl Rig {
     /// Send a command as a Zenoh query and wait for its outcome. Retries the query
     /// while no queryable answers yet (declarations propagate asynchronously).
     pub async fn command(&self, id: u8, gait: serde_json::Value, within: Duration) -> CmdOutcome {
-        let deadline = Instant::now() + within;
         let key = self.key(id, Topic::Cmd);
-        loop {
-            let replies = self
-                .client
-                .get(&key)
-                .payload(gait.to_string())
-                .timeout(deadline.saturating_duration_since(Instant::now()))
-                .await
-                .expect("get");
-            if let Ok(reply) = replies.recv_async().await {
-                let sample = reply.result().expect("the bridge accepted the command");
-                return serde_json::from_slice(&sample.payload().to_bytes()).expect("a CmdOutcome");
-            }
-            assert!(
-                Instant::now() < deadline,
-                "no answer to the command on {key}"
-            );
-            tokio::time::sleep(Duration::from_millis(50)).await;
-        }
+        let payload = gait.to_string();
+        let asked = shoal_kit::query_json(
+            &self.client,
+            &key,
+            Some(payload.as_bytes()),
+            within,
+            shoal_kit::Retry::UntilAnswered,
+            "a command outcome",
+        );
+        asked
+            .await
+            .unwrap_or_else(|e| panic!("no outcome of the command: {e}"))
     }
 
     pub async fn shutdown(mut self) {

@@ -218,17 +218,11 @@ pub async fn get_fish(
     _: Reader,
     State(state): State<AppState>,
     Path(id): Path<String>,
-) -> Response {
-    match known_fish(&state, &id).and_then(|id| {
-        state
-            .inner
-            .fleet
-            .summary(id)
-            .ok_or_else(|| Problem::not_found(format!("fish {id} is unknown")))
-    }) {
-        Ok(s) => json_response(StatusCode::OK, &s),
-        Err(p) => p.into_response(),
-    }
+) -> Result<Response, Problem> {
+    let id = known_fish(&state, &id)?;
+    let summary = state.inner.fleet.summary(id);
+    let summary = summary.ok_or_else(|| Problem::not_found(format!("fish {id} is unknown")))?;
+    Ok(json_response(StatusCode::OK, &summary))
 }
 
 #[utoipa::path(get, path = "/api/fish/{id}/twin", tag = "fleet",
@@ -241,28 +235,22 @@ pub async fn get_twin(
     _: Reader,
     State(state): State<AppState>,
     Path(id): Path<String>,
-) -> Response {
-    let id = match known_fish(&state, &id) {
-        Ok(id) => id,
-        Err(p) => return p.into_response(),
-    };
-    match state.inner.fleet.twin_json(id).flatten() {
-        Some(bytes) => (
-            StatusCode::OK,
-            [(
-                header::CONTENT_TYPE,
-                HeaderValue::from_static("application/json"),
-            )],
-            Body::from(bytes),
-        )
-            .into_response(),
-        None => Problem::not_found(format!(
+) -> Result<Response, Problem> {
+    let id = known_fish(&state, &id)?;
+    let bytes = state.inner.fleet.twin_json(id).flatten().ok_or_else(|| {
+        Problem::not_found(format!(
             "fish {id} has no twin state yet: is the twin service running?"
         ))
         .field("id")
         .value(id.get())
-        .into_response(),
-    }
+    })?;
+    let json = HeaderValue::from_static("application/json");
+    Ok((
+        StatusCode::OK,
+        [(header::CONTENT_TYPE, json)],
+        Body::from(bytes),
+    )
+        .into_response())
 }
 
 /// Send a mission submission, remember what was created.
@@ -674,20 +662,22 @@ pub async fn abort_mission(
         (status = 403, body = Problem, content_type = "application/problem+json"),
         (status = 502, description = "Zenoh refused the publication", body = Problem, content_type = "application/problem+json"),
     ))]
-pub async fn estop(_: Operator, State(state): State<AppState>, body: Body) -> Response {
+pub async fn estop(
+    _: Operator,
+    State(state): State<AppState>,
+    body: Body,
+) -> Result<Response, Problem> {
     // The stop runs in a task of its own: a client that closes its socket right
     // after sending (a panic button, a shell one-liner) drops this handler's
     // future, and must not take the e-stop with it.
     let stop = tokio::spawn(publish_estop(state, body));
-    match stop.await {
-        Ok(Ok(answer)) => json_response(StatusCode::ACCEPTED, &answer),
-        Ok(Err(p)) => p.into_response(),
-        Err(e) => Problem::new(
+    let answer = stop.await.map_err(|e| {
+        Problem::new(
             StatusCode::INTERNAL_SERVER_ERROR,
             format!("the e-stop task failed: {e}"),
         )
-        .into_response(),
-    }
+    })??;
+    Ok(json_response(StatusCode::ACCEPTED, &answer))
 }
 
 /// How long the e-stop waits for its optional body before it goes out anyway.
@@ -779,22 +769,13 @@ fn estop_reason(body: &[u8]) -> (Option<String>, Option<String>) {
         (status = 403, body = Problem, content_type = "application/problem+json"),
         (status = 503, description = "The missions service is not answering", body = Problem, content_type = "application/problem+json"),
     ))]
-pub async fn reset_estop(_: Operator, State(state): State<AppState>) -> Response {
+pub async fn reset_estop(_: Operator, State(state): State<AppState>) -> Result<Response, Problem> {
     let key = state.inner.config.keys.missions_estop_reset();
-    match crate::missions::latch(
-        &state.inner.session,
-        &key,
-        state.inner.config.missions_timeout,
-    )
-    .await
-    {
-        Ok(was) => {
-            tracing::warn!(was_latched = was.latched, "e-stop reset by the operator");
-            state.set_latch(shoal_proto::messages::EstopLatch::default());
-            json_response(StatusCode::OK, &was)
-        }
-        Err(p) => p.into_response(),
-    }
+    let timeout = state.inner.config.missions_timeout;
+    let was = crate::missions::latch(&state.inner.session, &key, timeout).await?;
+    tracing::warn!(was_latched = was.latched, "e-stop reset by the operator");
+    state.set_latch(shoal_proto::messages::EstopLatch::default());
+    Ok(json_response(StatusCode::OK, &was))
 }
 
 /// `GET /api/config`: what the numbers mean.

@@ -8,25 +8,11 @@
 use std::time::Duration;
 
 use axum::http::StatusCode;
-use serde::Deserialize;
+use shoal_kit::{self as kit, QueryError, Retry};
 use shoal_proto::messages::{EstopLatch, Mission, MissionSubmit};
-use zenoh::bytes::Encoding;
 use zenoh::Session;
 
 use crate::problem::Problem;
-
-/// What the missions service says when it refuses.
-#[derive(Debug, Deserialize)]
-struct Refusal {
-    error: String,
-    #[serde(default)]
-    field: Option<String>,
-    #[serde(default)]
-    status: Option<u16>,
-    /// The fence's advice as a mission request.
-    #[serde(default)]
-    instead: Option<serde_json::Value>,
-}
 
 /// One query, the first reply's payload: Ok for a reply, Err(problem) for a
 /// refusal or no answer.
@@ -39,7 +25,8 @@ async fn query(
     query_service(session, "the missions service", selector, payload, timeout).await
 }
 
-/// [`query`] of any service (`who` names it in the errors).
+/// [`query`] of any service (`who` names it in the errors). One ask: a
+/// service that is not running is known at once.
 pub async fn query_service(
     session: &Session,
     who: &str,
@@ -47,56 +34,33 @@ pub async fn query_service(
     payload: Option<Vec<u8>>,
     timeout: Duration,
 ) -> Result<Vec<u8>, Problem> {
-    let mut get = session.get(selector).timeout(timeout);
-    if let Some(p) = payload {
-        get = get.payload(p).encoding(Encoding::APPLICATION_JSON);
-    }
-    let replies = get.await.map_err(|e| {
-        Problem::new(
-            StatusCode::BAD_GATEWAY,
-            format!("cannot query {selector} on Zenoh: {e}"),
-        )
-    })?;
-    let key = selector.split('?').next().unwrap_or(selector);
-    let Ok(reply) = replies.recv_async().await else {
-        // No reply: none is running (Zenoh says so at once), or it did not
-        // answer in time.
-        return Err(Problem::unavailable(format!(
-            "{who} did not answer on {key}: is it running? (waited up to {:.1} s)",
-            timeout.as_secs_f64()
-        )));
-    };
-    match reply.result() {
-        Ok(sample) => Ok(sample.payload().to_bytes().to_vec()),
-        Err(err) => {
-            let bytes = err.payload().to_bytes();
-            Err(match serde_json::from_slice::<Refusal>(&bytes) {
-                Ok(r) => {
-                    let status = r
-                        .status
-                        .and_then(|s| StatusCode::from_u16(s).ok())
-                        .filter(|s| s.is_client_error() || s.is_server_error())
-                        .unwrap_or(StatusCode::BAD_REQUEST);
-                    let mut p = Problem::new(status, r.error);
-                    if let Some(f) = r.field {
-                        p = p.field(f);
-                    }
-                    p.instead = r.instead;
-                    p
+    kit::query(session, selector, payload.as_deref(), timeout, Retry::Once)
+        .await
+        .map_err(|e| match e {
+            QueryError::Send { .. } => Problem::new(StatusCode::BAD_GATEWAY, e.to_string()),
+            QueryError::Unanswered { key, .. } => Problem::unavailable(format!(
+                "{who} did not answer on {key}: is it running? (waited up to {:.1} s)",
+                timeout.as_secs_f64()
+            )),
+            QueryError::Refused { refusal, .. } => {
+                let status = refusal
+                    .status
+                    .and_then(|s| StatusCode::from_u16(s).ok())
+                    .filter(|s| s.is_client_error() || s.is_server_error())
+                    .unwrap_or(StatusCode::BAD_REQUEST);
+                let mut p = Problem::new(status, refusal.error);
+                if let Some(f) = refusal.field {
+                    p = p.field(f);
                 }
-                Err(_) => Problem::new(
-                    StatusCode::BAD_GATEWAY,
-                    format!(
-                        "{who} refused with an unreadable answer: {}",
-                        String::from_utf8_lossy(&bytes)
-                            .chars()
-                            .take(200)
-                            .collect::<String>()
-                    ),
-                ),
-            })
-        }
-    }
+                p.instead = refusal.instead;
+                p
+            }
+            QueryError::UnreadableRefusal { text, .. } => Problem::new(
+                StatusCode::BAD_GATEWAY,
+                format!("{who} refused with an unreadable answer: {text}"),
+            ),
+            QueryError::BadAnswer { .. } => Problem::new(StatusCode::BAD_GATEWAY, e.to_string()),
+        })
 }
 
 fn parse<T: serde::de::DeserializeOwned>(bytes: &[u8], what: &str) -> Result<T, Problem> {

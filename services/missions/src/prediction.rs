@@ -6,6 +6,7 @@
 
 use std::time::Duration;
 
+use shoal_kit::{self as kit, QueryError, Retry};
 use shoal_pilot::predict::{FlightSetup, FlightStart};
 use shoal_pilot::{ControlParams, Pose};
 use shoal_proto::messages::{FenceVerdict, MissionRequest, PredictRequest, Prediction};
@@ -82,29 +83,23 @@ pub async fn ask_twin(
         tank: Some(tank),
     };
     let payload = serde_json::to_vec(&request).map_err(|e| e.to_string())?;
-    let replies = session
-        .get(&key)
-        .payload(payload)
-        .timeout(timeout)
-        .await
-        .map_err(|e| format!("cannot query {key}: {e}"))?;
-    let reply = replies
-        .recv_async()
-        .await
-        .map_err(|_| format!("no twin service answered on {key} within {timeout:?}"))?;
-    match reply.result() {
-        Ok(sample) => serde_json::from_slice(&sample.payload().to_bytes())
-            .map_err(|e| format!("the twin's answer on {key} is not a prediction: {e}")),
-        Err(err) => {
-            let bytes = err.payload().to_bytes();
-            // `{"error", "status"}`, as every shoal queryable refuses.
-            let why = serde_json::from_slice::<serde_json::Value>(&bytes)
-                .ok()
-                .and_then(|v| v["error"].as_str().map(String::from))
-                .unwrap_or_else(|| String::from_utf8_lossy(&bytes).into_owned());
-            Err(format!("the twin service refused the prediction: {why}"))
+    let asked = kit::query_json(
+        session,
+        &key,
+        Some(&payload),
+        timeout,
+        Retry::Once,
+        "a prediction",
+    );
+    asked.await.map_err(|e| match e {
+        QueryError::Unanswered { .. } => {
+            format!("no twin service answered on {key} within {timeout:?}")
         }
-    }
+        QueryError::Refused { refusal, .. } => {
+            format!("the twin service refused the prediction: {}", refusal.error)
+        }
+        other => other.to_string(),
+    })
 }
 
 /// The fence's verdict from rest at `pose` with the default parameters: what

@@ -33,6 +33,7 @@ use crate::executor::{Admitted, Effect, Executor, Flights, Ticket};
 use crate::journal::{Journal, JournalError};
 use crate::prediction;
 use crate::validate::{MissionError, Tank};
+use shoal_kit::{self as kit, QueryError, Retry};
 use shoal_pilot::{ControlParams, Pose};
 
 #[derive(Debug, Clone)]
@@ -563,33 +564,23 @@ pub async fn command(
     timeout: Duration,
 ) -> Result<CmdOutcome, String> {
     let payload = serde_json::to_vec(gait).map_err(|e| e.to_string())?;
-    let deadline = Instant::now() + timeout;
     // The bridge's queryable may not be known to this session yet (declarations
-    // propagate asynchronously): retry an unanswered query until the deadline.
-    loop {
-        let left = deadline.saturating_duration_since(Instant::now());
-        let replies = session
-            .get(key)
-            .payload(payload.clone())
-            .timeout(left)
-            .await
-            .map_err(|e| format!("cannot query {key}: {e}"))?;
-        if let Ok(reply) = replies.recv_async().await {
-            return match reply.result() {
-                Ok(sample) => serde_json::from_slice(&sample.payload().to_bytes()).map_err(|e| {
-                    format!("the bridge's answer on {key} is not a command outcome: {e}")
-                }),
-                Err(err) => Err(format!(
-                    "the bridge refused the command: {}",
-                    String::from_utf8_lossy(&err.payload().to_bytes())
-                )),
-            };
+    // propagate asynchronously): ask again while none answers, until the deadline.
+    let asked = kit::query_json(
+        session,
+        key,
+        Some(&payload),
+        timeout,
+        Retry::UntilAnswered,
+        "a command outcome",
+    );
+    asked.await.map_err(|e| match e {
+        QueryError::Unanswered { .. } => {
+            format!("no bridge answered on {key}: is the fish's bridge running?")
         }
-        if Instant::now() + Duration::from_millis(100) >= deadline {
-            return Err(format!(
-                "no bridge answered on {key}: is the fish's bridge running?"
-            ));
+        QueryError::Refused { refusal, .. } => {
+            format!("the bridge refused the command: {}", refusal.error)
         }
-        tokio::time::sleep(Duration::from_millis(100)).await;
-    }
+        other => other.to_string(),
+    })
 }

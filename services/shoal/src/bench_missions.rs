@@ -21,6 +21,7 @@ use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 use serde::Serialize;
 use shoal_bridge::BridgeConfig;
+use shoal_kit::{self as kit, QueryError, Retry};
 use shoal_missions::MissionsConfig;
 use shoal_proto::messages::{
     Mission, MissionRequest, MissionState, MissionSubmit, SimTruth, TwinSnapshot, TwinSource,
@@ -152,29 +153,24 @@ async fn ask(
         fish: vec![fish],
         mission,
     };
-    let answer = session
-        .get(keys.missions_new())
-        .payload(serde_json::to_vec(&submit)?)
-        .timeout(Duration::from_secs(5))
-        .await
-        .map_err(|e| anyhow::anyhow!("querying the missions service: {e}"))?;
-    Ok(match answer.recv_async().await.map(|r| r.into_result()) {
-        Ok(Ok(sample)) => Answer::Created(
-            serde_json::from_slice(&sample.payload().to_bytes()).unwrap_or_default(),
+    let payload = serde_json::to_vec(&submit)?;
+    let key = keys.missions_new();
+    let asked = kit::query(
+        session,
+        &key,
+        Some(&payload),
+        Duration::from_secs(5),
+        Retry::Once,
+    );
+    Ok(match asked.await {
+        Ok(bytes) => Answer::Created(serde_json::from_slice(&bytes).unwrap_or_default()),
+        Err(QueryError::Refused { refusal, .. }) => Answer::Refused(
+            refusal.error,
+            refusal.instead.and_then(|i| serde_json::from_value(i).ok()),
         ),
-        Ok(Err(err)) => {
-            let text = String::from_utf8_lossy(&err.payload().to_bytes()).to_string();
-            let v = serde_json::from_str::<serde_json::Value>(&text).ok();
-            let why = v
-                .as_ref()
-                .and_then(|v| v["error"].as_str().map(String::from))
-                .unwrap_or(text);
-            let instead = v
-                .and_then(|v| v.get("instead").cloned())
-                .and_then(|i| serde_json::from_value(i).ok());
-            Answer::Refused(why, instead)
-        }
-        Err(_) => Answer::Unanswered,
+        Err(QueryError::UnreadableRefusal { text, .. }) => Answer::Refused(text, None),
+        Err(QueryError::Unanswered { .. }) => Answer::Unanswered,
+        Err(e) => anyhow::bail!("querying the missions service: {e}"),
     })
 }
 
@@ -307,12 +303,10 @@ pub async fn missions(campaign: Campaign, shutdown: CancellationToken) -> anyhow
             if rng.gen_bool(0.02) {
                 let _ = session.put(keys.estop(), r#"{"reason":"campaign"}"#).await;
                 tokio::time::sleep(Duration::from_millis(500)).await;
-                if let Ok(r) = session
-                    .get(keys.missions_estop_reset())
-                    .timeout(Duration::from_secs(2))
-                    .await
-                {
-                    let _ = r.recv_async().await;
+                let reset = keys.missions_estop_reset();
+                let within = Duration::from_secs(2);
+                if let Err(e) = kit::query(&session, &reset, None, within, Retry::Once).await {
+                    tracing::warn!("the e-stop was not reset: {e}");
                 }
                 report
                     .refused
