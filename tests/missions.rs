@@ -598,19 +598,19 @@ mod closed_loop {
     }
 }
 
-/// The missions' list after the service restarts on the same state directory.
+/// The missions' list after the service restarts on the same state directory
+/// (asked again until the restarted service's queryable answers).
 async fn list(rig: &Rig) -> Vec<Mission> {
-    let deadline = Instant::now() + 5 * SECOND;
-    loop {
-        let replies = rig.client.get(rig.keys.missions_list()).await.unwrap();
-        if let Ok(reply) = replies.recv_async().await {
-            if let Ok(sample) = reply.result() {
-                return serde_json::from_slice(&sample.payload().to_bytes()).unwrap();
-            }
-        }
-        assert!(Instant::now() < deadline, "no missions service answered");
-        tokio::time::sleep(Duration::from_millis(50)).await;
-    }
+    let key = rig.keys.missions_list();
+    let asked = shoal_kit::query_json(
+        &rig.client,
+        &key,
+        None,
+        5 * SECOND,
+        shoal_kit::Retry::UntilAnswered,
+        "a mission list",
+    );
+    asked.await.expect("the restarted missions service's list")
 }
 
 /// A missions service that crashes while a fish is on a mission leaves that

@@ -74,10 +74,55 @@ pub struct CampaignReport {
     pub goto_speed_m_s_p50: f64,
     pub gotos_measured: usize,
     pub wall_contact_s: f64,
+    /// Wall contact by what the fish was doing (during a mission of a kind,
+    /// coasting after one, before any) and what touched (O' outside the
+    /// margin, or only the body behind it), in fish-seconds; and the number of
+    /// separate touches.
+    pub wall_contact_by_cause: BTreeMap<String, f64>,
+    pub wall_touches: u64,
     pub outside_margin_s: f64,
     pub twin_error_mm_p50: f64,
     pub twin_error_mm_p95: f64,
     pub twin_pairs: usize,
+}
+
+/// The mission's kind, as its JSON names it.
+fn kind_of(request: &MissionRequest) -> &'static str {
+    match request {
+        MissionRequest::Swim { .. } => "swim",
+        MissionRequest::Turn { .. } => "turn",
+        MissionRequest::Goto { .. } => "goto",
+        MissionRequest::Stop => "stop",
+        MissionRequest::Drive { .. } => "drive",
+    }
+}
+
+/// What fish `fish` was doing at wall time `t_s`: its latest mission created
+/// by then, running or queued ("during a turn") or ended ("coasting after a
+/// turn (succeeded)"), or none yet; a mission the campaign took from a
+/// refusal's advice says so.
+fn contact_cause(
+    missions: &BTreeMap<String, Mission>,
+    advised: &std::collections::BTreeSet<String>,
+    fish: u8,
+    t_s: f64,
+) -> String {
+    let latest = missions
+        .values()
+        .filter(|m| m.fish.get() == fish && m.created_s <= t_s)
+        .max_by(|a, b| a.created_s.total_cmp(&b.created_s));
+    let Some(m) = latest else {
+        return "before any mission".into();
+    };
+    let kind = if advised.contains(&m.id) {
+        format!("{} (the fence's advice)", kind_of(&m.request))
+    } else {
+        kind_of(&m.request).to_string()
+    };
+    match m.ended_s {
+        Some(end) if end < t_s => format!("coasting after a {kind} ({:?})", m.state).to_lowercase(),
+        _ => format!("during a {kind}"),
+    }
 }
 
 fn random_mission(rng: &mut StdRng, tank: &Tank) -> MissionRequest {
@@ -385,7 +430,7 @@ pub async fn missions(campaign: Campaign, shutdown: CancellationToken) -> anyhow
 
     let s = seen.lock().unwrap_or_else(|p| p.into_inner());
     // Outcomes.
-    for (id, _) in &started {
+    for id in started.keys() {
         match s.missions.get(id) {
             Some(m) => match m.state {
                 MissionState::Succeeded => {
@@ -398,13 +443,7 @@ pub async fn missions(campaign: Campaign, shutdown: CancellationToken) -> anyhow
                     }
                 }
                 MissionState::Failed => {
-                    let kind = match m.request {
-                        MissionRequest::Swim { .. } => "swim",
-                        MissionRequest::Turn { .. } => "turn",
-                        MissionRequest::Goto { .. } => "goto",
-                        MissionRequest::Stop => "stop",
-                        MissionRequest::Drive { .. } => "drive",
-                    };
+                    let kind = kind_of(&m.request);
                     let class = reason_class(m.reason.as_deref().unwrap_or("?"));
                     if report.failures.len() < 12 {
                         report
@@ -487,6 +526,26 @@ pub async fn missions(campaign: Campaign, shutdown: CancellationToken) -> anyhow
     let frame_s = 1.0 / shoal_sim::PhysicsConfig::default().tracker_rate_hz;
     report.wall_contact_s =
         s.truth.iter().filter(|(_, _, t)| t.wall_contact).count() as f64 * frame_s;
+    let mut touching = BTreeMap::new();
+    for (fish, _, truth) in &s.truth {
+        let was = touching.insert(*fish, truth.wall_contact);
+        if !truth.wall_contact {
+            continue;
+        }
+        if was != Some(true) {
+            report.wall_touches += 1;
+        }
+        let cause = contact_cause(&s.missions, &advised_ids, *fish, truth.t_s);
+        let part = if tank.contains(truth.x_m, truth.y_m) {
+            "the body behind O'"
+        } else {
+            "O' beyond the margin"
+        };
+        *report
+            .wall_contact_by_cause
+            .entry(format!("{cause}; {part}"))
+            .or_default() += frame_s;
+    }
     report.outside_margin_s = s
         .truth
         .iter()
@@ -536,6 +595,10 @@ pub async fn missions(campaign: Campaign, shutdown: CancellationToken) -> anyhow
         "  walls: {:.1} s touching, {:.1} s with O' outside the {:.2} m margin (fish-seconds)",
         report.wall_contact_s, report.outside_margin_s, tank.margin_m
     );
+    println!("    in {} touches:", report.wall_touches);
+    for (cause, seconds) in &report.wall_contact_by_cause {
+        println!("    {seconds:5.1} s {cause}");
+    }
     println!(
         "  twin vs true pose: p50/p95 {:.1}/{:.1} mm over {} states",
         report.twin_error_mm_p50, report.twin_error_mm_p95, report.twin_pairs
