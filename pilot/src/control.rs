@@ -291,26 +291,8 @@ impl Controller {
 
     /// The gait that starts the mission, sent before any pose is needed.
     pub fn first_gait(&self) -> Gait {
-        match self.request {
-            MissionRequest::Swim {
-                frequency_hz,
-                amplitude_deg,
-                bias_deg,
-                ..
-            }
-            | MissionRequest::Drive {
-                frequency_hz,
-                amplitude_deg,
-                bias_deg,
-            } => Gait::Swim {
-                frequency_hz,
-                amplitude_deg,
-                bias_deg,
-            },
-            // Turns and gotos are sized from the pose: they start straight.
-            MissionRequest::Turn { .. } | MissionRequest::Goto { .. } => Gait::Stop,
-            MissionRequest::Stop => Gait::Stop,
-        }
+        // Turns and gotos are sized from the pose: they start straight.
+        self.request.swim_gait().unwrap_or(Gait::Stop)
     }
 
     /// Advance to `now_s` (seconds, any origin) with the freshest pose. Asks for

@@ -495,6 +495,42 @@ pub enum MissionRequest {
     },
 }
 
+impl MissionRequest {
+    /// The kind, as the JSON's `kind` names it.
+    pub fn kind(&self) -> &'static str {
+        match self {
+            MissionRequest::Swim { .. } => "swim",
+            MissionRequest::Turn { .. } => "turn",
+            MissionRequest::Goto { .. } => "goto",
+            MissionRequest::Stop => "stop",
+            MissionRequest::Drive { .. } => "drive",
+        }
+    }
+
+    /// The gait a swim or a drive runs (None for a turn, a goto or a stop,
+    /// whose gaits a controller chooses as it goes).
+    pub fn swim_gait(&self) -> Option<Gait> {
+        match *self {
+            MissionRequest::Swim {
+                frequency_hz,
+                amplitude_deg,
+                bias_deg,
+                ..
+            }
+            | MissionRequest::Drive {
+                frequency_hz,
+                amplitude_deg,
+                bias_deg,
+            } => Some(Gait::Swim {
+                frequency_hz,
+                amplitude_deg,
+                bias_deg,
+            }),
+            _ => None,
+        }
+    }
+}
+
 /// How long a drive lasts without a renewal (contract: the dashboard renews
 /// every 0.2 s while a key or stick is held).
 pub const DRIVE_LEASE_S: f64 = 0.5;
@@ -798,6 +834,49 @@ pub struct Timeline {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_missions_kind_is_its_json_tag_and_only_swims_and_drives_have_a_gait() {
+        let swim = Gait::Swim {
+            frequency_hz: 2.0,
+            amplitude_deg: 30.0,
+            bias_deg: 5.0,
+        };
+        let all = [
+            (
+                MissionRequest::Swim {
+                    frequency_hz: 2.0,
+                    amplitude_deg: 30.0,
+                    bias_deg: 5.0,
+                    duration_s: Some(3.0),
+                    distance_m: None,
+                },
+                Some(swim),
+            ),
+            (
+                MissionRequest::Drive {
+                    frequency_hz: 2.0,
+                    amplitude_deg: 30.0,
+                    bias_deg: 5.0,
+                },
+                Some(swim),
+            ),
+            (
+                MissionRequest::Turn {
+                    direction: crate::TurnDirection::Left,
+                    angle_deg: 90.0,
+                },
+                None,
+            ),
+            (MissionRequest::Goto { x_m: 1.0, y_m: 0.5 }, None),
+            (MissionRequest::Stop, None),
+        ];
+        for (request, gait) in all {
+            let json = serde_json::to_value(request).unwrap();
+            assert_eq!(json["kind"], request.kind(), "{json}");
+            assert_eq!(request.swim_gait(), gait, "{json}");
+        }
+    }
 
     /// Schema version 3 renamed the fish's field `id` to `fish`: logs of
     /// version 2 and before still read, and what is written says `fish`.

@@ -79,21 +79,16 @@ fn range(field: &str, v: f64, lo: f64, hi: f64, unit: &str) -> Result<(), Missio
 
 /// Check a request against the hardware limits and the tank.
 pub fn validate(req: &MissionRequest, tank: &Tank) -> Result<(), MissionError> {
+    if let Some(gait) = req.swim_gait() {
+        gait.validate(NO_SERVO_HOLD)
+            .map_err(|e| MissionError::bad(e.field, e.to_string()))?;
+    }
     match *req {
         MissionRequest::Swim {
-            frequency_hz,
-            amplitude_deg,
-            bias_deg,
             duration_s,
             distance_m,
+            ..
         } => {
-            Gait::Swim {
-                frequency_hz,
-                amplitude_deg,
-                bias_deg,
-            }
-            .validate(NO_SERVO_HOLD)
-            .map_err(|e| MissionError::bad(e.field, e.to_string()))?;
             if duration_s.is_some() && distance_m.is_some() {
                 return Err(MissionError::bad(
                     "distance_m",
@@ -126,18 +121,7 @@ pub fn validate(req: &MissionRequest, tank: &Tank) -> Result<(), MissionError> {
             }
             Ok(())
         }
-        MissionRequest::Stop => Ok(()),
-        MissionRequest::Drive {
-            frequency_hz,
-            amplitude_deg,
-            bias_deg,
-        } => Gait::Swim {
-            frequency_hz,
-            amplitude_deg,
-            bias_deg,
-        }
-        .validate(NO_SERVO_HOLD)
-        .map_err(|e| MissionError::bad(e.field, e.to_string())),
+        MissionRequest::Stop | MissionRequest::Drive { .. } => Ok(()),
     }
 }
 

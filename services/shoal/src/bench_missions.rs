@@ -86,17 +86,6 @@ pub struct CampaignReport {
     pub twin_pairs: usize,
 }
 
-/// The mission's kind, as its JSON names it.
-fn kind_of(request: &MissionRequest) -> &'static str {
-    match request {
-        MissionRequest::Swim { .. } => "swim",
-        MissionRequest::Turn { .. } => "turn",
-        MissionRequest::Goto { .. } => "goto",
-        MissionRequest::Stop => "stop",
-        MissionRequest::Drive { .. } => "drive",
-    }
-}
-
 /// What fish `fish` was doing at wall time `t_s`: its latest mission created
 /// by then, running or queued ("during a turn") or ended ("coasting after a
 /// turn (succeeded)"), or none yet; a mission the campaign took from a
@@ -115,9 +104,9 @@ fn contact_cause(
         return "before any mission".into();
     };
     let kind = if advised.contains(&m.id) {
-        format!("{} (the fence's advice)", kind_of(&m.request))
+        format!("{} (the fence's advice)", m.request.kind())
     } else {
-        kind_of(&m.request).to_string()
+        m.request.kind().to_string()
     };
     match m.ended_s {
         Some(end) if end < t_s => format!("coasting after a {kind} ({:?})", m.state).to_lowercase(),
@@ -443,7 +432,7 @@ pub async fn missions(campaign: Campaign, shutdown: CancellationToken) -> anyhow
                     }
                 }
                 MissionState::Failed => {
-                    let kind = kind_of(&m.request);
+                    let kind = m.request.kind();
                     let class = reason_class(m.reason.as_deref().unwrap_or("?"));
                     if report.failures.len() < 12 {
                         report
