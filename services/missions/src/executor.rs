@@ -17,13 +17,16 @@
 //!
 //! # Submissions and the fence
 //! A submission is checked ([`Executor::admit`]) and given a [`Ticket`]; when
-//! the fence must judge it, the service flies it on the fish's twins (a Zenoh
-//! query, up to `predict_timeout`) while the control ticks go on, and hands
-//! back the flights ([`Executor::fenced`]). Submissions take effect in the order
-//! they were admitted for any fish they share (a stop asked after a swim is
-//! never overtaken by that swim's slower prediction); those for other fish do
-//! not wait. The checks are made again when a submission takes effect: an
-//! e-stop that latched meanwhile refuses it.
+//! the fence must judge it, the executor asks for its flights
+//! ([`Effect::Fly`]: the service flies it on the fish's twins, a Zenoh query of
+//! up to `predict_timeout`, while the control ticks go on) and takes them back
+//! in [`Executor::fenced`]. Submissions take effect in the order they were
+//! admitted for any fish they share (a stop asked after a swim is never
+//! overtaken by that swim's slower prediction), and one is flown only once no
+//! earlier submission of its fish is pending, so its flight starts from the
+//! fish as it is then; those for other fish do not wait. The checks are made
+//! again when a submission takes effect, and an e-stop refuses every pending
+//! submission but a stop at once.
 
 use std::collections::{BTreeMap, VecDeque};
 
@@ -58,23 +61,24 @@ pub enum Effect {
         gait: Gait,
         first: bool,
     },
+    /// Fly the submission of this ticket on each fish's live twin (or from
+    /// rest at its pose, if given, when no twin answers), and hand the
+    /// flights to [`Executor::fenced`].
+    Fly {
+        ticket: Ticket,
+        mission: MissionRequest,
+        fish: FishPoses,
+    },
     /// Answer the submission of this ticket.
     Reply(Ticket, Result<Vec<Mission>, MissionError>),
 }
 
+/// The fish of a submission, each with its last fresh pose (None: none).
+pub type FishPoses = Vec<(FishId, Option<Pose>)>;
+
 /// A submission admitted and not yet answered.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash)]
 pub struct Ticket(pub u64);
-
-/// What [`Executor::admit`] says about a submission it accepted.
-#[derive(Debug)]
-pub struct Admitted {
-    pub ticket: Ticket,
-    /// The fish to fly it on and, for each, its last fresh pose (to fly it
-    /// from rest if no twin answers). None: the fence does not judge this
-    /// submission; it has been carried out already (see the effects).
-    pub fence: Option<Vec<(FishId, Option<Pose>)>>,
-}
 
 /// One fish's flight of a submission, as the fence judged it.
 #[derive(Debug, Clone, PartialEq)]
@@ -132,7 +136,16 @@ struct Judged {
 struct Pending {
     ticket: Ticket,
     submit: MissionSubmit,
-    flights: Option<Flights>,
+    judging: Judging,
+}
+
+enum Judging {
+    /// To be flown once no earlier submission of its fish is pending.
+    Waiting,
+    /// Asked for ([`Effect::Fly`]).
+    Flying,
+    /// Flown (or not judged by the fence at all): ready to take effect.
+    Flown(Flights),
 }
 
 /// The geofence's tolerance beyond the mission's envelope: the twin's error
@@ -314,6 +327,21 @@ impl Executor {
         for id in self.active.keys().cloned().collect::<Vec<_>>() {
             self.finish(&id, MissionState::Aborted, Some(why.clone()), now_s);
         }
+        // Nothing asked before the e-stop starts after it, even if a reset
+        // comes before its prediction does.
+        let (stops, refused): (VecDeque<Pending>, VecDeque<Pending>) =
+            std::mem::take(&mut self.pending)
+                .into_iter()
+                .partition(|p| matches!(p.submit.mission, MissionRequest::Stop));
+        self.pending = stops;
+        for p in refused {
+            let e = MissionError::conflict(
+                "mission",
+                format!("{why} while this mission was being judged: it was not started"),
+            );
+            self.effects.push(Effect::Reply(p.ticket, Err(e)));
+        }
+        self.apply_ready(now_s);
     }
 
     /// Reset the e-stop latch; returns it as it was.
@@ -347,37 +375,35 @@ impl Executor {
         Ok(self.missions[id].clone())
     }
 
-    /// Check a submission and queue it. If the fence must judge it, fly it on
-    /// the fish of [`Admitted::fence`] and hand the flights to
-    /// [`Executor::fenced`]; if not, it has been carried out (or waits for an
-    /// earlier submission of one of its fish) and the effects answer it.
-    pub fn admit(&mut self, submit: MissionSubmit, now_s: f64) -> Result<Admitted, MissionError> {
+    /// Check a submission and queue it: its answer comes as an
+    /// [`Effect::Reply`] with the ticket returned here, once it has taken
+    /// effect (after its flights, [`Effect::Fly`], if the fence judges it) or
+    /// been refused.
+    pub fn admit(&mut self, submit: MissionSubmit, now_s: f64) -> Result<Ticket, MissionError> {
         self.check(&submit)?;
         let ticket = Ticket(self.next_ticket);
         self.next_ticket += 1;
         let fenced = self.config.fence && !matches!(submit.mission, MissionRequest::Stop);
-        let fence = fenced.then(|| {
-            submit
-                .fish
-                .iter()
-                .map(|&f| (f, self.pose(f, now_s)))
-                .collect()
-        });
-        let flights = (!fenced).then(|| Ok(submit.fish.iter().map(|_| None).collect()));
+        let judging = if fenced {
+            Judging::Waiting
+        } else {
+            Judging::Flown(Ok(submit.fish.iter().map(|_| None).collect()))
+        };
         self.pending.push_back(Pending {
             ticket,
             submit,
-            flights,
+            judging,
         });
         self.apply_ready(now_s);
-        Ok(Admitted { ticket, fence })
+        Ok(ticket)
     }
 
-    /// The flights of an admitted submission: it takes effect now, or once
-    /// the earlier submissions of its fish have.
+    /// The flights asked for by [`Effect::Fly`]: the submission takes effect
+    /// now, or once the earlier submissions of its fish have. Flights for a
+    /// submission no longer pending (refused by an e-stop) are dropped.
     pub fn fenced(&mut self, ticket: Ticket, flights: Flights, now_s: f64) {
         if let Some(p) = self.pending.iter_mut().find(|p| p.ticket == ticket) {
-            p.flights = Some(flights);
+            p.judging = Judging::Flown(flights);
         }
         self.apply_ready(now_s);
     }
@@ -503,8 +529,9 @@ impl Executor {
         }
     }
 
-    /// Carry out, in admission order, every pending submission that has its
-    /// flights and no earlier pending submission sharing a fish.
+    /// In admission order, for every pending submission with no earlier
+    /// pending submission sharing a fish: ask for its flights if it has none
+    /// yet (from the fish as they are now), or carry it out if it has them.
     fn apply_ready(&mut self, now_s: f64) {
         let mut i = 0;
         while i < self.pending.len() {
@@ -515,23 +542,43 @@ impl Executor {
                     .iter()
                     .any(|f| self.pending[i].submit.fish.contains(f))
             });
-            if blocked || self.pending[i].flights.is_none() {
+            if blocked {
                 i += 1;
                 continue;
             }
-            let Some(Pending {
-                ticket,
-                submit,
-                flights,
-            }) = self.pending.remove(i)
-            else {
-                break;
-            };
-            let flights = flights.unwrap_or_else(|| Ok(Vec::new()));
-            let answer = self.take_effect(submit, flights, now_s);
-            self.effects.push(Effect::Reply(ticket, answer));
-            // An earlier entry can only have been blocked by ones before it:
-            // go on from the same place.
+            match self.pending[i].judging {
+                Judging::Flying => i += 1,
+                Judging::Waiting => {
+                    let p = &self.pending[i];
+                    let fish = p
+                        .submit
+                        .fish
+                        .iter()
+                        .map(|&f| (f, self.pose(f, now_s)))
+                        .collect();
+                    self.effects.push(Effect::Fly {
+                        ticket: p.ticket,
+                        mission: p.submit.mission,
+                        fish,
+                    });
+                    self.pending[i].judging = Judging::Flying;
+                    i += 1;
+                }
+                Judging::Flown(_) => {
+                    let Some(Pending {
+                        ticket,
+                        submit,
+                        judging: Judging::Flown(flights),
+                    }) = self.pending.remove(i)
+                    else {
+                        break;
+                    };
+                    let answer = self.take_effect(submit, flights, now_s);
+                    self.effects.push(Effect::Reply(ticket, answer));
+                    // Those after it that waited for it are looked at next,
+                    // from the same place.
+                }
+            }
         }
     }
 

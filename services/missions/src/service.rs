@@ -29,7 +29,7 @@ use zenoh::query::{Query, Queryable};
 use zenoh::sample::Sample;
 use zenoh::Session;
 
-use crate::executor::{Admitted, Effect, Executor, Flights, Ticket};
+use crate::executor::{Effect, Executor, Flights, Ticket};
 use crate::journal::{Journal, JournalError};
 use crate::prediction;
 use crate::validate::{MissionError, Tank};
@@ -253,7 +253,7 @@ pub async fn run(
         tokio::select! {
             _ = shutdown.cancelled() => break,
             _ = tick.tick() => ex.tick(shell.clock.now_s()),
-            Some(ev) = rx.recv() => shell.handle(&mut ex, ev),
+            Some(ev) = rx.recv() => shell.handle(&mut ex, ev).await,
         }
         shell.carry_out(&mut ex).await;
     }
@@ -265,26 +265,23 @@ pub async fn run(
 
 impl Shell {
     /// Hand an event to the executor (or answer it from the executor's state).
-    fn handle(&mut self, ex: &mut Executor, ev: Event) {
+    async fn handle(&mut self, ex: &mut Executor, ev: Event) {
         let now = self.clock.now_s();
         match ev {
-            Event::Submit(submit, reply) => {
-                let mission = submit.mission;
-                match ex.admit(submit, now) {
-                    Err(e) => {
-                        let _ = reply.send(Err(e));
-                    }
-                    Ok(Admitted { ticket, fence }) => {
-                        self.replies.insert(ticket, reply);
-                        if let Some(fish) = fence {
-                            self.fly(ticket, mission, fish);
-                        }
-                    }
+            Event::Submit(submit, reply) => match ex.admit(submit, now) {
+                Err(e) => {
+                    let _ = reply.send(Err(e));
                 }
-            }
+                Ok(ticket) => {
+                    self.replies.insert(ticket, reply);
+                }
+            },
             Event::Fenced(ticket, flights) => ex.fenced(ticket, flights, now),
             Event::Abort(id, reply) => {
-                let _ = reply.send(ex.abort(&id, now));
+                // Answered once the aborted state is out and the stop sent.
+                let answer = ex.abort(&id, now);
+                self.carry_out(ex).await;
+                let _ = reply.send(answer);
             }
             Event::List(fish, state, reply) => {
                 let _ = reply.send(ex.list(fish, state));
@@ -294,7 +291,10 @@ impl Shell {
             Event::Link(l) => ex.link(l),
             Event::Estop(e) => ex.estop(e, now),
             Event::ResetEstop(reply) => {
-                let _ = reply.send(ex.reset_estop());
+                // Answered once the reset latch is kept and published.
+                let was = ex.reset_estop();
+                self.carry_out(ex).await;
+                let _ = reply.send(was);
             }
             Event::Latch(reply) => {
                 let _ = reply.send(ex.latch().clone());
@@ -341,6 +341,11 @@ impl Shell {
                     gait,
                     first,
                 } => self.send(mission, fish, gait, first),
+                Effect::Fly {
+                    ticket,
+                    mission,
+                    fish,
+                } => self.fly(ticket, mission, fish),
                 Effect::Reply(ticket, answer) => {
                     if let Some(reply) = self.replies.remove(&ticket) {
                         let _ = reply.send(answer);

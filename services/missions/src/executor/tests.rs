@@ -122,6 +122,17 @@ fn published(effects: &[Effect]) -> Vec<Mission> {
         .collect()
 }
 
+/// The flights asked for: (ticket, fish and their poses).
+fn flights_asked(effects: &[Effect]) -> Vec<(Ticket, FishPoses)> {
+    effects
+        .iter()
+        .filter_map(|e| match e {
+            Effect::Fly { ticket, fish, .. } => Some((*ticket, fish.clone())),
+            _ => None,
+        })
+        .collect()
+}
+
 fn replies(effects: &[Effect]) -> Vec<(Ticket, Result<Vec<Mission>, MissionError>)> {
     effects
         .iter()
@@ -137,10 +148,10 @@ fn start(ex: &mut Executor, fish_ids: &[u8], mission: MissionRequest, now_s: f64
     let admitted = ex
         .admit(submit(fish_ids, mission), now_s)
         .expect("admitted");
-    assert!(admitted.fence.is_none());
     let fx = ex.take_effects();
+    assert!(flights_asked(&fx).is_empty(), "not judged: {fx:?}");
     let [(ticket, answer)] = replies(&fx).try_into().expect("one reply");
-    assert_eq!(ticket, admitted.ticket);
+    assert_eq!(ticket, admitted);
     answer.expect("the missions")
 }
 
@@ -179,6 +190,7 @@ fn a_mission_is_journalled_before_its_fish_is_told_and_runs_once_acked() {
             Effect::SaveJournal(_) => "journal",
             Effect::Command { .. } => "command",
             Effect::Reply(..) => "reply",
+            Effect::Fly { .. } => "fly",
             Effect::PublishLatch(_) => "latch",
         })
         .collect();
@@ -201,7 +213,7 @@ fn a_mission_is_journalled_before_its_fish_is_told_and_runs_once_acked() {
             true
         )]
     );
-    assert_eq!(replies(&fx)[0].0, admitted.ticket);
+    assert_eq!(replies(&fx)[0].0, admitted);
 
     ex.cmd_done("mabc-1", true, Ok(outcome(1, CmdState::Acked)), 100.2);
     let running = published(&ex.take_effects());
@@ -513,28 +525,28 @@ fn the_fence_is_asked_with_each_fishs_fresh_pose() {
     let mut ex = executor_with(fenced_config());
     seen(&mut ex, 1, 0.5, 0.5, 100.0);
     seen(&mut ex, 2, 1.5, 0.5, 99.0); // stale by 100.0
-    let admitted = ex.admit(submit(&[1, 2], swim(5.0)), 100.0).unwrap();
-    let asks = admitted.fence.expect("judged by the fence");
-    assert_eq!(asks.len(), 2);
-    assert_eq!(asks[0].0, fish(1));
-    assert_eq!(asks[0].1.map(|p| (p.x_m, p.y_m)), Some((0.5, 0.5)));
-    assert_eq!(asks[1], (fish(2), None));
-    assert!(
-        ex.take_effects().is_empty(),
-        "nothing happens before the verdict"
+    let ticket = ex.admit(submit(&[1, 2], swim(5.0)), 100.0).unwrap();
+    let fx = ex.take_effects();
+    let [(asked, fish_asked)] = flights_asked(&fx).try_into().expect("flown once");
+    assert_eq!(asked, ticket);
+    assert_eq!(fish_asked.len(), 2);
+    assert_eq!(fish_asked[0].0, fish(1));
+    assert_eq!(fish_asked[0].1.map(|p| (p.x_m, p.y_m)), Some((0.5, 0.5)));
+    assert_eq!(fish_asked[1], (fish(2), None));
+    assert_eq!(
+        fx.len(),
+        1,
+        "nothing else happens before the verdict: {fx:?}"
     );
-    // A stop is never judged: it takes effect at once.
-    assert!(ex
-        .admit(submit(&[2], MissionRequest::Stop), 100.0)
-        .unwrap()
-        .fence
-        .is_none());
+    // A stop is never judged (here it waits for the swim before it).
+    ex.admit(submit(&[1], MissionRequest::Stop), 100.0).unwrap();
+    assert!(flights_asked(&ex.take_effects()).is_empty());
 }
 
 #[test]
 fn a_swim_the_fence_cut_short_runs_the_shorter_time_and_says_so() {
     let mut ex = executor_with(fenced_config());
-    let t = ex.admit(submit(&[1], swim(10.0)), 100.0).unwrap().ticket;
+    let t = ex.admit(submit(&[1], swim(10.0)), 100.0).unwrap();
     let cut = FenceVerdict::CutShort {
         duration_s: 3.0,
         reason: "its coast would reach the wall".into(),
@@ -565,7 +577,7 @@ fn a_refusal_by_the_fence_is_a_409_with_its_advice_and_nothing_moves() {
         direction: TurnDirection::Right,
         angle_deg: 90.0,
     };
-    let t = ex.admit(submit(&[1], turn), 100.0).unwrap().ticket;
+    let t = ex.admit(submit(&[1], turn), 100.0).unwrap();
     let instead = MissionRequest::Turn {
         direction: TurnDirection::Left,
         angle_deg: 90.0,
@@ -594,15 +606,16 @@ fn a_refusal_by_the_fence_is_a_409_with_its_advice_and_nothing_moves() {
 #[test]
 fn submissions_for_a_fish_take_effect_in_the_order_they_came() {
     let mut ex = executor_with(fenced_config());
-    let swim1 = ex.admit(submit(&[1], swim(10.0)), 100.0).unwrap().ticket;
+    let swim1 = ex.admit(submit(&[1], swim(10.0)), 100.0).unwrap();
     // A stop for the same fish is not judged, but waits for the swim before it.
     let stop1 = ex
         .admit(submit(&[1], MissionRequest::Stop), 100.01)
-        .unwrap()
-        .ticket;
-    assert!(replies(&ex.take_effects()).is_empty());
+        .unwrap();
+    let fx = ex.take_effects();
+    assert!(replies(&fx).is_empty());
+    assert_eq!(flights_asked(&fx).len(), 1, "only the swim is flown");
     // Another fish does not wait.
-    let swim2 = ex.admit(submit(&[2], swim(10.0)), 100.02).unwrap().ticket;
+    let swim2 = ex.admit(submit(&[2], swim(10.0)), 100.02).unwrap();
     ex.fenced(swim2, Ok(vec![flight(FenceVerdict::Fits)]), 100.03);
     let fx = ex.take_effects();
     assert_eq!(
@@ -625,9 +638,37 @@ fn submissions_for_a_fish_take_effect_in_the_order_they_came() {
 }
 
 #[test]
-fn an_estop_while_the_fence_flies_refuses_the_submission() {
+fn a_submission_waiting_for_another_of_its_fish_is_flown_only_after_it() {
     let mut ex = executor_with(fenced_config());
-    let t = ex.admit(submit(&[1], swim(10.0)), 100.0).unwrap().ticket;
+    seen(&mut ex, 1, 0.5, 0.5, 100.0);
+    let swim1 = ex.admit(submit(&[1], swim(10.0)), 100.0).unwrap();
+    let turn = MissionRequest::Turn {
+        direction: TurnDirection::Left,
+        angle_deg: 45.0,
+    };
+    let turn1 = ex.admit(submit(&[1], turn), 100.05).unwrap();
+    let fx = ex.take_effects();
+    let asked: Vec<Ticket> = flights_asked(&fx).iter().map(|a| a.0).collect();
+    assert_eq!(asked, [swim1], "the turn waits, unflown");
+    // The swim takes effect 0.7 s later; the fish has moved: the turn is
+    // flown now, from where the fish is now.
+    seen(&mut ex, 1, 0.8, 0.5, 100.7);
+    ex.fenced(swim1, Ok(vec![flight(FenceVerdict::Fits)]), 100.75);
+    let fx = ex.take_effects();
+    assert_eq!(
+        replies(&fx).iter().map(|r| r.0).collect::<Vec<_>>(),
+        [swim1]
+    );
+    let [(t, fish_asked)] = flights_asked(&fx).try_into().expect("the turn flown");
+    assert_eq!(t, turn1);
+    assert_eq!(fish_asked[0].1.map(|p| p.x_m), Some(0.8));
+}
+
+#[test]
+fn an_estop_while_the_fence_flies_refuses_the_submission_even_after_a_reset() {
+    let mut ex = executor_with(fenced_config());
+    let t = ex.admit(submit(&[1], swim(10.0)), 100.0).unwrap();
+    ex.take_effects();
     ex.estop(
         Estop {
             source: "test".into(),
@@ -635,11 +676,26 @@ fn an_estop_while_the_fence_flies_refuses_the_submission() {
         },
         100.1,
     );
-    ex.take_effects();
+    // Refused at once, not when its prediction comes.
+    let fx = ex.take_effects();
+    let [(ticket, answer)] = replies(&fx).try_into().expect("answered");
+    assert_eq!(ticket, t);
+    let e = answer.unwrap_err();
+    assert_eq!(e.status, 409);
+    assert!(
+        e.error
+            .contains("e-stop (test) while this mission was being judged"),
+        "{e:?}"
+    );
+    // The operator resets before the prediction comes: it still does not start.
+    ex.reset_estop();
     ex.fenced(t, Ok(vec![flight(FenceVerdict::Fits)]), 100.5);
     let fx = ex.take_effects();
-    assert_eq!(replies(&fx)[0].1.clone().unwrap_err().status, 409);
-    assert!(commands(&fx).is_empty());
+    assert!(
+        commands(&fx).is_empty() && replies(&fx).is_empty(),
+        "{fx:?}"
+    );
+    assert!(ex.list(None, None).is_empty());
 }
 
 #[test]
@@ -702,7 +758,7 @@ fn shutting_down_aborts_what_runs_and_answers_what_waits() {
     let running = run(&mut ex, &[2], MissionRequest::Stop, 100.0)[0]
         .id
         .clone();
-    let t = ex.admit(submit(&[1], swim(5.0)), 100.0).unwrap().ticket;
+    let t = ex.admit(submit(&[1], swim(5.0)), 100.0).unwrap();
     ex.shut_down(100.5);
     let fx = ex.take_effects();
     let m = state_of(&ex, &running);
