@@ -8,7 +8,6 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::gait::Gait;
 use crate::messages::MissionRequest;
 pub use crate::Tank;
 
