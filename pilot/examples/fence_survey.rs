@@ -1,10 +1,40 @@
 //! What the fence makes of common missions from a grid of poses in the 2 m x
-//! 1 m tank, from rest: `cargo run --release -p shoal-pilot --example fence_survey`.
+//! 1 m tank, from rest and from motion (after 2 s of a 2 Hz / 40 deg swim,
+//! and 1.5 s into the glide after it): how many fit, are cut short, or are
+//! refused with a mission to do instead (the advice) or without one, and
+//! whether the advice, flown, fits as advised; with the time the verdicts
+//! took. `cargo run --release -p shoal-pilot --example fence_survey`.
 use shoal_pilot::predict::{FlightSetup, FlightStart};
 use shoal_pilot::{judge, Pose};
 use shoal_proto::messages::{FenceVerdict, MissionRequest};
 use shoal_proto::Tank;
-use shoal_twin::{FishParams, TurnDirection};
+use shoal_twin::{FishParams, Gait, TurnDirection};
+
+/// A fish at `pose` that ran `program` first (its state carried over).
+fn start(pose: Pose, program: &[(Gait, f64)]) -> FlightStart {
+    let mut from = FlightStart::at_rest(&FishParams::default(), pose).unwrap();
+    let mut mean = shoal_pilot::MeanHeading::default();
+    let mut t = 0.0;
+    for &(gait, seconds) in program {
+        from.gait.set(gait);
+        for _ in 0..(seconds / 0.02).round() as usize {
+            let s = from.twin.step(from.gait.next_servo_deg(), 0.02);
+            t += 0.02;
+            mean.push(t, s.heading_deg);
+        }
+    }
+    from.mean_heading_deg = mean.mean_deg();
+    from
+}
+
+#[derive(Default)]
+struct Count {
+    fits: u32,
+    cut: u32,
+    advised: u32,
+    advice_fits: u32,
+    dead_end: u32,
+}
 
 fn main() {
     let tank = Tank::default();
@@ -37,35 +67,95 @@ fn main() {
                 "goto mid".to_string(),
                 MissionRequest::Goto { x_m: 1.0, y_m: 0.5 },
             ),
+            (
+                "goto (0.4, 0.7)".to_string(),
+                MissionRequest::Goto { x_m: 0.4, y_m: 0.7 },
+            ),
+            (
+                "goto (1.7, 0.2)".to_string(),
+                MissionRequest::Goto { x_m: 1.7, y_m: 0.2 },
+            ),
         ])
         .collect();
-    let mut counts = std::collections::BTreeMap::<String, [u32; 3]>::new();
-    for x in [0.3, 0.6, 1.0, 1.4, 1.7] {
-        for y in [0.15, 0.3, 0.5, 0.7, 0.85] {
-            for h in [0.0, 90.0, 180.0, -90.0] {
-                let start = FlightStart::at_rest(
-                    &FishParams::default(),
-                    Pose {
+    let swim = Gait::Swim {
+        frequency_hz: 2.0,
+        amplitude_deg: 40.0,
+        bias_deg: 0.0,
+    };
+    let programs: [(&str, Vec<(Gait, f64)>); 3] = [
+        ("at rest", vec![]),
+        ("swimming", vec![(swim, 2.0)]),
+        ("gliding", vec![(swim, 2.0), (Gait::Stop, 1.5)]),
+    ];
+    let mut counts = std::collections::BTreeMap::<String, Count>::new();
+    let (mut verdicts, mut seconds, mut starts) = (0u32, 0.0, 0u32);
+    for (state, program) in &programs {
+        for x in [0.3, 0.6, 1.0, 1.4, 1.7] {
+            for y in [0.15, 0.3, 0.5, 0.7, 0.85] {
+                for h in [0.0, 90.0, 180.0, -90.0] {
+                    let pose = Pose {
                         x_m: x,
                         y_m: y,
                         heading_deg: h,
-                    },
-                )
-                .unwrap();
-                for (name, m) in &missions {
-                    let (v, _) = judge(&start, *m, &tank, &setup);
-                    let c = counts.entry(name.clone()).or_default();
-                    match v {
-                        FenceVerdict::Fits => c[0] += 1,
-                        FenceVerdict::CutShort { .. } => c[1] += 1,
-                        FenceVerdict::Refused { .. } => c[2] += 1,
+                    };
+                    let from = start(pose, program);
+                    // A swim that took the fish out of the tank is no start.
+                    let s = from.twin.state();
+                    if !(0.05..tank.length_m - 0.05).contains(&s.x_m)
+                        || !(0.05..tank.width_m - 0.05).contains(&s.y_m)
+                    {
+                        continue;
+                    }
+                    starts += 1;
+                    for (name, m) in &missions {
+                        let t0 = std::time::Instant::now();
+                        let (v, _) = judge(&from, *m, &tank, &setup);
+                        seconds += t0.elapsed().as_secs_f64();
+                        verdicts += 1;
+                        let c = counts.entry(format!("{state:9} {name}")).or_default();
+                        match v {
+                            FenceVerdict::Fits => c.fits += 1,
+                            FenceVerdict::CutShort { .. } => c.cut += 1,
+                            FenceVerdict::Refused {
+                                instead: Some(instead),
+                                ..
+                            } => {
+                                c.advised += 1;
+                                let (again, _) = judge(&from, instead, &tank, &setup);
+                                if !matches!(again, FenceVerdict::Refused { .. }) {
+                                    c.advice_fits += 1;
+                                }
+                            }
+                            FenceVerdict::Refused { instead: None, .. } => c.dead_end += 1,
+                        }
                     }
                 }
             }
         }
     }
-    println!("mission           fits  cut  refused  (of 100 poses at rest)");
-    for (name, [f, c, r]) in counts {
-        println!("{name:16} {f:5} {c:4} {r:8}");
+    println!("{starts} starts in the tank; per mission and start state:");
+    println!(
+        "state     mission           fits  cut  refused: advised (advice fits)  without advice"
+    );
+    let mut total = Count::default();
+    for (name, c) in &counts {
+        println!(
+            "{name:27} {:5} {:4} {:9} ({:3}) {:17}",
+            c.fits, c.cut, c.advised, c.advice_fits, c.dead_end
+        );
+        total.fits += c.fits;
+        total.cut += c.cut;
+        total.advised += c.advised;
+        total.advice_fits += c.advice_fits;
+        total.dead_end += c.dead_end;
     }
+    println!(
+        "all: {} fit, {} cut short, {} refused with advice ({} of it fits as advised), {} refused without; {verdicts} verdicts in {seconds:.1} s ({:.1} ms each)",
+        total.fits,
+        total.cut,
+        total.advised,
+        total.advice_fits,
+        total.dead_end,
+        1e3 * seconds / f64::from(verdicts)
+    );
 }

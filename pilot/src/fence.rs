@@ -18,12 +18,19 @@
 //!   it is the way back. Only turns and gotos count (a swim at a wall slides
 //!   along it and may end further off, but it was a swim into the wall). A
 //!   goto to the middle is such a mission.
+//! - **Turns and gotos must finish.** One the twin predicts its controller
+//!   gives up on (a turn along a wall, whose contact swings the heading) or
+//!   is still at when the flight's time runs out (a goto circling a point
+//!   inside its turning circle) is refused, not accepted to fail later.
 //! - **Swims that do not fit are cut short**: the swim runs as long as its
 //!   coast still ends inside the margin, then stops, and the mission succeeds
 //!   with the reason. An open-ended swim is flown up to the horizon, so it is
 //!   always cut where its coast would reach the margin.
-//! - **Turns and gotos that do not fit are refused**, with advice: the other
-//!   turn direction if that fits, a goto to the middle of the tank otherwise.
+//! - **Turns and gotos that do not fit are refused**, with advice, the first
+//!   of these that fits: the other turn direction; a goto to the middle of
+//!   the tank; a turn that faces the middle; for a fish whose tail is
+//!   beating, a stop. With none, the refusal says why: where a coasting fish
+//!   will come to rest, to ask again from there.
 //!
 //! # Known limitations
 //! - Braking (a held bend or counter-beats to shorten the coast) is not used:
@@ -33,6 +40,7 @@ use shoal_proto::messages::{FenceVerdict, FlightEvent, MissionRequest};
 use shoal_proto::Tank;
 use shoal_twin::TurnDirection;
 
+use crate::control::Step;
 use crate::predict::{fly, fly_gaits, Flight, FlightSetup, FlightStart};
 
 /// The model is not the fish: the head may come this much closer than the
@@ -43,8 +51,11 @@ pub const TOLERANCE_M: f64 = 0.005;
 /// A mission from closer than `RECOVERY_BELOW_M` to a wall that takes the
 /// head this much further from every wall than it started, and leaves it no
 /// closer than it started, is a way back, and is allowed to brush a wall.
+/// `RECOVERY_BELOW_M` is the room a turn needs ahead (a turn cycle travels
+/// ~0.3 m): with 0.15 m, a fish at rest 0.2-0.35 m from the wall it faces
+/// had no mission at all (26 of 100 poses of `fence_survey` at rest).
 pub const RECOVERY_GAIN_M: f64 = 0.05;
-pub const RECOVERY_BELOW_M: f64 = 0.15;
+pub const RECOVERY_BELOW_M: f64 = 0.35;
 
 /// Cut-short swims are searched to this resolution.
 const CUT_RESOLUTION_S: f64 = 0.1;
@@ -127,6 +138,19 @@ pub fn judge(
         return (FenceVerdict::Fits, flight);
     }
     let Some(hit) = breach(&flight, &request, tank.margin_m) else {
+        // Inside the walls, but a turn or goto must also be predicted to
+        // finish: accepted, one that does not would fail on its timeout.
+        if let Some(reason) = unfinished(&flight, &request, setup) {
+            let (advice, instead) = advise(start, request, tank, setup);
+            return (
+                FenceVerdict::Refused {
+                    reason,
+                    advice,
+                    instead,
+                },
+                flight,
+            );
+        }
         return (FenceVerdict::Fits, flight);
     };
     let near = |e: &FlightEvent| {
@@ -186,7 +210,7 @@ pub fn judge(
                     )
                 }
                 _ => {
-                    let (advice, instead) = advice(start, request, tank, setup).unzip();
+                    let (advice, instead) = advise(start, request, tank, setup);
                     (
                         FenceVerdict::Refused {
                             reason: format!("a swim this way does not fit: {}", near(&hit)),
@@ -199,7 +223,7 @@ pub fn judge(
             }
         }
         MissionRequest::Turn { .. } | MissionRequest::Goto { .. } => {
-            let (advice, instead) = advice(start, request, tank, setup).unzip();
+            let (advice, instead) = advise(start, request, tank, setup);
             (
                 FenceVerdict::Refused {
                     reason: near(&hit),
@@ -214,7 +238,7 @@ pub fn judge(
         // coast): refused, the running drive's lease runs out and the fish
         // stops, unless the operator steers away.
         MissionRequest::Drive { .. } => {
-            let (advice, instead) = advice(start, request, tank, setup).unzip();
+            let (advice, instead) = advise(start, request, tank, setup);
             (
                 FenceVerdict::Refused {
                     reason: format!(
@@ -230,9 +254,78 @@ pub fn judge(
     }
 }
 
+/// Why a turn or goto flown ahead does not finish, if it does not: its
+/// controller gives up, or is still at it when the flight's time runs out
+/// (a goto circling a point it cannot line up on).
+fn unfinished(flight: &Flight, request: &MissionRequest, setup: &FlightSetup) -> Option<String> {
+    if !matches!(
+        request,
+        MissionRequest::Turn { .. } | MissionRequest::Goto { .. }
+    ) {
+        return None;
+    }
+    match (&flight.end, request) {
+        (Step::Fail(why), _) => Some(format!("the twin predicts it would not finish: {why}")),
+        (Step::Done(_), _) => None,
+        (Step::Run(_), MissionRequest::Goto { x_m, y_m }) => {
+            let closest = flight
+                .path
+                .iter()
+                .map(|p| (p.x_m - x_m).hypot(p.y_m - y_m))
+                .fold(f64::INFINITY, f64::min);
+            Some(format!(
+                "the twin predicts it would not reach ({x_m:.2}, {y_m:.2}) m within {:.0} s \
+                 (it comes within {closest:.2} m of it, circling)",
+                setup.max_s
+            ))
+        }
+        (Step::Run(_), _) => Some(format!(
+            "the twin predicts it would not finish within {:.0} s",
+            setup.max_s
+        )),
+    }
+}
+
+/// What to tell the operator of a refusal: a mission that fits instead
+/// ([`advice`]), or, when none is found, why not and what to wait for.
+fn advise(
+    start: &FlightStart,
+    request: MissionRequest,
+    tank: &Tank,
+    setup: &FlightSetup,
+) -> (Option<String>, Option<MissionRequest>) {
+    if let Some((words, instead)) = advice(start, request, tank, setup) {
+        return (Some(words), Some(instead));
+    }
+    let s = start.twin.state();
+    let speed = s.surge_m_s.hypot(s.sway_m_s);
+    let words = if speed > 2.0 * setup.rest_speed_m_s {
+        let coast = fly(start, MissionRequest::Stop, setup, |_, _| {});
+        let rest = coast.end_point();
+        format!(
+            "nothing fits while it coasts at {speed:.2} m/s: the twin predicts it comes to \
+             rest at ({:.2}, {:.2}) m in {:.0} s; ask again then",
+            rest.x_m, rest.y_m, rest.t_s
+        )
+    } else {
+        "no turn or goto was found that fits from here: a turn travels ~0.3 m while it \
+         turns, and the goto to the middle turns first"
+            .to_string()
+    };
+    (Some(words), None)
+}
+
 /// A mission that fits from here, in words and as a request, if one is
-/// found: the other turn direction for a turn, else a goto to the middle of
-/// the tank.
+/// found, tried in this order (each costs a flight, and they are tried only
+/// until one fits):
+/// 1. for a turn, the same turn the other way (or the rest of the circle);
+/// 2. a goto to the middle of the tank;
+/// 3. a turn that faces the middle: a goto turns on the spot only with room
+///    ahead, so a fish at rest facing away from a nearby middle (and a wall)
+///    is refused the goto, and lined up it fits;
+/// 4. for a fish whose tail is beating, a stop: nothing else fits while it
+///    swims on, and a stop always does (it coasts, then the operator asks
+///    again from where it slowed).
 fn advice(
     start: &FlightStart,
     request: MissionRequest,
@@ -241,7 +334,7 @@ fn advice(
 ) -> Option<(String, MissionRequest)> {
     let fits = |r: MissionRequest| {
         let f = fly(start, r, setup, |_, _| {});
-        breach(&f, &r, tank.margin_m).is_none()
+        breach(&f, &r, tank.margin_m).is_none() && unfinished(&f, &r, setup).is_none()
     };
     if let MissionRequest::Turn {
         direction,
@@ -252,10 +345,7 @@ fn advice(
             TurnDirection::Left => TurnDirection::Right,
             TurnDirection::Right => TurnDirection::Left,
         };
-        let word = match other {
-            TurnDirection::Left => "left",
-            TurnDirection::Right => "right",
-        };
+        let word = direction_word(other);
         let back = 360.0 - angle_deg;
         for a in [angle_deg, back] {
             let turn = MissionRequest::Turn {
@@ -277,7 +367,54 @@ fn advice(
             middle,
         ));
     }
+    if let Some((direction, angle_deg)) = turn_to_face(start, (x_m, y_m)) {
+        let turn = MissionRequest::Turn {
+            direction,
+            angle_deg,
+        };
+        if turn != request && fits(turn) {
+            return Some((
+                format!(
+                    "a {} turn of {angle_deg:.0} deg fits: it faces the middle of the tank, \
+                     for a goto there next",
+                    direction_word(direction)
+                ),
+                turn,
+            ));
+        }
+    }
+    if start.gait.gait() != shoal_twin::Gait::Stop && request != MissionRequest::Stop {
+        return Some((
+            "nothing else fits while it swims on: a stop fits (it coasts on; ask again once it \
+             has slowed)"
+                .to_string(),
+            MissionRequest::Stop,
+        ));
+    }
     None
+}
+
+/// The turn (direction, degrees: at least 20; None if the fish already faces
+/// it within that) that points the fish's mean heading at `point`.
+fn turn_to_face(start: &FlightStart, point: (f64, f64)) -> Option<(TurnDirection, f64)> {
+    let s = start.twin.state();
+    let heading = start.mean_heading_deg.unwrap_or(s.heading_unwrapped_deg);
+    let bearing = (point.1 - s.y_m).atan2(point.0 - s.x_m).to_degrees();
+    let error = crate::control::wrap_deg(bearing - heading);
+    let angle_deg = (error.abs() / 5.0).round() * 5.0;
+    let direction = if error > 0.0 {
+        TurnDirection::Left
+    } else {
+        TurnDirection::Right
+    };
+    (angle_deg >= 20.0).then_some((direction, angle_deg))
+}
+
+fn direction_word(direction: TurnDirection) -> &'static str {
+    match direction {
+        TurnDirection::Left => "left",
+        TurnDirection::Right => "right",
+    }
 }
 
 #[cfg(test)]
@@ -466,6 +603,147 @@ mod tests {
                     ..
                 })
             ),
+            "{v:?}"
+        );
+    }
+
+    /// A fish at (x, y) heading `h` that swam at 2 Hz / 40 deg for 2 s, then
+    /// glided for `glide_s` (0: still swimming).
+    fn after_a_swim(x_m: f64, y_m: f64, h: f64, glide_s: f64) -> FlightStart {
+        let mut from = at(x_m, y_m, h);
+        let mut mean = crate::MeanHeading::default();
+        let swim = shoal_twin::Gait::Swim {
+            frequency_hz: 2.0,
+            amplitude_deg: 40.0,
+            bias_deg: 0.0,
+        };
+        let mut t = 0.0;
+        for (gait, seconds) in [(swim, 2.0), (shoal_twin::Gait::Stop, glide_s)] {
+            if seconds == 0.0 {
+                continue;
+            }
+            from.gait.set(gait);
+            for _ in 0..(seconds / 0.02_f64).round() as usize {
+                let s = from.twin.step(from.gait.next_servo_deg(), 0.02);
+                t += 0.02;
+                mean.push(t, s.heading_deg);
+            }
+        }
+        from.mean_heading_deg = mean.mean_deg();
+        from
+    }
+
+    #[test]
+    fn a_fish_at_rest_facing_a_wall_a_turn_away_is_never_at_a_dead_end() {
+        // 0.2-0.3 m from the wall ahead: a turn travels ~0.3 m while it turns,
+        // so every turn and goto meets the margin. These were dead ends when
+        // ways back were allowed only from closer than 0.15 m.
+        let tank = Tank::default();
+        let setup = FlightSetup::default();
+        let goto = MissionRequest::Goto { x_m: 1.0, y_m: 0.5 };
+        // The goto to the middle is the way back.
+        for (x, y, h) in [(1.7, 0.5, 0.0), (0.3, 0.3, 180.0)] {
+            let (v, f) = judge(&at(x, y, h), goto, &tank, &setup);
+            assert_eq!(v, FenceVerdict::Fits, "from ({x}, {y}) heading {h}");
+            // It ends at rest outside the margin (it may brush a wall on
+            // the way: a way back is allowed to), having passed near the
+            // middle.
+            let end = f.clearance.last().unwrap().1;
+            assert!(
+                end >= tank.margin_m,
+                "from ({x}, {y}): ends {end:.3} m off a wall"
+            );
+            let nearest = f
+                .path
+                .iter()
+                .map(|p| (p.x_m - 1.0).hypot(p.y_m - 0.5))
+                .fold(f64::INFINITY, f64::min);
+            assert!(
+                nearest < 0.2,
+                "from ({x}, {y}): passes {nearest:.2} m off the middle"
+            );
+        }
+        // 0.3 m above the near wall facing it, 0.45 m from the middle: the
+        // goto would circle the middle (the fish's turning circle is too
+        // wide), so it is refused, and the advice, a turn to face the
+        // middle, fits.
+        let start = at(1.4, 0.3, -90.0);
+        let (v, _) = judge(&start, goto, &tank, &setup);
+        let FenceVerdict::Refused {
+            instead: Some(instead),
+            ..
+        } = &v
+        else {
+            panic!("{v:?}");
+        };
+        assert!(matches!(instead, MissionRequest::Turn { .. }), "{v:?}");
+        assert_eq!(judge(&start, *instead, &tank, &setup).0, FenceVerdict::Fits);
+    }
+
+    #[test]
+    fn a_swimming_fish_with_nothing_else_that_fits_is_advised_to_stop() {
+        let tank = Tank::default();
+        let setup = FlightSetup::default();
+        // Swimming at 0.26 m/s, 0.45 m from the end wall and heading for it.
+        let start = after_a_swim(1.0, 0.5, 0.0, 0.0);
+        let turn = MissionRequest::Turn {
+            direction: TurnDirection::Left,
+            angle_deg: 90.0,
+        };
+        let (v, _) = judge(&start, turn, &tank, &setup);
+        let FenceVerdict::Refused {
+            advice, instead, ..
+        } = &v
+        else {
+            panic!("{v:?}");
+        };
+        assert_eq!(*instead, Some(MissionRequest::Stop), "{v:?}");
+        assert!(
+            advice.as_deref().is_some_and(|a| a.contains("stop")),
+            "{v:?}"
+        );
+        let (v, _) = judge(&start, MissionRequest::Stop, &tank, &setup);
+        assert_eq!(v, FenceVerdict::Fits);
+    }
+
+    #[test]
+    fn a_goto_the_twin_predicts_would_circle_is_refused_not_accepted_to_time_out() {
+        // 0.2 m from the point, across its path: inside its turning circle.
+        let tank = Tank::default();
+        let setup = FlightSetup::default();
+        let goto = MissionRequest::Goto { x_m: 1.0, y_m: 0.5 };
+        let (v, f) = judge(&at(1.0, 0.3, 0.0), goto, &tank, &setup);
+        assert!(f.end_s.is_none(), "the flight finished: {:?}", f.end);
+        let FenceVerdict::Refused { reason, advice, .. } = &v else {
+            panic!("{v:?}");
+        };
+        assert!(reason.contains("would not reach (1.00, 0.50)"), "{reason}");
+        assert!(advice.is_some(), "{v:?}");
+    }
+
+    #[test]
+    fn a_coasting_fish_with_nothing_that_fits_is_told_where_it_will_come_to_rest() {
+        let tank = Tank::default();
+        let setup = FlightSetup::default();
+        // Gliding at 0.17 m/s towards the end wall, 0.2 m off it.
+        let start = after_a_swim(1.0, 0.5, 0.0, 1.5);
+        let (v, _) = judge(
+            &start,
+            MissionRequest::Goto { x_m: 1.0, y_m: 0.5 },
+            &tank,
+            &setup,
+        );
+        let FenceVerdict::Refused {
+            advice, instead, ..
+        } = &v
+        else {
+            panic!("{v:?}");
+        };
+        assert_eq!(*instead, None, "{v:?}");
+        assert!(
+            advice
+                .as_deref()
+                .is_some_and(|a| a.contains("comes to rest at (")),
             "{v:?}"
         );
     }

@@ -64,6 +64,10 @@ pub struct CampaignReport {
     pub advice_given: u64,
     pub advice_accepted: u64,
     pub advice_succeeded: u64,
+    /// The advice by the kind of mission advised (a stop is advised to a
+    /// swimming fish that nothing else fits), and refusals without any.
+    pub advice_by_kind: BTreeMap<String, u64>,
+    pub refused_without_advice: u64,
     pub aborted: u64,
     pub still_running: u64,
     pub turn_error_deg_p50: f64,
@@ -364,6 +368,10 @@ pub async fn missions(campaign: Campaign, shutdown: CancellationToken) -> anyhow
                     match instead {
                         Some(advised) => {
                             report.advice_given += 1;
+                            *report
+                                .advice_by_kind
+                                .entry(advised.kind().to_string())
+                                .or_default() += 1;
                             match ask(&session, &keys, *id, advised).await? {
                                 Answer::Created(created) => {
                                     for m in created {
@@ -379,7 +387,10 @@ pub async fn missions(campaign: Campaign, shutdown: CancellationToken) -> anyhow
                                 _ => 0.5,
                             }
                         }
-                        None => 0.5,
+                        None => {
+                            report.refused_without_advice += 1;
+                            0.5
+                        }
                     }
                 }
                 Answer::Unanswered => {
@@ -566,8 +577,17 @@ pub async fn missions(campaign: Campaign, shutdown: CancellationToken) -> anyhow
         println!("    failed {f}");
     }
     println!(
-        "  advice: {} refusals said what would fit instead; taken, {} were accepted and {} succeeded",
-        report.advice_given, report.advice_accepted, report.advice_succeeded
+        "  advice: {} refusals said what would fit instead ({}), {} said none; taken, {} were accepted and {} succeeded",
+        report.advice_given,
+        report
+            .advice_by_kind
+            .iter()
+            .map(|(kind, n)| format!("{n} {kind}"))
+            .collect::<Vec<_>>()
+            .join(", "),
+        report.refused_without_advice,
+        report.advice_accepted,
+        report.advice_succeeded
     );
     println!(
         "  turns: {} measured, error p50/p90 {:.1}/{:.1} deg on the settled mean heading",
