@@ -725,8 +725,9 @@ mod tests {
     fn a_coasting_fish_with_nothing_that_fits_is_told_where_it_will_come_to_rest() {
         let tank = Tank::default();
         let setup = FlightSetup::default();
-        // Gliding at 0.17 m/s towards the end wall, 0.2 m off it.
-        let start = after_a_swim(1.0, 0.5, 0.0, 1.5);
+        // Gliding at 0.12 m/s towards the end wall, 0.6 m off it: every
+        // turn and goto meets the wall, and its tail is already still.
+        let start = after_a_swim(0.6, 0.5, 0.0, 1.5);
         let (v, _) = judge(
             &start,
             MissionRequest::Goto { x_m: 1.0, y_m: 0.5 },
