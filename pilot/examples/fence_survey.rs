@@ -2,8 +2,8 @@
 //! 1 m tank, from rest and from motion (after 2 s of a 2 Hz / 40 deg swim,
 //! and 1.5 s into the glide after it): how many fit, are cut short, or are
 //! refused with a mission to do instead (the advice) or without one, and
-//! whether the advice, flown, fits as advised; with the time the verdicts
-//! took. `cargo run --release -p shoal-pilot --example fence_survey`.
+//! whether the advice, flown, fits as advised and touches a wall on the way
+//! (a way back may brush it); with the time the verdicts took. `cargo run --release -p shoal-pilot --example fence_survey`.
 use shoal_pilot::predict::{FlightSetup, FlightStart};
 use shoal_pilot::{judge, Pose};
 use shoal_proto::messages::{FenceVerdict, MissionRequest};
@@ -33,6 +33,7 @@ struct Count {
     cut: u32,
     advised: u32,
     advice_fits: u32,
+    advice_touches: u32,
     dead_end: u32,
 }
 
@@ -121,9 +122,12 @@ fn main() {
                                 ..
                             } => {
                                 c.advised += 1;
-                                let (again, _) = judge(&from, instead, &tank, &setup);
+                                let (again, flight) = judge(&from, instead, &tank, &setup);
                                 if !matches!(again, FenceVerdict::Refused { .. }) {
                                     c.advice_fits += 1;
+                                }
+                                if flight.first_contact.is_some() {
+                                    c.advice_touches += 1;
                                 }
                             }
                             FenceVerdict::Refused { instead: None, .. } => c.dead_end += 1,
@@ -140,21 +144,23 @@ fn main() {
     let mut total = Count::default();
     for (name, c) in &counts {
         println!(
-            "{name:27} {:5} {:4} {:9} ({:3}) {:17}",
-            c.fits, c.cut, c.advised, c.advice_fits, c.dead_end
+            "{name:27} {:5} {:4} {:9} ({:3}, {:3}) {:17}",
+            c.fits, c.cut, c.advised, c.advice_fits, c.advice_touches, c.dead_end
         );
         total.fits += c.fits;
         total.cut += c.cut;
         total.advised += c.advised;
         total.advice_fits += c.advice_fits;
+        total.advice_touches += c.advice_touches;
         total.dead_end += c.dead_end;
     }
     println!(
-        "all: {} fit, {} cut short, {} refused with advice ({} of it fits as advised), {} refused without; {verdicts} verdicts in {seconds:.1} s ({:.1} ms each)",
+        "all: {} fit, {} cut short, {} refused with advice ({} of it fits as advised, {} predicted to touch a wall), {} refused without; {verdicts} verdicts in {seconds:.1} s ({:.1} ms each)",
         total.fits,
         total.cut,
         total.advised,
         total.advice_fits,
+        total.advice_touches,
         total.dead_end,
         1e3 * seconds / f64::from(verdicts)
     );
