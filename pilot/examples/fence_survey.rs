@@ -10,23 +10,6 @@ use shoal_proto::messages::{FenceVerdict, MissionRequest};
 use shoal_proto::Tank;
 use shoal_twin::{FishParams, Gait, TurnDirection};
 
-/// A fish at `pose` that ran `program` first (its state carried over).
-fn start(pose: Pose, program: &[(Gait, f64)]) -> FlightStart {
-    let mut from = FlightStart::at_rest(&FishParams::default(), pose).unwrap();
-    let mut mean = shoal_pilot::MeanHeading::default();
-    let mut t = 0.0;
-    for &(gait, seconds) in program {
-        from.gait.set(gait);
-        for _ in 0..(seconds / 0.02).round() as usize {
-            let s = from.twin.step(from.gait.next_servo_deg(), 0.02);
-            t += 0.02;
-            mean.push(t, s.heading_deg);
-        }
-    }
-    from.mean_heading_deg = mean.mean_deg();
-    from
-}
-
 #[derive(Default)]
 struct Count {
     fits: u32,
@@ -99,7 +82,7 @@ fn main() {
                         y_m: y,
                         heading_deg: h,
                     };
-                    let from = start(pose, program);
+                    let from = FlightStart::after(&FishParams::default(), pose, program).unwrap();
                     // A swim that took the fish out of the tank is no start.
                     let s = from.twin.state();
                     if !(0.05..tank.length_m - 0.05).contains(&s.x_m)

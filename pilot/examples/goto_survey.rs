@@ -5,28 +5,11 @@
 //! fence are tuned on (issue 12.4):
 //! `cargo run --release -p shoal-pilot --example goto_survey`.
 use shoal_pilot::predict::{fly, FlightSetup, FlightStart};
-use shoal_pilot::{judge, MeanHeading, Pose};
+use shoal_pilot::{judge, Pose};
 use shoal_proto::messages::{FenceVerdict, MissionRequest};
 use shoal_proto::stats::percentile;
 use shoal_proto::Tank;
 use shoal_twin::{FishParams, Gait, TurnDirection};
-
-/// A fish at `pose` that ran `program` first (its state carried over).
-fn start(pose: Pose, program: &[(Gait, f64)]) -> FlightStart {
-    let mut from = FlightStart::at_rest(&FishParams::default(), pose).unwrap();
-    let mut mean = MeanHeading::default();
-    let mut t = 0.0;
-    for &(gait, seconds) in program {
-        from.gait.set(gait);
-        for _ in 0..(seconds / 0.02) as usize {
-            let s = from.twin.step(from.gait.next_servo_deg(), 0.02);
-            t += 0.02;
-            mean.push(t, s.heading_deg);
-        }
-    }
-    from.mean_heading_deg = mean.mean_deg();
-    from
-}
 
 fn main() {
     let tank = Tank::default();
@@ -66,7 +49,7 @@ fn main() {
     let (mut arrive, mut speed, mut rest) = (Vec::new(), Vec::new(), Vec::new());
     let (mut refused, mut failed, mut n) = (0, 0, 0);
     for (name, p0, program) in &starts {
-        let from = start(*p0, program);
+        let from = FlightStart::after(&FishParams::default(), *p0, program).unwrap();
         let s = from.twin.state();
         for &(x_m, y_m) in &targets {
             n += 1;

@@ -609,28 +609,22 @@ mod tests {
 
     /// A fish at (x, y) heading `h` that swam at 2 Hz / 40 deg for 2 s, then
     /// glided for `glide_s` (0: still swimming).
-    fn after_a_swim(x_m: f64, y_m: f64, h: f64, glide_s: f64) -> FlightStart {
-        let mut from = at(x_m, y_m, h);
-        let mut mean = crate::MeanHeading::default();
+    fn after_a_swim(x_m: f64, y_m: f64, heading_deg: f64, glide_s: f64) -> FlightStart {
         let swim = shoal_twin::Gait::Swim {
             frequency_hz: 2.0,
             amplitude_deg: 40.0,
             bias_deg: 0.0,
         };
-        let mut t = 0.0;
-        for (gait, seconds) in [(swim, 2.0), (shoal_twin::Gait::Stop, glide_s)] {
-            if seconds == 0.0 {
-                continue;
-            }
-            from.gait.set(gait);
-            for _ in 0..(seconds / 0.02_f64).round() as usize {
-                let s = from.twin.step(from.gait.next_servo_deg(), 0.02);
-                t += 0.02;
-                mean.push(t, s.heading_deg);
-            }
+        let mut program = vec![(swim, 2.0)];
+        if glide_s > 0.0 {
+            program.push((shoal_twin::Gait::Stop, glide_s));
         }
-        from.mean_heading_deg = mean.mean_deg();
-        from
+        let pose = Pose {
+            x_m,
+            y_m,
+            heading_deg,
+        };
+        FlightStart::after(&FishParams::default(), pose, &program).unwrap()
     }
 
     #[test]

@@ -41,6 +41,26 @@ impl FlightStart {
             mean_heading_deg: None,
         })
     }
+
+    /// A fish that was at rest at `pose` and then ran `program` (gaits and
+    /// how long each ran, open loop, no walls), as it is at the end: moving
+    /// starts for surveys and tests.
+    pub fn after(params: &FishParams, pose: Pose, program: &[(Gait, f64)]) -> Result<Self, String> {
+        let mut from = Self::at_rest(params, pose)?;
+        let mut mean = crate::control::MeanHeading::default();
+        let dt = 1.0 / f64::from(SERVO_RATE_HZ);
+        let mut t = 0.0;
+        for &(gait, seconds) in program {
+            from.gait.set(gait);
+            for _ in 0..(seconds / dt).round() as usize {
+                let s = from.twin.step(from.gait.next_servo_deg(), dt);
+                t += dt;
+                mean.push(t, s.heading_deg);
+            }
+        }
+        from.mean_heading_deg = mean.mean_deg();
+        Ok(from)
+    }
 }
 
 /// How a flight is flown.
