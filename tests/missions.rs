@@ -332,15 +332,26 @@ mod closed_loop {
         rig.shutdown().await;
     }
 
-    /// The true heading of the fish averaged over `window` (unwrapped), from
+    /// A fresh subscriber to fish 1's sim/truth (30 Hz). Declared for each
+    /// look and dropped after it: a subscriber's queue that nobody drains
+    /// fills in ~8 s, and a full one blocks the session's Zenoh thread (and
+    /// with it every other subscriber of the test's client).
+    async fn truth_of_fish_1(rig: &Rig) -> shoal_e2e::Sub {
+        rig.client
+            .declare_subscriber(rig.keys.sim_truth(shoal_proto::FishId::new(1).unwrap()))
+            .await
+            .unwrap()
+    }
+
+    /// The true heading of fish 1 averaged over `window` (unwrapped), from
     /// its sim/truth stream: the way it is going, whatever its head does.
-    async fn mean_true_heading(truth: &shoal_e2e::Sub, window: Duration) -> f64 {
+    async fn mean_true_heading(rig: &Rig, window: Duration) -> f64 {
         use shoal_proto::messages::SimTruth;
-        while let Ok(Some(_)) = truth.try_recv() {}
+        let truth = truth_of_fish_1(rig).await;
         let end = Instant::now() + window;
         let (mut sum, mut n, mut last, mut unwrapped) = (0.0, 0.0, None::<f64>, 0.0);
         while Instant::now() < end {
-            let t = wait_for::<SimTruth>(truth, 10 * SECOND, |_| true).await;
+            let t = wait_for::<SimTruth>(&truth, 10 * SECOND, |_| true).await;
             unwrapped = match last {
                 None => t.heading_deg,
                 Some(l) => unwrapped + wrap(t.heading_deg - l),
@@ -385,11 +396,7 @@ mod closed_loop {
         all_up(&rig, 1).await;
         let observed = rig.subscribe(1, Topic::Observed).await;
         latest(&observed).await;
-        let truth = rig
-            .client
-            .declare_subscriber(rig.keys.sim_truth(shoal_proto::FishId::new(1).unwrap()))
-            .await
-            .unwrap();
+        drop(observed);
         let status = rig.subscribe(1, Topic::Mission).await;
         rig.submit(
             &[1],
@@ -399,9 +406,11 @@ mod closed_loop {
         .unwrap();
         // Under way (its true speed says so), then mid-stroke: the head
         // swings; the mean is the way it goes.
+        let truth = truth_of_fish_1(&rig).await;
         wait_for::<shoal_proto::messages::SimTruth>(&truth, 10 * SECOND, |t| t.speed_m_s > 0.05)
             .await;
-        let before = mean_true_heading(&truth, SECOND).await;
+        drop(truth);
+        let before = mean_true_heading(&rig, SECOND).await;
         let m = rig
             .submit(
                 &[1],
@@ -420,7 +429,8 @@ mod closed_loop {
             t.yaw_rate_deg_s.abs() < 2.0
         })
         .await;
-        let after = mean_true_heading(&truth, SECOND).await;
+        drop(twin_states);
+        let after = mean_true_heading(&rig, SECOND).await;
         let turned = after - before;
         eprintln!(
             "turn mid-swim: {turned:.1} deg of 60 on the true mean heading ({before:.1} -> {after:.1}), {:.1} s",
