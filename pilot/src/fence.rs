@@ -532,6 +532,14 @@ mod tests {
         }
     }
 
+    /// How close a flight comes to the middle of the default tank.
+    fn closest_to_middle(f: &Flight) -> f64 {
+        f.path
+            .iter()
+            .map(|p| (p.x_m - 1.0).hypot(p.y_m - 0.5))
+            .fold(f64::INFINITY, f64::min)
+    }
+
     #[test]
     fn a_fish_facing_a_wall_can_always_be_brought_back_to_the_middle() {
         let tank = Tank::default();
@@ -547,11 +555,7 @@ mod tests {
             );
             assert_eq!(v, FenceVerdict::Fits, "from ({x}, {y}) heading {h}");
             // It gets there (and glides on: the twin's coast is long).
-            let nearest = f
-                .path
-                .iter()
-                .map(|p| (p.x_m - 1.0).hypot(p.y_m - 0.5))
-                .fold(f64::INFINITY, f64::min);
+            let nearest = closest_to_middle(&f);
             assert!(
                 nearest < 0.2,
                 "from ({x}, {y}) it passes {nearest:.2} m off the middle"
@@ -647,11 +651,7 @@ mod tests {
                 end >= tank.margin_m,
                 "from ({x}, {y}): ends {end:.3} m off a wall"
             );
-            let nearest = f
-                .path
-                .iter()
-                .map(|p| (p.x_m - 1.0).hypot(p.y_m - 0.5))
-                .fold(f64::INFINITY, f64::min);
+            let nearest = closest_to_middle(&f);
             assert!(
                 nearest < 0.2,
                 "from ({x}, {y}): passes {nearest:.2} m off the middle"
