@@ -50,12 +50,7 @@ fn main() {
                         not_done += 1;
                         continue;
                     };
-                    let at_end = flight
-                        .path
-                        .iter()
-                        .min_by(|a, b| (a.t_s - end_s).abs().total_cmp(&(b.t_s - end_s).abs()))
-                        .copied()
-                        .unwrap();
+                    let at_end = flight.point_at(end_s).unwrap();
                     let d = (at_end.x_m - x_m).hypot(at_end.y_m - y_m);
                     if d > 0.1 {
                         off += 1;

@@ -57,12 +57,7 @@ fn main() {
             let (verdict, _) = judge(&from, req, &tank, &setup);
             let f = fly(&from, req, &setup, |_, _| {});
             let end_t = f.end_s.unwrap_or(f64::NAN);
-            let at_end = f
-                .path
-                .iter()
-                .min_by(|a, b| (a.t_s - end_t).abs().total_cmp(&(b.t_s - end_t).abs()))
-                .copied()
-                .unwrap();
+            let at_end = f.point_at(end_t).unwrap();
             let d_end = (at_end.x_m - x_m).hypot(at_end.y_m - y_m);
             let e = f.end_point();
             let d_rest = (e.x_m - x_m).hypot(e.y_m - y_m);

@@ -86,11 +86,7 @@ fn breach_of(flight: &Flight, may_recover: bool, margin_m: f64) -> Option<Flight
         return None;
     }
     let &(t, _) = flight.clearance.iter().find(|(_, c)| *c < floor)?;
-    let at = flight
-        .path
-        .iter()
-        .min_by(|a, b| (a.t_s - t).abs().total_cmp(&(b.t_s - t).abs()))
-        .map_or((0.0, 0.0), |p| (p.x_m, p.y_m));
+    let at = flight.point_at(t).map_or((0.0, 0.0), |p| (p.x_m, p.y_m));
     Some(FlightEvent {
         t_s: t,
         x_m: at.0,

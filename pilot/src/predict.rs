@@ -128,6 +128,14 @@ pub struct Flight {
 }
 
 impl Flight {
+    /// The path's sample nearest mission time `t_s` (None: no path).
+    pub fn point_at(&self, t_s: f64) -> Option<PathPoint> {
+        self.path
+            .iter()
+            .min_by(|a, b| (a.t_s - t_s).abs().total_cmp(&(b.t_s - t_s).abs()))
+            .copied()
+    }
+
     /// The fish at the end of the coast.
     pub fn end_point(&self) -> PathPoint {
         self.path.last().copied().unwrap_or(PathPoint {
