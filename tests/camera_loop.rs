@@ -57,16 +57,12 @@ async fn the_tracker_sees_swimming_fish_through_the_simulated_camera() {
         .collect();
     let observed = rig.subscribe(1, Topic::Observed).await;
     let observed2 = rig.subscribe(2, Topic::Observed).await;
-    let truth = rig
-        .client
-        .declare_subscriber(Keys::default().sim_truth(shoal_proto::FishId::new(1).unwrap()))
-        .await
-        .unwrap();
-    let status = rig
-        .client
-        .declare_subscriber(Keys::default().tracker_status())
-        .await
-        .unwrap();
+    let truth = shoal_e2e::subscribe_key(
+        &rig.client,
+        Keys::default().sim_truth(shoal_proto::FishId::new(1).unwrap()),
+    )
+    .await;
+    let status = shoal_e2e::subscribe_key(&rig.client, Keys::default().tracker_status()).await;
     let stop = CancellationToken::new();
     let tracker = tokio::spawn(shoal_track::service::run(
         TrackServiceConfig {

@@ -332,15 +332,14 @@ mod closed_loop {
         rig.shutdown().await;
     }
 
-    /// A fresh subscriber to fish 1's sim/truth (30 Hz). Declared for each
-    /// look and dropped after it: a subscriber's queue that nobody drains
-    /// fills in ~8 s, and a full one blocks the session's Zenoh thread (and
-    /// with it every other subscriber of the test's client).
+    /// A fresh subscriber to fish 1's sim/truth (30 Hz), declared for each
+    /// look so that what it reads is from that look on.
     async fn truth_of_fish_1(rig: &Rig) -> shoal_e2e::Sub {
-        rig.client
-            .declare_subscriber(rig.keys.sim_truth(shoal_proto::FishId::new(1).unwrap()))
-            .await
-            .unwrap()
+        shoal_e2e::subscribe_key(
+            &rig.client,
+            rig.keys.sim_truth(shoal_proto::FishId::new(1).unwrap()),
+        )
+        .await
     }
 
     /// The true heading of fish 1 averaged over `window` (unwrapped), from
@@ -713,11 +712,7 @@ async fn a_restarted_missions_service_keeps_its_list_and_stops_what_a_crash_left
     assert!(list.iter().all(|m| m.id != next[0].id));
 
     // An e-stop's latch outlives a restart: still refused until a reset.
-    let latch = rig
-        .bridge_session
-        .declare_subscriber(rig.keys.missions_estop())
-        .await
-        .unwrap();
+    let latch = shoal_e2e::subscribe_key(&rig.bridge_session, rig.keys.missions_estop()).await;
     rig.bridge_session
         .put(rig.keys.estop(), r#"{"source":"test","reason":"drill"}"#)
         .await

@@ -82,11 +82,9 @@ async fn swim_and_track(kind: shoal_e2e::FishKind) {
     let twin = TwinService::start(TwinConfig::default(), rig.client.clone());
     let twin_sub = rig.subscribe(1, Topic::Twin).await;
     let observed = rig.subscribe(1, Topic::Observed).await;
-    let residual = rig
-        .client
-        .declare_subscriber(rig.keys.twin_residual(FishId::new(1).unwrap()))
-        .await
-        .unwrap();
+    let residual =
+        shoal_e2e::subscribe_key(&rig.client, rig.keys.twin_residual(FishId::new(1).unwrap()))
+            .await;
     link_up(&rig).await;
     let t0 = wait_for::<TwinSnapshot>(&twin_sub, 5 * SECOND, |_| true).await;
     let o0 = wait_for::<ObservedPose>(&observed, 5 * SECOND, |_| true).await;
@@ -536,11 +534,8 @@ async fn a_fish_swimming_at_a_wall_is_held_in_the_tank() {
     let rig =
         Rig::start_tracked_with(1, ChannelConfig::default(), shoal_e2e::timing(), physics).await;
     let observed = rig.subscribe(1, Topic::Observed).await;
-    let truth_sub = rig
-        .client
-        .declare_subscriber(rig.keys.sim_truth(FishId::new(1).unwrap()))
-        .await
-        .unwrap();
+    let truth_sub =
+        shoal_e2e::subscribe_key(&rig.client, rig.keys.sim_truth(FishId::new(1).unwrap())).await;
     link_up(&rig).await;
     swim(&rig, 3.0, 60.0).await;
     tokio::time::sleep(Duration::from_secs(4)).await;

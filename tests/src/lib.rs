@@ -13,12 +13,31 @@ use shoal_sim::{ChannelConfig, FirmwareConfig, SimFishConfig, SimFishHandle};
 use tokio::task::JoinHandle;
 use tokio::time::Instant;
 use tokio_util::sync::CancellationToken;
-use zenoh::handlers::FifoChannelHandler;
+use zenoh::handlers::{RingChannel, RingChannelHandler};
 use zenoh::pubsub::Subscriber;
 use zenoh::sample::Sample;
 use zenoh::Session;
 
-pub type Sub = Subscriber<FifoChannelHandler<Sample>>;
+/// A test's subscriber: a ring of the last [`SUB_CAPACITY`] samples. Zenoh's
+/// default FIFO handler blocks the session's thread when full, so one undrained
+/// 30 Hz subscriber held across a long wait (~8 s at the default 256) stalls
+/// every other subscriber of the client; a ring drops its oldest sample
+/// instead. Tests that want "the latest" drain it first (`try_recv` until empty).
+pub type Sub = Subscriber<RingChannelHandler<Sample>>;
+
+/// Samples a [`Sub`] keeps: ~34 s of a 30 Hz stream, more than any test
+/// collects between two reads.
+pub const SUB_CAPACITY: usize = 1024;
+
+/// Subscribe `session` to `key` with a [`Sub`]'s ring.
+pub async fn subscribe_key(session: &Session, key: impl Into<String>) -> Sub {
+    let key: String = key.into();
+    session
+        .declare_subscriber(key.clone())
+        .with(RingChannel::new(SUB_CAPACITY))
+        .await
+        .unwrap_or_else(|e| panic!("subscriber on {key}: {e}"))
+}
 
 /// Log to the test output when RUST_LOG is set.
 pub fn init_logs() {
@@ -244,10 +263,7 @@ impl Rig {
     }
 
     pub async fn subscribe(&self, id: u8, topic: Topic) -> Sub {
-        self.client
-            .declare_subscriber(self.key(id, topic))
-            .await
-            .expect("subscriber")
+        subscribe_key(&self.client, self.key(id, topic)).await
     }
 
     /// Send a command as a Zenoh query and wait for its outcome. Retries the query
