@@ -530,19 +530,26 @@ mod closed_loop {
         })
         .await;
         assert_eq!(done.state, MissionState::Succeeded, "{done:?}");
-        let end = latest(&observed).await;
+        // Where the sim's (perturbed) fish truly is when the goto has
+        // succeeded, and how fast it goes.
+        let truth = truth_of_fish_1(&rig).await;
+        let end = wait_for::<shoal_proto::messages::SimTruth>(&truth, 5 * SECOND, |_| true).await;
         let miss = (end.x_m - tx).hypot(end.y_m - ty);
         eprintln!(
-            "goto: ({:.2}, {:.2}) -> ({:.2}, {:.2}) for ({tx}, {ty}), {:.2} m off, {:.1} s",
+            "goto: ({:.2}, {:.2}) -> ({:.2}, {:.2}) at {:.3} m/s for ({tx}, {ty}), {:.3} m off, {:.1} s",
             start.x_m,
             start.y_m,
             end.x_m,
             end.y_m,
+            end.speed_m_s,
             miss,
             done.ended_s.unwrap() - done.started_s.unwrap()
         );
-        // Arrival is 8 cm on the controller's pose; the glide after the stop adds some.
-        assert!(miss < 0.25, "ended {miss:.2} m from the target");
+        // Arrived: within 0.1 m, slower than 0.1 m/s on the controller's
+        // pose (the twin's, corrected by the tracker: ~5 mm off the truth);
+        // the truth is read a moment later.
+        assert!(miss <= 0.12, "ended {miss:.3} m from the target");
+        assert!(end.speed_m_s <= 0.12, "arrived at {:.3} m/s", end.speed_m_s);
         missions.stop().await;
         twin.stop().await;
         rig.shutdown().await;

@@ -82,18 +82,65 @@ pub struct ControlParams {
     pub goto_max_bias_deg: f64,
     /// Goto: heading error beyond which the fish turns on the spot first.
     pub goto_turn_above_deg: f64,
-    /// Goto: arrived within this distance: half a body length, the acceptance
-    /// circle a fish whose tightest steady turn has a radius of ~0.17 m can hit
-    /// without circling back (marine practice is one to two lengths).
+    /// Goto: arrived within this distance of the point...
     pub goto_arrive_m: f64,
+    /// ...or on passing its closest point within this distance (its
+    /// tightest steady turn has a radius of ~0.17 m, so a point beside the
+    /// fish's path is passed, not hit; circling back takes ~25 s slowed)...
+    pub goto_pass_m: f64,
+    /// ...and slower than this (over the last second): a fish that passes
+    /// the point faster comes round again. What "slowed down" means: a
+    /// third of the goto's cruising speed (0.18 m/s). Arrived, the fish
+    /// still coasts on, ~0.3 m on the twin (its drag is quadratic: from
+    /// 0.07 m/s it takes ~10 s to fall below 0.02 m/s).
+    pub goto_arrived_below_m_s: f64,
+    /// Goto: the speed it arrives at. The approach slows the fish on a glide
+    /// profile, v(d) = this x exp((d - goto_arrive_m) / goto_glide_m), so it
+    /// swims (and steers) all the way in and reaches the point this slow.
+    pub goto_arrive_speed_m_s: f64,
+    /// Goto: how far the twin glides while its speed falls by a factor e (its
+    /// drag is quadratic: a glide from v to v' is ln(v / v') x this).
+    pub goto_glide_m: f64,
+    /// Goto: steady speed per hertz at `goto_amplitude_deg` (calibrated
+    /// twin at 40 deg: 0.5 Hz 0.056 m/s, 1 Hz 0.105, 1.5 Hz 0.179), to
+    /// choose the frequency that swims the profile's speed. It slows by
+    /// frequency, not amplitude: the amplitude is what steers (a biased
+    /// swim's radius is 0.29 m at 40 deg amplitude, 0.48 m at 10).
+    pub goto_speed_per_hz_m_s: f64,
+    /// Goto: the least frequency it swims at on the approach (0.3 Hz at
+    /// 40 deg holds ~0.035 m/s).
+    pub goto_min_frequency_hz: f64,
+    /// Goto: the frequency is the one for the profile's speed this much
+    /// nearer the point: a fish takes ~0.2 m to reach a new frequency's
+    /// speed, so one that starts near its point from rest would otherwise
+    /// still be speeding up when it gets there.
+    pub goto_profile_lead_m: f64,
+    /// Goto: faster than this, steer on the course over the ground (the last
+    /// second's displacement), not the heading.
+    pub goto_course_above_m_s: f64,
     /// Goto: do not resend a steering change smaller than this (radio airtime).
     pub goto_bias_step_deg: f64,
     /// Goto: at most one steering change per this period. Each new gait restarts
     /// the stroke's blend, so steering faster than a stroke stalls the fish.
     pub goto_steer_period_s: f64,
-    /// Goto: closer than this, slow down (the fish glides on after the stop),
-    /// and never turn on the spot (the bearing swings wildly): only steer.
+    /// Goto: closer than this, never turn on the spot (the bearing swings
+    /// wildly), and steer at most `goto_near_max_bias_deg`: the fish is
+    /// slow there, and a bent tail then yaws it on the spot rather than
+    /// curving its path; swerving onto the point at the last moment also
+    /// sends its coast (above) off sideways, towards a wall.
     pub goto_near_m: f64,
+    pub goto_near_max_bias_deg: f64,
+    /// Goto: a fish slower than this whose heading is more than
+    /// `goto_line_up_above_deg` (and at most `goto_turn_above_deg`) off the
+    /// point's bearing lines up first with the turn controller's sized
+    /// beats, each from a settled fish. The approach slows the fish, and a
+    /// slow tail barely steers (a biased swim's radius is 0.29 m at 40 deg
+    /// and 1.5 Hz, wider slower), so a fish that starts off the line passes
+    /// the point wide and circles. Facing further away it turns as before.
+    pub goto_line_up_below_m_s: f64,
+    pub goto_line_up_above_deg: f64,
+    /// Goto: at most this many line-up turns (then it only steers).
+    pub goto_max_line_ups: u32,
     /// Goto: a turn cycle travels ~0.3 m while it turns 40 deg, so a fish that
     /// turns with the target closer than this orbits it. Facing away from a
     /// target this close, it swims straight on to open the distance, then turns.
@@ -114,10 +161,22 @@ impl Default for ControlParams {
             goto_bias_deg_m: 14.0,
             goto_max_bias_deg: 60.0,
             goto_turn_above_deg: 75.0,
-            goto_arrive_m: 0.15,
+            goto_arrive_m: 0.07,
+            goto_pass_m: 0.1,
+            goto_arrived_below_m_s: 0.1,
+            goto_arrive_speed_m_s: 0.05,
+            goto_glide_m: 0.33,
+            goto_speed_per_hz_m_s: 0.115,
+            goto_min_frequency_hz: 0.3,
+            goto_profile_lead_m: 0.15,
+            goto_course_above_m_s: 0.05,
             goto_bias_step_deg: 3.0,
             goto_steer_period_s: 0.6,
             goto_near_m: 0.25,
+            goto_near_max_bias_deg: 0.0,
+            goto_line_up_below_m_s: 0.04,
+            goto_line_up_above_deg: 25.0,
+            goto_max_line_ups: 3,
             goto_turn_room_m: 0.6,
         }
     }
@@ -231,6 +290,13 @@ pub struct Controller {
     /// with every tail beat), and when the steering last changed.
     heading_lp: Option<(f64, f64)>,
     last_steer_s: Option<f64>,
+    /// Goto: recent positions (time, x, y), to tell the fish's speed over a
+    /// stroke or more; and the closest it has come to the point.
+    trail: std::collections::VecDeque<(f64, f64, f64)>,
+    closest_m: f64,
+    /// Goto: the line-up turn under way (way and angle), and how many so far.
+    line_up: Option<(TurnDirection, f64)>,
+    line_ups: u32,
     /// The fish's mean heading when the mission started (see
     /// [`Controller::set_mean_heading`]).
     mean_heading: Option<f64>,
@@ -253,6 +319,10 @@ impl Controller {
             last_gait: None,
             heading_lp: None,
             last_steer_s: None,
+            trail: Default::default(),
+            closest_m: f64::INFINITY,
+            line_up: None,
+            line_ups: 0,
             mean_heading: None,
             renewed_s: None,
         }
@@ -302,6 +372,9 @@ impl Controller {
         match self.step_inner(now_s, pose) {
             Step::Run(Some(g)) if self.last_gait == Some(g) => Step::Run(None),
             Step::Run(Some(g)) => {
+                // Every gait a controller asks for must pass the bridge's
+                // check (a refused command fails the mission).
+                debug_assert!(g.validate(f64::INFINITY).is_ok(), "{g:?}");
                 self.last_gait = Some(g);
                 Step::Run(Some(g))
             }
@@ -353,8 +426,11 @@ impl Controller {
             },
             MissionRequest::Goto { x_m, y_m } => match (pose, heading) {
                 (Some(p), Some(h)) => {
-                    let h = self.low_pass_heading(now_s, h);
-                    self.goto_step(now_s, p, h, x_m, y_m)
+                    if let Some(run) = self.line_up_step(now_s, h) {
+                        return run;
+                    }
+                    let lp = self.low_pass_heading(now_s, h);
+                    self.goto_step(now_s, p, lp, x_m, y_m)
                 }
                 _ => Step::Run(None),
             },
@@ -409,6 +485,14 @@ impl Controller {
         let sign = direction.sign();
         let remaining = angle_deg - sign * (heading - start);
         let p = self.params;
+        // A goto's line-up turns in sized beats only, each from a settled
+        // fish: back-to-back full cycles speed the fish up to ~0.25 m/s and
+        // carry it ~0.3 m a cycle, which near its point it does not have.
+        let coarse_above = if self.line_up.is_some() {
+            f64::INFINITY
+        } else {
+            p.turn_coarse_above_deg
+        };
         let settle = |now_s| TurnPhase::Settle {
             since_s: now_s,
             window: Default::default(),
@@ -425,7 +509,7 @@ impl Controller {
                 if now_s - *cycle_start_s < PAPER_CYCLE_S {
                     return Step::Run(Some(Gait::paper_turn(direction)));
                 }
-                if remaining > p.turn_coarse_above_deg {
+                if remaining > coarse_above {
                     // The turn gait cycles on by itself: nothing new to send.
                     *cycle_start_s = now_s;
                     Step::Run(None)
@@ -476,7 +560,7 @@ impl Controller {
                         self.beats
                     ));
                 }
-                if remaining > p.turn_coarse_above_deg {
+                if remaining > coarse_above {
                     self.turn = TurnPhase::Coarse {
                         cycle_start_s: now_s,
                     };
@@ -526,11 +610,68 @@ impl Controller {
         h
     }
 
+    /// Goto: while a line-up turn runs, its step; None once it is over (done
+    /// or given up: the approach goes on from wherever it left the fish).
+    fn line_up_step(&mut self, now_s: f64, heading: f64) -> Option<Step> {
+        let (direction, angle) = self.line_up?;
+        match self.turn_step(now_s, heading, direction, angle) {
+            Step::Run(g) => Some(Step::Run(g)),
+            Step::Done(_) | Step::Fail(_) => {
+                self.line_up = None;
+                // The approach measures speed and heading afresh: the turn's
+                // recoil is not the way the fish is going.
+                self.trail.clear();
+                self.heading_lp = None;
+                self.last_steer_s = None;
+                None
+            }
+        }
+    }
+
+    /// Goto: start a line-up turn onto `bearing` from the (low-passed)
+    /// `heading`, `error` = bearing - heading.
+    fn start_line_up(&mut self, now_s: f64, heading: f64, error: f64) -> Step {
+        let direction = if error > 0.0 {
+            TurnDirection::Left
+        } else {
+            TurnDirection::Right
+        };
+        self.line_up = Some((direction, error.abs()));
+        self.line_ups += 1;
+        self.turn = TurnPhase::Start;
+        self.beats = 0;
+        // Measured from the heading the bearing was taken on.
+        self.start_heading = Some(heading);
+        self.turn_step(now_s, heading, direction, error.abs())
+    }
+
+    /// Speed and course (deg) over the last second of positions (the
+    /// head's sideways swing averages out over a stroke); None until a
+    /// second of them (over less, the first stroke's swing reads as a
+    /// course tens of degrees off, and steering on it yaws the fish).
+    fn velocity(&mut self, now_s: f64, p: Pose) -> Option<(f64, f64)> {
+        self.trail.push_back((now_s, p.x_m, p.y_m));
+        while self.trail.len() > 2 && now_s - self.trail[1].0 >= 1.0 {
+            self.trail.pop_front();
+        }
+        let &(t0, x0, y0) = self.trail.front()?;
+        let (dx, dy) = (p.x_m - x0, p.y_m - y0);
+        (now_s - t0 >= 0.95).then(|| (dx.hypot(dy) / (now_s - t0), dy.atan2(dx).to_degrees()))
+    }
+
     fn goto_step(&mut self, now_s: f64, p: Pose, heading: f64, x_m: f64, y_m: f64) -> Step {
         let c = self.params;
         let (dx, dy) = (x_m - p.x_m, y_m - p.y_m);
         let distance = dx.hypot(dy);
-        if distance <= c.goto_arrive_m {
+        let velocity = self.velocity(now_s, p);
+        let speed = velocity.map(|v| v.0);
+        let closest = self.closest_m.min(distance);
+        self.closest_m = closest;
+        // Arrived: at the point, or past the closest it will come near it,
+        // and slowed down.
+        let near =
+            distance <= c.goto_arrive_m || (distance <= c.goto_pass_m && distance > closest + 0.01);
+        if near && speed.is_some_and(|v| v <= c.goto_arrived_below_m_s) {
             return Step::Done(Gait::Stop);
         }
         if self
@@ -541,7 +682,29 @@ impl Controller {
         }
         let bearing = dy.atan2(dx).to_degrees();
         let error = wrap_deg(bearing - heading);
+        // Slow and off the line: line up before the approach, which steers
+        // too little once slowed.
+        if error.abs() > c.goto_line_up_above_deg
+            && error.abs() <= c.goto_turn_above_deg
+            && self.line_ups < c.goto_max_line_ups
+        {
+            match speed {
+                // Not known yet (a second of poses): hold the stop a goto
+                // starts with.
+                None => return Step::Run(None),
+                Some(v) if v < c.goto_line_up_below_m_s => {
+                    return self.start_line_up(now_s, heading, error)
+                }
+                Some(_) => {}
+            }
+        }
         let facing_away = error.abs() > c.goto_turn_above_deg;
+        // Steer the way the fish is going, not the way it points: after a
+        // turn it slips sideways at up to ~40 deg to its heading.
+        let steer_error = match velocity {
+            Some((v, course)) if v >= c.goto_course_above_m_s => wrap_deg(bearing - course),
+            _ => error,
+        };
         // Near the target the bearing swings wildly: only steer (below).
         let gait = if facing_away && distance > c.goto_near_m && distance <= c.goto_turn_room_m {
             // Too close to turn round onto the target: open the distance first.
@@ -558,23 +721,50 @@ impl Controller {
             };
             Gait::paper_turn(dir)
         } else {
-            let curvature = 2.0 * error.to_radians().sin() / distance;
-            let bias =
-                (c.goto_bias_deg_m * curvature).clamp(-c.goto_max_bias_deg, c.goto_max_bias_deg);
+            let curvature = 2.0 * steer_error.to_radians().sin() / distance;
+            let max_bias = if distance < c.goto_near_m {
+                c.goto_near_max_bias_deg
+            } else {
+                c.goto_max_bias_deg
+            };
+            let bias = (c.goto_bias_deg_m * curvature).clamp(-max_bias, max_bias);
             let bias = (bias * 10.0).round() / 10.0;
-            // Keep the previous steering if the change is too small to be worth airtime.
-            if let Some(Gait::Swim { bias_deg, .. }) = self.last_gait {
-                if (bias_deg - bias).abs() < c.goto_bias_step_deg {
+            // Slow down on the glide profile that ends at the point at the
+            // arrival speed: the fish coasts on for ~goto_glide_m from
+            // whatever speed its tail stops at, so it must arrive slow, not
+            // stop early. Faster than the profile: the least frequency
+            // (drag slows it almost as a glide would) while it still steers.
+            let profile = c.goto_arrive_speed_m_s
+                * ((distance - c.goto_arrive_m).max(0.0) / c.goto_glide_m).exp();
+            let ahead = c.goto_arrive_speed_m_s
+                * ((distance - c.goto_arrive_m - c.goto_profile_lead_m).max(0.0) / c.goto_glide_m)
+                    .exp();
+            let frequency = if speed.is_some_and(|v| v > 1.2 * profile) {
+                c.goto_min_frequency_hz
+            } else {
+                (ahead / c.goto_speed_per_hz_m_s)
+                    .clamp(c.goto_min_frequency_hz, c.goto_frequency_hz)
+            };
+            let frequency = (frequency * 10.0).round() / 10.0;
+            // (rounded before the cap: |bias| + amplitude <= 80 is the contract)
+            let amplitude = c.goto_amplitude_deg.round().min(80.0 - bias.abs());
+            // Keep the previous gait if the change is too small to be worth airtime.
+            if let Some(Gait::Swim {
+                bias_deg,
+                amplitude_deg,
+                frequency_hz,
+            }) = self.last_gait
+            {
+                if (bias_deg - bias).abs() < c.goto_bias_step_deg
+                    && (amplitude_deg - amplitude).abs() < c.goto_bias_step_deg
+                    // (frequencies go in 0.1 Hz steps: resend from 0.2 Hz)
+                    && (frequency_hz - frequency).abs() < 0.15
+                {
                     return Step::Run(None);
                 }
             }
-            // Slow down on the approach: the fish glides on after the stop.
-            let approach = (distance / (2.0 * c.goto_near_m)).clamp(0.5, 1.0);
-            let amplitude = (c.goto_amplitude_deg * approach)
-                .round()
-                .min(80.0 - bias.abs());
             Gait::Swim {
-                frequency_hz: c.goto_frequency_hz,
+                frequency_hz: frequency,
                 amplitude_deg: amplitude,
                 bias_deg: bias,
             }
@@ -892,6 +1082,77 @@ mod tests {
         );
         let miss = (s.x_m - 0.6).hypot(s.y_m - 0.7);
         assert!(miss < 0.2, "ended {miss:.2} m from the target");
+    }
+
+    /// Where and how fast a goto flown from `from` ends (open water).
+    fn goto_end(from: &crate::predict::FlightStart, x_m: f64, y_m: f64) -> (Step, f64, f64) {
+        let setup = crate::predict::FlightSetup {
+            walls: None,
+            coast_max_s: 0.0,
+            ..Default::default()
+        };
+        let f = crate::predict::fly(from, MissionRequest::Goto { x_m, y_m }, &setup, |_, _| {});
+        let Some(at) = f.end_s.and_then(|t| f.point_at(t)) else {
+            return (f.end, f64::NAN, f64::NAN);
+        };
+        (f.end, (at.x_m - x_m).hypot(at.y_m - y_m), at.speed_m_s)
+    }
+
+    /// Issue 12.4: a goto ends within 0.1 m of its point, slowed down, also
+    /// the short ones (a fish that starts near its point has no room to
+    /// line up or slow down): from rest, points 0.35 and 0.5 m away all
+    /// round; the hardest of `goto_grid`'s sets.
+    #[test]
+    fn short_gotos_from_rest_end_within_a_tenth_of_a_metre_slowed() {
+        let p = FishParams::default();
+        let start = Pose {
+            x_m: 1.0,
+            y_m: 0.5,
+            heading_deg: 0.0,
+        };
+        let from = crate::predict::FlightStart::at_rest(&p, start).unwrap();
+        let c = ControlParams::default();
+        for r in [0.35, 0.5] {
+            for k in 0..8 {
+                let b = (f64::from(k) * 45.0).to_radians();
+                let (x, y) = (1.0 + r * b.cos(), 0.5 + r * b.sin());
+                let (end, miss, speed) = goto_end(&from, x, y);
+                let at = format!("goto ({x:.2}, {y:.2}) from rest at (1, 0.5) facing +x");
+                assert!(matches!(end, Step::Done(_)), "{at}: {end:?}");
+                assert!(miss <= 0.1, "{at}: ended {miss:.3} m off");
+                assert!(speed <= c.goto_arrived_below_m_s, "{at}: at {speed:.3} m/s");
+            }
+        }
+    }
+
+    /// Issue 12.4, from motion: swimming at 2 Hz, coasting, and mid-turn.
+    #[test]
+    fn gotos_from_motion_end_within_a_tenth_of_a_metre_slowed() {
+        let swim = Gait::Swim {
+            frequency_hz: 2.0,
+            amplitude_deg: 40.0,
+            bias_deg: 0.0,
+        };
+        let c = ControlParams::default();
+        let programs: [&[(Gait, f64)]; 3] = [
+            &[(swim, 2.0)],
+            &[(swim, 2.0), (Gait::Stop, 1.5)],
+            &[(Gait::paper_turn(TurnDirection::Left), 1.0)],
+        ];
+        for program in programs {
+            let (from, _) = moving(program);
+            let s = from.twin.state();
+            for (x, y) in [(0.4, 0.5), (1.0, 0.2), (1.6, 0.8)] {
+                let (end, miss, speed) = goto_end(&from, x, y);
+                let at = format!(
+                    "goto ({x}, {y}) from ({:.2}, {:.2}) at {:.2} m/s after {program:?}",
+                    s.x_m, s.y_m, s.speed_m_s
+                );
+                assert!(matches!(end, Step::Done(_)), "{at}: {end:?}");
+                assert!(miss <= 0.1, "{at}: ended {miss:.3} m off");
+                assert!(speed <= c.goto_arrived_below_m_s, "{at}: at {speed:.3} m/s");
+            }
+        }
     }
 
     #[test]

@@ -635,8 +635,9 @@ mod tests {
         let tank = Tank::default();
         let setup = FlightSetup::default();
         let goto = MissionRequest::Goto { x_m: 1.0, y_m: 0.5 };
-        // The goto to the middle is the way back.
-        for (x, y, h) in [(1.7, 0.5, 0.0), (0.3, 0.3, 180.0)] {
+        // The goto to the middle is the way back, from 0.3 m off an end
+        // wall, a corner and a side wall, each faced.
+        for (x, y, h) in [(1.7, 0.5, 0.0), (0.3, 0.3, 180.0), (1.4, 0.3, -90.0)] {
             let (v, f) = judge(&at(x, y, h), goto, &tank, &setup);
             assert_eq!(v, FenceVerdict::Fits, "from ({x}, {y}) heading {h}");
             // It ends at rest outside the margin (it may brush a wall on
@@ -653,21 +654,6 @@ mod tests {
                 "from ({x}, {y}): passes {nearest:.2} m off the middle"
             );
         }
-        // 0.3 m above the near wall facing it, 0.45 m from the middle: the
-        // goto would circle the middle (the fish's turning circle is too
-        // wide), so it is refused, and the advice, a turn to face the
-        // middle, fits.
-        let start = at(1.4, 0.3, -90.0);
-        let (v, _) = judge(&start, goto, &tank, &setup);
-        let FenceVerdict::Refused {
-            instead: Some(instead),
-            ..
-        } = &v
-        else {
-            panic!("{v:?}");
-        };
-        assert!(matches!(instead, MissionRequest::Turn { .. }), "{v:?}");
-        assert_eq!(judge(&start, *instead, &tank, &setup).0, FenceVerdict::Fits);
     }
 
     #[test]
@@ -698,16 +684,18 @@ mod tests {
 
     #[test]
     fn a_goto_the_twin_predicts_would_circle_is_refused_not_accepted_to_time_out() {
-        // 0.2 m from the point, across its path: inside its turning circle.
+        // From the start pose at rest, 0.36 m from a point at 56 deg to its
+        // left: the first line-up leaves it beside the point, inside its
+        // turning circle, and it circles (`goto_survey`).
         let tank = Tank::default();
         let setup = FlightSetup::default();
-        let goto = MissionRequest::Goto { x_m: 1.0, y_m: 0.5 };
-        let (v, f) = judge(&at(1.0, 0.3, 0.0), goto, &tank, &setup);
+        let goto = MissionRequest::Goto { x_m: 0.5, y_m: 0.8 };
+        let (v, f) = judge(&at(0.3, 0.5, 0.0), goto, &tank, &setup);
         assert!(f.end_s.is_none(), "the flight finished: {:?}", f.end);
         let FenceVerdict::Refused { reason, advice, .. } = &v else {
             panic!("{v:?}");
         };
-        assert!(reason.contains("would not reach (1.00, 0.50)"), "{reason}");
+        assert!(reason.contains("would not reach (0.50, 0.80)"), "{reason}");
         assert!(advice.is_some(), "{v:?}");
     }
 
