@@ -41,7 +41,7 @@ use crate::cmd_bench::private_session;
 struct Seen {
     /// Truth by servo tick, and (wall time, truth) in order.
     truth_by_tick: BTreeMap<(u8, u64), (f64, f64)>,
-    truth: Vec<(u8, f64, SimTruth)>,
+    truth: Vec<(u8, SimTruth)>,
     twin_by_tick: BTreeMap<(u8, u64), (f64, f64)>,
     missions: BTreeMap<String, Mission>,
 }
@@ -73,6 +73,10 @@ pub struct CampaignReport {
     pub turn_error_deg_p50: f64,
     pub turn_error_deg_p90: f64,
     pub turns_measured: usize,
+    /// The three turns furthest off, each with where the fish was and how
+    /// fast when asked, and whether it touched a wall (contact swings the
+    /// heading): for diagnosis.
+    pub worst_turns: Vec<String>,
     pub goto_error_m_p50: f64,
     pub goto_error_m_p90: f64,
     pub goto_speed_m_s_p50: f64,
@@ -268,7 +272,6 @@ pub async fn missions(campaign: Campaign, shutdown: CancellationToken) -> anyhow
 
     // Watch the truth, the twins and the missions.
     let seen = Arc::new(Mutex::new(Seen::default()));
-    let t0 = Instant::now();
     let mut subs = Vec::new();
     for key in [
         keys.every_sim_truth(),
@@ -288,7 +291,7 @@ pub async fn missions(campaign: Campaign, shutdown: CancellationToken) -> anyhow
                         if let Some(tick) = t.tick {
                             s.truth_by_tick.insert((id.get(), tick), (t.x_m, t.y_m));
                         }
-                        s.truth.push((id.get(), t0.elapsed().as_secs_f64(), t));
+                        s.truth.push((id.get(), t));
                     }
                 } else if let Some((id, Topic::Twin)) = keys.parse_fish_key(k) {
                     if let Ok(t) = serde_json::from_slice::<TwinSnapshot>(&bytes) {
@@ -314,8 +317,8 @@ pub async fn missions(campaign: Campaign, shutdown: CancellationToken) -> anyhow
         seed,
         ..CampaignReport::default()
     };
-    // Per accepted mission: (fish, request, start wall time in the campaign).
-    let mut started: BTreeMap<String, (u8, MissionRequest, f64)> = BTreeMap::new();
+    // Per accepted mission: (fish, request).
+    let mut started: BTreeMap<String, (u8, MissionRequest)> = BTreeMap::new();
     // Missions submitted as the fence's advice (a refusal's `instead`).
     let mut advised_ids = std::collections::BTreeSet::new();
     let deadline = Instant::now() + Duration::from_secs_f64(seconds);
@@ -358,7 +361,7 @@ pub async fn missions(campaign: Campaign, shutdown: CancellationToken) -> anyhow
                 Answer::Created(created) => {
                     for m in created {
                         report.accepted += 1;
-                        started.insert(m.id.clone(), (i, mission, t0.elapsed().as_secs_f64()));
+                        started.insert(m.id.clone(), (i, mission));
                     }
                     rng.gen_range(0.5..3.0)
                 }
@@ -377,10 +380,7 @@ pub async fn missions(campaign: Campaign, shutdown: CancellationToken) -> anyhow
                                     for m in created {
                                         report.advice_accepted += 1;
                                         advised_ids.insert(m.id.clone());
-                                        started.insert(
-                                            m.id.clone(),
-                                            (i, advised, t0.elapsed().as_secs_f64()),
-                                        );
+                                        started.insert(m.id.clone(), (i, advised));
                                     }
                                     rng.gen_range(0.5..3.0)
                                 }
@@ -461,29 +461,33 @@ pub async fn missions(campaign: Campaign, shutdown: CancellationToken) -> anyhow
             None => report.still_running += 1,
         }
     }
-    // Turn and goto errors, from the truth around each succeeded mission.
-    let truth_of = |fish: u8| s.truth.iter().filter(move |(f, _, _)| *f == fish);
+    // Turn and goto errors, from the truth around each succeeded mission, on
+    // the truth's own clock (UNIX seconds, the missions' clock too), not on
+    // when the campaign received it: a backlog in the campaign's session
+    // (at the start, under load) would measure the heading mid-turn.
+    let truth_of = |fish: u8| s.truth.iter().filter(move |(f, _)| *f == fish);
     let mean_heading = |fish: u8, from: f64, to: f64| -> Option<f64> {
         let mut unwrapped = Vec::new();
         let mut last: Option<f64> = None;
         let mut total = 0.0;
-        for (_, t, tr) in truth_of(fish) {
+        for (_, tr) in truth_of(fish) {
             let h = tr.heading_deg;
             total = match last {
                 None => h,
                 Some(l) => total + ((h - l + 540.0).rem_euclid(360.0) - 180.0),
             };
             last = Some(h);
-            if (from..=to).contains(t) {
+            if (from..=to).contains(&tr.t_s) {
                 unwrapped.push(total);
             }
         }
         (!unwrapped.is_empty()).then(|| unwrapped.iter().sum::<f64>() / unwrapped.len() as f64)
     };
     let mut turn_err = Vec::new();
+    let mut turns: Vec<(f64, String)> = Vec::new();
     let mut goto_err = Vec::new();
     let mut goto_speed = Vec::new();
-    for (id, (fish, req, t_start)) in &started {
+    for (id, (fish, req)) in &started {
         let Some(m) = s
             .missions
             .get(id)
@@ -494,20 +498,38 @@ pub async fn missions(campaign: Campaign, shutdown: CancellationToken) -> anyhow
         let (Some(started_s), Some(ended_s)) = (m.started_s, m.ended_s) else {
             continue;
         };
-        let t_end = t_start + (ended_s - started_s);
         match req {
             MissionRequest::Turn {
                 direction,
                 angle_deg,
             } => {
-                let before = mean_heading(*fish, t_start - 1.0, *t_start);
-                let after = mean_heading(*fish, t_end, t_end + 1.0);
+                let before = mean_heading(*fish, started_s - 1.0, started_s);
+                let after = mean_heading(*fish, ended_s, ended_s + 1.0);
                 if let (Some(b), Some(a)) = (before, after) {
-                    turn_err.push((direction.sign() * (a - b) - angle_deg).abs());
+                    let off = direction.sign() * (a - b) - angle_deg;
+                    turn_err.push(off.abs());
+                    let asked = truth_of(*fish).find(|(_, tr)| tr.t_s >= started_s);
+                    let (x, y, speed) = asked.map_or((f64::NAN, f64::NAN, f64::NAN), |(_, tr)| {
+                        (tr.x_m, tr.y_m, tr.speed_m_s)
+                    });
+                    // Contact swings the heading: a turn that touched a
+                    // wall (or was still touching one) is told apart.
+                    let touched = truth_of(*fish)
+                        .filter(|(_, tr)| (started_s..=ended_s + 1.0).contains(&tr.t_s))
+                        .any(|(_, tr)| tr.wall_contact);
+                    turns.push((
+                        off.abs(),
+                        format!(
+                            "fish {fish}: {direction:?} {angle_deg:.0} deg asked at ({x:.2}, {y:.2}) m, \
+                             {speed:.2} m/s, ended {off:+.1} deg off in {:.1} s{}",
+                            ended_s - started_s,
+                            if touched { ", touching a wall" } else { "" }
+                        ),
+                    ));
                 }
             }
             MissionRequest::Goto { x_m, y_m } => {
-                if let Some((_, _, tr)) = truth_of(*fish).find(|(_, t, _)| *t >= t_end) {
+                if let Some((_, tr)) = truth_of(*fish).find(|(_, tr)| tr.t_s >= ended_s) {
                     goto_err.push((tr.x_m - x_m).hypot(tr.y_m - y_m));
                     goto_speed.push(tr.speed_m_s.abs());
                 }
@@ -516,6 +538,8 @@ pub async fn missions(campaign: Campaign, shutdown: CancellationToken) -> anyhow
         }
     }
     report.turns_measured = turn_err.len();
+    turns.sort_by(|a, b| b.0.total_cmp(&a.0));
+    report.worst_turns = turns.into_iter().take(3).map(|(_, t)| t).collect();
     report.turn_error_deg_p50 = percentile(&mut turn_err, 0.5);
     report.turn_error_deg_p90 = percentile(&mut turn_err, 0.9);
     report.gotos_measured = goto_err.len();
@@ -524,10 +548,9 @@ pub async fn missions(campaign: Campaign, shutdown: CancellationToken) -> anyhow
     report.goto_speed_m_s_p50 = percentile(&mut goto_speed, 0.5);
     // Walls: the tracker's rate is 30 Hz per fish.
     let frame_s = 1.0 / shoal_sim::PhysicsConfig::default().tracker_rate_hz;
-    report.wall_contact_s =
-        s.truth.iter().filter(|(_, _, t)| t.wall_contact).count() as f64 * frame_s;
+    report.wall_contact_s = s.truth.iter().filter(|(_, t)| t.wall_contact).count() as f64 * frame_s;
     let mut touching = BTreeMap::new();
-    for (fish, _, truth) in &s.truth {
+    for (fish, truth) in &s.truth {
         let was = touching.insert(*fish, truth.wall_contact);
         if !truth.wall_contact {
             continue;
@@ -549,7 +572,7 @@ pub async fn missions(campaign: Campaign, shutdown: CancellationToken) -> anyhow
     report.outside_margin_s = s
         .truth
         .iter()
-        .filter(|(_, _, t)| !tank.contains(t.x_m, t.y_m))
+        .filter(|(_, t)| !tank.contains(t.x_m, t.y_m))
         .count() as f64
         * frame_s;
     let mut twin_err: Vec<f64> = s
