@@ -126,6 +126,9 @@ struct Fish {
     /// Recent states (2 s) and observations not yet matched, for residuals.
     history: VecDeque<Stamped>,
     pending_obs: VecDeque<ObservedPose>,
+    /// The latest observation since the last servo batch, to place a twin
+    /// still at its start with (`place_from_observation`).
+    unplaced: Option<ObservedPose>,
     published: u64,
     twin_pub: Publisher<'static>,
     scene_pub: Publisher<'static>,
@@ -185,6 +188,17 @@ impl Fish {
     /// and publish the placement: it is an input of the twin, recorded so a
     /// replay applies it. The states before the move are at the old pose: drop
     /// them from the residual history, and show the new pose at once.
+    ///
+    /// Called with the latest observation once the servo batch after it has
+    /// arrived (`unplaced`), not as it comes: the servo is what says the
+    /// fish was still at rest when it was seen. An observation may already
+    /// show the first stroke (a beat turns the head 10-30 deg in the ~0.1 s
+    /// before its samples arrive: past `REPLACE_BEYOND_DEG`), and a twin
+    /// placed there before it steps the same stroke would turn twice; after
+    /// that batch, a twin that has stepped it is no longer at its start and
+    /// is not placed. Arrival order, not time stamps: a camera's clock may
+    /// be skewed. (A race found by reading, not seen in a recording: at rest
+    /// the servo reports 10 times a second, so placement waits <= 0.1 s.)
     async fn place_from_observation(&mut self, o: &ObservedPose) {
         if let Some(p) = self.lockstep.on_observed(o) {
             tracing::info!(
@@ -703,6 +717,9 @@ async fn on_input(
                     - (last_tick.saturating_sub(s.tick)) as f64 * batch.period_s;
                 fish.publish(s, wall, config.scene_every).await;
             }
+            if let Some(o) = fish.unplaced.take() {
+                fish.place_from_observation(&o).await;
+            }
         }
         Input::Telemetry(bytes) => match serde_json::from_slice::<Telemetry>(&bytes) {
             Ok(t) => {
@@ -720,7 +737,7 @@ async fn on_input(
         Input::Observed(bytes) => match serde_json::from_slice::<ObservedPose>(&bytes) {
             Ok(o) => {
                 if let Some(fish) = fleet.get_mut(&o.fish) {
-                    fish.place_from_observation(&o).await;
+                    fish.unplaced = Some(o.clone());
                     fish.pending_obs.push_back(o);
                     fish.residuals().await;
                 } else {
@@ -769,6 +786,7 @@ async fn new_fish(
         predictor: None,
         history: VecDeque::new(),
         pending_obs: VecDeque::new(),
+        unplaced: None,
         published: 0,
         twin_pub: json_publisher(session, keys.fish(id, Topic::Twin)).await?,
         scene_pub: json_publisher(session, keys.fish(id, Topic::Scene)).await?,
