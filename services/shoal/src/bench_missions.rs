@@ -73,6 +73,11 @@ pub struct CampaignReport {
     pub turn_error_deg_p50: f64,
     pub turn_error_deg_p90: f64,
     pub turns_measured: usize,
+    /// The same over the turns that touched no wall from their start until
+    /// their heading was read (contact swings the heading; the fence lets a
+    /// way back brush the wall): the turn controller's own error.
+    pub turn_error_deg_p90_clear_of_walls: f64,
+    pub turns_touching_a_wall: usize,
     /// The three turns furthest off, each with where the fish was and how
     /// fast when asked, and whether it touched a wall (contact swings the
     /// heading): for diagnosis.
@@ -463,8 +468,7 @@ pub async fn missions(campaign: Campaign, shutdown: CancellationToken) -> anyhow
     }
     // Turn and goto errors, from the truth around each succeeded mission, on
     // the truth's own clock (UNIX seconds, the missions' clock too), not on
-    // when the campaign received it: a backlog in the campaign's session
-    // (at the start, under load) would measure the heading mid-turn.
+    // when the campaign received it (later by its session's queue).
     let truth_of = |fish: u8| s.truth.iter().filter(move |(f, _)| *f == fish);
     let mean_heading = |fish: u8, from: f64, to: f64| -> Option<f64> {
         let mut unwrapped = Vec::new();
@@ -484,6 +488,7 @@ pub async fn missions(campaign: Campaign, shutdown: CancellationToken) -> anyhow
         (!unwrapped.is_empty()).then(|| unwrapped.iter().sum::<f64>() / unwrapped.len() as f64)
     };
     let mut turn_err = Vec::new();
+    let mut turn_err_clear = Vec::new();
     let mut turns: Vec<(f64, String)> = Vec::new();
     let mut goto_err = Vec::new();
     let mut goto_speed = Vec::new();
@@ -498,13 +503,30 @@ pub async fn missions(campaign: Campaign, shutdown: CancellationToken) -> anyhow
         let (Some(started_s), Some(ended_s)) = (m.started_s, m.ended_s) else {
             continue;
         };
+        // The campaign asks an idle fish again at once, so the second after
+        // a mission may already be the next one's (a goto's first turn):
+        // the settled heading is read until the next mission starts, or,
+        // if that is at once, over the controller's settle window before
+        // the end (the turn ended with the head within 4 deg over it).
+        let next_start = s
+            .missions
+            .values()
+            .filter(|n| n.fish == m.fish)
+            .filter_map(|n| n.started_s)
+            .filter(|&t| t >= ended_s)
+            .fold(f64::INFINITY, f64::min);
+        let settled = if next_start - ended_s >= 0.2 {
+            (ended_s, (ended_s + 1.0).min(next_start))
+        } else {
+            (ended_s - 0.3, ended_s)
+        };
         match req {
             MissionRequest::Turn {
                 direction,
                 angle_deg,
             } => {
                 let before = mean_heading(*fish, started_s - 1.0, started_s);
-                let after = mean_heading(*fish, ended_s, ended_s + 1.0);
+                let after = mean_heading(*fish, settled.0, settled.1);
                 if let (Some(b), Some(a)) = (before, after) {
                     let off = direction.sign() * (a - b) - angle_deg;
                     turn_err.push(off.abs());
@@ -515,8 +537,13 @@ pub async fn missions(campaign: Campaign, shutdown: CancellationToken) -> anyhow
                     // Contact swings the heading: a turn that touched a
                     // wall (or was still touching one) is told apart.
                     let touched = truth_of(*fish)
-                        .filter(|(_, tr)| (started_s..=ended_s + 1.0).contains(&tr.t_s))
+                        .filter(|(_, tr)| (started_s..=settled.1).contains(&tr.t_s))
                         .any(|(_, tr)| tr.wall_contact);
+                    if touched {
+                        report.turns_touching_a_wall += 1;
+                    } else {
+                        turn_err_clear.push(off.abs());
+                    }
                     turns.push((
                         off.abs(),
                         format!(
@@ -542,6 +569,7 @@ pub async fn missions(campaign: Campaign, shutdown: CancellationToken) -> anyhow
     report.worst_turns = turns.into_iter().take(3).map(|(_, t)| t).collect();
     report.turn_error_deg_p50 = percentile(&mut turn_err, 0.5);
     report.turn_error_deg_p90 = percentile(&mut turn_err, 0.9);
+    report.turn_error_deg_p90_clear_of_walls = percentile(&mut turn_err_clear, 0.9);
     report.gotos_measured = goto_err.len();
     report.goto_error_m_p50 = percentile(&mut goto_err, 0.5);
     report.goto_error_m_p90 = percentile(&mut goto_err, 0.9);
@@ -613,8 +641,13 @@ pub async fn missions(campaign: Campaign, shutdown: CancellationToken) -> anyhow
         report.advice_succeeded
     );
     println!(
-        "  turns: {} measured, error p50/p90 {:.1}/{:.1} deg on the settled mean heading",
-        report.turns_measured, report.turn_error_deg_p50, report.turn_error_deg_p90
+        "  turns: {} measured, error p50/p90 {:.1}/{:.1} deg on the settled mean heading; \
+         p90 {:.1} deg over the {} that touched no wall",
+        report.turns_measured,
+        report.turn_error_deg_p50,
+        report.turn_error_deg_p90,
+        report.turn_error_deg_p90_clear_of_walls,
+        report.turns_measured - report.turns_touching_a_wall
     );
     println!(
         "  gotos: {} measured, arrival error p50/p90 {:.3}/{:.3} m, speed at arrival p50 {:.3} m/s",
