@@ -39,7 +39,7 @@ use crate::cmd_bench::private_session;
 /// What the campaign saw, per fish, as it happened.
 #[derive(Default)]
 struct Seen {
-    /// Truth by servo tick, and (wall time, truth) in order.
+    /// Truth by servo tick, and every truth (fish, sample) as it came.
     truth_by_tick: BTreeMap<(u8, u64), (f64, f64)>,
     truth: Vec<(u8, SimTruth)>,
     twin_by_tick: BTreeMap<(u8, u64), (f64, f64)>,
