@@ -407,6 +407,12 @@ impl Lockstep {
         }
     }
 
+    /// Whether the twin is still at rest at its start pose (every servo
+    /// angle so far 0): only then may an observation place it.
+    pub fn at_start(&self) -> bool {
+        self.at_start
+    }
+
     /// The last placement from an observation, if any.
     pub fn placed(&self) -> Option<&TwinPlacement> {
         self.placed.as_ref()

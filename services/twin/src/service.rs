@@ -737,7 +737,11 @@ async fn on_input(
         Input::Observed(bytes) => match serde_json::from_slice::<ObservedPose>(&bytes) {
             Ok(o) => {
                 if let Some(fish) = fleet.get_mut(&o.fish) {
-                    fish.unplaced = Some(o.clone());
+                    // Only a twin still at its start is placed (once it has
+                    // swum, nothing to keep).
+                    if fish.lockstep.at_start() {
+                        fish.unplaced = Some(o.clone());
+                    }
                     fish.pending_obs.push_back(o);
                     fish.residuals().await;
                 } else {
