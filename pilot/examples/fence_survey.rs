@@ -17,6 +17,10 @@ struct Count {
     advised: u32,
     advice_fits: u32,
     advice_touches: u32,
+    /// Predicted seconds touching a wall: of what fits (or is cut short) as
+    /// asked, and of the advice, flown.
+    contact_s: f64,
+    advice_contact_s: f64,
     dead_end: u32,
 }
 
@@ -93,13 +97,19 @@ fn main() {
                     starts += 1;
                     for (name, m) in &missions {
                         let t0 = std::time::Instant::now();
-                        let (v, _) = judge(&from, *m, &tank, &setup);
+                        let (v, asked) = judge(&from, *m, &tank, &setup);
                         seconds += t0.elapsed().as_secs_f64();
                         verdicts += 1;
                         let c = counts.entry(format!("{state:9} {name}")).or_default();
                         match v {
-                            FenceVerdict::Fits => c.fits += 1,
-                            FenceVerdict::CutShort { .. } => c.cut += 1,
+                            FenceVerdict::Fits => {
+                                c.fits += 1;
+                                c.contact_s += asked.contact_s;
+                            }
+                            FenceVerdict::CutShort { .. } => {
+                                c.cut += 1;
+                                c.contact_s += asked.contact_s;
+                            }
                             FenceVerdict::Refused {
                                 instead: Some(instead),
                                 ..
@@ -112,6 +122,7 @@ fn main() {
                                 if flight.first_contact.is_some() {
                                     c.advice_touches += 1;
                                 }
+                                c.advice_contact_s += flight.contact_s;
                             }
                             FenceVerdict::Refused { instead: None, .. } => c.dead_end += 1,
                         }
@@ -122,13 +133,20 @@ fn main() {
     }
     println!("{starts} starts in the tank; per mission and start state:");
     println!(
-        "state     mission           fits  cut  refused: advised (advice fits)  without advice"
+        "state     mission           fits  cut  refused: advised (advice fits, touches)  without advice; predicted contact"
     );
     let mut total = Count::default();
     for (name, c) in &counts {
         println!(
-            "{name:27} {:5} {:4} {:9} ({:3}, {:3}) {:17}",
-            c.fits, c.cut, c.advised, c.advice_fits, c.advice_touches, c.dead_end
+            "{name:27} {:5} {:4} {:9} ({:3}, {:3}) {:17}  contact {:5.1} s, advice {:5.1} s",
+            c.fits,
+            c.cut,
+            c.advised,
+            c.advice_fits,
+            c.advice_touches,
+            c.dead_end,
+            c.contact_s,
+            c.advice_contact_s
         );
         total.fits += c.fits;
         total.cut += c.cut;
@@ -136,6 +154,8 @@ fn main() {
         total.advice_fits += c.advice_fits;
         total.advice_touches += c.advice_touches;
         total.dead_end += c.dead_end;
+        total.contact_s += c.contact_s;
+        total.advice_contact_s += c.advice_contact_s;
     }
     println!(
         "all: {} fit, {} cut short, {} refused with advice ({} of it fits as advised, {} predicted to touch a wall), {} refused without; {verdicts} verdicts in {seconds:.1} s ({:.1} ms each)",
@@ -146,5 +166,9 @@ fn main() {
         total.advice_touches,
         total.dead_end,
         1e3 * seconds / f64::from(verdicts)
+    );
+    println!(
+        "predicted wall contact: {:.1} s over the missions that fit or are cut short, {:.1} s over the advice",
+        total.contact_s, total.advice_contact_s
     );
 }

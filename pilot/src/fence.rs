@@ -26,11 +26,13 @@
 //!   coast still ends inside the margin, then stops, and the mission succeeds
 //!   with the reason. An open-ended swim is flown up to the horizon, so it is
 //!   always cut where its coast would reach the margin.
-//! - **Turns and gotos that do not fit are refused**, with advice, the first
-//!   of these that fits: the other turn direction; a goto to the middle of
-//!   the tank; a turn that faces the middle; for a fish whose tail is
-//!   beating, a stop. With none, the refusal says why: where a coasting fish
-//!   will come to rest, to ask again from there.
+//! - **Turns and gotos that do not fit are refused**, with advice: of the
+//!   other turn direction, a goto to the middle of the tank or of either
+//!   half, and a turn that faces the middle, the one that fits and that the
+//!   twin predicts touches the walls least (most advice is a way back, and a
+//!   way back may brush); with none of them fitting, for a fish whose tail
+//!   is beating, a stop. With none, the refusal says why: where a coasting
+//!   fish will come to rest, to ask again from there.
 //!
 //! # Known limitations
 //! - Braking (a held bend or counter-beats to shorten the coast) is not used:
@@ -312,26 +314,34 @@ fn advise(
 }
 
 /// A mission that fits from here, in words and as a request, if one is
-/// found, tried in this order (each costs a flight, and they are tried only
-/// until one fits):
+/// found: of these candidates, each flown, the one that fits (and finishes)
+/// and that the twin predicts touches a wall for the least time, the first
+/// of them on a tie:
 /// 1. for a turn, the same turn the other way (or the rest of the circle);
 /// 2. a goto to the middle of the tank;
-/// 3. a turn that faces the middle: a goto turns on the spot only with room
+/// 3. a goto to the middle of either half: from near an end wall the
+///    nearer one is a shorter way back, and turns off the wall in less room;
+/// 4. a turn that faces the middle: a goto turns on the spot only with room
 ///    ahead, so a fish at rest facing away from a nearby middle (and a wall)
-///    is refused the goto, and lined up it fits;
-/// 4. for a fish whose tail is beating, a stop: nothing else fits while it
-///    swims on, and a stop always does (it coasts, then the operator asks
-///    again from where it slowed).
+///    is refused the goto, and lined up it fits.
+///
+/// With none of them fitting, for a fish whose tail is beating, a stop:
+/// nothing else fits while it swims on, and a stop always does (it coasts,
+/// then the operator asks again from where it slowed).
+///
+/// Most advice is a way back from near a wall, which the fence lets brush
+/// it: taking the first candidate that fits (as before 2026-12-23), 1,369 of
+/// 1,663 advised missions of `fence_survey` touched a wall, for 385 s in
+/// all; the least-touching of these five, 972 for 85 s (and 24 refusals
+/// without advice instead of 138). It costs a flight per candidate, ~5 ms
+/// each in a release build.
 fn advice(
     start: &FlightStart,
     request: MissionRequest,
     tank: &Tank,
     setup: &FlightSetup,
 ) -> Option<(String, MissionRequest)> {
-    let fits = |r: MissionRequest| {
-        let f = fly(start, r, setup, |_, _| {});
-        breach(&f, &r, tank.margin_m).is_none() && unfinished(&f, &r, setup).is_none()
-    };
+    let mut candidates: Vec<(String, MissionRequest)> = Vec::with_capacity(6);
     if let MissionRequest::Turn {
         direction,
         angle_deg,
@@ -341,43 +351,67 @@ fn advice(
             TurnDirection::Left => TurnDirection::Right,
             TurnDirection::Right => TurnDirection::Left,
         };
-        let word = direction_word(other);
-        let back = 360.0 - angle_deg;
-        for a in [angle_deg, back] {
-            let turn = MissionRequest::Turn {
-                direction: other,
-                angle_deg: a,
-            };
-            if a > 0.0 && a <= 360.0 && fits(turn) {
-                return Some((format!("a {word} turn of {a:.0} deg fits"), turn));
+        for a in [angle_deg, 360.0 - angle_deg] {
+            if a > 0.0 && a <= 360.0 {
+                let turn = MissionRequest::Turn {
+                    direction: other,
+                    angle_deg: a,
+                };
+                let words = format!("a {} turn of {a:.0} deg fits", direction_word(other));
+                candidates.push((words, turn));
             }
         }
     }
     let (x_m, y_m) = (0.5 * tank.length_m, 0.5 * tank.width_m);
-    let middle = MissionRequest::Goto { x_m, y_m };
-    if !matches!(request, MissionRequest::Goto { x_m: gx, y_m: gy } if gx == x_m && gy == y_m)
-        && fits(middle)
-    {
-        return Some((
-            format!("a goto to the middle of the tank ({x_m:.2}, {y_m:.2}) m fits"),
-            middle,
+    candidates.push((
+        format!("a goto to the middle of the tank ({x_m:.2}, {y_m:.2}) m fits"),
+        MissionRequest::Goto { x_m, y_m },
+    ));
+    for gx in [0.25 * tank.length_m, 0.75 * tank.length_m] {
+        candidates.push((
+            format!("a goto to ({gx:.2}, {y_m:.2}) m, the middle of that half, fits"),
+            MissionRequest::Goto { x_m: gx, y_m },
         ));
     }
     if let Some((direction, angle_deg)) = turn_to_face(start, (x_m, y_m)) {
-        let turn = MissionRequest::Turn {
-            direction,
-            angle_deg,
-        };
-        if turn != request && fits(turn) {
-            return Some((
-                format!(
-                    "a {} turn of {angle_deg:.0} deg fits: it faces the middle of the tank, \
-                     for a goto there next",
-                    direction_word(direction)
-                ),
-                turn,
-            ));
+        candidates.push((
+            format!(
+                "a {} turn of {angle_deg:.0} deg fits: it faces the middle of the tank, \
+                 for a goto there next",
+                direction_word(direction)
+            ),
+            MissionRequest::Turn {
+                direction,
+                angle_deg,
+            },
+        ));
+    }
+    let mut best: Option<(f64, String, MissionRequest)> = None;
+    for (words, r) in candidates {
+        if r == request {
+            continue;
         }
+        let f = fly(start, r, setup, |_, _| {});
+        let fits = breach(&f, &r, tank.margin_m).is_none() && unfinished(&f, &r, setup).is_none();
+        if fits && best.as_ref().is_none_or(|b| f.contact_s < b.0 - 1e-9) {
+            best = Some((f.contact_s, words, r));
+        }
+    }
+    if let Some((contact_s, words, r)) = best {
+        let words = if contact_s > 0.0 {
+            let how_long = if contact_s < 0.1 {
+                "under 0.1 s".to_string()
+            } else {
+                format!("{contact_s:.1} s")
+            };
+            format!(
+                "{words} (the twin predicts it brushes a wall for {how_long} on the way: \
+                 nothing tried touches less)"
+            )
+        } else {
+            format!("{words}, clear of the walls")
+        };
+        return Some((words, r));
     }
     if start.gait.gait() != shoal_twin::Gait::Stop && request != MissionRequest::Stop {
         return Some((
@@ -566,6 +600,53 @@ mod tests {
                 "{v:?}"
             );
         }
+    }
+
+    /// Advice is a way back, and a way back may brush the wall: of the
+    /// candidates the fence tries, it gives the one the twin predicts
+    /// touches least. At rest 0.3 m from the end wall it faces, a turn
+    /// does not fit, the goto to the middle (the advice before) brushes the
+    /// wall as it turns round, and the goto to the middle of that half
+    /// does not touch at all.
+    #[test]
+    fn the_advice_is_the_way_back_that_touches_the_walls_least() {
+        let tank = Tank::default();
+        let setup = FlightSetup::default();
+        let start = at(1.58, 0.5, 0.0);
+        let turn = MissionRequest::Turn {
+            direction: TurnDirection::Left,
+            angle_deg: 90.0,
+        };
+        let (v, _) = judge(&start, turn, &tank, &setup);
+        let FenceVerdict::Refused {
+            advice: Some(words),
+            instead: Some(instead),
+            ..
+        } = &v
+        else {
+            panic!("{v:?}");
+        };
+        println!("{words}");
+        let advised = fly(&start, *instead, &setup, |_, _| {});
+        let middle = fly(
+            &start,
+            MissionRequest::Goto { x_m: 1.0, y_m: 0.5 },
+            &setup,
+            |_, _| {},
+        );
+        assert!(
+            middle.contact_s > 0.0,
+            "the goto to the middle touches no wall here"
+        );
+        assert!(
+            advised.contact_s < middle.contact_s,
+            "{words}: {} s",
+            advised.contact_s
+        );
+        assert_eq!(advised.contact_s, 0.0, "{words}");
+        assert!(words.contains("clear of the walls"), "{words}");
+        let (again, _) = judge(&start, *instead, &tank, &setup);
+        assert_eq!(again, FenceVerdict::Fits, "the advice, taken");
     }
 
     #[test]

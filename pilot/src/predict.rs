@@ -121,6 +121,8 @@ pub struct Flight {
     /// The fish's fastest speed (m/s, before the wall's push) in any step it
     /// touched a wall: a brush or an impact.
     pub fastest_contact_m_s: f64,
+    /// How long any part of the fish touched a wall, over the flight (s).
+    pub contact_s: f64,
     /// The head's clearance over time: (t, clearance), every servo frame.
     pub clearance: Vec<(f64, f64)>,
     /// The twin at the end of the coast.
@@ -244,6 +246,7 @@ fn fly_driven(
         },
         first_contact: None,
         fastest_contact_m_s: 0.0,
+        contact_s: 0.0,
         clearance: Vec::new(),
         twin: twin.clone(),
     };
@@ -284,6 +287,7 @@ fn fly_driven(
         let touch = walls.as_ref().and_then(|w| w.resolve(&mut twin));
         if touch.is_some() {
             flight.fastest_contact_m_s = flight.fastest_contact_m_s.max(speed);
+            flight.contact_s += dt;
         }
         t += dt;
         n += 1;
