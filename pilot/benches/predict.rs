@@ -53,6 +53,17 @@ fn bench(c: &mut Criterion) {
     c.bench_function("judge_default_swim_cut_short", |b| {
         b.iter(|| std::hint::black_box(judge(&at_start, swim, &tank, &setup).0))
     });
+    // A refusal with advice: a 90 deg turn at rest 0.3 m from the wall it
+    // faces does not fit, and every candidate way back is flown to pick
+    // the one that touches the walls least.
+    let facing_wall = start(1.58, 0.5, 0.0);
+    let turn_90 = MissionRequest::Turn {
+        direction: TurnDirection::Left,
+        angle_deg: 90.0,
+    };
+    c.bench_function("judge_refused_with_advice", |b| {
+        b.iter(|| std::hint::black_box(judge(&facing_wall, turn_90, &tank, &setup).0))
+    });
 }
 
 criterion_group!(benches, bench);
