@@ -93,6 +93,11 @@ pub struct CampaignReport {
     /// separate touches.
     pub wall_contact_by_cause: BTreeMap<String, f64>,
     pub wall_touches: u64,
+    /// How the fish came to rest (slower than 3 cm/s) with its nose closer
+    /// than 0.3 m to a wall it faces (heading within 60 deg of square to
+    /// it), where every way back brushes that wall: what it was doing then,
+    /// counted once until the fish has 0.35 m of room again.
+    pub came_to_rest_facing_a_wall: BTreeMap<String, u64>,
     pub outside_margin_s: f64,
     pub twin_error_mm_p50: f64,
     pub twin_error_mm_p95: f64,
@@ -597,6 +602,34 @@ pub async fn missions(campaign: Campaign, shutdown: CancellationToken) -> anyhow
             .entry(format!("{cause}; {part}"))
             .or_default() += frame_s;
     }
+    // Where ways back start from: a fish at rest with little room ahead.
+    let nose_m = shoal_twin::FishParams::default().head_length_m();
+    let mut cornered = BTreeMap::new();
+    for (fish, truth) in &s.truth {
+        let (sin, cos) = truth.heading_deg.to_radians().sin_cos();
+        let nose = (truth.x_m + nose_m * cos, truth.y_m + nose_m * sin);
+        let facing = 60f64.to_radians().cos();
+        let room = [
+            (-cos, nose.0),
+            (cos, tank.length_m - nose.0),
+            (-sin, nose.1),
+            (sin, tank.width_m - nose.1),
+        ]
+        .iter()
+        .filter(|(towards, _)| *towards > facing)
+        .map(|&(_, gap)| gap)
+        .fold(f64::INFINITY, f64::min);
+        // Counted once until the fish has room again (0.35 m: the speed
+        // and the room flicker about their thresholds with every stroke).
+        let was = cornered.get(fish).copied().unwrap_or(false);
+        if !was && truth.speed_m_s.abs() < 0.03 && room < 0.3 {
+            cornered.insert(*fish, true);
+            let cause = contact_cause(&s.missions, &advised_ids, *fish, truth.t_s);
+            *report.came_to_rest_facing_a_wall.entry(cause).or_default() += 1;
+        } else if was && room > 0.35 {
+            cornered.insert(*fish, false);
+        }
+    }
     report.outside_margin_s = s
         .truth
         .iter()
@@ -663,6 +696,10 @@ pub async fn missions(campaign: Campaign, shutdown: CancellationToken) -> anyhow
     println!("    in {} touches:", report.wall_touches);
     for (cause, seconds) in &report.wall_contact_by_cause {
         println!("    {seconds:5.1} s {cause}");
+    }
+    println!("  came to rest facing a wall with under 0.3 m of room:");
+    for (cause, n) in &report.came_to_rest_facing_a_wall {
+        println!("    {n:5} {cause}");
     }
     println!(
         "  twin vs true pose: p50/p95 {:.1}/{:.1} mm over {} states",
