@@ -331,10 +331,10 @@ fn advise(
 ///
 /// Most advice is a way back from near a wall, which the fence lets brush
 /// it: taking the first candidate that fits (as before 2026-12-23), 1,369 of
-/// 1,663 advised missions of `fence_survey` touched a wall, for 385 s in
-/// all; the least-touching of these five, 972 for 85 s (and 24 refusals
-/// without advice instead of 138). It costs a flight per candidate, ~5 ms
-/// each in a release build.
+/// 1,660 advised missions of `fence_survey` touched a wall, for 385 s in
+/// all; the least-touching of these, 972 of 1,774 for 85 s (and 24 refusals
+/// without advice instead of 138). It costs a flight per candidate, 2-5 ms
+/// each in a release build (`judge_refused_with_advice`: 18 ms in all).
 fn advice(
     start: &FlightStart,
     request: MissionRequest,
