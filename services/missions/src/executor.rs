@@ -84,9 +84,28 @@ pub struct Ticket(pub u64);
 #[derive(Debug, Clone, PartialEq)]
 pub struct Flight {
     pub verdict: FenceVerdict,
-    /// How far outside the tank's margin rectangle the flight takes O' (0:
-    /// never): the running geofence allows the mission that much.
-    pub planned_beyond_m: f64,
+    /// Where the flight takes the fish: the running geofence allows the
+    /// mission that much.
+    pub planned: Envelope,
+}
+
+/// What the running geofence allows a mission: how far outside the tank's
+/// margin rectangle its accepted flight takes O' (0: never), and whether the
+/// twin predicts it touches a wall (a way back may brush one).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Envelope {
+    pub beyond_m: f64,
+    pub touches_a_wall: bool,
+}
+
+impl Envelope {
+    /// The envelope of a mission renewed in place: both flights'.
+    fn and(self, other: Self) -> Self {
+        Self {
+            beyond_m: self.beyond_m.max(other.beyond_m),
+            touches_a_wall: self.touches_a_wall || other.touches_a_wall,
+        }
+    }
 }
 
 /// The fence's word, per fish in the submission's order (None: that fish
@@ -118,10 +137,9 @@ struct Active {
     /// How far outside the geofence (the margin's rectangle) the fish's O'
     /// was when the mission first saw it (0 inside).
     start_beyond_m: Option<f64>,
-    /// How far outside it the accepted flight was predicted to take O' (0:
-    /// never): the way back from a wall may brush it, and the fence allowed
-    /// that.
-    planned_beyond_m: f64,
+    /// Where the accepted flight was predicted to take it: the way back
+    /// from a wall may brush it, and the fence allowed that.
+    planned: Envelope,
 }
 
 /// The fence's word on one fish of a submission, once judged.
@@ -129,7 +147,7 @@ struct Active {
 struct Judged {
     /// The cut-short swim it must run instead, and why.
     cut: Option<(MissionRequest, String)>,
-    planned_beyond_m: f64,
+    planned: Envelope,
 }
 
 /// A submission waiting for its flights or for an earlier one of its fish.
@@ -154,15 +172,19 @@ const GEOFENCE_TOLERANCE_M: f64 = 0.02;
 
 /// The geofence: a mission that started with O' `start_beyond_m` outside the
 /// margin rectangle (0: inside), and whose accepted flight was predicted to
-/// take it `planned_beyond_m` outside, has broken it with O' now `beyond_m`
-/// outside. A mission planned and started inside fails on leaving the
-/// rectangle at all; one that started in the margin (a fish that crept there)
-/// or was allowed to brush a wall on its way back fails only for going
-/// further out than that envelope by more than the tolerance. A safety
-/// monitor of the plan: the fish is not doing what was accepted.
-fn geofence_broken(start_beyond_m: f64, planned_beyond_m: f64, beyond_m: f64) -> bool {
-    let envelope = start_beyond_m.max(planned_beyond_m);
-    let limit = if envelope > 0.0 {
+/// go as `planned`, has broken it with O' now `beyond_m` outside. A mission
+/// planned and started inside, touching no wall, fails on leaving the
+/// rectangle at all; one that started in the margin (a fish that crept
+/// there), or was allowed to brush a wall on its way back, fails only for
+/// going further out than its envelope by more than the tolerance (a way
+/// back the twin predicts brushes a wall with O' just inside the rectangle
+/// takes the fish's O' to the wall too, millimetres further: `shoal up`, a
+/// left 90 deg turn from the nose 3 cm off the end wall was failed so,
+/// with O' at x = 1.97 m). A safety monitor of the plan: the fish is not
+/// doing what was accepted.
+fn geofence_broken(start_beyond_m: f64, planned: Envelope, beyond_m: f64) -> bool {
+    let envelope = start_beyond_m.max(planned.beyond_m);
+    let limit = if envelope > 0.0 || planned.touches_a_wall {
         envelope + GEOFENCE_TOLERANCE_M
     } else {
         0.0
@@ -644,7 +666,7 @@ impl Executor {
                     last_sent: None,
                     note,
                     start_beyond_m: None,
-                    planned_beyond_m: judged.planned_beyond_m,
+                    planned: judged.planned,
                 },
             );
             self.fish.entry(fish).or_default().active = Some(id.clone());
@@ -670,18 +692,11 @@ impl Executor {
         mission: MissionRequest,
         flight: Option<Flight>,
     ) -> Result<Judged, MissionError> {
-        let Some(Flight {
-            verdict,
-            planned_beyond_m,
-        }) = flight
-        else {
+        let Some(Flight { verdict, planned }) = flight else {
             return Ok(Judged::default());
         };
         match verdict {
-            FenceVerdict::Fits => Ok(Judged {
-                cut: None,
-                planned_beyond_m,
-            }),
+            FenceVerdict::Fits => Ok(Judged { cut: None, planned }),
             FenceVerdict::CutShort { duration_s, reason } => {
                 let MissionRequest::Swim {
                     frequency_hz,
@@ -707,7 +722,7 @@ impl Executor {
                 };
                 Ok(Judged {
                     cut: Some((run, format!("fish {fish}: {reason}"))),
-                    planned_beyond_m,
+                    planned,
                 })
             }
             FenceVerdict::Refused {
@@ -760,7 +775,7 @@ impl Executor {
                 continue;
             };
             let gait = active.ctl.renew(submit.mission, now_s);
-            active.planned_beyond_m = active.planned_beyond_m.max(judged.planned_beyond_m);
+            active.planned = active.planned.and(judged.planned);
             let Some(m) = self.missions.get_mut(id) else {
                 continue;
             };
@@ -910,11 +925,11 @@ impl Executor {
         let beyond = t.beyond_margin(p.x_m, p.y_m);
         let active = self.active.get_mut(id)?;
         let start = *active.start_beyond_m.get_or_insert(beyond.max(0.0));
-        let planned = active.planned_beyond_m;
+        let planned = active.planned;
         if !geofence_broken(start, planned, beyond) {
             return None;
         }
-        let envelope = start.max(planned);
+        let envelope = start.max(planned.beyond_m);
         Some(format!(
             "geofence: fish {fish} at ({:.2}, {:.2}) m left the tank area {:.2}..{:.2} x {:.2}..{:.2} m{}",
             p.x_m,
@@ -923,8 +938,11 @@ impl Executor {
             t.length_m - t.margin_m,
             t.margin_m,
             t.width_m - t.margin_m,
-            if envelope > 0.0 {
-                format!(" further than the {envelope:.3} m beyond it the mission started or was planned at")
+            if envelope > 0.0 || planned.touches_a_wall {
+                format!(
+                    " further than the {envelope:.3} m beyond it the mission started or was planned at{}",
+                    if planned.touches_a_wall { " (brushing a wall)" } else { "" }
+                )
             } else {
                 String::new()
             }

@@ -14,7 +14,7 @@ use shoal_proto::{FishId, Keys, Tank};
 use shoal_twin::{FishParams, Walls};
 use zenoh::Session;
 
-use crate::executor::{Flight, Flights};
+use crate::executor::{Envelope, Flight, Flights};
 use crate::validate::MissionError;
 
 /// Fly `mission` for every fish of a submission at once, each on its live
@@ -39,7 +39,10 @@ pub async fn fly(
             Ok(p) => {
                 flights.push(Some(Flight {
                     verdict: p.fence,
-                    planned_beyond_m: planned_beyond_m(&tank, &p.path),
+                    planned: Envelope {
+                        beyond_m: planned_beyond_m(&tank, &p.path),
+                        touches_a_wall: p.first_contact.is_some(),
+                    },
                 }));
                 continue;
             }
@@ -56,12 +59,9 @@ pub async fn fly(
             .await
             .map_err(|e| format!("the flight from rest did not finish: {e}"))
             .and_then(|r| r);
-        let (verdict, planned_beyond_m) =
+        let (verdict, planned) =
             flown.map_err(|e| MissionError::bad("mission", format!("cannot fly it: {e}")))?;
-        flights.push(Some(Flight {
-            verdict,
-            planned_beyond_m,
-        }));
+        flights.push(Some(Flight { verdict, planned }));
     }
     Ok(flights)
 }
@@ -110,7 +110,7 @@ pub fn from_rest(
     mission: MissionRequest,
     tank: &Tank,
     control: ControlParams,
-) -> Result<(FenceVerdict, f64), String> {
+) -> Result<(FenceVerdict, Envelope), String> {
     let start = FlightStart::at_rest(&FishParams::default(), pose)?;
     let setup = FlightSetup {
         control,
@@ -118,7 +118,11 @@ pub fn from_rest(
         ..FlightSetup::default()
     };
     let (verdict, flight) = shoal_pilot::judge(&start, mission, tank, &setup);
-    Ok((verdict, planned_beyond_m(tank, &flight.path)))
+    let planned = Envelope {
+        beyond_m: planned_beyond_m(tank, &flight.path),
+        touches_a_wall: flight.first_contact.is_some(),
+    };
+    Ok((verdict, planned))
 }
 
 /// How far outside the tank's margin rectangle a predicted path takes O' (0:

@@ -516,7 +516,7 @@ fn fenced_config() -> MissionsConfig {
 fn flight(verdict: FenceVerdict) -> Option<Flight> {
     Some(Flight {
         verdict,
-        planned_beyond_m: 0.0,
+        planned: Envelope::default(),
     })
 }
 
@@ -780,21 +780,41 @@ fn the_geofence_lets_a_fish_in_the_margin_come_back_but_not_go_further() {
     assert!(tank.beyond_margin(1.0, 0.5) < 0.0);
     // 1 cm from the end wall: 2 cm beyond the margin.
     assert!((tank.beyond_margin(1.99, 0.5) - 0.02).abs() < 1e-12);
+    let inside = Envelope::default();
     // Started and planned inside: leaving the rectangle at all breaks it.
-    assert!(!geofence_broken(0.0, 0.0, -0.01));
-    assert!(geofence_broken(0.0, 0.0, 0.001));
+    assert!(!geofence_broken(0.0, inside, -0.01));
+    assert!(geofence_broken(0.0, inside, 0.001));
     // Started 2 cm into the margin: back in, or brushing as close, is fine;
     // 2 cm further out than that is not.
     let start = tank.beyond_margin(1.99, 0.5);
-    assert!(!geofence_broken(start, 0.0, tank.beyond_margin(1.5, 0.5)));
-    assert!(!geofence_broken(start, 0.0, start + 0.015));
-    assert!(geofence_broken(start, 0.0, start + 0.025));
+    assert!(!geofence_broken(
+        start,
+        inside,
+        tank.beyond_margin(1.5, 0.5)
+    ));
+    assert!(!geofence_broken(start, inside, start + 0.015));
+    assert!(geofence_broken(start, inside, start + 0.025));
 }
 
 #[test]
 fn the_geofence_allows_what_the_fence_accepted_and_no_more() {
     // A way back from a wall the fence let brush it (O' planned 2.5 cm
     // into the margin) is not failed for doing so; 2 cm beyond the plan is.
-    assert!(!geofence_broken(0.0, 0.025, 0.03));
-    assert!(geofence_broken(0.0, 0.025, 0.05));
+    let brushing = Envelope {
+        beyond_m: 0.025,
+        touches_a_wall: true,
+    };
+    assert!(!geofence_broken(0.0, brushing, 0.03));
+    assert!(geofence_broken(0.0, brushing, 0.05));
+    // Planned to brush a wall with O' just inside the rectangle: the fish's
+    // O' may reach it millimetres further (the twin is not the fish), not
+    // 2 cm further.
+    let just_inside = Envelope {
+        beyond_m: 0.0,
+        touches_a_wall: true,
+    };
+    assert!(!geofence_broken(0.0, just_inside, 0.005));
+    assert!(geofence_broken(0.0, just_inside, 0.025));
+    // Touching no wall and planned inside: any step out breaks it.
+    assert!(geofence_broken(0.0, Envelope::default(), 0.005));
 }
