@@ -95,8 +95,9 @@ pub struct CampaignReport {
     pub wall_touches: u64,
     /// How the fish came to rest (slower than 3 cm/s) with its nose closer
     /// than 0.3 m to a wall it faces (heading within 60 deg of square to
-    /// it), where every way back brushes that wall: what it was doing then,
-    /// counted once until the fish has 0.35 m of room again.
+    /// it), where every way back brushes that wall: what it was doing when
+    /// its nose first came within 0.3 m, counted once until the fish has
+    /// 0.35 m of room again.
     pub came_to_rest_facing_a_wall: BTreeMap<String, u64>,
     pub outside_margin_s: f64,
     pub twin_error_mm_p50: f64,
@@ -602,9 +603,15 @@ pub async fn missions(campaign: Campaign, shutdown: CancellationToken) -> anyhow
             .entry(format!("{cause}; {part}"))
             .or_default() += frame_s;
     }
-    // Where ways back start from: a fish at rest with little room ahead.
+    // Where ways back start from: a fish at rest with little room ahead,
+    // by what it was doing when its nose first came that close to the wall
+    // (not when it slowed: the campaign asks an idle fish again at once, so
+    // a fish still creeping would be counted under the next mission).
     let nose_m = shoal_twin::FishParams::default().head_length_m();
-    let mut cornered = BTreeMap::new();
+    // Per fish: what it was doing when it came within 0.3 m, and whether
+    // its coming to rest there was counted; until it has room again (0.35 m:
+    // the room flickers about 0.3 m with the head's swing).
+    let mut cornered: BTreeMap<u8, (String, bool)> = BTreeMap::new();
     for (fish, truth) in &s.truth {
         let (sin, cos) = truth.heading_deg.to_radians().sin_cos();
         let nose = (truth.x_m + nose_m * cos, truth.y_m + nose_m * sin);
@@ -619,15 +626,22 @@ pub async fn missions(campaign: Campaign, shutdown: CancellationToken) -> anyhow
         .filter(|(towards, _)| *towards > facing)
         .map(|&(_, gap)| gap)
         .fold(f64::INFINITY, f64::min);
-        // Counted once until the fish has room again (0.35 m: the speed
-        // and the room flicker about their thresholds with every stroke).
-        let was = cornered.get(fish).copied().unwrap_or(false);
-        if !was && truth.speed_m_s.abs() < 0.03 && room < 0.3 {
-            cornered.insert(*fish, true);
+        if room > 0.35 {
+            cornered.remove(fish);
+            continue;
+        }
+        if room < 0.3 && !cornered.contains_key(fish) {
             let cause = contact_cause(&s.missions, &advised_ids, *fish, truth.t_s);
-            *report.came_to_rest_facing_a_wall.entry(cause).or_default() += 1;
-        } else if was && room > 0.35 {
-            cornered.insert(*fish, false);
+            cornered.insert(*fish, (cause, false));
+        }
+        if let Some((cause, counted)) = cornered.get_mut(fish) {
+            if !*counted && truth.speed_m_s.abs() < 0.03 {
+                *counted = true;
+                *report
+                    .came_to_rest_facing_a_wall
+                    .entry(cause.clone())
+                    .or_default() += 1;
+            }
         }
     }
     report.outside_margin_s = s
