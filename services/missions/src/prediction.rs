@@ -39,10 +39,7 @@ pub async fn fly(
             Ok(p) => {
                 flights.push(Some(Flight {
                     verdict: p.fence,
-                    planned: Envelope {
-                        beyond_m: planned_beyond_m(&tank, &p.path),
-                        touches_a_wall: p.first_contact.is_some(),
-                    },
+                    planned: planned(&tank, &p.path, p.first_contact.is_some()),
                 }));
                 continue;
             }
@@ -118,17 +115,25 @@ pub fn from_rest(
         ..FlightSetup::default()
     };
     let (verdict, flight) = shoal_pilot::judge(&start, mission, tank, &setup);
-    let planned = Envelope {
-        beyond_m: planned_beyond_m(tank, &flight.path),
-        touches_a_wall: flight.first_contact.is_some(),
-    };
-    Ok((verdict, planned))
+    Ok((
+        verdict,
+        planned(tank, &flight.path, flight.first_contact.is_some()),
+    ))
 }
 
-/// How far outside the tank's margin rectangle a predicted path takes O' (0:
-/// never): what the running geofence allows a mission the fence accepted.
-pub fn planned_beyond_m(tank: &Tank, path: &[shoal_proto::messages::PathPoint]) -> f64 {
-    path.iter()
-        .map(|p| tank.beyond_margin(p.x_m, p.y_m))
-        .fold(0.0, f64::max)
+/// What the running geofence allows a mission the fence accepted: how far
+/// outside the tank's margin rectangle its predicted path takes O' (0:
+/// never), and whether the flight touches a wall.
+pub fn planned(
+    tank: &Tank,
+    path: &[shoal_proto::messages::PathPoint],
+    touches_a_wall: bool,
+) -> Envelope {
+    Envelope {
+        beyond_m: path
+            .iter()
+            .map(|p| tank.beyond_margin(p.x_m, p.y_m))
+            .fold(0.0, f64::max),
+        touches_a_wall,
+    }
 }

@@ -612,10 +612,10 @@ pub async fn missions(campaign: Campaign, shutdown: CancellationToken) -> anyhow
     // its coming to rest there was counted; until it has room again (0.35 m:
     // the room flickers about 0.3 m with the head's swing).
     let mut cornered: BTreeMap<u8, (String, bool)> = BTreeMap::new();
+    let facing = 60f64.to_radians().cos();
     for (fish, truth) in &s.truth {
         let (sin, cos) = truth.heading_deg.to_radians().sin_cos();
         let nose = (truth.x_m + nose_m * cos, truth.y_m + nose_m * sin);
-        let facing = 60f64.to_radians().cos();
         let room = [
             (-cos, nose.0),
             (cos, tank.length_m - nose.0),
