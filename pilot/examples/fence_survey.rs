@@ -4,6 +4,7 @@
 //! refused with a mission to do instead (the advice) or without one, and
 //! whether the advice, flown, fits as advised and touches a wall on the way
 //! (a way back may brush it); with the time the verdicts took. `cargo run --release -p shoal-pilot --example fence_survey`.
+use shoal_pilot::fence::{room_short_at_rest_m, ROOM_AHEAD_M};
 use shoal_pilot::predict::{FlightSetup, FlightStart};
 use shoal_pilot::{judge, Pose};
 use shoal_proto::messages::{FenceVerdict, MissionRequest};
@@ -21,6 +22,9 @@ struct Count {
     /// asked, and of the advice, flown.
     contact_s: f64,
     advice_contact_s: f64,
+    /// Advice that leaves the fish at rest facing a wall with less than
+    /// `ROOM_AHEAD_M` to turn back in.
+    advice_no_room: u32,
     dead_end: u32,
 }
 
@@ -123,6 +127,9 @@ fn main() {
                                     c.advice_touches += 1;
                                 }
                                 c.advice_contact_s += flight.contact_s;
+                                if room_short_at_rest_m(&flight) > 0.0 {
+                                    c.advice_no_room += 1;
+                                }
                             }
                             FenceVerdict::Refused { instead: None, .. } => c.dead_end += 1,
                         }
@@ -156,6 +163,7 @@ fn main() {
         total.dead_end += c.dead_end;
         total.contact_s += c.contact_s;
         total.advice_contact_s += c.advice_contact_s;
+        total.advice_no_room += c.advice_no_room;
     }
     println!(
         "all: {} fit, {} cut short, {} refused with advice ({} of it fits as advised, {} predicted to touch a wall), {} refused without; {verdicts} verdicts in {seconds:.1} s ({:.1} ms each)",
@@ -170,5 +178,9 @@ fn main() {
     println!(
         "predicted wall contact: {:.1} s over the missions that fit or are cut short, {:.1} s over the advice",
         total.contact_s, total.advice_contact_s
+    );
+    println!(
+        "advice that leaves the fish at rest facing a wall with less than {ROOM_AHEAD_M} m of room: {}",
+        total.advice_no_room
     );
 }

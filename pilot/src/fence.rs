@@ -65,6 +65,31 @@ const CUT_RESOLUTION_S: f64 = 0.1;
 /// Shorter than this, a cut-short swim is not worth starting (one stroke).
 const CUT_MIN_S: f64 = 0.5;
 
+/// A fish needs this much room between its body and a wall it faces to turn
+/// back without touching it: from rest closer than this to the wall ahead,
+/// every way back the advice tries brushes it (a turn travels), for 0.1-0.2 s;
+/// from 0.30-0.35 m, square or at 45 deg to the wall, one touches nothing
+/// (`cargo run --release -p shoal-pilot --example wall_room`). Measured,
+/// not judged: the fence rules that used it made things worse
+/// (docs/experiments: fence-room-ahead, advice-room-at-rest).
+pub const ROOM_AHEAD_M: f64 = 0.3;
+/// A fish faces a wall when it heads within this of square to it.
+pub const FACING_WITHIN_DEG: f64 = 60.0;
+
+/// How far short of [`ROOM_AHEAD_M`] a flight leaves the fish at rest of the
+/// walls it faces (0: room enough, or open water).
+pub fn room_short_at_rest_m(flight: &Flight) -> f64 {
+    let heading = flight.end_point().mean_heading_deg;
+    let (sin, cos) = heading.to_radians().sin_cos();
+    // The heading's component towards each wall, in the gaps' order.
+    let towards = [-cos, cos, -sin, sin];
+    let facing = FACING_WITHIN_DEG.to_radians().cos();
+    (0..4)
+        .filter(|&k| towards[k] > facing)
+        .map(|k| (ROOM_AHEAD_M - flight.end_gaps_m[k]).max(0.0))
+        .fold(0.0, f64::max)
+}
+
 /// Where a flight of `request` first breaks the fence, if it does.
 pub fn breach(flight: &Flight, request: &MissionRequest, margin_m: f64) -> Option<FlightEvent> {
     // The way back is a turn or a goto: a swim at a wall it touches slides
@@ -647,6 +672,28 @@ mod tests {
         assert!(words.contains("clear of the walls"), "{words}");
         let (again, _) = judge(&start, *instead, &tank, &setup);
         assert_eq!(again, FenceVerdict::Fits, "the advice, taken");
+    }
+
+    #[test]
+    fn room_at_rest_is_counted_towards_the_walls_the_fish_faces() {
+        let setup = FlightSetup::default();
+        let rest_at = |x, y, h| fly(&at(x, y, h), MissionRequest::Stop, &setup, |_, _| {});
+        // Mid-tank facing the end wall 0.8 m off, and across the tank (its
+        // nose ~0.39 m off the side wall): room.
+        assert_eq!(room_short_at_rest_m(&rest_at(1.0, 0.5, 0.0)), 0.0);
+        assert_eq!(room_short_at_rest_m(&rest_at(1.0, 0.5, 90.0)), 0.0);
+        // The nose 0.1 m off the end wall it faces (square, or at 45 deg):
+        // ~0.2 m short; with the end wall behind it, none.
+        let nose = FishParams::default().head_length_m();
+        for h in [0.0, 45.0] {
+            let x = 1.9 - nose * f64::to_radians(h).cos();
+            let short = room_short_at_rest_m(&rest_at(x, 0.5, h));
+            assert!(
+                (0.15..0.25).contains(&short),
+                "heading {h}: {short:.3} m short"
+            );
+        }
+        assert_eq!(room_short_at_rest_m(&rest_at(1.9, 0.5, 180.0)), 0.0);
     }
 
     #[test]

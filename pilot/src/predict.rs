@@ -125,6 +125,10 @@ pub struct Flight {
     pub contact_s: f64,
     /// The head's clearance over time: (t, clearance), every servo frame.
     pub clearance: Vec<(f64, f64)>,
+    /// The whole outline's distance to each wall at the end of the coast
+    /// (x = 0, x = length, y = 0, y = width, as [`Walls::gaps_m`]; infinite:
+    /// open water).
+    pub end_gaps_m: [f64; 4],
     /// The twin at the end of the coast.
     pub twin: Twin,
 }
@@ -248,6 +252,7 @@ fn fly_driven(
         fastest_contact_m_s: 0.0,
         contact_s: 0.0,
         clearance: Vec::new(),
+        end_gaps_m: [f64::INFINITY; 4],
         twin: twin.clone(),
     };
     let mut headings = std::collections::VecDeque::with_capacity(MEAN_HEADING_SAMPLES);
@@ -346,6 +351,9 @@ fn fly_driven(
             mean_heading_deg: s.heading_unwrapped_deg,
             speed_m_s: s.speed_m_s,
         });
+    }
+    if let Some(w) = &walls {
+        flight.end_gaps_m = w.gaps_m(&twin);
     }
     flight.twin = twin;
     flight
