@@ -111,7 +111,7 @@ pub struct CampaignReport {
 /// refusal's advice says so.
 fn contact_cause(
     missions: &BTreeMap<String, Mission>,
-    advised: &std::collections::BTreeSet<String>,
+    advised: &BTreeMap<String, bool>,
     fish: u8,
     t_s: f64,
 ) -> String {
@@ -122,10 +122,13 @@ fn contact_cause(
     let Some(m) = latest else {
         return "before any mission".into();
     };
-    let kind = if advised.contains(&m.id) {
-        format!("{} (the fence's advice)", m.request.kind())
-    } else {
-        m.request.kind().to_string()
+    let kind = match advised.get(&m.id) {
+        Some(true) => format!(
+            "{} (the fence's advice, predicted to brush)",
+            m.request.kind()
+        ),
+        Some(false) => format!("{} (the fence's advice, predicted clear)", m.request.kind()),
+        None => m.request.kind().to_string(),
     };
     match m.ended_s {
         Some(end) if end < t_s => format!("coasting after a {kind} ({:?})", m.state).to_lowercase(),
@@ -331,7 +334,10 @@ pub async fn missions(campaign: Campaign, shutdown: CancellationToken) -> anyhow
     // Per accepted mission: (fish, request).
     let mut started: BTreeMap<String, (u8, MissionRequest)> = BTreeMap::new();
     // Missions submitted as the fence's advice (a refusal's `instead`).
-    let mut advised_ids = std::collections::BTreeSet::new();
+    // Each with whether the twin predicted it brushes a wall (the advice's
+    // words say: "clear of the walls" or "brushes a wall for ..."): is the
+    // contact of the ways back the physics', or the twin's error?
+    let mut advised_ids: BTreeMap<String, bool> = BTreeMap::new();
     let deadline = Instant::now() + Duration::from_secs_f64(seconds);
     let mut next_at: BTreeMap<u8, Instant> =
         ids.iter().map(|i| (i.get(), Instant::now())).collect();
@@ -390,7 +396,10 @@ pub async fn missions(campaign: Campaign, shutdown: CancellationToken) -> anyhow
                                 Answer::Created(created) => {
                                     for m in created {
                                         report.advice_accepted += 1;
-                                        advised_ids.insert(m.id.clone());
+                                        advised_ids.insert(
+                                            m.id.clone(),
+                                            !why.contains("clear of the walls"),
+                                        );
                                         started.insert(m.id.clone(), (i, advised));
                                     }
                                     rng.gen_range(0.5..3.0)
@@ -446,7 +455,7 @@ pub async fn missions(campaign: Campaign, shutdown: CancellationToken) -> anyhow
             Some(m) => match m.state {
                 MissionState::Succeeded => {
                     report.succeeded += 1;
-                    if advised_ids.contains(id) {
+                    if advised_ids.contains_key(id) {
                         report.advice_succeeded += 1;
                     }
                     if m.reason.as_deref().is_some_and(|r| r.contains("cut short")) {
