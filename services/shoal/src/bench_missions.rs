@@ -108,7 +108,8 @@ pub struct CampaignReport {
 /// What fish `fish` was doing at wall time `t_s`: its latest mission created
 /// by then, running or queued ("during a turn") or ended ("coasting after a
 /// turn (succeeded)"), or none yet; a mission the campaign took from a
-/// refusal's advice says so.
+/// refusal's advice says so, and whether the twin predicted it brushes a
+/// wall (`advised`: mission id -> predicted to brush).
 fn contact_cause(
     missions: &BTreeMap<String, Mission>,
     advised: &BTreeMap<String, bool>,
@@ -127,7 +128,7 @@ fn contact_cause(
             "{} (the fence's advice, predicted to brush)",
             m.request.kind()
         ),
-        Some(false) => format!("{} (the fence's advice, predicted clear)", m.request.kind()),
+        Some(false) => format!("{} (the fence's advice)", m.request.kind()),
         None => m.request.kind().to_string(),
     };
     match m.ended_s {
@@ -335,8 +336,9 @@ pub async fn missions(campaign: Campaign, shutdown: CancellationToken) -> anyhow
     let mut started: BTreeMap<String, (u8, MissionRequest)> = BTreeMap::new();
     // Missions submitted as the fence's advice (a refusal's `instead`).
     // Each with whether the twin predicted it brushes a wall (the advice's
-    // words say: "clear of the walls" or "brushes a wall for ..."): is the
-    // contact of the ways back the physics', or the twin's error?
+    // words say so: "brushes a wall for ..."; or "clear of the walls", or a
+    // stop): is the contact of the ways back the physics', or the twin's
+    // error?
     let mut advised_ids: BTreeMap<String, bool> = BTreeMap::new();
     let deadline = Instant::now() + Duration::from_secs_f64(seconds);
     let mut next_at: BTreeMap<u8, Instant> =
@@ -396,10 +398,8 @@ pub async fn missions(campaign: Campaign, shutdown: CancellationToken) -> anyhow
                                 Answer::Created(created) => {
                                     for m in created {
                                         report.advice_accepted += 1;
-                                        advised_ids.insert(
-                                            m.id.clone(),
-                                            !why.contains("clear of the walls"),
-                                        );
+                                        advised_ids
+                                            .insert(m.id.clone(), why.contains("brushes a wall"));
                                         started.insert(m.id.clone(), (i, advised));
                                     }
                                     rng.gen_range(0.5..3.0)
