@@ -621,7 +621,9 @@ pub async fn missions(campaign: Campaign, shutdown: CancellationToken) -> anyhow
     // its coming to rest there was counted; until it has room again (0.35 m:
     // the room flickers about 0.3 m with the head's swing).
     let mut cornered: BTreeMap<u8, (String, bool)> = BTreeMap::new();
-    let facing = 60f64.to_radians().cos();
+    // The fence's own measure of "facing a wall without room to turn back"
+    // (it measures the outline on the twin; here the nose on the truth).
+    let facing = shoal_pilot::fence::FACING_WITHIN_DEG.to_radians().cos();
     for (fish, truth) in &s.truth {
         let (sin, cos) = truth.heading_deg.to_radians().sin_cos();
         let nose = (truth.x_m + nose_m * cos, truth.y_m + nose_m * sin);
@@ -639,7 +641,7 @@ pub async fn missions(campaign: Campaign, shutdown: CancellationToken) -> anyhow
             cornered.remove(fish);
             continue;
         }
-        if room < 0.3 && !cornered.contains_key(fish) {
+        if room < shoal_pilot::fence::ROOM_AHEAD_M && !cornered.contains_key(fish) {
             let cause = contact_cause(&s.missions, &advised_ids, *fish, truth.t_s);
             cornered.insert(*fish, (cause, false));
         }
