@@ -48,6 +48,8 @@ export class ApiError extends Error {
     // The request field at fault and, from the fence, a mission that fits.
     this.field = data && data.field;
     this.instead = data && data.instead;
+    // Send `instead` this many seconds after the refusal, not at once.
+    this.insteadAfterS = data && data.instead_after_s;
   }
 }
 

@@ -119,11 +119,27 @@ async function sendMission(mission, where) {
   } catch (e) {
     const input = e.field && $(FIELD_INPUT[e.field]);
     if (input) markInvalid(input, e.message);
-    const action = e.instead
-      ? { label: "Do this instead: " + describe(e.instead), run: () => sendMission(e.instead, where) }
-      : null;
-    say("Not sent: " + e.message, "bad", where, action);
+    say("Not sent: " + e.message, "bad", where, adviceAction(e, where));
   }
+}
+
+// The fence's advice as a button: send its mission at once, or, when the
+// fence says it fits only once the fish has coasted on (`instead_after_s`),
+// when it said (counted from the refusal, not from the click).
+function adviceAction(e, where) {
+  if (!e.instead) return null;
+  if (!(e.insteadAfterS > 0)) {
+    return { label: "Do this instead: " + describe(e.instead), run: () => sendMission(e.instead, where) };
+  }
+  const due = Date.now() + 1000 * e.insteadAfterS;
+  return {
+    label: "Do this in " + Math.round(e.insteadAfterS) + " s: " + describe(e.instead),
+    run: () => {
+      const wait = Math.max(0, due - Date.now());
+      say(describe(e.instead) + ": sending in " + (wait / 1000).toFixed(1) + " s, once the fish has coasted on.", "ok", where);
+      setTimeout(() => sendMission(e.instead, where), wait);
+    },
+  };
 }
 
 function num(id) {

@@ -31,12 +31,20 @@
 //!   half, and a turn that faces the middle, the one that fits and that the
 //!   twin predicts touches the walls least (most advice is a way back, and a
 //!   way back may brush); with none of them fitting, for a fish whose tail
-//!   is beating, a stop. With none, the refusal says why: where a coasting
-//!   fish will come to rest, to ask again from there.
+//!   is beating, a stop. For a coasting fish that nothing fits now, the
+//!   asked mission or one of those candidates that fits once it has coasted
+//!   on (flown from where the twin predicts it then, the soonest of 1-30 s),
+//!   with the wait (`instead_after_s`). With none, the refusal says why:
+//!   where the coasting fish will come to rest, to ask again from there.
 //!
 //! # Known limitations
 //! - Braking (a held bend or counter-beats to shorten the coast) is not used:
 //!   a swim is cut at the last moment its unbraked coast fits.
+//! - A fish at rest cannot turn away from a wall it faces without moving
+//!   towards it: of 216 beat programs, none turns it 90 deg with less than
+//!   ~0.22 m of forward reach (`--example turn_away_reach`), and the ways back
+//!   the advice tries need ~0.3 m ([`ROOM_AHEAD_M`], `--example wall_room`).
+//!   Closer, a way back brushes the wall, and the fence allows it.
 
 use shoal_proto::messages::{FenceVerdict, FlightEvent, MissionRequest};
 use shoal_proto::Tank;
@@ -141,6 +149,7 @@ pub fn judge_gaits(
                 ),
                 advice: None,
                 instead: None,
+                instead_after_s: None,
             },
             flight,
         ),
@@ -164,15 +173,8 @@ pub fn judge(
         // Inside the walls, but a turn or goto must also be predicted to
         // finish: accepted, one that does not would fail on its timeout.
         if let Some(reason) = unfinished(&flight, &request, setup) {
-            let (advice, instead) = advise(start, request, tank, setup);
-            return (
-                FenceVerdict::Refused {
-                    reason,
-                    advice,
-                    instead,
-                },
-                flight,
-            );
+            let advice = advise(start, request, tank, setup);
+            return (refused(reason, advice), flight);
         }
         return (FenceVerdict::Fits, flight);
     };
@@ -233,44 +235,35 @@ pub fn judge(
                     )
                 }
                 _ => {
-                    let (advice, instead) = advise(start, request, tank, setup);
+                    let advice = advise(start, request, tank, setup);
                     (
-                        FenceVerdict::Refused {
-                            reason: format!("a swim this way does not fit: {}", near(&hit)),
+                        refused(
+                            format!("a swim this way does not fit: {}", near(&hit)),
                             advice,
-                            instead,
-                        },
+                        ),
                         flight,
                     )
                 }
             }
         }
         MissionRequest::Turn { .. } | MissionRequest::Goto { .. } => {
-            let (advice, instead) = advise(start, request, tank, setup);
-            (
-                FenceVerdict::Refused {
-                    reason: near(&hit),
-                    advice,
-                    instead,
-                },
-                flight,
-            )
+            let advice = advise(start, request, tank, setup);
+            (refused(near(&hit), advice), flight)
         }
         MissionRequest::Stop => (FenceVerdict::Fits, flight),
         // Judged as the last drive of its run would be (its lease, then the
         // coast): refused, the running drive's lease runs out and the fish
         // stops, unless the operator steers away.
         MissionRequest::Drive { .. } => {
-            let (advice, instead) = advise(start, request, tank, setup);
+            let advice = advise(start, request, tank, setup);
             (
-                FenceVerdict::Refused {
-                    reason: format!(
+                refused(
+                    format!(
                         "driving on this way does not fit: {}; steer away or let go",
                         near(&hit)
                     ),
                     advice,
-                    instead,
-                },
+                ),
                 flight,
             )
         }
@@ -309,33 +302,97 @@ fn unfinished(flight: &Flight, request: &MissionRequest, setup: &FlightSetup) ->
     }
 }
 
+/// What a refusal tells the operator to do instead.
+#[derive(Debug, Clone, PartialEq)]
+struct Advice {
+    /// What fits, or why nothing does.
+    words: String,
+    /// The mission that fits, to submit as it is...
+    instead: Option<MissionRequest>,
+    /// ... this many seconds from now (None: at once).
+    after_s: Option<f64>,
+}
+
+fn refused(reason: String, advice: Advice) -> FenceVerdict {
+    FenceVerdict::Refused {
+        reason,
+        advice: Some(advice.words),
+        instead: advice.instead,
+        instead_after_s: advice.after_s,
+    }
+}
+
+/// How long the fence looks ahead along a coast for a mission that fits
+/// once the fish has coasted on (s from now): nothing fits while a fish
+/// glides towards a wall, and the way back does once it is near enough for
+/// the recovery rule. Each wait costs a flight per candidate (~20 ms).
+const WAITS_S: [f64; 8] = [1.0, 2.0, 3.0, 5.0, 8.0, 12.0, 20.0, 30.0];
+
 /// What to tell the operator of a refusal: a mission that fits instead
-/// ([`advice`]), or, when none is found, why not and what to wait for.
+/// ([`advice`]); with none, for a coasting fish, the asked mission or one of
+/// the advice's that fits once it has coasted on (the soonest of
+/// [`WAITS_S`]), to submit then; with none at all, why not.
 fn advise(
     start: &FlightStart,
     request: MissionRequest,
     tank: &Tank,
     setup: &FlightSetup,
-) -> (Option<String>, Option<MissionRequest>) {
+) -> Advice {
     if let Some((words, instead)) = advice(start, request, tank, setup) {
-        return (Some(words), Some(instead));
+        return Advice {
+            words,
+            instead: Some(instead),
+            after_s: None,
+        };
     }
     let s = start.twin.state();
     let speed = s.surge_m_s.hypot(s.sway_m_s);
-    let words = if speed > 2.0 * setup.rest_speed_m_s {
-        let coast = fly(start, MissionRequest::Stop, setup, |_, _| {});
-        let rest = coast.end_point();
-        format!(
+    if speed <= 2.0 * setup.rest_speed_m_s {
+        return Advice {
+            words: "no turn or goto was found that fits from here: a turn travels ~0.3 m while \
+                    it turns, and the goto to the middle turns first"
+                .to_string(),
+            instead: None,
+            after_s: None,
+        };
+    }
+    let rest = fly(start, MissionRequest::Stop, setup, |_, _| {}).end_point();
+    let mut later = start.clone();
+    let mut waited_s = 0.0;
+    for wait_s in WAITS_S.into_iter().take_while(|w| *w < rest.t_s) {
+        later = later.later(wait_s - waited_s, setup);
+        waited_s = wait_s;
+        let asked = fits(&later, request, tank, setup)
+            .then(|| ("the mission asked fits".to_string(), request));
+        if let Some((what, instead)) = asked.or_else(|| advice(&later, request, tank, setup)) {
+            let s = later.twin.state();
+            return Advice {
+                words: format!(
+                    "nothing fits while it coasts at {speed:.2} m/s; in {wait_s:.0} s (the twin \
+                     predicts it at ({:.2}, {:.2}) m, at {:.2} m/s) {what}: ask it then",
+                    s.x_m, s.y_m, s.speed_m_s
+                ),
+                instead: Some(instead),
+                after_s: Some(wait_s),
+            };
+        }
+    }
+    Advice {
+        words: format!(
             "nothing fits while it coasts at {speed:.2} m/s: the twin predicts it comes to \
              rest at ({:.2}, {:.2}) m in {:.0} s; ask again then",
             rest.x_m, rest.y_m, rest.t_s
-        )
-    } else {
-        "no turn or goto was found that fits from here: a turn travels ~0.3 m while it \
-         turns, and the goto to the middle turns first"
-            .to_string()
-    };
-    (Some(words), None)
+        ),
+        instead: None,
+        after_s: None,
+    }
+}
+
+/// Whether `request` flown from `start` fits as it is: inside the fence
+/// and, for a turn or goto, finished.
+fn fits(start: &FlightStart, request: MissionRequest, tank: &Tank, setup: &FlightSetup) -> bool {
+    let f = fly(start, request, setup, |_, _| {});
+    breach(&f, &request, tank.margin_m).is_none() && unfinished(&f, &request, setup).is_none()
 }
 
 /// A mission that fits from here, in words and as a request, if one is
@@ -713,6 +770,7 @@ mod tests {
             reason,
             advice,
             instead,
+            ..
         } = &v
         else {
             panic!("{v:?}");
@@ -828,30 +886,35 @@ mod tests {
     }
 
     #[test]
-    fn a_coasting_fish_with_nothing_that_fits_is_told_where_it_will_come_to_rest() {
+    fn a_coasting_fish_with_nothing_that_fits_now_is_told_what_fits_once_it_has_coasted_on() {
         let tank = Tank::default();
         let setup = FlightSetup::default();
-        // Gliding at 0.12 m/s towards the end wall, 0.6 m off it: every
-        // turn and goto meets the wall, and its tail is already still.
+        // Gliding at 0.12 m/s towards the end wall, its tail already still:
+        // every turn and goto from here meets the wall.
         let start = after_a_swim(0.6, 0.5, 0.0, 1.5);
-        let (v, _) = judge(
-            &start,
-            MissionRequest::Goto { x_m: 1.0, y_m: 0.5 },
-            &tank,
-            &setup,
-        );
+        let goto = MissionRequest::Goto { x_m: 1.0, y_m: 0.5 };
+        let (v, _) = judge(&start, goto, &tank, &setup);
         let FenceVerdict::Refused {
-            advice, instead, ..
+            advice,
+            instead: Some(instead),
+            instead_after_s: Some(after_s),
+            ..
         } = &v
         else {
             panic!("{v:?}");
         };
-        assert_eq!(*instead, None, "{v:?}");
         assert!(
-            advice
-                .as_deref()
-                .is_some_and(|a| a.contains("comes to rest at (")),
+            advice.as_deref().is_some_and(|a| a.contains(&format!(
+                "nothing fits while it coasts at 0.12 m/s; in {after_s:.0} s"
+            ))),
             "{v:?}"
         );
+        // Not now: then,
+        assert!(!fits(&start, *instead, &tank, &setup), "{v:?}");
+        // and then it does, judged as it would be when asked.
+        let then = start.later(*after_s, &setup);
+        let (again, flight) = judge(&then, *instead, &tank, &setup);
+        assert_eq!(again, FenceVerdict::Fits, "{v:?}");
+        assert!(matches!(flight.end, Step::Done(_)), "{:?}", flight.end);
     }
 }

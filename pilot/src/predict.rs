@@ -61,6 +61,28 @@ impl FlightStart {
         from.mean_heading_deg = mean.mean_deg();
         Ok(from)
     }
+
+    /// This fish `seconds` later, left to run its gait as it is (a coast,
+    /// when its tail is stopped) in `setup`'s walls: where a mission asked
+    /// then would start. The mean heading is the last second's of the wait
+    /// (kept from now if the wait is shorter than a flapping cycle).
+    pub fn later(&self, seconds: f64, setup: &FlightSetup) -> FlightStart {
+        let mut next = self.clone();
+        let dt = 1.0 / f64::from(SERVO_RATE_HZ);
+        let mut mean = crate::control::MeanHeading::default();
+        let steps = (seconds / dt).round() as usize;
+        for i in 0..steps {
+            let s = next.twin.step(next.gait.next_servo_deg(), dt);
+            mean.push(i as f64 * dt, s.heading_deg);
+            if let Some(w) = &setup.walls {
+                w.resolve(&mut next.twin);
+            }
+        }
+        if seconds >= crate::control::MEAN_HEADING_WINDOW_S {
+            next.mean_heading_deg = mean.mean_deg();
+        }
+        next
+    }
 }
 
 /// How a flight is flown.
@@ -374,6 +396,43 @@ mod tests {
             },
         )
         .unwrap()
+    }
+
+    #[test]
+    fn a_fish_later_is_where_its_coast_flown_ahead_takes_it() {
+        let setup = FlightSetup::default();
+        let swim = Gait::Swim {
+            frequency_hz: 2.0,
+            amplitude_deg: 40.0,
+            bias_deg: 0.0,
+        };
+        let pose = Pose {
+            x_m: 0.4,
+            y_m: 0.5,
+            heading_deg: 0.0,
+        };
+        let gliding = FlightStart::after(
+            &FishParams::default(),
+            pose,
+            &[(swim, 2.0), (Gait::Stop, 0.5)],
+        )
+        .unwrap();
+        let coast = fly(&gliding, MissionRequest::Stop, &setup, |_, _| {});
+        for wait_s in [1.0, 3.0] {
+            let later = gliding.later(wait_s, &setup);
+            let s = later.twin.state();
+            let p = coast.point_at(wait_s).unwrap();
+            assert!((p.t_s - wait_s).abs() < 1e-6, "{p:?}");
+            assert!(
+                (s.x_m - p.x_m).hypot(s.y_m - p.y_m) < 1e-3,
+                "{s:?} against {p:?}"
+            );
+            let mean = later.mean_heading_deg.unwrap();
+            assert!(
+                (mean - p.mean_heading_deg).abs() < 1.0,
+                "{mean} against {p:?}"
+            );
+        }
     }
 
     #[test]

@@ -723,13 +723,17 @@ pub enum FenceVerdict {
     /// its coast ends inside the margin.
     CutShort { duration_s: f64, reason: String },
     /// It does not fit; `advice` names a mission that does, if one was
-    /// found, and `instead` is that mission, to submit as it is.
+    /// found, and `instead` is that mission, to submit as it is: at once, or,
+    /// with `instead_after_s`, that many seconds from now (nothing fits while
+    /// the fish coasts on, and the twin predicts `instead` fits then).
     Refused {
         reason: String,
         #[serde(default, skip_serializing_if = "Option::is_none")]
         advice: Option<String>,
         #[serde(default, skip_serializing_if = "Option::is_none")]
         instead: Option<MissionRequest>,
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        instead_after_s: Option<f64>,
     },
 }
 

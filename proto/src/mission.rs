@@ -27,15 +27,22 @@ pub struct MissionError {
     /// available (the service stopping).
     pub status: u16,
     /// A mission that fits from where the fish is, to submit as it is (the
-    /// fence's advice, on a 409).
+    /// fence's advice, on a 409). Boxed: an error is passed by value through
+    /// every check, and most have none.
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub instead: Option<MissionRequest>,
+    pub instead: Option<Box<MissionRequest>>,
+    /// Submit `instead` this many seconds from now, not at once: nothing
+    /// fits while the fish coasts on, and the twin predicts `instead` fits
+    /// then.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub instead_after_s: Option<f64>,
 }
 
 impl MissionError {
-    /// Say what to do instead.
-    pub fn instead(mut self, mission: Option<MissionRequest>) -> Self {
-        self.instead = mission;
+    /// Say what to do instead, and when (seconds from now; None: at once).
+    pub fn instead_after(mut self, mission: Option<MissionRequest>, after_s: Option<f64>) -> Self {
+        self.instead = mission.map(Box::new);
+        self.instead_after_s = mission.and(after_s);
         self
     }
 
@@ -45,6 +52,7 @@ impl MissionError {
             field: Some(field.to_string()),
             status: 400,
             instead: None,
+            instead_after_s: None,
         }
     }
     pub fn not_found(field: &str, error: String) -> Self {
@@ -53,6 +61,7 @@ impl MissionError {
             field: Some(field.to_string()),
             status: 404,
             instead: None,
+            instead_after_s: None,
         }
     }
     pub fn conflict(field: &str, error: String) -> Self {
@@ -61,6 +70,7 @@ impl MissionError {
             field: Some(field.to_string()),
             status: 409,
             instead: None,
+            instead_after_s: None,
         }
     }
 }

@@ -1,7 +1,8 @@
 //! The missions service, seen from the gateway: its Zenoh queryables
 //! `{root}/missions/new`, `.../list`, `.../abort` (the missions issue's contract).
 //! A refusal comes back as `reply_err` with `{"error", "field", "status"}`
-//! (and `instead`, the fence's advice as a mission) and is passed on as a
+//! (and `instead`, the fence's advice as a mission, with `instead_after_s` when
+//! it is to be sent later) and is passed on as a
 //! problem with that status; no answer at all is a 503 that says
 //! the missions service is not running.
 
@@ -53,6 +54,7 @@ pub async fn query_service(
                     p = p.field(f);
                 }
                 p.instead = refusal.instead;
+                p.instead_after_s = refusal.instead_after_s;
                 p
             }
             QueryError::UnreadableRefusal { text, .. } => Problem::new(

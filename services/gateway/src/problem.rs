@@ -28,6 +28,10 @@ pub struct Problem {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     #[schema(value_type = Option<Object>)]
     pub instead: Option<serde_json::Value>,
+    /// Send `instead` this many seconds from now, not at once: nothing fits
+    /// while the fish coasts on, and the twin predicts `instead` fits then.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub instead_after_s: Option<f64>,
 }
 
 impl Problem {
@@ -40,6 +44,7 @@ impl Problem {
             field: None,
             value: None,
             instead: None,
+            instead_after_s: None,
         }
     }
 

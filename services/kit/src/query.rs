@@ -24,6 +24,9 @@ pub struct Refusal {
     /// What to ask instead (the fence's advice, as a mission).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub instead: Option<serde_json::Value>,
+    /// Ask `instead` this many seconds from now, not at once.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub instead_after_s: Option<f64>,
 }
 
 /// Why a query gave no answer to use. Each names the key.
@@ -199,7 +202,8 @@ mod tests {
                     error: "fish 3 is unknown".into(),
                     field: Some("fish".into()),
                     status: Some(404),
-                    instead: None
+                    instead: None,
+                    instead_after_s: None
                 }
             }
         );

@@ -494,6 +494,7 @@ impl Executor {
             field: None,
             status: 503,
             instead: None,
+            instead_after_s: None,
         };
         for p in std::mem::take(&mut self.pending) {
             self.effects
@@ -729,6 +730,7 @@ impl Executor {
                 reason,
                 advice,
                 instead,
+                instead_after_s,
             } => {
                 let t = &self.config.tank;
                 Err(MissionError::conflict(
@@ -743,7 +745,7 @@ impl Executor {
                         })
                     ),
                 )
-                .instead(instead))
+                .instead_after(instead, instead_after_s))
             }
         }
     }

@@ -499,7 +499,7 @@ async fn serve_queries(q: Queries, tx: mpsc::Sender<Event>, shutdown: Cancellati
                         Ok(submit) => {
                             let (rtx, rrx) = oneshot::channel();
                             let _ = tx.send(Event::Submit(submit, rtx)).await;
-                            rrx.await.unwrap_or_else(|_| Err(MissionError { error: "missions service stopping".into(), field: None, status: 503, instead: None }))
+                            rrx.await.unwrap_or_else(|_| Err(MissionError { error: "missions service stopping".into(), field: None, status: 503, instead: None, instead_after_s: None }))
                         }
                     };
                     let ke = q.key_expr().clone();
@@ -548,7 +548,7 @@ async fn serve_queries(q: Queries, tx: mpsc::Sender<Event>, shutdown: Cancellati
                     Some(id) => {
                         let (rtx, rrx) = oneshot::channel();
                         let _ = tx.send(Event::Abort(id, rtx)).await;
-                        rrx.await.unwrap_or_else(|_| Err(MissionError { error: "missions service stopping".into(), field: None, status: 503, instead: None }))
+                        rrx.await.unwrap_or_else(|_| Err(MissionError { error: "missions service stopping".into(), field: None, status: 503, instead: None, instead_after_s: None }))
                     }
                 };
                 let ke = q.key_expr().clone();

@@ -67,6 +67,11 @@ pub struct CampaignReport {
     /// The advice by the kind of mission advised (a stop is advised to a
     /// swimming fish that nothing else fits), and refusals without any.
     pub advice_by_kind: BTreeMap<String, u64>,
+    /// Advice to take later (a coasting fish that nothing fits now: the
+    /// refusal's `instead_after_s`), which the campaign submits when it says.
+    pub advice_deferred: u64,
+    /// Of those, the ones accepted when the campaign took them.
+    pub advice_deferred_accepted: u64,
     pub refused_without_advice: u64,
     pub aborted: u64,
     pub still_running: u64,
@@ -195,8 +200,9 @@ pub struct Campaign {
 /// What the missions service said to a submission.
 enum Answer {
     Created(Vec<Mission>),
-    /// Refused: why, and the mission the fence advises instead, if any.
-    Refused(String, Option<MissionRequest>),
+    /// Refused: why, and the mission the fence advises instead, if any, with
+    /// how long to wait before asking it (None: at once).
+    Refused(String, Option<(MissionRequest, Option<f64>)>),
     Unanswered,
 }
 
@@ -223,11 +229,39 @@ async fn ask(
         Ok(bytes) => Answer::Created(serde_json::from_slice(&bytes).unwrap_or_default()),
         Err(QueryError::Refused { refusal, .. }) => Answer::Refused(
             refusal.error,
-            refusal.instead.and_then(|i| serde_json::from_value(i).ok()),
+            refusal
+                .instead
+                .and_then(|i| serde_json::from_value(i).ok())
+                .map(|mission| (mission, refusal.instead_after_s)),
         ),
         Err(QueryError::UnreadableRefusal { text, .. }) => Answer::Refused(text, None),
         Err(QueryError::Unanswered { .. }) => Answer::Unanswered,
         Err(e) => anyhow::bail!("querying the missions service: {e}"),
+    })
+}
+
+/// The operator takes the fence's advice (the mission, and whether the twin
+/// predicted it brushes a wall): submit it as it is and count it. Whether it
+/// was accepted.
+async fn take_advice(
+    session: &zenoh::Session,
+    keys: &Keys,
+    fish: FishId,
+    (advised, brushes): (MissionRequest, bool),
+    report: &mut CampaignReport,
+    advised_ids: &mut BTreeMap<String, bool>,
+    started: &mut BTreeMap<String, (u8, MissionRequest)>,
+) -> anyhow::Result<bool> {
+    Ok(match ask(session, keys, fish, advised).await? {
+        Answer::Created(created) => {
+            for m in created {
+                report.advice_accepted += 1;
+                advised_ids.insert(m.id.clone(), brushes);
+                started.insert(m.id.clone(), (fish.get(), advised));
+            }
+            true
+        }
+        _ => false,
     })
 }
 
@@ -340,6 +374,9 @@ pub async fn missions(campaign: Campaign, shutdown: CancellationToken) -> anyhow
     // stop): is the contact of the ways back the physics', or the twin's
     // error?
     let mut advised_ids: BTreeMap<String, bool> = BTreeMap::new();
+    // Advice to take later, by fish: the mission, and whether the twin
+    // predicted it brushes a wall. Taken when the fish's turn next comes.
+    let mut deferred: BTreeMap<u8, (MissionRequest, bool)> = BTreeMap::new();
     let deadline = Instant::now() + Duration::from_secs_f64(seconds);
     let mut next_at: BTreeMap<u8, Instant> =
         ids.iter().map(|i| (i.get(), Instant::now())).collect();
@@ -357,6 +394,25 @@ pub async fn missions(campaign: Campaign, shutdown: CancellationToken) -> anyhow
                     .any(|m| m.fish == *id && !m.state.is_final())
             };
             if busy {
+                continue;
+            }
+            if let Some(advice) = deferred.remove(&i) {
+                let took = take_advice(
+                    &session,
+                    &keys,
+                    *id,
+                    advice,
+                    &mut report,
+                    &mut advised_ids,
+                    &mut started,
+                );
+                let wait = if took.await? {
+                    report.advice_deferred_accepted += 1;
+                    rng.gen_range(0.5..3.0)
+                } else {
+                    0.5
+                };
+                next_at.insert(i, Instant::now() + Duration::from_secs_f64(wait));
                 continue;
             }
             // Now and then an e-stop of the whole fleet, reset at once.
@@ -386,25 +442,38 @@ pub async fn missions(campaign: Campaign, shutdown: CancellationToken) -> anyhow
                 }
                 Answer::Refused(why, instead) => {
                     *report.refused.entry(reason_class(&why)).or_default() += 1;
-                    // The operator takes the fence's advice, as it is.
+                    // The operator takes the fence's advice, as it is, when
+                    // it says.
                     match instead {
-                        Some(advised) => {
+                        Some((advised, after_s)) => {
                             report.advice_given += 1;
                             *report
                                 .advice_by_kind
                                 .entry(advised.kind().to_string())
                                 .or_default() += 1;
-                            match ask(&session, &keys, *id, advised).await? {
-                                Answer::Created(created) => {
-                                    for m in created {
-                                        report.advice_accepted += 1;
-                                        advised_ids
-                                            .insert(m.id.clone(), why.contains("brushes a wall"));
-                                        started.insert(m.id.clone(), (i, advised));
-                                    }
-                                    rng.gen_range(0.5..3.0)
+                            let advice = (advised, why.contains("brushes a wall"));
+                            match after_s {
+                                Some(after_s) => {
+                                    report.advice_deferred += 1;
+                                    deferred.insert(i, advice);
+                                    after_s
                                 }
-                                _ => 0.5,
+                                None => {
+                                    let took = take_advice(
+                                        &session,
+                                        &keys,
+                                        *id,
+                                        advice,
+                                        &mut report,
+                                        &mut advised_ids,
+                                        &mut started,
+                                    );
+                                    if took.await? {
+                                        rng.gen_range(0.5..3.0)
+                                    } else {
+                                        0.5
+                                    }
+                                }
                             }
                         }
                         None => {
@@ -686,7 +755,7 @@ pub async fn missions(campaign: Campaign, shutdown: CancellationToken) -> anyhow
         println!("    failed {f}");
     }
     println!(
-        "  advice: {} refusals said what would fit instead ({}), {} said none; taken, {} were accepted and {} succeeded",
+        "  advice: {} refusals said what would fit instead ({}; {} of them once the fish has coasted on, of which {} were accepted then), {} said none; taken, {} were accepted and {} succeeded",
         report.advice_given,
         report
             .advice_by_kind
@@ -694,6 +763,8 @@ pub async fn missions(campaign: Campaign, shutdown: CancellationToken) -> anyhow
             .map(|(kind, n)| format!("{n} {kind}"))
             .collect::<Vec<_>>()
             .join(", "),
+        report.advice_deferred,
+        report.advice_deferred_accepted,
         report.refused_without_advice,
         report.advice_accepted,
         report.advice_succeeded

@@ -586,11 +586,15 @@ fn a_refusal_by_the_fence_is_a_409_with_its_advice_and_nothing_moves() {
         reason: "the head would reach the wall".into(),
         advice: Some("turn left instead".into()),
         instead: Some(instead),
+        instead_after_s: Some(3.0),
     };
     ex.fenced(t, Ok(vec![flight(refused)]), 100.05);
     let fx = ex.take_effects();
     let e = replies(&fx)[0].1.clone().unwrap_err();
-    assert_eq!((e.status, e.instead), (409, Some(instead)));
+    assert_eq!(
+        (e.status, e.instead, e.instead_after_s),
+        (409, Some(Box::new(instead)), Some(3.0))
+    );
     let tank = Tank::default();
     assert_eq!(
         e.error,
