@@ -16,6 +16,9 @@ struct Count {
     fits: u32,
     cut: u32,
     advised: u32,
+    /// Of the advice, how much is to be taken once the fish has coasted on
+    /// (judged from where the twin predicts it then).
+    advice_later: u32,
     advice_fits: u32,
     advice_touches: u32,
     /// Predicted seconds touching a wall: of what fits (or is cut short) as
@@ -116,10 +119,18 @@ fn main() {
                             }
                             FenceVerdict::Refused {
                                 instead: Some(instead),
+                                instead_after_s,
                                 ..
                             } => {
                                 c.advised += 1;
-                                let (again, flight) = judge(&from, instead, &tank, &setup);
+                                let then = match instead_after_s {
+                                    Some(after_s) => {
+                                        c.advice_later += 1;
+                                        from.later(after_s, &setup)
+                                    }
+                                    None => from.clone(),
+                                };
+                                let (again, flight) = judge(&then, instead, &tank, &setup);
                                 if !matches!(again, FenceVerdict::Refused { .. }) {
                                     c.advice_fits += 1;
                                 }
@@ -158,6 +169,7 @@ fn main() {
         total.fits += c.fits;
         total.cut += c.cut;
         total.advised += c.advised;
+        total.advice_later += c.advice_later;
         total.advice_fits += c.advice_fits;
         total.advice_touches += c.advice_touches;
         total.dead_end += c.dead_end;
@@ -166,10 +178,11 @@ fn main() {
         total.advice_no_room += c.advice_no_room;
     }
     println!(
-        "all: {} fit, {} cut short, {} refused with advice ({} of it fits as advised, {} predicted to touch a wall), {} refused without; {verdicts} verdicts in {seconds:.1} s ({:.1} ms each)",
+        "all: {} fit, {} cut short, {} refused with advice ({} of it to take once the fish has coasted on; {} fits as advised, {} predicted to touch a wall), {} refused without; {verdicts} verdicts in {seconds:.1} s ({:.1} ms each)",
         total.fits,
         total.cut,
         total.advised,
+        total.advice_later,
         total.advice_fits,
         total.advice_touches,
         total.dead_end,

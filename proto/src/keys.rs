@@ -213,6 +213,17 @@ impl Keys {
         format!("{}/fish/{}/twin/residual", self.root, id)
     }
 
+    /// Every fish's `twin/residual`.
+    pub fn every_twin_residual(&self) -> String {
+        format!("{}/fish/*/twin/residual", self.root)
+    }
+
+    /// The fish of a `twin/residual` key.
+    pub fn parse_twin_residual(&self, key: &str) -> Option<FishId> {
+        let id = self.fish_id_of(key)?;
+        (self.twin_residual(id) == key).then_some(id)
+    }
+
     /// `{root}/fish/{id}/twin/assimilated`: an observation the twin's estimator
     /// took (a recorded input of the twin).
     pub fn twin_assimilated(&self, id: FishId) -> String {

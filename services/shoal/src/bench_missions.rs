@@ -24,7 +24,8 @@ use shoal_bridge::BridgeConfig;
 use shoal_kit::{self as kit, QueryError, Retry};
 use shoal_missions::MissionsConfig;
 use shoal_proto::messages::{
-    Mission, MissionRequest, MissionState, MissionSubmit, SimTruth, TwinSnapshot, TwinSource,
+    Mission, MissionRequest, MissionState, MissionSubmit, SimTruth, TwinResidual, TwinSnapshot,
+    TwinSource,
 };
 use shoal_proto::stats::percentile;
 use shoal_proto::{FishId, Keys, Tank, Topic, TurnDirection};
@@ -44,6 +45,10 @@ struct Seen {
     truth: Vec<(u8, SimTruth)>,
     twin_by_tick: BTreeMap<(u8, u64), (f64, f64)>,
     missions: BTreeMap<String, Mission>,
+    /// The twin service's residuals: twin minus tracker, paired by the
+    /// states' wall stamps, before the estimator's correction (position m,
+    /// heading deg).
+    residuals: Vec<(f64, f64)>,
 }
 
 #[derive(Debug, Default, Serialize)]
@@ -108,6 +113,12 @@ pub struct CampaignReport {
     pub twin_error_mm_p50: f64,
     pub twin_error_mm_p95: f64,
     pub twin_pairs: usize,
+    /// The twin's residuals against the tracker (paired by time, before each
+    /// correction): what the estimator is fed, stamping errors included.
+    pub residual_mm_p50: f64,
+    pub residual_mm_p95: f64,
+    pub residual_heading_deg_p50: f64,
+    pub residual_heading_deg_p95: f64,
 }
 
 /// What fish `fish` was doing at wall time `t_s`: its latest mission created
@@ -326,6 +337,7 @@ pub async fn missions(campaign: Campaign, shutdown: CancellationToken) -> anyhow
         keys.every_sim_truth(),
         keys.every_fish(Topic::Twin),
         keys.every_fish(Topic::Mission),
+        keys.every_twin_residual(),
     ] {
         let seen = Arc::clone(&seen);
         let keys = keys.clone();
@@ -347,6 +359,11 @@ pub async fn missions(campaign: Campaign, shutdown: CancellationToken) -> anyhow
                         if t.source == TwinSource::Confirmed {
                             s.twin_by_tick.insert((id.get(), t.tick), (t.x_m, t.y_m));
                         }
+                    }
+                } else if keys.parse_twin_residual(k).is_some() {
+                    if let Ok(r) = serde_json::from_slice::<TwinResidual>(&bytes) {
+                        s.residuals
+                            .push((r.position_error_m, r.heading_error_deg.abs()));
                     }
                 } else if let Ok(m) = serde_json::from_slice::<Mission>(&bytes) {
                     s.missions.insert(m.id.clone(), m);
@@ -742,6 +759,12 @@ pub async fn missions(campaign: Campaign, shutdown: CancellationToken) -> anyhow
     report.twin_pairs = twin_err.len();
     report.twin_error_mm_p50 = percentile(&mut twin_err, 0.5);
     report.twin_error_mm_p95 = percentile(&mut twin_err, 0.95);
+    let mut residual_mm: Vec<f64> = s.residuals.iter().map(|r| 1e3 * r.0).collect();
+    let mut residual_deg: Vec<f64> = s.residuals.iter().map(|r| r.1).collect();
+    report.residual_mm_p50 = percentile(&mut residual_mm, 0.5);
+    report.residual_mm_p95 = percentile(&mut residual_mm, 0.95);
+    report.residual_heading_deg_p50 = percentile(&mut residual_deg, 0.5);
+    report.residual_heading_deg_p95 = percentile(&mut residual_deg, 0.95);
 
     println!(
         "{} fish, {:.0} s, seed {}: {} missions submitted, {} accepted ({} cut short), refused {:?}",
@@ -800,6 +823,14 @@ pub async fn missions(campaign: Campaign, shutdown: CancellationToken) -> anyhow
     println!(
         "  twin vs true pose: p50/p95 {:.1}/{:.1} mm over {} states",
         report.twin_error_mm_p50, report.twin_error_mm_p95, report.twin_pairs
+    );
+    println!(
+        "  twin vs tracker, paired by time before each correction: p50/p95 {:.1}/{:.1} mm, {:.1}/{:.1} deg over {} poses",
+        report.residual_mm_p50,
+        report.residual_mm_p95,
+        report.residual_heading_deg_p50,
+        report.residual_heading_deg_p95,
+        s.residuals.len()
     );
     println!("{}", serde_json::to_string(&report)?);
     Ok(())

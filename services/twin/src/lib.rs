@@ -48,7 +48,6 @@
 //!   the start-up query and the state directory are); it starts at its start pose.
 //! - The gap filler guesses the fish's phase from two samples; a gait change that
 //!   happened inside the gap is only known once its telemetry arrives.
-//! - No tank walls in the model: a twin (like the simulated fish) swims through them.
 //! - Inputs beyond the bounded queue (`TwinConfig::input_queue`) are dropped and
 //!   counted in the log; a dropped servo batch is a gap the twin fills as above.
 
