@@ -7,7 +7,7 @@ use shoal_pilot::predict::{fly, FlightSetup, FlightStart};
 use shoal_pilot::{judge, Pose};
 use shoal_proto::messages::MissionRequest;
 use shoal_proto::Tank;
-use shoal_twin::{FishParams, TurnDirection};
+use shoal_twin::{FishParams, Gait, TurnDirection};
 
 fn start(x_m: f64, y_m: f64, heading_deg: f64) -> FlightStart {
     FlightStart::at_rest(
@@ -63,6 +63,28 @@ fn bench(c: &mut Criterion) {
     };
     c.bench_function("judge_refused_with_advice", |b| {
         b.iter(|| std::hint::black_box(judge(&facing_wall, turn_90, &tank, &setup).0))
+    });
+    // A refusal with deferred advice: gliding at 0.12 m/s towards the end
+    // wall with the tail still, nothing fits now; the coast is flown on and
+    // the candidates flown from 1 s later (the fence's unit test's fish).
+    let swim_2hz = Gait::Swim {
+        frequency_hz: 2.0,
+        amplitude_deg: 40.0,
+        bias_deg: 0.0,
+    };
+    let gliding = FlightStart::after(
+        &FishParams::default(),
+        Pose {
+            x_m: 0.6,
+            y_m: 0.5,
+            heading_deg: 0.0,
+        },
+        &[(swim_2hz, 2.0), (Gait::Stop, 1.5)],
+    )
+    .unwrap();
+    let goto_mid = MissionRequest::Goto { x_m: 1.0, y_m: 0.5 };
+    c.bench_function("judge_refused_with_advice_for_later", |b| {
+        b.iter(|| std::hint::black_box(judge(&gliding, goto_mid, &tank, &setup).0))
     });
 }
 
