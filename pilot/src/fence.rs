@@ -388,11 +388,20 @@ fn advise(
     }
 }
 
-/// Whether `request` flown from `start` fits as it is: inside the fence
-/// and, for a turn or goto, finished.
+/// Whether `request` flown from `start` fits as it is.
 fn fits(start: &FlightStart, request: MissionRequest, tank: &Tank, setup: &FlightSetup) -> bool {
-    let f = fly(start, request, setup, |_, _| {});
-    breach(&f, &request, tank.margin_m).is_none() && unfinished(&f, &request, setup).is_none()
+    flight_fits(
+        &fly(start, request, setup, |_, _| {}),
+        &request,
+        tank,
+        setup,
+    )
+}
+
+/// Whether a flight of `request` fits as it is: inside the fence and, for a
+/// turn or goto, finished.
+fn flight_fits(f: &Flight, request: &MissionRequest, tank: &Tank, setup: &FlightSetup) -> bool {
+    breach(f, request, tank.margin_m).is_none() && unfinished(f, request, setup).is_none()
 }
 
 /// A mission that fits from here, in words and as a request, if one is
@@ -474,8 +483,9 @@ fn advice(
             continue;
         }
         let f = fly(start, r, setup, |_, _| {});
-        let fits = breach(&f, &r, tank.margin_m).is_none() && unfinished(&f, &r, setup).is_none();
-        if fits && best.as_ref().is_none_or(|b| f.contact_s < b.0 - 1e-9) {
+        if flight_fits(&f, &r, tank, setup)
+            && best.as_ref().is_none_or(|b| f.contact_s < b.0 - 1e-9)
+        {
             best = Some((f.contact_s, words, r));
         }
     }
