@@ -3,6 +3,8 @@
 //! pure byte transformation that plugs into `tokio_util::codec` framing.
 //!
 //! # Layout
+//! - [`clock`]: the one clock a shell hands its pure cores ([`clock::Now`]),
+//!   the machine's or a virtual one.
 //! - [`files`]: atomic, durable writes and private secret files (the fleet file,
 //!   keys, tokens, the journal, checkpoints): one rule for every writer.
 //! - [`fleet`]: the fleet file (which fish, their radios, their keys).
@@ -23,6 +25,7 @@
 //! - [`wire`]: the radio wire format (docs/protocol.md): framing, CRC, MAC, replay
 //!   counter, message payloads, and the codec.
 
+pub mod clock;
 pub mod files;
 pub mod fleet;
 pub mod gait;

@@ -14,8 +14,11 @@
 //!
 //! # Layout
 //! - [`config`]: fish, ports, keys (fleet file or key file), timing.
-//! - `link`: one fish's link task: ack, retry, heartbeat, link loss; it opens
-//!   its port through `port` (tokio-serial) and speaks through `sink` (Zenoh).
+//! - [`link_core`]: one fish's link as a pure state machine (ack, retry,
+//!   heartbeat, link loss, tick unwrapping): bytes, commands and the time in,
+//!   bytes to write and news out. The virtual fleet runs it too.
+//! - `link`: its shell, one task per fish: it opens its port through `port`
+//!   (tokio-serial), owns the clock, and speaks through `sink` (Zenoh).
 //! - [`run`]: the service: one link task per fish, Zenoh subscribers and queryables.
 //!
 //! # Known limitations
@@ -25,6 +28,7 @@
 
 pub mod config;
 mod link;
+pub mod link_core;
 mod port;
 pub mod port_lock;
 mod sink;

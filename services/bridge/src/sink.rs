@@ -10,7 +10,7 @@ use zenoh::Session;
 
 /// One thing a link tells the rest of shoal.
 #[derive(Debug, Clone, PartialEq)]
-pub(crate) enum LinkEvent {
+pub enum LinkEvent {
     /// Every servo angle the fish reported (`servo`).
     Servo(ServoBatch),
     Telemetry(Telemetry),
