@@ -21,9 +21,13 @@
 //! - [`lockstep`] (shoal-twin's): [`Lockstep`], one fish's twin: pure,
 //!   deterministic, stepped by the servo batches; gap filling, prediction,
 //!   checkpoints. What `shoal replay --twin` re-runs.
-//! - [`service`]: [`run`]: Zenoh in and out, one lockstep per fish (created on its
-//!   first batch, resumed from the newest checkpoint found on disk or on Zenoh),
-//!   prediction while samples are missing, residuals, checkpoints.
+//! - [`twins`]: the service's pure core: one lockstep per fish (created on its
+//!   first batch, resumed from a checkpoint), placement where the tracker
+//!   first sees it, the wall time of each state, residuals and the
+//!   estimator's corrections, prediction while samples are missing, where a
+//!   mission's prediction starts. Inputs and the time in, what to publish out.
+//! - [`service`]: [`run`]: its Zenoh shell, owning the clock: subscribers in,
+//!   publishers and queryables out, checkpoints on disk and on Zenoh.
 //! - [`estimator`] (shoal-twin's): the error-state Kalman filter that corrects
 //!   each twin by the tracker's observations (gated, recorded, replayed bit for
 //!   bit).
@@ -55,6 +59,7 @@ pub mod checkpoint_writer;
 pub mod predict;
 pub mod scene;
 pub mod service;
+pub mod twins;
 
 pub use lockstep::{Checkpoint, Lockstep, LockstepError, LockstepOptions, Pose, Predictor};
 pub use service::{run, TwinConfig, TwinError};

@@ -18,6 +18,18 @@ use crate::lockstep::Lockstep;
 /// Longest horizon a request may ask for.
 pub const MAX_HORIZON_S: f64 = 600.0;
 
+/// Fly `request` from where [`crate::twins::Twins::flight_from`] says a
+/// prediction asked now starts: the twin projected ahead by its lead.
+pub fn predict_from(
+    from: crate::twins::FlightFrom,
+    request: &PredictRequest,
+    walls: Option<Walls>,
+) -> Result<Prediction, String> {
+    let mut projected = from.projected;
+    projected.advance_to(from.lead_s);
+    predict(projected.lockstep(), request, walls, from.mean_heading_deg)
+}
+
 /// Fly `request` from `lockstep`'s fish. `walls` are the twin's (the
 /// service's tank); the request's tank sets the margin (and, without walls of
 /// the service's own, the walls). `mean_heading_deg`: the fish's heading

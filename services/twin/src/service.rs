@@ -2,16 +2,15 @@
 //! `telemetry`, publishing `twin`, `scene`, `twin/residual` and
 //! `twin/checkpoint`, answering the latest state on a queryable.
 
-use std::collections::{BTreeMap, VecDeque};
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
 
 use serde::Serialize;
-use shoal_proto::messages::{
-    ObservedPose, PredictRequest, ServoBatch, Telemetry, TwinResidual, TwinSnapshot,
-};
+use shoal_proto::clock::Now;
+use shoal_proto::messages::{ObservedPose, PredictRequest, ServoBatch, Telemetry};
 use shoal_proto::{FishId, Keys, Topic};
 use shoal_twin::FishParams;
 use tokio::sync::mpsc;
@@ -23,8 +22,8 @@ use zenoh::pubsub::Publisher;
 use zenoh::Session;
 
 use crate::checkpoint_writer::{Batch, CheckpointWriter};
-use crate::lockstep::{Lockstep, LockstepError, LockstepOptions, Pose, Predictor};
-use crate::scene::scene_update;
+use crate::lockstep::{Lockstep, LockstepError, LockstepOptions, Pose};
+use crate::twins::{TwinOutput, Twins};
 
 /// What the service needs to know. `TwinConfig::default()` is the fleet default.
 #[derive(Debug, Clone)]
@@ -104,55 +103,34 @@ enum Input {
     Observed(Vec<u8>),
 }
 
-/// A twin state with the wall time it describes, for residuals.
-#[derive(Debug, Clone, Copy)]
-struct Stamped {
-    wall_s: f64,
-    x_m: f64,
-    y_m: f64,
-    heading_deg: f64,
+/// One fish's publishers, declared when its twin starts.
+struct Publishers {
+    twin: Publisher<'static>,
+    scene: Publisher<'static>,
+    residual: Publisher<'static>,
+    checkpoint: Publisher<'static>,
+    placed: Publisher<'static>,
+    assimilated: Publisher<'static>,
 }
 
-struct Fish {
-    lockstep: Lockstep,
-    /// When the last batch arrived (for the silence check) and the wall time of
-    /// its last sample.
-    last_batch_at: Instant,
-    last_sample_wall_s: f64,
-    /// While samples are missing: the projection being published.
-    predictor: Option<Predictor>,
-    /// The latest state published (confirmed or predicted), for the queryable.
-    latest: TwinSnapshot,
-    /// Recent states (2 s) and observations not yet matched, for residuals.
-    history: VecDeque<Stamped>,
-    pending_obs: VecDeque<ObservedPose>,
-    /// The latest observation since the last servo batch, to place a twin
-    /// still at its start with (`place_from_observation`).
-    unplaced: Option<ObservedPose>,
-    published: u64,
-    twin_pub: Publisher<'static>,
-    scene_pub: Publisher<'static>,
-    residual_pub: Publisher<'static>,
-    checkpoint_pub: Publisher<'static>,
-    placed_pub: Publisher<'static>,
-    assimilated_pub: Publisher<'static>,
-}
-
-impl Fish {
-    /// The heading of the last second of published states, averaged (the
-    /// head swings with every stroke; this is the way the fish is going).
-    fn mean_heading_deg(&self) -> Option<f64> {
-        let newest = self.history.back()?.wall_s;
-        let mut mean = shoal_pilot::control::MeanHeading::default();
-        for s in self.history.iter().filter(|s| newest - s.wall_s <= 1.0) {
-            mean.push(s.wall_s, s.heading_deg);
-        }
-        mean.mean_deg()
+impl Publishers {
+    async fn declare(session: &Session, keys: &Keys, id: FishId) -> Result<Self, TwinError> {
+        Ok(Publishers {
+            twin: json_publisher(session, keys.fish(id, Topic::Twin)).await?,
+            scene: json_publisher(session, keys.fish(id, Topic::Scene)).await?,
+            residual: json_publisher(session, keys.twin_residual(id)).await?,
+            checkpoint: json_publisher(session, keys.twin_checkpoint(id)).await?,
+            placed: json_publisher(session, keys.twin_placed(id)).await?,
+            assimilated: json_publisher(session, keys.twin_assimilated(id)).await?,
+        })
     }
+}
 
-    /// The twin's effective parameters as published on `twin/params`.
-    fn params_json(&self) -> Vec<u8> {
-        serde_json::to_vec(self.lockstep.twin().params()).unwrap_or_default()
+/// The shell's clock: tokio's monotonic instant and the wall clock.
+fn now() -> Now {
+    Now {
+        mono: Instant::now().into_std(),
+        wall_s: now_s(),
     }
 }
 
@@ -174,132 +152,51 @@ async fn put<T: Serialize>(publisher: &Publisher<'static>, value: &T) {
     }
 }
 
-fn wrap_deg(d: f64) -> f64 {
-    let w = d.rem_euclid(360.0);
-    if w > 180.0 {
-        w - 360.0
-    } else {
-        w
-    }
-}
-
-impl Fish {
-    /// Start the twin where the tracker sees the fish, if it has not swum yet,
-    /// and publish the placement: it is an input of the twin, recorded so a
-    /// replay applies it. The states before the move are at the old pose: drop
-    /// them from the residual history, and show the new pose at once.
-    ///
-    /// Called with the latest observation once the servo batch after it has
-    /// arrived (`unplaced`), not as it comes: the servo is what says the
-    /// fish was still at rest when it was seen. An observation may already
-    /// show the first stroke (a beat turns the head 10-30 deg in the ~0.1 s
-    /// before its samples arrive: past `REPLACE_BEYOND_DEG`), and a twin
-    /// placed there before it steps the same stroke would turn twice; after
-    /// that batch, a twin that has stepped it is no longer at its start and
-    /// is not placed. Arrival order, not time stamps: a camera's clock may
-    /// be skewed. (A race found by reading, not seen in a recording: at rest
-    /// the servo reports 10 times a second, so placement waits <= 0.1 s.)
-    async fn place_from_observation(&mut self, o: &ObservedPose) {
-        if let Some(p) = self.lockstep.on_observed(o) {
-            tracing::info!(
-                fish = %o.fish,
-                "twin placed where {} sees the fish: ({:.3}, {:.3}) m, {:.1} deg",
-                o.source,
-                o.x_m,
-                o.y_m,
-                o.heading_deg
-            );
-            put(&self.placed_pub, &p).await;
-            self.history.clear();
-            self.latest = self.lockstep.latest();
-        }
-    }
-
-    /// Publish a state: twin, scene (every `scene_every`), and residuals.
-    async fn publish(&mut self, s: TwinSnapshot, wall_s: f64, scene_every: u64) {
-        put(&self.twin_pub, &s).await;
-        if self.published % scene_every.max(1) == 0 {
-            put(&self.scene_pub, &scene_update(&s, wall_s)).await;
-        }
-        self.published += 1;
-        self.history.push_back(Stamped {
-            wall_s,
-            x_m: s.x_m,
-            y_m: s.y_m,
-            heading_deg: s.heading_deg,
-        });
-        while self
-            .history
-            .front()
-            .is_some_and(|h| h.wall_s < wall_s - 2.0)
-        {
-            self.history.pop_front();
-        }
-        self.latest = s;
-        self.residuals().await;
-    }
-
-    /// Match waiting observations against the twin at their time (linear
-    /// interpolation between the two states around it).
-    async fn residuals(&mut self) {
-        let Some(newest) = self.history.back().copied() else {
-            return;
+/// Publish what the core said, declaring a new twin's publishers first.
+async fn carry_out(
+    twins: &mut Twins,
+    session: &Session,
+    publishers: &mut BTreeMap<FishId, Publishers>,
+) {
+    let keys = twins.config().keys.clone();
+    for out in twins.take_outputs() {
+        let fish = match &out {
+            TwinOutput::Params(id, _) | TwinOutput::Scene(id, _) => *id,
+            TwinOutput::Placed(id, _) | TwinOutput::Assimilated(id, _) => *id,
+            TwinOutput::Twin(s) => s.fish,
+            TwinOutput::Residual(r) => r.fish,
         };
-        while let Some(obs) = self.pending_obs.front() {
-            if obs.t_s > newest.wall_s {
-                break; // the twin has not got there yet
-            }
-            let obs = self.pending_obs.pop_front().expect("front exists");
-            let i = self.history.partition_point(|h| h.wall_s < obs.t_s);
-            if i == 0 {
-                continue; // older than anything kept
-            }
-            let (a, b) = (
-                self.history[i - 1],
-                self.history[i.min(self.history.len() - 1)],
-            );
-            let f = if b.wall_s > a.wall_s {
-                ((obs.t_s - a.wall_s) / (b.wall_s - a.wall_s)).clamp(0.0, 1.0)
-            } else {
-                1.0
-            };
-            let x = a.x_m + f * (b.x_m - a.x_m);
-            let y = a.y_m + f * (b.y_m - a.y_m);
-            let h = a.heading_deg + f * wrap_deg(b.heading_deg - a.heading_deg);
-            let residual = TwinResidual {
-                fish: self.lockstep.id(),
-                t_s: obs.t_s,
-                position_error_m: (x - obs.x_m).hypot(y - obs.y_m),
-                heading_error_deg: wrap_deg(h - obs.heading_deg),
-            };
-            put(&self.residual_pub, &residual).await;
-            // The estimator: correct the twin by the innovation, and shift the
-            // states kept for matching by the same correction, so the next
-            // observation is compared with the corrected trajectory.
-            let before = self.lockstep.twin().state().clone();
-            let innovation = [obs.x_m - x, obs.y_m - y, wrap_deg(obs.heading_deg - h)];
-            if let Some(a) = self.lockstep.assimilate(innovation, obs.t_s) {
-                put(&self.assimilated_pub, &a).await;
-                let after = self.lockstep.twin().state();
-                let (dx, dy) = (after.x_m - before.x_m, after.y_m - before.y_m);
-                let dh = after.heading_unwrapped_deg - before.heading_unwrapped_deg;
-                for s in &mut self.history {
-                    s.x_m += dx;
-                    s.y_m += dy;
-                    s.heading_deg = wrap_deg(s.heading_deg + dh);
+        if !publishers.contains_key(&fish) {
+            match Publishers::declare(session, &keys, fish).await {
+                Ok(p) => {
+                    publishers.insert(fish, p);
+                }
+                Err(e) => {
+                    tracing::error!(fish = %fish, "cannot publish its twin: {e}");
+                    continue;
                 }
             }
         }
-        // Observations far ahead of the twin (a twin that stopped) are not kept forever.
-        while self.pending_obs.len() > 64 {
-            self.pending_obs.pop_front();
-        }
-    }
-
-    fn service_checkpoint(&self) -> ServiceCheckpoint {
-        ServiceCheckpoint {
-            saved_s: now_s(),
-            checkpoint: self.lockstep.checkpoint(),
+        let p = &publishers[&fish];
+        match out {
+            TwinOutput::Params(id, params) => {
+                // Latched: put once for those listening (the recorder),
+                // answered to queries for the rest.
+                let key = keys.twin_params(id);
+                let json = serde_json::to_vec(&params).unwrap_or_default();
+                if let Err(e) = session
+                    .put(&key, json)
+                    .encoding(Encoding::APPLICATION_JSON)
+                    .await
+                {
+                    tracing::warn!(fish = %id, "cannot publish its parameters on {key}: {e}");
+                }
+            }
+            TwinOutput::Twin(s) => put(&p.twin, &s).await,
+            TwinOutput::Scene(_, scene) => put(&p.scene, &scene).await,
+            TwinOutput::Residual(r) => put(&p.residual, &r).await,
+            TwinOutput::Placed(_, placed) => put(&p.placed, &placed).await,
+            TwinOutput::Assimilated(_, a) => put(&p.assimilated, &a).await,
         }
     }
 }
@@ -453,10 +350,9 @@ pub async fn run(
     let predict_queryable = session.declare_queryable(keys.every_twin_predict()).await?;
     let params_queryable = session.declare_queryable(keys.every_twin_params()).await?;
 
-    let mut fleet: BTreeMap<FishId, Fish> = BTreeMap::new();
-    // The latest observation of each fish that has no twin yet: where its twin
-    // starts (`LockstepOptions::start_from_observed`).
-    let mut seen: BTreeMap<FishId, ObservedPose> = BTreeMap::new();
+    let mut twins = Twins::new(config.clone())?;
+    twins.resume_from(resume);
+    let mut publishers: BTreeMap<FishId, Publishers> = BTreeMap::new();
     let mut predict = tokio::time::interval(config.predict_period);
     predict.set_missed_tick_behavior(MissedTickBehavior::Skip);
     let mut checkpoint = tokio::time::interval(config.checkpoint_period);
@@ -478,27 +374,16 @@ pub async fn run(
             _ = shutdown.cancelled() => break,
             input = rx.recv() => {
                 let Some(input) = input else { break };
-                on_input(input, &config, &session, &mut fleet, &mut resume, &mut seen).await;
+                on_input(input, &mut twins);
             }
-            _ = predict.tick() => {
-                for fish in fleet.values_mut() {
-                    let silent = fish.last_batch_at.elapsed();
-                    if silent < config.predict_after {
-                        continue;
-                    }
-                    let p = fish.predictor.get_or_insert_with(|| fish.lockstep.predictor());
-                    let s = p.advance_to(silent.as_secs_f64());
-                    let wall = fish.last_sample_wall_s + p.elapsed_s();
-                    fish.publish(s, wall, config.scene_every).await;
-                }
-            }
-            _ = checkpoint.tick() => save_checkpoints(disk.as_ref(), &fleet).await,
+            _ = predict.tick() => twins.tick(now()),
+            _ = checkpoint.tick() => save_checkpoints(disk.as_ref(), &twins, &publishers).await,
             query = twin_queryable.recv_async() => {
                 let Ok(query) = query else { break };
-                for (id, fish) in &fleet {
-                    let key = keys.fish(*id, Topic::Twin);
+                for id in twins.fish() {
+                    let key = keys.fish(id, Topic::Twin);
                     if intersects(&key, query.key_expr()) {
-                        if let Ok(json) = serde_json::to_vec(&fish.latest) {
+                        if let Some(Ok(json)) = twins.latest(id).map(serde_json::to_vec) {
                             let _ = query.reply(key, json).encoding(Encoding::APPLICATION_JSON).await;
                         }
                     }
@@ -506,32 +391,34 @@ pub async fn run(
             }
             query = params_queryable.recv_async() => {
                 let Ok(query) = query else { break };
-                for (id, fish) in &fleet {
-                    let key = keys.twin_params(*id);
+                for id in twins.fish() {
+                    let key = keys.twin_params(id);
                     if intersects(&key, query.key_expr()) {
-                        let _ = query.reply(key, fish.params_json()).encoding(Encoding::APPLICATION_JSON).await;
+                        let json = twins.params_json(id).unwrap_or_default();
+                        let _ = query.reply(key, json).encoding(Encoding::APPLICATION_JSON).await;
                     }
                 }
             }
             query = predict_queryable.recv_async() => {
                 let Ok(query) = query else { break };
-                answer_predict(query, &keys, &fleet, config.options.walls, config.link_delay_s);
+                answer_predict(query, &keys, &twins, config.options.walls);
             }
             query = checkpoint_queryable.recv_async() => {
                 let Ok(query) = query else { break };
-                for (id, fish) in &fleet {
-                    let key = keys.twin_checkpoint(*id);
+                for (id, c) in twins.checkpoints(now()) {
+                    let key = keys.twin_checkpoint(id);
                     if intersects(&key, query.key_expr()) {
-                        if let Ok(json) = serde_json::to_vec(&fish.service_checkpoint()) {
+                        if let Ok(json) = serde_json::to_vec(&c) {
                             let _ = query.reply(key, json).encoding(Encoding::APPLICATION_JSON).await;
                         }
                     }
                 }
             }
         }
+        carry_out(&mut twins, &session, &mut publishers).await;
     }
     // The last state, so a restart resumes exactly here: written before exit.
-    save_checkpoints(disk.as_ref(), &fleet).await;
+    save_checkpoints(disk.as_ref(), &twins, &publishers).await;
     if let Some(w) = disk.take() {
         let stats = tokio::task::spawn_blocking(move || w.finish())
             .await
@@ -551,20 +438,14 @@ pub async fn run(
     Ok(())
 }
 
-/// How long after a prediction a mission's first command takes effect on the
-/// fish: the missions service's query and the radio (one command frame at
-/// 960 B/s, the ack wait), ~0.1 s.
-const COMMAND_LEAD_S: f64 = 0.1;
-
 /// Answer a `twin/predict` query off the loop: the flight is flown on a clone
 /// of the fish's lockstep on a blocking thread (a cut-short swim is a dozen
 /// flights, tens of milliseconds), and the reply sent from a task.
 fn answer_predict(
     query: zenoh::query::Query,
     keys: &Keys,
-    fleet: &BTreeMap<FishId, Fish>,
+    twins: &Twins,
     walls: Option<shoal_twin::Walls>,
-    link_delay_s: f64,
 ) {
     let key = query.key_expr().as_str().to_string();
     // Errors carry the status the gateway passes on: the refusal shape of the
@@ -583,28 +464,15 @@ fn answer_predict(
                 .map_err(|e| bad(format!("the payload is not a PredictRequest: {e}")))
         });
     let job = parsed.and_then(|(id, request)| {
-        fleet
-            .get(&id)
-            .map(|f| {
-                // The last confirmed state is from the last report, which is
-                // already old, and a mission's first command reaches the fish
-                // later still: fly from the twin projected to then (a gliding
-                // fish is centimetres further on).
-                let lead = f.last_batch_at.elapsed().as_secs_f64() + link_delay_s + COMMAND_LEAD_S;
-                (f.lockstep.predictor(), lead, request, f.mean_heading_deg())
-            })
-            .ok_or_else(|| {
-                (
-                    409,
-                    format!("fish {id} has no twin yet: no servo samples seen"),
-                )
-            })
+        twins
+            .flight_from(id, now())
+            .map(|from| (from, request))
+            .map_err(|e| (409, e))
     });
     tokio::spawn(async move {
         let answer = match job {
-            Ok((mut projected, lead, request, mean)) => tokio::task::spawn_blocking(move || {
-                projected.advance_to(lead);
-                crate::predict::predict(projected.lockstep(), &request, walls, mean).map_err(bad)
+            Ok((from, request)) => tokio::task::spawn_blocking(move || {
+                crate::predict::predict_from(from, &request, walls).map_err(bad)
             })
             .await
             .unwrap_or_else(|e| Err((500, format!("the prediction failed: {e}")))),
@@ -637,16 +505,22 @@ fn intersects(key: &str, query: &KeyExpr<'_>) -> bool {
 }
 
 /// Every fish's checkpoint: on Zenoh now, to disk by the writer thread.
-async fn save_checkpoints(disk: Option<&CheckpointWriter>, fleet: &BTreeMap<FishId, Fish>) {
+async fn save_checkpoints(
+    disk: Option<&CheckpointWriter>,
+    twins: &Twins,
+    publishers: &BTreeMap<FishId, Publishers>,
+) {
     let mut batch = Batch::new();
-    for (id, fish) in fleet {
-        let Ok(json) = serde_json::to_vec(&fish.service_checkpoint()) else {
+    for (id, c) in twins.checkpoints(now()) {
+        let Ok(json) = serde_json::to_vec(&c) else {
             continue;
         };
-        if let Err(e) = fish.checkpoint_pub.put(json.clone()).await {
-            tracing::warn!(fish = %id, "cannot publish checkpoint: {e}");
+        if let Some(p) = publishers.get(&id) {
+            if let Err(e) = p.checkpoint.put(json.clone()).await {
+                tracing::warn!(fish = %id, "cannot publish checkpoint: {e}");
+            }
         }
-        batch.insert(*id, json);
+        batch.insert(id, json);
     }
     if let Some(w) = disk {
         if !batch.is_empty() {
@@ -655,148 +529,20 @@ async fn save_checkpoints(disk: Option<&CheckpointWriter>, fleet: &BTreeMap<Fish
     }
 }
 
-async fn on_input(
-    input: Input,
-    config: &TwinConfig,
-    session: &Session,
-    fleet: &mut BTreeMap<FishId, Fish>,
-    resume: &mut BTreeMap<FishId, ServiceCheckpoint>,
-    seen: &mut BTreeMap<FishId, ObservedPose>,
-) {
+/// Hand an input to the core; one it cannot read is logged and dropped.
+fn on_input(input: Input, twins: &mut Twins) {
     match input {
-        Input::Servo(bytes) => {
-            let batch: ServoBatch = match serde_json::from_slice(&bytes) {
-                Ok(b) => b,
-                Err(e) => {
-                    tracing::warn!("servo batch refused: {e}");
-                    return;
-                }
-            };
-            let id = batch.fish;
-            if !fleet.contains_key(&id) {
-                match new_fish(id, config, session, resume.remove(&id)).await {
-                    Ok(mut f) => {
-                        // Latched: put once for those listening (the recorder),
-                        // answered to queries for the rest.
-                        let key = config.keys.twin_params(id);
-                        if let Err(e) = session
-                            .put(&key, f.params_json())
-                            .encoding(Encoding::APPLICATION_JSON)
-                            .await
-                        {
-                            tracing::warn!(fish = %id, "cannot publish its parameters on {key}: {e}");
-                        }
-                        if let Some(o) = seen.remove(&id) {
-                            f.place_from_observation(&o).await;
-                        }
-                        fleet.insert(id, f);
-                    }
-                    Err(e) => {
-                        tracing::error!(fish = %id, "cannot start its twin: {e}");
-                        return;
-                    }
-                }
-            }
-            let Some(fish) = fleet.get_mut(&id) else {
-                return;
-            };
-            let states = match fish.lockstep.on_servo(&batch) {
-                Ok(s) => s,
-                Err(e) => {
-                    tracing::warn!(fish = %id, "servo batch refused: {e}");
-                    return;
-                }
-            };
-            let arrived = now_s();
-            fish.last_batch_at = Instant::now();
-            let last_tick = batch.first_tick + batch.servo_deg.len() as u64 - 1;
-            fish.last_sample_wall_s = arrived - config.link_delay_s;
-            fish.predictor = None;
-            for s in states {
-                let wall = fish.last_sample_wall_s
-                    - (last_tick.saturating_sub(s.tick)) as f64 * batch.period_s;
-                fish.publish(s, wall, config.scene_every).await;
-            }
-            if let Some(o) = fish.unplaced.take() {
-                fish.place_from_observation(&o).await;
-            }
-        }
+        Input::Servo(bytes) => match serde_json::from_slice::<ServoBatch>(&bytes) {
+            Ok(b) => twins.on_servo(&b, now()),
+            Err(e) => tracing::warn!("servo batch refused: {e}"),
+        },
         Input::Telemetry(bytes) => match serde_json::from_slice::<Telemetry>(&bytes) {
-            Ok(t) => {
-                if let Some(fish) = fleet.get_mut(&t.fish) {
-                    fish.lockstep.on_telemetry(&t);
-                } else if let Some(c) = resume.get_mut(&t.fish) {
-                    // Not started yet: the resumed lockstep takes it when it starts.
-                    c.checkpoint.lockstep.on_telemetry(&t);
-                }
-                // Otherwise the fish has no twin yet: the bridge sends a report's
-                // servo batch before its telemetry, so nothing is lost.
-            }
+            Ok(t) => twins.on_telemetry(&t),
             Err(e) => tracing::warn!("telemetry refused: {e}"),
         },
         Input::Observed(bytes) => match serde_json::from_slice::<ObservedPose>(&bytes) {
-            Ok(o) => {
-                if let Some(fish) = fleet.get_mut(&o.fish) {
-                    // Only a twin still at its start is placed (once it has
-                    // swum, nothing to keep).
-                    if fish.lockstep.at_start() {
-                        fish.unplaced = Some(o.clone());
-                    }
-                    fish.pending_obs.push_back(o);
-                    fish.residuals().await;
-                } else {
-                    // No twin yet (resumed or new): it starts from the latest.
-                    seen.insert(o.fish, o);
-                }
-            }
+            Ok(o) => twins.on_observed(o),
             Err(e) => tracing::warn!("observed pose refused: {e}"),
         },
     }
-}
-
-async fn new_fish(
-    id: FishId,
-    config: &TwinConfig,
-    session: &Session,
-    resume: Option<ServiceCheckpoint>,
-) -> Result<Fish, TwinError> {
-    let lockstep = match resume.map(|c| Lockstep::restore(c.checkpoint)) {
-        Some(Ok(mut l)) => {
-            tracing::info!(fish = %id, "twin resumed from its checkpoint");
-            // This service's say, not the checkpoint's.
-            l.set_start_from_observed(config.options.start_from_observed);
-            l.set_walls(config.options.walls);
-            l.set_estimator(config.options.estimator);
-            l
-        }
-        other => {
-            if let Some(Err(e)) = other {
-                tracing::warn!(fish = %id, "checkpoint not usable ({e}); starting afresh");
-            }
-            let start = config
-                .start_poses
-                .get(&id)
-                .copied()
-                .unwrap_or(config.default_start);
-            Lockstep::with_options(id, config.params.clone(), start, config.options)?
-        }
-    };
-    let keys = &config.keys;
-    Ok(Fish {
-        latest: lockstep.latest(),
-        lockstep,
-        last_batch_at: Instant::now(),
-        last_sample_wall_s: now_s(),
-        predictor: None,
-        history: VecDeque::new(),
-        pending_obs: VecDeque::new(),
-        unplaced: None,
-        published: 0,
-        twin_pub: json_publisher(session, keys.fish(id, Topic::Twin)).await?,
-        scene_pub: json_publisher(session, keys.fish(id, Topic::Scene)).await?,
-        residual_pub: json_publisher(session, keys.twin_residual(id)).await?,
-        checkpoint_pub: json_publisher(session, keys.twin_checkpoint(id)).await?,
-        placed_pub: json_publisher(session, keys.twin_placed(id)).await?,
-        assimilated_pub: json_publisher(session, keys.twin_assimilated(id)).await?,
-    })
 }
