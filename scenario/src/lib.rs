@@ -15,6 +15,7 @@
 //! - [`log`]: a run as an MCAP file (the recorder's own writer), for `shoal
 //!   replay`, the dashboard's log timeline and Foxglove.
 
+pub mod file;
 pub mod fleet;
 
 pub use fleet::{Asked, Fleet, FleetError, FleetSetup, FishSetup, Service};
