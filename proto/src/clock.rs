@@ -31,7 +31,9 @@ impl Now {
 
     /// Seconds from `earlier` to this moment (0 if it is not earlier).
     pub fn since_s(self, earlier: Now) -> f64 {
-        self.mono.saturating_duration_since(earlier.mono).as_secs_f64()
+        self.mono
+            .saturating_duration_since(earlier.mono)
+            .as_secs_f64()
     }
 }
 

@@ -83,6 +83,10 @@ pub struct LinkCounters {
     pub retries: u64,
     /// Port (re)opens that succeeded.
     pub port_opens: u64,
+    /// Hellos heard: the fish (re)booted or restarted its link, and runs no
+    /// gait until commanded. A mission whose fish says hello again fails.
+    #[serde(default)]
+    pub hellos: u64,
 }
 
 impl LinkCounters {

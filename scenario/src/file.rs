@@ -316,7 +316,10 @@ pub struct Action {
 pub enum When {
     At(Duration),
     /// `delay` after the mission(s) of the named action ended.
-    After { action: String, delay: Duration },
+    After {
+        action: String,
+        delay: Duration,
+    },
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -429,13 +432,23 @@ fn seconds(ctx: &Ctx, line: usize, field: &str, v: f64) -> Result<Duration, Scen
     Ok(Duration::from_secs_f64(v))
 }
 
-fn fish_id(ctx: &Ctx, line: usize, field: &str, n: u8, known: &BTreeSet<FishId>) -> Result<FishId, ScenarioError> {
-    let id = FishId::new(n).map_err(|_| ctx.err(line, format!("{field} = {n} is not a fish id: 1..=250")))?;
+fn fish_id(
+    ctx: &Ctx,
+    line: usize,
+    field: &str,
+    n: u8,
+    known: &BTreeSet<FishId>,
+) -> Result<FishId, ScenarioError> {
+    let id = FishId::new(n)
+        .map_err(|_| ctx.err(line, format!("{field} = {n} is not a fish id: 1..=250")))?;
     if !known.is_empty() && !known.contains(&id) {
         let list: Vec<String> = known.iter().map(|f| f.to_string()).collect();
         return Err(ctx.err(
             line,
-            format!("{field} = {n}: no such fish in this scenario (its fish: {})", list.join(", ")),
+            format!(
+                "{field} = {n}: no such fish in this scenario (its fish: {})",
+                list.join(", ")
+            ),
         ));
     }
     Ok(id)
@@ -454,9 +467,17 @@ pub fn parse(path: &Path, text: &str) -> Result<Scenario, ScenarioError> {
         }
     })?;
     let duration_line = ctx.line(&spec.duration_s);
-    let duration = seconds(&ctx, duration_line, "duration_s", *spec.duration_s.get_ref())?;
+    let duration = seconds(
+        &ctx,
+        duration_line,
+        "duration_s",
+        *spec.duration_s.get_ref(),
+    )?;
     if duration.is_zero() {
-        return Err(ctx.err(duration_line, "duration_s = 0: a scenario must last some time"));
+        return Err(ctx.err(
+            duration_line,
+            "duration_s = 0: a scenario must last some time",
+        ));
     }
 
     let mut tank = Tank::default();
@@ -482,7 +503,10 @@ pub fn parse(path: &Path, text: &str) -> Result<Scenario, ScenarioError> {
         }
         if let Some(ms) = r.latency_ms {
             if !(ms.is_finite() && (0.0..=1000.0).contains(&ms)) {
-                return Err(ctx.err(line, format!("radio.latency_ms = {ms} is out of range: 0..=1000")));
+                return Err(ctx.err(
+                    line,
+                    format!("radio.latency_ms = {ms} is out of range: 0..=1000"),
+                ));
             }
             channel.latency = Duration::from_secs_f64(ms / 1000.0);
         }
@@ -490,12 +514,26 @@ pub fn parse(path: &Path, text: &str) -> Result<Scenario, ScenarioError> {
 
     let mut twin_params = FishParams::default();
     if let Some(file) = spec.twin.as_ref().and_then(|t| t.params_file.as_ref()) {
-        let line = text.find("params_file").map(|o| line_of(text, o)).unwrap_or(1);
+        let line = text
+            .find("params_file")
+            .map(|o| line_of(text, o))
+            .unwrap_or(1);
         let p = path.parent().unwrap_or(Path::new(".")).join(file);
-        let body = std::fs::read_to_string(&p)
-            .map_err(|e| ctx.err(line, format!("twin.params_file = {file:?}: cannot read {}: {e}", p.display())))?;
-        twin_params = toml::from_str(&body)
-            .map_err(|e| ctx.err(line, format!("twin.params_file = {file:?}: {}", e.message())))?;
+        let body = std::fs::read_to_string(&p).map_err(|e| {
+            ctx.err(
+                line,
+                format!(
+                    "twin.params_file = {file:?}: cannot read {}: {e}",
+                    p.display()
+                ),
+            )
+        })?;
+        twin_params = toml::from_str(&body).map_err(|e| {
+            ctx.err(
+                line,
+                format!("twin.params_file = {file:?}: {}", e.message()),
+            )
+        })?;
         twin_params
             .validate()
             .map_err(|e| ctx.err(line, format!("twin.params_file = {file:?}: {e}")))?;
@@ -514,7 +552,10 @@ pub fn parse(path: &Path, text: &str) -> Result<Scenario, ScenarioError> {
         let f = s.get_ref();
         let id = fish_id(&ctx, line, "fish.id", f.id, &BTreeSet::new())?;
         if !known.insert(id) {
-            return Err(ctx.err(line, format!("fish.id = {}: that fish is already given", f.id)));
+            return Err(ctx.err(
+                line,
+                format!("fish.id = {}: that fish is already given", f.id),
+            ));
         }
         let (x_m, y_m, heading_deg) = match &f.start {
             Some(st) => (st.x_m, st.y_m, st.heading_deg),
@@ -524,9 +565,18 @@ pub fn parse(path: &Path, text: &str) -> Result<Scenario, ScenarioError> {
             }
         };
         if !(heading_deg.is_finite()) {
-            return Err(ctx.err(line, format!("fish.start.heading_deg = {heading_deg} is not a number")));
+            return Err(ctx.err(
+                line,
+                format!("fish.start.heading_deg = {heading_deg} is not a number"),
+            ));
         }
-        if !(x_m.is_finite() && y_m.is_finite() && x_m > 0.0 && x_m < tank.length_m && y_m > 0.0 && y_m < tank.width_m) {
+        if !(x_m.is_finite()
+            && y_m.is_finite()
+            && x_m > 0.0
+            && x_m < tank.length_m
+            && y_m > 0.0
+            && y_m < tank.width_m)
+        {
             return Err(ctx.err(
                 line,
                 format!(
@@ -611,13 +661,20 @@ fn body(ctx: &Ctx, line: usize, b: Option<&BodySpec>) -> Result<PhysicsConfig, S
         match v {
             None => Ok(default),
             Some(f) if f.is_finite() && (0.2..=5.0).contains(&f) => Ok(f),
-            Some(f) => Err(ctx.err(line, format!("fish.body.{name} = {f} is out of range: a factor 0.2..=5"))),
+            Some(f) => Err(ctx.err(
+                line,
+                format!("fish.body.{name} = {f} is out of range: a factor 0.2..=5"),
+            )),
         }
     };
     let sim = &physics.params;
     let p = &mut physics.params.clone();
     p.hydro.surge_drag_coefficient = base.hydro.surge_drag_coefficient
-        * factor("surge_drag", b.surge_drag, sim.hydro.surge_drag_coefficient / base.hydro.surge_drag_coefficient)?;
+        * factor(
+            "surge_drag",
+            b.surge_drag,
+            sim.hydro.surge_drag_coefficient / base.hydro.surge_drag_coefficient,
+        )?;
     p.hydro.crossflow_drag_coefficient = base.hydro.crossflow_drag_coefficient
         * factor(
             "crossflow_drag",
@@ -625,13 +682,29 @@ fn body(ctx: &Ctx, line: usize, b: Option<&BodySpec>) -> Result<PhysicsConfig, S
             sim.hydro.crossflow_drag_coefficient / base.hydro.crossflow_drag_coefficient,
         )?;
     p.hydro.yaw_damping_n_m_s = base.hydro.yaw_damping_n_m_s
-        * factor("yaw_damping", b.yaw_damping, sim.hydro.yaw_damping_n_m_s / base.hydro.yaw_damping_n_m_s)?;
+        * factor(
+            "yaw_damping",
+            b.yaw_damping,
+            sim.hydro.yaw_damping_n_m_s / base.hydro.yaw_damping_n_m_s,
+        )?;
     p.tail.youngs_modulus_pa = base.tail.youngs_modulus_pa
-        * factor("tail_stiffness", b.tail_stiffness, sim.tail.youngs_modulus_pa / base.tail.youngs_modulus_pa)?;
+        * factor(
+            "tail_stiffness",
+            b.tail_stiffness,
+            sim.tail.youngs_modulus_pa / base.tail.youngs_modulus_pa,
+        )?;
     p.servo.rate_limit_deg_s = base.servo.rate_limit_deg_s
-        * factor("servo_rate", b.servo_rate, sim.servo.rate_limit_deg_s / base.servo.rate_limit_deg_s)?;
-    p.hydro.added_mass_tau =
-        base.hydro.added_mass_tau * factor("added_mass", b.added_mass, sim.hydro.added_mass_tau / base.hydro.added_mass_tau)?;
+        * factor(
+            "servo_rate",
+            b.servo_rate,
+            sim.servo.rate_limit_deg_s / base.servo.rate_limit_deg_s,
+        )?;
+    p.hydro.added_mass_tau = base.hydro.added_mass_tau
+        * factor(
+            "added_mass",
+            b.added_mass,
+            sim.hydro.added_mass_tau / base.hydro.added_mass_tau,
+        )?;
     physics.params = p.clone();
     for (name, v, max) in [
         ("camera_noise_m", b.camera_noise_m, 0.1),
@@ -639,7 +712,10 @@ fn body(ctx: &Ctx, line: usize, b: Option<&BodySpec>) -> Result<PhysicsConfig, S
     ] {
         if let Some(v) = v {
             if !(v.is_finite() && (0.0..=max).contains(&v)) {
-                return Err(ctx.err(line, format!("fish.body.{name} = {v} is out of range: 0..={max}")));
+                return Err(ctx.err(
+                    line,
+                    format!("fish.body.{name} = {v} is out of range: 0..={max}"),
+                ));
             }
         }
     }
@@ -656,7 +732,11 @@ fn body(ctx: &Ctx, line: usize, b: Option<&BodySpec>) -> Result<PhysicsConfig, S
     Ok(physics)
 }
 
-fn fault(ctx: &Ctx, s: &Spanned<FaultSpec>, known: &BTreeSet<FishId>) -> Result<Fault, ScenarioError> {
+fn fault(
+    ctx: &Ctx,
+    s: &Spanned<FaultSpec>,
+    known: &BTreeSet<FishId>,
+) -> Result<Fault, ScenarioError> {
     let line = ctx.line(s);
     let f = s.get_ref();
     let at = seconds(ctx, line, "fault.at_s", f.at_s)?;
@@ -666,13 +746,26 @@ fn fault(ctx: &Ctx, s: &Spanned<FaultSpec>, known: &BTreeSet<FishId>) -> Result<
         .transpose()?;
     if let Some(u) = until {
         if u <= at {
-            return Err(ctx.err(line, format!("fault.until_s = {} is not after at_s = {}", u.as_secs_f64(), f.at_s)));
+            return Err(ctx.err(
+                line,
+                format!(
+                    "fault.until_s = {} is not after at_s = {}",
+                    u.as_secs_f64(),
+                    f.at_s
+                ),
+            ));
         }
     }
-    let fish = f.fish.map(|n| fish_id(ctx, line, "fault.fish", n, known)).transpose()?;
+    let fish = f
+        .fish
+        .map(|n| fish_id(ctx, line, "fault.fish", n, known))
+        .transpose()?;
     let needs_fish = |what: &str| -> Result<(), ScenarioError> {
         if fish.is_none() {
-            return Err(ctx.err(line, format!("a {what} fault needs the fish it happens to: fish = N")));
+            return Err(ctx.err(
+                line,
+                format!("a {what} fault needs the fish it happens to: fish = N"),
+            ));
         }
         Ok(())
     };
@@ -742,7 +835,10 @@ fn action(
         (Some(t), None) => When::At(seconds(ctx, line, "action.at_s", *t)?),
         (None, Some(name)) => {
             if !names.contains(name) {
-                return Err(ctx.err(line, format!("action.after = {name:?}: no action has that name")));
+                return Err(ctx.err(
+                    line,
+                    format!("action.after = {name:?}: no action has that name"),
+                ));
             }
             When::After {
                 action: name.clone(),
@@ -750,10 +846,18 @@ fn action(
             }
         }
         (Some(_), Some(_)) => return Err(ctx.err(line, "an action has at_s or after, not both")),
-        (None, None) => return Err(ctx.err(line, "an action needs a time: at_s = T, or after = \"name\"")),
+        (None, None) => {
+            return Err(ctx.err(
+                line,
+                "an action needs a time: at_s = T, or after = \"name\"",
+            ))
+        }
     };
     if a.at_s.is_some() && a.delay_s != 0.0 {
-        return Err(ctx.err(line, "delay_s is for after = \"name\"; with at_s give the time itself"));
+        return Err(ctx.err(
+            line,
+            "delay_s is for after = \"name\"; with at_s give the time itself",
+        ));
     }
     let kinds = [a.mission.is_some(), a.estop, a.release, a.abort.is_some()]
         .iter()
@@ -767,10 +871,18 @@ fn action(
     }
     let what = if let Some(mission) = a.mission {
         let fish = match &a.fish {
-            None => return Err(ctx.err(line, "a mission needs its fish: fish = N, or fish = [N, ...]")),
+            None => {
+                return Err(ctx.err(
+                    line,
+                    "a mission needs its fish: fish = N, or fish = [N, ...]",
+                ))
+            }
             Some(FishSel::One(n)) => vec![fish_id(ctx, line, "action.fish", *n, known)?],
             Some(FishSel::Many(v)) if v.is_empty() => {
-                return Err(ctx.err(line, "action.fish = []: a fleet mission needs at least one fish"))
+                return Err(ctx.err(
+                    line,
+                    "action.fish = []: a fleet mission needs at least one fish",
+                ))
             }
             Some(FishSel::Many(v)) => v
                 .iter()
@@ -808,7 +920,10 @@ fn action(
         } else {
             let name = a.abort.clone().unwrap_or_default();
             if !names.contains(&name) {
-                return Err(ctx.err(line, format!("action.abort = {name:?}: no action has that name")));
+                return Err(ctx.err(
+                    line,
+                    format!("action.abort = {name:?}: no action has that name"),
+                ));
             }
             Do::Abort(name)
         }
@@ -829,9 +944,15 @@ fn expect(
 ) -> Result<Expect, ScenarioError> {
     let line = ctx.line(s);
     let e = s.get_ref();
-    let fish = e.fish.map(|n| fish_id(ctx, line, "expect.fish", n, known)).transpose()?;
+    let fish = e
+        .fish
+        .map(|n| fish_id(ctx, line, "expect.fish", n, known))
+        .transpose()?;
     let from = seconds(ctx, line, "expect.from_s", e.from_s.unwrap_or(0.0))?;
-    let until = e.until_s.map(|u| seconds(ctx, line, "expect.until_s", u)).transpose()?;
+    let until = e
+        .until_s
+        .map(|u| seconds(ctx, line, "expect.until_s", u))
+        .transpose()?;
     let positive = |field: &str, v: f64| -> Result<f64, ScenarioError> {
         if !(v.is_finite() && v >= 0.0) {
             return Err(ctx.err(line, format!("expect.{field} = {v} must be a number >= 0")));
@@ -841,11 +962,17 @@ fn expect(
     let mut checks = Vec::new();
     if let Some(action) = &e.mission {
         if !names.contains(action) {
-            return Err(ctx.err(line, format!("expect.mission = {action:?}: no action has that name")));
+            return Err(ctx.err(
+                line,
+                format!("expect.mission = {action:?}: no action has that name"),
+            ));
         }
-        let state = e
-            .state
-            .ok_or_else(|| ctx.err(line, "expect.mission needs the state it ends in: state = \"succeeded\" | ..."))?;
+        let state = e.state.ok_or_else(|| {
+            ctx.err(
+                line,
+                "expect.mission needs the state it ends in: state = \"succeeded\" | ...",
+            )
+        })?;
         checks.push(Check::MissionEnds {
             action: action.clone(),
             state,
@@ -853,11 +980,16 @@ fn expect(
             status: e.status,
         });
     } else if e.state.is_some() || e.reason_contains.is_some() || e.status.is_some() {
-        return Err(ctx.err(line, "state, reason_contains and status are for expect.mission = \"name\""));
+        return Err(ctx.err(
+            line,
+            "state, reason_contains and status are for expect.mission = \"name\"",
+        ));
     }
     if let Some(p) = e.near {
         let fish = fish.ok_or_else(|| ctx.err(line, "expect.near needs the fish: fish = N"))?;
-        let by = e.by_s.ok_or_else(|| ctx.err(line, "expect.near needs the time: by_s = T"))?;
+        let by = e
+            .by_s
+            .ok_or_else(|| ctx.err(line, "expect.near needs the time: by_s = T"))?;
         checks.push(Check::Position {
             fish,
             by: seconds(ctx, line, "expect.by_s", by)?,
@@ -869,8 +1001,11 @@ fn expect(
         return Err(ctx.err(line, "within_m is for expect.near"));
     }
     if let Some(h) = e.heading_deg {
-        let fish = fish.ok_or_else(|| ctx.err(line, "expect.heading_deg needs the fish: fish = N"))?;
-        let by = e.by_s.ok_or_else(|| ctx.err(line, "expect.heading_deg needs the time: by_s = T"))?;
+        let fish =
+            fish.ok_or_else(|| ctx.err(line, "expect.heading_deg needs the fish: fish = N"))?;
+        let by = e
+            .by_s
+            .ok_or_else(|| ctx.err(line, "expect.heading_deg needs the time: by_s = T"))?;
         checks.push(Check::Heading {
             fish,
             by: seconds(ctx, line, "expect.by_s", by)?,
@@ -901,7 +1036,10 @@ fn expect(
     if e.twin_error_p95_m.is_some() || e.twin_heading_error_p95_deg.is_some() {
         checks.push(Check::TwinError {
             fish,
-            p95_m: e.twin_error_p95_m.map(|v| positive("twin_error_p95_m", v)).transpose()?,
+            p95_m: e
+                .twin_error_p95_m
+                .map(|v| positive("twin_error_p95_m", v))
+                .transpose()?,
             p95_deg: e
                 .twin_heading_error_p95_deg
                 .map(|v| positive("twin_heading_error_p95_deg", v))
@@ -921,17 +1059,23 @@ fn expect(
     }
     let check = match checks.len() {
         1 => checks.remove(0),
-        0 => {
+        0 => return Err(ctx.err(
+            line,
+            "an [[expect]] needs what it expects: mission, near, heading_deg, max_wall_contact_s, \
+                 min_fish_gap_m, twin_error_p95_m, estop_latency_max_s or radio_busy_max",
+        )),
+        _ => {
             return Err(ctx.err(
                 line,
-                "an [[expect]] needs what it expects: mission, near, heading_deg, max_wall_contact_s, \
-                 min_fish_gap_m, twin_error_p95_m, estop_latency_max_s or radio_busy_max",
+                "an [[expect]] expects one thing: split it into two tables",
             ))
         }
-        _ => return Err(ctx.err(line, "an [[expect]] expects one thing: split it into two tables")),
     };
     if fish.is_some()
-        && matches!(check, Check::MissionEnds { .. } | Check::FishGap { .. } | Check::EstopLatency { .. })
+        && matches!(
+            check,
+            Check::MissionEnds { .. } | Check::FishGap { .. } | Check::EstopLatency { .. }
+        )
     {
         return Err(ctx.err(line, "fish does not apply to this expectation"));
     }
@@ -944,15 +1088,29 @@ fn expect(
 
 /// What an expectation says, for the report.
 pub fn describe(c: &Check) -> String {
-    let who = |f: &Option<FishId>| f.map(|f| format!("fish {f}")).unwrap_or_else(|| "every fish".into());
+    let who = |f: &Option<FishId>| {
+        f.map(|f| format!("fish {f}"))
+            .unwrap_or_else(|| "every fish".into())
+    };
     match c {
         Check::MissionEnds { action, state, .. } => format!("mission {action} {}", state.as_str()),
-        Check::Position { fish, by, x_m, y_m, .. } => {
-            format!("fish {fish} near ({x_m:.2}, {y_m:.2}) m by {:.1} s", by.as_secs_f64())
+        Check::Position {
+            fish, by, x_m, y_m, ..
+        } => {
+            format!(
+                "fish {fish} near ({x_m:.2}, {y_m:.2}) m by {:.1} s",
+                by.as_secs_f64()
+            )
         }
         Check::Heading {
-            fish, by, heading_deg, ..
-        } => format!("fish {fish} heading {heading_deg:.0} deg by {:.1} s", by.as_secs_f64()),
+            fish,
+            by,
+            heading_deg,
+            ..
+        } => format!(
+            "fish {fish} heading {heading_deg:.0} deg by {:.1} s",
+            by.as_secs_f64()
+        ),
         Check::WallContact { fish, .. } => format!("{} wall contact", who(fish)),
         Check::FishGap { .. } => "fish keep apart".into(),
         Check::TwinError { fish, .. } => format!("twin of {} against the truth", who(fish)),

@@ -12,10 +12,17 @@
 //!   bad value an error naming the file, the line and the value.
 //! - [`play`]: a scenario played on a virtual fleet, its expectations
 //!   judged ([`expect`]) into verdicts ([`report`]: lines, a summary, JUnit).
+//! - [`suite`]: what `shoal test` runs: files and directories, seeds,
+//!   a pool of threads, reports in a fixed order.
 //! - [`log`]: a run as an MCAP file (the recorder's own writer), for `shoal
 //!   replay`, the dashboard's log timeline and Foxglove.
 
+pub mod expect;
 pub mod file;
 pub mod fleet;
+pub mod log;
+pub mod play;
+pub mod report;
+pub mod suite;
 
-pub use fleet::{Asked, Fleet, FleetError, FleetSetup, FishSetup, Service};
+pub use fleet::{Asked, FishSetup, Fleet, FleetError, FleetSetup, Service};

@@ -61,7 +61,12 @@ fn the_same_setup_and_seed_give_the_same_run_bit_for_bit() {
         );
         fleet.run_for(Duration::from_secs(6));
         let t = fleet.truth(fish(1)).unwrap();
-        (t.x_m.to_bits(), t.y_m.to_bits(), t.heading_deg.to_bits(), fleet.missions())
+        (
+            t.x_m.to_bits(),
+            t.y_m.to_bits(),
+            t.heading_deg.to_bits(),
+            fleet.missions(),
+        )
     };
     let a = run(7);
     assert_eq!(a, run(7));

@@ -114,9 +114,16 @@ pub struct Estimator {
 /// is ~1 cm and a few degrees off, and at rest to within a few mm/s.
 const P0_SD: [f64; 6] = [0.01, 0.01, 0.05, 0.01, 0.01, 0.05];
 
-/// The covariance of a filter that lost its fish: metres, a radian, a fast
-/// swim's speed.
-const REACQUIRE_SD: [f64; 6] = [1.0, 1.0, 1.0, 0.3, 0.3, 1.0];
+/// The covariance of a filter that lost its fish: metres and a radian of
+/// pose, so the next pose is taken all but as it is. Its velocities stay
+/// about as known as at the start: a pose says nothing of them at once, and
+/// a wide velocity covariance (it was 0.3 m/s) turned the next few poses'
+/// noise, 2 mm over 33 ms, into speeds of tenths of m/s. Seen in scenarios
+/// with 0.5 % radio byte loss: after a filled telemetry gap the filter gated
+/// out 15 poses, reacquired and swung the twin by up to 0.23 m, again and
+/// again (twin p95 0.045 m mean, 0.23 m worst over 40 seeds; with these
+/// 0.027 and 0.034 m).
+const REACQUIRE_SD: [f64; 6] = [1.0, 1.0, 1.0, 0.02, 0.02, 0.2];
 
 impl Estimator {
     pub fn new(options: EstimatorOptions) -> Self {

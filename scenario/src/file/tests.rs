@@ -35,7 +35,13 @@ fn a_good_file_reads_into_its_fish_actions_and_expectations() {
     assert_eq!(s.setup.fish.len(), 1);
     assert_eq!(s.actions[0].line, 9);
     assert_eq!(s.actions[0].when, When::At(Duration::from_secs(1)));
-    assert!(matches!(s.expects[0].check, Check::MissionEnds { state: EndState::Succeeded, .. }));
+    assert!(matches!(
+        s.expects[0].check,
+        Check::MissionEnds {
+            state: EndState::Succeeded,
+            ..
+        }
+    ));
 }
 
 #[test]
@@ -50,7 +56,10 @@ fn an_unknown_key_is_named_with_its_line() {
 fn a_mission_the_rest_api_would_refuse_is_an_error_in_the_file() {
     let e = err(&GOOD.replace("amplitude_deg = 30", "amplitude_deg = 95"));
     assert_eq!(e.line, Some(9), "{e}");
-    assert!(e.message.contains("95") || e.message.contains("amplitude"), "{e}");
+    assert!(
+        e.message.contains("95") || e.message.contains("amplitude"),
+        "{e}"
+    );
     let e = err(&GOOD.replace("kind = \"swim\"", "kind = \"swimm\""));
     assert_eq!(e.line, Some(13), "{e}");
     assert!(e.message.contains("swimm"), "{e}");
@@ -62,7 +71,10 @@ fn references_to_missing_names_and_fish_are_refused() {
     assert!(e.message.contains("\"swim2\""), "{e}");
     assert_eq!(e.line, Some(15), "the [[expect]] table");
     let e = err(&GOOD.replace("fish = 1\nmission", "fish = 4\nmission"));
-    assert!(e.message.contains("fish = 4") && e.message.contains("its fish: 1"), "{e}");
+    assert!(
+        e.message.contains("fish = 4") && e.message.contains("its fish: 1"),
+        "{e}"
+    );
 }
 
 #[test]
@@ -74,9 +86,13 @@ fn bad_values_name_the_value_and_its_range() {
     assert!(e.message.contains("outside"), "{e}");
     let e = err(&GOOD.replace("at_s = 1\n", "at_s = 1\nestop = true\n"));
     assert!(e.message.contains("one thing"), "{e}");
-    let e = err(&format!("{GOOD}\n[[expect]]\nmin_fish_gap_m = 0.1\nmax_wall_contact_s = 0\n"));
+    let e = err(&format!(
+        "{GOOD}\n[[expect]]\nmin_fish_gap_m = 0.1\nmax_wall_contact_s = 0\n"
+    ));
     assert!(e.message.contains("one thing"), "{e}");
-    let e = err(&format!("{GOOD}\n[[fault]]\nkind = \"radio_outage\"\nat_s = 3\nfish = 1\n"));
+    let e = err(&format!(
+        "{GOOD}\n[[fault]]\nkind = \"radio_outage\"\nat_s = 3\nfish = 1\n"
+    ));
     assert!(e.message.contains("until_s"), "{e}");
 }
 

@@ -51,11 +51,13 @@ impl SimFish {
         clock: &Clock,
         phase: Duration,
     ) -> Result<SimFish, String> {
-        let frame_period = Duration::from_secs_f64(1.0 / physics.tracker_rate_hz.clamp(0.1, 1000.0));
+        let frame_period =
+            Duration::from_secs_f64(1.0 / physics.tracker_rate_hz.clamp(0.1, 1000.0));
         let physics = Physics::new(physics, seed)?;
         let mut eeprom = Eeprom::default();
         let firmware_config = FirmwareConfig::default();
-        let (firmware, hello) = Firmware::boot(id, key.clone(), &mut eeprom, firmware_config.clone());
+        let (firmware, hello) =
+            Firmware::boot(id, key.clone(), &mut eeprom, firmware_config.clone());
         let mut fish = SimFish {
             id,
             key,
@@ -116,8 +118,7 @@ impl SimFish {
     /// telemetry (if any) goes on the air.
     pub fn tick(&mut self, t: Duration, clock: &Clock) {
         let (servo, bytes) = self.firmware.tick();
-        self.physics
-            .step(servo, SERVO_PERIOD.as_secs_f64());
+        self.physics.step(servo, SERVO_PERIOD.as_secs_f64());
         self.send_up(&bytes, t, clock);
         self.next_tick += SERVO_PERIOD;
     }
@@ -141,6 +142,9 @@ impl SimFish {
     /// When the next byte lands either way, as time since the start.
     pub fn next_arrivals(&self, clock: &Clock) -> (Option<Duration>, Option<Duration>) {
         let of = |i: Instant| clock.offset_of(i.into_std());
-        (self.down.next_arrival().map(of), self.up.next_arrival().map(of))
+        (
+            self.down.next_arrival().map(of),
+            self.up.next_arrival().map(of),
+        )
     }
 }

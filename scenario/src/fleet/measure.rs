@@ -58,7 +58,8 @@ impl FishMeasure {
                 let (a, b) = (a.max(from), b.min(to));
                 b.saturating_sub(a).as_secs_f64()
             })
-            .sum()
+            // An empty f64 sum is -0.0, which prints as "-0.00".
+            .fold(0.0, |sum, s| sum + s)
     }
 
     /// The truth at the camera frame nearest `t`.
@@ -174,7 +175,11 @@ impl Measurements {
                 &other.physics.body().state().midline_m,
             );
             let pair = (*other_id, id);
-            let c = Closest { gap_m: gap, t, pair };
+            let c = Closest {
+                gap_m: gap,
+                t,
+                pair,
+            };
             if self.pairs.get(&pair).is_none_or(|p| gap < p.gap_m) {
                 self.pairs.insert(pair, c);
             }
@@ -259,7 +264,10 @@ mod tests {
             ],
             ..Default::default()
         };
-        assert_eq!(m.wall_contact_s(Duration::ZERO, Duration::from_secs(10)), 1.5);
+        assert_eq!(
+            m.wall_contact_s(Duration::ZERO, Duration::from_secs(10)),
+            1.5
+        );
         assert_eq!(
             m.wall_contact_s(Duration::from_millis(1500), Duration::from_secs(5)),
             0.5

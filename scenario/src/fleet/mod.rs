@@ -205,7 +205,8 @@ pub struct Fleet {
 
 /// A deterministic key for fish `n` of the run seeded `seed`.
 fn key_for(seed: u64, id: FishId) -> FishKey {
-    let mut rng = rand::rngs::StdRng::seed_from_u64(seed ^ (0x6b65_7973 << 8) ^ u64::from(id.get()));
+    let mut rng =
+        rand::rngs::StdRng::seed_from_u64(seed ^ (0x6b65_7973 << 8) ^ u64::from(id.get()));
     let mut bytes = [0u8; 32];
     rng.fill(&mut bytes);
     FishKey::from_bytes(bytes)
@@ -390,6 +391,14 @@ impl Fleet {
         asked
     }
 
+    /// The fish reboots (its firmware starts afresh, its EEPROM kept).
+    pub fn reboot(&mut self, id: FishId) {
+        let t = self.t();
+        if let Some(f) = self.fish.get_mut(&id) {
+            f.reboot(t, &self.clock);
+        }
+    }
+
     /// `DELETE /api/missions/{id}`.
     pub fn abort(&mut self, mission: &str) -> Result<Mission, MissionError> {
         let now_s = self.now().wall_s;
@@ -455,10 +464,7 @@ impl Fleet {
                 self.generation += 1;
                 self.missions = Executor::new(
                     self.missions_config.clone(),
-                    format!(
-                        "{:x}",
-                        ((now.wall_s as u64) & 0xff_ffff) ^ self.generation
-                    ),
+                    format!("{:x}", ((now.wall_s as u64) & 0xff_ffff) ^ self.generation),
                     self.latch.clone(),
                 );
                 self.missions.recover(self.journal.clone(), now.wall_s);
@@ -503,8 +509,12 @@ impl Fleet {
                     let f = &self.fish[id];
                     let key = key_for(self.setup.seed, *id);
                     // A restarted bridge numbers its frames from the time.
-                    let mut fresh =
-                        LinkCore::new(link_config(f, key), LinkTiming::default(), now.wall_s as u32 + 1, now);
+                    let mut fresh = LinkCore::new(
+                        link_config(f, key),
+                        LinkTiming::default(),
+                        now.wall_s as u32 + 1,
+                        now,
+                    );
                     fresh.port_opened(now);
                     let old = std::mem::replace(link, fresh);
                     // The old link's last words (outcomes of what it held).
@@ -557,7 +567,11 @@ impl Fleet {
             f.hear(t, &self.clock);
         }
         for id in &ids {
-            let bytes = self.fish.get_mut(id).expect("fish of the fleet").landed(t, &self.clock);
+            let bytes = self
+                .fish
+                .get_mut(id)
+                .expect("fish of the fleet")
+                .landed(t, &self.clock);
             if !bytes.is_empty() {
                 if let Some(link) = self.links.get_mut(id) {
                     link.on_bytes(&bytes, now);
@@ -565,7 +579,10 @@ impl Fleet {
             }
         }
         for link in self.links.values_mut() {
-            if link.next_deadline().is_some_and(|d| self.clock.offset_of(d) <= t) {
+            if link
+                .next_deadline()
+                .is_some_and(|d| self.clock.offset_of(d) <= t)
+            {
                 link.on_timer(now);
             }
         }
@@ -588,8 +605,9 @@ impl Fleet {
             self.checkpoints = self.twins.checkpoints(now);
         }
         let due: Vec<_> = {
-            let (due, later): (Vec<_>, Vec<_>) =
-                std::mem::take(&mut self.in_flight).into_iter().partition(|(at, ..)| *at <= t);
+            let (due, later): (Vec<_>, Vec<_>) = std::mem::take(&mut self.in_flight)
+                .into_iter()
+                .partition(|(at, ..)| *at <= t);
             self.in_flight = later;
             due
         };
@@ -690,7 +708,8 @@ impl Fleet {
             }
             LinkOutput::Reply(r, outcome) => {
                 if let Some((mission, first)) = self.waiting_cmds.remove(&r) {
-                    self.missions.cmd_done(&mission, first, Ok(outcome), now.wall_s);
+                    self.missions
+                        .cmd_done(&mission, first, Ok(outcome), now.wall_s);
                 }
             }
             LinkOutput::Event(e) => match e {
@@ -801,9 +820,10 @@ impl Fleet {
                 horizon_s: None,
                 tank: Some(tank),
             };
-            let from_twin = self.twins.flight_from(id, now).and_then(|from| {
-                shoal_twin_service::predict::predict_from(from, &request, walls)
-            });
+            let from_twin = self
+                .twins
+                .flight_from(id, now)
+                .and_then(|from| shoal_twin_service::predict::predict_from(from, &request, walls));
             match (from_twin, pose) {
                 (Ok(p), _) => flights.push(Some(Flight {
                     verdict: p.fence,

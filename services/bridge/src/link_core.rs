@@ -76,8 +76,8 @@ pub struct LinkCore {
     next_cmd_id: u8,
     last_heard: Option<Instant>,
     last_tx: Instant,
-    /// Servo tick after the last sample reported, to unwrap the 16-bit tick.
-    next_tick: Option<u64>,
+    /// The fish's servo ticks on one forward timeline.
+    ticks: TickTimeline,
     /// Last raw (mod 256) fish counters and their running totals.
     fish_counters_raw: Option<[u8; 3]>,
     fish_counters: [u64; 3],
@@ -113,7 +113,7 @@ impl LinkCore {
             next_cmd_id: 1,
             last_heard: None,
             last_tx: now.mono,
-            next_tick: None,
+            ticks: TickTimeline::default(),
             fish_counters_raw: None,
             fish_counters: [0; 3],
             acked_gait: None,
@@ -328,7 +328,13 @@ impl LinkCore {
         self.send(msg, now);
     }
 
-    fn finish(&mut self, p: Pending, state: CmdState, code: Option<AckCode>, error: Option<String>) {
+    fn finish(
+        &mut self,
+        p: Pending,
+        state: CmdState,
+        code: Option<AckCode>,
+        error: Option<String>,
+    ) {
         match state {
             CmdState::Acked => self.status.counters.cmds_acked += 1,
             CmdState::Failed | CmdState::Refused => self.status.counters.cmds_failed += 1,
@@ -378,9 +384,8 @@ impl LinkCore {
     }
 
     fn on_inbound(&mut self, inbound: Inbound, now: Now) {
-        self.out.push(LinkOutput::Event(LinkEvent::RadioRx(
-            inbound.raw.to_vec(),
-        )));
+        self.out
+            .push(LinkOutput::Event(LinkEvent::RadioRx(inbound.raw.to_vec())));
         match inbound.verdict {
             Ok(accepted) => self.on_frame(accepted, now),
             Err(e) => {
@@ -426,9 +431,13 @@ impl LinkCore {
                     firmware = h.firmware_version,
                     "fish says hello (boot or link restart): it runs no gait until commanded"
                 );
-                // The fish starts from rest with its own tick count.
-                self.next_tick = None;
+                // The fish starts from rest with its own tick count, from 0.
+                // Its servo timeline goes on where it was, so the twin (which
+                // takes ticks only forwards) keeps following it.
+                self.ticks.restart();
                 self.acked_gait = Some(Gait::Stop);
+                self.status.counters.hellos += 1;
+                self.publish_status(now);
             }
             other => {
                 tracing::debug!(fish = %self.cfg.id, "unexpected {} from the fish", other.name());
@@ -439,8 +448,7 @@ impl LinkCore {
 
     fn on_telemetry(&mut self, t: TelemetryReport, now: Now) {
         let period_s = 1.0 / f64::from(SERVO_RATE_HZ);
-        let (first_tick, gap_ticks) = unwrap_tick(self.next_tick, t.tick);
-        self.next_tick = Some(first_tick + t.servo_decideg.len() as u64);
+        let (first_tick, gap_ticks) = self.ticks.unwrap(t.tick, t.servo_decideg.len());
         let raw = [t.crc_errors, t.mac_rejects, t.replay_rejects];
         if let Some(prev) = self.fish_counters_raw {
             for (i, r) in raw.iter().enumerate() {
@@ -512,33 +520,98 @@ impl LinkCore {
 
 /// The full servo tick of a report whose low 16 bits are `tick16`, given the tick
 /// expected next; and how many ticks were skipped (lost reports).
-fn unwrap_tick(expected: Option<u64>, tick16: u16) -> (u64, u64) {
+/// The fish's 16-bit servo tick unwrapped onto one timeline that only goes
+/// forward, across the fish's reboots (after which it counts from 0 again).
+#[derive(Debug, Default)]
+struct TickTimeline {
+    /// The fish's own count (unwrapped) expected next, since its last boot.
+    expected: Option<u64>,
+    /// Added to the fish's count to give the timeline's.
+    offset: u64,
+    /// The timeline's next tick.
+    next: u64,
+}
+
+impl TickTimeline {
+    /// The fish counts from 0 again (it said hello, or its count went back).
+    fn restart(&mut self) {
+        self.expected = None;
+        self.offset = self.next;
+    }
+
+    /// A report of `len` samples whose first has the fish's tick `tick16`:
+    /// its first tick on the timeline, and the ticks missed before it.
+    fn unwrap(&mut self, tick16: u16, len: usize) -> (u64, u64) {
+        let started = self.next > 0 || self.expected.is_some();
+        let (fish_tick, gap) = match unwrap_tick(self.expected, tick16) {
+            Some(t) => t,
+            None => {
+                // Behind what we expected: the fish restarted its count
+                // without a Hello reaching us.
+                self.restart();
+                (u64::from(tick16), 0)
+            }
+        };
+        // Just after a restart, the ticks since the boot were missed (the
+        // very first report of all has nothing before it to miss).
+        let gap = if self.expected.is_none() && started {
+            fish_tick
+        } else {
+            gap
+        };
+        self.expected = Some(fish_tick + len as u64);
+        let first = fish_tick + self.offset;
+        self.next = first + len as u64;
+        (first, gap)
+    }
+}
+
+/// The fish's unwrapped tick of a report, and the ticks missed before it;
+/// None when the report is behind what was expected.
+fn unwrap_tick(expected: Option<u64>, tick16: u16) -> Option<(u64, u64)> {
     let Some(expected) = expected else {
-        return (u64::from(tick16), 0);
+        return Some((u64::from(tick16), 0));
     };
     // The forward distance mod 2^16: reports only move forward, and 65,536 ticks
     // (22 minutes) of silence would have reset the link long before.
     let ahead = u64::from(tick16.wrapping_sub(expected as u16));
     if ahead >= 1 << 15 {
-        // Behind what we expected: the fish restarted its count without a Hello
-        // reaching us. Take the report at face value.
-        return (u64::from(tick16), 0);
+        return None;
     }
-    (expected + ahead, ahead)
+    Some((expected + ahead, ahead))
 }
 
 #[cfg(test)]
 mod tick_tests {
-    use super::unwrap_tick;
+    use super::{unwrap_tick, TickTimeline};
 
     #[test]
     fn ticks_unwrap_across_the_16_bit_wrap() {
-        assert_eq!(unwrap_tick(None, 7), (7, 0));
-        assert_eq!(unwrap_tick(Some(65_530), 65_530), (65_530, 0));
-        assert_eq!(unwrap_tick(Some(65_535), 4), (65_540, 5));
+        assert_eq!(unwrap_tick(None, 7), Some((7, 0)));
+        assert_eq!(unwrap_tick(Some(65_530), 65_530), Some((65_530, 0)));
+        assert_eq!(unwrap_tick(Some(65_535), 4), Some((65_540, 5)));
         assert_eq!(
             unwrap_tick(Some(200_000), (200_000u64 as u16).wrapping_add(10)),
-            (200_010, 10)
+            Some((200_010, 10))
         );
+        assert_eq!(unwrap_tick(Some(100), 90), None);
+    }
+
+    #[test]
+    fn the_timeline_goes_on_across_a_reboot() {
+        let mut t = TickTimeline::default();
+        assert_eq!(
+            t.unwrap(500, 10),
+            (500, 0),
+            "the first report: nothing missed"
+        );
+        assert_eq!(t.unwrap(510, 10), (510, 0));
+        // A hello: the fish counts from 0, and 7 ticks since its boot passed.
+        t.restart();
+        assert_eq!(t.unwrap(7, 10), (527, 7));
+        assert_eq!(t.unwrap(17, 10), (537, 0));
+        // No hello heard, but the count went back: a restart all the same.
+        assert_eq!(t.unwrap(3, 10), (550, 3));
+        assert_eq!(t.unwrap(13, 10), (560, 0));
     }
 }

@@ -123,6 +123,10 @@ struct FishState {
     heading: MeanHeading,
     observed: Option<(Pose, f64)>,
     link: Option<(LinkState, Option<String>)>,
+    /// Hellos heard from the fish since this executor started (the bridges'
+    /// counters summed across their restarts), and the last counter read.
+    hellos: u64,
+    hellos_counter: u64,
     /// The fish's running or queued mission.
     active: Option<String>,
 }
@@ -140,6 +144,9 @@ struct Active {
     /// Where the accepted flight was predicted to take it: the way back
     /// from a wall may brush it, and the fence allowed that.
     planned: Envelope,
+    /// The fish's hellos when the mission started: one more is a fish that
+    /// rebooted and no longer runs the mission's gait.
+    hellos_at_start: u64,
 }
 
 /// The fence's word on one fish of a submission, once judged.
@@ -326,7 +333,12 @@ impl Executor {
     }
 
     pub fn link(&mut self, l: LinkStatus) {
-        self.fish.entry(l.fish).or_default().link = Some((l.state, l.reason));
+        let f = self.fish.entry(l.fish).or_default();
+        // A counter lower than the last is a bridge that restarted from 0.
+        let new = l.counters.hellos;
+        f.hellos += new.checked_sub(f.hellos_counter).unwrap_or(new);
+        f.hellos_counter = new;
+        f.link = Some((l.state, l.reason));
     }
 
     /// An e-stop: abort every mission and latch until a reset. Stopping the
@@ -668,6 +680,7 @@ impl Executor {
                     note,
                     start_beyond_m: None,
                     planned: judged.planned,
+                    hellos_at_start: self.fish.get(&fish).map_or(0, |f| f.hellos),
                 },
             );
             self.fish.entry(fish).or_default().active = Some(id.clone());
@@ -893,6 +906,16 @@ impl Executor {
         let stopping = matches!(m.request, MissionRequest::Stop);
         if let Some((LinkState::Lost, reason)) = self.fish.get(&fish).and_then(|f| f.link.clone()) {
             let why = format!("link to fish {fish} lost: {}", reason.unwrap_or_default());
+            self.fail_and_stop(id, fish, why, now_s);
+            return;
+        }
+        let hellos = self.fish.get(&fish).map_or(0, |f| f.hellos);
+        let at_start = self.active.get(id).map_or(hellos, |a| a.hellos_at_start);
+        if hellos > at_start && !stopping {
+            let why = format!(
+                "fish {fish} restarted mid-mission (it said hello: a reboot or a link restart) \
+                 and runs no gait until commanded"
+            );
             self.fail_and_stop(id, fish, why, now_s);
             return;
         }

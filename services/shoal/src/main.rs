@@ -16,6 +16,7 @@ mod cmd_record;
 mod cmd_replay;
 mod cmd_router;
 mod cmd_sim;
+mod cmd_test;
 mod cmd_track;
 mod cmd_twin;
 mod cmd_up;
@@ -72,6 +73,9 @@ enum Command {
     Replay(cmd_replay::ReplayArgs),
     /// Fit a fish's twin parameters to a recorded session (TOML for `shoal twin --params`).
     Calibrate(cmd_calibrate::CalibrateArgs),
+    /// Multi-fish mission tests: scenario files played on the fleet's own
+    /// code in virtual time (exit code 1 if an expectation fails).
+    Test(cmd_test::TestArgs),
 }
 
 /// Cancel `token` on Ctrl-C or SIGTERM.
@@ -112,6 +116,7 @@ fn main() -> ExitCode {
         Command::Fleet(args) => cmd_fleet::run(args).map(|()| ExitCode::SUCCESS),
         Command::Log(args) => cmd_log::run(args),
         Command::Calibrate(args) => cmd_calibrate::run(args).map(|()| ExitCode::SUCCESS),
+        Command::Test(args) => cmd_test::run(args),
         service => run_service(service).map(|()| ExitCode::SUCCESS),
     };
     match result {
@@ -173,7 +178,11 @@ async fn run_command(command: Command, shutdown: CancellationToken) -> anyhow::R
             Command::Record(args) => cmd_record::run(args, shutdown).await,
             Command::Track(args) => cmd_track::run(args, shutdown).await,
             Command::Replay(args) => cmd_replay::run(args, shutdown).await,
-            Command::Model(_) | Command::Fleet(_) | Command::Log(_) | Command::Calibrate(_) => {
+            Command::Model(_)
+            | Command::Fleet(_)
+            | Command::Log(_)
+            | Command::Calibrate(_)
+            | Command::Test(_) => {
                 unreachable!("run without a runtime")
             }
         }

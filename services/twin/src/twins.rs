@@ -17,7 +17,7 @@ use std::collections::{BTreeMap, VecDeque};
 use shoal_proto::clock::Now;
 use shoal_proto::messages::{
     ObservedPose, ServoBatch, Telemetry, TwinAssimilation, TwinPlacement, TwinResidual,
-    TwinSnapshot,
+    TwinSnapshot, TwinSource,
 };
 use shoal_proto::FishId;
 
@@ -281,7 +281,11 @@ impl Twins {
 
     fn new_fish(&mut self, id: FishId, now: Now) -> Result<Fish, LockstepError> {
         let config = &self.config;
-        let lockstep = match self.resume.remove(&id).map(|c| Lockstep::restore(c.checkpoint)) {
+        let lockstep = match self
+            .resume
+            .remove(&id)
+            .map(|c| Lockstep::restore(c.checkpoint))
+        {
             Some(Ok(mut l)) => {
                 tracing::info!(fish = %id, "twin resumed from its checkpoint");
                 // This service's say, not the checkpoint's.
@@ -360,12 +364,31 @@ impl Fish {
     }
 
     /// Publish a state: twin, scene (every `scene_every`), and residuals.
-    fn publish(&mut self, s: TwinSnapshot, wall_s: f64, scene_every: u64, out: &mut Vec<TwinOutput>) {
+    ///
+    /// Only a confirmed state (stepped from the fish's own servo samples)
+    /// is kept for matching observations: a projected one is a guess over a
+    /// silence that the next batch replaces, and matching the camera against
+    /// it would "correct" the twin by the guess's error (seen in a scenario
+    /// with 0.1 % radio loss: every lost telemetry frame put a projection in
+    /// the history, and the corrections swung the twin by up to 0.35 m).
+    fn publish(
+        &mut self,
+        s: TwinSnapshot,
+        wall_s: f64,
+        scene_every: u64,
+        out: &mut Vec<TwinOutput>,
+    ) {
         out.push(TwinOutput::Twin(s.clone()));
         if self.published % scene_every.max(1) == 0 {
             out.push(TwinOutput::Scene(s.fish, scene_update(&s, wall_s)));
         }
         self.published += 1;
+        let confirmed = s.source == TwinSource::Confirmed;
+        self.latest = s;
+        if !confirmed {
+            return;
+        }
+        let s = &self.latest;
         self.history.push_back(Stamped {
             wall_s,
             x_m: s.x_m,
@@ -379,7 +402,6 @@ impl Fish {
         {
             self.history.pop_front();
         }
-        self.latest = s;
         self.residuals(out);
     }
 

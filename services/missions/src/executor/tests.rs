@@ -275,6 +275,47 @@ fn a_lost_link_fails_the_mission_and_stops_the_fish() {
 }
 
 #[test]
+fn a_fish_that_reboots_mid_mission_fails_it_and_is_told_to_stop() {
+    let mut ex = executor();
+    let mut up = link(1, LinkState::Up);
+    up.counters.hellos = 1; // the hello of its boot, before the mission
+    ex.link(up.clone());
+    let id = run(&mut ex, &[1], swim(10.0), 100.0)[0].id.clone();
+    ex.link(up.clone());
+    ex.tick(100.1);
+    assert!(
+        published(&ex.take_effects()).is_empty(),
+        "the same hellos: nothing new"
+    );
+    up.counters.hellos = 2;
+    ex.link(up.clone());
+    ex.tick(100.2);
+    let fx = ex.take_effects();
+    let m = &published(&fx)[0];
+    assert_eq!(m.state, MissionState::Failed);
+    assert!(
+        m.reason
+            .as_deref()
+            .unwrap()
+            .contains("fish 1 restarted mid-mission"),
+        "{m:?}"
+    );
+    assert_eq!(commands(&fx), [(id, fish(1), Gait::Stop, false)]);
+
+    // A bridge that restarts counts from 0 again: its first hello is new,
+    // and a mission started after it runs.
+    up.counters.hellos = 0;
+    ex.link(up.clone());
+    let id = run(&mut ex, &[1], swim(10.0), 101.0)[0].id.clone();
+    ex.tick(101.1);
+    assert_eq!(state_of(&ex, &id).state, MissionState::Running);
+    up.counters.hellos = 1;
+    ex.link(up);
+    ex.tick(101.2);
+    assert_eq!(state_of(&ex, &id).state, MissionState::Failed);
+}
+
+#[test]
 fn the_geofence_fails_a_swim_that_leaves_the_tank_area_but_not_a_stop() {
     let mut ex = executor();
     let id = run(&mut ex, &[1], swim(10.0), 100.0)[0].id.clone();
