@@ -65,6 +65,7 @@ pub fn link_status(id: u8) -> LinkStatus {
             cmds_failed: 0,
             retries: 1,
             port_opens: 1,
+            hellos: 1,
         },
         last_heard_s: Some(now_s()),
         t_s: now_s(),

@@ -71,6 +71,7 @@ fn fish_traffic(id: FishId, tick: u64) -> Vec<(Topic, u32, Vec<u8>, bool)> {
             cmds_failed: 0,
             retries: 0,
             port_opens: 1,
+            hellos: 1,
         },
         last_heard_s: Some(1.7e9),
         t_s: 1.7e9,

@@ -454,3 +454,117 @@ fn sim_with_firmware_runs_one_emulated_nano_per_fish_and_stops_them() {
         assert!(std::fs::metadata(ports.join(format!("fish-{n}.eeprom"))).is_ok());
     }
 }
+
+/// `shoal test` as CI runs it: a passing and a failing scenario, one line
+/// per expectation, the summary, exit 1, JUnit with the failure in it, an
+/// MCAP per run; a bad file is an error that names its line; `--seeds`
+/// gives pass rates and the worst seed.
+#[test]
+fn shoal_test_judges_scenarios_writes_junit_and_mcap_and_exits_by_the_verdicts() {
+    let dir = tempfile::tempdir().unwrap();
+    let scenario = |name: &str, near_x: f64| {
+        let path = dir.path().join(format!("{name}.toml"));
+        std::fs::write(
+            &path,
+            format!(
+                r#"name = "{name}"
+duration_s = 8
+
+[[fish]]
+id = 1
+start = {{ x_m = 0.3, y_m = 0.5 }}
+
+[[action]]
+name = "swim"
+at_s = 0.5
+fish = 1
+mission = {{ kind = "swim", frequency_hz = 2, amplitude_deg = 25, duration_s = 3 }}
+
+[[expect]]
+mission = "swim"
+state = "succeeded"
+
+[[expect]]
+name = "where the swim took it"
+fish = 1
+by_s = 8
+near = {{ x_m = {near_x}, y_m = 0.5 }}
+within_m = 0.1
+"#
+            ),
+        )
+        .unwrap();
+        path
+    };
+    let good = scenario("good", 1.1);
+    let bad = scenario("bad", 1.5);
+    let junit = dir.path().join("junit.xml");
+    let mcap = dir.path().join("runs");
+    let arg = |p: &std::path::Path| p.to_str().unwrap().to_string();
+    let out = shoal(&[
+        "test",
+        &arg(&good),
+        &arg(&bad),
+        "--junit",
+        &arg(&junit),
+        "--mcap",
+        &arg(&mcap),
+    ]);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(out.status.code(), Some(1), "{stdout}");
+    assert!(
+        stdout.contains("good.toml:14  mission swim succeeded"),
+        "{stdout}"
+    );
+    assert!(
+        stdout.lines().any(|l| l.starts_with("  FAIL")
+            && l.contains("bad.toml:18  where the swim took it")
+            && l.contains("(limit <= 0.100 m)")),
+        "{stdout}"
+    );
+    assert!(
+        stdout
+            .lines()
+            .any(|l| l.starts_with("  pass") && l.contains("good.toml:18")),
+        "{stdout}"
+    );
+    assert!(stdout.contains("scenarios: 3 passed, 1 failed"), "{stdout}");
+    let xml = std::fs::read_to_string(&junit).unwrap();
+    assert!(
+        xml.contains("tests=\"4\"") && xml.contains("failures=\"1\""),
+        "{xml}"
+    );
+    assert!(xml.contains("<failure"), "{xml}");
+    for f in ["good-seed1.mcap", "bad-seed1.mcap"] {
+        let info = shoal(&["log", "info", &arg(&mcap.join(f))]);
+        assert!(
+            info.status.success(),
+            "{f}: {}",
+            String::from_utf8_lossy(&info.stderr)
+        );
+    }
+
+    let out = shoal(&["test", &arg(&good), "--seeds", "1..4", "--jobs", "2"]);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(out.status.code(), Some(0), "{stdout}");
+    assert!(
+        stdout.contains("over 4 seed(s), each expectation:"),
+        "{stdout}"
+    );
+    assert!(stdout.contains("100.0 %"), "{stdout}");
+    assert!(stdout.contains("scenarios: 8 passed, 0 failed"), "{stdout}");
+
+    let broken = dir.path().join("broken.toml");
+    std::fs::write(&broken, "duration_s = 5\n[[fish]]\nid = 1\nspeed = 3\n").unwrap();
+    let out = shoal(&["test", &arg(&broken)]);
+    let all = format!(
+        "{}{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert_ne!(out.status.code(), Some(0), "{all}");
+    assert!(
+        all.contains("broken.toml:4") && all.contains("speed"),
+        "{all}"
+    );
+}
