@@ -40,24 +40,40 @@ pub const MAX_DURATION_S: f64 = 3600.0;
 
 // ---- The file as written (serde) ------------------------------------------
 
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
+/// A shoal scenario: a multi-fish mission test (`shoal test FILE`).
 struct FileSpec {
+    /// What the test is of, in words (default: the file's name).
     name: Option<String>,
     description: Option<String>,
+    /// How long the scenario runs, in seconds of fleet time (at most 3600).
+    #[schemars(with = "f64")]
     duration_s: Spanned<f64>,
+    /// The seed of every random draw (radio, servo errors, camera noise,
+    /// keys); `shoal test --seed N` plays another.
     #[serde(default = "default_seed")]
     seed: u64,
+    /// The tank (default: the paper's 2 x 1 m, margin 0.03 m).
     tank: Option<TankSpec>,
+    /// The radio channel of every fish (default: no loss).
     radio: Option<RadioSpec>,
     twin: Option<TwinSpec>,
+    /// The fish (at least one).
     #[serde(default)]
+    #[schemars(with = "Vec<FishSpec>")]
     fish: Vec<Spanned<FishSpec>>,
+    /// The world's faults on the timeline.
     #[serde(default)]
+    #[schemars(with = "Vec<FaultSpec>")]
     fault: Vec<Spanned<FaultSpec>>,
+    /// The operator's actions on the timeline.
     #[serde(default)]
+    #[schemars(with = "Vec<ActionSpec>")]
     action: Vec<Spanned<ActionSpec>>,
+    /// What is expected: each one line of the report, pass or fail.
     #[serde(default)]
+    #[schemars(with = "Vec<ExpectSpec>")]
     expect: Vec<Spanned<ExpectSpec>>,
 }
 
@@ -65,25 +81,29 @@ fn default_seed() -> u64 {
     1
 }
 
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 struct TankSpec {
+    /// Along x (default 2.0).
     length_m: Option<f64>,
+    /// Along y (default 1.0).
     width_m: Option<f64>,
+    /// How close to a wall the fence lets a fish's head come (default 0.03).
     margin_m: Option<f64>,
 }
 
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 struct RadioSpec {
     /// Byte loss rate, both ways.
     loss: Option<f64>,
     /// Bit flip rate.
     flip: Option<f64>,
+    /// One-way latency, 0..=1000 ms.
     latency_ms: Option<f64>,
 }
 
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 struct TwinSpec {
     /// A `FishParams` file (any subset, as `shoal twin --params`), relative
@@ -91,10 +111,13 @@ struct TwinSpec {
     params_file: Option<String>,
 }
 
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 struct FishSpec {
+    /// 1..=250, each fish once.
     id: u8,
+    /// Where O' (the body's origin) starts, and the heading (default: as
+    /// `shoal up` places the fish: x = 0.3 m, spread across the width).
     start: Option<StartSpec>,
     #[serde(default)]
     firmware: Firmware,
@@ -102,7 +125,7 @@ struct FishSpec {
     body: Option<BodySpec>,
 }
 
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 struct StartSpec {
     x_m: f64,
@@ -112,7 +135,7 @@ struct StartSpec {
 }
 
 /// Which firmware a fish runs.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum Firmware {
     /// The sim's Rust firmware (the logic of `firmware/`, sample for sample).
@@ -123,25 +146,34 @@ pub enum Firmware {
     Avr,
 }
 
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
+/// The fish's true body as factors (0.2..=5) on the twin's calibrated
+/// fish; a factor not given is the sim's default perturbation.
 struct BodySpec {
     surge_drag: Option<f64>,
     crossflow_drag: Option<f64>,
     yaw_damping: Option<f64>,
+    /// The tail's Young's modulus.
     tail_stiffness: Option<f64>,
+    /// The servo's rate limit.
     servo_rate: Option<f64>,
     added_mass: Option<f64>,
+    /// The camera's noise on this fish (standard deviations, not factors).
     camera_noise_m: Option<f64>,
     camera_noise_deg: Option<f64>,
 }
 
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 struct FaultSpec {
     kind: FaultKindSpec,
+    /// When it starts.
     at_s: f64,
+    /// When it ends (radio_outage, radio_loss, camera_dropout).
     until_s: Option<f64>,
+    /// The fish it happens to (radio_outage and reboot need one; radio_loss
+    /// and camera_dropout without one are of every fish).
     fish: Option<u8>,
     /// radio_loss: the byte loss rate while it lasts.
     loss: Option<f64>,
@@ -149,17 +181,22 @@ struct FaultSpec {
     service: Option<ServiceSpec>,
 }
 
-#[derive(Debug, Clone, Copy, Deserialize)]
+#[derive(Debug, Clone, Copy, Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "snake_case")]
 enum FaultKindSpec {
+    /// Nothing crosses the fish's radio, either way.
     RadioOutage,
+    /// The radio loses bytes at `loss`.
     RadioLoss,
+    /// The fish's board resets (its EEPROM kept).
     Reboot,
+    /// The camera does not see the fish.
     CameraDropout,
+    /// A service restarts (its state from its journal or checkpoint).
     Restart,
 }
 
-#[derive(Debug, Clone, Copy, Deserialize)]
+#[derive(Debug, Clone, Copy, Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "snake_case")]
 enum ServiceSpec {
     Missions,
@@ -167,58 +204,76 @@ enum ServiceSpec {
     Bridge,
 }
 
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 struct ActionSpec {
+    /// For `after`, `abort` and `expect.mission` to refer to.
     name: Option<String>,
+    /// When (seconds from the start); or `after`.
     at_s: Option<f64>,
     /// When the mission of the action of this name has ended (or was refused).
     after: Option<String>,
+    /// With `after`: how long after.
     #[serde(default)]
     delay_s: f64,
+    /// The mission's fish: one (POST /api/fish/{id}/missions) or a list (a
+    /// fleet mission, POST /api/fleet/missions).
     fish: Option<FishSel>,
+    /// Any mission the REST API takes (the same JSON: kind = "swim", ...).
     mission: Option<MissionRequest>,
     /// A refusal's advice (`instead`) is submitted as it is, when it says.
     #[serde(default)]
     take_advice: bool,
+    /// An e-stop of the whole fleet (it latches).
     #[serde(default)]
     estop: bool,
+    /// Reset the e-stop latch.
     #[serde(default)]
     release: bool,
     /// Abort the mission(s) of the action of this name.
     abort: Option<String>,
 }
 
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Clone, Deserialize, schemars::JsonSchema)]
 #[serde(untagged)]
 enum FishSel {
     One(u8),
     Many(Vec<u8>),
 }
 
-#[derive(Debug, Deserialize)]
+#[derive(Debug, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
+/// One expectation: one kind of check per table.
 struct ExpectSpec {
+    /// Its words in the report (default: made from the check).
     name: Option<String>,
     /// A mission (the action's name) and how it ends.
     mission: Option<String>,
     state: Option<EndState>,
+    /// The mission's reason (or the refusal's words) contains this.
     reason_contains: Option<String>,
+    /// A refusal's HTTP status (400, 404, 409, 503).
     status: Option<u16>,
-    /// Where a fish is by a time.
+    /// The fish of a position, heading or wall contact check.
     fish: Option<u8>,
+    /// The time of a position or heading check.
     by_s: Option<f64>,
+    /// Where the fish (O', its truth) is at `by_s`.
     near: Option<PointSpec>,
+    /// How far from `near` it may be (default 0.1 m).
     within_m: Option<f64>,
+    /// The fish's heading at `by_s` (its mean over the second before).
     heading_deg: Option<f64>,
     heading_within_deg: Option<f64>,
     /// Wall contact over a window (all fish unless `fish`).
     max_wall_contact_s: Option<f64>,
+    /// The window of a wall contact check (default: the whole scenario).
     from_s: Option<f64>,
     until_s: Option<f64>,
     /// The closest any two fish's midlines may come.
     min_fish_gap_m: Option<f64>,
-    /// The latest published twin against the truth at the same moment.
+    /// The latest published twin against the truth at the same moment, at
+    /// every camera frame (all fish unless `fish`).
     twin_error_p95_m: Option<f64>,
     twin_heading_error_p95_deg: Option<f64>,
     /// From an e-stop to the stop applied on every fish.
@@ -227,7 +282,7 @@ struct ExpectSpec {
     radio_busy_max: Option<f64>,
 }
 
-#[derive(Debug, Clone, Copy, Deserialize)]
+#[derive(Debug, Clone, Copy, Deserialize, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 struct PointSpec {
     x_m: f64,
@@ -235,7 +290,7 @@ struct PointSpec {
 }
 
 /// How a mission ended, as a test expects it.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum EndState {
     /// Refused when asked (the answer was an error: 400, 404, 409).
@@ -456,6 +511,54 @@ fn fish_id(
 
 /// Parse a scenario from `text` (`path` names it in errors and anchors
 /// relative paths).
+/// The scenario file's JSON Schema (checked in as
+/// `docs/scenario.schema.json`; a test keeps the two the same). It says what
+/// keys and types a file may have; ranges and the rules between keys (an
+/// action does one thing, a fault's kind needs its fish) are the reader's,
+/// with errors that name the line.
+pub fn json_schema() -> serde_json::Value {
+    let mut schema = serde_json::to_value(schemars::schema_for!(FileSpec)).unwrap_or_default();
+    strip_null(&mut schema);
+    if let Some(o) = schema.as_object_mut() {
+        o.insert(
+            "$id".into(),
+            "https://shoal.invalid/docs/scenario.schema.json".into(),
+        );
+        o.insert("title".into(), "shoal scenario".into());
+    }
+    schema
+}
+
+/// TOML has no null: an optional key is one left out. schemars writes an
+/// `Option` as "this or null"; the schema says "this".
+fn strip_null(v: &mut serde_json::Value) {
+    use serde_json::Value;
+    match v {
+        Value::Object(o) => {
+            if let Some(Value::Array(types)) = o.get_mut("type") {
+                types.retain(|t| t != "null");
+                if types.len() == 1 {
+                    let only = types[0].clone();
+                    o.insert("type".into(), only);
+                }
+            }
+            if let Some(Value::Array(any)) = o.get_mut("anyOf") {
+                any.retain(|s| s.get("type").is_none_or(|t| t != "null"));
+                if any.len() == 1 {
+                    let only = any.remove(0);
+                    o.remove("anyOf");
+                    if let Value::Object(inner) = only {
+                        o.extend(inner);
+                    }
+                }
+            }
+            o.values_mut().for_each(strip_null);
+        }
+        Value::Array(a) => a.iter_mut().for_each(strip_null),
+        _ => {}
+    }
+}
+
 pub fn parse(path: &Path, text: &str) -> Result<Scenario, ScenarioError> {
     let ctx = Ctx { path, text };
     let spec: FileSpec = toml::from_str(text).map_err(|e| {

@@ -101,3 +101,55 @@ fn a_file_that_is_not_toml_says_where() {
     let e = err("duration_s = 20\n[[fish]\n");
     assert_eq!(e.line, Some(2), "{e}");
 }
+
+/// The schema in docs/ is the one the reader's types make. To write it
+/// anew after changing the format: `SHOAL_WRITE_SCHEMA=1 cargo test -p
+/// shoal-scenario schema`.
+#[test]
+fn the_schema_in_docs_is_the_readers() {
+    let path =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../docs/scenario.schema.json");
+    let made = serde_json::to_string_pretty(&super::json_schema()).unwrap() + "\n";
+    if std::env::var_os("SHOAL_WRITE_SCHEMA").is_some() {
+        std::fs::write(&path, &made).unwrap();
+    }
+    let kept = std::fs::read_to_string(&path).unwrap_or_default();
+    assert!(
+        kept == made,
+        "docs/scenario.schema.json is not the reader's: SHOAL_WRITE_SCHEMA=1 cargo test -p shoal-scenario schema"
+    );
+    // Every example is valid by the schema, and a file with a key the
+    // reader refuses is not.
+    let schema = super::json_schema();
+    let validator = jsonschema::validator_for(&schema).unwrap();
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios");
+    let mut files: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .flatten()
+        .map(|e| e.path())
+        .collect();
+    files.extend(
+        std::fs::read_dir(dir.join("known_failing"))
+            .unwrap()
+            .flatten()
+            .map(|e| e.path()),
+    );
+    let mut checked = 0;
+    for f in files
+        .iter()
+        .filter(|f| f.extension().is_some_and(|x| x == "toml"))
+    {
+        let value: toml::Value = toml::from_str(&std::fs::read_to_string(f).unwrap()).unwrap();
+        let json = serde_json::to_value(value).unwrap();
+        let errors: Vec<String> = validator
+            .iter_errors(&json)
+            .map(|e| e.to_string())
+            .collect();
+        assert!(errors.is_empty(), "{}: {errors:?}", f.display());
+        checked += 1;
+    }
+    assert!(checked >= 7, "{checked}");
+    let bad: toml::Value =
+        toml::from_str(&format!("{GOOD}\n[radio]\nloss = 0.1\nburst = 3\n")).unwrap();
+    assert!(!validator.is_valid(&serde_json::to_value(bad).unwrap()));
+}
