@@ -1,7 +1,8 @@
 //! `shoal bench`: measurements that need the real stack running, in one process.
 //!
 //! - `shoal bench missions --fish 3 --seconds 120 --seed S`: a campaign of
-//!   random missions through the real stack (bench_missions.rs).
+//!   random missions on the virtual fleet, or through the real stack with
+//!   `--real-time` (bench_missions/).
 //! - `shoal bench link --seconds S`: one simulated fish swimming, the real bridge
 //!   on its PTY; reports the bytes per second each way on the radio at default
 //!   rates, against the 960 B/s a 9600-baud UART carries.
@@ -35,16 +36,28 @@ pub enum BenchCommand {
         #[arg(long, value_name = "DIR")]
         twin_state_dir: Option<std::path::PathBuf>,
     },
-    /// A seeded campaign of random operator missions on simulated fish through
-    /// the real stack: outcomes, turn and goto errors, time at the walls, twin
-    /// error against the true pose (bench_missions.rs).
+    /// A seeded campaign of random operator missions on simulated fish:
+    /// outcomes, turn and goto errors, time at the walls, twin error against
+    /// the true pose (bench_missions/). On the virtual fleet (virtual time,
+    /// the same report for a seed) unless --real-time.
     Missions {
         #[arg(long, default_value_t = 3)]
         fish: u8,
         #[arg(long, default_value_t = 120.0)]
         seconds: f64,
-        #[arg(long, default_value_t = 1)]
+        #[arg(long, default_value_t = 1, conflicts_with = "seeds")]
         seed: u64,
+        /// One campaign per seed (`1..100`, `1,5,9`), each report a JSON line
+        /// in the seeds' order (virtual fleet only).
+        #[arg(long, conflicts_with = "real_time")]
+        seeds: Option<String>,
+        /// Campaigns at once with --seeds (default: the machine's cores).
+        #[arg(long)]
+        jobs: Option<usize>,
+        /// Through the real stack (fish on PTYs, bridge, twin and missions
+        /// services on Zenoh) in wall-clock time, as before virtual time.
+        #[arg(long)]
+        real_time: bool,
         /// The twins' parameters (TOML or JSON, as `shoal twin --params`;
         /// e.g. from `shoal calibrate`). Default: the twin's defaults.
         #[arg(long, value_name = "FILE")]
@@ -115,6 +128,9 @@ pub async fn run(args: BenchArgs, shutdown: CancellationToken) -> anyhow::Result
             fish,
             seconds,
             seed,
+            seeds,
+            jobs,
+            real_time,
             twin_params,
             record,
         } => {
@@ -128,7 +144,22 @@ pub async fn run(args: BenchArgs, shutdown: CancellationToken) -> anyhow::Result
                     .transpose()?,
                 record,
             };
-            crate::bench_missions::missions(campaign, shutdown).await
+            match (real_time, seeds) {
+                (true, _) => crate::bench_missions::missions_real_time(campaign, shutdown).await,
+                (false, Some(seeds)) => {
+                    let seeds =
+                        shoal_scenario::suite::parse_seeds(&seeds).map_err(anyhow::Error::msg)?;
+                    let jobs = jobs.unwrap_or_else(|| {
+                        std::thread::available_parallelism().map_or(1, |n| n.get())
+                    });
+                    tokio::task::block_in_place(|| {
+                        crate::bench_missions::missions_virtual_seeds(
+                            campaign, &seeds, jobs, shutdown,
+                        )
+                    })
+                }
+                (false, None) => crate::bench_missions::missions_virtual(campaign, shutdown).await,
+            }
         }
         BenchCommand::Http {
             seconds,

@@ -1,7 +1,10 @@
 //! `shoal bench missions`: a seeded campaign of random operator missions on
-//! simulated fish (the sim's perturbed physics, in the tank's walls) through
-//! the real stack in one process: bridge, twin service (walls, estimator) and
-//! missions service (the fence), on a private Zenoh session.
+//! simulated fish (the sim's perturbed physics, in the tank's walls), on one
+//! of two engines: the virtual fleet (default; `virtual_fleet.rs`: the
+//! services' cores on one virtual clock, in one thread, deterministic for a
+//! seed) or the real stack in real time (`--real-time`; `real.rs`: bridge,
+//! twin service and missions service on a private Zenoh session, the fish on
+//! PTYs). The operator and the report are the same for both (this file).
 //!
 //! Every few seconds each idle fish gets a random mission (swims 1-10 s at
 //! 1-3.5 Hz and 20-60 deg, turns 20-180 deg either way, gotos to random points
@@ -12,30 +15,24 @@
 //! (from `sim/truth`); the twin's position error against the truth (paired by
 //! servo tick). Last line of stdout: the report as JSON.
 
+mod real;
+mod virtual_fleet;
+
 use std::collections::BTreeMap;
-use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-use anyhow::Context;
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 use serde::Serialize;
-use shoal_bridge::BridgeConfig;
-use shoal_kit::{self as kit, QueryError, Retry};
-use shoal_missions::MissionsConfig;
 use shoal_proto::messages::{
-    Mission, MissionRequest, MissionState, MissionSubmit, SimTruth, TwinResidual, TwinSnapshot,
-    TwinSource,
+    Mission, MissionRequest, MissionState, SimTruth, TwinResidual, TwinSnapshot, TwinSource,
 };
 use shoal_proto::stats::percentile;
 use shoal_proto::{FishId, Keys, Tank, Topic, TurnDirection};
-use shoal_sim::{ChannelConfig, FirmwareConfig, SimConfig};
-use shoal_twin_service::TwinConfig;
-use tokio::task::JoinSet;
-use tokio::time::Instant;
 use tokio_util::sync::CancellationToken;
 
-use crate::cmd_bench::private_session;
+pub use real::missions_real_time;
+pub use virtual_fleet::{missions_virtual, missions_virtual_seeds};
 
 /// What the campaign saw, per fish, as it happened.
 #[derive(Default)]
@@ -49,6 +46,60 @@ struct Seen {
     /// states' wall stamps, before the estimator's correction (position m,
     /// heading deg).
     residuals: Vec<(f64, f64)>,
+}
+
+impl Seen {
+    /// One sample of what the campaign watches (the truth, the twins, the
+    /// missions, the residuals): from a Zenoh subscriber, or the virtual
+    /// fleet's log of what it would have published.
+    fn on_sample(&mut self, keys: &Keys, key: &str, bytes: &[u8]) {
+        if let Some(id) = keys.parse_sim_truth(key) {
+            if let Ok(t) = serde_json::from_slice::<SimTruth>(bytes) {
+                if let Some(tick) = t.tick {
+                    self.truth_by_tick.insert((id.get(), tick), (t.x_m, t.y_m));
+                }
+                self.truth.push((id.get(), t));
+            }
+        } else if let Some((id, topic)) = keys.parse_fish_key(key) {
+            match topic {
+                Topic::Twin => {
+                    if let Ok(t) = serde_json::from_slice::<TwinSnapshot>(bytes) {
+                        if t.source == TwinSource::Confirmed {
+                            self.twin_by_tick.insert((id.get(), t.tick), (t.x_m, t.y_m));
+                        }
+                    }
+                }
+                Topic::Mission => {
+                    if let Ok(m) = serde_json::from_slice::<Mission>(bytes) {
+                        self.missions.insert(m.id.clone(), m);
+                    }
+                }
+                _ => {}
+            }
+        } else if keys.parse_twin_residual(key).is_some() {
+            if let Ok(r) = serde_json::from_slice::<TwinResidual>(bytes) {
+                self.residuals
+                    .push((r.position_error_m, r.heading_error_deg.abs()));
+            }
+        }
+    }
+
+    /// The fish's mission is not over yet.
+    fn busy(&self, fish: FishId) -> bool {
+        self.missions
+            .values()
+            .any(|m| m.fish == fish && !m.state.is_final())
+    }
+}
+
+/// The keys the campaign watches (a subscriber each on the real stack).
+fn watched_keys(keys: &Keys) -> [String; 4] {
+    [
+        keys.every_sim_truth(),
+        keys.every_fish(Topic::Twin),
+        keys.every_fish(Topic::Mission),
+        keys.every_twin_residual(),
+    ]
 }
 
 #[derive(Debug, Default, Serialize)]
@@ -204,12 +255,24 @@ pub struct Campaign {
     pub seed: u64,
     /// The twins' parameters (default: the twin's own defaults).
     pub twin_params: Option<shoal_twin::FishParams>,
-    /// Record everything into MCAP files here.
+    /// Record everything into MCAP files in this directory.
     pub record: Option<std::path::PathBuf>,
 }
 
+impl Campaign {
+    fn validate(&self) -> anyhow::Result<()> {
+        let (n, seconds) = (self.fish, self.seconds);
+        anyhow::ensure!((1..=20).contains(&n), "--fish {n} is out of range: 1..=20");
+        anyhow::ensure!(
+            seconds.is_finite() && (10.0..=3600.0).contains(&seconds),
+            "--seconds {seconds} is out of range: 10..=3600"
+        );
+        Ok(())
+    }
+}
+
 /// What the missions service said to a submission.
-enum Answer {
+pub(crate) enum Answer {
     Created(Vec<Mission>),
     /// Refused: why, and the mission the fence advises instead, if any, with
     /// how long to wait before asking it (None: at once).
@@ -217,58 +280,48 @@ enum Answer {
     Unanswered,
 }
 
-async fn ask(
-    session: &zenoh::Session,
-    keys: &Keys,
-    fish: FishId,
-    mission: MissionRequest,
-) -> anyhow::Result<Answer> {
-    let submit = MissionSubmit {
-        fish: vec![fish],
-        mission,
-    };
-    let payload = serde_json::to_vec(&submit)?;
-    let key = keys.missions_new();
-    let asked = kit::query(
-        session,
-        &key,
-        Some(&payload),
-        Duration::from_secs(5),
-        Retry::Once,
-    );
-    Ok(match asked.await {
-        Ok(bytes) => Answer::Created(serde_json::from_slice(&bytes).unwrap_or_default()),
-        Err(QueryError::Refused { refusal, .. }) => Answer::Refused(
-            refusal.error,
-            refusal
-                .instead
-                .and_then(|i| serde_json::from_value(i).ok())
-                .map(|mission| (mission, refusal.instead_after_s)),
-        ),
-        Err(QueryError::UnreadableRefusal { text, .. }) => Answer::Refused(text, None),
-        Err(QueryError::Unanswered { .. }) => Answer::Unanswered,
-        Err(e) => anyhow::bail!("querying the missions service: {e}"),
-    })
+/// What the operator needs of an engine: its time, to wait, to ask for a
+/// mission, to e-stop, and whether a fish is busy. The virtual fleet's
+/// answers come at once in virtual time; the real stack's after Zenoh.
+pub(crate) trait Engine {
+    /// Time since the campaign's operator began.
+    fn elapsed(&self) -> Duration;
+    async fn sleep(&mut self, d: Duration);
+    async fn ask(&mut self, fish: FishId, mission: MissionRequest) -> anyhow::Result<Answer>;
+    /// An e-stop of the whole fleet, reset half a second later.
+    async fn estop_and_reset(&mut self);
+    fn busy(&self, fish: FishId) -> bool;
+}
+
+/// What the operator did, for the report.
+#[derive(Default)]
+struct Operated {
+    /// Per accepted mission: (fish, request).
+    started: BTreeMap<String, (u8, MissionRequest)>,
+    /// Missions submitted as the fence's advice (a refusal's `instead`).
+    /// Each with whether the twin predicted it brushes a wall (the advice's
+    /// words say so: "brushes a wall for ..."; or "clear of the walls", or a
+    /// stop): is the contact of the ways back the physics', or the twin's
+    /// error?
+    advised_ids: BTreeMap<String, bool>,
 }
 
 /// The operator takes the fence's advice (the mission, and whether the twin
 /// predicted it brushes a wall): submit it as it is and count it. Whether it
 /// was accepted.
-async fn take_advice(
-    session: &zenoh::Session,
-    keys: &Keys,
+async fn take_advice<E: Engine>(
+    engine: &mut E,
     fish: FishId,
     (advised, brushes): (MissionRequest, bool),
     report: &mut CampaignReport,
-    advised_ids: &mut BTreeMap<String, bool>,
-    started: &mut BTreeMap<String, (u8, MissionRequest)>,
+    op: &mut Operated,
 ) -> anyhow::Result<bool> {
-    Ok(match ask(session, keys, fish, advised).await? {
+    Ok(match engine.ask(fish, advised).await? {
         Answer::Created(created) => {
             for m in created {
                 report.advice_accepted += 1;
-                advised_ids.insert(m.id.clone(), brushes);
-                started.insert(m.id.clone(), (fish.get(), advised));
+                op.advised_ids.insert(m.id.clone(), brushes);
+                op.started.insert(m.id.clone(), (fish.get(), advised));
             }
             true
         }
@@ -276,171 +329,56 @@ async fn take_advice(
     })
 }
 
-pub async fn missions(campaign: Campaign, shutdown: CancellationToken) -> anyhow::Result<()> {
-    let (n, seconds, seed) = (campaign.fish, campaign.seconds, campaign.seed);
-    anyhow::ensure!((1..=20).contains(&n), "--fish {n} is out of range: 1..=20");
-    anyhow::ensure!(
-        seconds.is_finite() && (10.0..=3600.0).contains(&seconds),
-        "--seconds {seconds} is out of range: 10..=3600"
-    );
-    let session = private_session().await?;
-    let keys = Keys::default();
-    let tank = MissionsConfig::default().tank;
-    let run_dir = std::env::temp_dir().join(format!("shoal-bench-missions-{}", std::process::id()));
-    std::fs::create_dir_all(&run_dir).with_context(|| format!("creating {}", run_dir.display()))?;
-    let stop = shutdown.child_token();
-    let sim = SimConfig {
-        count: n,
-        fleet_file: run_dir.join("fleet.toml"),
-        port_dir: run_dir.join("ports"),
-        channel: ChannelConfig::default(),
-        firmware: FirmwareConfig::default(),
-        emulator: None,
-        tank,
-        camera: None,
-        seed,
-    };
-    let fish = shoal_sim::start(&sim, Some(&session), &stop).await?;
-    let links = shoal_bridge::load_fleet_file(&sim.fleet_file)?;
-    let ids: Vec<FishId> = links.iter().map(|l| l.id).collect();
-    let mut tasks: JoinSet<anyhow::Result<()>> = JoinSet::new();
-    let (s, st) = (session.clone(), stop.clone());
-    tasks.spawn(async move { Ok(shoal_bridge::run(BridgeConfig::new(links), s, st).await?) });
-    let recorder = match &campaign.record {
-        Some(dir) => Some(
-            shoal_recorder::start(shoal_recorder::RecorderConfig::new(dir), session.clone())
-                .await
-                .with_context(|| format!("recording into {}", dir.display()))?,
-        ),
-        None => None,
-    };
-    let mut twin = TwinConfig::default();
-    if let Some(p) = campaign.twin_params {
-        twin.params = p;
-    }
-    twin.options.walls = Some(shoal_sim::walls_of(&tank));
-    let (s, st) = (session.clone(), stop.clone());
-    tasks.spawn(async move { Ok(shoal_twin_service::run(twin, s, st).await?) });
-    let config = MissionsConfig {
-        fleet: Some(ids.clone()),
-        keys: keys.clone(),
-        tank,
-        ..MissionsConfig::default()
-    };
-    let (s, st) = (session.clone(), stop.clone());
-    tasks.spawn(async move { Ok(shoal_missions::run(config, s, st).await?) });
-
-    // Watch the truth, the twins and the missions.
-    let seen = Arc::new(Mutex::new(Seen::default()));
-    let mut subs = Vec::new();
-    for key in [
-        keys.every_sim_truth(),
-        keys.every_fish(Topic::Twin),
-        keys.every_fish(Topic::Mission),
-        keys.every_twin_residual(),
-    ] {
-        let seen = Arc::clone(&seen);
-        let keys = keys.clone();
-        let sub = session
-            .declare_subscriber(&key)
-            .callback(move |sample| {
-                let bytes = sample.payload().to_bytes();
-                let k = sample.key_expr().as_str();
-                let mut s = seen.lock().unwrap_or_else(|p| p.into_inner());
-                if let Some(id) = keys.parse_sim_truth(k) {
-                    if let Ok(t) = serde_json::from_slice::<SimTruth>(&bytes) {
-                        if let Some(tick) = t.tick {
-                            s.truth_by_tick.insert((id.get(), tick), (t.x_m, t.y_m));
-                        }
-                        s.truth.push((id.get(), t));
-                    }
-                } else if let Some((id, Topic::Twin)) = keys.parse_fish_key(k) {
-                    if let Ok(t) = serde_json::from_slice::<TwinSnapshot>(&bytes) {
-                        if t.source == TwinSource::Confirmed {
-                            s.twin_by_tick.insert((id.get(), t.tick), (t.x_m, t.y_m));
-                        }
-                    }
-                } else if keys.parse_twin_residual(k).is_some() {
-                    if let Ok(r) = serde_json::from_slice::<TwinResidual>(&bytes) {
-                        s.residuals
-                            .push((r.position_error_m, r.heading_error_deg.abs()));
-                    }
-                } else if let Ok(m) = serde_json::from_slice::<Mission>(&bytes) {
-                    s.missions.insert(m.id.clone(), m);
-                }
-            })
-            .await
-            .map_err(|e| anyhow::anyhow!("subscribing {key}: {e}"))?;
-        subs.push(sub);
-    }
-
-    // Let the links come up and the twins start.
-    tokio::time::sleep(Duration::from_secs(3)).await;
+/// The operator: every 0.2 s, each idle fish whose turn has come gets a
+/// random mission (or the advice it was told to take later); a refusal's
+/// advice is taken as it is, when it says; now and then an e-stop. Then the
+/// last missions are given 5 s to end.
+async fn operate<E: Engine>(
+    engine: &mut E,
+    ids: &[FishId],
+    tank: &Tank,
+    seconds: f64,
+    seed: u64,
+    shutdown: &CancellationToken,
+) -> anyhow::Result<(CampaignReport, Operated)> {
     let mut rng = StdRng::seed_from_u64(seed);
     let mut report = CampaignReport {
-        fish: n,
+        fish: ids.len() as u8,
         seconds,
         seed,
         ..CampaignReport::default()
     };
-    // Per accepted mission: (fish, request).
-    let mut started: BTreeMap<String, (u8, MissionRequest)> = BTreeMap::new();
-    // Missions submitted as the fence's advice (a refusal's `instead`).
-    // Each with whether the twin predicted it brushes a wall (the advice's
-    // words say so: "brushes a wall for ..."; or "clear of the walls", or a
-    // stop): is the contact of the ways back the physics', or the twin's
-    // error?
-    let mut advised_ids: BTreeMap<String, bool> = BTreeMap::new();
+    let mut op = Operated::default();
     // Advice to take later, by fish: the mission, and whether the twin
     // predicted it brushes a wall. Taken when the fish's turn next comes.
     let mut deferred: BTreeMap<u8, (MissionRequest, bool)> = BTreeMap::new();
-    let deadline = Instant::now() + Duration::from_secs_f64(seconds);
-    let mut next_at: BTreeMap<u8, Instant> =
-        ids.iter().map(|i| (i.get(), Instant::now())).collect();
-    while Instant::now() < deadline && !shutdown.is_cancelled() {
-        tokio::time::sleep(Duration::from_millis(200)).await;
-        for id in &ids {
+    let deadline = engine.elapsed() + Duration::from_secs_f64(seconds);
+    let mut next_at: BTreeMap<u8, Duration> =
+        ids.iter().map(|i| (i.get(), engine.elapsed())).collect();
+    while engine.elapsed() < deadline && !shutdown.is_cancelled() {
+        engine.sleep(Duration::from_millis(200)).await;
+        for id in ids {
             let i = id.get();
-            if next_at.get(&i).is_some_and(|t| Instant::now() < *t) {
+            if next_at.get(&i).is_some_and(|t| engine.elapsed() < *t) {
                 continue;
             }
-            let busy = {
-                let s = seen.lock().unwrap_or_else(|p| p.into_inner());
-                s.missions
-                    .values()
-                    .any(|m| m.fish == *id && !m.state.is_final())
-            };
-            if busy {
+            if engine.busy(*id) {
                 continue;
             }
             if let Some(advice) = deferred.remove(&i) {
-                let took = take_advice(
-                    &session,
-                    &keys,
-                    *id,
-                    advice,
-                    &mut report,
-                    &mut advised_ids,
-                    &mut started,
-                );
+                let took = take_advice(engine, *id, advice, &mut report, &mut op);
                 let wait = if took.await? {
                     report.advice_deferred_accepted += 1;
                     rng.gen_range(0.5..3.0)
                 } else {
                     0.5
                 };
-                next_at.insert(i, Instant::now() + Duration::from_secs_f64(wait));
+                next_at.insert(i, engine.elapsed() + Duration::from_secs_f64(wait));
                 continue;
             }
             // Now and then an e-stop of the whole fleet, reset at once.
             if rng.gen_bool(0.02) {
-                let _ = session.put(keys.estop(), r#"{"reason":"campaign"}"#).await;
-                tokio::time::sleep(Duration::from_millis(500)).await;
-                let reset = keys.missions_estop_reset();
-                let within = Duration::from_secs(2);
-                if let Err(e) = kit::query(&session, &reset, None, within, Retry::Once).await {
-                    tracing::warn!("the e-stop was not reset: {e}");
-                }
+                engine.estop_and_reset().await;
                 report
                     .refused
                     .entry("(e-stops sent)".into())
@@ -449,11 +387,11 @@ pub async fn missions(campaign: Campaign, shutdown: CancellationToken) -> anyhow
             }
             let mission = random_mission(&mut rng, &tank);
             report.submitted += 1;
-            let wait = match ask(&session, &keys, *id, mission).await? {
+            let wait = match engine.ask(*id, mission).await? {
                 Answer::Created(created) => {
                     for m in created {
                         report.accepted += 1;
-                        started.insert(m.id.clone(), (i, mission));
+                        op.started.insert(m.id.clone(), (i, mission));
                     }
                     rng.gen_range(0.5..3.0)
                 }
@@ -476,15 +414,8 @@ pub async fn missions(campaign: Campaign, shutdown: CancellationToken) -> anyhow
                                     after_s
                                 }
                                 None => {
-                                    let took = take_advice(
-                                        &session,
-                                        &keys,
-                                        *id,
-                                        advice,
-                                        &mut report,
-                                        &mut advised_ids,
-                                        &mut started,
-                                    );
+                                    let took =
+                                        take_advice(engine, *id, advice, &mut report, &mut op);
                                     if took.await? {
                                         rng.gen_range(0.5..3.0)
                                     } else {
@@ -504,37 +435,25 @@ pub async fn missions(campaign: Campaign, shutdown: CancellationToken) -> anyhow
                     1.0
                 }
             };
-            next_at.insert(i, Instant::now() + Duration::from_secs_f64(wait));
+            next_at.insert(i, engine.elapsed() + Duration::from_secs_f64(wait));
         }
     }
     // Let the last missions end and the fish come to rest a little.
-    tokio::time::sleep(Duration::from_secs(5)).await;
-    if let Some(r) = recorder {
-        let status = r.stop().await?;
-        eprintln!(
-            "recorded {} messages into {}",
-            status.messages_written,
-            campaign
-                .record
-                .as_deref()
-                .unwrap_or(std::path::Path::new(""))
-                .display()
-        );
-    }
-    stop.cancel();
-    while let Some(r) = tasks.join_next().await {
-        if let Ok(Err(e)) = r {
-            tracing::error!("while stopping: {e:#}");
-        }
-    }
-    for f in fish {
-        f.join().await;
-    }
-    drop(subs);
-    let _ = session.close().await;
-    let _ = std::fs::remove_dir_all(&run_dir);
+    engine.sleep(Duration::from_secs(5)).await;
+    Ok((report, op))
+}
 
-    let s = seen.lock().unwrap_or_else(|p| p.into_inner());
+/// The report of a campaign from what was seen and what the operator did.
+fn finish_report(
+    s: &Seen,
+    tank: &Tank,
+    mut report: CampaignReport,
+    op: Operated,
+) -> CampaignReport {
+    let Operated {
+        started,
+        advised_ids,
+    } = op;
     // Outcomes.
     for id in started.keys() {
         match s.missions.get(id) {
@@ -766,6 +685,13 @@ pub async fn missions(campaign: Campaign, shutdown: CancellationToken) -> anyhow
     report.residual_heading_deg_p50 = percentile(&mut residual_deg, 0.5);
     report.residual_heading_deg_p95 = percentile(&mut residual_deg, 0.95);
 
+    report
+}
+
+/// The report as `shoal bench missions` prints it: in words, then as JSON
+/// on the last line.
+fn print_report(report: &CampaignReport, tank: &Tank, residuals: usize) -> anyhow::Result<()> {
+    let (n, seconds, seed) = (report.fish, report.seconds, report.seed);
     println!(
         "{} fish, {:.0} s, seed {}: {} missions submitted, {} accepted ({} cut short), refused {:?}",
         n, seconds, seed, report.submitted, report.accepted, report.cut_short, report.refused
@@ -830,8 +756,8 @@ pub async fn missions(campaign: Campaign, shutdown: CancellationToken) -> anyhow
         report.residual_mm_p95,
         report.residual_heading_deg_p50,
         report.residual_heading_deg_p95,
-        s.residuals.len()
+        residuals
     );
-    println!("{}", serde_json::to_string(&report)?);
+    println!("{}", serde_json::to_string(report)?);
     Ok(())
 }
