@@ -83,8 +83,8 @@ pub struct LinkCounters {
     pub retries: u64,
     /// Port (re)opens that succeeded.
     pub port_opens: u64,
-    /// Hellos heard: the fish (re)booted or restarted its link, and runs no
-    /// gait until commanded. A mission whose fish says hello again fails.
+    /// Hellos heard: the fish (re)booted or came back from its failsafe, and
+    /// runs no gait until commanded (see `LinkStatus::last_hello_s`).
     #[serde(default)]
     pub hellos: u64,
 }
@@ -117,6 +117,11 @@ pub struct LinkStatus {
     pub counters: LinkCounters,
     /// When the last valid frame arrived, if ever.
     pub last_heard_s: Option<f64>,
+    /// When the fish last said hello (it booted, or came back from its
+    /// failsafe, and runs no gait until commanded), if ever: a mission
+    /// running since before it has lost its fish's gait.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub last_hello_s: Option<f64>,
     /// When this status was published.
     pub t_s: f64,
 }

@@ -68,6 +68,7 @@ pub fn link_status(id: u8) -> LinkStatus {
             hellos: 1,
         },
         last_heard_s: Some(now_s()),
+        last_hello_s: None,
         t_s: now_s(),
     }
 }

@@ -78,6 +78,8 @@ pub struct LinkCore {
     last_tx: Instant,
     /// The fish's servo ticks on one forward timeline.
     ticks: TickTimeline,
+    /// The epoch of the fish's last frame.
+    fish_epoch: Option<u64>,
     /// Last raw (mod 256) fish counters and their running totals.
     fish_counters_raw: Option<[u8; 3]>,
     fish_counters: [u64; 3],
@@ -100,6 +102,7 @@ impl LinkCore {
             port: cfg.port.clone(),
             counters: LinkCounters::default(),
             last_heard_s: None,
+            last_hello_s: None,
             t_s: now.wall_s,
         };
         LinkCore {
@@ -114,6 +117,7 @@ impl LinkCore {
             last_heard: None,
             last_tx: now.mono,
             ticks: TickTimeline::default(),
+            fish_epoch: None,
             fish_counters_raw: None,
             fish_counters: [0; 3],
             acked_gait: None,
@@ -402,6 +406,11 @@ impl LinkCore {
     }
 
     fn on_frame(&mut self, accepted: Accepted, now: Now) {
+        // The fish's epoch (its boot counter, also bumped when its 16-bit
+        // index wraps): a Hello in a new epoch is a reboot.
+        let epoch = accepted.frame.seq >> 16;
+        let new_epoch = self.fish_epoch.is_some_and(|e| e != epoch);
+        self.fish_epoch = Some(epoch);
         self.status.counters.frames_rx += 1;
         self.status.counters.frames_lost += accepted.missed;
         self.last_heard = Some(now.mono);
@@ -431,12 +440,17 @@ impl LinkCore {
                     firmware = h.firmware_version,
                     "fish says hello (boot or link restart): it runs no gait until commanded"
                 );
-                // The fish starts from rest with its own tick count, from 0.
-                // Its servo timeline goes on where it was, so the twin (which
-                // takes ticks only forwards) keeps following it.
-                self.ticks.restart();
+                // The fish runs no gait now. After a reboot (a new epoch) its
+                // tick count starts again from 0: the servo timeline goes on
+                // where it was, so the twin (which takes ticks only forwards)
+                // keeps following it. Back from its failsafe, the count went
+                // on and so does the timeline.
+                if new_epoch {
+                    self.ticks.restart();
+                }
                 self.acked_gait = Some(Gait::Stop);
                 self.status.counters.hellos += 1;
+                self.status.last_hello_s = Some(now.wall_s);
                 self.publish_status(now);
             }
             other => {

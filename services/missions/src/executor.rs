@@ -123,10 +123,8 @@ struct FishState {
     heading: MeanHeading,
     observed: Option<(Pose, f64)>,
     link: Option<(LinkState, Option<String>)>,
-    /// Hellos heard from the fish since this executor started (the bridges'
-    /// counters summed across their restarts), and the last counter read.
-    hellos: u64,
-    hellos_counter: u64,
+    /// When the fish last said hello, by its bridge's clock.
+    last_hello_s: Option<f64>,
     /// The fish's running or queued mission.
     active: Option<String>,
 }
@@ -144,9 +142,6 @@ struct Active {
     /// Where the accepted flight was predicted to take it: the way back
     /// from a wall may brush it, and the fence allowed that.
     planned: Envelope,
-    /// The fish's hellos when the mission started: one more is a fish that
-    /// rebooted and no longer runs the mission's gait.
-    hellos_at_start: u64,
 }
 
 /// The fence's word on one fish of a submission, once judged.
@@ -334,10 +329,8 @@ impl Executor {
 
     pub fn link(&mut self, l: LinkStatus) {
         let f = self.fish.entry(l.fish).or_default();
-        // A counter lower than the last is a bridge that restarted from 0.
-        let new = l.counters.hellos;
-        f.hellos += new.checked_sub(f.hellos_counter).unwrap_or(new);
-        f.hellos_counter = new;
+        // A restarted bridge has heard no hello yet: keep the one known.
+        f.last_hello_s = l.last_hello_s.or(f.last_hello_s);
         f.link = Some((l.state, l.reason));
     }
 
@@ -680,7 +673,6 @@ impl Executor {
                     note,
                     start_beyond_m: None,
                     planned: judged.planned,
-                    hellos_at_start: self.fish.get(&fish).map_or(0, |f| f.hellos),
                 },
             );
             self.fish.entry(fish).or_default().active = Some(id.clone());
@@ -901,6 +893,7 @@ impl Executor {
             return;
         }
         let fish = m.fish;
+        let started_s = m.started_s;
         // A stop is already what the geofence would do: a fish coasting
         // past the fence while it stops is not a failed stop.
         let stopping = matches!(m.request, MissionRequest::Stop);
@@ -909,9 +902,12 @@ impl Executor {
             self.fail_and_stop(id, fish, why, now_s);
             return;
         }
-        let hellos = self.fish.get(&fish).map_or(0, |f| f.hellos);
-        let at_start = self.active.get(id).map_or(hellos, |a| a.hellos_at_start);
-        if hellos > at_start && !stopping {
+        // A hello after the mission started (its first command acked) is a
+        // fish that rebooted or failsafed since: the gait is gone. (By
+        // times, not by a count: the link status that reports a hello may
+        // come after a mission started just after it.)
+        let hello_s = self.fish.get(&fish).and_then(|f| f.last_hello_s);
+        if hello_s.zip(started_s).is_some_and(|(h, s)| h > s) && !stopping {
             let why = format!(
                 "fish {fish} restarted mid-mission (it said hello: a reboot or a link restart) \
                  and runs no gait until commanded"

@@ -74,6 +74,7 @@ fn fish_traffic(id: FishId, tick: u64) -> Vec<(Topic, u32, Vec<u8>, bool)> {
             hellos: 1,
         },
         last_heard_s: Some(1.7e9),
+        last_hello_s: None,
         t_s: 1.7e9,
     };
     let twin = TwinSnapshot {

@@ -568,3 +568,46 @@ within_m = 0.1
         "{all}"
     );
 }
+
+/// `shoal bench missions` on the virtual fleet: the same seed, the same
+/// report; another seed, another campaign; `--seeds` gives one report per
+/// seed, in order, the same as each seed alone.
+#[test]
+fn bench_missions_on_the_virtual_fleet_is_the_same_for_a_seed() {
+    let one = |seed: &str| {
+        let out = shoal(&["bench", "missions", "--seconds", "12", "--seed", seed]);
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let stdout = String::from_utf8_lossy(&out.stdout).to_string();
+        stdout.lines().last().unwrap().to_string()
+    };
+    let (a, b, c) = (one("3"), one("3"), one("4"));
+    assert_eq!(a, b, "seed 3 twice");
+    assert_ne!(a, c, "seed 4");
+    let report: serde_json::Value = serde_json::from_str(&a).unwrap();
+    assert_eq!(report["fish"], 3);
+    assert!(report["submitted"].as_u64().unwrap() >= 3, "{report}");
+    assert!(report["twin_pairs"].as_u64().unwrap() > 500, "{report}");
+
+    let out = shoal(&[
+        "bench",
+        "missions",
+        "--seconds",
+        "12",
+        "--seeds",
+        "3..4",
+        "--jobs",
+        "2",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let lines: Vec<&str> = stdout.lines().collect();
+    assert_eq!(lines, [a.as_str(), c.as_str()]);
+}

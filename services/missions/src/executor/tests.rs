@@ -93,6 +93,7 @@ fn link(n: u8, state: LinkState) -> LinkStatus {
         port: "/dev/pts/9".into(),
         counters: LinkCounters::default(),
         last_heard_s: None,
+        last_hello_s: None,
         t_s: 0.0,
     }
 }
@@ -278,16 +279,17 @@ fn a_lost_link_fails_the_mission_and_stops_the_fish() {
 fn a_fish_that_reboots_mid_mission_fails_it_and_is_told_to_stop() {
     let mut ex = executor();
     let mut up = link(1, LinkState::Up);
-    up.counters.hellos = 1; // the hello of its boot, before the mission
-    ex.link(up.clone());
+    // The hello of its boot, heard before the mission started, but reported
+    // after it (the link status comes once a second).
+    up.last_hello_s = Some(99.0);
     let id = run(&mut ex, &[1], swim(10.0), 100.0)[0].id.clone();
     ex.link(up.clone());
     ex.tick(100.1);
     assert!(
         published(&ex.take_effects()).is_empty(),
-        "the same hellos: nothing new"
+        "an old hello: nothing new"
     );
-    up.counters.hellos = 2;
+    up.last_hello_s = Some(100.15);
     ex.link(up.clone());
     ex.tick(100.2);
     let fx = ex.take_effects();
@@ -302,16 +304,16 @@ fn a_fish_that_reboots_mid_mission_fails_it_and_is_told_to_stop() {
     );
     assert_eq!(commands(&fx), [(id, fish(1), Gait::Stop, false)]);
 
-    // A bridge that restarts counts from 0 again: its first hello is new,
-    // and a mission started after it runs.
-    up.counters.hellos = 0;
-    ex.link(up.clone());
+    // A mission started after the hello runs; a restarted bridge that has
+    // heard no hello yet does not make the executor forget the last one.
     let id = run(&mut ex, &[1], swim(10.0), 101.0)[0].id.clone();
+    up.last_hello_s = None;
+    ex.link(up.clone());
     ex.tick(101.1);
     assert_eq!(state_of(&ex, &id).state, MissionState::Running);
-    up.counters.hellos = 1;
+    up.last_hello_s = Some(101.5);
     ex.link(up);
-    ex.tick(101.2);
+    ex.tick(101.6);
     assert_eq!(state_of(&ex, &id).state, MissionState::Failed);
 }
 

@@ -260,9 +260,14 @@ pub struct Campaign {
 }
 
 impl Campaign {
-    fn validate(&self) -> anyhow::Result<()> {
+    /// `max_fish`: 20 on the real stack (a PTY and a task each), 100 on
+    /// the virtual fleet.
+    fn validate(&self, max_fish: u8) -> anyhow::Result<()> {
         let (n, seconds) = (self.fish, self.seconds);
-        anyhow::ensure!((1..=20).contains(&n), "--fish {n} is out of range: 1..=20");
+        anyhow::ensure!(
+            (1..=max_fish).contains(&n),
+            "--fish {n} is out of range: 1..={max_fish}"
+        );
         anyhow::ensure!(
             seconds.is_finite() && (10.0..=3600.0).contains(&seconds),
             "--seconds {seconds} is out of range: 10..=3600"

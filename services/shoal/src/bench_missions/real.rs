@@ -26,7 +26,7 @@ pub async fn missions_real_time(
     shutdown: CancellationToken,
 ) -> anyhow::Result<()> {
     let (n, seconds, seed) = (campaign.fish, campaign.seconds, campaign.seed);
-    campaign.validate()?;
+    campaign.validate(20)?;
     let session = private_session().await?;
     let keys = Keys::default();
     let tank = MissionsConfig::default().tank;

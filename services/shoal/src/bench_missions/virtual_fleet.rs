@@ -20,6 +20,10 @@ use super::{finish_report, operate, print_report, Answer, Campaign, CampaignRepo
 /// missions service silent (as the real campaign's query deadline).
 const ANSWER_WITHIN: Duration = Duration::from_secs(5);
 
+/// The most fish a virtual campaign takes (a crowded tank; the speed is
+/// the limit, see BENCHMARKS.md).
+const MAX_FISH: u8 = 100;
+
 /// One campaign on the virtual fleet, printed as the real one prints it.
 pub async fn missions_virtual(
     campaign: Campaign,
@@ -50,7 +54,7 @@ pub fn missions_virtual_seeds(
         campaign.record.is_none(),
         "--record takes one --seed, not --seeds"
     );
-    campaign.validate()?;
+    campaign.validate(MAX_FISH)?;
     let results: Vec<Mutex<Option<anyhow::Result<CampaignReport>>>> =
         seeds.iter().map(|_| Mutex::new(None)).collect();
     let next = AtomicUsize::new(0);
@@ -87,7 +91,7 @@ fn run(
     campaign: &Campaign,
     shutdown: &CancellationToken,
 ) -> anyhow::Result<(CampaignReport, usize)> {
-    campaign.validate()?;
+    campaign.validate(MAX_FISH)?;
     let mut setup = FleetSetup::like_shoal_up(campaign.fish, campaign.seed);
     if let Some(p) = &campaign.twin_params {
         setup.twin_params = p.clone();
