@@ -260,76 +260,23 @@ async fn bad_requests_are_refused_by_name_and_a_new_mission_replaces_the_running
     rig.shutdown().await;
 }
 
-/// Closed-loop missions on a simulated fish with its own (perturbed) physics,
-/// seen by the overhead tracker, flown on its assimilated twin.
+/// A closed-loop mission on a simulated fish with its own (perturbed)
+/// physics, seen by the overhead tracker, flown on its assimilated twin,
+/// through the real processes' I/O: PTYs, Zenoh, the services' shells. The
+/// behaviour of turns, turns mid-swim, the way back from the margin, gotos
+/// and drives is tested on the virtual fleet (scenario/tests/behaviour.rs,
+/// over several seeds, in virtual time); this one goto checks that the real
+/// stack flies a closed loop as well.
 mod closed_loop {
     use super::*;
     use shoal_e2e::TwinService;
     use shoal_proto::messages::ObservedPose;
     use shoal_twin_service::TwinConfig;
 
-    /// The closed-loop tests run one at a time: each flies a real-time fish
-    /// in closed loop through the whole stack, and several at once on a
-    /// loaded two-core machine starved the sims (a fish not under way in
-    /// 10 s was seen in CI).
-    static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
-
-    fn wrap(a: f64) -> f64 {
-        (a + 180.0).rem_euclid(360.0) - 180.0
-    }
-
     /// The latest observed pose (drain what is queued, then one more).
     async fn latest(sub: &shoal_e2e::Sub) -> ObservedPose {
         while let Ok(Some(_)) = sub.try_recv() {}
         wait_for::<ObservedPose>(sub, 10 * SECOND, |_| true).await
-    }
-
-    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-    async fn a_90_degree_turn_ends_within_10_degrees_on_the_observed_heading() {
-        let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
-        // A left turn carries the fish ~0.5 m forward and ~0.8 m to its left
-        // (each beat and restore is also a power stroke; see the README's limits):
-        // start near the top-left wall heading down, so the turn ends mid-tank.
-        let physics = shoal_sim::PhysicsConfig {
-            start_x_m: 0.3,
-            start_y_m: 0.9,
-            start_heading_deg: -90.0,
-            ..Default::default()
-        };
-        let rig =
-            Rig::start_tracked_with(1, ChannelConfig::default(), shoal_e2e::timing(), physics)
-                .await;
-        let twin = TwinService::start(TwinConfig::default(), rig.client.clone());
-        let missions = rig.start_missions().await;
-        all_up(&rig, 1).await;
-        let observed = rig.subscribe(1, Topic::Observed).await;
-        let status = rig.subscribe(1, Topic::Mission).await;
-        let start = latest(&observed).await;
-
-        let m = rig
-            .submit(
-                &[1],
-                json!({"kind": "turn", "direction": "left", "angle_deg": 90.0}),
-            )
-            .await
-            .unwrap();
-        let done = wait_for::<Mission>(&status, 30 * SECOND, |s| {
-            s.id == m[0].id && s.state.is_final()
-        })
-        .await;
-        assert_eq!(done.state, MissionState::Succeeded, "{done:?}");
-        tokio::time::sleep(SECOND).await;
-        let end = latest(&observed).await;
-        let turned = wrap(end.heading_deg - start.heading_deg);
-        eprintln!(
-            "turn: observed {:.1} deg in {:.1} s",
-            turned,
-            done.ended_s.unwrap() - done.started_s.unwrap()
-        );
-        assert!((turned - 90.0).abs() <= 10.0, "turned {turned:.1} deg");
-        missions.stop().await;
-        twin.stop().await;
-        rig.shutdown().await;
     }
 
     /// A fresh subscriber to fish 1's sim/truth (30 Hz), declared for each
@@ -342,176 +289,8 @@ mod closed_loop {
         .await
     }
 
-    /// The true heading of fish 1 averaged over `window` (unwrapped), from
-    /// its sim/truth stream: the way it is going, whatever its head does.
-    async fn mean_true_heading(rig: &Rig, window: Duration) -> f64 {
-        use shoal_proto::messages::SimTruth;
-        let truth = truth_of_fish_1(rig).await;
-        let end = Instant::now() + window;
-        let (mut sum, mut n, mut last, mut unwrapped) = (0.0, 0.0, None::<f64>, 0.0);
-        while Instant::now() < end {
-            let t = wait_for::<SimTruth>(&truth, 10 * SECOND, |_| true).await;
-            unwrapped = match last {
-                None => t.heading_deg,
-                Some(l) => unwrapped + wrap(t.heading_deg - l),
-            };
-            last = Some(t.heading_deg);
-            sum += unwrapped;
-            n += 1.0;
-        }
-        sum / n
-    }
-
-    /// Issue 12.4/12.5: a turn asked of a fish that is swimming is measured
-    /// from the way it was going (its mean heading, not its head's swing) and
-    /// ends within 10 deg of the angle on the settled mean heading, on the
-    /// sim's perturbed fish through the real stack (the fence flies it from
-    /// the moving twin first).
-    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-    async fn a_turn_asked_mid_swim_ends_within_10_degrees_of_the_way_the_fish_was_going() {
-        let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
-        // A 4 m x 2 m pool (sim, twin and fence alike): what is tested is the
-        // turn from motion, not the walls of the paper's small tank.
-        let tank = shoal_proto::Tank {
-            length_m: 4.0,
-            width_m: 2.0,
-            ..Default::default()
-        };
-        let walls = shoal_twin::Walls::new(tank.length_m, tank.width_m);
-        let physics = shoal_sim::PhysicsConfig {
-            start_x_m: 0.6,
-            start_y_m: 0.5,
-            start_heading_deg: 20.0,
-            walls: Some(walls),
-            ..Default::default()
-        };
-        let rig =
-            Rig::start_tracked_with(1, ChannelConfig::default(), shoal_e2e::timing(), physics)
-                .await;
-        let mut config = TwinConfig::default();
-        config.options.walls = Some(walls);
-        let twin = TwinService::start(config, rig.client.clone());
-        let missions = rig.start_missions_with(|c| c.tank = tank).await;
-        all_up(&rig, 1).await;
-        let observed = rig.subscribe(1, Topic::Observed).await;
-        latest(&observed).await;
-        drop(observed);
-        let status = rig.subscribe(1, Topic::Mission).await;
-        rig.submit(
-            &[1],
-            json!({"kind": "swim", "frequency_hz": 1.5, "amplitude_deg": 30.0}),
-        )
-        .await
-        .unwrap();
-        // Under way (its true speed says so), then mid-stroke: the head
-        // swings; the mean is the way it goes.
-        let truth = truth_of_fish_1(&rig).await;
-        wait_for::<shoal_proto::messages::SimTruth>(&truth, 10 * SECOND, |t| t.speed_m_s > 0.05)
-            .await;
-        drop(truth);
-        let before = mean_true_heading(&rig, SECOND).await;
-        let m = rig
-            .submit(
-                &[1],
-                json!({"kind": "turn", "direction": "left", "angle_deg": 60.0}),
-            )
-            .await
-            .unwrap_or_else(|e| panic!("the turn mid-swim is refused: {e}"));
-        let done = wait_for::<Mission>(&status, 40 * SECOND, |s| {
-            s.id == m[0].id && s.state.is_final()
-        })
-        .await;
-        assert_eq!(done.state, MissionState::Succeeded, "{done:?}");
-        // Settled: the twin (assimilated) no longer turns.
-        let twin_states = rig.subscribe(1, Topic::Twin).await;
-        wait_for::<shoal_proto::messages::TwinSnapshot>(&twin_states, 10 * SECOND, |t| {
-            t.yaw_rate_deg_s.abs() < 2.0
-        })
-        .await;
-        drop(twin_states);
-        let after = mean_true_heading(&rig, SECOND).await;
-        let turned = after - before;
-        eprintln!(
-            "turn mid-swim: {turned:.1} deg of 60 on the true mean heading ({before:.1} -> {after:.1}), {:.1} s",
-            done.ended_s.unwrap() - done.started_s.unwrap()
-        );
-        assert!((turned - 60.0).abs() <= 10.0, "turned {turned:.1} deg");
-        missions.stop().await;
-        twin.stop().await;
-        rig.shutdown().await;
-    }
-
-    /// Issue 12.3/12.5: a fish that is inside the margin, its nose 1.5 cm
-    /// from the wall it faces, is not trapped: a goto to the middle of the
-    /// tank is accepted and brings it back, and the running geofence does not
-    /// fail it for starting in the margin.
-    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-    async fn a_fish_in_the_margin_facing_the_wall_is_brought_back_to_the_middle() {
-        let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
-        let nose = shoal_twin::FishParams::default().head_length_m();
-        let physics = shoal_sim::PhysicsConfig {
-            start_x_m: 2.0 - nose - 0.015,
-            start_y_m: 0.3,
-            start_heading_deg: 0.0,
-            ..Default::default()
-        };
-        let rig =
-            Rig::start_tracked_with(1, ChannelConfig::default(), shoal_e2e::timing(), physics)
-                .await;
-        let twin = TwinService::start(TwinConfig::default(), rig.client.clone());
-        let missions = rig.start_missions().await;
-        all_up(&rig, 1).await;
-        let observed = rig.subscribe(1, Topic::Observed).await;
-        latest(&observed).await;
-        let status = rig.subscribe(1, Topic::Mission).await;
-        // The twin runs (the fence flies the goto on it, the executor steers
-        // on its pose).
-        let twin_states = rig.subscribe(1, Topic::Twin).await;
-        wait_for::<shoal_proto::messages::TwinSnapshot>(&twin_states, 10 * SECOND, |_| true).await;
-        let m = rig
-            .submit(&[1], json!({"kind": "goto", "x_m": 1.0, "y_m": 0.5}))
-            .await
-            .unwrap_or_else(|e| panic!("the way back is refused: {e}"));
-        // Where it is every 5 s while the goto runs (a failure says where it
-        // got stuck).
-        let deadline = Instant::now() + 100 * SECOND;
-        let done = loop {
-            let got = tokio::time::timeout(5 * SECOND, async {
-                loop {
-                    let s = wait_for::<Mission>(&status, 6 * SECOND, |_| true).await;
-                    if s.id == m[0].id && s.state.is_final() {
-                        break s;
-                    }
-                }
-            })
-            .await;
-            match got {
-                Ok(done) => break done,
-                Err(_) => {
-                    let p = latest(&observed).await;
-                    eprintln!(
-                        "going back: ({:.2}, {:.2}) {:.0} deg",
-                        p.x_m, p.y_m, p.heading_deg
-                    );
-                    assert!(Instant::now() < deadline, "the goto never ended");
-                }
-            }
-        };
-        let end = latest(&observed).await;
-        eprintln!(
-            "from the margin: {:?} {:?} at ({:.2}, {:.2})",
-            done.state, done.reason, end.x_m, end.y_m
-        );
-        assert_eq!(done.state, MissionState::Succeeded, "{done:?}");
-        assert!(end.x_m < 1.6, "it came back: x = {:.2}", end.x_m);
-        missions.stop().await;
-        twin.stop().await;
-        rig.shutdown().await;
-    }
-
     #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
     async fn goto_brings_the_fish_to_a_tank_point() {
-        let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
         let rig = Rig::start_tracked(1, ChannelConfig::default(), shoal_e2e::timing()).await;
         let twin = TwinService::start(TwinConfig::default(), rig.client.clone());
         let missions = rig.start_missions().await;
@@ -550,64 +329,6 @@ mod closed_loop {
         // the truth is read a moment later.
         assert!(miss <= 0.12, "ended {miss:.3} m from the target");
         assert!(end.speed_m_s <= 0.12, "arrived at {:.3} m/s", end.speed_m_s);
-        missions.stop().await;
-        twin.stop().await;
-        rig.shutdown().await;
-    }
-
-    /// Driving by hand through the real stack: a drive renewed every 0.2 s
-    /// stays one mission and swims on, a renewal that steers changes the
-    /// fish's gait, and when the renewals stop (the operator let go, or the
-    /// tab closed) the missions service stops the fish by itself.
-    #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-    async fn a_drive_swims_while_renewed_and_stops_when_let_go() {
-        let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
-        let rig = Rig::start_tracked(1, ChannelConfig::default(), shoal_e2e::timing()).await;
-        let twin = TwinService::start(TwinConfig::default(), rig.client.clone());
-        let missions = rig.start_missions().await;
-        all_up(&rig, 1).await;
-        let observed = rig.subscribe(1, Topic::Observed).await;
-        latest(&observed).await;
-        let status = rig.subscribe(1, Topic::Mission).await;
-        let drive = |bias: f64| json!({"kind": "drive", "frequency_hz": 2.0, "amplitude_deg": 30.0, "bias_deg": bias});
-
-        let first = rig
-            .submit(&[1], drive(0.0))
-            .await
-            .expect("a drive from the start pose fits");
-        let id = first[0].id.clone();
-        wait_fish(rig.fish(1), 3 * SECOND, "swimming", |s| {
-            s.firmware.servo_deg.abs() > 5.0
-        })
-        .await;
-        let mut renewals = 0;
-        for i in 0..10 {
-            tokio::time::sleep(Duration::from_millis(200)).await;
-            let bias = if i >= 5 { 10.0 } else { 0.0 };
-            let r = rig.submit(&[1], drive(bias)).await.expect("renewed");
-            assert_eq!(r.len(), 1);
-            assert_eq!(r[0].id, id, "a renewal is the same mission");
-            assert_eq!(r[0].state, MissionState::Running, "{r:?}");
-            renewals += 1;
-        }
-        assert_eq!(renewals, 10);
-        // The steering reached the fish.
-        wait_fish(rig.fish(1), 2 * SECOND, "steering", |s| {
-            matches!(s.firmware.gait, Some(shoal_proto::Gait::Swim { bias_deg, .. }) if bias_deg == 10.0)
-        })
-        .await;
-        // Let go: no more renewals. The lease (0.5 s) runs out and the fish stops.
-        let let_go = Instant::now();
-        let done =
-            wait_for::<Mission>(&status, 5 * SECOND, |m| m.id == id && m.state.is_final()).await;
-        assert_eq!(done.state, MissionState::Succeeded, "{done:?}");
-        wait_fish(rig.fish(1), 3 * SECOND, "stopped", |s| {
-            s.firmware.gait == Some(shoal_proto::Gait::Stop) && s.firmware.servo_deg.abs() < 0.05
-        })
-        .await;
-        eprintln!("let go: tail straight {:?} later", let_go.elapsed());
-        let all = list(&rig).await;
-        assert_eq!(all.len(), 1, "one drive, one mission: {all:?}");
         missions.stop().await;
         twin.stop().await;
         rig.shutdown().await;
