@@ -8,10 +8,41 @@ use std::time::Duration;
 use shoal_proto::messages::MissionState;
 use shoal_proto::FishId;
 
+use shoal_proto::messages::Mission;
+
 use crate::file::{Check, EndState, Expect, Scenario};
-use crate::fleet::measure::quantile;
+use crate::fleet::measure::{quantile, Measurements};
 use crate::fleet::Fleet;
-use crate::play::{mission, ActionOutcome};
+use crate::play::ActionOutcome;
+
+/// What a played fleet leaves to judge, whichever engine played it: what
+/// was measured, every mission's last state, the fish, how long it ran,
+/// and each fish's radio air time.
+pub struct Ended<'a> {
+    pub measure: &'a Measurements,
+    pub missions: &'a BTreeMap<String, Mission>,
+    pub fish: Vec<FishId>,
+    pub elapsed: Duration,
+    pub air_busy: BTreeMap<FishId, Duration>,
+}
+
+impl<'a> Ended<'a> {
+    /// The virtual fleet as it ended.
+    pub fn of(fleet: &'a Fleet) -> Ended<'a> {
+        let fish = fleet.fish_ids();
+        let air_busy = fish
+            .iter()
+            .filter_map(|&id| fleet.sim(id).map(|s| (id, s.air.busy())))
+            .collect();
+        Ended {
+            measure: &fleet.measure,
+            missions: &fleet.mission_states,
+            fish,
+            elapsed: fleet.t(),
+            air_busy,
+        }
+    }
+}
 
 /// One expectation's verdict.
 #[derive(Debug, Clone, PartialEq)]
@@ -34,7 +65,7 @@ fn wrap_deg(d: f64) -> f64 {
 /// Judge `e` against the fleet as it ended.
 pub fn judge(
     e: &Expect,
-    fleet: &Fleet,
+    fleet: &Ended,
     outcomes: &BTreeMap<String, ActionOutcome>,
     scenario: &Scenario,
 ) -> Verdict {
@@ -49,7 +80,7 @@ pub fn judge(
     let ids = |f: &Option<FishId>| -> Vec<FishId> {
         match f {
             Some(id) => vec![*id],
-            None => fleet.fish_ids(),
+            None => fleet.fish.clone(),
         }
     };
     match &e.check {
@@ -226,7 +257,7 @@ pub fn judge(
             let mut worst: Option<(f64, FishId)> = None;
             let mut never = Vec::new();
             for e in &fleet.measure.estops {
-                for id in fleet.fish_ids() {
+                for id in fleet.fish.iter().copied() {
                     match e.stopped.get(&id) {
                         Some(t) => {
                             let l = t.saturating_sub(e.at).as_secs_f64();
@@ -256,11 +287,11 @@ pub fn judge(
             )
         }
         Check::RadioBusy { fish, max_fraction } => {
-            let secs = fleet.t().as_secs_f64().max(1e-9);
+            let secs = fleet.elapsed.as_secs_f64().max(1e-9);
             let mut worst = (0.0, None);
             for id in ids(fish) {
-                if let Some(s) = fleet.sim(id) {
-                    let f = s.air.busy().as_secs_f64() / secs;
+                if let Some(busy) = fleet.air_busy.get(&id) {
+                    let f = busy.as_secs_f64() / secs;
                     if f >= worst.0 {
                         worst = (f, Some(id));
                     }
@@ -283,7 +314,7 @@ fn is_accepted(state: &str) -> bool {
 
 /// How an action's mission(s) ended: the state's word, the reason, and the
 /// refusal's status.
-fn end_state(o: Option<&ActionOutcome>, fleet: &Fleet) -> (String, Option<String>, Option<u16>) {
+fn end_state(o: Option<&ActionOutcome>, fleet: &Ended) -> (String, Option<String>, Option<u16>) {
     let Some(o) = o else {
         return ("not asked".into(), None, None);
     };
@@ -296,7 +327,7 @@ fn end_state(o: Option<&ActionOutcome>, fleet: &Fleet) -> (String, Option<String
     let mut states = Vec::new();
     let mut reason = None;
     for id in &o.mission_ids {
-        match mission(fleet, id) {
+        match fleet.missions.get(id) {
             Some(m) => {
                 let word = match m.state {
                     MissionState::Succeeded

@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 use shoal_proto::messages::{Mission, MissionRequest, MissionState};
 use shoal_proto::FishId;
 
-use crate::expect::{judge, Verdict};
+use crate::expect::{judge, Ended, Verdict};
 use crate::file::{Do, FaultKind, Firmware, Scenario, When};
 use crate::fleet::{Asked, Fleet, Record, START_WALL_S};
 
@@ -122,10 +122,11 @@ pub fn play(scenario: &Scenario, seed: u64, record: bool) -> Result<Played, Play
         let next = player.next_time(t).min(end).min(t + POLL);
         fleet.run_until(next.max(t + Duration::from_micros(1)).min(end));
     }
+    let ended = Ended::of(&fleet);
     let verdicts = scenario
         .expects
         .iter()
-        .map(|e| judge(e, &fleet, &player.outcomes, scenario))
+        .map(|e| judge(e, &ended, &player.outcomes, scenario))
         .collect();
     let timeline = timeline(&fleet);
     Ok(Played {
