@@ -14,13 +14,13 @@ use std::collections::HashMap;
 use std::path::PathBuf;
 use std::time::Duration;
 
+use shoal_proto::clock::Clock;
 use shoal_proto::messages::{
     CmdOutcome, Estop, EstopLatch, LinkStatus, Mission, MissionRequest, MissionState,
     MissionSubmit, ObservedPose, TwinSnapshot,
 };
 use shoal_proto::{now_s, FishId, Gait, Keys, Topic};
 use tokio::sync::{mpsc, oneshot};
-use tokio::time::Instant;
 use tokio_util::sync::CancellationToken;
 use zenoh::bytes::Encoding;
 use zenoh::handlers::FifoChannelHandler;
@@ -119,27 +119,6 @@ enum Event {
         first: bool,
         outcome: Result<CmdOutcome, String>,
     },
-}
-
-/// The executor's clock: wall-clock seconds (so missions carry stamps other
-/// services and a person can read) that advance with the monotonic clock, so
-/// a stepped system clock cannot age every pose or freeze a controller.
-struct Clock {
-    wall0_s: f64,
-    mono0: Instant,
-}
-
-impl Clock {
-    fn start() -> Self {
-        Self {
-            wall0_s: now_s(),
-            mono0: Instant::now(),
-        }
-    }
-
-    fn now_s(&self) -> f64 {
-        self.wall0_s + self.mono0.elapsed().as_secs_f64()
-    }
 }
 
 /// What carries out the executor's effects: the session, the journal and the
@@ -243,21 +222,22 @@ pub async fn run(
         events: tx,
         journal,
         replies: HashMap::new(),
-        clock: Clock::start(),
+        // The one clock of this service (the executor is handed its moments).
+        clock: Clock::system(),
     };
-    ex.recover(recovered, shell.clock.now_s());
+    ex.recover(recovered, shell.clock.now().wall_s);
     shell.carry_out(&mut ex).await;
     let mut tick = tokio::time::interval(control_period);
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
     loop {
         tokio::select! {
             _ = shutdown.cancelled() => break,
-            _ = tick.tick() => ex.tick(shell.clock.now_s()),
+            _ = tick.tick() => ex.tick(shell.clock.now().wall_s),
             Some(ev) = rx.recv() => shell.handle(&mut ex, ev).await,
         }
         shell.carry_out(&mut ex).await;
     }
-    ex.shut_down(shell.clock.now_s());
+    ex.shut_down(shell.clock.now().wall_s);
     shell.carry_out(&mut ex).await;
     tasks.abort_all();
     Ok(())
@@ -266,7 +246,7 @@ pub async fn run(
 impl Shell {
     /// Hand an event to the executor (or answer it from the executor's state).
     async fn handle(&mut self, ex: &mut Executor, ev: Event) {
-        let now = self.clock.now_s();
+        let now = self.clock.now().wall_s;
         match ev {
             Event::Submit(submit, reply) => match ex.admit(submit, now) {
                 Err(e) => {
