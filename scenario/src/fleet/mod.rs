@@ -37,7 +37,7 @@ use shoal_pilot::Pose;
 use shoal_proto::clock::{Clock, Now};
 use shoal_proto::messages::{
     Estop, EstopLatch, Mission, MissionRequest, MissionSubmit, ObservedPose, PredictRequest,
-    SimTruth, TwinSnapshot,
+    TwinSnapshot,
 };
 use shoal_proto::{FishId, FishKey, Gait, Keys, Tank, Topic};
 use shoal_sim::{ChannelConfig, PhysicsConfig};
@@ -627,17 +627,7 @@ impl Fleet {
         f.next_frame += f.frame_period;
         let truth = f.physics.pose();
         let tick = f.firmware.status().tick.checked_sub(1);
-        let sim_truth = SimTruth {
-            fish: id,
-            t_s: now.wall_s,
-            sim_t_s: truth.t_s,
-            tick,
-            x_m: truth.x_m,
-            y_m: truth.y_m,
-            heading_deg: truth.heading_deg,
-            speed_m_s: truth.speed_m_s,
-            wall_contact: truth.wall_contact,
-        };
+        let sim_truth = truth.as_sim_truth(id, now.wall_s, tick);
         let observed = (!f.unseen).then(|| {
             let (x_m, y_m, heading_deg) = f.physics.observe();
             ObservedPose {
@@ -854,15 +844,7 @@ impl Fleet {
     }
 
     fn put(&mut self, key: String, payload: Vec<u8>) {
-        if self.record {
-            let t_ns = (self.now().wall_s * 1e9).round() as u64;
-            self.log.push(Record {
-                key,
-                t_ns,
-                payload,
-                raw: false,
-            });
-        }
+        self.record_at_now(key, payload, false);
     }
 
     fn put_json<T: serde::Serialize>(&mut self, key: String, value: &T) {
@@ -873,13 +855,17 @@ impl Fleet {
     }
 
     fn put_raw(&mut self, key: String, payload: Vec<u8>) {
+        self.record_at_now(key, payload, true);
+    }
+
+    fn record_at_now(&mut self, key: String, payload: Vec<u8>, raw: bool) {
         if self.record {
             let t_ns = (self.now().wall_s * 1e9).round() as u64;
             self.log.push(Record {
                 key,
                 t_ns,
                 payload,
-                raw: true,
+                raw,
             });
         }
     }

@@ -108,17 +108,7 @@ impl Camera {
             // The truth first: taken at the same instant as the camera's
             // frame, before it is published.
             let truth = physics.pose();
-            let msg = shoal_proto::messages::SimTruth {
-                fish: id,
-                t_s,
-                sim_t_s: truth.t_s,
-                tick,
-                x_m: truth.x_m,
-                y_m: truth.y_m,
-                heading_deg: truth.heading_deg,
-                speed_m_s: truth.speed_m_s,
-                wall_contact: truth.wall_contact,
-            };
+            let msg = truth.as_sim_truth(id, t_s, tick);
             if let Ok(json) = serde_json::to_vec(&msg) {
                 if let Err(e) = p.put(json).await {
                     tracing::warn!(fish = %id, "cannot publish the true pose: {e}");

@@ -161,6 +161,29 @@ pub struct TruePose {
     pub wall_contact: bool,
 }
 
+impl TruePose {
+    /// As `sim/truth` publishes it: stamped `t_s` on the fleet's clock, with
+    /// the servo tick it was taken at.
+    pub fn as_sim_truth(
+        &self,
+        fish: shoal_proto::FishId,
+        t_s: f64,
+        tick: Option<u64>,
+    ) -> shoal_proto::messages::SimTruth {
+        shoal_proto::messages::SimTruth {
+            fish,
+            t_s,
+            sim_t_s: self.t_s,
+            tick,
+            x_m: self.x_m,
+            y_m: self.y_m,
+            heading_deg: self.heading_deg,
+            speed_m_s: self.speed_m_s,
+            wall_contact: self.wall_contact,
+        }
+    }
+}
+
 /// The horn's state: the command it holds and its error there.
 #[derive(Debug, Clone, Copy)]
 struct ServoHold {

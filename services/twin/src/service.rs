@@ -22,7 +22,7 @@ use zenoh::pubsub::Publisher;
 use zenoh::Session;
 
 use crate::checkpoint_writer::{Batch, CheckpointWriter};
-use crate::lockstep::{Lockstep, LockstepError, LockstepOptions, Pose};
+use crate::lockstep::{LockstepError, LockstepOptions, Pose};
 use crate::twins::{TwinOutput, Twins};
 
 /// What the service needs to know. `TwinConfig::default()` is the fleet default.
@@ -276,13 +276,8 @@ pub async fn run(
     session: Session,
     shutdown: CancellationToken,
 ) -> Result<(), TwinError> {
-    // Refuse bad parameters before touching the network.
-    Lockstep::with_options(
-        FishId::new(1).expect("1 is a fish id"),
-        config.params.clone(),
-        config.default_start,
-        config.options,
-    )?;
+    // The core first: it refuses bad parameters before the network is touched.
+    let mut twins = Twins::new(config.clone())?;
     let keys = config.keys.clone();
     if let Some(dir) = &config.state_dir {
         std::fs::create_dir_all(dir).map_err(|source| TwinError::StateDir {
@@ -350,7 +345,6 @@ pub async fn run(
     let predict_queryable = session.declare_queryable(keys.every_twin_predict()).await?;
     let params_queryable = session.declare_queryable(keys.every_twin_params()).await?;
 
-    let mut twins = Twins::new(config.clone())?;
     twins.resume_from(resume);
     let mut publishers: BTreeMap<FishId, Publishers> = BTreeMap::new();
     let mut predict = tokio::time::interval(config.predict_period);
