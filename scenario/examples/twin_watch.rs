@@ -1,6 +1,6 @@
-//! Step a scenario's fleet frame by frame and print one fish's twin against
-//! its truth: for looking into a twin that parts from the fish.
-use std::time::Duration;
+//! Play a scenario and print one fish's twin against its truth, camera
+//! frame by camera frame, between two times: for looking into a twin that
+//! parts from the fish.
 
 fn main() {
     let mut args = std::env::args().skip(1);
@@ -26,5 +26,4 @@ fn main() {
             );
         }
     }
-    let _ = Duration::ZERO;
 }
