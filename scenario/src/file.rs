@@ -770,45 +770,48 @@ fn body(ctx: &Ctx, line: usize, b: Option<&BodySpec>) -> Result<PhysicsConfig, S
             )),
         }
     };
-    let sim = &physics.params;
-    let p = &mut physics.params.clone();
-    p.hydro.surge_drag_coefficient = base.hydro.surge_drag_coefficient
-        * factor(
-            "surge_drag",
-            b.surge_drag,
-            sim.hydro.surge_drag_coefficient / base.hydro.surge_drag_coefficient,
-        )?;
-    p.hydro.crossflow_drag_coefficient = base.hydro.crossflow_drag_coefficient
-        * factor(
-            "crossflow_drag",
-            b.crossflow_drag,
-            sim.hydro.crossflow_drag_coefficient / base.hydro.crossflow_drag_coefficient,
-        )?;
-    p.hydro.yaw_damping_n_m_s = base.hydro.yaw_damping_n_m_s
-        * factor(
-            "yaw_damping",
-            b.yaw_damping,
-            sim.hydro.yaw_damping_n_m_s / base.hydro.yaw_damping_n_m_s,
-        )?;
-    p.tail.youngs_modulus_pa = base.tail.youngs_modulus_pa
-        * factor(
-            "tail_stiffness",
-            b.tail_stiffness,
-            sim.tail.youngs_modulus_pa / base.tail.youngs_modulus_pa,
-        )?;
-    p.servo.rate_limit_deg_s = base.servo.rate_limit_deg_s
-        * factor(
-            "servo_rate",
-            b.servo_rate,
-            sim.servo.rate_limit_deg_s / base.servo.rate_limit_deg_s,
-        )?;
-    p.hydro.added_mass_tau = base.hydro.added_mass_tau
-        * factor(
-            "added_mass",
-            b.added_mass,
-            sim.hydro.added_mass_tau / base.hydro.added_mass_tau,
-        )?;
-    physics.params = p.clone();
+    // Each true value: the twin's times the factor given, else the sim's own.
+    let sim = physics.params.clone();
+    let scaled = |name: &str, given: Option<f64>, base_v: f64, sim_v: f64| {
+        factor(name, given, sim_v / base_v).map(|f| base_v * f)
+    };
+    let p = &mut physics.params;
+    p.hydro.surge_drag_coefficient = scaled(
+        "surge_drag",
+        b.surge_drag,
+        base.hydro.surge_drag_coefficient,
+        sim.hydro.surge_drag_coefficient,
+    )?;
+    p.hydro.crossflow_drag_coefficient = scaled(
+        "crossflow_drag",
+        b.crossflow_drag,
+        base.hydro.crossflow_drag_coefficient,
+        sim.hydro.crossflow_drag_coefficient,
+    )?;
+    p.hydro.yaw_damping_n_m_s = scaled(
+        "yaw_damping",
+        b.yaw_damping,
+        base.hydro.yaw_damping_n_m_s,
+        sim.hydro.yaw_damping_n_m_s,
+    )?;
+    p.tail.youngs_modulus_pa = scaled(
+        "tail_stiffness",
+        b.tail_stiffness,
+        base.tail.youngs_modulus_pa,
+        sim.tail.youngs_modulus_pa,
+    )?;
+    p.servo.rate_limit_deg_s = scaled(
+        "servo_rate",
+        b.servo_rate,
+        base.servo.rate_limit_deg_s,
+        sim.servo.rate_limit_deg_s,
+    )?;
+    p.hydro.added_mass_tau = scaled(
+        "added_mass",
+        b.added_mass,
+        base.hydro.added_mass_tau,
+        sim.hydro.added_mass_tau,
+    )?;
     for (name, v, max) in [
         ("camera_noise_m", b.camera_noise_m, 0.1),
         ("camera_noise_deg", b.camera_noise_deg, 30.0),
