@@ -12,36 +12,17 @@ use shoal_proto::messages::Mission;
 
 use crate::file::{Check, EndState, Expect, Scenario};
 use crate::fleet::measure::{quantile, Measurements};
-use crate::fleet::Fleet;
 use crate::play::ActionOutcome;
 
-/// What a played fleet leaves to judge, whichever engine played it: what
-/// was measured, every mission's last state, the fish, how long it ran,
-/// and each fish's radio air time.
+/// What a played fleet leaves to judge, whichever engine played it
+/// ([`crate::stage::Stage::ended`]): what was measured, every mission's
+/// last state, the fish, how long it ran, and each fish's radio air time.
 pub struct Ended<'a> {
     pub measure: &'a Measurements,
     pub missions: &'a BTreeMap<String, Mission>,
     pub fish: Vec<FishId>,
     pub elapsed: Duration,
     pub air_busy: BTreeMap<FishId, Duration>,
-}
-
-impl<'a> Ended<'a> {
-    /// The virtual fleet as it ended.
-    pub fn of(fleet: &'a Fleet) -> Ended<'a> {
-        let fish = fleet.fish_ids();
-        let air_busy = fish
-            .iter()
-            .filter_map(|&id| fleet.sim(id).map(|s| (id, s.air.busy())))
-            .collect();
-        Ended {
-            measure: &fleet.measure,
-            missions: &fleet.mission_states,
-            fish,
-            elapsed: fleet.t(),
-            air_busy,
-        }
-    }
 }
 
 /// One expectation's verdict.

@@ -10,8 +10,9 @@
 //! - [`file`]: the scenario file (TOML): tank, fish, faults and the
 //!   operator's actions on a timeline, expectations; every unknown key and
 //!   bad value an error naming the file, the line and the value.
-//! - [`play`]: a scenario played on a virtual fleet, its expectations
-//!   judged ([`expect`]) into verdicts ([`report`]: lines, a summary, JUnit).
+//! - [`play`]: a scenario played on a [`stage`] (the virtual fleet, or the
+//!   real stack in real time), its expectations judged ([`expect`]) into
+//!   verdicts ([`report`]: lines, a summary, JUnit).
 //! - [`suite`]: what `shoal test` runs: files and directories, seeds,
 //!   a pool of threads, reports in a fixed order.
 //! - [`log`]: a run as an MCAP file (the recorder's own writer), for `shoal
@@ -23,6 +24,7 @@ pub mod fleet;
 pub mod log;
 pub mod play;
 pub mod report;
+pub mod stage;
 pub mod suite;
 
 pub use fleet::{Asked, FishSetup, Fleet, FleetError, FleetSetup, Service};

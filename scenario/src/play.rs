@@ -1,16 +1,18 @@
-//! A scenario played on a virtual fleet: the faults and the operator's
-//! actions happen on their timeline, the fleet runs between them, and at
-//! the end every expectation is judged.
+//! A scenario played on a stage (a virtual fleet, or the real stack in
+//! real time, [`crate::stage`]): the faults and the operator's actions
+//! happen on their timeline, the fleet runs between them, and at the end
+//! every expectation is judged.
 
 use std::collections::BTreeMap;
 use std::time::{Duration, Instant};
 
-use shoal_proto::messages::{Mission, MissionRequest, MissionState};
+use shoal_proto::messages::{MissionRequest, MissionState};
 use shoal_proto::FishId;
 
-use crate::expect::{judge, Ended, Verdict};
-use crate::file::{Do, FaultKind, Firmware, Scenario, When};
-use crate::fleet::{Asked, Fleet, Record, START_WALL_S};
+use crate::expect::{judge, Verdict};
+use crate::file::{Do, Firmware, Scenario, When};
+use crate::fleet::{Asked, Fleet, Happening, Measurements, Record};
+use crate::stage::Stage;
 
 /// What became of one named action.
 #[derive(Debug, Clone, Default)]
@@ -62,7 +64,7 @@ pub fn is_final(state: MissionState) -> bool {
 }
 
 /// When (time since the start) the outcome's missions all ended, if they have.
-pub fn ended_at(o: &ActionOutcome, fleet: &Fleet) -> Option<Duration> {
+pub fn ended_at(o: &ActionOutcome, stage: &impl Stage) -> Option<Duration> {
     if o.refusal.is_some() {
         return o.answered_at;
     }
@@ -71,25 +73,21 @@ pub fn ended_at(o: &ActionOutcome, fleet: &Fleet) -> Option<Duration> {
     }
     let mut last = Duration::ZERO;
     for id in &o.mission_ids {
-        let m = fleet.mission_states.get(id)?;
+        let m = stage.mission(id)?;
         if !is_final(m.state) {
             return None;
         }
         let end = m
             .ended_s
-            .map(|s| (s - START_WALL_S).max(0.0))
+            .map(|s| (s - stage.start_wall_s()).max(0.0))
             .unwrap_or(0.0);
         last = last.max(Duration::from_secs_f64(end));
     }
     Some(last)
 }
 
-/// The latest state of a mission by id.
-pub fn mission<'a>(fleet: &'a Fleet, id: &str) -> Option<&'a Mission> {
-    fleet.mission_states.get(id)
-}
-
-/// Play `scenario` with `seed`; `record`: keep the log for an MCAP file.
+/// Play `scenario` with `seed` on a virtual fleet; `record`: keep the log
+/// for an MCAP file.
 pub fn play(scenario: &Scenario, seed: u64, record: bool) -> Result<Played, PlayError> {
     let started = Instant::now();
     let refused = |message: String| PlayError::Refused {
@@ -99,12 +97,19 @@ pub fn play(scenario: &Scenario, seed: u64, record: bool) -> Result<Played, Play
     if let Some((id, _)) = scenario.firmware.iter().find(|(_, f)| *f == Firmware::Avr) {
         return Err(refused(format!(
             "fish {id} runs the AVR firmware: the virtual fleet runs the Rust firmware (the same \
-             logic); the emulated Nano needs real processes and PTYs (`shoal up --firmware`)"
+             logic); the emulated Nano needs real processes and PTYs (`shoal test --real-time`)"
         )));
     }
     let mut setup = scenario.setup.clone();
     setup.seed = seed;
     let mut fleet = Fleet::new(setup, record).map_err(|e| refused(e.to_string()))?;
+    Ok(play_on(&mut fleet, scenario, seed, started))
+}
+
+/// Play `scenario` on `stage` (a virtual fleet, or the real stack in real
+/// time): the same timeline, the same conditions, the same judging.
+/// `started`: when the engine began building the stage (for `took`).
+pub fn play_on(stage: &mut impl Stage, scenario: &Scenario, seed: u64, started: Instant) -> Played {
     let mut player = Player {
         scenario,
         outcomes: BTreeMap::new(),
@@ -114,30 +119,32 @@ pub fn play(scenario: &Scenario, seed: u64, record: bool) -> Result<Played, Play
     };
     let end = scenario.duration;
     loop {
-        let t = fleet.t();
-        player.due(&mut fleet, t);
+        let t = stage.t();
+        player.due(stage, t);
         if t >= end {
             break;
         }
         let next = player.next_time(t).min(end).min(t + POLL);
-        fleet.run_until(next.max(t + Duration::from_micros(1)).min(end));
+        stage.run_until(next.max(t + Duration::from_micros(1)).min(end));
     }
-    let ended = Ended::of(&fleet);
+    stage.finish();
+    let ended = stage.ended();
     let verdicts = scenario
         .expects
         .iter()
         .map(|e| judge(e, &ended, &player.outcomes, scenario))
         .collect();
-    let timeline = timeline(&fleet);
-    Ok(Played {
-        measure: std::mem::take(&mut fleet.measure),
+    let timeline = timeline(stage.happenings(), ended.measure);
+    let (measure, log) = stage.take_results();
+    Played {
+        measure,
         timeline,
         seed,
         verdicts,
         took: started.elapsed(),
-        log: std::mem::take(&mut fleet.log),
+        log,
         outcomes: player.outcomes,
-    })
+    }
 }
 
 /// A fault's start or end, on the timeline.
@@ -206,7 +213,7 @@ impl Player<'_> {
     }
 
     /// Take everything due at `t`, in the file's order.
-    fn due(&mut self, fleet: &mut Fleet, t: Duration) {
+    fn due(&mut self, stage: &mut impl Stage, t: Duration) {
         for i in 0..self.fault_edges.len() {
             let e = &self.fault_edges[i];
             if e.done || e.at > t {
@@ -214,9 +221,9 @@ impl Player<'_> {
             }
             let (index, start) = (e.index, e.start);
             self.fault_edges[i].done = true;
-            apply_fault(fleet, &self.scenario.faults[index].clone(), start);
+            stage.fault(&self.scenario.faults[index], start);
         }
-        self.note_answers(fleet, t);
+        self.note_answers(stage, t);
         for i in 0..self.scenario.actions.len() {
             if self.done[i] {
                 continue;
@@ -227,12 +234,12 @@ impl Player<'_> {
                 When::After { action, delay } => self
                     .outcomes
                     .get(action)
-                    .and_then(|o| ended_at(o, fleet))
+                    .and_then(|o| ended_at(o, stage))
                     .is_some_and(|end| end + *delay <= t),
             };
             if due {
                 self.done[i] = true;
-                self.take(fleet, i, t);
+                self.take(stage, i, t);
             }
         }
         let (now, later): (Vec<_>, Vec<_>) = std::mem::take(&mut self.advice)
@@ -240,7 +247,7 @@ impl Player<'_> {
             .partition(|(at, ..)| *at <= t);
         self.advice = later;
         for (_, i, fish, mission) in now {
-            let asked = fleet.ask(fish, mission);
+            let asked = stage.ask(fish, mission);
             let key = self.key(i);
             let o = self.outcomes.entry(key).or_default();
             o.asked.push(asked);
@@ -248,21 +255,21 @@ impl Player<'_> {
             o.answered_at = None;
             o.took_advice = true;
         }
-        self.note_answers(fleet, t);
+        self.note_answers(stage, t);
     }
 
-    fn take(&mut self, fleet: &mut Fleet, i: usize, t: Duration) {
+    fn take(&mut self, stage: &mut impl Stage, i: usize, t: Duration) {
         let key = self.key(i);
         let a = self.scenario.actions[i].clone();
         let o = self.outcomes.entry(key).or_default();
         o.taken_at = Some(t);
         match a.what {
             Do::Mission { fish, mission, .. } => {
-                let asked = fleet.ask(fish, mission);
+                let asked = stage.ask(fish, mission);
                 o.asked.push(asked);
             }
-            Do::Estop => fleet.estop("scenario"),
-            Do::Release => fleet.release(),
+            Do::Estop => stage.estop("scenario"),
+            Do::Release => stage.release(),
             Do::Abort(name) => {
                 let ids = self
                     .outcomes
@@ -272,7 +279,7 @@ impl Player<'_> {
                 for id in ids {
                     // An abort of a mission that already ended is refused;
                     // the expectations say what the test makes of it.
-                    let _ = fleet.abort(&id);
+                    stage.abort(&id);
                 }
             }
         }
@@ -280,7 +287,7 @@ impl Player<'_> {
 
     /// Take the missions service's answers into the actions' outcomes, and
     /// schedule advice where it is to be taken.
-    fn note_answers(&mut self, fleet: &Fleet, t: Duration) {
+    fn note_answers(&mut self, stage: &impl Stage, t: Duration) {
         for i in 0..self.scenario.actions.len() {
             let key = self.key(i);
             let Some(o) = self.outcomes.get_mut(&key) else {
@@ -292,7 +299,7 @@ impl Player<'_> {
             let Some(last) = o.asked.last() else {
                 continue;
             };
-            let Some(answer) = fleet.answers.get(last) else {
+            let Some(answer) = stage.answer(*last) else {
                 continue;
             };
             o.answered_at = Some(t);
@@ -323,61 +330,11 @@ impl Player<'_> {
     }
 }
 
-fn apply_fault(fleet: &mut Fleet, f: &crate::file::Fault, start: bool) {
-    let ids: Vec<FishId> = match f.fish {
-        Some(id) => vec![id],
-        None => fleet.fish_ids(),
-    };
-    match f.kind {
-        FaultKind::RadioOutage => {
-            for id in ids {
-                if let Some(s) = fleet.sim_mut(id) {
-                    s.silenced = start;
-                }
-            }
-        }
-        FaultKind::RadioLoss(loss) => {
-            let mut c = fleet.setup().channel;
-            if start {
-                c.loss = loss;
-            }
-            for id in ids {
-                if let Some(s) = fleet.sim_mut(id) {
-                    s.set_channel(c);
-                }
-            }
-        }
-        FaultKind::CameraDropout => {
-            for id in ids {
-                if let Some(s) = fleet.sim_mut(id) {
-                    s.unseen = start;
-                }
-            }
-        }
-        FaultKind::Reboot => {
-            if start {
-                for id in ids {
-                    fleet.reboot(id);
-                }
-            }
-        }
-        FaultKind::Restart(service) => {
-            if start {
-                fleet.restart(service);
-            }
-        }
-    }
-}
-
 /// The fleet's happenings as lines a person reads.
-fn timeline(fleet: &Fleet) -> Vec<String> {
-    use crate::fleet::Happening;
-    let at = |t: &Duration| -> (f64, Option<crate::fleet::measure::TrueSample>) {
-        (t.as_secs_f64(), None)
-    };
+fn timeline(happenings: &[(Duration, Happening)], measure: &Measurements) -> Vec<String> {
     let mut out = Vec::new();
-    for (t, h) in &fleet.happenings {
-        let (secs, _) = at(t);
+    for (t, h) in happenings {
+        let secs = t.as_secs_f64();
         let line = match h {
             Happening::Answered { asked, answer } => match answer {
                 Ok(ms) => format!(
@@ -391,8 +348,7 @@ fn timeline(fleet: &Fleet) -> Vec<String> {
                 Err(e) => format!("ask {}: refused ({}): {}", asked.0, e.status, e.error),
             },
             Happening::Mission(m) => {
-                let pose = fleet
-                    .measure
+                let pose = measure
                     .fish
                     .get(&m.fish)
                     .and_then(|f| f.truth_at(*t))
@@ -423,7 +379,7 @@ fn timeline(fleet: &Fleet) -> Vec<String> {
         };
         out.push(format!("{secs:8.2} s  {line}"));
     }
-    for (id, m) in &fleet.measure.fish {
+    for (id, m) in &measure.fish {
         for bout in contact_bouts(&m.wall_contact) {
             let (a, b) = (bout.from.as_secs_f64(), bout.to.as_secs_f64());
             out.push(if bout.spans == 1 {

@@ -11,7 +11,9 @@ use shoal_proto::messages::{TwinResidual, TwinSnapshot};
 use shoal_proto::{FishId, Gait};
 use shoal_sim::TruePose;
 
-use super::fish::{SimFish, SERVO_PERIOD};
+use shoal_sim::firmware::FirmwareStatus;
+
+use super::fish::SERVO_PERIOD;
 
 /// One camera frame's truth of a fish.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -74,6 +76,13 @@ impl FishMeasure {
     }
 }
 
+/// A fish's body at one moment, as the truth has it.
+#[derive(Debug, Clone, Copy)]
+pub struct Body<'a> {
+    pub pose: TruePose,
+    pub midline_m: &'a [[f64; 2]],
+}
+
 /// The closest two fish came, and when.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Closest {
@@ -104,49 +113,61 @@ impl Measurements {
         }
     }
 
-    pub(crate) fn servo_frame(&mut self, t: Duration, f: &SimFish) {
-        let m = self.fish.entry(f.id).or_default();
-        if f.physics.pose().wall_contact {
+    /// One servo frame of fish `id`: whether a wall touched it, and its
+    /// firmware's state (for the e-stops' latency).
+    pub fn servo_frame(
+        &mut self,
+        t: Duration,
+        id: FishId,
+        wall_contact: bool,
+        firmware: &FirmwareStatus,
+    ) {
+        let m = self.fish.entry(id).or_default();
+        if wall_contact {
             let end = t + SERVO_PERIOD;
             match m.wall_contact.last_mut() {
                 Some((_, e)) if *e >= t => *e = end,
                 _ => m.wall_contact.push((t, end)),
             }
         }
-        let status = f.firmware.status();
         for e in &mut self.estops {
-            if e.stopped.contains_key(&f.id) {
+            if e.stopped.contains_key(&id) {
                 continue;
             }
-            let before = e.applied_before.get(&f.id).copied().unwrap_or(0);
+            let before = e.applied_before.get(&id).copied().unwrap_or(0);
             // The e-stop's own stop applied (or the failsafe, which stops too).
-            let stopped = status.gait == Some(Gait::Stop)
-                && (status.commands_applied > before || status.failsafe);
+            let stopped = firmware.gait == Some(Gait::Stop)
+                && (firmware.commands_applied > before || firmware.failsafe);
             if stopped {
-                e.stopped.insert(f.id, t);
+                e.stopped.insert(id, t);
             }
         }
     }
 
-    pub(crate) fn estop_at(&mut self, t: Duration, fish: &BTreeMap<FishId, SimFish>) {
+    /// An e-stop was sent at `t`; `applied`: the commands each fish's
+    /// firmware had applied by then.
+    pub fn estop_at(&mut self, t: Duration, applied: BTreeMap<FishId, u64>) {
         self.estops.push(EstopRecord {
             at: t,
-            applied_before: fish
-                .iter()
-                .map(|(id, f)| (*id, f.firmware.status().commands_applied))
-                .collect(),
+            applied_before: applied,
             stopped: BTreeMap::new(),
         });
     }
 
-    pub(crate) fn camera_frame(
+    /// One camera frame of fish `id`: its truth, the latest twin state
+    /// published of it, and how close it came to every other fish (`bodies`:
+    /// every fish's true pose and midline at this moment).
+    pub fn camera_frame(
         &mut self,
         t: Duration,
         id: FishId,
-        truth: &TruePose,
         twin: Option<&TwinSnapshot>,
-        fleet: &BTreeMap<FishId, SimFish>,
+        bodies: &BTreeMap<FishId, Body<'_>>,
     ) {
+        let Some(me) = bodies.get(&id) else {
+            return;
+        };
+        let truth = me.pose;
         let m = self.fish.entry(id).or_default();
         m.truth.push(TrueSample {
             t,
@@ -164,16 +185,12 @@ impl Measurements {
             });
         }
         // Each pair once a frame: from the fish with the higher id.
-        let me = &fleet[&id];
-        for (other_id, other) in fleet.range(..id) {
-            let (a, b) = (me.physics.pose(), other.physics.pose());
+        for (other_id, other) in bodies.range(..id) {
+            let (a, b) = (me.pose, other.pose);
             if (a.x_m - b.x_m).hypot(a.y_m - b.y_m) > TOO_FAR_TO_TOUCH_M {
                 continue;
             }
-            let gap = midline_gap_m(
-                &me.physics.body().state().midline_m,
-                &other.physics.body().state().midline_m,
-            );
+            let gap = midline_gap_m(me.midline_m, other.midline_m);
             let pair = (*other_id, id);
             let c = Closest {
                 gap_m: gap,
@@ -189,7 +206,7 @@ impl Measurements {
         }
     }
 
-    pub(crate) fn residual(&mut self, r: &TwinResidual) {
+    pub fn residual(&mut self, r: &TwinResidual) {
         self.fish
             .entry(r.fish)
             .or_default()

@@ -419,7 +419,12 @@ impl Fleet {
             self.keys.estop(),
             serde_json::to_vec(&estop).unwrap_or_default(),
         );
-        self.measure.estop_at(self.t(), &self.fish);
+        let applied = self
+            .fish
+            .iter()
+            .map(|(id, f)| (*id, f.firmware.status().commands_applied))
+            .collect();
+        self.measure.estop_at(self.t(), applied);
         for link in self.links.values_mut() {
             link.command(Gait::Stop, None, now);
         }
@@ -559,7 +564,9 @@ impl Fleet {
             let f = self.fish.get_mut(id).expect("fish of the fleet");
             if f.next_tick <= t {
                 f.tick(t, &self.clock);
-                self.measure.servo_frame(t, f);
+                let contact = f.physics.pose().wall_contact;
+                self.measure
+                    .servo_frame(t, f.id, contact, f.firmware.status());
             }
         }
         for id in &ids {
@@ -640,8 +647,19 @@ impl Fleet {
                 quality: None,
             }
         });
+        let bodies = self
+            .fish
+            .iter()
+            .map(|(id, f)| {
+                let body = measure::Body {
+                    pose: f.physics.pose(),
+                    midline_m: &f.physics.body().state().midline_m,
+                };
+                (*id, body)
+            })
+            .collect();
         self.measure
-            .camera_frame(t, id, &truth, self.latest_twin.get(&id), &self.fish);
+            .camera_frame(t, id, self.latest_twin.get(&id), &bodies);
         self.put_json(self.keys.sim_truth(id), &sim_truth);
         if let Some(o) = observed {
             self.put_json(self.keys.fish(id, Topic::Observed), &o);
