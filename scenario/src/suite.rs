@@ -7,8 +7,12 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Mutex;
 
 use crate::file::{read, Scenario};
-use crate::play::play;
+use crate::play::{play, PlayError, Played};
 use crate::report::RunReport;
+
+/// What plays one scenario with one seed (`record`: keep the log for an
+/// MCAP file): [`play`] on the virtual fleet, or another engine.
+pub type Player = dyn Fn(&Scenario, u64, bool) -> Result<Played, PlayError> + Sync;
 
 /// What to play and how.
 #[derive(Debug, Clone)]
@@ -52,9 +56,19 @@ fn stem(path: &Path) -> String {
         .unwrap_or_else(|| "scenario".into())
 }
 
-/// Play every scenario with every seed; `progress` hears each run as it ends.
+/// Play every scenario with every seed on the virtual fleet; `progress`
+/// hears each run as it ends.
 pub fn run(
     config: &SuiteConfig,
+    progress: &(dyn Fn(&RunReport) + Sync),
+) -> Result<Vec<RunReport>, String> {
+    run_with(config, &play, progress)
+}
+
+/// Play every scenario with every seed by `player`.
+pub fn run_with(
+    config: &SuiteConfig,
+    player: &Player,
     progress: &(dyn Fn(&RunReport) + Sync),
 ) -> Result<Vec<RunReport>, String> {
     let files = scenario_files(&config.paths)?;
@@ -80,7 +94,7 @@ pub fn run(
                 let Some((path, scenario, seed)) = work.get(i) else {
                     break;
                 };
-                let report = one(path, scenario, *seed, config.mcap_dir.as_deref());
+                let report = one(path, scenario, *seed, config.mcap_dir.as_deref(), player);
                 progress(&report);
                 if let Ok(mut slot) = results[i].lock() {
                     *slot = Some(report);
@@ -99,6 +113,7 @@ fn one(
     scenario: &Result<Scenario, String>,
     seed: u64,
     mcap: Option<&Path>,
+    player: &Player,
 ) -> RunReport {
     let shown = path.display().to_string();
     let s = match scenario {
@@ -126,7 +141,7 @@ fn one(
         verdicts: Vec::new(),
         timeline: Vec::new(),
     };
-    match play(s, seed, mcap.is_some()) {
+    match player(s, seed, mcap.is_some()) {
         Ok(played) => {
             report.wall_s = played.took.as_secs_f64();
             report.verdicts = played.verdicts;

@@ -1,5 +1,7 @@
 //! `shoal test FILE|DIR...`: multi-fish mission tests from scenario files,
-//! played on the fleet's own code in virtual time (`shoal-scenario`).
+//! played on the fleet's own code in virtual time (`shoal-scenario`), or
+//! with `--real-time` through the real stack on the wall clock
+//! (`crate::real_stage`).
 
 use std::io::Write as _;
 use std::path::PathBuf;
@@ -8,6 +10,8 @@ use std::process::ExitCode;
 use clap::Args;
 use shoal_scenario::report;
 use shoal_scenario::suite::{self, SuiteConfig};
+
+use crate::real_stage::{self, RealTimeOptions};
 
 #[derive(Debug, Args)]
 pub struct TestArgs {
@@ -35,6 +39,15 @@ pub struct TestArgs {
     /// printed otherwise).
     #[arg(long)]
     pub verbose: bool,
+    /// Play through the real stack in wall-clock time: simulated fish on
+    /// PTYs, the bridge, twin, missions and gateway on Zenoh, the actions
+    /// through the REST API. One run at a time.
+    #[arg(long)]
+    pub real_time: bool,
+    /// With --real-time: where the gateway listens, to watch the run in
+    /// the dashboard (default: a free loopback port, printed).
+    #[arg(long, requires = "real_time", value_name = "ADDR")]
+    pub http: Option<std::net::SocketAddr>,
 }
 
 pub fn run(args: TestArgs) -> anyhow::Result<ExitCode> {
@@ -60,7 +73,20 @@ pub fn run(args: TestArgs) -> anyhow::Result<ExitCode> {
             .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get())),
         mcap_dir: args.mcap.clone(),
     };
-    let runs = suite::run(&config, &|_| {}).map_err(anyhow::Error::msg)?;
+    let runs = if args.real_time {
+        let options = RealTimeOptions {
+            http: args
+                .http
+                .unwrap_or_else(|| std::net::SocketAddr::from(([127, 0, 0, 1], 0))),
+        };
+        // One run at a time: two real stacks would share the cores and
+        // each other's timing.
+        let config = SuiteConfig { jobs: 1, ..config };
+        let player = move |s: &_, seed, record| real_stage::play(s, seed, record, &options);
+        suite::run_with(&config, &player, &|_| {}).map_err(anyhow::Error::msg)?
+    } else {
+        suite::run(&config, &|_| {}).map_err(anyhow::Error::msg)?
+    };
     let mut out = std::io::stdout().lock();
     for r in &runs {
         if !many || args.verbose || !r.passed() {

@@ -21,6 +21,7 @@ mod cmd_track;
 mod cmd_twin;
 mod cmd_up;
 mod config;
+mod real_stage;
 mod zenoh_args;
 
 use std::process::ExitCode;

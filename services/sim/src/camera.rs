@@ -21,6 +21,8 @@ pub(crate) struct Camera {
     observed: Option<Publisher<'static>>,
     truth: Option<Publisher<'static>>,
     frames: Option<tokio::time::Interval>,
+    /// A dropout: the camera does not see the fish (no `observed`).
+    pub(crate) unseen: bool,
 }
 
 pub(crate) use shoal_proto::now_s;
@@ -37,6 +39,7 @@ impl Camera {
                 observed: None,
                 truth: None,
                 frames: None,
+                unseen: false,
             };
         };
         let observed = match t.scene {
@@ -79,6 +82,7 @@ impl Camera {
             observed,
             truth,
             frames,
+            unseen: false,
         }
     }
 
@@ -115,7 +119,7 @@ impl Camera {
                 }
             }
         }
-        if let Some(p) = &self.observed {
+        if let (Some(p), false) = (&self.observed, self.unseen) {
             let (x_m, y_m, heading_deg) = physics.observe();
             let pose = shoal_proto::messages::ObservedPose {
                 fish: id,

@@ -55,6 +55,9 @@ pub enum Control {
     SetChannel(ChannelConfig),
     /// The fish's radio goes silent (nothing sent or received) or comes back.
     Silence(bool),
+    /// The overhead camera loses sight of the fish (a dropout): no
+    /// `observed` is published while on; `sim/truth` goes on.
+    Unseen(bool),
     /// Someone else transmits these bytes on the fish's radio channel: towards
     /// the ground (`to_ground`) or towards the fish. Attacks and noise in tests.
     Inject { to_ground: bool, bytes: Vec<u8> },
@@ -83,6 +86,9 @@ pub struct SimStatus {
     /// The fish's true pose in the tank (its physics), what the tracker sees
     /// before noise.
     pub pose: TruePose,
+    /// Its true midline (head to tail tip, m, tank frame), for how close
+    /// fish come to each other.
+    pub midline_m: Vec<[f64; 2]>,
 }
 
 /// A heartbeat frame on the wire (docs/protocol.md); commands are longer.
@@ -214,6 +220,7 @@ async fn run(
                 }
                 status.send_modify(|s| {
                     s.pose = physics.pose();
+                    s.midline_m.clone_from(&physics.body().state().midline_m);
                     s.firmware = firmware.status().clone();
                     s.uplink = up.stats();
                     s.downlink = down.stats();
@@ -280,6 +287,7 @@ async fn run(
                         down.set_config(c);
                     }
                     Control::Silence(on) => silenced = on,
+                    Control::Unseen(on) => camera.unseen = on,
                     Control::Inject { to_ground: true, bytes } => up.push(&mut air, Instant::now(), &bytes),
                     Control::Inject { to_ground: false, bytes } => down.push(&mut air, Instant::now(), &bytes),
                 }
