@@ -1,9 +1,9 @@
 //! A played scenario as an MCAP file, written by the recorder's own writer
 //! (the channels, schemas, chunking and metadata of `shoal record`), with
-//! the fleet's virtual times as log times. So `shoal replay`, `shoal log
-//! info`, the dashboard's log timeline and Foxglove open it as they open a
-//! recording of the real stack, and the same scenario and seed write the
-//! same bytes.
+//! the fleet's times (virtual, or the wall clock's on the real stack) as
+//! log times. So `shoal replay`, `shoal log info`, the dashboard's log
+//! timeline and Foxglove open it as they open a recording of the real
+//! stack, and the same scenario and seed write the same bytes.
 
 use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicU64;
@@ -14,7 +14,7 @@ use shoal_recorder::writer::{Incoming, Writer};
 use shoal_recorder::RecorderConfig;
 use zenoh::bytes::Encoding;
 
-use crate::fleet::{Record, START_WALL_S};
+use crate::fleet::Record;
 
 /// Write `records` to `path` (replacing it).
 pub fn write_mcap(records: &[Record], path: &Path) -> Result<PathBuf, String> {
@@ -39,9 +39,10 @@ pub fn write_mcap(records: &[Record], path: &Path) -> Result<PathBuf, String> {
         Box::new(|_| {}),
         Arc::new(AtomicU64::new(0)),
     );
-    // Virtual instants for the writer's timers: only their differences count.
+    // Instants for the writer's timers from the records' own times (virtual
+    // or wall): only their differences count.
     let base = Instant::now();
-    let start_ns = (START_WALL_S * 1e9) as u64;
+    let start_ns = records.iter().map(|r| r.t_ns).min().unwrap_or(0);
     let json = Encoding::APPLICATION_JSON;
     let raw = Encoding::APPLICATION_OCTET_STREAM;
     for r in records {

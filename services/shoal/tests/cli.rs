@@ -611,3 +611,68 @@ fn bench_missions_on_the_virtual_fleet_is_the_same_for_a_seed() {
     let lines: Vec<&str> = stdout.lines().collect();
     assert_eq!(lines, [a.as_str(), c.as_str()]);
 }
+
+/// The verdicts of a `shoal test` run: (line of the expectation, passed).
+fn verdicts(stdout: &str) -> Vec<(String, bool)> {
+    stdout
+        .lines()
+        .filter_map(|l| {
+            let (pass, rest) = if let Some(r) = l.strip_prefix("  pass ") {
+                (true, r)
+            } else {
+                (false, l.strip_prefix("  FAIL ")?)
+            };
+            Some((rest.split_whitespace().next()?.to_string(), pass))
+        })
+        .collect()
+}
+
+/// One scenario, both engines: the virtual fleet, and the real stack in
+/// real time (fish on PTYs, the services on Zenoh, the e-stop, the missions
+/// and the reset through the REST API). The same verdict for every
+/// expectation; the real run's MCAP file opens as a recording does.
+#[test]
+fn one_scenario_gets_the_same_verdicts_from_both_engines() {
+    let scenario = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../scenarios/estop_latches.toml"
+    );
+    let virtual_run = shoal(&["test", scenario]);
+    let dir = tempfile::tempdir().unwrap();
+    let mcap = dir.path().join("runs");
+    let real_run = shoal(&[
+        "test",
+        "--real-time",
+        scenario,
+        "--mcap",
+        mcap.to_str().unwrap(),
+    ]);
+    let (v, r) = (
+        String::from_utf8_lossy(&virtual_run.stdout),
+        String::from_utf8_lossy(&real_run.stdout),
+    );
+    let (vv, rv) = (verdicts(&v), verdicts(&r));
+    assert_eq!(vv.len(), 4, "{v}");
+    assert_eq!(
+        vv,
+        rv,
+        "virtual:\n{v}\nreal time:\n{r}\n{}",
+        String::from_utf8_lossy(&real_run.stderr)
+    );
+    assert_eq!(virtual_run.status.code(), real_run.status.code());
+    assert!(
+        r.contains("20 s of fleet in 2") && r.contains("every fish stops within 0.3 s"),
+        "{r}"
+    );
+    let file = mcap.join("estop_latches-seed1.mcap");
+    let info = shoal(&["log", "info", file.to_str().unwrap()]);
+    let text = String::from_utf8_lossy(&info.stdout);
+    assert!(
+        info.status.success(),
+        "{}",
+        String::from_utf8_lossy(&info.stderr)
+    );
+    for topic in ["fish/1/twin", "fish/1/mission", "estop"] {
+        assert!(text.contains(topic), "{topic} not in the log:\n{text}");
+    }
+}
