@@ -107,7 +107,11 @@ fn harness() -> Option<PathBuf> {
     BUILT
         .get_or_init(|| {
             let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../firmware");
-            let out = Path::new(env!("CARGO_TARGET_TMPDIR")).join("shoal_gait_harness");
+            // One file per process: test runners that run each test in a
+            // process of its own (nextest) build it at once, and a harness
+            // being written cannot be run.
+            let out = Path::new(env!("CARGO_TARGET_TMPDIR"))
+                .join(format!("shoal_gait_harness.{}", std::process::id()));
             let cc = std::env::var("CC").unwrap_or_else(|_| "cc".into());
             let status = Command::new(&cc)
                 .args(["-std=gnu11", "-O2", "-Wall", "-Wextra", "-Werror", "-o"])
