@@ -18,6 +18,7 @@ use std::process::Stdio;
 use std::time::Duration;
 
 use fantoccini::{ClientBuilder, Locator};
+use hyper_util::client::legacy::connect::HttpConnector;
 use serde_json::json;
 use shoal_e2e::{free_port, wait_fish, Rig, TwinService};
 use shoal_gateway::{AppState, GatewayConfig, Token};
@@ -104,7 +105,7 @@ async fn launch(size: (u32, u32)) -> (fantoccini::Client, Driver, tempfile::Temp
         Duration::from_secs(20),
         "chromedriver accepts a session",
         || {
-            let mut b = ClientBuilder::rustls().expect("rustls");
+            let mut b = ClientBuilder::new(HttpConnector::new());
             b.capabilities(caps.clone());
             let url = webdriver.clone();
             async move { b.connect(&url).await.ok() }
@@ -154,7 +155,6 @@ struct Stack {
 
 impl Stack {
     async fn start(fish: u8) -> Stack {
-        let _ = rustls::crypto::aws_lc_rs::default_provider().install_default();
         let rig = Rig::start_tracked(fish, ChannelConfig::default(), shoal_e2e::timing()).await;
         let twin = TwinService::start(
             shoal_twin_service::TwinConfig::default(),
@@ -1196,7 +1196,6 @@ async fn dashboard_calibrates_the_camera_on_a_still() {
     if !have_chromedriver() {
         return;
     }
-    let _ = rustls::crypto::aws_lc_rs::default_provider().install_default();
     let dir = tempfile::tempdir().unwrap();
     let fifo = dir.path().join("camera.y4m");
     assert!(std::process::Command::new("mkfifo")

@@ -261,3 +261,117 @@ fn a_drive_swims_while_renewed_and_stops_when_let_go() {
         );
     }
 }
+
+/// A fish whose body is not the twin's (surge drag x1.15, yaw damping x0.8,
+/// servo rate limit x0.85, tail stiffness x1.1, the sim's own cross-flow
+/// x1.04), swum by raw gaits through the bridge's link for a minute in a
+/// pool far larger than the swims and recorded as an MCAP file by the
+/// recorder's writer. Calibration, from the twin's defaults, recovers each
+/// factor it calls identifiable within 5 %, says why of the others, and
+/// cuts the open-loop error. (Moved from a real-time run of the same
+/// program: the minute of recording took a minute there, ~0.1 s here.)
+#[test]
+fn calibration_recovers_a_perturbed_fish_from_its_recording() {
+    use shoal_proto::TurnDirection;
+    use shoal_recorder::calibrate::{self, Factor, FitOptions};
+    let known = [
+        (Factor::SurgeDrag, 1.15),
+        (Factor::CrossflowDrag, 1.04),
+        (Factor::YawDamping, 0.8),
+        (Factor::ServoRateLimit, 0.85),
+        (Factor::TailStiffness, 1.1),
+        (Factor::AddedMass, 1.0),
+    ];
+    let pool = Tank {
+        length_m: 20.0,
+        width_m: 20.0,
+        margin_m: 0.03,
+    };
+    let mut setup = FleetSetup::like_shoal_up(1, 1);
+    setup.tank = pool;
+    setup.fence = false;
+    let defaults = shoal_twin::FishParams::default();
+    let f = &mut setup.fish[0];
+    (f.x_m, f.y_m) = (10.0, 10.0);
+    let p = &mut f.physics.params;
+    p.hydro.surge_drag_coefficient = defaults.hydro.surge_drag_coefficient * 1.15;
+    p.hydro.yaw_damping_n_m_s = defaults.hydro.yaw_damping_n_m_s * 0.8;
+    p.servo.rate_limit_deg_s = defaults.servo.rate_limit_deg_s * 0.85;
+    p.tail.youngs_modulus_pa = defaults.tail.youngs_modulus_pa * 1.1;
+    let mut fleet = Fleet::new(setup, true).unwrap();
+    fleet.run_for(Duration::from_secs(1)); // at rest first, as a session starts
+    let swim = |frequency_hz, amplitude_deg| Gait::Swim {
+        frequency_hz,
+        amplitude_deg,
+        bias_deg: 0.0,
+    };
+    let program = [
+        (swim(2.5, 50.0), 4.0),
+        (Gait::Stop, 3.0),
+        (Gait::paper_turn(TurnDirection::Left), 4.5),
+        (swim(3.5, 60.0), 3.0),
+        (Gait::Stop, 3.0),
+        (Gait::paper_turn(TurnDirection::Right), 4.5),
+        (swim(1.5, 40.0), 3.0),
+        (Gait::Stop, 3.0),
+    ];
+    // Twice through: a minute of swimming.
+    for (gait, seconds) in program.iter().chain(program.iter()) {
+        assert!(fleet.command(fish1(), *gait));
+        fleet.run_for(Duration::from_secs_f64(*seconds));
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let file = dir.path().join("session.mcap");
+    shoal_scenario::log::write_mcap(&fleet.log, &file).unwrap();
+    let keys = shoal_proto::Keys::default();
+    let rec = calibrate::load(&[file], &keys, fish1()).unwrap();
+    assert!(rec.duration_s() > 55.0, "{} s", rec.duration_s());
+    let options = FitOptions {
+        walls: Some(shoal_sim::walls_of(&pool)),
+        ..FitOptions::default()
+    };
+    let c = calibrate::calibrate(&rec, &options, &mut |_| {}).unwrap();
+    eprintln!("{}", serde_json::to_string(&c).unwrap());
+    for ((factor, truth), fit) in known.iter().zip(&c.factors) {
+        assert_eq!(fit.factor, *factor);
+        if fit.identifiable {
+            assert!(
+                (fit.scale / truth - 1.0).abs() <= 0.05,
+                "{factor:?}: fitted x{:.3}, true x{truth}: {fit:?}",
+                fit.scale
+            );
+        } else {
+            // Said why; a weakly known factor keeps its best estimate (not
+            // its prior: that would bias the others), a degenerate one is held.
+            assert!(fit.why_not.is_some(), "{fit:?}");
+            if fit.fitted {
+                assert!(
+                    (fit.scale / truth - 1.0).abs() <= (3.0 * fit.sd).max(0.15),
+                    "{factor:?}: weakly fitted x{:.3}, true x{truth}: {fit:?}",
+                    fit.scale
+                );
+            } else {
+                assert_eq!(fit.value, fit.prior, "held at the session's value");
+            }
+        }
+    }
+    // The recording pins something down: with seed 1, the servo's limit
+    // and surge drag to +-3 % (x0.848 and x1.111 of true x0.85 and x1.15),
+    // just short of identifiable (+-2.5 %); cross-flow drag, yaw damping and
+    // tail stiffness trade off with each other, +-8-14 %. So: at least one
+    // factor known to twice the identifiable bound.
+    let bound = 2.0 * options.identifiable_sd;
+    let pinned = c.factors.iter().filter(|f| f.sd <= bound).count();
+    assert!(
+        pinned >= 1,
+        "no factor known to +-{:.0} %: {:?}",
+        100.0 * bound,
+        c.factors
+    );
+    assert!(
+        c.after.rms_position_mm < 0.5 * c.before.rms_position_mm,
+        "{:?} -> {:?}",
+        c.before,
+        c.after
+    );
+}

@@ -391,6 +391,20 @@ impl Fleet {
         asked
     }
 
+    /// A raw gait for one fish, as `{root}/fish/{id}/cmd` takes it (the
+    /// dashboard's servo panel, a calibration session): straight to the
+    /// fish's link, no mission and no fence. False for a fish not in the
+    /// fleet.
+    pub fn command(&mut self, id: FishId, gait: Gait) -> bool {
+        let now = self.now();
+        let Some(link) = self.links.get_mut(&id) else {
+            return false;
+        };
+        link.command(gait, None, now);
+        self.pump();
+        true
+    }
+
     /// The fish reboots (its firmware starts afresh, its EEPROM kept).
     pub fn reboot(&mut self, id: FishId) {
         let t = self.t();
