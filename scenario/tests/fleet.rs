@@ -72,3 +72,202 @@ fn the_same_setup_and_seed_give_the_same_run_bit_for_bit() {
     assert_eq!(a, run(7));
     assert_ne!(a.0, run(8).0, "another seed, another fish");
 }
+
+// ---- The twin on the virtual fleet ------------------------------------------
+// These ran in real time through Zenoh and PTYs (tests/twin_tracking.rs);
+// what they test is the twin service's behaviour, so they run here, over
+// several seeds, the same every time.
+
+const SEEDS: [u64; 4] = [1, 2, 3, 4];
+
+/// The fastest the fish can swim (m/s): a twin that moves faster jumped.
+const V_MAX_M_S: f64 = 1.0;
+
+fn raw_swim(frequency_hz: f64, amplitude_deg: f64) -> shoal_proto::Gait {
+    shoal_proto::Gait::Swim {
+        frequency_hz,
+        amplitude_deg,
+        bias_deg: 0.0,
+    }
+}
+
+/// Every message the fleet published on `key`, decoded, from `from` on.
+fn published<T: serde::de::DeserializeOwned>(fleet: &Fleet, key: &str, from: Duration) -> Vec<T> {
+    let from_ns = ((shoal_scenario::fleet::START_WALL_S + from.as_secs_f64()) * 1e9) as u64;
+    fleet
+        .log
+        .iter()
+        .filter(|r| r.key == key && r.t_ns >= from_ns)
+        .filter_map(|r| serde_json::from_slice(&r.payload).ok())
+        .collect()
+}
+
+fn one_fish_at(seed: u64, x_m: f64, y_m: f64, heading_deg: f64) -> FleetSetup {
+    let mut setup = FleetSetup::like_shoal_up(1, seed);
+    let f = &mut setup.fish[0];
+    (f.x_m, f.y_m, f.heading_deg) = (x_m, y_m, heading_deg);
+    setup
+}
+
+/// A twin service not told where the fish is starts its twin at its default
+/// pose, (0.3, 0.5) heading 0; a fish put in at (1.4, 0.3) heading 120 deg
+/// has its twin there once the camera has seen it, within the camera's
+/// noise, and the twin swims on from there with it.
+#[test]
+fn a_new_twin_starts_where_the_camera_sees_the_fish() {
+    for seed in SEEDS {
+        let mut setup = one_fish_at(seed, 1.4, 0.3, 120.0);
+        setup.twin_knows_starts = false;
+        let mut fleet = Fleet::new(setup, false).unwrap();
+        fleet.run_for(Duration::from_secs(1));
+        let t0 = fleet.twin(fish(1)).expect("a twin").clone();
+        let placed = (t0.x_m - 1.4).hypot(t0.y_m - 0.3);
+        assert!(
+            placed < 0.01,
+            "seed {seed}: twin at ({}, {})",
+            t0.x_m,
+            t0.y_m
+        );
+        assert!(
+            (t0.heading_deg - 120.0).abs() < 4.0,
+            "seed {seed}: {}",
+            t0.heading_deg
+        );
+        assert!(fleet.command(fish(1), raw_swim(2.0, 40.0)));
+        fleet.run_for(Duration::from_secs(2));
+        assert!(fleet.command(fish(1), shoal_proto::Gait::Stop));
+        fleet.run_for(Duration::from_millis(1500));
+        let (t1, truth) = (fleet.twin(fish(1)).unwrap(), fleet.truth(fish(1)).unwrap());
+        let swam = (t1.x_m - t0.x_m).hypot(t1.y_m - t0.y_m);
+        let apart = (t1.x_m - truth.x_m).hypot(t1.y_m - truth.y_m);
+        assert!(swam > 0.2, "seed {seed}: it swam {swam} m");
+        assert!(
+            apart < 0.1 * swam + 0.03,
+            "seed {seed}: twin {apart} m from the fish"
+        );
+    }
+}
+
+/// The simulated world has walls: a fish commanded straight through its
+/// link (no missions, no fence) to swim at full speed at the wall 0.5 m
+/// ahead is held in the tank: the wall touches it, and every true pose and
+/// every pose the camera reports is inside the 2 m x 1 m tank.
+#[test]
+fn a_fish_swimming_at_a_wall_is_held_in_the_tank() {
+    for seed in SEEDS {
+        let mut fleet = Fleet::new(one_fish_at(seed, 1.5, 0.5, 0.0), true).unwrap();
+        fleet.run_for(Duration::from_secs(1));
+        assert!(fleet.command(fish(1), raw_swim(3.0, 60.0)));
+        fleet.run_for(Duration::from_secs(4));
+        assert!(fleet.command(fish(1), shoal_proto::Gait::Stop));
+        fleet.run_for(Duration::from_secs(1));
+        let m = &fleet.measure.fish[&fish(1)];
+        let touching = m.wall_contact_s(Duration::ZERO, fleet.t());
+        assert!(
+            touching > 0.2,
+            "seed {seed}: it reached the wall: {touching} s"
+        );
+        assert!(m.truth.len() > 100);
+        for t in &m.truth {
+            assert!(
+                (0.0..=2.0).contains(&t.x_m) && (0.0..=1.0).contains(&t.y_m),
+                "seed {seed}: {t:?}"
+            );
+        }
+        let keys = shoal_proto::Keys::default();
+        let seen: Vec<shoal_proto::messages::ObservedPose> = published(
+            &fleet,
+            &keys.fish(fish(1), shoal_proto::Topic::Observed),
+            Duration::ZERO,
+        );
+        assert!(seen.len() > 100);
+        // O' is the head's width/2 (20 mm) inside at least; the camera's
+        // noise is 2 mm (a 5 sigma margin here).
+        for o in &seen {
+            assert!(
+                (0.01..=1.99).contains(&o.x_m) && (0.01..=0.99).contains(&o.y_m),
+                "seed {seed}: {o:?}"
+            );
+        }
+    }
+}
+
+/// While the radio is silent (2 s) the twin goes on predicting from the
+/// gait it last knew, and once the fish is heard again it is confirmed
+/// again, with no jump beyond what the fish could swim: at the handover
+/// from predicted to confirmed by at most 10 cm (what the gait generator
+/// got wrong about the silent fish's failsafe), and along the confirmed
+/// lineage by at most 3 sd of the uncertainty the twin itself claimed, or
+/// once by the estimator finding its lost fish again (settling on the
+/// camera).
+#[test]
+fn when_the_radio_goes_silent_the_twin_predicts_and_resyncs_without_a_jump() {
+    use shoal_proto::messages::{TwinSnapshot, TwinSource};
+    for seed in SEEDS {
+        let mut fleet = Fleet::new(one_fish_at(seed, 0.4, 0.5, 0.0), true).unwrap();
+        fleet.run_for(Duration::from_secs(1));
+        assert!(fleet.command(fish(1), raw_swim(2.0, 40.0)));
+        fleet.run_for(Duration::from_secs(2));
+        let from = fleet.t();
+        fleet.sim_mut(fish(1)).unwrap().silenced = true;
+        fleet.run_for(Duration::from_secs(2));
+        fleet.sim_mut(fish(1)).unwrap().silenced = false;
+        fleet.run_for(Duration::from_secs(2));
+        let keys = shoal_proto::Keys::default();
+        let states: Vec<TwinSnapshot> =
+            published(&fleet, &keys.fish(fish(1), shoal_proto::Topic::Twin), from);
+        let predicted = states
+            .iter()
+            .filter(|s| s.source == TwinSource::Predicted)
+            .count();
+        assert!(
+            predicted > 20,
+            "seed {seed}: {predicted} predicted states in 2 s of silence"
+        );
+        assert_eq!(
+            states.last().map(|s| s.source),
+            Some(TwinSource::Confirmed),
+            "seed {seed}: confirmed again after the silence"
+        );
+        let dist = |a: &TwinSnapshot, b: &TwinSnapshot| (a.x_m - b.x_m).hypot(a.y_m - b.y_m);
+        let sd = |s: &TwinSnapshot| s.estimate.as_ref().map_or(0.0, |e| e.sd_x_m.max(e.sd_y_m));
+        // The estimator finding its fish again: it had forgotten what it
+        // believed (sd > 0.1 m) and lands on the camera's fish (sd < 1 cm).
+        let reacquired = |a: &TwinSnapshot, b: &TwinSnapshot| {
+            let jump = dist(a, b);
+            let dt = (b.t_s - a.t_s).abs();
+            sd(a) > 0.1 && jump > V_MAX_M_S * dt + 0.01 && {
+                assert!(jump < 0.15 && sd(b) < 0.01, "seed {seed}: {a:?} -> {b:?}");
+                true
+            }
+        };
+        for w in states.windows(2) {
+            let (a, b) = (&w[0], &w[1]);
+            let (jump, dt) = (dist(a, b), (b.t_s - a.t_s).abs());
+            if reacquired(a, b) {
+                continue;
+            }
+            let slack = if a.source != b.source { 0.10 } else { 0.01 };
+            assert!(
+                jump <= V_MAX_M_S * dt + slack,
+                "seed {seed}: jump of {jump} m in {dt} s: {a:?} -> {b:?}"
+            );
+        }
+        let confirmed: Vec<_> = states
+            .iter()
+            .filter(|s| s.source == TwinSource::Confirmed)
+            .collect();
+        for w in confirmed.windows(2) {
+            let (a, b) = (w[0], w[1]);
+            let (jump, dt) = (dist(a, b), b.t_s - a.t_s);
+            if reacquired(a, b) {
+                continue;
+            }
+            assert!(
+                dt > 0.0 && jump <= V_MAX_M_S * dt + 3.0 * sd(a),
+                "seed {seed}: confirmed {jump} m in {dt} s, claimed sd {} m",
+                sd(a)
+            );
+        }
+    }
+}

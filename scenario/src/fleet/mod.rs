@@ -81,6 +81,10 @@ pub struct FleetSetup {
     pub fence: bool,
     /// How long after it is asked a prediction's answer reaches the executor.
     pub predict_latency: Duration,
+    /// The twin service is told where each fish starts (as `shoal up` tells
+    /// it). False: it starts every twin at its default pose and places it
+    /// where the camera first sees the fish.
+    pub twin_knows_starts: bool,
 }
 
 impl FleetSetup {
@@ -110,6 +114,7 @@ impl FleetSetup {
             twin_params: FishParams::default(),
             fence: true,
             predict_latency: Duration::from_millis(30),
+            twin_knows_starts: true,
         }
     }
 }
@@ -269,14 +274,16 @@ impl Fleet {
             link.port_opened(now);
             links.insert(f.id, link);
             fish.insert(f.id, sim);
-            twin.start_poses.insert(
-                f.id,
-                shoal_twin_service::lockstep::Pose {
-                    x_m: f.x_m,
-                    y_m: f.y_m,
-                    heading_deg: f.heading_deg,
-                },
-            );
+            if setup.twin_knows_starts {
+                twin.start_poses.insert(
+                    f.id,
+                    shoal_twin_service::lockstep::Pose {
+                        x_m: f.x_m,
+                        y_m: f.y_m,
+                        heading_deg: f.heading_deg,
+                    },
+                );
+            }
         }
         let twins = Twins::new(twin).map_err(|e| FleetError::Setup(e.to_string()))?;
         let missions_config = MissionsConfig {

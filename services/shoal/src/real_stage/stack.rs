@@ -108,14 +108,16 @@ impl Stack {
                 baud: DEFAULT_BAUD,
                 key,
             });
-            twin.start_poses.insert(
-                f.id,
-                shoal_twin_service::lockstep::Pose {
-                    x_m: f.x_m,
-                    y_m: f.y_m,
-                    heading_deg: f.heading_deg,
-                },
-            );
+            if setup.twin_knows_starts {
+                twin.start_poses.insert(
+                    f.id,
+                    shoal_twin_service::lockstep::Pose {
+                        x_m: f.x_m,
+                        y_m: f.y_m,
+                        heading_deg: f.heading_deg,
+                    },
+                );
+            }
         }
         let missions = MissionsConfig {
             fleet: Some(fish.keys().copied().collect()),
