@@ -99,7 +99,15 @@ pub struct Measurements {
     pub closest: Option<Closest>,
     /// Per pair, the closest they came.
     pub pairs: BTreeMap<(FishId, FishId), Closest>,
+    /// Camera frames (of a pair) in which two midlines were within
+    /// [`FISH_CONTACT_M`]: the bodies touch (or, without fish-fish contact
+    /// in the sim, pass through each other).
+    pub fish_contact_frames: u64,
 }
+
+/// Two midlines this close are two bodies touching: the head is 4 cm wide,
+/// the active body about as wide, the tail a thin fin.
+pub const FISH_CONTACT_M: f64 = 0.02;
 
 /// Two fish whose origins are further apart than this cannot touch (two
 /// body lengths): their midlines are not compared.
@@ -191,6 +199,9 @@ impl Measurements {
                 continue;
             }
             let gap = midline_gap_m(me.midline_m, other.midline_m);
+            if gap < FISH_CONTACT_M {
+                self.fish_contact_frames += 1;
+            }
             let pair = (*other_id, id);
             let c = Closest {
                 gap_m: gap,

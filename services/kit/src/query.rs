@@ -87,6 +87,12 @@ pub async fn query(
         if let Ok(reply) = replies.recv_async().await {
             return match reply.result() {
                 Ok(sample) => Ok(sample.payload().to_bytes().to_vec()),
+                // Zenoh's own word that the queryable was there but did not
+                // answer in time (a busy service), not the service's refusal.
+                Err(err) if is_zenoh_timeout(err) => Err(QueryError::Unanswered {
+                    key,
+                    waited: started.elapsed(),
+                }),
                 Err(err) => Err(refusal(key, &err.payload().to_bytes())),
             };
         }
@@ -117,6 +123,12 @@ pub async fn query_json<T: DeserializeOwned>(
         what,
         error: e.to_string(),
     })
+}
+
+/// The reply error Zenoh itself gives a query whose deadline passed before
+/// the queryable answered: "Timeout", as a Zenoh string.
+fn is_zenoh_timeout(err: &zenoh::query::ReplyError) -> bool {
+    *err.encoding() == Encoding::ZENOH_STRING && *err.payload().to_bytes() == *b"Timeout"
 }
 
 /// A `reply_err` payload read as a [`Refusal`], or kept as text.
@@ -151,6 +163,7 @@ mod tests {
         let ok = s.declare_queryable("kit/ok").await.unwrap();
         let no = s.declare_queryable("kit/no").await.unwrap();
         let odd = s.declare_queryable("kit/odd").await.unwrap();
+        let slow = s.declare_queryable("kit/slow").await.unwrap();
         let serve = tokio::spawn(async move {
             loop {
                 tokio::select! {
@@ -165,6 +178,13 @@ mod tests {
                     }
                     Ok(q) = odd.recv_async() => {
                         q.reply_err("no such thing").await.unwrap();
+                    }
+                    // A service too busy to answer in time.
+                    Ok(q) = slow.recv_async() => {
+                        tokio::spawn(async move {
+                            tokio::time::sleep(Duration::from_secs(1)).await;
+                            let _ = q.reply(q.key_expr().clone(), "late").await;
+                        });
                     }
                     else => break,
                 }
@@ -221,6 +241,19 @@ mod tests {
             matches!(err, QueryError::BadAnswer { what: "a list", .. }),
             "{err}"
         );
+
+        // There, but too slow for the deadline: unanswered, not a refusal
+        // (Zenoh's own "Timeout" reply error is not the service's word).
+        let err = query(
+            &s,
+            "kit/slow",
+            None,
+            Duration::from_millis(200),
+            Retry::Once,
+        )
+        .await
+        .unwrap_err();
+        assert!(matches!(err, QueryError::Unanswered { .. }), "{err}");
 
         // Nothing there: once is told at once; retrying waits out the deadline.
         let t = Instant::now();

@@ -66,6 +66,18 @@ pub enum BenchCommand {
         /// `shoal calibrate`, `shoal replay`).
         #[arg(long, value_name = "DIR")]
         record: Option<std::path::PathBuf>,
+        /// Which operator: `standard` (asks idle fish) or `harsh` (asks
+        /// moving fish too, a third of its turns are 180 deg turn-arounds,
+        /// half its gotos go 0.1 m from a wall).
+        #[arg(long, value_enum, default_value_t = crate::bench_missions::Mix::Standard)]
+        mix: crate::bench_missions::Mix,
+        /// Tank length along x, m (the fish start 0.3 m from its x = 0 wall,
+        /// spread across its width).
+        #[arg(long, default_value_t = 2.0)]
+        tank_length_m: f64,
+        /// Tank width along y, m.
+        #[arg(long, default_value_t = 1.0)]
+        tank_width_m: f64,
     },
     /// Gateway: GET /api/fish/{id}/twin throughput and latency (cmd_bench_http.rs).
     Http {
@@ -133,11 +145,17 @@ pub async fn run(args: BenchArgs, shutdown: CancellationToken) -> anyhow::Result
             real_time,
             twin_params,
             record,
+            mix,
+            tank_length_m,
+            tank_width_m,
         } => {
+            let tank = crate::cmd_missions::tank(tank_length_m, tank_width_m, 0.03)?;
             let campaign = crate::bench_missions::Campaign {
                 fish,
                 seconds,
                 seed,
+                mix,
+                tank,
                 twin_params: twin_params
                     .as_ref()
                     .map(crate::cmd_twin::load_params)

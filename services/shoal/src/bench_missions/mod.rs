@@ -107,6 +107,8 @@ pub struct CampaignReport {
     pub fish: u8,
     pub seconds: f64,
     pub seed: u64,
+    pub mix: Mix,
+    pub tank_m: [f64; 2],
     pub submitted: u64,
     pub accepted: u64,
     pub cut_short: u64,
@@ -170,6 +172,13 @@ pub struct CampaignReport {
     pub residual_mm_p95: f64,
     pub residual_heading_deg_p50: f64,
     pub residual_heading_deg_p95: f64,
+    /// The closest two fish's midlines came (m), and camera frames in
+    /// which two midlines were within 2 cm (the bodies then touch, or pass
+    /// through each other: the sim has no fish-fish contact yet). The
+    /// virtual fleet's measurement (closest: None if no two fish came
+    /// within 0.7 m); both None on the real stack.
+    pub closest_fish_m: Option<f64>,
+    pub fish_contact_frames: Option<u64>,
 }
 
 /// What fish `fish` was doing at wall time `t_s`: its latest mission created
@@ -204,8 +213,57 @@ fn contact_cause(
     }
 }
 
-fn random_mission(rng: &mut StdRng, tank: &Tank) -> MissionRequest {
-    match rng.gen_range(0..10) {
+/// The operator's mix of asks.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, clap::ValueEnum, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Mix {
+    /// Asks idle fish: swims, turns 20-180 deg, gotos 0.1 m inside the
+    /// walls, stops.
+    #[default]
+    Standard,
+    /// As an operator would (issue 29's evidence): asks moving fish too (a
+    /// new mission replaces the running one), a third of its turns are
+    /// 180 deg turn-arounds, half its gotos go to a point 0.1 m from a wall.
+    Harsh,
+}
+
+fn random_mission(rng: &mut StdRng, tank: &Tank, mix: Mix) -> MissionRequest {
+    let pick = rng.gen_range(0..10);
+    if mix == Mix::Harsh {
+        match pick {
+            3..=5 if rng.gen_bool(1.0 / 3.0) => {
+                return MissionRequest::Turn {
+                    direction: if rng.gen_bool(0.5) {
+                        TurnDirection::Left
+                    } else {
+                        TurnDirection::Right
+                    },
+                    angle_deg: 180.0,
+                }
+            }
+            6..=8 if rng.gen_bool(0.5) => {
+                // One coordinate 0.1 m from a wall, the other anywhere.
+                let along = |rng: &mut StdRng, side: f64| {
+                    (rng.gen_range(0.1..=side - 0.1) * 100.0).round() / 100.0
+                };
+                let near = |rng: &mut StdRng, side: f64| {
+                    if rng.gen_bool(0.5) {
+                        0.1
+                    } else {
+                        ((side - 0.1) * 100.0).round() / 100.0
+                    }
+                };
+                let (x_m, y_m) = if rng.gen_bool(0.5) {
+                    (near(rng, tank.length_m), along(rng, tank.width_m))
+                } else {
+                    (along(rng, tank.length_m), near(rng, tank.width_m))
+                };
+                return MissionRequest::Goto { x_m, y_m };
+            }
+            _ => {}
+        }
+    }
+    match pick {
         0..=2 => {
             let amplitude_deg: f64 = rng.gen_range(20.0..=60.0_f64).round();
             MissionRequest::Swim {
@@ -253,6 +311,8 @@ pub struct Campaign {
     pub fish: u8,
     pub seconds: f64,
     pub seed: u64,
+    pub mix: Mix,
+    pub tank: Tank,
     /// The twins' parameters (default: the twin's own defaults).
     pub twin_params: Option<shoal_twin::FishParams>,
     /// Record everything into MCAP files in this directory.
@@ -342,6 +402,7 @@ async fn operate<E: Engine>(
     engine: &mut E,
     ids: &[FishId],
     tank: &Tank,
+    mix: Mix,
     seconds: f64,
     seed: u64,
     shutdown: &CancellationToken,
@@ -351,6 +412,8 @@ async fn operate<E: Engine>(
         fish: ids.len() as u8,
         seconds,
         seed,
+        mix,
+        tank_m: [tank.length_m, tank.width_m],
         ..CampaignReport::default()
     };
     let mut op = Operated::default();
@@ -367,7 +430,9 @@ async fn operate<E: Engine>(
             if next_at.get(&i).is_some_and(|t| engine.elapsed() < *t) {
                 continue;
             }
-            if engine.busy(*id) {
+            // The harsh operator asks a moving fish too: its new mission
+            // replaces the running one.
+            if mix == Mix::Standard && engine.busy(*id) {
                 continue;
             }
             if let Some(advice) = deferred.remove(&i) {
@@ -390,7 +455,7 @@ async fn operate<E: Engine>(
                     .and_modify(|c| *c += 1)
                     .or_insert(1);
             }
-            let mission = random_mission(&mut rng, &tank);
+            let mission = random_mission(&mut rng, tank, mix);
             report.submitted += 1;
             let wait = match engine.ask(*id, mission).await? {
                 Answer::Created(created) => {
@@ -763,6 +828,14 @@ fn print_report(report: &CampaignReport, tank: &Tank, residuals: usize) -> anyho
         report.residual_heading_deg_p95,
         residuals
     );
+    if let Some(frames) = report.fish_contact_frames {
+        println!(
+            "  fish and fish: closest midlines {}, {frames} camera frames of a pair within 2 cm",
+            report
+                .closest_fish_m
+                .map_or("never within 0.7 m".to_string(), |g| format!("{g:.3} m"))
+        );
+    }
     println!("{}", serde_json::to_string(report)?);
     Ok(())
 }

@@ -29,7 +29,7 @@ pub async fn missions_real_time(
     campaign.validate(20)?;
     let session = private_session().await?;
     let keys = Keys::default();
-    let tank = MissionsConfig::default().tank;
+    let tank = campaign.tank;
     let run_dir = std::env::temp_dir().join(format!("shoal-bench-missions-{}", std::process::id()));
     std::fs::create_dir_all(&run_dir).with_context(|| format!("creating {}", run_dir.display()))?;
     let stop = shutdown.child_token();
@@ -100,7 +100,16 @@ pub async fn missions_real_time(
         seen: Arc::clone(&seen),
         start: Instant::now(),
     };
-    let (report, op) = operate(&mut engine, &ids, &tank, seconds, seed, &shutdown).await?;
+    let (report, op) = operate(
+        &mut engine,
+        &ids,
+        &tank,
+        campaign.mix,
+        seconds,
+        seed,
+        &shutdown,
+    )
+    .await?;
     if let Some(r) = recorder {
         let status = r.stop().await?;
         eprintln!(

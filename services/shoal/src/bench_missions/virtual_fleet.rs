@@ -39,7 +39,7 @@ pub async fn missions_virtual(
                 .unwrap_or_else(|_| Err(anyhow::anyhow!("the campaign's thread panicked")))
         })
     })?;
-    print_report(&report, &shoal_proto::Tank::default(), residuals)
+    print_report(&report, &campaign.tank, residuals)
 }
 
 /// One campaign per seed, `jobs` at a time, each report a JSON line on
@@ -96,6 +96,12 @@ fn run(
     if let Some(p) = &campaign.twin_params {
         setup.twin_params = p.clone();
     }
+    // The campaign's tank, the fish spread across its width as `shoal up`
+    // spreads them.
+    setup.tank = campaign.tank;
+    for f in &mut setup.fish {
+        (f.x_m, f.y_m) = shoal_sim::start_position(f.id.get(), campaign.fish, &campaign.tank);
+    }
     let tank = setup.tank;
     let ids: Vec<FishId> = setup.fish.iter().map(|f| f.id).collect();
     let mut engine = VirtualFleet {
@@ -112,6 +118,7 @@ fn run(
         &mut engine,
         &ids,
         &tank,
+        campaign.mix,
         campaign.seconds,
         campaign.seed,
         shutdown,
@@ -126,7 +133,11 @@ fn run(
         );
     }
     let residuals = engine.seen.residuals.len();
-    Ok((finish_report(&engine.seen, &tank, report, op), residuals))
+    let mut report = finish_report(&engine.seen, &tank, report, op);
+    let m = &engine.fleet.measure;
+    report.closest_fish_m = m.closest.map(|c| c.gap_m);
+    report.fish_contact_frames = Some(m.fish_contact_frames);
+    Ok((report, residuals))
 }
 
 /// The virtual fleet as the operator's engine. What the real campaign's
