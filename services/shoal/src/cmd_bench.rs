@@ -67,8 +67,8 @@ pub enum BenchCommand {
         #[arg(long, value_name = "DIR")]
         record: Option<std::path::PathBuf>,
         /// Which operator: `standard` (asks idle fish) or `harsh` (asks
-        /// moving fish too, a third of its turns are 180 deg turn-arounds,
-        /// half its gotos go 0.1 m from a wall).
+        /// swimming fish too, a third of its turns are 180 deg
+        /// turn-arounds, half its gotos go 0.1 m from a wall).
         #[arg(long, value_enum, default_value_t = crate::bench_missions::Mix::Standard)]
         mix: crate::bench_missions::Mix,
         /// Tank length along x, m (the fish start 0.3 m from its x = 0 wall,

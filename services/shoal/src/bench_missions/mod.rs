@@ -84,11 +84,12 @@ impl Seen {
         }
     }
 
-    /// The fish's mission is not over yet.
-    fn busy(&self, fish: FishId) -> bool {
+    /// The kind of the fish's mission that is not over yet, if any.
+    fn running(&self, fish: FishId) -> Option<&'static str> {
         self.missions
             .values()
-            .any(|m| m.fish == fish && !m.state.is_final())
+            .find(|m| m.fish == fish && !m.state.is_final())
+            .map(|m| m.request.kind())
     }
 }
 
@@ -221,8 +222,8 @@ pub enum Mix {
     /// walls, stops.
     #[default]
     Standard,
-    /// As an operator would (issue 29's evidence): asks moving fish too (a
-    /// new mission replaces the running one), a third of its turns are
+    /// As an operator would (issue 29's evidence): asks swimming fish too
+    /// (the new mission replaces the swim), a third of its turns are
     /// 180 deg turn-arounds, half its gotos go to a point 0.1 m from a wall.
     Harsh,
 }
@@ -355,7 +356,8 @@ pub(crate) trait Engine {
     async fn ask(&mut self, fish: FishId, mission: MissionRequest) -> anyhow::Result<Answer>;
     /// An e-stop of the whole fleet, reset half a second later.
     async fn estop_and_reset(&mut self);
-    fn busy(&self, fish: FishId) -> bool;
+    /// The kind of the fish's mission that is not over yet, if any.
+    fn running(&self, fish: FishId) -> Option<&'static str>;
 }
 
 /// What the operator did, for the report.
@@ -430,10 +432,12 @@ async fn operate<E: Engine>(
             if next_at.get(&i).is_some_and(|t| engine.elapsed() < *t) {
                 continue;
             }
-            // The harsh operator asks a moving fish too: its new mission
-            // replaces the running one.
-            if mix == Mix::Standard && engine.busy(*id) {
-                continue;
+            // The standard operator waits for a fish's mission to end; the
+            // harsh one asks a swimming fish too (its new mission replaces
+            // the swim: a turn or a goto from a 2 Hz swim).
+            match (mix, engine.running(*id)) {
+                (_, None) | (Mix::Harsh, Some("swim")) => {}
+                _ => continue,
             }
             if let Some(advice) = deferred.remove(&i) {
                 let took = take_advice(engine, *id, advice, &mut report, &mut op);

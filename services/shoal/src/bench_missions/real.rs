@@ -200,10 +200,10 @@ impl Engine for RealStack {
         }
     }
 
-    fn busy(&self, fish: FishId) -> bool {
+    fn running(&self, fish: FishId) -> Option<&'static str> {
         self.seen
             .lock()
             .unwrap_or_else(|p| p.into_inner())
-            .busy(fish)
+            .running(fish)
     }
 }

@@ -205,7 +205,7 @@ impl Engine for VirtualFleet {
         self.fleet.release();
     }
 
-    fn busy(&self, fish: FishId) -> bool {
-        self.seen.busy(fish)
+    fn running(&self, fish: FishId) -> Option<&'static str> {
+        self.seen.running(fish)
     }
 }
