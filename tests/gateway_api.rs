@@ -61,7 +61,11 @@ fn gateway_config(reads_need_token: bool) -> GatewayConfig {
     );
     config.auth.viewer = Some(Token::new(VIEWER).unwrap());
     config.auth.reads_need_token = reads_need_token;
-    config.missions_timeout = Duration::from_secs(2);
+    // A slow day: on a loaded machine the missions service's fence (its
+    // flights on the twin, a debug build) took over the default 3 s, and a
+    // test of the e-stop failed on its first mission. A missing service is
+    // still told at once (no queryable), whatever this is.
+    config.missions_timeout = Duration::from_secs(10);
     config
 }
 

@@ -271,3 +271,122 @@ fn when_the_radio_goes_silent_the_twin_predicts_and_resyncs_without_a_jump() {
         }
     }
 }
+
+/// The estimator: over a swim, a curve and a glide of the sim's perturbed
+/// fish (5 % more drag, a 4 % stiffer tail, servo errors), the twin
+/// corrected by the camera's noisy poses (2 mm, 1 deg) follows the fish's
+/// truth (paired by servo tick) with a p95 error of at most 15 mm, and
+/// closer than the same twin open loop (the logged servo stream and
+/// placements alone, replayed here without the estimator). Few camera poses
+/// are gated out. (Moved from a real-time run whose pairing of samples
+/// thinned out on a loaded machine.)
+#[test]
+fn the_assimilated_twin_follows_the_true_fish_closer_than_open_loop() {
+    use shoal_proto::messages::{
+        ServoBatch, SimTruth, Telemetry, TwinPlacement, TwinSnapshot, TwinSource,
+    };
+    use shoal_twin_service::{Lockstep, LockstepOptions, Pose, TwinConfig};
+    let keys = shoal_proto::Keys::default();
+    let key = |t| keys.fish(fish(1), t);
+    for seed in SEEDS {
+        let setup = one_fish_at(seed, 0.3, 0.5, 0.0);
+        let mut fleet = Fleet::new(setup, true).unwrap();
+        fleet.run_for(Duration::from_secs(1));
+        assert!(fleet.command(fish(1), raw_swim(2.0, 40.0)));
+        fleet.run_for(Duration::from_secs(2));
+        let curve = shoal_proto::Gait::Swim {
+            frequency_hz: 1.5,
+            amplitude_deg: 30.0,
+            bias_deg: 20.0,
+        };
+        assert!(fleet.command(fish(1), curve));
+        fleet.run_for(Duration::from_secs(2));
+        assert!(fleet.command(fish(1), shoal_proto::Gait::Stop));
+        fleet.run_for(Duration::from_secs(3));
+
+        let truth: std::collections::BTreeMap<u64, (f64, f64)> =
+            published::<SimTruth>(&fleet, &keys.sim_truth(fish(1)), Duration::ZERO)
+                .into_iter()
+                .filter_map(|t| t.tick.map(|k| (k, (t.x_m, t.y_m))))
+                .collect();
+        let twins: Vec<TwinSnapshot> =
+            published(&fleet, &key(shoal_proto::Topic::Twin), Duration::ZERO);
+        let assimilated: std::collections::BTreeMap<u64, &TwinSnapshot> = twins
+            .iter()
+            .filter(|s| s.source == TwinSource::Confirmed)
+            .map(|s| (s.tick, s))
+            .collect();
+        // Open loop: the same servo stream, telemetry and placements, from
+        // the same start, without the estimator.
+        let config = TwinConfig::default();
+        let start = Pose {
+            x_m: 0.3,
+            y_m: 0.5,
+            heading_deg: 0.0,
+        };
+        let options = LockstepOptions {
+            estimator: None,
+            walls: Some(shoal_sim::walls_of(&fleet.setup().tank)),
+            ..config.options
+        };
+        let mut open =
+            Lockstep::with_options(fish(1), config.params.clone(), start, options).unwrap();
+        let mut placements: std::collections::VecDeque<TwinPlacement> =
+            published(&fleet, &keys.twin_placed(fish(1)), Duration::ZERO).into();
+        let (servo_key, telemetry_key) = (
+            key(shoal_proto::Topic::Servo),
+            key(shoal_proto::Topic::Telemetry),
+        );
+        let mut open_loop = std::collections::BTreeMap::new();
+        for r in &fleet.log {
+            if r.key == servo_key {
+                let b: ServoBatch = serde_json::from_slice(&r.payload).unwrap();
+                open.apply_placements_before(&mut placements, &b);
+                for s in open.on_servo(&b).unwrap() {
+                    open_loop.insert(s.tick, (s.x_m, s.y_m));
+                }
+            } else if r.key == telemetry_key {
+                open.on_telemetry(&serde_json::from_slice::<Telemetry>(&r.payload).unwrap());
+            }
+        }
+        let (mut err_a, mut err_o) = (Vec::new(), Vec::new());
+        for (tick, &(x, y)) in &truth {
+            if let (Some(a), Some(&(ox, oy))) = (assimilated.get(tick), open_loop.get(tick)) {
+                err_a.push((a.x_m - x).hypot(a.y_m - y));
+                err_o.push((ox - x).hypot(oy - y));
+            }
+        }
+        // The twin publishes every other servo tick: about half the
+        // camera's truths find their twin state.
+        assert!(
+            err_a.len() >= 100,
+            "seed {seed}: {} paired of {} truths",
+            err_a.len(),
+            truth.len()
+        );
+        let p95 = |v: &mut Vec<f64>| {
+            v.sort_by(f64::total_cmp);
+            v[(v.len() * 95) / 100]
+        };
+        let (a95, o95) = (p95(&mut err_a), p95(&mut err_o));
+        assert!(a95 <= 0.015, "seed {seed}: assimilated p95 {a95} m");
+        assert!(
+            a95 < o95,
+            "seed {seed}: assimilated p95 {a95} m, open loop {o95} m"
+        );
+        let last = assimilated
+            .values()
+            .last()
+            .and_then(|s| s.estimate)
+            .expect("an estimate");
+        assert!(last.accepted > 100, "seed {seed}: {last:?}");
+        // Gated: 9-13 % of the camera's poses (seeds 1-4: 27, 26, 18, 22 of
+        // ~200), all while the tail beats; the real-time run of this test
+        // gated under 10 %. A finding to follow (the estimator's gate
+        // against the beat's model error), not a bound to tighten here.
+        assert!(
+            last.rejected as f64 <= 0.16 * last.accepted as f64,
+            "seed {seed}: {last:?}"
+        );
+    }
+}
