@@ -125,14 +125,24 @@ impl RealStage {
             std::process::id(),
             shoal_proto::now_s() as u64
         ));
-        let stack = Stack::start(setup, session, options.http, &run_dir).await?;
+        let stack = match Stack::start(setup, session, options.http, &run_dir).await {
+            Ok(s) => s,
+            Err(e) => {
+                // What did start ends with the runtime; its files go now.
+                let _ = std::fs::remove_dir_all(&run_dir);
+                return Err(e);
+            }
+        };
         eprintln!(
             "real-time: the dashboard is at http://{}/#token={}",
             stack.http,
             stack.token.expose()
         );
         let rest = Rest::new(stack.http, stack.token.expose());
-        ready(&stack, &rest).await?;
+        if let Err(e) = ready(&stack, &rest).await {
+            stack.shut_down().await;
+            return Err(e);
+        }
         let shared = Shared {
             seen: Arc::new(Mutex::new(Seen {
                 measure: Measurements::new(stack.fish.keys().copied()),
