@@ -155,6 +155,7 @@ async fn the_tracker_sees_swimming_fish_through_the_simulated_camera() {
         .unwrap()
         .unwrap()
         .unwrap();
-    assert!(last.frames > 50, "{last:?}");
+    // Every pose seen came from a frame it read (the loop above waited for 50).
+    assert!(last.frames >= seen.len() as u64, "{last:?}");
     rig.shutdown().await;
 }
