@@ -30,8 +30,8 @@ pub trait Stage {
     fn mission(&self, id: &str) -> Option<Mission>;
     /// The fleet's wall clock at t = 0 (missions are stamped on it).
     fn start_wall_s(&self) -> f64;
-    /// `POST /api/fleet/estop`.
-    fn estop(&mut self, source: &str);
+    /// `POST /api/fleet/estop` with this reason.
+    fn estop(&mut self, reason: &str);
     /// `POST /api/fleet/estop/reset`.
     fn release(&mut self);
     /// `DELETE /api/missions/{id}` (refused if the mission has ended: the
@@ -74,8 +74,8 @@ impl Stage for Fleet {
         START_WALL_S
     }
 
-    fn estop(&mut self, source: &str) {
-        Fleet::estop(self, source);
+    fn estop(&mut self, reason: &str) {
+        Fleet::estop(self, reason);
     }
 
     fn release(&mut self) {

@@ -428,13 +428,14 @@ impl Fleet {
         r
     }
 
-    /// `POST /api/fleet/estop`: on `fleet/estop`, every bridge stops its fish
-    /// and the missions service latches.
-    pub fn estop(&mut self, source: &str) {
+    /// `POST /api/fleet/estop` with `{"reason": reason}`: the gateway puts
+    /// the e-stop on `fleet/estop` (as its source, with the reason), every
+    /// bridge stops its fish and the missions service latches.
+    pub fn estop(&mut self, reason: &str) {
         let now = self.now();
         let estop = Estop {
-            source: source.into(),
-            reason: None,
+            source: "gateway".into(),
+            reason: Some(reason.into()),
         };
         self.put(
             self.keys.estop(),

@@ -304,7 +304,7 @@ impl Stage for RealStage {
         self.start_wall_s
     }
 
-    fn estop(&mut self, source: &str) {
+    fn estop(&mut self, reason: &str) {
         let t = self.shared.t();
         if let Some(stack) = &self.stack {
             let applied = stack
@@ -315,7 +315,7 @@ impl Stage for RealStage {
             self.shared.lock().measure.estop_at(t, applied);
         }
         self.happened(Happening::Estop);
-        if let Err(e) = self.rest.estop(source) {
+        if let Err(e) = self.rest.estop(reason) {
             tracing::error!("{e}");
         }
     }
