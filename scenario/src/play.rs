@@ -52,6 +52,26 @@ pub enum PlayError {
     Refused { path: String, message: String },
 }
 
+impl PlayError {
+    /// `scenario` cannot be played here, for `message`.
+    pub fn refused(scenario: &Scenario, message: String) -> PlayError {
+        PlayError::Refused {
+            path: scenario.path.display().to_string(),
+            message,
+        }
+    }
+}
+
+/// The first fish of `scenario` that runs the AVR firmware, if any (no
+/// engine here runs the emulated Nano yet).
+pub fn avr_fish(scenario: &Scenario) -> Option<FishId> {
+    scenario
+        .firmware
+        .iter()
+        .find(|(_, f)| *f == Firmware::Avr)
+        .map(|(id, _)| *id)
+}
+
 /// How often conditions ("when mission X ends") are looked at.
 const POLL: Duration = Duration::from_millis(20);
 
@@ -90,11 +110,8 @@ pub fn ended_at(o: &ActionOutcome, stage: &impl Stage) -> Option<Duration> {
 /// for an MCAP file.
 pub fn play(scenario: &Scenario, seed: u64, record: bool) -> Result<Played, PlayError> {
     let started = Instant::now();
-    let refused = |message: String| PlayError::Refused {
-        path: scenario.path.display().to_string(),
-        message,
-    };
-    if let Some((id, _)) = scenario.firmware.iter().find(|(_, f)| *f == Firmware::Avr) {
+    let refused = |message| PlayError::refused(scenario, message);
+    if let Some(id) = avr_fish(scenario) {
         return Err(refused(format!(
             "fish {id} runs the AVR firmware: the virtual fleet runs the Rust firmware (the same \
              logic); the emulated Nano needs real processes and PTYs (`shoal test --real-time`)"

@@ -87,7 +87,39 @@ pub struct FleetSetup {
     pub twin_knows_starts: bool,
 }
 
+impl FishSetup {
+    /// Its true body at its start pose, in `walls`: what the sim swims.
+    pub fn true_physics(&self, walls: shoal_twin::Walls) -> PhysicsConfig {
+        PhysicsConfig {
+            start_x_m: self.x_m,
+            start_y_m: self.y_m,
+            start_heading_deg: self.heading_deg,
+            walls: Some(walls),
+            ..self.physics.clone()
+        }
+    }
+}
+
 impl FleetSetup {
+    /// The twin service's config for this fleet: the twins' model, in the
+    /// tank's walls, told where each fish starts if `twin_knows_starts`.
+    pub fn twin_config(&self) -> TwinConfig {
+        let mut twin = TwinConfig::default();
+        twin.params = self.twin_params.clone();
+        twin.options.walls = Some(shoal_sim::walls_of(&self.tank));
+        if self.twin_knows_starts {
+            for f in &self.fish {
+                let pose = shoal_twin_service::lockstep::Pose {
+                    x_m: f.x_m,
+                    y_m: f.y_m,
+                    heading_deg: f.heading_deg,
+                };
+                twin.start_poses.insert(f.id, pose);
+            }
+        }
+        twin
+    }
+
     /// `count` fish as `shoal up` places them (x = 0.3 m, spread across the
     /// width, heading +x), the sim's default perturbed physics, the paper's
     /// tank.
@@ -240,18 +272,11 @@ impl Fleet {
         let walls = shoal_sim::walls_of(&setup.tank);
         let mut fish = BTreeMap::new();
         let mut links = BTreeMap::new();
-        let mut twin = TwinConfig::default();
-        twin.params = setup.twin_params.clone();
-        twin.options.walls = Some(walls);
         for (n, f) in setup.fish.iter().enumerate() {
             if fish.contains_key(&f.id) {
                 return Err(FleetError::Setup(format!("fish {} is given twice", f.id)));
             }
-            let mut physics = f.physics.clone();
-            physics.start_x_m = f.x_m;
-            physics.start_y_m = f.y_m;
-            physics.start_heading_deg = f.heading_deg;
-            physics.walls = Some(walls);
+            let physics = f.true_physics(walls);
             let key = key_for(setup.seed, f.id);
             // The fish's servo frames do not all start on one instant.
             let phase = Duration::from_millis((n as u64 * 7) % 20);
@@ -274,18 +299,9 @@ impl Fleet {
             link.port_opened(now);
             links.insert(f.id, link);
             fish.insert(f.id, sim);
-            if setup.twin_knows_starts {
-                twin.start_poses.insert(
-                    f.id,
-                    shoal_twin_service::lockstep::Pose {
-                        x_m: f.x_m,
-                        y_m: f.y_m,
-                        heading_deg: f.heading_deg,
-                    },
-                );
-            }
         }
-        let twins = Twins::new(twin).map_err(|e| FleetError::Setup(e.to_string()))?;
+        let twins =
+            Twins::new(setup.twin_config()).map_err(|e| FleetError::Setup(e.to_string()))?;
         let missions_config = MissionsConfig {
             fleet: Some(fish.keys().copied().collect()),
             tank: setup.tank,

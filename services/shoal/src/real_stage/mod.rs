@@ -26,9 +26,9 @@ use shoal_missions::MissionError;
 use shoal_proto::messages::{LinkState, LinkStatus, Mission, MissionRequest};
 use shoal_proto::{FishId, Topic};
 use shoal_scenario::expect::Ended;
-use shoal_scenario::file::{Fault, FaultKind, Firmware, Scenario};
+use shoal_scenario::file::{Fault, FaultKind, Scenario};
 use shoal_scenario::fleet::{Happening, Measurements, Record};
-use shoal_scenario::play::{play_on, PlayError, Played};
+use shoal_scenario::play::{self, play_on, PlayError, Played};
 use shoal_scenario::stage::Stage;
 use shoal_scenario::Asked;
 use shoal_sim::Control;
@@ -57,11 +57,8 @@ pub fn play(
     options: &RealTimeOptions,
 ) -> Result<Played, PlayError> {
     let started = Instant::now();
-    let refused = |message: String| PlayError::Refused {
-        path: scenario.path.display().to_string(),
-        message,
-    };
-    if let Some((id, _)) = scenario.firmware.iter().find(|(_, f)| *f == Firmware::Avr) {
+    let refused = |message| PlayError::refused(scenario, message);
+    if let Some(id) = play::avr_fish(scenario) {
         return Err(refused(format!(
             "fish {id} runs the AVR firmware: the real-time engine runs the Rust firmware for \
              now (the emulated Nano runs under `shoal up --firmware`)"

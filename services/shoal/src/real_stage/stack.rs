@@ -69,16 +69,10 @@ impl Stack {
         std::fs::create_dir_all(&ports).with_context(|| format!("creating {}", ports.display()))?;
         let mut fish = BTreeMap::new();
         let mut links = Vec::new();
-        let mut twin = TwinConfig::default();
-        twin.params = setup.twin_params.clone();
-        twin.options.walls = Some(walls);
+        let mut twin = setup.twin_config();
         twin.state_dir = Some(run_dir.join("twin"));
         for f in &setup.fish {
-            let mut physics = f.physics.clone();
-            physics.start_x_m = f.x_m;
-            physics.start_y_m = f.y_m;
-            physics.start_heading_deg = f.heading_deg;
-            physics.walls = Some(walls);
+            let physics = f.true_physics(walls);
             let key = FishKey::generate().context("a fish key")?;
             let port_link = ports.join(format!("fish-{}", f.id));
             let config = SimFishConfig {
@@ -108,16 +102,6 @@ impl Stack {
                 baud: DEFAULT_BAUD,
                 key,
             });
-            if setup.twin_knows_starts {
-                twin.start_poses.insert(
-                    f.id,
-                    shoal_twin_service::lockstep::Pose {
-                        x_m: f.x_m,
-                        y_m: f.y_m,
-                        heading_deg: f.heading_deg,
-                    },
-                );
-            }
         }
         let missions = MissionsConfig {
             fleet: Some(fish.keys().copied().collect()),
