@@ -104,6 +104,8 @@ async fn publish_the_other_types(s: &Session, id: FishId) {
         started_s: Some(1.1),
         ended_s: None,
         group: None,
+        plan: None,
+        replans: 0,
     };
     put_json(s, &keys.fish(id, Topic::Mission), &mission).await;
     let scene = json!({"deletions": [], "entities": [{

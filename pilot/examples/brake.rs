@@ -3,6 +3,8 @@
 //! far the fish then travels and how much it turns. Measured: a held 60 deg
 //! bend for 3 s cuts the 10 s glide from 0.72 m to 0.43 m but turns the fish
 //! ~65 deg; counter-beats are strokes and swim on. The fence does not brake.
+//! (60 and 80 servo deg are beyond the fish's reach, ~39.9 deg: the twin
+//! bends on regardless and the firmware refuses them; see `turn_programs`.)
 //! `cargo run --release -p shoal-pilot --example brake`
 use shoal_twin::gait::GaitGenerator;
 use shoal_twin::{FishParams, Gait, Twin};

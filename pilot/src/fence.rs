@@ -112,7 +112,7 @@ pub fn breach(flight: &Flight, request: &MissionRequest, margin_m: f64) -> Optio
 }
 
 /// [`breach`], with whether the flight may count as a way back.
-fn breach_of(flight: &Flight, may_recover: bool, margin_m: f64) -> Option<FlightEvent> {
+pub(crate) fn breach_of(flight: &Flight, may_recover: bool, margin_m: f64) -> Option<FlightEvent> {
     let c0 = flight.start_clearance_m;
     let floor = margin_m.min(c0) - TOLERANCE_M;
     let end = flight.clearance.last().map_or(c0, |&(_, c)| c);

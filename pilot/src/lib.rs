@@ -12,9 +12,12 @@
 //!   twin, from the fish as it is, in the tank's walls, until it is at rest.
 //! - [`fence`]: which missions fit where the fish is (the margin, the way
 //!   back, cut-short swims, advice).
+//! - [`plan`]: every ask turned into a plan of the fish's own primitives
+//!   that fits, searched with the predictor; and the runner that flies it.
 
 pub mod control;
 pub mod fence;
+pub mod plan;
 pub mod predict;
 
 pub use control::{ControlParams, Controller, MeanHeading, Pose, Step};

@@ -201,6 +201,29 @@ pub fn fly(
     )
 }
 
+/// Fly a plan's steps from `start` with the executor's own runner
+/// ([`crate::plan::PlanRunner`]), then the coast, as [`fly`] flies a mission.
+pub fn fly_plan(
+    start: &FlightStart,
+    steps: &[shoal_proto::messages::PlanStep],
+    setup: &FlightSetup,
+    on_state: impl FnMut(f64, &TwinState),
+) -> Flight {
+    let mut runner = crate::plan::PlanRunner::new(steps.to_vec(), setup.control);
+    if let Some(m) = start.mean_heading_deg {
+        runner.set_mean_heading(m);
+    }
+    let first = runner.first_gait();
+    runner.started_with(first);
+    fly_driven(
+        start,
+        first,
+        setup,
+        |t, pose| runner.step(t, Some(pose)),
+        on_state,
+    )
+}
+
 /// Fly a program of gaits, open loop: each gait for its duration, then the
 /// tail straight (a `Stop`) while the fish coasts to rest. The flight's end
 /// is `Done(Stop)` at the program's end (or `Run(None)` if `setup.max_s`

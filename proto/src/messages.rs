@@ -606,6 +606,18 @@ pub struct Mission {
     /// Fleet missions share a group id, started together.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub group: Option<String>,
+    /// The plan it runs, as the planner chose it from the fish's twin when
+    /// the mission was accepted (None: run as asked, unplanned).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub plan: Option<Plan>,
+    /// How many times it was planned again because the fish parted from its
+    /// plan by more than the tolerance.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub replans: u32,
+}
+
+fn is_zero(n: &u32) -> bool {
+    *n == 0
 }
 
 /// `shoal/missions/new` query payload.
@@ -746,6 +758,60 @@ pub enum FenceVerdict {
     },
 }
 
+/// One step of a [`Plan`], run in order by the missions service's executor
+/// (and by the predictor that chose it: `shoal_pilot::plan`).
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemas", derive(schemars::JsonSchema))]
+#[serde(tag = "step", rename_all = "snake_case", deny_unknown_fields)]
+pub enum PlanStep {
+    /// A mission's own controller, as the mission asked (a swim, a stop, a
+    /// drive) or to a point the plan chose (a goto aimed short of the asked
+    /// point by the coast that follows).
+    Mission { mission: MissionRequest },
+    /// Turn until the fish's mean heading is `heading_deg` from where it
+    /// pointed when the plan started (counter-clockwise positive), turning
+    /// `direction`: a plan's turns are measured from its start, so a turn
+    /// after a braking hold or a goto still ends where the ask said. `fine`:
+    /// sized beats only, each from a settled fish (slower, and it travels
+    /// and speeds the fish far less than the paper's full cycles).
+    Turn {
+        direction: crate::TurnDirection,
+        heading_deg: f64,
+        #[serde(default)]
+        fine: bool,
+    },
+    /// A gait run open loop for `duration_s` (the `cmd` contract's JSON):
+    /// beat cycles of a turn program, or the tail held bent (a `servo` gait),
+    /// whose drag brakes the fish while it yaws it towards the bend.
+    Gait { gait: crate::Gait, duration_s: f64 },
+    /// The tail straight until the fish has slowed below `below_m_s` over a
+    /// second, or for at most `max_s`: a mission that ends with a glide has
+    /// succeeded only once the fish has slowed.
+    Glide { below_m_s: f64, max_s: f64 },
+}
+
+/// How a mission will be flown: the steps the planner chose, from the fish's
+/// live twin, and the flight it predicts for them (contract).
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemas", derive(schemars::JsonSchema))]
+pub struct Plan {
+    pub steps: Vec<PlanStep>,
+    /// The predicted flight, steps and coast, every 0.2 s (times from the
+    /// plan's start; positions to the millimetre).
+    pub path: Vec<PathPoint>,
+    /// Where the fish is predicted to come to rest.
+    pub end: PathPoint,
+    /// When the steps are predicted to end (s from the start).
+    pub steps_end_s: f64,
+    /// How many candidate plans the planner flew to choose this one.
+    pub candidates: u32,
+    /// What the plan was chosen for, in words ("as asked", "braked first",
+    /// "aimed 0.21 m short of the point for the glide", ...).
+    pub why: String,
+}
+
 /// `shoal/fish/{id}/twin/predict` reply (contract): the mission flown from a
 /// clone of the fish's live twin (its state and parameters) with the missions'
 /// own controller in closed loop, in the twin's walls.
@@ -775,6 +841,10 @@ pub struct Prediction {
     pub least_clearance_m: f64,
     pub least_clearance_at: FlightEvent,
     pub fence: FenceVerdict,
+    /// The plan that would run (a mission that fits; None for a refusal and
+    /// for a program of gaits). `path` above is its flight.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub plan: Option<Plan>,
     /// What predicting cost on the twin service (ms).
     pub compute_ms: f64,
 }

@@ -142,7 +142,13 @@ impl Controller {
             };
             Gait::paper_turn(dir)
         } else {
-            let curvature = 2.0 * steer_error.to_radians().sin() / distance;
+            // On the point itself (a goto asked where the fish is) the arc
+            // is undefined: no steering.
+            let curvature = if distance > 1e-6 {
+                2.0 * steer_error.to_radians().sin() / distance
+            } else {
+                0.0
+            };
             let max_bias = if distance < c.goto_near_m {
                 c.goto_near_max_bias_deg
             } else {

@@ -873,6 +873,7 @@ impl Fleet {
             match (from_twin, pose) {
                 (Ok(p), _) => flights.push(Some(Flight {
                     verdict: p.fence,
+                    plan: p.plan,
                     planned: shoal_missions::prediction::planned(
                         &tank,
                         &p.path,
@@ -887,7 +888,11 @@ impl Fleet {
                         self.missions_config.control,
                     );
                     match flown {
-                        Ok((verdict, planned)) => flights.push(Some(Flight { verdict, planned })),
+                        Ok((verdict, plan, planned)) => flights.push(Some(Flight {
+                            verdict,
+                            plan,
+                            planned,
+                        })),
                         Err(e) => {
                             return Err(MissionError::bad("mission", format!("cannot fly it: {e}")))
                         }

@@ -384,6 +384,8 @@ mod tests {
             started_s: None,
             ended_s: None,
             group: None,
+            plan: None,
+            replans: 0,
         }
     }
 

@@ -31,10 +31,11 @@
 use std::collections::{BTreeMap, VecDeque};
 
 use shoal_pilot::control::MeanHeading;
-use shoal_pilot::{Controller, Pose, Step};
+use shoal_pilot::plan::PlanRunner;
+use shoal_pilot::{Pose, Step};
 use shoal_proto::messages::{
     CmdOutcome, CmdState, Estop, EstopLatch, FenceVerdict, LinkState, LinkStatus, Mission,
-    MissionRequest, MissionState, MissionSubmit, ObservedPose, TwinSnapshot,
+    MissionRequest, MissionState, MissionSubmit, ObservedPose, Plan, TwinSnapshot,
 };
 use shoal_proto::{FishId, Gait};
 
@@ -84,6 +85,8 @@ pub struct Ticket(pub u64);
 #[derive(Debug, Clone, PartialEq)]
 pub struct Flight {
     pub verdict: FenceVerdict,
+    /// The plan the planner chose for it, if it fits.
+    pub plan: Option<Plan>,
     /// Where the flight takes the fish: the running geofence allows the
     /// mission that much.
     pub planned: Envelope,
@@ -131,7 +134,9 @@ struct FishState {
 
 /// A mission that has not finished.
 struct Active {
-    ctl: Controller,
+    /// The mission's plan under way (one step, its own controller, when it
+    /// was not planned).
+    ctl: PlanRunner,
     /// Last gait sent, so a final stop is not sent twice.
     last_sent: Option<Gait>,
     /// Said when it succeeds (a swim the fence cut short says so).
@@ -150,6 +155,7 @@ struct Judged {
     /// The cut-short swim it must run instead, and why.
     cut: Option<(MissionRequest, String)>,
     planned: Envelope,
+    plan: Option<Plan>,
 }
 
 /// A submission waiting for its flights or for an earlier one of its fish.
@@ -654,13 +660,18 @@ impl Executor {
                 started_s: None,
                 ended_s: None,
                 group: group.clone(),
+                plan: judged.plan.clone(),
+                replans: 0,
             };
             // A swim the fence cut short runs the shorter duration.
             let (run, note) = match judged.cut {
                 Some((run, note)) => (run, Some(note)),
                 None => (submit.mission, None),
             };
-            let mut ctl = Controller::new(run, self.config.control);
+            let mut ctl = match &judged.plan {
+                Some(plan) => PlanRunner::new(plan.steps.clone(), self.config.control),
+                None => PlanRunner::single(run, self.config.control),
+            };
             if let Some(mean) = self.fish.get(&fish).and_then(|f| f.heading.mean_deg()) {
                 ctl.set_mean_heading(mean);
             }
@@ -698,11 +709,20 @@ impl Executor {
         mission: MissionRequest,
         flight: Option<Flight>,
     ) -> Result<Judged, MissionError> {
-        let Some(Flight { verdict, planned }) = flight else {
+        let Some(Flight {
+            verdict,
+            plan,
+            planned,
+        }) = flight
+        else {
             return Ok(Judged::default());
         };
         match verdict {
-            FenceVerdict::Fits => Ok(Judged { cut: None, planned }),
+            FenceVerdict::Fits => Ok(Judged {
+                cut: None,
+                planned,
+                plan,
+            }),
             FenceVerdict::CutShort { duration_s, reason } => {
                 let MissionRequest::Swim {
                     frequency_hz,
@@ -729,6 +749,7 @@ impl Executor {
                 Ok(Judged {
                     cut: Some((run, format!("fish {fish}: {reason}"))),
                     planned,
+                    plan,
                 })
             }
             FenceVerdict::Refused {

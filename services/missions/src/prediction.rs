@@ -9,7 +9,7 @@ use std::time::Duration;
 use shoal_kit::{self as kit, QueryError, Retry};
 use shoal_pilot::predict::{FlightSetup, FlightStart};
 use shoal_pilot::{ControlParams, Pose};
-use shoal_proto::messages::{FenceVerdict, MissionRequest, PredictRequest, Prediction};
+use shoal_proto::messages::{FenceVerdict, MissionRequest, Plan, PredictRequest, Prediction};
 use shoal_proto::{FishId, Keys, Tank};
 use shoal_twin::{FishParams, Walls};
 use zenoh::Session;
@@ -39,6 +39,7 @@ pub async fn fly(
             Ok(p) => {
                 flights.push(Some(Flight {
                     verdict: p.fence,
+                    plan: p.plan,
                     planned: planned(&tank, &p.path, p.first_contact.is_some()),
                 }));
                 continue;
@@ -56,9 +57,13 @@ pub async fn fly(
             .await
             .map_err(|e| format!("the flight from rest did not finish: {e}"))
             .and_then(|r| r);
-        let (verdict, planned) =
+        let (verdict, plan, planned) =
             flown.map_err(|e| MissionError::bad("mission", format!("cannot fly it: {e}")))?;
-        flights.push(Some(Flight { verdict, planned }));
+        flights.push(Some(Flight {
+            verdict,
+            plan,
+            planned,
+        }));
     }
     Ok(flights)
 }
@@ -99,24 +104,25 @@ pub async fn ask_twin(
     })
 }
 
-/// The fence's verdict from rest at `pose` with the default parameters: what
-/// is left when no twin answers (a fish that is moving will glide further than
-/// this predicts).
+/// The fence's verdict and the plan from rest at `pose` with the default
+/// parameters: what is left when no twin answers (a fish that is moving will
+/// glide further than this predicts).
 pub fn from_rest(
     pose: Pose,
     mission: MissionRequest,
     tank: &Tank,
     control: ControlParams,
-) -> Result<(FenceVerdict, Envelope), String> {
+) -> Result<(FenceVerdict, Option<Plan>, Envelope), String> {
     let start = FlightStart::at_rest(&FishParams::default(), pose)?;
     let setup = FlightSetup {
         control,
         walls: Some(Walls::new(tank.length_m, tank.width_m)),
         ..FlightSetup::default()
     };
-    let (verdict, flight) = shoal_pilot::judge(&start, mission, tank, &setup);
+    let (verdict, flight, plan) = shoal_pilot::plan::plan_mission(&start, mission, tank, &setup);
     Ok((
         verdict,
+        plan,
         planned(tank, &flight.path, flight.first_contact.is_some()),
     ))
 }

@@ -361,6 +361,8 @@ mod tests {
             started_s: None,
             ended_s: None,
             group: None,
+            plan: None,
+            replans: 0,
         };
         for i in 0..100u64 {
             let t = t0 + i * 20_000_000;

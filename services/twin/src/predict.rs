@@ -71,15 +71,16 @@ pub fn predict(
         max_s: horizon,
         ..FlightSetup::default()
     };
-    let (fence, flight) = match (&request.mission, request.gaits.as_slice()) {
-        (Some(mission), []) => shoal_pilot::judge(&start, *mission, &tank, &setup),
+    let (fence, flight, plan) = match (&request.mission, request.gaits.as_slice()) {
+        (Some(mission), []) => shoal_pilot::plan::plan_mission(&start, *mission, &tank, &setup),
         (None, gaits) if !gaits.is_empty() => {
             PredictRequest::validate_gaits(
                 gaits,
                 shoal_twin::gait::max_servo_deg(&lockstep.twin().params().active_body),
             )?;
             let program: Vec<_> = gaits.iter().map(|g| (g.gait, g.duration_s)).collect();
-            shoal_pilot::fence::judge_gaits(&start, &program, &tank, &setup)
+            let (fence, flight) = shoal_pilot::fence::judge_gaits(&start, &program, &tank, &setup);
+            (fence, flight, None)
         }
         (Some(_), _) => return Err("give a mission or gaits, not both".into()),
         (None, _) => return Err("give a mission or gaits to fly: neither was given".into()),
@@ -112,6 +113,7 @@ pub fn predict(
         least_clearance_m: flight.least_clearance_m,
         least_clearance_at: flight.least_clearance_at,
         fence,
+        plan,
         compute_ms: started.elapsed().as_secs_f64() * 1e3,
     })
 }

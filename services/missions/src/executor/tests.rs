@@ -445,6 +445,8 @@ fn a_restart_fails_what_a_crash_left_running_and_new_ids_go_on() {
         started_s: Some(50.1),
         ended_s: None,
         group: None,
+        plan: None,
+        replans: 0,
     };
     ex.recover(
         vec![
@@ -559,6 +561,7 @@ fn fenced_config() -> MissionsConfig {
 fn flight(verdict: FenceVerdict) -> Option<Flight> {
     Some(Flight {
         verdict,
+        plan: None,
         planned: Envelope::default(),
     })
 }

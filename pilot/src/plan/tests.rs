@@ -1,0 +1,154 @@
+use super::*;
+use crate::control::Pose;
+use crate::predict::fly;
+use shoal_twin::{FishParams, Gait};
+
+fn at(x_m: f64, y_m: f64, heading_deg: f64) -> FlightStart {
+    FlightStart::at_rest(
+        &FishParams::default(),
+        Pose {
+            x_m,
+            y_m,
+            heading_deg,
+        },
+    )
+    .unwrap()
+}
+
+/// In the middle of the tank, a right 45 deg turn by the turn controller
+/// alone travels 0.8 m (its sized beats are strokes, its coast is long) into
+/// the side wall, and the fence refuses it; braked, it fits.
+#[test]
+fn a_turn_the_controller_alone_would_run_into_a_wall_is_planned_braked() {
+    let (tank, setup) = (Tank::default(), FlightSetup::default());
+    let start = at(1.0, 0.5, 0.0);
+    let turn = MissionRequest::Turn {
+        direction: TurnDirection::Right,
+        angle_deg: 45.0,
+    };
+    let (plain, _) = fence::judge(&start, turn, &tank, &setup);
+    assert!(matches!(plain, FenceVerdict::Refused { .. }), "{plain:?}");
+    let (verdict, flight, plan) = plan_mission(&start, turn, &tank, &setup);
+    assert_eq!(verdict, FenceVerdict::Fits);
+    let plan = plan.expect("a plan");
+    println!("{}: {:?}", plan.why, plan.steps);
+    assert!(plan.steps.iter().any(|s| matches!(
+        s,
+        PlanStep::Gait {
+            gait: Gait::Servo { .. },
+            ..
+        }
+    )));
+    assert!(matches!(plan.steps.last(), Some(PlanStep::Glide { .. })));
+    assert_eq!(flight.contact_s, 0.0);
+    assert!(flight.least_clearance_m >= tank.margin_m - fence::TOLERANCE_M);
+    let turned = plan.end.mean_heading_deg;
+    assert!((turned + 45.0).abs() <= TURN_MET_DEG, "turned {turned:.1}");
+    // The plan carries its predicted flight, to the millimetre, every 0.2 s.
+    assert!(plan.path.windows(2).all(|w| w[1].t_s > w[0].t_s));
+    assert_eq!(plan.path.last(), Some(&plan.end));
+    assert!(plan.steps_end_s <= plan.end.t_s);
+}
+
+/// A plan's turns are measured from where the fish pointed when the plan
+/// started: a held bend yaws it part of the way, the closing turn the rest.
+#[test]
+fn a_plans_turn_ends_on_the_heading_from_the_plans_start() {
+    let open_water = FlightSetup {
+        walls: None,
+        ..FlightSetup::default()
+    };
+    for (servo_deg, direction, heading_deg) in [
+        (45.0, TurnDirection::Left, 90.0),
+        (-45.0, TurnDirection::Right, -60.0),
+        // The hold overshoots a small turn: the closing turn goes back.
+        (60.0, TurnDirection::Left, 10.0),
+    ] {
+        let steps = [
+            PlanStep::Gait {
+                gait: Gait::Servo { servo_deg },
+                duration_s: 2.0,
+            },
+            PlanStep::Turn {
+                direction,
+                heading_deg,
+                fine: true,
+            },
+            glide(&open_water),
+        ];
+        let f = fly_plan(&at(10.0, 10.0, 30.0), &steps, &open_water, |_, _| {});
+        assert!(matches!(f.end, crate::Step::Done(_)), "{:?}", f.end);
+        let turned = f.end_point().mean_heading_deg - 30.0;
+        assert!(
+            (turned - heading_deg).abs() <= TURN_MET_DEG,
+            "hold {servo_deg}: turned {turned:.1} of {heading_deg}"
+        );
+    }
+}
+
+/// A goto's plan is aimed so that the fish comes to rest on the point: the
+/// goto controller alone arrives slowed and glides on past it.
+#[test]
+fn a_goto_is_aimed_so_that_the_fish_comes_to_rest_on_the_point() {
+    let (tank, setup) = (Tank::default(), FlightSetup::default());
+    let start = at(0.3, 0.5, 0.0);
+    let goto = MissionRequest::Goto { x_m: 1.0, y_m: 0.5 };
+    let plain = fly(&start, goto, &setup, |_, _| {}).end_point();
+    let plain_miss = (plain.x_m - 1.0).hypot(plain.y_m - 0.5);
+    let (verdict, flight, plan) = plan_mission(&start, goto, &tank, &setup);
+    assert_eq!(verdict, FenceVerdict::Fits);
+    let plan = plan.expect("a plan");
+    let e = flight.end_point();
+    let miss = (e.x_m - 1.0).hypot(e.y_m - 0.5);
+    println!(
+        "{} ({} flown): rest {miss:.3} m off the point; the goto alone {plain_miss:.3} m",
+        plan.why, plan.candidates
+    );
+    assert!(miss <= 0.06, "{miss:.3}");
+    assert!(plain_miss > 0.1, "{plain_miss:.3}");
+    // It has succeeded only once it has slowed: the glide is its last step.
+    assert!(matches!(plan.steps.last(), Some(PlanStep::Glide { .. })));
+}
+
+/// A glide step ends once the fish is slower than asked over a second, and
+/// a plan of one mission step runs that mission as it is.
+#[test]
+fn the_runner_runs_a_glide_until_slowed_and_a_single_mission_as_it_is() {
+    let open_water = FlightSetup {
+        walls: None,
+        ..FlightSetup::default()
+    };
+    let swim = MissionRequest::Swim {
+        frequency_hz: 2.0,
+        amplitude_deg: 40.0,
+        bias_deg: 0.0,
+        duration_s: Some(2.0),
+        distance_m: None,
+    };
+    let start = at(1.0, 1.0, 0.0);
+    let alone = fly(&start, swim, &open_water, |_, _| {});
+    let single = fly_plan(
+        &start,
+        &[PlanStep::Mission { mission: swim }],
+        &open_water,
+        |_, _| {},
+    );
+    assert_eq!(alone.end_s, single.end_s);
+    assert_eq!(alone.end_point(), single.end_point());
+    let glided = fly_plan(
+        &start,
+        &[
+            PlanStep::Mission { mission: swim },
+            PlanStep::Glide {
+                below_m_s: 0.05,
+                max_s: 30.0,
+            },
+        ],
+        &open_water,
+        |_, _| {},
+    );
+    let end_s = glided.end_s.expect("it ended");
+    let at_end = glided.point_at(end_s).unwrap();
+    assert!(end_s > 4.0, "the glide lasted until {end_s:.1} s");
+    assert!(at_end.speed_m_s < 0.06, "{at_end:?}");
+}
