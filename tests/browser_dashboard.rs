@@ -346,22 +346,25 @@ async fn run_dashboard(client: &fantoccini::Client, rig: &Rig, base: &str) -> R 
         ));
     }
 
-    // A turn the fence refuses says so, and offers what fits instead as a
-    // button that sends it: a 180 deg turn-around fits nowhere near the walls
-    // of the paper's tank (README "The fish glides far"). Asked of a fish at
-    // rest: one still gliding at a wall may have no way out but to stop.
+    // A mission nothing fits says so, and offers what fits instead as a
+    // button that sends it: a goto to the corner of the margin, 3 cm off
+    // both walls, where no plan can leave the fish at rest (its head is 3 cm
+    // wide each side of O', its nose 12 cm ahead). Asked of a
+    // fish at rest: one still gliding at a wall may have no way out but to
+    // stop. (A 180 deg turn-around was the refused mission here before the
+    // planner: now it is planned.)
     client
         .execute(
             "document.getElementById('target').value = '1';
-             document.getElementById('turn-direction').value = 'right';
-             document.getElementById('turn-angle').value = '180';",
+             document.getElementById('goto-x').value = '0.03';
+             document.getElementById('goto-y').value = '0.03';",
             vec![],
         )
         .await
         .map_err(|e| e.to_string())?;
     let before = 0;
-    click(client, "#turn-submit").await?;
-    let refused = eventually(Duration::from_secs(10), "the turn refused", || async {
+    click(client, "#goto-submit").await?;
+    let refused = eventually(Duration::from_secs(10), "the goto refused", || async {
         let t = text(client, "#message").await;
         t.starts_with("Not sent: fish 1").then_some(t)
     })
@@ -1011,16 +1014,32 @@ async fn run_operator(client: &fantoccini::Client, stack: &mut Stack) -> R {
         })
         .then(KeyAction::Up { value: 'w' });
     let watch = async {
-        wait_fish(
-            stack.rig.fish(1),
-            Duration::from_secs(5),
-            "swimming while W is held",
-            |s| matches!(s.firmware.gait, Some(Gait::Swim { .. })),
-        )
-        .await;
+        let fish = stack.rig.fish(1);
+        let deadline = Instant::now() + Duration::from_secs(5);
+        while Instant::now() < deadline {
+            if matches!(fish.status().firmware.gait, Some(Gait::Swim { .. })) {
+                return true;
+            }
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+        false
     };
-    let (held, ()) = tokio::join!(client.perform_actions(hold), watch);
+    let (held, swam) = tokio::join!(client.perform_actions(hold), watch);
     held.map_err(|e| format!("hold W: {e}"))?;
+    if !swam {
+        let drives: Vec<_> = stack
+            .rig
+            .missions()
+            .await
+            .into_iter()
+            .skip(before)
+            .map(|m| (m.request, m.state, m.reason))
+            .collect();
+        return Err(format!(
+            "fish 1 was not swimming while W was held (at {:?}); the missions since: {drives:?}",
+            stack.rig.fish(1).status().pose
+        ));
+    }
     let shown = js(client, "return window.driveSeen").await;
     let said: Vec<&str> = shown
         .as_array()

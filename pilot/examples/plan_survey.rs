@@ -20,6 +20,13 @@ fn main() {
     let setup = FlightSetup::default();
     let walls = Walls::default();
     let p = FishParams::default();
+    let t = std::time::Instant::now();
+    let library = shoal_pilot::plan::Library::new(&p, &setup).unwrap();
+    println!(
+        "library: {} primitives in {:.0} ms",
+        library.primitives.len(),
+        t.elapsed().as_secs_f64() * 1e3
+    );
     let swim = Gait::Swim {
         frequency_hz: 2.0,
         amplitude_deg: 40.0,
@@ -88,11 +95,19 @@ fn main() {
                             };
                             (v, f, Some(plan))
                         } else {
-                            plan_mission(&start, *ask, &tank, &setup)
+                            plan_mission(&start, *ask, &tank, &setup, Some(&library))
                         };
                         times.push(t.elapsed().as_secs_f64() * 1e3);
                         let Some(plan) = plan.filter(|_| matches!(v, FenceVerdict::Fits)) else {
-                            let k = format!("{name} {}", ask.kind());
+                            let k = match ask {
+                                MissionRequest::Goto { x_m, y_m } => {
+                                    format!("{name} goto ({x_m}, {y_m})")
+                                }
+                                MissionRequest::Turn { angle_deg, .. } => {
+                                    format!("{name} turn {angle_deg}")
+                                }
+                                _ => format!("{name} {}", ask.kind()),
+                            };
                             *refused.entry(k).or_default() += 1;
                             continue;
                         };
@@ -118,8 +133,11 @@ fn main() {
                                 angle_deg,
                             } => {
                                 turns += 1;
-                                let err =
-                                    (e.mean_heading_deg - h0 - direction.sign() * angle_deg).abs();
+                                // Either way round: a left 180 ends where a right 180 does.
+                                let err = shoal_pilot::control::wrap_deg(
+                                    e.mean_heading_deg - h0 - direction.sign() * angle_deg,
+                                )
+                                .abs();
                                 turn_err.push(err);
                                 if err <= 10.0 {
                                     met_turn += 1;

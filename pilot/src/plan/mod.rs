@@ -31,7 +31,10 @@
 //! touches nothing and meets the ask within its tolerance ends the search;
 //! at most [`MAX_CANDIDATES`] are flown.
 
+mod lattice;
 mod runner;
+
+pub use lattice::Library;
 
 pub use runner::PlanRunner;
 
@@ -43,9 +46,9 @@ use crate::fence;
 use crate::predict::{fly_plan, Flight, FlightSetup, FlightStart};
 
 /// Aiming a goto: at most this many shots.
-pub const SHOTS: usize = 6;
+pub const SHOTS: usize = 4;
 /// At most this many candidate plans are flown for one ask.
-pub const MAX_CANDIDATES: u32 = 12;
+pub const MAX_CANDIDATES: u32 = 14;
 /// A goto's plan meets its ask if the fish comes to rest this close to the
 /// point; one this close ends the search.
 pub const GOTO_MET_M: f64 = 0.08;
@@ -67,6 +70,10 @@ const MOVING_M_S: f64 = 0.06;
 const STRAIGHT_FREQUENCY_HZ: f64 = 1.0;
 const STRAIGHT_AMPLITUDE_DEG: f64 = 40.0;
 const STRAIGHT_GLIDE_M: f64 = 0.3;
+/// The lattice: chains of at most this many primitives before the closing
+/// move, and this many of them flown whole.
+const LATTICE_DEPTH: usize = 2;
+const LATTICE_KEEP: usize = 4;
 /// A glide before a turn: until this slow.
 const GLIDE_FIRST_BELOW_M_S: f64 = 0.05;
 
@@ -84,13 +91,16 @@ pub fn plan_mission(
     request: MissionRequest,
     tank: &Tank,
     setup: &FlightSetup,
+    library: Option<&Library>,
 ) -> (FenceVerdict, Flight, Option<Plan>) {
     let searched = match request {
         MissionRequest::Turn {
             direction,
             angle_deg,
-        } => Some(plan_turn(start, direction, angle_deg, tank, setup)),
-        MissionRequest::Goto { x_m, y_m } => Some(plan_goto(start, (x_m, y_m), tank, setup)),
+        } => Some(plan_turn(start, direction, angle_deg, tank, setup, library)),
+        MissionRequest::Goto { x_m, y_m } => {
+            Some(plan_goto(start, (x_m, y_m), tank, setup, library))
+        }
         _ => None,
     };
     match searched {
@@ -213,7 +223,7 @@ impl<'a> Search<'a> {
     /// Fly `c`; keep it if it fits, finishes and beats the best. `miss`
     /// says how far its flight is from the ask (in tolerances). Returns the
     /// flight (for aiming the next shot).
-    fn try_candidate(&mut self, c: Candidate, miss: impl Fn(&Flight) -> f64) -> Flight {
+    fn try_candidate(&mut self, c: Candidate, miss: &impl Fn(&Flight) -> f64) -> Flight {
         // Every gait of a plan must be one the fish takes (its servo's reach).
         let max_servo_deg = shoal_twin::gait::max_servo_deg(&self.start.twin.params().active_body);
         debug_assert!(
@@ -243,6 +253,58 @@ impl<'a> Search<'a> {
             }
         }
         flight
+    }
+
+    /// The lattice's chains to `goal`, flown whole (best first) until one
+    /// is good enough or the budget is spent. A moving fish glides to rest
+    /// first: the lattice's primitives start from rest.
+    fn lattice(&mut self, library: &Library, goal: lattice::Goal, miss: impl Fn(&Flight) -> f64) {
+        if self.done() {
+            return;
+        }
+        let (speed, heading0) = speed_and_heading(self.start);
+        let mut prefix = Vec::new();
+        let from = if speed > 2.0 * self.setup.rest_speed_m_s {
+            let rest = glide(self.setup);
+            prefix.push(rest);
+            let coast = fly_plan(self.start, &prefix, self.setup, |_, _| {});
+            self.flown += 1;
+            let e = coast.end_point();
+            (e.x_m, e.y_m, e.mean_heading_deg)
+        } else {
+            let s = self.start.twin.state();
+            (s.x_m, s.y_m, heading0)
+        };
+        let chains = lattice::search(library, from, goal, self.tank, LATTICE_DEPTH, LATTICE_KEEP);
+        for chain in chains {
+            if self.done() {
+                break;
+            }
+            let steps = [prefix.clone(), lattice::chain_steps(&chain, self.setup)].concat();
+            let why = format!(
+                "a chain of {} primitives from the lattice{}: {}",
+                chain.kinds.len(),
+                if prefix.is_empty() {
+                    ""
+                } else {
+                    ", after gliding to rest"
+                },
+                chain
+                    .kinds
+                    .iter()
+                    .map(|k| match k {
+                        &lattice::Kind::Turn(i, left) => format!(
+                            "turn {}{:.0} deg",
+                            if left { "+" } else { "-" },
+                            BRAKED_TURNS[i].0
+                        ),
+                        lattice::Kind::Straight(d) => format!("swim {d:.2} m"),
+                    })
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            );
+            self.try_candidate(Candidate { steps, why }, &miss);
+        }
     }
 
     fn finish(self) -> (Option<Planned>, u32) {
@@ -286,14 +348,17 @@ fn plan_turn(
     angle_deg: f64,
     tank: &Tank,
     setup: &FlightSetup,
+    library: Option<&Library>,
 ) -> (Option<Planned>, u32) {
     let (speed, heading0) = speed_and_heading(start);
     let target = direction.sign() * angle_deg;
     let sign = direction.sign();
     let end = glide(setup);
+    // The heading asked, either way round (a left 180 ends where a right
+    // 180 does).
     let miss = |f: &Flight| {
         let turned = f.end_point().mean_heading_deg - heading0;
-        (turned - target).abs() / TURN_MET_DEG
+        crate::control::wrap_deg(turned - target).abs() / TURN_MET_DEG
     };
     let mut search = Search::new(start, tank, setup);
     let turns = turn_programs(direction, target);
@@ -329,10 +394,17 @@ fn plan_turn(
         if search.done() {
             break;
         }
-        search.try_candidate(c, miss);
+        search.try_candidate(c, &miss);
     }
-    // From where no turn fits: to where its travel keeps the fish inside.
-    if !search.done() {
+    // From where no turn fits: chains of primitives that get it to where
+    // the turn fits (the lattice), or, without a library, three guesses.
+    if let Some(library) = library {
+        let goal = lattice::Goal::Heading {
+            heading_deg: heading0 + target,
+            within_deg: TURN_MET_DEG,
+        };
+        search.lattice(library, goal, miss);
+    } else if !search.done() {
         for (x_m, y_m) in turn_places(start, &turns[0].0, tank, setup) {
             let s = start.twin.state();
             if (x_m - s.x_m).hypot(y_m - s.y_m) < 0.15 {
@@ -360,7 +432,7 @@ fn plan_turn(
                     "no turn fits from here: to ({x_m:.2}, {y_m:.2}) m first, where the turn's \
                      own travel keeps it inside"
                 );
-                search.try_candidate(Candidate { steps, why }, miss);
+                search.try_candidate(Candidate { steps, why }, &miss);
             }
         }
     }
@@ -402,7 +474,6 @@ const BRAKED_TURNS: [(f64, (f64, f64, f64, u32), (f64, f64)); 11] = [
 /// nearest the angle and the one below it), each closed by sized beats
 /// from the settled fish onto the heading asked.
 fn turn_programs(direction: TurnDirection, target: f64) -> Vec<(Vec<PlanStep>, String)> {
-    let sign = direction.sign();
     let angle = target.abs();
     let mut programs = vec![(
         vec![turn_step(direction, target, false)],
@@ -416,34 +487,13 @@ fn turn_programs(direction: TurnDirection, target: f64) -> Vec<(Vec<PlanStep>, S
         .min_by(|a, b| (a.1 .0 - angle).abs().total_cmp(&(b.1 .0 - angle).abs()))
         .map_or(0, |(i, _)| i);
     for i in [nearest, nearest.saturating_sub(1)] {
-        let (turned, (beat_angle_deg, beat_s, restore_s, cycles), (hold_deg, hold_s)) =
-            BRAKED_TURNS[i];
-        if i != nearest || (turned - angle).abs() > 25.0 {
-            if i == nearest || turned > angle + 5.0 {
-                continue;
-            }
+        let turned = BRAKED_TURNS[i].0;
+        if i == nearest && programs.len() > 1 || i != nearest && turned > angle + 5.0 {
+            continue; // tried, or a bigger turn than asked
         }
-        let mut steps = Vec::new();
-        if cycles > 0 {
-            steps.push(PlanStep::Gait {
-                gait: shoal_twin::Gait::Turn {
-                    direction,
-                    beat_angle_deg,
-                    beat_s,
-                    restore_s,
-                },
-                duration_s: f64::from(cycles) * (beat_s + restore_s),
-            });
-        }
-        steps.push(PlanStep::Gait {
-            gait: shoal_twin::Gait::Servo {
-                servo_deg: sign * hold_deg,
-            },
-            duration_s: hold_s,
-        });
-        steps.push(turn_step(direction, target, true));
+        let (_, (_, _, _, cycles), (hold_deg, hold_s)) = BRAKED_TURNS[i];
         programs.push((
-            steps,
+            braked_program(direction, i, target),
             format!(
                 "braked: {cycles} beat cycles, then the tail held bent {hold_deg:.0} deg for \
                  {hold_s:.0} s (about {turned:.0} deg at rest), then sized beats onto the heading"
@@ -451,6 +501,39 @@ fn turn_programs(direction: TurnDirection, target: f64) -> Vec<(Vec<PlanStep>, S
         ));
     }
     programs
+}
+
+/// [`BRAKED_TURNS`]`[i]` turning `direction`, closed onto `heading_deg`.
+fn braked_program(direction: TurnDirection, i: usize, heading_deg: f64) -> Vec<PlanStep> {
+    let mut steps = braked_gaits(direction, i);
+    steps.push(turn_step(direction, heading_deg, true));
+    steps
+}
+
+/// [`BRAKED_TURNS`]`[i]` turning `direction`, open loop: its beat cycles
+/// and its hold.
+pub(crate) fn braked_gaits(direction: TurnDirection, i: usize) -> Vec<PlanStep> {
+    let sign = direction.sign();
+    let (_, (beat_angle_deg, beat_s, restore_s, cycles), (hold_deg, hold_s)) = BRAKED_TURNS[i];
+    let mut steps = Vec::new();
+    if cycles > 0 {
+        steps.push(PlanStep::Gait {
+            gait: shoal_twin::Gait::Turn {
+                direction,
+                beat_angle_deg,
+                beat_s,
+                restore_s,
+            },
+            duration_s: f64::from(cycles) * (beat_s + restore_s),
+        });
+    }
+    steps.push(PlanStep::Gait {
+        gait: shoal_twin::Gait::Servo {
+            servo_deg: sign * hold_deg,
+        },
+        duration_s: hold_s,
+    });
+    steps
 }
 
 /// Where to turn from: interior points of the tank, best first, by where
@@ -513,6 +596,7 @@ fn plan_goto(
     goal: (f64, f64),
     tank: &Tank,
     setup: &FlightSetup,
+    library: Option<&Library>,
 ) -> (Option<Planned>, u32) {
     let miss = |f: &Flight| {
         let e = f.end_point();
@@ -558,7 +642,7 @@ fn plan_goto(
                 aim.0, aim.1
             )
         };
-        let flight = search.try_candidate(Candidate { steps, why }, miss);
+        let flight = search.try_candidate(Candidate { steps, why }, &miss);
         let rest = flight.end_point();
         let (ex, ey) = (rest.x_m - goal.0, rest.y_m - goal.1);
         // The first shots correct along the way in only (the glide's
@@ -581,7 +665,7 @@ fn plan_goto(
     let face = crate::control::wrap_deg(bearing - heading0);
     let distance = (goal.0 - s.x_m).hypot(goal.1 - s.y_m);
     let mut swim_m = (distance - STRAIGHT_GLIDE_M).max(0.05);
-    for _ in 0..SHOTS {
+    for _ in 0..3 {
         if search.done() {
             break;
         }
@@ -610,7 +694,7 @@ fn plan_goto(
         steps.push(glide(setup));
         let why =
             format!("straight in: faces the point, swims {swim_m:.2} m at it and glides the rest");
-        let flight = search.try_candidate(Candidate { steps, why }, miss);
+        let flight = search.try_candidate(Candidate { steps, why }, &miss);
         let rest = flight.end_point();
         // Along the line from where the swim starts: short or long.
         let along = (rest.x_m - goal.0) * ux + (rest.y_m - goal.1) * uy;
@@ -618,6 +702,14 @@ fn plan_goto(
         if along.abs() < 0.01 {
             break;
         }
+    }
+    if let Some(library) = library {
+        let point = lattice::Goal::Point {
+            x_m: goal.0,
+            y_m: goal.1,
+            within_m: 0.05,
+        };
+        search.lattice(library, point, miss);
     }
     search.finish()
 }

@@ -28,7 +28,7 @@ fn a_turn_the_controller_alone_would_run_into_a_wall_is_planned_braked() {
     };
     let (plain, _) = fence::judge(&start, turn, &tank, &setup);
     assert!(matches!(plain, FenceVerdict::Refused { .. }), "{plain:?}");
-    let (verdict, flight, plan) = plan_mission(&start, turn, &tank, &setup);
+    let (verdict, flight, plan) = plan_mission(&start, turn, &tank, &setup, None);
     assert_eq!(verdict, FenceVerdict::Fits);
     let plan = plan.expect("a plan");
     println!("{}: {:?}", plan.why, plan.steps);
@@ -95,7 +95,7 @@ fn a_goto_is_aimed_so_that_the_fish_comes_to_rest_on_the_point() {
     let goto = MissionRequest::Goto { x_m: 1.0, y_m: 0.5 };
     let plain = fly(&start, goto, &setup, |_, _| {}).end_point();
     let plain_miss = (plain.x_m - 1.0).hypot(plain.y_m - 0.5);
-    let (verdict, flight, plan) = plan_mission(&start, goto, &tank, &setup);
+    let (verdict, flight, plan) = plan_mission(&start, goto, &tank, &setup, None);
     assert_eq!(verdict, FenceVerdict::Fits);
     let plan = plan.expect("a plan");
     let e = flight.end_point();
@@ -152,3 +152,46 @@ fn the_runner_runs_a_glide_until_slowed_and_a_single_mission_as_it_is() {
     assert!(end_s > 4.0, "the glide lasted until {end_s:.1} s");
     assert!(at_end.speed_m_s < 0.06, "{at_end:?}");
 }
+
+/// The lattice's primitives start and end at rest and move the fish the
+/// same way wherever they start: a left 180 deg turn-around fits from
+/// y = 0.25 m of the 1 m wide tank heading along it, alone; from y = 0.2 m
+/// nearer the end wall only after a first primitive; from the middle of the
+/// tank, y = 0.5 m, no chain of up to four fits (the turn-around's O'
+/// circles ~0.52 m across: docs/planner.md).
+#[test]
+fn the_lattice_chains_primitives_to_where_a_turn_around_fits() {
+    let setup = FlightSetup::default();
+    let tank = Tank::default();
+    let library = Library::new(&FishParams::default(), &setup).unwrap();
+    let goal = lattice::Goal::Heading {
+        heading_deg: 180.0,
+        within_deg: TURN_MET_DEG,
+    };
+    let alone = lattice::search(&library, (0.5, 0.25, 0.0), goal, &tank, 2, 4);
+    assert_eq!(alone[0].kinds.len(), 1, "{alone:?}");
+    let chained = lattice::search(&library, (0.3, 0.2, 0.0), goal, &tank, 2, 4);
+    assert!(
+        !chained.is_empty() && chained.iter().all(|c| c.kinds.len() >= 2),
+        "{chained:?}"
+    );
+    assert!(lattice::search(&library, (1.0, 0.5, 0.0), goal, &tank, 3, 4).is_empty());
+    // And the planner's plan from (0.3, 0.2) m, flown whole, fits and ends
+    // on the heading.
+    let start = at(0.3, 0.2, 0.0);
+    let turn = MissionRequest::Turn {
+        direction: TurnDirection::Left,
+        angle_deg: 180.0,
+    };
+    let (plain, _) = fence::judge(&start, turn, &tank, &setup);
+    assert!(matches!(plain, FenceVerdict::Refused { .. }), "{plain:?}");
+    let (verdict, flight, plan) = plan_mission(&start, turn, &tank, &setup, Some(&library));
+    assert_eq!(verdict, FenceVerdict::Fits);
+    let plan = plan.expect("a plan");
+    println!("{}", plan.why);
+    assert_eq!(flight.contact_s, 0.0);
+    let turned = crate::control::wrap_deg(plan.end.mean_heading_deg - 180.0);
+    assert!(turned.abs() <= TURN_MET_DEG, "{turned:.1} off");
+}
+
+

@@ -119,7 +119,8 @@ pub fn from_rest(
         walls: Some(Walls::new(tank.length_m, tank.width_m)),
         ..FlightSetup::default()
     };
-    let (verdict, flight, plan) = shoal_pilot::plan::plan_mission(&start, mission, tank, &setup);
+    let (verdict, flight, plan) =
+        shoal_pilot::plan::plan_mission(&start, mission, tank, &setup, None);
     Ok((
         verdict,
         plan,

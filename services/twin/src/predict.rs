@@ -27,7 +27,13 @@ pub fn predict_from(
 ) -> Result<Prediction, String> {
     let mut projected = from.projected;
     projected.advance_to(from.lead_s);
-    predict(projected.lockstep(), request, walls, from.mean_heading_deg)
+    predict(
+        projected.lockstep(),
+        request,
+        walls,
+        from.mean_heading_deg,
+        from.library.as_deref(),
+    )
 }
 
 /// Fly `request` from `lockstep`'s fish. `walls` are the twin's (the
@@ -35,11 +41,13 @@ pub fn predict_from(
 /// the service's own, the walls). `mean_heading_deg`: the fish's heading
 /// averaged over its last flapping cycles (the service's recent states), so a
 /// turn is measured from the way it is going; None: from its head's heading.
+/// `library`: the planner's primitives for the fish's model (its lattice).
 pub fn predict(
     lockstep: &Lockstep,
     request: &PredictRequest,
     walls: Option<Walls>,
     mean_heading_deg: Option<f64>,
+    library: Option<&shoal_pilot::plan::Library>,
 ) -> Result<Prediction, String> {
     let started = std::time::Instant::now();
     let horizon = request.horizon_s.unwrap_or(60.0);
@@ -72,7 +80,9 @@ pub fn predict(
         ..FlightSetup::default()
     };
     let (fence, flight, plan) = match (&request.mission, request.gaits.as_slice()) {
-        (Some(mission), []) => shoal_pilot::plan::plan_mission(&start, *mission, &tank, &setup),
+        (Some(mission), []) => {
+            shoal_pilot::plan::plan_mission(&start, *mission, &tank, &setup, library)
+        }
         (None, gaits) if !gaits.is_empty() => {
             PredictRequest::validate_gaits(
                 gaits,
@@ -167,7 +177,7 @@ mod tests {
             horizon_s: None,
             tank: None,
         };
-        let p = predict(&l, &req, Some(Walls::default()), None).unwrap();
+        let p = predict(&l, &req, Some(Walls::default()), None, None).unwrap();
         assert_eq!(p.from, "twin");
         assert_eq!(p.from_tick, 49);
         assert_eq!(p.fence, FenceVerdict::Fits);
@@ -188,6 +198,7 @@ mod tests {
                 mission: Some(swim),
                 ..req.clone()
             },
+            None,
             None,
             None,
         )
@@ -216,6 +227,7 @@ mod tests {
                 mission: Some(swim),
                 ..req
             },
+            None,
             None,
             None,
         )
@@ -248,6 +260,7 @@ mod tests {
             },
             None,
             None,
+            None,
         )
         .unwrap_err();
         assert!(e.contains("horizon_s = -1"), "{e}");
@@ -273,7 +286,7 @@ mod tests {
             horizon_s: None,
             tank: None,
         };
-        let p = predict(&l, &program, None, None).unwrap();
+        let p = predict(&l, &program, None, None, None).unwrap();
         let m = predict(
             &l,
             &PredictRequest {
@@ -289,6 +302,7 @@ mod tests {
             },
             None,
             None,
+            None,
         )
         .unwrap();
         assert_eq!(p.outcome, "succeeded");
@@ -300,7 +314,7 @@ mod tests {
         );
         assert!(a.x_m > 0.8, "it swam and glided: {a:?}");
 
-        let bad = |r: PredictRequest| predict(&l, &r, None, None).unwrap_err();
+        let bad = |r: PredictRequest| predict(&l, &r, None, None, None).unwrap_err();
         let e = bad(PredictRequest {
             gaits: vec![TimedGait {
                 gait: swim,

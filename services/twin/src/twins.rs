@@ -69,6 +69,9 @@ struct Fish {
     /// still at its start with (`place_from_observation`).
     unplaced: Option<ObservedPose>,
     published: u64,
+    /// The planner's motion primitives for this fish's model, flown the
+    /// first time a prediction needs them (tens of milliseconds).
+    library: std::sync::OnceLock<Option<std::sync::Arc<shoal_pilot::plan::Library>>>,
 }
 
 /// Every fish's twin.
@@ -87,6 +90,9 @@ pub struct Twins {
 /// mission's first command reaches the fish, and its mean heading.
 pub struct FlightFrom {
     pub projected: Predictor,
+    /// The planner's primitives for the fish's model (None: they could not
+    /// be flown; the planner then searches without its lattice).
+    pub library: Option<std::sync::Arc<shoal_pilot::plan::Library>>,
     /// Seconds ahead of the last confirmed state to fly from.
     pub lead_s: f64,
     pub mean_heading_deg: Option<f64>,
@@ -182,8 +188,23 @@ impl Twins {
             .fleet
             .get(&fish)
             .ok_or_else(|| format!("fish {fish} has no twin yet: no servo samples seen"))?;
+        let library = f
+            .library
+            .get_or_init(|| {
+                let params = f.lockstep.twin().params();
+                let setup = shoal_pilot::predict::FlightSetup::default();
+                match shoal_pilot::plan::Library::new(params, &setup) {
+                    Ok(l) => Some(std::sync::Arc::new(l)),
+                    Err(e) => {
+                        tracing::warn!(fish = %fish, "no motion primitives for the planner: {e}");
+                        None
+                    }
+                }
+            })
+            .clone();
         Ok(FlightFrom {
             projected: f.lockstep.predictor(),
+            library,
             lead_s: now.since_s(f.last_batch_at) + self.config.link_delay_s + COMMAND_LEAD_S,
             mean_heading_deg: f.mean_heading_deg(),
         })
@@ -316,6 +337,7 @@ impl Twins {
             pending_obs: VecDeque::new(),
             unplaced: None,
             published: 0,
+            library: std::sync::OnceLock::new(),
         })
     }
 }

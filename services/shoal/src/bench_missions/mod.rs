@@ -622,7 +622,11 @@ fn finish_report(
                 let before = mean_heading(*fish, started_s - 1.0, started_s);
                 let after = mean_heading(*fish, settled.0, settled.1);
                 if let (Some(b), Some(a)) = (before, after) {
-                    let off = direction.sign() * (a - b) - angle_deg;
+                    // Off the heading asked, either way round: a planner may
+                    // turn a left 180 as a right 180 (they end alike), or a
+                    // right 151 as a left 209.
+                    let off =
+                        shoal_pilot::control::wrap_deg(direction.sign() * (a - b) - angle_deg);
                     turn_err.push(off.abs());
                     let asked = truth_of(*fish).find(|(_, tr)| tr.t_s >= started_s);
                     let (x, y, speed) = asked.map_or((f64::NAN, f64::NAN, f64::NAN), |(_, tr)| {
