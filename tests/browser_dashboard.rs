@@ -13,6 +13,7 @@
 //! Without /usr/bin/chromedriver it skips with a loud message, except under CI
 //! (CI set), where it fails: scripts/test installs chromium and chromium-driver.
 
+use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
 use std::process::Stdio;
 use std::time::Duration;
@@ -81,6 +82,10 @@ async fn launch(size: (u32, u32)) -> (fantoccini::Client, Driver, tempfile::Temp
     let driver = Driver(
         std::process::Command::new(CHROMEDRIVER)
             .arg(format!("--port={port}"))
+            // Its own process group, with the Chromium it starts: a test that
+            // fails (panics) kills them all on the way out (Driver's drop);
+            // killing chromedriver alone left Chromium running, busy.
+            .process_group(0)
             .stdout(Stdio::null())
             .stderr(Stdio::null())
             .spawn()
@@ -219,6 +224,11 @@ struct Driver(std::process::Child);
 
 impl Drop for Driver {
     fn drop(&mut self) {
+        // The whole group: chromedriver and every Chromium process under it.
+        let group = format!("-{}", self.0.id());
+        let _ = std::process::Command::new("kill")
+            .args(["-KILL", "--", &group])
+            .status();
         let _ = self.0.kill();
         let _ = self.0.wait();
     }

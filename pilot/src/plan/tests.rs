@@ -193,5 +193,3 @@ fn the_lattice_chains_primitives_to_where_a_turn_around_fits() {
     let turned = crate::control::wrap_deg(plan.end.mean_heading_deg - 180.0);
     assert!(turned.abs() <= TURN_MET_DEG, "{turned:.1} off");
 }
-
-
