@@ -1,8 +1,10 @@
 //! What a prediction costs: a mission flown with its controller in closed loop
 //! on the twin in the tank's walls, coast to rest included, and the fence's
-//! verdict (a cut-short swim is a binary search of a dozen flights).
+//! verdict (a cut-short swim is a binary search of a dozen flights), and
+//! the planner's.
 
 use criterion::{criterion_group, criterion_main, Criterion};
+use shoal_pilot::plan::{plan_mission, Library};
 use shoal_pilot::predict::{fly, FlightSetup, FlightStart};
 use shoal_pilot::{judge, Pose};
 use shoal_proto::messages::MissionRequest;
@@ -85,6 +87,37 @@ fn bench(c: &mut Criterion) {
     let goto_mid = MissionRequest::Goto { x_m: 1.0, y_m: 0.5 };
     c.bench_function("judge_refused_with_advice_for_later", |b| {
         b.iter(|| std::hint::black_box(judge(&gliding, goto_mid, &tank, &setup).0))
+    });
+    // The planner (issue 29): its primitives, flown once per fish model;
+    // a braked turn that fits at once; a turn-around the lattice chains
+    // (plan_tests' fish at (0.3, 0.2) m); a goto aimed to rest on its point.
+    c.bench_function("plan_library", |b| {
+        b.iter(|| std::hint::black_box(Library::new(&FishParams::default(), &setup).unwrap()))
+    });
+    let library = Library::new(&FishParams::default(), &setup).unwrap();
+    let right_45 = MissionRequest::Turn {
+        direction: TurnDirection::Right,
+        angle_deg: 45.0,
+    };
+    c.bench_function("plan_turn_45_braked", |b| {
+        b.iter(|| {
+            std::hint::black_box(plan_mission(&mid, right_45, &tank, &setup, Some(&library)).0)
+        })
+    });
+    let near_wall = start(0.3, 0.2, 0.0);
+    let around = MissionRequest::Turn {
+        direction: TurnDirection::Left,
+        angle_deg: 180.0,
+    };
+    c.bench_function("plan_turn_180_from_the_lattice", |b| {
+        b.iter(|| {
+            std::hint::black_box(plan_mission(&near_wall, around, &tank, &setup, Some(&library)).0)
+        })
+    });
+    c.bench_function("plan_goto_to_rest_on_the_point", |b| {
+        b.iter(|| {
+            std::hint::black_box(plan_mission(&at_start, goto_mid, &tank, &setup, Some(&library)).0)
+        })
     });
 }
 

@@ -868,3 +868,78 @@ fn the_geofence_allows_what_the_fence_accepted_and_no_more() {
     // Touching no wall and planned inside: any step out breaks it.
     assert!(geofence_broken(0.0, Envelope::default(), 0.005));
 }
+
+/// A mission the planner planned runs its plan: the plan's first gait is
+/// the first command, each step in turn, and the mission carries the plan
+/// (the 202's answer, the journal, Zenoh) and succeeds once the last step
+/// (a glide) has the fish slowed.
+#[test]
+fn a_planned_mission_runs_its_plan_and_carries_it() {
+    use shoal_proto::messages::{PathPoint, Plan, PlanStep};
+    let mut ex = executor_with(fenced_config());
+    let turn = MissionRequest::Turn {
+        direction: TurnDirection::Left,
+        angle_deg: 20.0,
+    };
+    let hold = Gait::Servo { servo_deg: 30.0 };
+    let end = PathPoint {
+        t_s: 3.0,
+        x_m: 0.5,
+        y_m: 0.5,
+        mean_heading_deg: 20.0,
+        speed_m_s: 0.0,
+    };
+    let plan = Plan {
+        steps: vec![
+            PlanStep::Gait {
+                gait: hold,
+                duration_s: 1.0,
+            },
+            PlanStep::Glide {
+                below_m_s: 0.02,
+                max_s: 2.0,
+            },
+        ],
+        path: vec![end],
+        end,
+        steps_end_s: 3.0,
+        candidates: 2,
+        why: "a test plan".into(),
+    };
+    seen(&mut ex, 1, 0.5, 0.5, 100.0);
+    let t = ex.admit(submit(&[1], turn), 100.0).unwrap();
+    ex.take_effects();
+    ex.fenced(
+        t,
+        Ok(vec![Some(Flight {
+            verdict: FenceVerdict::Fits,
+            plan: Some(plan.clone()),
+            planned: Envelope::default(),
+        })]),
+        100.05,
+    );
+    let fx = ex.take_effects();
+    let created = replies(&fx)[0].1.clone().unwrap();
+    assert_eq!(created[0].plan.as_ref(), Some(&plan));
+    assert_eq!(created[0].request, turn, "it says what was asked");
+    let first = commands(&fx);
+    assert_eq!(first.len(), 1);
+    assert_eq!(first[0].2, hold, "the plan's first gait goes out first");
+    let id = created[0].id.clone();
+    ex.cmd_done(&id, true, Ok(outcome(1, CmdState::Acked)), 100.1);
+    // The hold runs its second, then the glide: the tail straight.
+    let mut sent = Vec::new();
+    let mut now = 100.1;
+    while now < 104.5 {
+        seen(&mut ex, 1, 0.5, 0.5, now);
+        ex.tick(now);
+        sent.extend(commands(&ex.take_effects()).into_iter().map(|c| c.2));
+        now += 0.04;
+    }
+    assert_eq!(sent.first(), Some(&Gait::Stop), "{sent:?}");
+    let m = state_of(&ex, &id);
+    // At rest (the pose does not move): the glide ends after its second of
+    // speed, and the mission with it.
+    assert_eq!(m.state, MissionState::Succeeded, "{m:?}");
+    assert!(m.ended_s.unwrap() >= 102.1, "{m:?}");
+}
