@@ -392,6 +392,26 @@ async fn run_dashboard(client: &fantoccini::Client, rig: &Rig, base: &str) -> R 
         (known.len() > before).then_some(known)
     })
     .await;
+    // The advised mission runs its plan, and the tank draws it under the
+    // fish (every accepted mission carries its plan, one step or more).
+    eventually(
+        Duration::from_secs(10),
+        "the advised mission's plan drawn",
+        || async {
+            let drawn = js(
+                client,
+                "return document.getElementById('tank').dataset.plans || '0'",
+            )
+            .await;
+            (drawn
+                .as_str()
+                .and_then(|d| d.parse::<u32>().ok())
+                .unwrap_or(0)
+                >= 1)
+                .then_some(())
+        },
+    )
+    .await;
     let advised = &created[created.len() - 1];
     let kind = serde_json::to_value(advised.request).map_err(|e| e.to_string())?["kind"].clone();
     let word = match kind.as_str().unwrap_or("?") {

@@ -260,7 +260,10 @@ async function preview() {
     $("tank").dataset.prediction = v;      // what the overlay shows, for a reader of the DOM
     const words = v === "fits" ? "fits" : v === "cut_short" ? "fits cut short to " + p.fence.duration_s.toFixed(1) + " s" : "refused: " + p.fence.reason;
     const out = $(kind + "-predicted");
-    out.textContent = "Fish " + id + ", predicted: " + words + (p.from === "rest" ? " (from rest: no twin)" : "");
+    const plan = p.plan && p.plan.steps.length > 1
+      ? "; plan of " + p.plan.steps.length + " steps (" + p.plan.why + "), at rest at (" + p.plan.end.x_m.toFixed(2) + ", " + p.plan.end.y_m.toFixed(2) + ") m in " + p.plan.end.t_s.toFixed(0) + " s"
+      : "";
+    out.textContent = "Fish " + id + ", predicted: " + words + plan + (p.from === "rest" ? " (from rest: no twin)" : "");
     out.className = "predicted " + (v === "fits" ? "ok" : v === "cut_short" ? "warn" : "bad");
   } catch (e) {
     prediction = null;
@@ -542,7 +545,9 @@ applyTheme();
 // --- loop ------------------------------------------------------------------
 let lastList = 0, lastPreview = 0;
 function frame(now) {
-  drawTank(fish, selected, gotoPoint, editing ? prediction : null);
+  const plans = [...fish.keys()].map(currentMission).filter((m) => m && m.plan).map((m) => m.plan);
+  $("tank").dataset.plans = String(plans.length);   // how many plans are drawn, for a reader of the DOM
+  drawTank(fish, selected, gotoPoint, editing ? prediction : null, undefined, plans);
   if (now - lastList > 250) {      // lists at 4 Hz are plenty and keep the DOM calm
     lastList = now;
     // Freshness changes with time alone, so the list is brought up to date

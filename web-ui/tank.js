@@ -27,7 +27,9 @@ export function metresAt(ev) {
 
 /// Draw `fish` (id -> {id, twin, observed, trail, stale}) on `target` (the
 /// live tank, or the replay's).
-export function drawTank(fish, selected, gotoPoint, prediction, target = canvas) {
+/// `plans`: the plans of the missions running now ({path, end}, in tank
+/// metres), drawn thin under the fish so the twin is seen following its plan.
+export function drawTank(fish, selected, gotoPoint, prediction, target = canvas, plans = []) {
   const { ctx, w: W, h: H } = fitCanvas(target);
   const toPx = (x, y) => [x / tank.lengthM * W, (1 - y / tank.widthM) * H];
   const pxPerM = W / tank.lengthM;
@@ -56,6 +58,7 @@ export function drawTank(fish, selected, gotoPoint, prediction, target = canvas)
   ctx.fillText(tank.lengthM + " m", W - 34, H - 6);
   ctx.fillText(tank.widthM + " m", 4, 16);
 
+  for (const plan of plans) drawPlan(ctx, toPx, plan);
   if (prediction) drawPrediction(ctx, toPx, prediction);
   if (gotoPoint) {
     const [gx, gy] = toPx(gotoPoint[0], gotoPoint[1]);
@@ -115,6 +118,18 @@ export function drawTank(fish, selected, gotoPoint, prediction, target = canvas)
     ctx.fillText(label, Math.min(lx + 8, W - 90), Math.max(ly - 8, 14));
     ctx.globalAlpha = 1;
   }
+}
+
+// A running mission's plan: where the planner predicted the fish would go,
+// and where it would come to rest.
+function drawPlan(ctx, toPx, plan) {
+  ctx.strokeStyle = cssVar("--dim"); ctx.lineWidth = 1.5; ctx.setLineDash([3, 4]);
+  ctx.beginPath();
+  plan.path.forEach((q, i) => { const [x, y] = toPx(q.x_m, q.y_m); if (i) ctx.lineTo(x, y); else ctx.moveTo(x, y); });
+  ctx.stroke();
+  ctx.setLineDash([]);
+  const [ex, ey] = toPx(plan.end.x_m, plan.end.y_m);
+  ctx.beginPath(); ctx.arc(ex, ey, 4, 0, 2 * Math.PI); ctx.stroke();
 }
 
 // The twin's prediction of the mission being edited: its path (green if it
