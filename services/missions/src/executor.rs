@@ -147,7 +147,27 @@ struct Active {
     /// Where the accepted flight was predicted to take it: the way back
     /// from a wall may brush it, and the fence allowed that.
     planned: Envelope,
+    /// The plan's predicted path (times from when the mission started
+    /// running, or was last planned again), to tell when the fish parts
+    /// from it; and when its time 0 was.
+    plan_path: Vec<shoal_proto::messages::PathPoint>,
+    plan_from_s: Option<f64>,
+    /// A re-plan asked for and not answered yet; no new one before this
+    /// time (one that found nothing is not asked again at once).
+    replanning: Option<Ticket>,
+    replan_after_s: f64,
+    /// The fish's mean heading when the mission was accepted: a turn asked
+    /// again is the rest of the turn from there.
+    start_heading_deg: Option<f64>,
 }
+
+/// A fish that parts from its plan by more than this (m) has it planned
+/// again from where it is (its twin), at most [`MAX_REPLANS`] times a
+/// mission: the plan is the twin's prediction, the fish is not the twin.
+pub const REPLAN_TOLERANCE_M: f64 = 0.1;
+pub const MAX_REPLANS: u32 = 3;
+/// After a re-plan that found nothing, the next is not asked before this.
+const REPLAN_RETRY_S: f64 = 2.0;
 
 /// The fence's word on one fish of a submission, once judged.
 #[derive(Debug, Default)]
@@ -212,6 +232,8 @@ pub struct Executor {
     id_prefix: String,
     next_ticket: u64,
     pending: VecDeque<Pending>,
+    /// Re-plans asked for ([`Effect::Fly`]), by ticket: the mission's id.
+    replans: BTreeMap<Ticket, String>,
     /// Missions changed since the journal was last written (written on the
     /// next tick, so a burst of fleet changes is one write).
     dirty: bool,
@@ -236,6 +258,7 @@ impl Executor {
             id_prefix,
             next_ticket: 1,
             pending: VecDeque::new(),
+            replans: BTreeMap::new(),
             dirty: false,
             latch,
             effects: Vec::new(),
@@ -435,6 +458,10 @@ impl Executor {
     /// now, or once the earlier submissions of its fish have. Flights for a
     /// submission no longer pending (refused by an e-stop) are dropped.
     pub fn fenced(&mut self, ticket: Ticket, flights: Flights, now_s: f64) {
+        if let Some(id) = self.replans.remove(&ticket) {
+            self.replanned(&id, flights, now_s);
+            return;
+        }
         if let Some(p) = self.pending.iter_mut().find(|p| p.ticket == ticket) {
             p.judging = Judging::Flown(flights);
         }
@@ -672,7 +699,8 @@ impl Executor {
                 Some(plan) => PlanRunner::new(plan.steps.clone(), self.config.control),
                 None => PlanRunner::single(run, self.config.control),
             };
-            if let Some(mean) = self.fish.get(&fish).and_then(|f| f.heading.mean_deg()) {
+            let start_heading_deg = self.fish.get(&fish).and_then(|f| f.heading.mean_deg());
+            if let Some(mean) = start_heading_deg {
                 ctl.set_mean_heading(mean);
             }
             let first = ctl.first_gait();
@@ -684,6 +712,15 @@ impl Executor {
                     note,
                     start_beyond_m: None,
                     planned: judged.planned,
+                    plan_path: judged
+                        .plan
+                        .as_ref()
+                        .map(|p| p.path.clone())
+                        .unwrap_or_default(),
+                    plan_from_s: None,
+                    replanning: None,
+                    replan_after_s: f64::NEG_INFINITY,
+                    start_heading_deg,
                 },
             );
             self.fish.entry(fish).or_default().active = Some(id.clone());
@@ -943,6 +980,9 @@ impl Executor {
                 return;
             }
         }
+        if let Some(p) = pose.filter(|_| !stopping) {
+            self.check_plan(id, fish, p, now_s);
+        }
         let Some(active) = self.active.get_mut(id) else {
             return;
         };
@@ -959,6 +999,118 @@ impl Executor {
             }
             Step::Fail(why) => self.fail_and_stop(id, fish, why, now_s),
         }
+    }
+
+    /// Whether the fish at `p` has parted from its mission's plan by more
+    /// than [`REPLAN_TOLERANCE_M`]: if so, ask for a new plan from where it
+    /// is ([`Effect::Fly`], answered in [`Executor::fenced`]). Turns and
+    /// gotos only (a swim or a drive is what it is); a turn is asked again
+    /// for what is left of it, from the heading it started on.
+    fn check_plan(&mut self, id: &str, fish: FishId, p: Pose, now_s: f64) {
+        let Some(m) = self.missions.get(id) else {
+            return;
+        };
+        let (request, replans) = (m.request, m.replans);
+        let mean_now = self.fish.get(&fish).and_then(|f| f.heading.mean_deg());
+        let Some(active) = self.active.get_mut(id) else {
+            return;
+        };
+        if active.plan_path.is_empty()
+            || active.replanning.is_some()
+            || now_s < active.replan_after_s
+            || replans >= MAX_REPLANS
+        {
+            return;
+        }
+        let from = *active.plan_from_s.get_or_insert(now_s);
+        let Some(want) = point_at(&active.plan_path, now_s - from) else {
+            return;
+        };
+        if (want.0 - p.x_m).hypot(want.1 - p.y_m) <= REPLAN_TOLERANCE_M {
+            return;
+        }
+        let again = match request {
+            MissionRequest::Goto { .. } => request,
+            MissionRequest::Turn {
+                direction,
+                angle_deg,
+            } => {
+                let (Some(start), Some(now)) = (active.start_heading_deg, mean_now) else {
+                    return;
+                };
+                let left = start + direction.sign() * angle_deg - now;
+                if left.abs() < self.config.control.turn_tolerance_deg {
+                    return;
+                }
+                MissionRequest::Turn {
+                    direction: if left > 0.0 {
+                        shoal_proto::TurnDirection::Left
+                    } else {
+                        shoal_proto::TurnDirection::Right
+                    },
+                    angle_deg: left.abs().min(360.0),
+                }
+            }
+            _ => return,
+        };
+        let ticket = Ticket(self.next_ticket);
+        self.next_ticket += 1;
+        active.replanning = Some(ticket);
+        self.replans.insert(ticket, id.to_string());
+        tracing::info!(mission = %id, fish = %fish, "the fish parted from its plan by over {REPLAN_TOLERANCE_M} m: planning again");
+        self.effects.push(Effect::Fly {
+            ticket,
+            mission: again,
+            fish: vec![(fish, Some(p))],
+        });
+    }
+
+    /// A re-plan's answer: the mission runs the new plan from here (its
+    /// first gait at once), or, if none fits, goes on with the one it has
+    /// (the geofence still guards it).
+    fn replanned(&mut self, id: &str, flights: Flights, now_s: f64) {
+        let mean_now = self
+            .missions
+            .get(id)
+            .and_then(|m| self.fish.get(&m.fish))
+            .and_then(|f| f.heading.mean_deg());
+        let control = self.config.control;
+        let Some(active) = self.active.get_mut(id) else {
+            return; // ended meanwhile
+        };
+        active.replanning = None;
+        let plan = match flights {
+            Ok(f) => match f.into_iter().next().flatten() {
+                Some(Flight {
+                    verdict: FenceVerdict::Fits,
+                    plan: Some(plan),
+                    ..
+                }) => Some(plan),
+                _ => None,
+            },
+            Err(_) => None,
+        };
+        let Some(plan) = plan else {
+            active.replan_after_s = now_s + REPLAN_RETRY_S;
+            return;
+        };
+        let mut ctl = PlanRunner::new(plan.steps.clone(), control);
+        if let Some(mean) = mean_now {
+            ctl.set_mean_heading(mean);
+        }
+        let first = ctl.first_gait();
+        ctl.started_with(first);
+        active.ctl = ctl;
+        active.plan_path = plan.path.clone();
+        active.plan_from_s = Some(now_s);
+        let Some(m) = self.missions.get_mut(id) else {
+            return;
+        };
+        m.plan = Some(plan);
+        m.replans += 1;
+        let (m, fish) = (m.clone(), m.fish);
+        self.publish(&m);
+        self.command(id, fish, first, false);
     }
 
     /// Why the mission's fish at `p` has broken the geofence, if it has.
@@ -995,6 +1147,22 @@ impl Executor {
         self.finish(id, MissionState::Failed, Some(why), now_s);
         self.command(id, fish, Gait::Stop, false);
     }
+}
+
+/// Where a path is at `t_s` (x, y), linearly between its points (its last
+/// point after its end); None for no path.
+fn point_at(path: &[shoal_proto::messages::PathPoint], t_s: f64) -> Option<(f64, f64)> {
+    let last = path.last()?;
+    if t_s >= last.t_s {
+        return Some((last.x_m, last.y_m));
+    }
+    let i = path.iter().position(|q| q.t_s >= t_s)?;
+    if i == 0 {
+        return Some((path[0].x_m, path[0].y_m));
+    }
+    let (a, b) = (&path[i - 1], &path[i]);
+    let f = ((t_s - a.t_s) / (b.t_s - a.t_s).max(1e-9)).clamp(0.0, 1.0);
+    Some((a.x_m + f * (b.x_m - a.x_m), a.y_m + f * (b.y_m - a.y_m)))
 }
 
 fn pose(x_m: f64, y_m: f64, heading_deg: f64) -> Pose {

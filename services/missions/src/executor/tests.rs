@@ -943,3 +943,79 @@ fn a_planned_mission_runs_its_plan_and_carries_it() {
     assert_eq!(m.state, MissionState::Succeeded, "{m:?}");
     assert!(m.ended_s.unwrap() >= 102.1, "{m:?}");
 }
+
+/// A fish that parts from its plan by more than the tolerance is planned
+/// again from where it is: the mission runs the new plan and counts it.
+#[test]
+fn a_fish_that_parts_from_its_plan_is_planned_again() {
+    use shoal_proto::messages::{PathPoint, Plan, PlanStep};
+    let mut ex = executor_with(fenced_config());
+    let goto = MissionRequest::Goto { x_m: 1.5, y_m: 0.5 };
+    let at = |t_s: f64, x_m: f64| PathPoint {
+        t_s,
+        x_m,
+        y_m: 0.5,
+        mean_heading_deg: 0.0,
+        speed_m_s: 0.1,
+    };
+    let plan = |steps: Vec<PlanStep>| Plan {
+        steps,
+        path: vec![at(0.0, 0.5), at(10.0, 1.5)],
+        end: at(10.0, 1.5),
+        steps_end_s: 10.0,
+        candidates: 1,
+        why: "a test plan".into(),
+    };
+    let first = plan(vec![PlanStep::Mission { mission: goto }]);
+    seen(&mut ex, 1, 0.5, 0.5, 100.0);
+    let t = ex.admit(submit(&[1], goto), 100.0).unwrap();
+    ex.take_effects();
+    let fits = |p: Plan| {
+        Ok(vec![Some(Flight {
+            verdict: FenceVerdict::Fits,
+            plan: Some(p),
+            planned: Envelope::default(),
+        })])
+    };
+    ex.fenced(t, fits(first), 100.0);
+    let id = replies(&ex.take_effects())[0].1.clone().unwrap()[0]
+        .id
+        .clone();
+    ex.cmd_done(&id, true, Ok(outcome(1, CmdState::Acked)), 100.0);
+    // On its plan (0.1 m/s along y = 0.5): nothing asked.
+    for i in 0..25 {
+        let now = 100.0 + 0.04 * f64::from(i);
+        seen(&mut ex, 1, 0.5 + 0.1 * (now - 100.0), 0.5, now);
+        ex.tick(now);
+    }
+    assert!(flights_asked(&ex.take_effects()).is_empty());
+    // Pushed 0.15 m off it: planned again, from where it is.
+    seen(&mut ex, 1, 0.6, 0.65, 101.04);
+    ex.tick(101.04);
+    let fx = ex.take_effects();
+    let [(again, fish_asked)] = flights_asked(&fx).try_into().expect("one re-plan");
+    assert_eq!(fish_asked[0].1.map(|p| (p.x_m, p.y_m)), Some((0.6, 0.65)));
+    // Asked once while it waits for the answer.
+    seen(&mut ex, 1, 0.6, 0.66, 101.08);
+    ex.tick(101.08);
+    assert!(flights_asked(&ex.take_effects()).is_empty());
+    let hold = Gait::Servo { servo_deg: -20.0 };
+    let second = plan(vec![
+        PlanStep::Gait {
+            gait: hold,
+            duration_s: 1.0,
+        },
+        PlanStep::Mission { mission: goto },
+    ]);
+    ex.fenced(again, fits(second.clone()), 101.1);
+    let fx = ex.take_effects();
+    assert_eq!(
+        commands(&fx)[0].2,
+        hold,
+        "the new plan's first gait at once"
+    );
+    let m = state_of(&ex, &id);
+    assert_eq!(m.replans, 1);
+    assert_eq!(m.plan, Some(second));
+    assert_eq!(m.state, MissionState::Running);
+}

@@ -132,6 +132,10 @@ pub struct CampaignReport {
     /// Of those, the ones accepted when the campaign took them.
     pub advice_deferred_accepted: u64,
     pub refused_without_advice: u64,
+    /// Missions planned again because the fish parted from its plan, and
+    /// how many times in all.
+    pub replanned_missions: u64,
+    pub replans: u64,
     pub aborted: u64,
     pub still_running: u64,
     pub turn_error_deg_p50: f64,
@@ -530,6 +534,10 @@ fn finish_report(
     } = op;
     // Outcomes.
     for id in started.keys() {
+        if let Some(m) = s.missions.get(id).filter(|m| m.replans > 0) {
+            report.replanned_missions += 1;
+            report.replans += u64::from(m.replans);
+        }
         match s.missions.get(id) {
             Some(m) => match m.state {
                 MissionState::Succeeded => {
@@ -795,6 +803,12 @@ fn print_report(report: &CampaignReport, tank: &Tank, residuals: usize) -> anyho
         report.refused_without_advice,
         report.advice_accepted,
         report.advice_succeeded
+    );
+    println!(
+        "  plans: {} missions planned again ({} re-plans in all) when the fish parted from its plan by over {} m",
+        report.replanned_missions,
+        report.replans,
+        shoal_missions::executor::REPLAN_TOLERANCE_M
     );
     println!(
         "  turns: {} measured, error p50/p90 {:.1}/{:.1} deg on the settled mean heading; \
