@@ -1,3 +1,7 @@
+//! The planner's library of motion primitives for the default fish (where
+//! each leaves the fish at rest, how long it takes, how far it strays), and
+//! what the planner makes of a few asks from the middle of the tank.
+//! `cargo run --release -p shoal-pilot --example plan_debug`
 use shoal_pilot::plan::plan_mission;
 use shoal_pilot::predict::{FlightSetup, FlightStart};
 use shoal_pilot::Pose;
