@@ -4,32 +4,33 @@
 //!
 //! # What is searched
 //! A plan is a short sequence of [`PlanStep`]s: the mission controllers'
-//! own programs (a turn in the paper's full cycles or in sized beats only, a
-//! goto to a point the plan chose), a held bend that brakes the fish while
-//! it yaws it, and a glide that ends only once the fish has slowed. For each
-//! ask the planner builds a handful of candidate plans, flies each from the
-//! fish as it is (speed, yaw rate, tail and servo phase, its own parameters),
-//! and keeps the one that fits the fence (the margin, coast included, or a
-//! way back), finishes, meets the ask best and touches the walls least:
+//! own programs (a turn, a goto to a point the plan chose, a swim), open-loop
+//! gaits (a braked turn program's beats, the tail held bent), and a glide
+//! that ends only once the fish has slowed. For each ask the planner flies
+//! candidate plans from the fish as it is (speed, yaw rate, tail and servo
+//! phase, its own parameters) and keeps the one that stays inside the
+//! margin, coast included, touches no wall, finishes, and meets the ask
+//! best:
 //!
-//! - **a turn** by an angle either way: the turn as asked; in sized beats
-//!   only (slower: it travels and speeds the fish far less, so its coast is
-//!   short); from a moving fish, a glide first, or a held bend into the turn
-//!   that brakes it; from where no turn fits, a goto to open water first.
-//!   Each ends with a glide, so a turn has succeeded once the fish has
-//!   slowed, on the heading asked (measured from the plan's start).
-//! - **a goto** to a point: the goto controller aimed at a point chosen by
-//!   shooting, so that where the fish comes to rest, its glide included, is
-//!   the asked point: aimed at the point, flown, aimed again by the miss, up
-//!   to [`SHOTS`] times.
+//! - **a turn**: the turn controller; braked programs ([`BRAKED_TURNS`])
+//!   closed by sized beats; from a moving fish, a held bend first; then the
+//!   [`lattice`]'s chains of primitives from rest that first take the fish
+//!   where the turn fits. It ends with a glide, on the heading asked
+//!   (measured from the plan's start, either way round).
+//! - **a goto**: the goto controller aimed by shooting (up to [`SHOTS`]) so
+//!   that the fish comes to *rest* on the point; straight in (face it, swim
+//!   a shot distance, glide); then the lattice.
 //! - **a swim, a stop, a drive**: as the fence judges them (a swim cut short
 //!   where its coast would reach the margin): one step.
 //!
+//! With no plan found, the fence judges the ask as before (its way back
+//! from a wall, its refusal and advice). docs/planner.md has the rest.
+//!
 //! # Its cost
 //! One candidate is one flight: a few milliseconds in a release build
-//! (`cargo bench -p shoal-pilot --bench predict`). A candidate that fits,
-//! touches nothing and meets the ask within its tolerance ends the search;
-//! at most [`MAX_CANDIDATES`] are flown.
+//! (`cargo bench -p shoal-pilot --bench predict -- plan_`). A candidate
+//! that meets the ask within half its tolerance and touches nothing ends the
+//! search; at most [`MAX_CANDIDATES`] are flown.
 
 mod lattice;
 mod runner;
@@ -50,13 +51,11 @@ pub const SHOTS: usize = 4;
 /// At most this many candidate plans are flown for one ask.
 pub const MAX_CANDIDATES: u32 = 14;
 /// A goto's plan meets its ask if the fish comes to rest this close to the
-/// point; one this close ends the search.
+/// point; a turn's, on a heading this close to the one asked. A plan within
+/// [`GOOD_ENOUGH`] of these (and touching nothing) ends the search.
 pub const GOTO_MET_M: f64 = 0.08;
-pub const GOTO_GOOD_M: f64 = 0.04;
-/// A turn's plan meets its ask if the fish comes to rest on a heading this
-/// close to the one asked; this close ends the search.
 pub const TURN_MET_DEG: f64 = 10.0;
-pub const TURN_GOOD_DEG: f64 = 5.0;
+pub const GOOD_ENOUGH: f64 = 0.5;
 /// A glide that ends a plan: until slower than the predictor's rest speed,
 /// at most this long.
 pub const GLIDE_MAX_S: f64 = 30.0;
@@ -74,6 +73,9 @@ const STRAIGHT_GLIDE_M: f64 = 0.3;
 /// move, and this many of them flown whole.
 const LATTICE_DEPTH: usize = 2;
 const LATTICE_KEEP: usize = 4;
+/// A lattice chain for a goto must end this close to the point (its
+/// straights are stretched onto it; the flight is judged by [`GOTO_MET_M`]).
+const LATTICE_GOTO_WITHIN_M: f64 = 0.05;
 /// A glide before a turn: until this slow.
 const GLIDE_FIRST_BELOW_M_S: f64 = 0.05;
 
@@ -217,7 +219,7 @@ impl<'a> Search<'a> {
             || self
                 .best
                 .as_ref()
-                .is_some_and(|b| b.miss <= 0.5 && b.flight.contact_s == 0.0)
+                .is_some_and(|b| b.miss <= GOOD_ENOUGH && b.flight.contact_s == 0.0)
     }
 
     /// Fly `c`; keep it if it fits, finishes and beats the best. `miss`
@@ -340,8 +342,8 @@ fn glide(setup: &FlightSetup) -> PlanStep {
 /// (quadratic drag), so from rest a 45 deg turn moves the fish ~0.4 m and a
 /// 180 deg one ~0.7 m before it is at rest, even braked (`--example
 /// turn_programs`). In a 1 m wide tank most turns therefore fit only from
-/// the right place: where none fits from here, the plan first takes the fish
-/// where the turn's own travel keeps it inside.
+/// the right place: where none fits from here, the lattice first takes the
+/// fish where the turn's own travel keeps it inside.
 fn plan_turn(
     start: &FlightStart,
     direction: TurnDirection,
@@ -397,44 +399,13 @@ fn plan_turn(
         search.try_candidate(c, &miss);
     }
     // From where no turn fits: chains of primitives that get it to where
-    // the turn fits (the lattice), or, without a library, three guesses.
+    // the turn fits (without a library, as when no twin answers, none).
     if let Some(library) = library {
         let goal = lattice::Goal::Heading {
             heading_deg: heading0 + target,
             within_deg: TURN_MET_DEG,
         };
         search.lattice(library, goal, miss);
-    } else if !search.done() {
-        for (x_m, y_m) in turn_places(start, &turns[0].0, tank, setup) {
-            let s = start.twin.state();
-            if (x_m - s.x_m).hypot(y_m - s.y_m) < 0.15 {
-                continue; // here: tried above
-            }
-            for (steps, _) in &turns {
-                if search.done() {
-                    break;
-                }
-                let steps = [
-                    vec![
-                        PlanStep::Mission {
-                            mission: MissionRequest::Goto { x_m, y_m },
-                        },
-                        PlanStep::Glide {
-                            below_m_s: GLIDE_FIRST_BELOW_M_S,
-                            max_s: 10.0,
-                        },
-                    ],
-                    steps.clone(),
-                    vec![end],
-                ]
-                .concat();
-                let why = format!(
-                    "no turn fits from here: to ({x_m:.2}, {y_m:.2}) m first, where the turn's \
-                     own travel keeps it inside"
-                );
-                search.try_candidate(Candidate { steps, why }, &miss);
-            }
-        }
     }
     search.finish()
 }
@@ -534,60 +505,6 @@ pub(crate) fn braked_gaits(direction: TurnDirection, i: usize) -> Vec<PlanStep> 
         duration_s: hold_s,
     });
     steps
-}
-
-/// Where to turn from: interior points of the tank, best first, by where
-/// the turn's travel (`turn` flown from rest in open water, as the fish
-/// would arrive heading from here to the point) would take it: the further
-/// from the walls, the better. At most three.
-fn turn_places(
-    start: &FlightStart,
-    turn: &[PlanStep],
-    tank: &Tank,
-    setup: &FlightSetup,
-) -> Vec<(f64, f64)> {
-    let s = start.twin.state();
-    let open_water = FlightSetup {
-        walls: None,
-        ..*setup
-    };
-    let params = start.twin.params().clone();
-    let Ok(probe) = FlightStart::at_rest(
-        &params,
-        crate::control::Pose {
-            x_m: 0.0,
-            y_m: 0.0,
-            heading_deg: 0.0,
-        },
-    ) else {
-        return Vec::new();
-    };
-    let travel = fly_plan(&probe, turn, &open_water, |_, _| {});
-    // The turn's travel in the fish's frame, every point of its path.
-    let path: Vec<(f64, f64)> = travel.path.iter().map(|p| (p.x_m, p.y_m)).collect();
-    let half_body = 0.5 * params.body.body_length_m;
-    let clearance = |x: f64, y: f64| (x.min(tank.length_m - x)).min(y.min(tank.width_m - y));
-    let mut places = Vec::new();
-    for i in 1..8 {
-        for j in 1..4 {
-            let (x, y) = (
-                tank.length_m * i as f64 / 8.0,
-                tank.width_m * j as f64 / 4.0,
-            );
-            let bearing = (y - s.y_m).atan2(x - s.x_m);
-            let (sin, cos) = bearing.sin_cos();
-            // The worst clearance of O' along the turn's travel from there,
-            // less half a body (the outline swings about O').
-            let worst = path
-                .iter()
-                .map(|&(dx, dy)| clearance(x + cos * dx - sin * dy, y + sin * dx + cos * dy))
-                .fold(f64::INFINITY, f64::min)
-                - half_body;
-            places.push((worst, (x, y)));
-        }
-    }
-    places.sort_by(|a, b| b.0.total_cmp(&a.0));
-    places.into_iter().take(3).map(|(_, p)| p).collect()
 }
 
 /// A goto to `goal`, aimed so that the fish comes to rest there.
@@ -707,7 +624,7 @@ fn plan_goto(
         let point = lattice::Goal::Point {
             x_m: goal.0,
             y_m: goal.1,
-            within_m: 0.05,
+            within_m: LATTICE_GOTO_WITHIN_M,
         };
         search.lattice(library, point, miss);
     }

@@ -106,16 +106,6 @@ impl PlanRunner {
         }
     }
 
-    /// The steps, as planned.
-    pub fn steps(&self) -> &[PlanStep] {
-        &self.steps
-    }
-
-    /// Which step runs now (0-based; the number of steps once done).
-    pub fn step_index(&self) -> usize {
-        self.index
-    }
-
     /// Whether this is a drive (one step), which a drive renews in place.
     pub fn is_drive(&self) -> bool {
         matches!(&self.current, Running::Controller(c) if c.is_drive())
