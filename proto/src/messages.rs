@@ -396,6 +396,10 @@ pub struct SimTruth {
     pub speed_m_s: f64,
     /// A wall of the tank touched the fish in the last physics step.
     pub wall_contact: bool,
+    /// Another fish touched it in the last physics step (absent from
+    /// recordings older than fish-fish contact: false).
+    #[serde(default)]
+    pub fish_contact: bool,
 }
 
 /// `shoal/fish/{id}/twin/placed`: the twin service moved a twin that had not

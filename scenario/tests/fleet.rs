@@ -148,6 +148,39 @@ fn a_new_twin_starts_where_the_camera_sees_the_fish() {
     }
 }
 
+/// The simulated fish share the water: two fish commanded straight through
+/// their links (no missions, no planner) to swim across each other's path
+/// meet and are pushed apart (the sim's fish-fish contact), where without
+/// it they swam through each other: their midlines never come within the
+/// fins' thickness of each other, and the second fish is deflected.
+#[test]
+fn two_fish_swimming_across_each_other_meet_and_do_not_pass_through() {
+    for seed in SEEDS {
+        let mut setup = FleetSetup::like_shoal_up(2, seed);
+        (
+            setup.fish[0].x_m,
+            setup.fish[0].y_m,
+            setup.fish[0].heading_deg,
+        ) = (0.5, 0.5, 0.0);
+        (
+            setup.fish[1].x_m,
+            setup.fish[1].y_m,
+            setup.fish[1].heading_deg,
+        ) = (0.9, 0.15, 90.0);
+        let mut fleet = Fleet::new(setup, false).unwrap();
+        fleet.run_for(Duration::from_millis(500));
+        assert!(fleet.command(fish(1), raw_swim(2.0, 30.0)));
+        assert!(fleet.command(fish(2), raw_swim(2.0, 30.0)));
+        fleet.run_for(Duration::from_secs(5));
+        let m = &fleet.measure;
+        assert!(m.fish_contact_frames > 0, "seed {seed}: they met");
+        let closest = m.closest.expect("they came near").gap_m;
+        // Two fins of 4 mm half thickness touching: 8 mm between midlines;
+        // each frame's approach is taken out half by each fish.
+        assert!(closest > 0.003, "seed {seed}: midlines {closest} m apart");
+    }
+}
+
 /// The simulated world has walls: a fish commanded straight through its
 /// link (no missions, no fence) to swim at full speed at the wall 0.5 m
 /// ahead is held in the tank: the wall touches it, and every true pose and

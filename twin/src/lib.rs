@@ -21,6 +21,8 @@
 //! - [`design`]: the tail design procedure, Steps 1-3 of Section II.
 //! - [`spline`]: the smooth tail midline of Fig. 9(b).
 //! - [`walls`]: the tank's rigid walls and the body's contact with them.
+//! - [`fish_contact`]: fish against fish, the same contact law between two
+//!   moving bodies.
 //! - [`lockstep`]: one fish's twin as the twin service runs it: stepped by the
 //!   servo batches the fish reported (shoal-proto's messages), gaps filled,
 //!   predictions, checkpoints; what `shoal replay --twin` re-runs.
@@ -32,6 +34,7 @@ pub mod cycle;
 pub mod design;
 pub mod estimator;
 pub mod experiments;
+pub mod fish_contact;
 pub mod gait;
 mod linalg;
 pub mod lockstep;

@@ -96,29 +96,39 @@ const BOUNCE_MIN_M_S: f64 = 0.005;
 /// the radius of the body around it, and the velocity the change of shape gives
 /// it.
 #[derive(Debug, Clone, Copy)]
-struct OutlinePoint {
-    body_m: [f64; 2],
-    shape_velocity_m_s: [f64; 2],
-    radius_m: f64,
+pub(crate) struct OutlinePoint {
+    pub(crate) body_m: [f64; 2],
+    pub(crate) shape_velocity_m_s: [f64; 2],
+    pub(crate) radius_m: f64,
     /// Part of the rigid head (nose to O'), not the active body or the tail.
-    head: bool,
+    pub(crate) head: bool,
 }
 
-/// A point of the fish touching a wall, in the body frame.
+/// A point of the fish touching a wall (or another fish: `fish_contact`), in
+/// the body frame.
 #[derive(Debug, Clone, Copy)]
-struct Contact {
+pub(crate) struct Contact {
     /// Where the body touches the wall (the outline's circle's point nearest it).
-    r: [f64; 2],
-    /// Normal into the tank, and the tangent along the wall.
-    n: [f64; 2],
-    t: [f64; 2],
-    shape_velocity_m_s: [f64; 2],
+    pub(crate) r: [f64; 2],
+    /// Normal into the tank (away from the other body), and the tangent along
+    /// the surface.
+    pub(crate) n: [f64; 2],
+    pub(crate) t: [f64; 2],
+    pub(crate) shape_velocity_m_s: [f64; 2],
     /// Velocity changes M^-1 g of unit pushes along n and along t at r (g
     /// their generalised impulses), and the effective inverse masses g . M^-1 g.
-    dn: [f64; 3],
-    dt: [f64; 3],
-    kn: f64,
-    kt: f64,
+    pub(crate) dn: [f64; 3],
+    pub(crate) dt: [f64; 3],
+    pub(crate) kn: f64,
+    pub(crate) kt: f64,
+    /// The surface's own motion at the contact point (body frame): zero for a
+    /// wall, the other fish's point velocity for a fish.
+    pub(crate) surface_velocity_m_s: [f64; 2],
+    /// The other body's effective inverse masses along n and t at its side of
+    /// the contact: zero for a wall (it does not move), the other fish's for
+    /// a fish (it gives way as much as its mass lets it).
+    pub(crate) other_kn: f64,
+    pub(crate) other_kt: f64,
 }
 
 impl Walls {
@@ -295,6 +305,9 @@ impl Walls {
                     kt: dot3(gt, dt),
                     dn,
                     dt,
+                    surface_velocity_m_s: [0.0; 2],
+                    other_kn: 0.0,
+                    other_kt: 0.0,
                 });
             }
         }
@@ -304,7 +317,7 @@ impl Walls {
     }
 }
 
-fn to_tank(origin: [f64; 2], sn: f64, cs: f64, b: [f64; 2]) -> [f64; 2] {
+pub(crate) fn to_tank(origin: [f64; 2], sn: f64, cs: f64, b: [f64; 2]) -> [f64; 2] {
     [
         origin[0] + cs * b[0] - sn * b[1],
         origin[1] + sn * b[0] + cs * b[1],
@@ -316,7 +329,7 @@ fn to_tank(origin: [f64; 2], sn: f64, cs: f64, b: [f64; 2]) -> [f64; 2] {
 /// body (the skin over the vertebrae is about as wide as the head) and none
 /// around the nose and the tail (a thin silicone fin), plus points of the rigid
 /// head's elliptic plan between nose and O'.
-fn outline(twin: &Twin) -> Vec<OutlinePoint> {
+pub(crate) fn outline(twin: &Twin) -> Vec<OutlinePoint> {
     let params = twin.params();
     let points = twin.body_points();
     let vertebrae = params.active_body.vertebrae as usize;
@@ -346,16 +359,17 @@ fn outline(twin: &Twin) -> Vec<OutlinePoint> {
     out
 }
 
-fn dot3(a: [f64; 3], b: [f64; 3]) -> f64 {
+pub(crate) fn dot3(a: [f64; 3], b: [f64; 3]) -> f64 {
     a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 }
 
-/// Velocity of the contact point in the body frame: the rigid motion of the
-/// head at r plus the change of shape.
+/// Velocity of the contact point in the body frame relative to the surface it
+/// touches: the rigid motion of the head at r plus the change of shape, less
+/// the surface's own motion there.
 fn point_velocity(nu: [f64; 3], c: &Contact) -> [f64; 2] {
     [
-        nu[0] - nu[2] * c.r[1] + c.shape_velocity_m_s[0],
-        nu[1] + nu[2] * c.r[0] + c.shape_velocity_m_s[1],
+        nu[0] - nu[2] * c.r[1] + c.shape_velocity_m_s[0] - c.surface_velocity_m_s[0],
+        nu[1] + nu[2] * c.r[0] + c.shape_velocity_m_s[1] - c.surface_velocity_m_s[1],
     ]
 }
 
@@ -366,7 +380,11 @@ fn point_velocity(nu: [f64; 3], c: &Contact) -> [f64; 2] {
 /// within the Coulomb cone |Jt| <= mu Jn driving its velocity along the wall to
 /// zero (sticking) or limited by it (sliding). Each impulse changes the whole
 /// rigid-body velocity through M^-1, so a push off the centre of mass yaws.
-fn solve_contacts(contacts: &[Contact], mut nu: [f64; 3], wall: WallContact) -> [f64; 3] {
+pub(crate) fn solve_contacts(
+    contacts: &[Contact],
+    mut nu: [f64; 3],
+    wall: WallContact,
+) -> [f64; 3] {
     let approach: Vec<f64> = contacts
         .iter()
         .map(|c| {
@@ -383,21 +401,23 @@ fn solve_contacts(contacts: &[Contact], mut nu: [f64; 3], wall: WallContact) -> 
     };
     for _ in 0..CONTACT_SWEEPS {
         for (i, c) in contacts.iter().enumerate() {
+            // The other body gave way by other_k times what it was pushed
+            // with so far (0 for a wall).
             let v = point_velocity(nu, c);
-            let vn = v[0] * c.n[0] + v[1] * c.n[1];
+            let vn = v[0] * c.n[0] + v[1] * c.n[1] + c.other_kn * jn[i];
             let target = if approach[i] < -BOUNCE_MIN_M_S {
                 -wall.restitution * approach[i]
             } else {
                 0.0
             };
-            let new = (jn[i] + (target - vn) / c.kn).max(0.0);
+            let new = (jn[i] + (target - vn) / (c.kn + c.other_kn)).max(0.0);
             add(&mut nu, c.dn, new - jn[i]);
             jn[i] = new;
 
             let v = point_velocity(nu, c);
-            let vt = v[0] * c.t[0] + v[1] * c.t[1];
+            let vt = v[0] * c.t[0] + v[1] * c.t[1] + c.other_kt * jt[i];
             let limit = wall.friction * jn[i];
-            let new = (jt[i] - vt / c.kt).clamp(-limit, limit);
+            let new = (jt[i] - vt / (c.kt + c.other_kt)).clamp(-limit, limit);
             add(&mut nu, c.dt, new - jt[i]);
             jt[i] = new;
         }

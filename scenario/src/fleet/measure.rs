@@ -49,6 +49,8 @@ pub struct FishMeasure {
     pub residuals_m: Vec<f64>,
     /// Servo frames in which a wall touched the fish, as (start, end) spans.
     pub wall_contact: Vec<(Duration, Duration)>,
+    /// Servo frames in which another fish touched it.
+    pub fish_contact_frames: u64,
 }
 
 impl FishMeasure {
@@ -99,15 +101,11 @@ pub struct Measurements {
     pub closest: Option<Closest>,
     /// Per pair, the closest they came.
     pub pairs: BTreeMap<(FishId, FishId), Closest>,
-    /// Camera frames (of a pair) in which two midlines were within
-    /// [`FISH_CONTACT_M`]: the bodies touch (or, without fish-fish contact
-    /// in the sim, pass through each other).
+    /// Servo frames in which a fish touched another (as the sim's physics
+    /// has it, `TruePose::fish_contact`; counted for each fish touched, so a
+    /// pair's touch counts twice).
     pub fish_contact_frames: u64,
 }
-
-/// Two midlines this close are two bodies touching: the head is 4 cm wide,
-/// the active body about as wide, the tail a thin fin.
-pub const FISH_CONTACT_M: f64 = 0.02;
 
 /// Two fish whose origins are further apart than this cannot touch (two
 /// body lengths): their midlines are not compared.
@@ -121,17 +119,21 @@ impl Measurements {
         }
     }
 
-    /// One servo frame of fish `id`: whether a wall touched it, and its
+    /// One servo frame of fish `id`: its true pose (what touched it), and its
     /// firmware's state (for the e-stops' latency).
     pub fn servo_frame(
         &mut self,
         t: Duration,
         id: FishId,
-        wall_contact: bool,
+        pose: &shoal_sim::TruePose,
         firmware: &FirmwareStatus,
     ) {
         let m = self.fish.entry(id).or_default();
-        if wall_contact {
+        if pose.fish_contact {
+            m.fish_contact_frames += 1;
+            self.fish_contact_frames += 1;
+        }
+        if pose.wall_contact {
             let end = t + SERVO_PERIOD;
             match m.wall_contact.last_mut() {
                 Some((_, e)) if *e >= t => *e = end,
@@ -199,9 +201,6 @@ impl Measurements {
                 continue;
             }
             let gap = midline_gap_m(me.midline_m, other.midline_m);
-            if gap < FISH_CONTACT_M {
-                self.fish_contact_frames += 1;
-            }
             let pair = (*other_id, id);
             let c = Closest {
                 gap_m: gap,

@@ -88,13 +88,15 @@ pub struct FleetSetup {
 }
 
 impl FishSetup {
-    /// Its true body at its start pose, in `walls`: what the sim swims.
-    pub fn true_physics(&self, walls: shoal_twin::Walls) -> PhysicsConfig {
+    /// Its true body at its start pose, in `walls`, sharing `pond` with the
+    /// fleet's other fish: what the sim swims.
+    pub fn true_physics(&self, walls: shoal_twin::Walls, pond: &shoal_sim::Pond) -> PhysicsConfig {
         PhysicsConfig {
             start_x_m: self.x_m,
             start_y_m: self.y_m,
             start_heading_deg: self.heading_deg,
             walls: Some(walls),
+            pond: Some(pond.clone()),
             ..self.physics.clone()
         }
     }
@@ -270,13 +272,15 @@ impl Fleet {
         let clock = Clock::starting_at(START_WALL_S);
         let now = clock.now();
         let walls = shoal_sim::walls_of(&setup.tank);
+        // One water: the fish meet each other's bodies.
+        let pond = shoal_sim::Pond::default();
         let mut fish = BTreeMap::new();
         let mut links = BTreeMap::new();
         for (n, f) in setup.fish.iter().enumerate() {
             if fish.contains_key(&f.id) {
                 return Err(FleetError::Setup(format!("fish {} is given twice", f.id)));
             }
-            let physics = f.true_physics(walls);
+            let physics = f.true_physics(walls, &pond);
             let key = key_for(setup.seed, f.id);
             // The fish's servo frames do not all start on one instant.
             let phase = Duration::from_millis((n as u64 * 7) % 20);
@@ -602,9 +606,9 @@ impl Fleet {
             let f = self.fish.get_mut(id).expect("fish of the fleet");
             if f.next_tick <= t {
                 f.tick(t, &self.clock);
-                let contact = f.physics.pose().wall_contact;
+                let pose = f.physics.pose();
                 self.measure
-                    .servo_frame(t, f.id, contact, f.firmware.status());
+                    .servo_frame(t, f.id, &pose, f.firmware.status());
             }
         }
         for id in &ids {

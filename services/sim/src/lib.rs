@@ -55,7 +55,7 @@ pub use emulated::{
 };
 pub use firmware::FirmwareConfig;
 pub use fish::{Control, SimFishConfig, SimFishHandle, SimStatus, Tracker};
-pub use physics::{PhysicsConfig, ServoError, TruePose};
+pub use physics::{PhysicsConfig, Pond, ServoError, TruePose};
 pub use shoal_proto::Tank;
 
 /// `shoal sim`: how many fish, where to put their ports and the fleet file.
@@ -238,6 +238,8 @@ async fn start_each(
     handles: &mut Vec<FishHandle>,
     fleet: &mut FleetFile,
 ) -> Result<(), SimError> {
+    // One water for the whole fleet: the fish meet each other's bodies.
+    let pond = physics::Pond::default();
     for n in 1..=config.count {
         let id = FishId::new(n).map_err(|_| SimError::Count(config.count))?;
         let port_link = config.port_dir.join(format!("fish-{n}"));
@@ -253,6 +255,7 @@ async fn start_each(
             start_x_m,
             start_y_m,
             walls: Some(walls_of(&config.tank)),
+            pond: Some(pond.clone()),
             ..PhysicsConfig::default()
         };
         let handle = match &config.emulator {

@@ -19,14 +19,22 @@
 //!   (`shoal_twin::walls`), resolved after every step, the same model the twin
 //!   service and the mission predictor use. A fish that touches no wall is not
 //!   touched at all: bit for bit the fish without walls.
+//! - **Other fish** ([`Pond`]): fish that share a pond meet each other's
+//!   bodies (`shoal_twin::fish_contact`): each leaves its outline in the pond
+//!   after every step and is pushed out of the others' there, before the
+//!   walls (the walls are rigid, the fish give way).
 //! - **Camera**: the tracker reports the true pose with noise.
 //!
 //! Randomness: the servo and the camera draw from two streams seeded from the
 //! fish's seed, so the fish's motion for a seed does not depend on when the
 //! camera happened to look.
 
+use std::collections::BTreeMap;
+use std::sync::{Arc, Mutex, MutexGuard};
+
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
+use shoal_twin::fish_contact::{self, Neighbour};
 use shoal_twin::{FishParams, Twin, Walls};
 
 /// How the servo's horn differs from the commanded angle (see the module docs).
@@ -73,6 +81,73 @@ pub struct PhysicsConfig {
     pub tracker_rate_hz: f64,
     pub position_noise_m: f64,
     pub heading_noise_deg: f64,
+    /// The other fish in the same water; None: this fish swims alone.
+    pub pond: Option<Pond>,
+}
+
+/// The water several fish share: each fish's outline after its latest step,
+/// for the others to meet. Cheap to clone (one shared map); the fish's tasks
+/// (one per PTY) and the virtual fleet's fish all step against it.
+#[derive(Debug, Clone, Default)]
+pub struct Pond(Arc<Mutex<PondFish>>);
+
+#[derive(Debug, Default)]
+struct PondFish {
+    next_place: u64,
+    bodies: BTreeMap<u64, Neighbour>,
+}
+
+impl PartialEq for Pond {
+    /// The same pond, not two ponds that happen to hold the same fish.
+    fn eq(&self, other: &Self) -> bool {
+        Arc::ptr_eq(&self.0, &other.0)
+    }
+}
+
+impl Pond {
+    fn lock(&self) -> MutexGuard<'_, PondFish> {
+        // A fish task that panicked holding the lock left a whole map behind:
+        // the others go on with it.
+        self.0
+            .lock()
+            .unwrap_or_else(|poisoned| poisoned.into_inner())
+    }
+
+    /// A place for a new fish, in the order the fish come in.
+    fn enter(&self, body: &Twin) -> u64 {
+        let mut pond = self.lock();
+        let place = pond.next_place;
+        pond.next_place += 1;
+        pond.bodies.insert(place, Neighbour::of(body));
+        place
+    }
+
+    fn leave(&self, place: u64) {
+        self.lock().bodies.remove(&place);
+    }
+
+    /// How many fish are in the water.
+    pub fn len(&self) -> usize {
+        self.lock().bodies.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Push `body` (at `place`) out of the other fish; leave its outline.
+    /// Whether it touched one.
+    fn meet(&self, place: u64, body: &mut Twin) -> bool {
+        let mut pond = self.lock();
+        let others = pond
+            .bodies
+            .iter()
+            .filter(|(p, _)| **p != place)
+            .map(|(_, n)| n);
+        let touched = fish_contact::resolve(body, others, fish_contact::SKIN_ON_SKIN).is_some();
+        pond.bodies.insert(place, Neighbour::of(body));
+        touched
+    }
 }
 
 impl Default for PhysicsConfig {
@@ -95,6 +170,7 @@ impl Default for PhysicsConfig {
             tracker_rate_hz: 30.0,
             position_noise_m: 0.002,
             heading_noise_deg: 1.0,
+            pond: None,
         }
     }
 }
@@ -159,6 +235,8 @@ pub struct TruePose {
     pub t_s: f64,
     /// Whether a wall touched the fish in the last step.
     pub wall_contact: bool,
+    /// Whether another fish touched it in the last step.
+    pub fish_contact: bool,
 }
 
 impl TruePose {
@@ -180,6 +258,7 @@ impl TruePose {
             heading_deg: self.heading_deg,
             speed_m_s: self.speed_m_s,
             wall_contact: self.wall_contact,
+            fish_contact: self.fish_contact,
         }
     }
 }
@@ -201,6 +280,9 @@ pub struct Physics {
     servo_rng: StdRng,
     camera_rng: StdRng,
     wall_contact: bool,
+    fish_contact: bool,
+    /// The pond this fish swims in with others, and its place there.
+    pond: Option<(Pond, u64)>,
 }
 
 /// A standard normal deviate (Box-Muller; rand 0.8 has no normal distribution
@@ -249,6 +331,8 @@ impl Physics {
             servo_rng,
             camera_rng,
             wall_contact: false,
+            fish_contact: false,
+            pond: None,
             config,
         };
         // A start pose whose tail is through a wall (O' is inside, validated):
@@ -260,6 +344,10 @@ impl Physics {
                 y_m = s.y_m,
                 "the start pose put part of the fish through a wall; moved it inside"
             );
+        }
+        if let Some(pond) = p.config.pond.clone() {
+            let place = pond.enter(&p.twin);
+            p.pond = Some((pond, place));
         }
         Ok(p)
     }
@@ -275,6 +363,10 @@ impl Physics {
         }
         let horn = self.servo.held_cmd_deg + self.servo.offset_deg + self.servo.error_deg;
         self.twin.step(horn, dt_s);
+        self.fish_contact = match &self.pond {
+            Some((pond, place)) => pond.meet(*place, &mut self.twin),
+            None => false,
+        };
         self.wall_contact = self.resolve_walls();
     }
 
@@ -287,6 +379,7 @@ impl Physics {
             speed_m_s: s.speed_m_s,
             t_s: s.t_s - self.t0_s,
             wall_contact: self.wall_contact,
+            fish_contact: self.fish_contact,
         }
     }
 
@@ -319,6 +412,15 @@ impl Physics {
         match &self.config.walls {
             Some(walls) => walls.resolve(&mut self.twin).is_some(),
             None => false,
+        }
+    }
+}
+
+impl Drop for Physics {
+    /// A fish taken out of the water leaves the pond.
+    fn drop(&mut self) {
+        if let Some((pond, place)) = &self.pond {
+            pond.leave(*place);
         }
     }
 }

@@ -177,11 +177,11 @@ pub struct CampaignReport {
     pub residual_mm_p95: f64,
     pub residual_heading_deg_p50: f64,
     pub residual_heading_deg_p95: f64,
-    /// The closest two fish's midlines came (m), and camera frames in
-    /// which two midlines were within 2 cm (the bodies then touch, or pass
-    /// through each other: the sim has no fish-fish contact yet). The
-    /// virtual fleet's measurement (closest: None if no two fish came
-    /// within 0.7 m); both None on the real stack.
+    /// The closest two fish's midlines came (m), and servo frames (50 Hz)
+    /// in which a fish touched another, counted per fish touched (the sim's
+    /// fish-fish contact, `TruePose::fish_contact`). The virtual fleet's
+    /// measurement (closest: None if no two fish came within 0.7 m); both
+    /// None on the real stack.
     pub closest_fish_m: Option<f64>,
     pub fish_contact_frames: Option<u64>,
 }
@@ -852,10 +852,11 @@ fn print_report(report: &CampaignReport, tank: &Tank, residuals: usize) -> anyho
     );
     if let Some(frames) = report.fish_contact_frames {
         println!(
-            "  fish and fish: closest midlines {}, {frames} camera frames of a pair within 2 cm",
+            "  fish and fish: closest midlines {}, {frames} fish-frames of contact ({:.2} fish-s)",
             report
                 .closest_fish_m
-                .map_or("never within 0.7 m".to_string(), |g| format!("{g:.3} m"))
+                .map_or("never within 0.7 m".to_string(), |g| format!("{g:.3} m")),
+            frames as f64 * 0.02
         );
     }
     println!("{}", serde_json::to_string(report)?);

@@ -65,6 +65,7 @@ impl Stack {
         let keys = Keys::default();
         let stop = CancellationToken::new();
         let walls = shoal_sim::walls_of(&setup.tank);
+        let pond = shoal_sim::Pond::default();
         let ports = run_dir.join("ports");
         std::fs::create_dir_all(&ports).with_context(|| format!("creating {}", ports.display()))?;
         let mut fish = BTreeMap::new();
@@ -72,7 +73,7 @@ impl Stack {
         let mut twin = setup.twin_config();
         twin.state_dir = Some(run_dir.join("twin"));
         for f in &setup.fish {
-            let physics = f.true_physics(walls);
+            let physics = f.true_physics(walls, &pond);
             let key = FishKey::generate().context("a fish key")?;
             let port_link = ports.join(format!("fish-{}", f.id));
             let config = SimFishConfig {

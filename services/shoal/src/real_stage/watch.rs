@@ -154,14 +154,17 @@ async fn servo_frames(
         }
         let (tick, contact, firmware) = {
             let s = rx.borrow_and_update();
-            (s.firmware.tick, s.pose.wall_contact, s.firmware.clone())
+            (s.firmware.tick, s.pose, s.firmware.clone())
         };
         if last_tick == Some(tick) {
             continue;
         }
         last_tick = Some(tick);
         let t = shared.t();
-        shared.lock().measure.servo_frame(t, id, contact, &firmware);
+        shared
+            .lock()
+            .measure
+            .servo_frame(t, id, &contact, &firmware);
     }
 }
 
