@@ -656,7 +656,7 @@ pub const MAX_PROGRAM_S: f64 = 600.0;
 /// body as a mission) or `{"gaits": [...]}`, and the horizon as a query
 /// parameter.
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 #[cfg_attr(feature = "schemas", derive(schemars::JsonSchema))]
 #[serde(deny_unknown_fields)]
 pub struct PredictRequest {
@@ -675,6 +675,97 @@ pub struct PredictRequest {
     /// service's own walls with the default 0.03 m margin.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub tank: Option<crate::Tank>,
+    /// Where the other fish are to be meanwhile (the missions service's
+    /// reservations: their accepted plans, and the fish at rest): a plan
+    /// keeps clear of every one, waiting first if it must. Empty: the tank
+    /// is the fish's alone (the predict route's default).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub avoid: Vec<Reservation>,
+}
+
+/// A fish's place in the tank over time, reserved for it (contract): an
+/// accepted plan's predicted path with its coast, or a fish at rest (one
+/// point). Times are seconds from the moment the request is made; before its
+/// first point the fish is at the first, after its last at the last (at
+/// rest). Open-RMF's schedule, for fish.
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemas", derive(schemars::JsonSchema))]
+#[serde(deny_unknown_fields)]
+pub struct Reservation {
+    pub fish: FishId,
+    /// At least one point, in time order.
+    pub path: Vec<PathPoint>,
+}
+
+impl Reservation {
+    /// At most this many reservations in one request, and points in one.
+    pub const MAX_COUNT: usize = 256;
+    pub const MAX_POINTS: usize = 4000;
+
+    /// A plan's predicted `path` (times from the plan's start; never empty:
+    /// a plan's path ends at its rest point) that started `started_s_ago`
+    /// seconds before the request (negative: it starts that much later),
+    /// from now on: the points already behind the fish dropped but the one
+    /// it is past (the fish is between it and the next).
+    pub fn of_path(fish: FishId, path: &[PathPoint], started_s_ago: f64) -> Reservation {
+        let first_ahead = path.partition_point(|p| p.t_s - started_s_ago < 0.0);
+        let from = first_ahead.min(path.len()).saturating_sub(1);
+        let path = path[from..]
+            .iter()
+            .map(|p| PathPoint {
+                t_s: p.t_s - started_s_ago,
+                ..*p
+            })
+            .collect();
+        Reservation { fish, path }
+    }
+
+    /// A fish at rest where it is.
+    pub fn at_rest(fish: FishId, x_m: f64, y_m: f64, heading_deg: f64) -> Reservation {
+        Reservation {
+            fish,
+            path: vec![PathPoint {
+                t_s: 0.0,
+                x_m,
+                y_m,
+                mean_heading_deg: heading_deg,
+                speed_m_s: 0.0,
+            }],
+        }
+    }
+
+    /// Refuse a reservation the planner cannot use, naming the value.
+    pub fn validate(&self) -> Result<(), String> {
+        if self.path.is_empty() || self.path.len() > Self::MAX_POINTS {
+            return Err(format!(
+                "avoid: fish {}'s reservation has {} points: 1..={}",
+                self.fish,
+                self.path.len(),
+                Self::MAX_POINTS
+            ));
+        }
+        for (i, p) in self.path.iter().enumerate() {
+            let finite = [p.t_s, p.x_m, p.y_m, p.mean_heading_deg, p.speed_m_s]
+                .iter()
+                .all(|v| v.is_finite());
+            if !finite {
+                return Err(format!(
+                    "avoid: fish {}'s point {i} is not a number: {p:?}",
+                    self.fish
+                ));
+            }
+            if i > 0 && p.t_s < self.path[i - 1].t_s {
+                return Err(format!(
+                    "avoid: fish {}'s point {i} at {} s comes before the one before it ({} s)",
+                    self.fish,
+                    p.t_s,
+                    self.path[i - 1].t_s
+                ));
+            }
+        }
+        Ok(())
+    }
 }
 
 impl PredictRequest {

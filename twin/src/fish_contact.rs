@@ -173,7 +173,7 @@ fn overlaps<'a>(a: &'a Neighbour, b: &'a Neighbour) -> impl Iterator<Item = Over
 
 /// The parameters (s on p0-p1, t on q0-q1, each in 0..=1) of the closest
 /// points of two segments (Ericson, Real-Time Collision Detection, 5.1.9).
-fn closest_on_segments(p0: [f64; 2], p1: [f64; 2], q0: [f64; 2], q1: [f64; 2]) -> (f64, f64) {
+pub fn closest_on_segments(p0: [f64; 2], p1: [f64; 2], q0: [f64; 2], q1: [f64; 2]) -> (f64, f64) {
     let d1 = [p1[0] - p0[0], p1[1] - p0[1]];
     let d2 = [q1[0] - q0[0], q1[1] - q0[1]];
     let r = [p0[0] - q0[0], p0[1] - q0[1]];

@@ -26,6 +26,13 @@
 //! With no plan found, the fence judges the ask as before (its way back
 //! from a wall, its refusal and advice). docs/planner.md has the rest.
 //!
+//! # Other fish ([`traffic`])
+//! [`plan_among`] plans the same way among other fish's reservations (their
+//! accepted plans, the fish at rest): a candidate that would meet one is not
+//! kept, so the search takes another way; if the plan found (or the fence's
+//! one) still meets one, it waits first (the fish held still, 1 to
+//! [`MAX_WAIT_S`] s) or is refused, naming the fish and where.
+//!
 //! # Its cost
 //! One candidate is one flight: a few milliseconds in a release build
 //! (`cargo bench -p shoal-pilot --bench predict -- plan_`). A candidate
@@ -34,17 +41,19 @@
 
 mod lattice;
 mod runner;
+pub mod traffic;
 
 pub use lattice::Library;
 
 pub use runner::PlanRunner;
 
-use shoal_proto::messages::{FenceVerdict, MissionRequest, PathPoint, Plan, PlanStep};
+use shoal_proto::messages::{FenceVerdict, MissionRequest, PathPoint, Plan, PlanStep, Reservation};
 use shoal_proto::Tank;
 use shoal_twin::TurnDirection;
 
 use crate::fence;
 use crate::predict::{fly_plan, Flight, FlightSetup, FlightStart};
+use traffic::Traffic;
 
 /// Aiming a goto: at most this many shots.
 pub const SHOTS: usize = 4;
@@ -95,13 +104,177 @@ pub fn plan_mission(
     setup: &FlightSetup,
     library: Option<&Library>,
 ) -> (FenceVerdict, Flight, Option<Plan>) {
+    plan_among(start, request, tank, setup, library, &[])
+}
+
+/// [`plan_mission`] among other fish: every plan keeps clear of `avoid`
+/// (see [`traffic`]), waiting first if it must, or the ask is refused.
+pub fn plan_among(
+    start: &FlightStart,
+    request: MissionRequest,
+    tank: &Tank,
+    setup: &FlightSetup,
+    library: Option<&Library>,
+    avoid: &[Reservation],
+) -> (FenceVerdict, Flight, Option<Plan>) {
+    // A drive is the operator steering by sight, renewed every few tenths
+    // of a second: its held-stick prediction is not where the fish will go,
+    // so it is judged by the walls alone (the others keep clear of it).
+    let avoid = if matches!(request, MissionRequest::Drive { .. }) {
+        &[]
+    } else {
+        avoid
+    };
+    let traffic = Traffic::new(avoid, &start.twin);
+    let (verdict, flight, plan) =
+        plan_alone_or_around(start, request, tank, setup, library, traffic);
+    let Some(plan) = plan else {
+        return (verdict, flight, None);
+    };
+    match traffic.first_meeting(&flight.path, 0.0) {
+        None => (verdict, flight, Some(plan)),
+        Some(meeting) => {
+            let waited = wait_for_traffic(start, tank, setup, traffic, (verdict, plan), meeting);
+            match (&waited.0, request) {
+                (FenceVerdict::Refused { .. }, MissionRequest::Swim { .. }) => {
+                    swim_short_of_traffic(start, request, tank, setup, traffic, meeting)
+                        .unwrap_or(waited)
+                }
+                _ => waited,
+            }
+        }
+    }
+}
+
+/// Waits tried, in turn, before a plan that would meet another fish: the
+/// fish held still (tail straight) that long first.
+const WAITS_S: [f64; 5] = [1.0, 2.0, 4.0, 8.0, MAX_WAIT_S];
+
+/// The longest wait a plan starts with.
+pub const MAX_WAIT_S: f64 = 16.0;
+
+/// `plan` (accepted with `verdict`) would meet another fish (`meeting`):
+/// the same plan after the shortest wait that clears every reservation and
+/// still fits the tank, or a refusal naming the meeting.
+fn wait_for_traffic(
+    start: &FlightStart,
+    tank: &Tank,
+    setup: &FlightSetup,
+    traffic: Traffic,
+    (verdict, plan): (FenceVerdict, Plan),
+    meeting: traffic::Meeting,
+) -> (FenceVerdict, Flight, Option<Plan>) {
+    let mut flown = plan.candidates;
+    let mut last = None;
+    for wait_s in WAITS_S {
+        let hold = PlanStep::Gait {
+            gait: shoal_proto::Gait::Stop,
+            duration_s: wait_s,
+        };
+        let steps = [vec![hold], plan.steps.clone()].concat();
+        let flight = fly_plan(start, &steps, setup, |_, _| {});
+        flown += 1;
+        let fits = fence::breach_of(&flight, false, tank.margin_m).is_none()
+            && flight.contact_s == 0.0
+            && matches!(flight.end, crate::Step::Done(_));
+        if fits && traffic.first_meeting(&flight.path, 0.0).is_none() {
+            let why = format!(
+                "waits {wait_s:.0} s for fish {} to pass, then {}",
+                meeting.fish, plan.why
+            );
+            let waited = as_plan(steps, &flight, flown, why);
+            // A swim cut short stays cut short (its note goes with it).
+            return (verdict, flight, Some(waited));
+        }
+        last = Some(flight);
+    }
+    let flight = last.expect("WAITS_S is not empty");
+    let verdict = FenceVerdict::Refused {
+        reason: format!(
+            "{meeting}, and waiting up to {MAX_WAIT_S:.0} s does not clear its way ({flown} plans were tried)"
+        ),
+        advice: None,
+        instead: None,
+        instead_after_s: None,
+    };
+    (verdict, flight, None)
+}
+
+/// Shorter swims tried when no wait clears the way: these fractions of the
+/// duration asked.
+const SHORTER_SWIMS: [f64; 4] = [0.75, 0.5, 0.25, 0.1];
+
+/// A swim `request` that would meet another fish (`meeting`) however long
+/// it waits, cut short so that its coast stops short of the fish, as the
+/// fence cuts one short of a wall; None if no shorter one is clear either.
+fn swim_short_of_traffic(
+    start: &FlightStart,
+    request: MissionRequest,
+    tank: &Tank,
+    setup: &FlightSetup,
+    traffic: Traffic,
+    meeting: traffic::Meeting,
+) -> Option<(FenceVerdict, Flight, Option<Plan>)> {
+    let MissionRequest::Swim {
+        frequency_hz,
+        amplitude_deg,
+        bias_deg,
+        duration_s: Some(asked_s),
+        distance_m,
+    } = request
+    else {
+        return None;
+    };
+    for (n, fraction) in SHORTER_SWIMS.iter().enumerate() {
+        let duration_s = ((asked_s * fraction) * 10.0).round() / 10.0;
+        if duration_s <= 0.0 {
+            break;
+        }
+        let mission = MissionRequest::Swim {
+            frequency_hz,
+            amplitude_deg,
+            bias_deg,
+            duration_s: Some(duration_s),
+            distance_m,
+        };
+        let steps = vec![PlanStep::Mission { mission }];
+        let flight = fly_plan(start, &steps, setup, |_, _| {});
+        let fits =
+            fence::breach_of(&flight, false, tank.margin_m).is_none() && flight.contact_s == 0.0;
+        if fits && traffic.first_meeting(&flight.path, 0.0).is_none() {
+            let reason = format!(
+                "cut short to {duration_s:.1} s of the {asked_s:.1} s asked: longer, {meeting}"
+            );
+            let plan = as_plan(steps, &flight, n as u32 + 1, reason.clone());
+            return Some((
+                FenceVerdict::CutShort { duration_s, reason },
+                flight,
+                Some(plan),
+            ));
+        }
+    }
+    None
+}
+
+/// The search for `request` (keeping clear of `traffic` where it can), or
+/// the fence's judgement of it.
+fn plan_alone_or_around(
+    start: &FlightStart,
+    request: MissionRequest,
+    tank: &Tank,
+    setup: &FlightSetup,
+    library: Option<&Library>,
+    traffic: Traffic,
+) -> (FenceVerdict, Flight, Option<Plan>) {
     let searched = match request {
         MissionRequest::Turn {
             direction,
             angle_deg,
-        } => Some(plan_turn(start, direction, angle_deg, tank, setup, library)),
+        } => Some(plan_turn(
+            start, direction, angle_deg, tank, setup, library, traffic,
+        )),
         MissionRequest::Goto { x_m, y_m } => {
-            Some(plan_goto(start, (x_m, y_m), tank, setup, library))
+            Some(plan_goto(start, (x_m, y_m), tank, setup, library, traffic))
         }
         _ => None,
     };
@@ -198,16 +371,23 @@ struct Search<'a> {
     start: &'a FlightStart,
     tank: &'a Tank,
     setup: &'a FlightSetup,
+    traffic: Traffic<'a>,
     best: Option<Scored>,
     flown: u32,
 }
 
 impl<'a> Search<'a> {
-    fn new(start: &'a FlightStart, tank: &'a Tank, setup: &'a FlightSetup) -> Self {
+    fn new(
+        start: &'a FlightStart,
+        tank: &'a Tank,
+        setup: &'a FlightSetup,
+        traffic: Traffic<'a>,
+    ) -> Self {
         Self {
             start,
             tank,
             setup,
+            traffic,
             best: None,
             flown: 0,
         }
@@ -242,7 +422,8 @@ impl<'a> Search<'a> {
         // (allowed to brush a wall) is left to the fence, for the asks no
         // plan fits (`plan_mission`).
         let fits = fence::breach_of(&flight, false, self.tank.margin_m).is_none()
-            && flight.contact_s == 0.0;
+            && flight.contact_s == 0.0
+            && self.traffic.first_meeting(&flight.path, 0.0).is_none();
         let finished = matches!(flight.end, crate::Step::Done(_));
         if fits && finished {
             let scored = Scored {
@@ -351,6 +532,7 @@ fn plan_turn(
     tank: &Tank,
     setup: &FlightSetup,
     library: Option<&Library>,
+    traffic: Traffic,
 ) -> (Option<Planned>, u32) {
     let (speed, heading0) = speed_and_heading(start);
     let target = direction.sign() * angle_deg;
@@ -362,7 +544,7 @@ fn plan_turn(
         let turned = f.end_point().mean_heading_deg - heading0;
         crate::control::wrap_deg(turned - target).abs() / TURN_MET_DEG
     };
-    let mut search = Search::new(start, tank, setup);
+    let mut search = Search::new(start, tank, setup, traffic);
     let turns = turn_programs(direction, target);
     let mut candidates: Vec<Candidate> = turns
         .iter()
@@ -514,6 +696,7 @@ fn plan_goto(
     tank: &Tank,
     setup: &FlightSetup,
     library: Option<&Library>,
+    traffic: Traffic,
 ) -> (Option<Planned>, u32) {
     let miss = |f: &Flight| {
         let e = f.end_point();
@@ -528,7 +711,7 @@ fn plan_goto(
             y.clamp(inset, tank.width_m - inset),
         )
     };
-    let mut search = Search::new(start, tank, setup);
+    let mut search = Search::new(start, tank, setup, traffic);
     let s = start.twin.state();
     // The way in: from the fish to the point.
     let (ux, uy) = {

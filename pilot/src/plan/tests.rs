@@ -193,3 +193,96 @@ fn the_lattice_chains_primitives_to_where_a_turn_around_fits() {
     let turned = crate::control::wrap_deg(plan.end.mean_heading_deg - 180.0);
     assert!(turned.abs() <= TURN_MET_DEG, "{turned:.1} off");
 }
+
+fn swim_for(duration_s: f64) -> MissionRequest {
+    MissionRequest::Swim {
+        frequency_hz: 2.0,
+        amplitude_deg: 30.0,
+        bias_deg: 0.0,
+        duration_s: Some(duration_s),
+        distance_m: None,
+    }
+}
+
+/// Fish 2 swims across fish 1's lane at x = 0.9 m, from y = 0.1 to 0.9 m
+/// over 8 s, then rests there. Fish 1, at rest at (0.5, 0.5) facing it,
+/// is asked for a 2 s swim: now, it would meet fish 2 on the way; the plan
+/// waits first (the fish held still), and its whole path, wait included,
+/// keeps clear of fish 2's.
+#[test]
+fn a_swim_into_a_fish_crossing_its_lane_waits_for_it_to_pass() {
+    let (tank, setup) = (Tank::default(), FlightSetup::default());
+    let start = at(0.5, 0.5, 0.0);
+    let swim = swim_for(2.0);
+    let crossing = Reservation {
+        fish: shoal_proto::FishId::new(2).unwrap(),
+        path: (0..=40)
+            .map(|i| PathPoint {
+                t_s: i as f64 * 0.2,
+                x_m: 0.9,
+                y_m: 0.1 + 0.02 * i as f64,
+                mean_heading_deg: 90.0,
+                speed_m_s: 0.1,
+            })
+            .collect(),
+    };
+    let avoid = [crossing];
+    let (alone, alone_flight, _) = plan_mission(&start, swim, &tank, &setup, None);
+    assert_eq!(alone, FenceVerdict::Fits);
+    let traffic = Traffic::new(&avoid, &start.twin);
+    let meeting = traffic.first_meeting(&alone_flight.path, 0.0);
+    assert!(meeting.is_some(), "as asked, it meets fish 2");
+    let (verdict, flight, plan) = plan_among(&start, swim, &tank, &setup, None, &avoid);
+    assert_eq!(verdict, FenceVerdict::Fits);
+    let plan = plan.expect("a plan");
+    assert!(
+        matches!(
+            plan.steps[0],
+            PlanStep::Gait {
+                gait: Gait::Stop,
+                duration_s
+            } if duration_s >= 1.0
+        ),
+        "{:?}",
+        plan.steps
+    );
+    assert!(plan.why.contains("fish 2"), "{}", plan.why);
+    assert_eq!(traffic.first_meeting(&flight.path, 0.0), None);
+}
+
+/// A fish resting right in the lane does not move away: no wait clears it.
+/// The swim is cut short so that its coast stops short of the fish (as the
+/// fence cuts one short of a wall), naming the fish; a swim from right
+/// behind it is refused.
+#[test]
+fn a_swim_into_a_fish_at_rest_is_cut_short_of_it_or_refused_naming_it() {
+    let (tank, setup) = (Tank::default(), FlightSetup::default());
+    let start = at(0.5, 0.5, 0.0);
+    let resting = [Reservation::at_rest(
+        shoal_proto::FishId::new(3).unwrap(),
+        1.3,
+        0.5,
+        90.0,
+    )];
+    let (verdict, flight, plan) = plan_among(&start, swim_for(2.0), &tank, &setup, None, &resting);
+    match verdict {
+        FenceVerdict::CutShort { duration_s, reason } => {
+            assert!(duration_s < 2.0 && reason.contains("fish 3"), "{reason}");
+        }
+        other => panic!("{other:?}"),
+    }
+    assert!(plan.is_some());
+    let traffic = Traffic::new(&resting, &start.twin);
+    assert_eq!(traffic.first_meeting(&flight.path, 0.0), None);
+
+    let behind = at(1.05, 0.5, 0.0);
+    let (verdict, _, plan) = plan_among(&behind, swim_for(2.0), &tank, &setup, None, &resting);
+    assert!(plan.is_none());
+    match verdict {
+        FenceVerdict::Refused { reason, .. } => {
+            assert!(reason.contains("fish 3"), "{reason}");
+            assert!(reason.contains("waiting up to 16 s"), "{reason}");
+        }
+        other => panic!("{other:?}"),
+    }
+}

@@ -843,8 +843,9 @@ impl Fleet {
                 ticket,
                 mission,
                 fish,
+                avoid,
             } => {
-                let flights = self.fly(mission, &fish, now);
+                let flights = self.fly(mission, &fish, avoid, now);
                 let at = self.t() + self.setup.predict_latency;
                 self.in_flight.push((at, self.generation, ticket, flights));
             }
@@ -858,24 +859,32 @@ impl Fleet {
 
     /// The fence's question, answered as the twin service answers
     /// `twin/predict` (from the fish's live twin, projected to when the
-    /// command lands), or from rest at its pose when it has no twin yet.
-    fn fly(&self, mission: MissionRequest, fish: &[(FishId, Option<Pose>)], now: Now) -> Flights {
+    /// command lands), or from rest at its pose when it has no twin yet;
+    /// the fish one after another, each clear of `avoid` and of the ones
+    /// before it, as `shoal_missions::prediction::fly` asks them.
+    fn fly(
+        &self,
+        mission: MissionRequest,
+        fish: &[(FishId, Option<Pose>)],
+        mut avoid: Vec<shoal_proto::messages::Reservation>,
+        now: Now,
+    ) -> Flights {
         let tank = self.setup.tank;
         let walls = self.twins.config().options.walls;
         let mut flights = Vec::new();
         for &(id, pose) in fish {
             let request = PredictRequest {
                 mission: Some(mission),
-                gaits: Vec::new(),
-                horizon_s: None,
                 tank: Some(tank),
+                avoid: avoid.clone(),
+                ..PredictRequest::default()
             };
             let from_twin = self
                 .twins
                 .flight_from(id, now)
                 .and_then(|from| shoal_twin_service::predict::predict_from(from, &request, walls));
-            match (from_twin, pose) {
-                (Ok(p), _) => flights.push(Some(Flight {
+            let flight = match (from_twin, pose) {
+                (Ok(p), _) => Flight {
                     verdict: p.fence,
                     plan: p.plan,
                     planned: shoal_missions::prediction::planned(
@@ -883,27 +892,30 @@ impl Fleet {
                         &p.path,
                         p.first_contact.is_some(),
                     ),
-                })),
+                },
                 (Err(_), Some(pose)) => {
                     let flown = shoal_missions::prediction::from_rest(
                         pose,
                         mission,
                         &tank,
                         self.missions_config.control,
+                        &avoid,
                     );
-                    match flown {
-                        Ok((verdict, plan, planned)) => flights.push(Some(Flight {
-                            verdict,
-                            plan,
-                            planned,
-                        })),
-                        Err(e) => {
-                            return Err(MissionError::bad("mission", format!("cannot fly it: {e}")))
-                        }
+                    let (verdict, plan, planned) = flown
+                        .map_err(|e| MissionError::bad("mission", format!("cannot fly it: {e}")))?;
+                    Flight {
+                        verdict,
+                        plan,
+                        planned,
                     }
                 }
-                (Err(_), None) => flights.push(None),
-            }
+                (Err(_), None) => {
+                    flights.push(None);
+                    continue;
+                }
+            };
+            shoal_missions::prediction::reserve(&mut avoid, id, &flight);
+            flights.push(Some(flight));
         }
         Ok(flights)
     }

@@ -417,6 +417,7 @@ pub async fn post_fish_predict(
         gaits,
         horizon_s,
         tank: Some(tank),
+        avoid: Vec::new(),
     };
     let payload = serde_json::to_vec(&request)
         .map_err(|e| Problem::new(StatusCode::INTERNAL_SERVER_ERROR, e.to_string()))?;

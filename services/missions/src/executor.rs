@@ -35,7 +35,7 @@ use shoal_pilot::plan::PlanRunner;
 use shoal_pilot::{Pose, Step};
 use shoal_proto::messages::{
     CmdOutcome, CmdState, Estop, EstopLatch, FenceVerdict, LinkState, LinkStatus, Mission,
-    MissionRequest, MissionState, MissionSubmit, ObservedPose, Plan, TwinSnapshot,
+    MissionRequest, MissionState, MissionSubmit, ObservedPose, Plan, Reservation, TwinSnapshot,
 };
 use shoal_proto::{FishId, Gait};
 
@@ -69,6 +69,10 @@ pub enum Effect {
         ticket: Ticket,
         mission: MissionRequest,
         fish: FishPoses,
+        /// Where the fleet's other fish are to be meanwhile: the plans keep
+        /// clear of them (the fish of one submission are planned one after
+        /// another, each also clear of those planned before it).
+        avoid: Vec<Reservation>,
     },
     /// Answer the submission of this ticket.
     Reply(Ticket, Result<Vec<Mission>, MissionError>),
@@ -130,6 +134,10 @@ struct FishState {
     last_hello_s: Option<f64>,
     /// The fish's running or queued mission.
     active: Option<String>,
+    /// The plan of its last mission that succeeded (its path, and when the
+    /// path's time 0 was): a swim's fish glides on along it after the swim
+    /// has ended, and is reserved there until the path's end.
+    coasting: Option<(Vec<shoal_proto::messages::PathPoint>, f64)>,
 }
 
 /// A mission that has not finished.
@@ -617,10 +625,12 @@ impl Executor {
                         .iter()
                         .map(|&f| (f, self.pose(f, now_s)))
                         .collect();
+                    let avoid = self.traffic(&p.submit.fish, now_s);
                     self.effects.push(Effect::Fly {
                         ticket: p.ticket,
                         mission: p.submit.mission,
                         fish,
+                        avoid,
                     });
                     self.pending[i].judging = Judging::Flying;
                     i += 1;
@@ -910,7 +920,7 @@ impl Executor {
     }
 
     fn finish(&mut self, id: &str, state: MissionState, reason: Option<String>, now_s: f64) {
-        self.active.remove(id);
+        let ended = self.active.remove(id);
         let Some(m) = self.missions.get_mut(id) else {
             return;
         };
@@ -925,9 +935,47 @@ impl Executor {
             if f.active.as_deref() == Some(id) {
                 f.active = None;
             }
+            // A fish that failed or was aborted is stopped: its plan's
+            // coast no longer says where it goes.
+            f.coasting = ended
+                .filter(|a| state == MissionState::Succeeded && !a.plan_path.is_empty())
+                .map(|a| {
+                    let from = a.plan_from_s.unwrap_or(now_s);
+                    (a.plan_path, from)
+                });
         }
         tracing::info!(mission = %m.id, fish = %m.fish, "mission {:?}{}", m.state, m.reason.as_deref().map(|r| format!(": {r}")).unwrap_or_default());
         self.publish(&m);
+    }
+
+    /// Where the fish other than `except` are to be: each one's running
+    /// mission's plan from now on, else (no plan) at rest where it is. What
+    /// a new plan keeps clear of (the reservations of issue 29).
+    fn traffic(&self, except: &[FishId], now_s: f64) -> Vec<Reservation> {
+        let mut out = Vec::new();
+        for (&id, f) in &self.fish {
+            if except.contains(&id) {
+                continue;
+            }
+            let planned = f
+                .active
+                .as_ref()
+                .and_then(|m| self.active.get(m))
+                .filter(|a| !a.plan_path.is_empty());
+            let coasting = f
+                .coasting
+                .as_ref()
+                .filter(|(path, from)| path.last().is_some_and(|p| now_s - from < p.t_s));
+            if let Some(a) = planned {
+                let ago = now_s - a.plan_from_s.unwrap_or(now_s);
+                out.push(Reservation::of_path(id, &a.plan_path, ago));
+            } else if let Some((path, from)) = coasting {
+                out.push(Reservation::of_path(id, path, now_s - from));
+            } else if let Some(p) = self.pose(id, now_s) {
+                out.push(Reservation::at_rest(id, p.x_m, p.y_m, p.heading_deg));
+            }
+        }
+        out
     }
 
     /// Where a fish is: its twin's pose (assimilated: the tracker's poses
@@ -1058,10 +1106,14 @@ impl Executor {
         active.replanning = Some(ticket);
         self.replans.insert(ticket, id.to_string());
         tracing::info!(mission = %id, fish = %fish, "the fish parted from its plan by over {REPLAN_TOLERANCE_M} m: planning again");
+        // Its reservation is renewed with the new plan; meanwhile the
+        // others keep theirs.
+        let avoid = self.traffic(&[fish], now_s);
         self.effects.push(Effect::Fly {
             ticket,
             mission: again,
             fish: vec![(fish, Some(p))],
+            avoid,
         });
     }
 

@@ -9,7 +9,9 @@ use std::time::Duration;
 use shoal_kit::{self as kit, QueryError, Retry};
 use shoal_pilot::predict::{FlightSetup, FlightStart};
 use shoal_pilot::{ControlParams, Pose};
-use shoal_proto::messages::{FenceVerdict, MissionRequest, Plan, PredictRequest, Prediction};
+use shoal_proto::messages::{
+    FenceVerdict, MissionRequest, Plan, PredictRequest, Prediction, Reservation,
+};
 use shoal_proto::{FishId, Keys, Tank};
 use shoal_twin::{FishParams, Walls};
 use zenoh::Session;
@@ -17,72 +19,102 @@ use zenoh::Session;
 use crate::executor::{Envelope, Flight, Flights};
 use crate::validate::MissionError;
 
-/// Fly `mission` for every fish of a submission at once, each on its live
-/// twin, or from rest at its `pose` when no twin answers (a fish with neither
-/// is not judged: None).
+/// What is asked of the fish's twins: the mission, in which tank, the
+/// controller's parameters (for a flight from rest here) and how long to
+/// wait for a twin.
+#[derive(Debug, Clone, Copy)]
+pub struct Asked {
+    pub mission: MissionRequest,
+    pub tank: Tank,
+    pub control: ControlParams,
+    pub timeout: Duration,
+}
+
+/// Fly the mission for every fish of a submission, each on its live twin,
+/// or from rest at its `pose` when no twin answers (a fish with neither is
+/// not judged: None). The fish are planned one after another, jointly: each
+/// plan keeps clear of `avoid` (the other fish's reservations) and of the
+/// plans of the submission's fish before it (a fleet swim is planned so
+/// that no two of its fish meet).
 pub async fn fly(
     session: &Session,
     keys: &Keys,
-    mission: MissionRequest,
+    asked: Asked,
     fish: &[(FishId, Option<Pose>)],
-    tank: Tank,
-    control: ControlParams,
-    timeout: Duration,
+    mut avoid: Vec<Reservation>,
 ) -> Flights {
-    let asks = fish
-        .iter()
-        .map(|&(f, _)| ask_twin(session, keys, f, mission, tank, timeout));
-    let answers = futures::future::join_all(asks).await;
+    let Asked {
+        mission,
+        tank,
+        control,
+        timeout,
+    } = asked;
     let mut flights = Vec::new();
-    for (&(f, pose), answer) in fish.iter().zip(answers) {
-        let why = match answer {
-            Ok(p) => {
-                flights.push(Some(Flight {
-                    verdict: p.fence,
-                    plan: p.plan,
-                    planned: planned(&tank, &p.path, p.first_contact.is_some()),
-                }));
-                continue;
+    for &(f, pose) in fish {
+        let answer = ask_twin(session, keys, f, mission, tank, &avoid, timeout).await;
+        let flight = match answer {
+            Ok(p) => Flight {
+                verdict: p.fence,
+                plan: p.plan,
+                planned: planned(&tank, &p.path, p.first_contact.is_some()),
+            },
+            Err(why) => {
+                let Some(pose) = pose else {
+                    tracing::warn!("fish {f}: {why}; no pose either, so not judged");
+                    flights.push(None);
+                    continue;
+                };
+                tracing::warn!("fish {f}: {why}; judged from rest at its pose");
+                // A few to tens of milliseconds of model: off the async workers.
+                let around = avoid.clone();
+                let flown = tokio::task::spawn_blocking(move || {
+                    from_rest(pose, mission, &tank, control, &around)
+                })
+                .await
+                .map_err(|e| format!("the flight from rest did not finish: {e}"))
+                .and_then(|r| r);
+                let (verdict, plan, planned) = flown
+                    .map_err(|e| MissionError::bad("mission", format!("cannot fly it: {e}")))?;
+                Flight {
+                    verdict,
+                    plan,
+                    planned,
+                }
             }
-            Err(why) => why,
         };
-        let Some(pose) = pose else {
-            tracing::warn!("fish {f}: {why}; no pose either, so not judged");
-            flights.push(None);
-            continue;
-        };
-        tracing::warn!("fish {f}: {why}; judged from rest at its pose");
-        // A few to tens of milliseconds of model: off the async workers.
-        let flown = tokio::task::spawn_blocking(move || from_rest(pose, mission, &tank, control))
-            .await
-            .map_err(|e| format!("the flight from rest did not finish: {e}"))
-            .and_then(|r| r);
-        let (verdict, plan, planned) =
-            flown.map_err(|e| MissionError::bad("mission", format!("cannot fly it: {e}")))?;
-        flights.push(Some(Flight {
-            verdict,
-            plan,
-            planned,
-        }));
+        reserve(&mut avoid, f, &flight);
+        flights.push(Some(flight));
     }
     Ok(flights)
 }
 
-/// Ask the fish's twin for a prediction of `mission` in `tank`.
+/// The next fish of a submission keeps clear of this one's plan too.
+pub fn reserve(avoid: &mut Vec<Reservation>, fish: FishId, flight: &Flight) {
+    avoid.retain(|r| r.fish != fish);
+    if let Some(plan) = &flight.plan {
+        if !plan.path.is_empty() {
+            avoid.push(Reservation::of_path(fish, &plan.path, 0.0));
+        }
+    }
+}
+
+/// Ask the fish's twin for a prediction of `mission` in `tank`, clear of
+/// `avoid`.
 pub async fn ask_twin(
     session: &Session,
     keys: &Keys,
     fish: FishId,
     mission: MissionRequest,
     tank: Tank,
+    avoid: &[Reservation],
     timeout: Duration,
 ) -> Result<Prediction, String> {
     let key = keys.twin_predict(fish);
     let request = PredictRequest {
         mission: Some(mission),
-        gaits: Vec::new(),
-        horizon_s: None,
         tank: Some(tank),
+        avoid: avoid.to_vec(),
+        ..PredictRequest::default()
     };
     let payload = serde_json::to_vec(&request).map_err(|e| e.to_string())?;
     let asked = kit::query_json(
@@ -112,6 +144,7 @@ pub fn from_rest(
     mission: MissionRequest,
     tank: &Tank,
     control: ControlParams,
+    avoid: &[Reservation],
 ) -> Result<(FenceVerdict, Option<Plan>, Envelope), String> {
     let start = FlightStart::at_rest(&FishParams::default(), pose)?;
     let setup = FlightSetup {
@@ -120,7 +153,7 @@ pub fn from_rest(
         ..FlightSetup::default()
     };
     let (verdict, flight, plan) =
-        shoal_pilot::plan::plan_mission(&start, mission, tank, &setup, None);
+        shoal_pilot::plan::plan_among(&start, mission, tank, &setup, None, avoid);
     Ok((
         verdict,
         plan,

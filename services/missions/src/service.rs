@@ -17,7 +17,7 @@ use std::time::Duration;
 use shoal_proto::clock::Clock;
 use shoal_proto::messages::{
     CmdOutcome, Estop, EstopLatch, LinkStatus, Mission, MissionRequest, MissionState,
-    MissionSubmit, ObservedPose, TwinSnapshot,
+    MissionSubmit, ObservedPose, Reservation, TwinSnapshot,
 };
 use shoal_proto::{now_s, FishId, Gait, Keys, Topic};
 use tokio::sync::{mpsc, oneshot};
@@ -289,14 +289,25 @@ impl Shell {
 
     /// Fly a submission on its fish's twins in the background (the control
     /// ticks go on meanwhile); the flights come back as an event.
-    fn fly(&self, ticket: Ticket, mission: MissionRequest, fish: Vec<(FishId, Option<Pose>)>) {
+    fn fly(
+        &self,
+        ticket: Ticket,
+        mission: MissionRequest,
+        fish: Vec<(FishId, Option<Pose>)>,
+        avoid: Vec<Reservation>,
+    ) {
         let session = self.session.clone();
         let tx = self.events.clone();
         let c = &self.config;
         let (keys, tank, control, timeout) = (c.keys.clone(), c.tank, c.control, c.predict_timeout);
         tokio::spawn(async move {
-            let flights =
-                prediction::fly(&session, &keys, mission, &fish, tank, control, timeout).await;
+            let asked = prediction::Asked {
+                mission,
+                tank,
+                control,
+                timeout,
+            };
+            let flights = prediction::fly(&session, &keys, asked, &fish, avoid).await;
             let _ = tx.send(Event::Fenced(ticket, flights)).await;
         });
     }
@@ -325,7 +336,8 @@ impl Shell {
                     ticket,
                     mission,
                     fish,
-                } => self.fly(ticket, mission, fish),
+                    avoid,
+                } => self.fly(ticket, mission, fish, avoid),
                 Effect::Reply(ticket, answer) => {
                     if let Some(reply) = self.replies.remove(&ticket) {
                         let _ = reply.send(answer);

@@ -9,7 +9,7 @@
 
 use shoal_pilot::predict::{FlightSetup, FlightStart};
 use shoal_pilot::Step;
-use shoal_proto::messages::{PredictRequest, Prediction};
+use shoal_proto::messages::{PredictRequest, Prediction, Reservation};
 use shoal_proto::Tank;
 use shoal_twin::Walls;
 
@@ -81,7 +81,17 @@ pub fn predict(
     };
     let (fence, flight, plan) = match (&request.mission, request.gaits.as_slice()) {
         (Some(mission), []) => {
-            shoal_pilot::plan::plan_mission(&start, *mission, &tank, &setup, library)
+            if request.avoid.len() > Reservation::MAX_COUNT {
+                return Err(format!(
+                    "avoid: {} reservations, at most {}",
+                    request.avoid.len(),
+                    Reservation::MAX_COUNT
+                ));
+            }
+            for r in &request.avoid {
+                r.validate()?;
+            }
+            shoal_pilot::plan::plan_among(&start, *mission, &tank, &setup, library, &request.avoid)
         }
         (None, gaits) if !gaits.is_empty() => {
             PredictRequest::validate_gaits(
@@ -176,6 +186,7 @@ mod tests {
             gaits: Vec::new(),
             horizon_s: None,
             tank: None,
+            avoid: Vec::new(),
         };
         let p = predict(&l, &req, Some(Walls::default()), None, None).unwrap();
         assert_eq!(p.from, "twin");
@@ -257,6 +268,7 @@ mod tests {
                 gaits: Vec::new(),
                 horizon_s: Some(-1.0),
                 tank: None,
+                avoid: Vec::new(),
             },
             None,
             None,
@@ -285,6 +297,7 @@ mod tests {
             }],
             horizon_s: None,
             tank: None,
+            avoid: Vec::new(),
         };
         let p = predict(&l, &program, None, None, None).unwrap();
         let m = predict(

@@ -1019,3 +1019,82 @@ fn a_fish_that_parts_from_its_plan_is_planned_again() {
     assert_eq!(m.plan, Some(second));
     assert_eq!(m.state, MissionState::Running);
 }
+
+/// The fence's question for a new mission carries every other fish's
+/// reservation: a fish running a plan is reserved along its plan from now on
+/// (the part behind it dropped), a fish without a mission where it rests;
+/// the fish asked about is not in it.
+#[test]
+fn a_new_mission_is_planned_clear_of_the_other_fishs_plans_and_of_fish_at_rest() {
+    use shoal_proto::messages::{PathPoint, Plan, PlanStep};
+    let mut ex = executor_with(fenced_config());
+    let point = |t_s: f64, x_m: f64| PathPoint {
+        t_s,
+        x_m,
+        y_m: 0.3,
+        mean_heading_deg: 0.0,
+        speed_m_s: 0.1,
+    };
+    let plan = Plan {
+        steps: vec![PlanStep::Mission { mission: swim(2.0) }],
+        path: (0..=10)
+            .map(|i| point(i as f64 * 0.2, 0.5 + 0.02 * i as f64))
+            .collect(),
+        end: point(2.0, 0.7),
+        steps_end_s: 2.0,
+        candidates: 1,
+        why: "as asked".into(),
+    };
+    for n in 1..=3 {
+        seen(&mut ex, n, 0.3 * f64::from(n), 0.6, 100.0);
+    }
+    let t = ex.admit(submit(&[2], swim(2.0)), 100.0).unwrap();
+    ex.take_effects();
+    ex.fenced(
+        t,
+        Ok(vec![Some(Flight {
+            verdict: FenceVerdict::Fits,
+            plan: Some(plan),
+            planned: Envelope::default(),
+        })]),
+        100.0,
+    );
+    let id = replies(&ex.take_effects())[0].1.clone().unwrap()[0]
+        .id
+        .clone();
+    ex.cmd_done(&id, true, Ok(outcome(1, CmdState::Acked)), 100.0);
+    ex.tick(100.0); // the plan's time 0
+    for n in 1..=3 {
+        seen(&mut ex, n, 0.3 * f64::from(n), 0.6, 101.0);
+    }
+    ex.take_effects();
+    ex.admit(submit(&[1], swim(1.0)), 101.0).unwrap();
+    let avoid = ex
+        .take_effects()
+        .into_iter()
+        .find_map(|e| match e {
+            Effect::Fly { avoid, .. } => Some(avoid),
+            _ => None,
+        })
+        .expect("the new mission is flown");
+    let of = |n: u8| avoid.iter().find(|r| r.fish == fish(n));
+    assert!(of(1).is_none(), "not itself: {avoid:?}");
+    let running = of(2).expect("fish 2's plan");
+    // 1 s into its plan: from the point it is at (or just past) on, times
+    // from now: at 0 s it is at (0.6, 0.3), its rest point 1 s later.
+    assert!(
+        running.path[0].t_s <= 0.0 && running.path.len() <= 7,
+        "{running:?}"
+    );
+    let now = running
+        .path
+        .iter()
+        .find(|p| p.t_s.abs() < 1e-9)
+        .expect("a point now");
+    assert!((now.x_m - 0.6).abs() < 1e-9, "{now:?}");
+    let last = running.path.last().unwrap();
+    assert!((last.t_s - 1.0).abs() < 1e-9 && (last.x_m - 0.7).abs() < 1e-9);
+    let resting = of(3).expect("fish 3 at rest");
+    assert_eq!(resting.path.len(), 1);
+    assert!((resting.path[0].x_m - 0.9).abs() < 1e-9, "{resting:?}");
+}
