@@ -373,6 +373,9 @@ struct Search<'a> {
     setup: &'a FlightSetup,
     traffic: Traffic<'a>,
     best: Option<Scored>,
+    /// The best candidate that fits the tank but meets another fish: what
+    /// is left to wait with when none keeps clear of them.
+    blocked: Option<Scored>,
     flown: u32,
 }
 
@@ -389,6 +392,7 @@ impl<'a> Search<'a> {
             setup,
             traffic,
             best: None,
+            blocked: None,
             flown: 0,
         }
     }
@@ -422,8 +426,8 @@ impl<'a> Search<'a> {
         // (allowed to brush a wall) is left to the fence, for the asks no
         // plan fits (`plan_mission`).
         let fits = fence::breach_of(&flight, false, self.tank.margin_m).is_none()
-            && flight.contact_s == 0.0
-            && self.traffic.first_meeting(&flight.path, 0.0).is_none();
+            && flight.contact_s == 0.0;
+        let clear = self.traffic.is_empty() || self.traffic.first_meeting(&flight.path, 0.0).is_none();
         let finished = matches!(flight.end, crate::Step::Done(_));
         if fits && finished {
             let scored = Scored {
@@ -431,8 +435,9 @@ impl<'a> Search<'a> {
                 miss: miss(&flight),
                 flight: flight.clone(),
             };
-            if scored.miss <= 1.0 && self.best.as_ref().is_none_or(|b| scored.cost() < b.cost()) {
-                self.best = Some(scored);
+            let keep = if clear { &mut self.best } else { &mut self.blocked };
+            if scored.miss <= 1.0 && keep.as_ref().is_none_or(|b| scored.cost() < b.cost()) {
+                *keep = Some(scored);
             }
         }
         flight
@@ -490,9 +495,11 @@ impl<'a> Search<'a> {
         }
     }
 
+    /// The best plan clear of the other fish; else the best that meets one
+    /// (for [`plan_among`] to wait with, or refuse).
     fn finish(self) -> (Option<Planned>, u32) {
         let flown = self.flown;
-        let planned = self.best.map(|b| Planned {
+        let planned = self.best.or(self.blocked).map(|b| Planned {
             plan: as_plan(b.candidate.steps, &b.flight, flown, b.candidate.why),
             flight: b.flight,
         });

@@ -600,7 +600,8 @@ impl Executor {
 
     /// In admission order, for every pending submission with no earlier
     /// pending submission sharing a fish: ask for its flights if it has none
-    /// yet (from the fish as they are now), or carry it out if it has them.
+    /// yet (from the fish as they are now, and only while no other is being
+    /// flown), or carry it out if it has them.
     fn apply_ready(&mut self, now_s: f64) {
         let mut i = 0;
         while i < self.pending.len() {
@@ -615,8 +616,15 @@ impl Executor {
                 i += 1;
                 continue;
             }
+            // One submission is planned at a time, so that each is planned
+            // clear of the plans of those before it (their reservations).
+            let planning = self
+                .pending
+                .iter()
+                .any(|p| matches!(p.judging, Judging::Flying));
             match self.pending[i].judging {
                 Judging::Flying => i += 1,
+                Judging::Waiting if planning => i += 1,
                 Judging::Waiting => {
                     let p = &self.pending[i];
                     let fish = p
