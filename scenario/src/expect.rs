@@ -74,9 +74,13 @@ pub fn judge(
             let (got, reason, got_status) = end_state(outcomes.get(action), fleet);
             // A swim the fence cut short succeeded: `succeeded` takes it,
             // `cut_short` asks for it.
-            let mut pass = got == state.as_str()
-                || (*state == EndState::Succeeded && got == "cut_short")
-                || (*state == EndState::Accepted && is_accepted(&got));
+            // A fleet mission's words, one per distinct end ("succeeded/
+            // cut_short"): each must be what was asked.
+            let mut pass = got.split('/').all(|word| {
+                word == state.as_str()
+                    || (*state == EndState::Succeeded && word == "cut_short")
+                    || (*state == EndState::Accepted && is_accepted(word))
+            });
             let mut limit = state.as_str().to_string();
             if let Some(words) = reason_contains {
                 limit.push_str(&format!(", reason containing {words:?}"));
@@ -330,6 +334,7 @@ fn end_state(o: Option<&ActionOutcome>, fleet: &Ended) -> (String, Option<String
             None => states.push("unknown"),
         }
     }
+    states.sort_unstable();
     states.dedup();
     let word = if states.len() == 1 {
         states[0].to_string()
