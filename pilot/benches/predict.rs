@@ -4,11 +4,11 @@
 //! the planner's.
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use shoal_pilot::plan::{plan_mission, Library};
+use shoal_pilot::plan::{plan_among, plan_mission, Library};
 use shoal_pilot::predict::{fly, FlightSetup, FlightStart};
 use shoal_pilot::{judge, Pose};
-use shoal_proto::messages::MissionRequest;
-use shoal_proto::Tank;
+use shoal_proto::messages::{MissionRequest, Reservation};
+use shoal_proto::{FishId, Tank};
 use shoal_twin::{FishParams, Gait, TurnDirection};
 
 fn start(x_m: f64, y_m: f64, heading_deg: f64) -> FlightStart {
@@ -119,6 +119,59 @@ fn bench(c: &mut Criterion) {
             std::hint::black_box(plan_mission(&at_start, goto_mid, &tank, &setup, Some(&library)).0)
         })
     });
+    // Sharing the tank: a fleet swim planned jointly, fish after fish, each
+    // clear of the plans before it (as the missions service asks the twins):
+    // 3 fish in lanes of the 2 x 1 m tank, 10 facing each other in 4 x 2 m.
+    let swim = MissionRequest::Swim {
+        frequency_hz: 2.0,
+        amplitude_deg: 30.0,
+        bias_deg: 0.0,
+        duration_s: Some(5.0),
+        distance_m: None,
+    };
+    let three: Vec<FlightStart> = [0.25, 0.5, 0.75]
+        .iter()
+        .map(|&y| start(0.3, y, 0.0))
+        .collect();
+    c.bench_function("plan_fleet_swim_3_fish", |b| {
+        b.iter(|| std::hint::black_box(plan_fleet(&three, swim, &tank, &setup)))
+    });
+    let big = Tank {
+        length_m: 4.0,
+        width_m: 2.0,
+        ..Tank::default()
+    };
+    let big_setup = FlightSetup {
+        walls: Some(shoal_twin::Walls::new(4.0, 2.0)),
+        ..FlightSetup::default()
+    };
+    let ten: Vec<FlightStart> = [0.2, 0.6, 1.0, 1.4, 1.8]
+        .iter()
+        .flat_map(|&y| [start(0.6, y, 0.0), start(3.4, y, 180.0)])
+        .collect();
+    c.bench_function("plan_fleet_swim_10_fish_4x2", |b| {
+        b.iter(|| std::hint::black_box(plan_fleet(&ten, swim, &big, &big_setup)))
+    });
+}
+
+/// Plan `mission` for every fish in turn, each clear of those before it.
+fn plan_fleet(
+    fish: &[FlightStart],
+    mission: MissionRequest,
+    tank: &Tank,
+    setup: &FlightSetup,
+) -> usize {
+    let mut avoid: Vec<Reservation> = Vec::new();
+    let mut accepted = 0;
+    for (n, f) in fish.iter().enumerate() {
+        let (_, _, plan) = plan_among(f, mission, tank, setup, None, &avoid);
+        if let Some(plan) = plan {
+            accepted += 1;
+            let id = FishId::new(n as u8 + 1).unwrap();
+            avoid.push(Reservation::of_path(id, &plan.path, 0.0));
+        }
+    }
+    accepted
 }
 
 criterion_group!(benches, bench);

@@ -135,12 +135,37 @@ pub fn plan_among(
         None => (verdict, flight, Some(plan)),
         Some(meeting) => {
             let waited = wait_for_traffic(start, tank, setup, traffic, (verdict, plan), meeting);
-            match (&waited.0, request) {
+            let answer = match (&waited.0, request) {
                 (FenceVerdict::Refused { .. }, MissionRequest::Swim { .. }) => {
                     swim_short_of_traffic(start, request, tank, setup, traffic, meeting)
                         .unwrap_or(waited)
                 }
                 _ => waited,
+            };
+            match answer {
+                (
+                    FenceVerdict::Refused {
+                        reason,
+                        advice: None,
+                        ..
+                    },
+                    flight,
+                    None,
+                ) => {
+                    let (advice, instead) =
+                        match traffic_advice(start, request, tank, setup, traffic) {
+                            Some((words, mission)) => (Some(words), Some(mission)),
+                            None => (None, None),
+                        };
+                    let verdict = FenceVerdict::Refused {
+                        reason,
+                        advice,
+                        instead,
+                        instead_after_s: None,
+                    };
+                    (verdict, flight, None)
+                }
+                other => other,
             }
         }
     }
@@ -198,6 +223,82 @@ fn wait_for_traffic(
         instead_after_s: None,
     };
     (verdict, flight, None)
+}
+
+/// A mission that fits from here and keeps clear of the other fish, for a
+/// refusal because of one: each of these flown as its controller flies it,
+/// the first that fits the tank, finishes and meets nobody: the turn the
+/// other way; a goto to the middle of the tank, or of either half; a goto
+/// to the point of the tank's grid (quarters) furthest from every other
+/// fish.
+fn traffic_advice(
+    start: &FlightStart,
+    request: MissionRequest,
+    tank: &Tank,
+    setup: &FlightSetup,
+    traffic: Traffic,
+) -> Option<(String, MissionRequest)> {
+    let mut candidates: Vec<(String, MissionRequest)> = Vec::new();
+    if let MissionRequest::Turn {
+        direction,
+        angle_deg,
+    } = request
+    {
+        let other = match direction {
+            TurnDirection::Left => TurnDirection::Right,
+            TurnDirection::Right => TurnDirection::Left,
+        };
+        let word = match other {
+            TurnDirection::Left => "left",
+            TurnDirection::Right => "right",
+        };
+        candidates.push((
+            format!("the {angle_deg:.0} deg turn the other way ({word})"),
+            MissionRequest::Turn {
+                direction: other,
+                angle_deg,
+            },
+        ));
+    }
+    let (l, w) = (tank.length_m, tank.width_m);
+    let mut points = vec![(0.5 * l, 0.5 * w), (0.25 * l, 0.5 * w), (0.75 * l, 0.5 * w)];
+    // The grid point furthest from the other fish (where they rest).
+    let furthest = [0.25, 0.5, 0.75]
+        .iter()
+        .flat_map(|fx| [0.25, 0.5, 0.75].map(|fy| (fx * l, fy * w)))
+        .max_by(|a, b| {
+            let room = |p: &(f64, f64)| {
+                traffic
+                    .avoid
+                    .iter()
+                    .filter_map(|r| r.path.last())
+                    .map(|q| (q.x_m - p.0).hypot(q.y_m - p.1))
+                    .fold(f64::INFINITY, f64::min)
+            };
+            room(a).total_cmp(&room(b))
+        });
+    points.extend(furthest);
+    for (x_m, y_m) in points {
+        candidates.push((
+            format!("a goto to ({x_m:.2}, {y_m:.2}) m"),
+            MissionRequest::Goto { x_m, y_m },
+        ));
+    }
+    candidates.into_iter().find_map(|(words, mission)| {
+        if mission == request {
+            return None;
+        }
+        let flight = fly_plan(start, &[PlanStep::Mission { mission }], setup, |_, _| {});
+        let fits = fence::breach_of(&flight, false, tank.margin_m).is_none()
+            && flight.contact_s == 0.0
+            && matches!(flight.end, crate::Step::Done(_));
+        (fits && traffic.first_meeting(&flight.path, 0.0).is_none()).then(|| {
+            (
+                format!("{words} fits, clear of the walls and the other fish"),
+                mission,
+            )
+        })
+    })
 }
 
 /// Shorter swims tried when no wait clears the way: these fractions of the
@@ -427,7 +528,8 @@ impl<'a> Search<'a> {
         // plan fits (`plan_mission`).
         let fits = fence::breach_of(&flight, false, self.tank.margin_m).is_none()
             && flight.contact_s == 0.0;
-        let clear = self.traffic.is_empty() || self.traffic.first_meeting(&flight.path, 0.0).is_none();
+        let clear =
+            self.traffic.is_empty() || self.traffic.first_meeting(&flight.path, 0.0).is_none();
         let finished = matches!(flight.end, crate::Step::Done(_));
         if fits && finished {
             let scored = Scored {
@@ -435,7 +537,11 @@ impl<'a> Search<'a> {
                 miss: miss(&flight),
                 flight: flight.clone(),
             };
-            let keep = if clear { &mut self.best } else { &mut self.blocked };
+            let keep = if clear {
+                &mut self.best
+            } else {
+                &mut self.blocked
+            };
             if scored.miss <= 1.0 && keep.as_ref().is_none_or(|b| scored.cost() < b.cost()) {
                 *keep = Some(scored);
             }

@@ -286,3 +286,44 @@ fn a_swim_into_a_fish_at_rest_is_cut_short_of_it_or_refused_naming_it() {
         other => panic!("{other:?}"),
     }
 }
+
+/// A right turn whose every way round passes a fish resting on that side is
+/// refused, and the refusal advises what keeps clear of it: the same turn
+/// the other way, which then plans clear.
+#[test]
+fn a_turn_into_a_resting_fish_is_refused_with_advice_that_keeps_clear_of_it() {
+    let (tank, setup) = (Tank::default(), FlightSetup::default());
+    let start = at(1.0, 0.5, 0.0);
+    let resting = [Reservation::at_rest(
+        shoal_proto::FishId::new(3).unwrap(),
+        1.3,
+        0.32,
+        0.0,
+    )];
+    // Alone, the braked right 45 of the first test fits.
+    let right = MissionRequest::Turn {
+        direction: TurnDirection::Right,
+        angle_deg: 45.0,
+    };
+    let (verdict, _, plan) = plan_among(&start, right, &tank, &setup, None, &resting);
+    assert!(plan.is_none(), "{verdict:?}");
+    let FenceVerdict::Refused {
+        reason,
+        advice,
+        instead,
+        ..
+    } = verdict
+    else {
+        panic!("{verdict:?}")
+    };
+    assert!(reason.contains("fish 3"), "{reason}");
+    let instead = instead.unwrap_or_else(|| panic!("no advice: {advice:?}"));
+    assert!(
+        advice.as_deref().unwrap().contains("clear of the walls and the other fish"),
+        "{advice:?}"
+    );
+    let (verdict, flight, _) = plan_among(&start, instead, &tank, &setup, None, &resting);
+    assert!(!matches!(verdict, FenceVerdict::Refused { .. }), "{instead:?}: {verdict:?}");
+    let traffic = Traffic::new(&resting, &start.twin);
+    assert_eq!(traffic.first_meeting(&flight.path, 0.0), None);
+}
