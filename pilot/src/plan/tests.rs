@@ -319,11 +319,17 @@ fn a_turn_into_a_resting_fish_is_refused_with_advice_that_keeps_clear_of_it() {
     assert!(reason.contains("fish 3"), "{reason}");
     let instead = instead.unwrap_or_else(|| panic!("no advice: {advice:?}"));
     assert!(
-        advice.as_deref().unwrap().contains("clear of the walls and the other fish"),
+        advice
+            .as_deref()
+            .unwrap()
+            .contains("clear of the walls and the other fish"),
         "{advice:?}"
     );
     let (verdict, flight, _) = plan_among(&start, instead, &tank, &setup, None, &resting);
-    assert!(!matches!(verdict, FenceVerdict::Refused { .. }), "{instead:?}: {verdict:?}");
+    assert!(
+        !matches!(verdict, FenceVerdict::Refused { .. }),
+        "{instead:?}: {verdict:?}"
+    );
     let traffic = Traffic::new(&resting, &start.twin);
     assert_eq!(traffic.first_meeting(&flight.path, 0.0), None);
 }

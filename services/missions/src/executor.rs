@@ -125,6 +125,8 @@ pub type Flights = Result<Vec<Option<Flight>>, MissionError>;
 struct FishState {
     /// The twin's pose and when it came.
     twin: Option<(Pose, f64)>,
+    /// The twin's forward speed then (m/s, smoothed over ~0.5 s).
+    twin_speed_m_s: f64,
     /// The twin's heading over its last second: a turn is measured from the
     /// way the fish is going, not from its head's swing.
     heading: MeanHeading,
@@ -167,6 +169,41 @@ struct Active {
     /// The fish's mean heading when the mission was accepted: a turn asked
     /// again is the rest of the turn from there.
     start_heading_deg: Option<f64>,
+}
+
+/// How a fish with its tail straight slows: the twin's drag is quadratic, so
+/// from v0 it covers GLIDE_LENGTH_M ln(1 + v0 t / GLIDE_LENGTH_M) in t (a
+/// 0.2 m/s fish glides ~0.7 m before it is down to 0.02 m/s, as the
+/// predictor's coasts do).
+const GLIDE_LENGTH_M: f64 = 0.3;
+/// Slower than this, a fish is reserved at rest where it is.
+const GLIDE_REST_M_S: f64 = 0.02;
+
+/// Where a fish with no plan is to be: gliding on straight along `heading_deg`
+/// from `p` at `speed_m_s` until it slows to rest (a point every 0.5 s), or
+/// at rest there.
+fn gliding(fish: FishId, p: Pose, heading_deg: f64, speed_m_s: f64) -> Reservation {
+    if speed_m_s <= GLIDE_REST_M_S {
+        return Reservation::at_rest(fish, p.x_m, p.y_m, heading_deg);
+    }
+    let (s, c) = heading_deg.to_radians().sin_cos();
+    let l = GLIDE_LENGTH_M;
+    let rest_s = l * (1.0 / GLIDE_REST_M_S - 1.0 / speed_m_s);
+    let steps = (rest_s / 0.5).ceil().clamp(1.0, 120.0) as usize;
+    let path = (0..=steps)
+        .map(|k| {
+            let t = rest_s * k as f64 / steps as f64;
+            let d = l * (1.0 + speed_m_s * t / l).ln();
+            shoal_proto::messages::PathPoint {
+                t_s: t,
+                x_m: p.x_m + d * c,
+                y_m: p.y_m + d * s,
+                mean_heading_deg: heading_deg,
+                speed_m_s: speed_m_s / (1.0 + speed_m_s * t / l),
+            }
+        })
+        .collect();
+    Reservation { fish, path }
 }
 
 /// A fish that parts from its plan by more than this (m) has it planned
@@ -356,6 +393,11 @@ impl Executor {
     pub fn twin(&mut self, t: &TwinSnapshot, now_s: f64) {
         let f = self.fish.entry(t.fish).or_default();
         f.twin = Some((pose(t.x_m, t.y_m, t.heading_deg), now_s));
+        f.twin_speed_m_s = if t.speed_m_s.is_finite() {
+            t.speed_m_s
+        } else {
+            0.0
+        };
         f.heading.push(t.t_s, t.heading_deg);
     }
 
@@ -957,7 +999,8 @@ impl Executor {
     }
 
     /// Where the fish other than `except` are to be: each one's running
-    /// mission's plan from now on, else (no plan) at rest where it is. What
+    /// mission's plan from now on, else its last swim's coast, else (no
+    /// plan) gliding on from where it is ([`gliding`]). What
     /// a new plan keeps clear of (the reservations of issue 29).
     fn traffic(&self, except: &[FishId], now_s: f64) -> Vec<Reservation> {
         let mut out = Vec::new();
@@ -980,7 +1023,10 @@ impl Executor {
             } else if let Some((path, from)) = coasting {
                 out.push(Reservation::of_path(id, path, now_s - from));
             } else if let Some(p) = self.pose(id, now_s) {
-                out.push(Reservation::at_rest(id, p.x_m, p.y_m, p.heading_deg));
+                // No plan says where it goes (a stop, a mission that failed
+                // or was aborted, no mission): it glides on, straight.
+                let heading = f.heading.mean_deg().unwrap_or(p.heading_deg);
+                out.push(gliding(id, p, heading, f.twin_speed_m_s));
             }
         }
         out

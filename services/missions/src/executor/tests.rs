@@ -1098,3 +1098,23 @@ fn a_new_mission_is_planned_clear_of_the_other_fishs_plans_and_of_fish_at_rest()
     assert_eq!(resting.path.len(), 1);
     assert!((resting.path[0].x_m - 0.9).abs() < 1e-9, "{resting:?}");
 }
+
+/// A fish with no plan (after a stop, a failed mission) is reserved gliding
+/// on along its heading as the twin's quadratic drag slows it: a 0.2 m/s fish
+/// ~0.7 m further on by the time it is down to 0.02 m/s; a still one where
+/// it is.
+#[test]
+fn a_fish_without_a_plan_is_reserved_gliding_on_to_rest() {
+    let p = pose(0.5, 0.5, 90.0);
+    let r = super::gliding(fish(4), p, 90.0, 0.2);
+    let last = r.path.last().unwrap();
+    assert!((last.y_m - 0.5 - 0.69).abs() < 0.02, "{last:?}");
+    assert!((last.x_m - 0.5).abs() < 1e-9);
+    assert!(
+        (last.t_s - 13.5).abs() < 0.1 && last.speed_m_s < 0.021,
+        "{last:?}"
+    );
+    assert!(r.path.windows(2).all(|w| w[1].t_s > w[0].t_s));
+    let still = super::gliding(fish(4), p, 90.0, 0.01);
+    assert_eq!(still.path.len(), 1);
+}
