@@ -1,6 +1,7 @@
 use super::*;
 use crate::control::Pose;
 use crate::predict::fly;
+use shoal_proto::messages::Reservation;
 use shoal_twin::{FishParams, Gait};
 
 fn at(x_m: f64, y_m: f64, heading_deg: f64) -> FlightStart {
