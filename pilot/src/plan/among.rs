@@ -30,7 +30,16 @@ pub fn plan_among(
     } else {
         avoid
     };
-    let traffic = Traffic::new(avoid, &start.twin);
+    let mut traffic = Traffic::new(avoid, &start.twin);
+    // A fish at a wall (its head inside the margin) must be let away from
+    // it: its way back counts meetings only in the next few seconds (the
+    // others' later plans keep clear of its new reservation).
+    let at_wall = setup
+        .walls
+        .is_some_and(|w| w.head_clearance(&start.twin).0 < tank.margin_m + AT_WALL_M);
+    if at_wall {
+        traffic = traffic.within(WAY_BACK_SPAN_S);
+    }
     let (verdict, flight, plan) =
         plan_alone_or_around(start, request, tank, setup, library, traffic);
     let Some(plan) = plan else {
@@ -75,6 +84,13 @@ pub fn plan_among(
         }
     }
 }
+
+/// A head this much beyond the margin (or less) is at a wall.
+const AT_WALL_M: f64 = 0.02;
+
+/// How far ahead a fish at a wall has its way back checked against the
+/// others (s).
+pub const WAY_BACK_SPAN_S: f64 = 4.0;
 
 /// Waits tried, in turn, before a plan that would meet another fish: the
 /// fish held still (tail straight) that long first.

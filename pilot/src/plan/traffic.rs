@@ -122,6 +122,8 @@ impl std::fmt::Display for Meeting {
 pub struct Traffic<'a> {
     pub avoid: &'a [Reservation],
     pub footprint: Footprint,
+    /// How far ahead meetings count (s).
+    pub span_s: f64,
 }
 
 impl<'a> Traffic<'a> {
@@ -129,6 +131,15 @@ impl<'a> Traffic<'a> {
         Traffic {
             avoid,
             footprint: Footprint::of(twin),
+            span_s: MAX_SPAN_S,
+        }
+    }
+
+    /// Only meetings within `span_s` of now count.
+    pub fn within(self, span_s: f64) -> Self {
+        Traffic {
+            span_s: span_s.min(MAX_SPAN_S),
+            ..self
         }
     }
 
@@ -145,7 +156,7 @@ impl<'a> Traffic<'a> {
             .iter()
             .filter_map(|r| r.path.last().map(|p| p.t_s))
             .fold(last.t_s + delay_s, f64::max)
-            .min(MAX_SPAN_S);
+            .min(self.span_s);
         let steps = (end / STEP_S).ceil().max(0.0) as usize;
         // How close each may come: the clearance, or no closer than the two
         // start (less the slack).
