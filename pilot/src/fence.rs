@@ -438,10 +438,7 @@ fn advice(
         angle_deg,
     } = request
     {
-        let other = match direction {
-            TurnDirection::Left => TurnDirection::Right,
-            TurnDirection::Right => TurnDirection::Left,
-        };
+        let other = direction.opposite();
         for a in [angle_deg, 360.0 - angle_deg] {
             if a > 0.0 && a <= 360.0 {
                 let turn = MissionRequest::Turn {

@@ -50,6 +50,22 @@ impl TurnDirection {
             TurnDirection::Right => -1.0,
         }
     }
+
+    /// The other way round.
+    pub fn opposite(self) -> TurnDirection {
+        match self {
+            TurnDirection::Left => TurnDirection::Right,
+            TurnDirection::Right => TurnDirection::Left,
+        }
+    }
+
+    /// "left" or "right", as the JSON says it.
+    pub fn word(self) -> &'static str {
+        match self {
+            TurnDirection::Left => "left",
+            TurnDirection::Right => "right",
+        }
+    }
 }
 
 /// What the tail should do.

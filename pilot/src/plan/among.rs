@@ -5,7 +5,6 @@
 
 use shoal_proto::messages::{FenceVerdict, MissionRequest, Plan, PlanStep, Reservation};
 use shoal_proto::Tank;
-use shoal_twin::TurnDirection;
 
 use super::traffic::{self, Traffic};
 use super::{as_plan, plan_alone_or_around, Library};
@@ -165,16 +164,12 @@ fn traffic_advice(
         angle_deg,
     } = request
     {
-        let other = match direction {
-            TurnDirection::Left => TurnDirection::Right,
-            TurnDirection::Right => TurnDirection::Left,
-        };
-        let word = match other {
-            TurnDirection::Left => "left",
-            TurnDirection::Right => "right",
-        };
+        let other = direction.opposite();
         candidates.push((
-            format!("the {angle_deg:.0} deg turn the other way ({word})"),
+            format!(
+                "the {angle_deg:.0} deg turn the other way ({})",
+                other.word()
+            ),
             MissionRequest::Turn {
                 direction: other,
                 angle_deg,

@@ -288,7 +288,7 @@ impl PlanRunner {
         let (direction, angle_deg) = if remaining * direction.sign() >= 0.0 {
             (direction, remaining.abs())
         } else {
-            (opposite(direction), remaining.abs())
+            (direction.opposite(), remaining.abs())
         };
         if angle_deg <= self.params.turn_tolerance_deg {
             return None;
@@ -309,12 +309,5 @@ impl PlanRunner {
         c.set_mean_heading(now);
         c.started_with(self.last_gait.unwrap_or(Gait::Stop));
         Some(c)
-    }
-}
-
-fn opposite(d: TurnDirection) -> TurnDirection {
-    match d {
-        TurnDirection::Left => TurnDirection::Right,
-        TurnDirection::Right => TurnDirection::Left,
     }
 }

@@ -893,22 +893,14 @@ impl Fleet {
                         p.first_contact.is_some(),
                     ),
                 },
-                (Err(_), Some(pose)) => {
-                    let flown = shoal_missions::prediction::from_rest(
-                        pose,
-                        mission,
-                        &tank,
-                        self.missions_config.control,
-                        &avoid,
-                    );
-                    let (verdict, plan, planned) = flown
-                        .map_err(|e| MissionError::bad("mission", format!("cannot fly it: {e}")))?;
-                    Flight {
-                        verdict,
-                        plan,
-                        planned,
-                    }
-                }
+                (Err(_), Some(pose)) => shoal_missions::prediction::from_rest(
+                    pose,
+                    mission,
+                    &tank,
+                    self.missions_config.control,
+                    &avoid,
+                )
+                .map_err(|e| MissionError::bad("mission", format!("cannot fly it: {e}")))?,
                 (Err(_), None) => {
                     flights.push(None);
                     continue;

@@ -9,9 +9,7 @@ use std::time::Duration;
 use shoal_kit::{self as kit, QueryError, Retry};
 use shoal_pilot::predict::{FlightSetup, FlightStart};
 use shoal_pilot::{ControlParams, Pose};
-use shoal_proto::messages::{
-    FenceVerdict, MissionRequest, Plan, PredictRequest, Prediction, Reservation,
-};
+use shoal_proto::messages::{MissionRequest, PredictRequest, Prediction, Reservation};
 use shoal_proto::{FishId, Keys, Tank};
 use shoal_twin::{FishParams, Walls};
 use zenoh::Session;
@@ -67,19 +65,13 @@ pub async fn fly(
                 tracing::warn!("fish {f}: {why}; judged from rest at its pose");
                 // A few to tens of milliseconds of model: off the async workers.
                 let around = avoid.clone();
-                let flown = tokio::task::spawn_blocking(move || {
+                tokio::task::spawn_blocking(move || {
                     from_rest(pose, mission, &tank, control, &around)
                 })
                 .await
                 .map_err(|e| format!("the flight from rest did not finish: {e}"))
-                .and_then(|r| r);
-                let (verdict, plan, planned) = flown
-                    .map_err(|e| MissionError::bad("mission", format!("cannot fly it: {e}")))?;
-                Flight {
-                    verdict,
-                    plan,
-                    planned,
-                }
+                .and_then(|r| r)
+                .map_err(|e| MissionError::bad("mission", format!("cannot fly it: {e}")))?
             }
         };
         reserve(&mut avoid, f, &flight);
@@ -136,16 +128,17 @@ pub async fn ask_twin(
     })
 }
 
-/// The fence's verdict and the plan from rest at `pose` with the default
-/// parameters: what is left when no twin answers (a fish that is moving will
-/// glide further than this predicts).
+/// The flight (the fence's verdict, the plan, its envelope) from rest at
+/// `pose` with the default parameters, clear of `avoid`: what is left when
+/// no twin answers (a fish that is moving will glide further than this
+/// predicts).
 pub fn from_rest(
     pose: Pose,
     mission: MissionRequest,
     tank: &Tank,
     control: ControlParams,
     avoid: &[Reservation],
-) -> Result<(FenceVerdict, Option<Plan>, Envelope), String> {
+) -> Result<Flight, String> {
     let start = FlightStart::at_rest(&FishParams::default(), pose)?;
     let setup = FlightSetup {
         control,
@@ -154,11 +147,11 @@ pub fn from_rest(
     };
     let (verdict, flight, plan) =
         shoal_pilot::plan::plan_among(&start, mission, tank, &setup, None, avoid);
-    Ok((
+    Ok(Flight {
         verdict,
         plan,
-        planned(tank, &flight.path, flight.first_contact.is_some()),
-    ))
+        planned: planned(tank, &flight.path, flight.first_contact.is_some()),
+    })
 }
 
 /// What the running geofence allows a mission the fence accepted: how far
