@@ -27,7 +27,9 @@
 //! A fish that touches no other fish is not touched at all.
 
 use crate::twin::{RigidBody, Twin};
-use crate::walls::{dot3, outline, solve_contacts, to_tank, Contact, Touch, WallContact};
+use crate::walls::{
+    dot3, outline, solve_contacts, to_tank, Contact, Touch, WallContact, HEAD_OUTLINE,
+};
 
 /// Half the thickness of the nose and the tail fin where two fish meet: a
 /// silicone fin is a few millimetres thick (the walls treat it as a line,
@@ -97,7 +99,7 @@ impl Neighbour {
         // joints, tail), then the head's plan points between nose and O'.
         // In chain order: nose, head points from the nose back, O', ...
         let outline = outline(twin);
-        let n_mid = twin.body_points().len();
+        let n_mid = outline.len() - HEAD_OUTLINE.len();
         let mut head: Vec<_> = outline[n_mid..].to_vec();
         head.sort_by(|a, b| b.body_m[0].total_cmp(&a.body_m[0]));
         let ordered = std::iter::once(&outline[0])
@@ -222,6 +224,18 @@ pub fn resolve<'a>(
     law: WallContact,
 ) -> Option<Touch> {
     let mine = Neighbour::of(me);
+    resolve_from(me, &mine, others, law)
+}
+
+/// [`resolve`] with `me`'s snapshot already taken (`mine`, of `me` as it is):
+/// a caller that keeps the snapshot for the others (the sim's pond) takes it
+/// once.
+pub fn resolve_from<'a>(
+    me: &mut Twin,
+    mine: &Neighbour,
+    others: impl IntoIterator<Item = &'a Neighbour>,
+    law: WallContact,
+) -> Option<Touch> {
     let mut touching: Vec<(Overlap, &Neighbour)> = Vec::new();
     for other in others {
         let (a, b) = (mine.origin_m, other.origin_m);

@@ -72,7 +72,7 @@ pub struct Touch {
 /// Points of the rigid head between the nose and O' that widen the outline to
 /// the head's elliptic plan (fractions of the head length ahead of O'); the
 /// nose itself and O' are midline points of the twin.
-const HEAD_OUTLINE: [f64; 3] = [0.3, 0.6, 0.85];
+pub(crate) const HEAD_OUTLINE: [f64; 3] = [0.3, 0.6, 0.85];
 
 /// Sequential-impulse sweeps over the contacts of one step. A step has at most
 /// a handful of contacts (a corner, or the head and tail on one wall); 20 sweeps

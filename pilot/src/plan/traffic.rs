@@ -170,19 +170,14 @@ impl<'a> Traffic<'a> {
                 CLEARANCE_M.min(start_gap - SLACK_M)
             })
             .collect();
+        // O's further apart than this cannot meet: no segment distance.
+        let fp = &self.footprint;
+        let reach = 2.0 * (fp.tail_behind_m.max(fp.nose_ahead_m) + fp.half_width_m) + CLEARANCE_M;
         for k in 0..=steps {
             let t = k as f64 * STEP_S;
             let me = pose_at(path, t - delay_s);
             for (r, limit) in self.avoid.iter().zip(&limits) {
                 let other = pose_at(&r.path, t);
-                // Too far apart to matter: skip the segment distance.
-                let reach = 2.0
-                    * (self
-                        .footprint
-                        .tail_behind_m
-                        .max(self.footprint.nose_ahead_m)
-                        + self.footprint.half_width_m)
-                    + CLEARANCE_M;
                 if (me.x_m - other.x_m).hypot(me.y_m - other.y_m) > reach {
                     continue;
                 }

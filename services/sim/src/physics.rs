@@ -144,8 +144,12 @@ impl Pond {
             .iter()
             .filter(|(p, _)| **p != place)
             .map(|(_, n)| n);
-        let touched = fish_contact::resolve(body, others, fish_contact::SKIN_ON_SKIN).is_some();
-        pond.bodies.insert(place, Neighbour::of(body));
+        let mine = Neighbour::of(body);
+        let touched =
+            fish_contact::resolve_from(body, &mine, others, fish_contact::SKIN_ON_SKIN).is_some();
+        // Untouched, the body is as its snapshot says.
+        let now = if touched { Neighbour::of(body) } else { mine };
+        pond.bodies.insert(place, now);
         touched
     }
 }
