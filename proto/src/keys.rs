@@ -155,6 +155,15 @@ impl Keys {
         format!("{}/missions/abort", self.root)
     }
 
+    /// `{root}/missions/traffic`: queryable of the missions service answering
+    /// where the fish are to be (a JSON array of
+    /// [`crate::messages::Reservation`]: each fish's running plan, coast,
+    /// glide or rest); the selector parameter `except=1,2` leaves fish out.
+    /// What the predict route plans clear of, as a submission would be.
+    pub fn missions_traffic(&self) -> String {
+        format!("{}/missions/traffic", self.root)
+    }
+
     /// `{root}/fish/{id}/cmd/outcome`: what became of every command the bridge
     /// took for this fish, as a put or as a query (`CmdOutcome`). Queries are not
     /// recorded; this is how a log holds the missions' commands.

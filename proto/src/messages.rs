@@ -940,6 +940,10 @@ pub struct Prediction {
     /// for a program of gaits). `path` above is its flight.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub plan: Option<Plan>,
+    /// The other fish the plan was kept clear of (their reservations, from
+    /// the missions service); empty when it was planned as if alone.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub avoided: Vec<FishId>,
     /// What predicting cost on the twin service (ms).
     pub compute_ms: f64,
 }

@@ -412,16 +412,24 @@ pub async fn post_fish_predict(
         }
         None => (Some(validate::mission(&v, "", &tank)?), Vec::new()),
     };
+    let inner = &state.inner;
+    // A mission is planned clear of the other fish, as a submission would
+    // be: their reservations come from the missions service, which keeps
+    // them. Without it the prediction is planned as if alone (and says so:
+    // its `avoided` is empty).
+    let avoid = match mission {
+        None => Vec::new(),
+        Some(_) => traffic(inner, id).await,
+    };
     let request = shoal_proto::messages::PredictRequest {
         mission,
         gaits,
         horizon_s,
         tank: Some(tank),
-        avoid: Vec::new(),
+        avoid,
     };
     let payload = serde_json::to_vec(&request)
         .map_err(|e| Problem::new(StatusCode::INTERNAL_SERVER_ERROR, e.to_string()))?;
-    let inner = &state.inner;
     let bytes = crate::missions::query_service(
         &inner.session,
         "the twin service",
@@ -438,6 +446,37 @@ pub async fn post_fish_predict(
             )
         })?;
     Ok(json_response(StatusCode::OK, &prediction))
+}
+
+/// Where the fish but `fish` are to be, from the missions service; none
+/// (with a warning) when it does not answer.
+async fn traffic(
+    inner: &crate::Inner,
+    fish: FishId,
+) -> Vec<shoal_proto::messages::Reservation> {
+    let selector = format!("{}?except={fish}", inner.config.keys.missions_traffic());
+    let answer = crate::missions::query_service(
+        &inner.session,
+        "the missions service",
+        &selector,
+        None,
+        // Answered from the executor's state at once when it runs: a gateway
+        // without a missions service should not hold every prediction long.
+        inner.config.missions_timeout.min(std::time::Duration::from_secs(1)),
+    )
+    .await
+    .and_then(|bytes| {
+        serde_json::from_slice(&bytes).map_err(|e| {
+            Problem::new(
+                StatusCode::BAD_GATEWAY,
+                format!("the missions service's traffic is not a list of reservations: {e}"),
+            )
+        })
+    });
+    answer.unwrap_or_else(|p| {
+        tracing::warn!("predicting fish {fish} as if alone: {}", p.detail);
+        Vec::new()
+    })
 }
 
 #[utoipa::path(post, path = "/api/fleet/missions", tag = "missions",

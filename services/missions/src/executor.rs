@@ -1002,7 +1002,7 @@ impl Executor {
     /// mission's plan from now on, else its last swim's coast, else (no
     /// plan) gliding on from where it is ([`gliding`]). What
     /// a new plan keeps clear of (the reservations of issue 29).
-    fn traffic(&self, except: &[FishId], now_s: f64) -> Vec<Reservation> {
+    pub fn traffic(&self, except: &[FishId], now_s: f64) -> Vec<Reservation> {
         let mut out = Vec::new();
         for (&id, f) in &self.fish {
             if except.contains(&id) {

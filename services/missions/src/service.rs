@@ -113,6 +113,8 @@ enum Event {
     ResetEstop(oneshot::Sender<EstopLatch>),
     /// The latch as it is.
     Latch(oneshot::Sender<EstopLatch>),
+    /// Where the fish but these are to be (what a plan keeps clear of).
+    Traffic(Vec<FishId>, oneshot::Sender<Vec<Reservation>>),
     /// The bridge's answer to a command sent for a mission.
     CmdDone {
         mission: String,
@@ -147,6 +149,7 @@ pub async fn run(
         new: session.declare_queryable(keys.missions_new()).await?,
         list: session.declare_queryable(keys.missions_list()).await?,
         abort: session.declare_queryable(keys.missions_abort()).await?,
+        traffic: session.declare_queryable(keys.missions_traffic()).await?,
         latch: session.declare_queryable(keys.missions_estop()).await?,
         reset: session
             .declare_queryable(keys.missions_estop_reset())
@@ -278,6 +281,9 @@ impl Shell {
             }
             Event::Latch(reply) => {
                 let _ = reply.send(ex.latch().clone());
+            }
+            Event::Traffic(except, reply) => {
+                let _ = reply.send(ex.traffic(&except, now));
             }
             Event::CmdDone {
                 mission,
@@ -467,9 +473,10 @@ struct Queries {
     abort: Queryable<FifoChannelHandler<Query>>,
     latch: Queryable<FifoChannelHandler<Query>>,
     reset: Queryable<FifoChannelHandler<Query>>,
+    traffic: Queryable<FifoChannelHandler<Query>>,
 }
 
-/// Answer the queryables: new, list, abort, the latch and its reset.
+/// Answer the queryables: new, list, abort, the latch and its reset, the traffic.
 async fn serve_queries(q: Queries, tx: mpsc::Sender<Event>, shutdown: CancellationToken) {
     let Queries {
         new,
@@ -477,6 +484,7 @@ async fn serve_queries(q: Queries, tx: mpsc::Sender<Event>, shutdown: Cancellati
         abort,
         latch,
         reset,
+        traffic,
     } = q;
     loop {
         tokio::select! {
@@ -511,6 +519,33 @@ async fn serve_queries(q: Queries, tx: mpsc::Sender<Event>, shutdown: Cancellati
                 let list = rrx.await.unwrap_or_default();
                 let ke = q.key_expr().clone();
                 let _ = q.reply(ke, serde_json::to_vec(&list).unwrap_or_default()).encoding(Encoding::APPLICATION_JSON).await;
+            }
+            q = traffic.recv_async() => {
+                let Ok(q) = q else { break };
+                // `except=1,2`: a fish id that does not parse is named, not dropped.
+                let except: Result<Vec<FishId>, String> = q
+                    .parameters()
+                    .get("except")
+                    .map(|e| {
+                        e.split(',')
+                            .filter(|s| !s.is_empty())
+                            .map(|s| s.parse::<FishId>().map_err(|_| format!("except: {s:?} is not a fish id")))
+                            .collect()
+                    })
+                    .unwrap_or(Ok(Vec::new()));
+                let ke = q.key_expr().clone();
+                match except {
+                    Err(e) => {
+                        let _ = q.reply_err(error_json(&MissionError::bad("except", e))).encoding(Encoding::APPLICATION_JSON).await;
+                    }
+                    Ok(except) => {
+                        let (rtx, rrx) = oneshot::channel();
+                        let _ = tx.send(Event::Traffic(except, rtx)).await;
+                        if let Ok(r) = rrx.await {
+                            let _ = q.reply(ke, serde_json::to_vec(&r).unwrap_or_default()).encoding(Encoding::APPLICATION_JSON).await;
+                        }
+                    }
+                }
             }
             q = latch.recv_async() => {
                 let Ok(q) = q else { break };

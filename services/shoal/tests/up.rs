@@ -233,6 +233,13 @@ async fn up_serves_three_sim_fish_that_swim_and_stops_on_sigint() {
     .unwrap();
     assert_eq!(r.status, 200, "{}", r.text);
     assert_eq!(r.body["from"], "twin", "{}", r.text);
+    // Planned clear of the other two fish (resting: their reservations come
+    // from the missions service), as a submission would be.
+    let avoided: Vec<u64> = r.body["avoided"]
+        .as_array()
+        .map(|a| a.iter().filter_map(|f| f.as_u64()).collect())
+        .unwrap_or_default();
+    assert_eq!(avoided, vec![1, 3], "{}", r.text);
     let program = r#"{"gaits":[{"gait":{"kind":"swim","frequency_hz":2,"amplitude_deg":40},"duration_s":1},{"gait":{"kind":"stop"},"duration_s":0.5}]}"#;
     let g = http(&addr, "POST", "/api/fish/2/predict", None, Some(program))
         .await

@@ -134,6 +134,10 @@ pub fn predict(
         least_clearance_at: flight.least_clearance_at,
         fence,
         plan,
+        avoided: match request.mission {
+            Some(_) => request.avoid.iter().map(|r| r.fish).collect(),
+            None => Vec::new(),
+        },
         compute_ms: started.elapsed().as_secs_f64() * 1e3,
     })
 }
