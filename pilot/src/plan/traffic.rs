@@ -122,7 +122,8 @@ impl std::fmt::Display for Meeting {
 pub struct Traffic<'a> {
     pub avoid: &'a [Reservation],
     pub footprint: Footprint,
-    /// How far ahead meetings count (s).
+    /// How far ahead meetings with a moving fish count (s); a fish at rest
+    /// (after its reservation's last point) counts however far ahead.
     pub span_s: f64,
 }
 
@@ -135,7 +136,9 @@ impl<'a> Traffic<'a> {
         }
     }
 
-    /// Only meetings within `span_s` of now count.
+    /// Only meetings within `span_s` of now count, but those with a fish
+    /// at rest: a resting fish stays where it is until it is asked to move,
+    /// and then its own plan keeps clear.
     pub fn within(self, span_s: f64) -> Self {
         Traffic {
             span_s: span_s.min(MAX_SPAN_S),
@@ -156,7 +159,7 @@ impl<'a> Traffic<'a> {
             .iter()
             .filter_map(|r| r.path.last().map(|p| p.t_s))
             .fold(last.t_s + delay_s, f64::max)
-            .min(self.span_s);
+            .min(MAX_SPAN_S);
         let steps = (end / STEP_S).ceil().max(0.0) as usize;
         // How close each may come: the clearance, or no closer than the two
         // start (less the slack).
@@ -177,6 +180,10 @@ impl<'a> Traffic<'a> {
             let t = k as f64 * STEP_S;
             let me = pose_at(path, t - delay_s);
             for (r, limit) in self.avoid.iter().zip(&limits) {
+                let moving = r.path.last().is_some_and(|p| t < p.t_s);
+                if t > self.span_s && moving {
+                    continue;
+                }
                 let other = pose_at(&r.path, t);
                 if (me.x_m - other.x_m).hypot(me.y_m - other.y_m) > reach {
                     continue;
@@ -258,6 +265,33 @@ mod tests {
             .map(|p| PathPoint { y_m: 0.1, ..*p })
             .collect();
         assert_eq!(traffic.first_meeting(&beside, 0.0), None);
+    }
+
+    #[test]
+    fn a_short_span_drops_moving_fish_far_ahead_but_never_a_resting_one() {
+        let twin = Twin::new(FishParams::default()).unwrap();
+        // Mine reaches x = 1.0 on y = 0.5 at 7 s.
+        let mine: Vec<_> = (0..=100)
+            .map(|i| point(i as f64 * 0.1, 0.3 + 0.01 * i as f64, 0.5, 0.0))
+            .collect();
+        // Fish 2 at rest there; fish 3 crossing there at 7 s.
+        let resting = [Reservation::at_rest(fish(2), 1.0, 0.5, 90.0)];
+        let crossing = [Reservation {
+            fish: fish(3),
+            path: (0..=140)
+                .map(|i| point(i as f64 * 0.1, 1.0, -0.2 + 0.01 * i as f64, 90.0))
+                .collect(),
+        }];
+        for (avoid, counts) in [(&resting, true), (&crossing, false)] {
+            let all = Traffic::new(avoid, &twin);
+            assert!(all.first_meeting(&mine, 0.0).is_some());
+            let soon = all.within(4.0);
+            assert_eq!(
+                soon.first_meeting(&mine, 0.0).is_some(),
+                counts,
+                "{avoid:?}"
+            );
+        }
     }
 
     #[test]

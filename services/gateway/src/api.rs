@@ -450,10 +450,7 @@ pub async fn post_fish_predict(
 
 /// Where the fish but `fish` are to be, from the missions service; none
 /// (with a warning) when it does not answer.
-async fn traffic(
-    inner: &crate::Inner,
-    fish: FishId,
-) -> Vec<shoal_proto::messages::Reservation> {
+async fn traffic(inner: &crate::Inner, fish: FishId) -> Vec<shoal_proto::messages::Reservation> {
     let selector = format!("{}?except={fish}", inner.config.keys.missions_traffic());
     let answer = crate::missions::query_service(
         &inner.session,
@@ -462,7 +459,10 @@ async fn traffic(
         None,
         // Answered from the executor's state at once when it runs: a gateway
         // without a missions service should not hold every prediction long.
-        inner.config.missions_timeout.min(std::time::Duration::from_secs(1)),
+        inner
+            .config
+            .missions_timeout
+            .min(std::time::Duration::from_secs(1)),
     )
     .await
     .and_then(|bytes| {

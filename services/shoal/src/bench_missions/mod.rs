@@ -184,6 +184,10 @@ pub struct CampaignReport {
     /// None on the real stack.
     pub closest_fish_m: Option<f64>,
     pub fish_contact_frames: Option<u64>,
+    /// Fish-fish contact (camera frames of `sim/truth` saying so, in
+    /// fish-seconds; each fish touched counts) by what the touched fish was
+    /// doing, as for the walls.
+    pub fish_contact_by_cause: BTreeMap<String, f64>,
 }
 
 /// What fish `fish` was doing at wall time `t_s`: its latest mission created
@@ -703,6 +707,10 @@ fn finish_report(
             .entry(format!("{cause}; {part}"))
             .or_default() += frame_s;
     }
+    for (fish, truth) in s.truth.iter().filter(|(_, t)| t.fish_contact) {
+        let cause = contact_cause(&s.missions, &advised_ids, *fish, truth.t_s);
+        *report.fish_contact_by_cause.entry(cause).or_default() += frame_s;
+    }
     // Where ways back start from: a fish at rest with little room ahead,
     // by what it was doing when its nose first came that close to the wall
     // (not when it slowed: the campaign asks an idle fish again at once, so
@@ -858,6 +866,9 @@ fn print_report(report: &CampaignReport, tank: &Tank, residuals: usize) -> anyho
                 .map_or("never within 0.7 m".to_string(), |g| format!("{g:.3} m")),
             frames as f64 * 0.02
         );
+    }
+    for (cause, seconds) in &report.fish_contact_by_cause {
+        println!("    {seconds:5.2} s {cause}");
     }
     println!("{}", serde_json::to_string(report)?);
     Ok(())
