@@ -63,6 +63,7 @@ fn twin_state(id: FishId, tick: u64) -> TwinSnapshot {
         tail_amplitude_pp_m: 0.05,
         source: TwinSource::Confirmed,
         estimate: None,
+        moment: None,
     }
 }
 

@@ -148,7 +148,7 @@ async fn twin_states_recomputed_from_the_servo_stream_are_bit_identical() {
     let dir = tempfile::tempdir().unwrap();
     let servo_key = rig.keys.every_fish(Topic::Servo);
     let telemetry_key = rig.keys.every_fish(Topic::Telemetry);
-    let twin_key = rig.keys.every_fish(Topic::Twin);
+    let twin_key = rig.keys.every_twin_confirmed();
     let placed_key = rig.keys.twin_placed(FishId::new(1).unwrap());
     let assimilated_key = rig.keys.twin_assimilated(FishId::new(1).unwrap());
     let (_subs, mut rx) = capture(
@@ -306,6 +306,8 @@ async fn a_restarted_twin_service_resumes_from_its_last_state() {
     swim(&rig, 2.0, 40.0).await;
     tokio::time::sleep(3 * SECOND).await;
 
+    // The latest state seen (a restart's first may be the last before the next).
+    let mut seen: Option<TwinSnapshot> = None;
     for (how, config) in [
         ("its state directory", with_dir.clone()),
         ("a Zenoh storage", TwinConfig::default()),
@@ -315,6 +317,7 @@ async fn a_restarted_twin_service_resumes_from_its_last_state() {
         let last = drain::<TwinSnapshot>(&twin_sub)
             .into_iter()
             .rfind(|s| s.source == TwinSource::Confirmed)
+            .or(seen.take())
             .expect("states before the restart");
         tokio::time::sleep(Duration::from_millis(500)).await;
         twin = TwinService::start(config, rig.client.clone());
@@ -335,6 +338,7 @@ async fn a_restarted_twin_service_resumes_from_its_last_state() {
             moved <= V_MAX_M_S * (down_s + 0.2),
             "moved {moved} m in {down_s} s ({how})"
         );
+        seen = Some(first);
     }
     twin.stop().await;
     store.abort();

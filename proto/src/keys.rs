@@ -222,6 +222,25 @@ impl Keys {
         format!("{}/fish/{}/twin/residual", self.root, id)
     }
 
+    /// `{root}/fish/{id}/twin/confirmed`: the twin's state at every servo
+    /// sample the fish reported (a [`crate::messages::TwinSnapshot`] at its
+    /// `tick`, no `moment`): what a replay reproduces bit for bit. `twin`
+    /// carries the state now.
+    pub fn twin_confirmed(&self, id: FishId) -> String {
+        format!("{}/fish/{}/twin/confirmed", self.root, id)
+    }
+
+    /// Every fish's `twin/confirmed`.
+    pub fn every_twin_confirmed(&self) -> String {
+        format!("{}/fish/*/twin/confirmed", self.root)
+    }
+
+    /// The fish of a `twin/confirmed` key.
+    pub fn parse_twin_confirmed(&self, key: &str) -> Option<FishId> {
+        let id = self.fish_id_of(key)?;
+        (self.twin_confirmed(id) == key).then_some(id)
+    }
+
     /// Every fish's `twin/residual`.
     pub fn every_twin_residual(&self) -> String {
         format!("{}/fish/*/twin/residual", self.root)

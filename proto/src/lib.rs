@@ -25,6 +25,7 @@
 //! - [`wire`]: the radio wire format (docs/protocol.md): framing, CRC, MAC, replay
 //!   counter, message payloads, and the codec.
 
+pub mod angle;
 pub mod clock;
 pub mod files;
 pub mod fleet;

@@ -249,6 +249,29 @@ pub struct TwinSnapshot {
     /// (absent: open loop, pure lockstep with the servo stream).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub estimate: Option<TwinEstimate>,
+    /// The moment this state is for, on the fleet's clock: on `twin`, the
+    /// moment it was published (a now-cast, carried forward from the last
+    /// servo sample by the twin's model). Absent on `twin/confirmed` (a
+    /// state at its servo `tick`) and in logs from before 2026-12-25.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub moment: Option<TwinMoment>,
+}
+
+/// When a [`TwinSnapshot`] is for, and how far it was predicted to get there.
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemas", derive(schemars::JsonSchema))]
+pub struct TwinMoment {
+    /// The moment the state describes (UNIX seconds, the fleet's clock).
+    pub at_s: f64,
+    /// How far ahead of the fish's last servo sample it was predicted (s):
+    /// the radio's delay and the time since the last report, more while the
+    /// fish is silent.
+    pub ahead_of_servo_s: f64,
+    /// How far ahead of the last observation the estimator took (s); absent
+    /// until one has corrected the twin.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ahead_of_observation_s: Option<f64>,
 }
 
 /// How well the twin knows where its fish is, once assimilating observations.

@@ -39,9 +39,7 @@ pub struct Verdict {
     pub margin: Option<f64>,
 }
 
-fn wrap_deg(d: f64) -> f64 {
-    shoal_twin_service::twins::wrap_deg(d)
-}
+use shoal_proto::angle::wrap_deg;
 
 /// Judge `e` against the fleet as it ended.
 pub fn judge(

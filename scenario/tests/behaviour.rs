@@ -71,9 +71,7 @@ fn until_done(fleet: &mut Fleet, id: &str, within: Duration) -> Mission {
     );
 }
 
-fn wrap(a: f64) -> f64 {
-    (a + 180.0).rem_euclid(360.0) - 180.0
-}
+use shoal_proto::angle::wrap_deg as wrap;
 
 /// The true heading averaged (unwrapped) over the next `window`, as the
 /// missions measure a turn: the way the fish goes, whatever its head does.

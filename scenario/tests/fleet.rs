@@ -274,9 +274,11 @@ fn when_the_radio_goes_silent_the_twin_predicts_and_resyncs_without_a_jump() {
                 true
             }
         };
+        // The states on `twin` are each for the moment they say.
+        let at = |s: &TwinSnapshot| s.moment.map_or(s.t_s, |m| m.at_s);
         for w in states.windows(2) {
             let (a, b) = (&w[0], &w[1]);
-            let (jump, dt) = (dist(a, b), (b.t_s - a.t_s).abs());
+            let (jump, dt) = (dist(a, b), (at(b) - at(a)).abs());
             if reacquired(a, b) {
                 continue;
             }
@@ -286,12 +288,16 @@ fn when_the_radio_goes_silent_the_twin_predicts_and_resyncs_without_a_jump() {
                 "seed {seed}: jump of {jump} m in {dt} s: {a:?} -> {b:?}"
             );
         }
-        let confirmed: Vec<_> = states
-            .iter()
-            .filter(|s| s.source == TwinSource::Confirmed)
-            .collect();
+        // The confirmed lineage (the twin at each servo sample) goes through
+        // the gap by its own physics too.
+        let confirmed: Vec<TwinSnapshot> = published(&fleet, &keys.twin_confirmed(fish(1)), from);
+        assert!(
+            confirmed.len() > 40,
+            "seed {seed}: {} confirmed",
+            confirmed.len()
+        );
         for w in confirmed.windows(2) {
-            let (a, b) = (w[0], w[1]);
+            let (a, b) = (&w[0], &w[1]);
             let (jump, dt) = (dist(a, b), b.t_s - a.t_s);
             if reacquired(a, b) {
                 continue;
@@ -343,7 +349,7 @@ fn the_assimilated_twin_follows_the_true_fish_closer_than_open_loop() {
                 .filter_map(|t| t.tick.map(|k| (k, (t.x_m, t.y_m))))
                 .collect();
         let twins: Vec<TwinSnapshot> =
-            published(&fleet, &key(shoal_proto::Topic::Twin), Duration::ZERO);
+            published(&fleet, &keys.twin_confirmed(fish(1)), Duration::ZERO);
         let assimilated: std::collections::BTreeMap<u64, &TwinSnapshot> = twins
             .iter()
             .filter(|s| s.source == TwinSource::Confirmed)

@@ -39,6 +39,7 @@ pub fn twin_snapshot(id: u8, x_m: f64, y_m: f64, heading_deg: f64) -> TwinSnapsh
         tail_amplitude_pp_m: 0.0,
         source: TwinSource::Confirmed,
         estimate: None,
+        moment: None,
     }
 }
 

@@ -32,6 +32,7 @@ use shoal_proto::messages::{
 use crate::estimator::{Estimator, EstimatorOptions, Update};
 use crate::gait::{GaitGenerator, DEFAULT_BLEND_S};
 use crate::{FishParams, Gait, Twin, Walls};
+use shoal_proto::angle::wrap_deg;
 use shoal_proto::FishId;
 
 /// Format of [`Checkpoint`]; bumped when a checkpoint of the previous format can
@@ -649,6 +650,7 @@ impl Lockstep {
             filler: self.filler(true),
             lockstep: self.clone(),
             elapsed_ticks: 0,
+            reached: Vec::new(),
         }
     }
 
@@ -741,9 +743,59 @@ pub struct Predictor {
     lockstep: Lockstep,
     filler: Filler,
     elapsed_ticks: u64,
+    /// The states at the last two ticks reached (ticks after the last
+    /// confirmed sample), for [`Predictor::state_at`] to interpolate between.
+    reached: Vec<(u64, TwinSnapshot)>,
 }
 
 impl Predictor {
+    /// The state `elapsed_s` after the last confirmed sample, between servo
+    /// ticks too: interpolated between the two ticks around it (position,
+    /// heading, speeds and midline; the tail's angles from the nearer one).
+    /// Never backwards: a moment before the latest tick reached is answered
+    /// with that tick's state.
+    pub fn state_at(&mut self, elapsed_s: f64) -> TwinSnapshot {
+        let period = self.lockstep.period_s;
+        let max = self.lockstep.options.max_fill_ticks;
+        let ticks = if elapsed_s.is_finite() && elapsed_s > 0.0 {
+            (elapsed_s / period).min(max as f64)
+        } else {
+            0.0
+        };
+        let before = ticks.floor() as u64;
+        let f = ticks - before as f64;
+        let a = self.reach(before);
+        if f <= 0.0 || before >= max {
+            return a;
+        }
+        let b = self.reach(before + 1);
+        interpolate(&a, &b, f)
+    }
+
+    /// The state `k` ticks after the last confirmed sample (or the latest
+    /// reached, if that is later).
+    fn reach(&mut self, k: u64) -> TwinSnapshot {
+        if let Some((_, s)) = self.reached.iter().find(|(t, _)| *t == k) {
+            return s.clone();
+        }
+        let s = self.advance_ticks(k);
+        self.reached.push((self.elapsed_ticks, s.clone()));
+        if self.reached.len() > 2 {
+            self.reached.remove(0);
+        }
+        s
+    }
+
+    fn advance_ticks(&mut self, target: u64) -> TwinSnapshot {
+        while self.elapsed_ticks < target {
+            let s = self.filler.next();
+            self.lockstep.step(s);
+            self.elapsed_ticks += 1;
+        }
+        let tick = self.lockstep.next_tick.map_or(0, |t| t.saturating_sub(1)) + self.elapsed_ticks;
+        self.lockstep.snapshot(tick, TwinSource::Predicted)
+    }
+
     /// Advance to `elapsed_s` after the last confirmed sample (never backwards) and
     /// return the predicted state.
     pub fn advance_to(&mut self, elapsed_s: f64) -> TwinSnapshot {
@@ -753,13 +805,7 @@ impl Predictor {
         } else {
             0
         };
-        while self.elapsed_ticks < target {
-            let s = self.filler.next();
-            self.lockstep.step(s);
-            self.elapsed_ticks += 1;
-        }
-        let tick = self.lockstep.next_tick.map_or(0, |t| t.saturating_sub(1)) + self.elapsed_ticks;
-        self.lockstep.snapshot(tick, TwinSource::Predicted)
+        self.advance_ticks(target)
     }
 
     /// The projected lockstep (to fly a mission from where the fish is now).
@@ -771,6 +817,29 @@ impl Predictor {
     pub fn elapsed_s(&self) -> f64 {
         self.elapsed_ticks as f64 * self.lockstep.period_s
     }
+}
+
+/// `f` of the way from `a` to `b` (two states one tick apart).
+fn interpolate(a: &TwinSnapshot, b: &TwinSnapshot, f: f64) -> TwinSnapshot {
+    let mix = |x: f64, y: f64| x + f * (y - x);
+    let near = if f < 0.5 { a } else { b };
+    let mut s = near.clone();
+    s.t_s = mix(a.t_s, b.t_s);
+    s.x_m = mix(a.x_m, b.x_m);
+    s.y_m = mix(a.y_m, b.y_m);
+    s.heading_deg = wrap_deg(a.heading_deg + f * wrap_deg(b.heading_deg - a.heading_deg));
+    s.speed_m_s = mix(a.speed_m_s, b.speed_m_s);
+    s.speed_bl_s = mix(a.speed_bl_s, b.speed_bl_s);
+    s.yaw_rate_deg_s = mix(a.yaw_rate_deg_s, b.yaw_rate_deg_s);
+    if a.midline_m.len() == b.midline_m.len() {
+        s.midline_m = a
+            .midline_m
+            .iter()
+            .zip(&b.midline_m)
+            .map(|(p, q)| [mix(p[0], q[0]), mix(p[1], q[1])])
+            .collect();
+    }
+    s
 }
 
 /// A twin's state as the contract's [`TwinSnapshot`].
@@ -796,6 +865,7 @@ pub fn snapshot(id: FishId, twin: &Twin, tick: u64, source: TwinSource) -> TwinS
         tail_amplitude_pp_m: s.tail_amplitude_pp_m,
         source,
         estimate: None,
+        moment: None,
     }
 }
 

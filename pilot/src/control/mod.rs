@@ -100,15 +100,7 @@ impl Unwrap {
     }
 }
 
-/// An angle in (-180, 180].
-pub fn wrap_deg(a: f64) -> f64 {
-    let r = (a + 180.0).rem_euclid(360.0) - 180.0;
-    if r == -180.0 {
-        180.0
-    } else {
-        r
-    }
-}
+pub use shoal_proto::angle::wrap_deg;
 
 /// One mission's controller.
 #[derive(Debug, Clone)]
@@ -509,12 +501,5 @@ pub(crate) mod tests {
         // The head's path wiggles (recoil), so the straight distance is a little
         // shorter than the path length; the glide after the stop adds 0.2-0.3 m.
         assert!((0.7..1.2).contains(&moved), "moved {moved:.2} m");
-    }
-
-    #[test]
-    fn wrap_is_half_open() {
-        assert_eq!(wrap_deg(190.0), -170.0);
-        assert_eq!(wrap_deg(-180.0), 180.0);
-        assert_eq!(wrap_deg(540.0), 180.0);
     }
 }

@@ -54,6 +54,14 @@ pub const MAX_ENCODED_LEN: usize = MAX_FRAME_LEN + 1;
 /// The largest sequence number (48 bits).
 pub const SEQ_MAX: u64 = (1 << 48) - 1;
 
+/// The age of a report's last servo sample when its frame has arrived: the
+/// fish sends the report right after the sample, a 31-byte frame at 960 B/s
+/// takes 32 ms, and the radio adds its latency. 34 ms is the median the
+/// sim's radio model gives, measured against the sim's truth
+/// (`scenarios/twin_now.toml`); a real radio's latency adds to it (set the
+/// twin service's `link_delay_s`).
+pub const REPORT_DELAY_S: f64 = 0.034;
+
 /// Which way a frame travels. It is covered by the MAC, so a frame heard from a
 /// fish cannot be reflected back at it as a command.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]

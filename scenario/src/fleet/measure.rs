@@ -7,6 +7,7 @@
 use std::collections::BTreeMap;
 use std::time::Duration;
 
+use shoal_proto::angle::wrap_deg;
 use shoal_proto::messages::{TwinResidual, TwinSnapshot};
 use shoal_proto::{FishId, Gait};
 use shoal_sim::TruePose;
@@ -66,6 +67,26 @@ impl FishMeasure {
             .fold(0.0, |sum, s| sum + s)
     }
 
+    /// The truth at `t`, interpolated between the camera frames around it
+    /// (None before the first frame or after the last).
+    pub fn truth_between(&self, t: Duration) -> Option<TrueSample> {
+        let i = self.truth.partition_point(|s| s.t < t);
+        let b = *self.truth.get(i)?;
+        if b.t == t {
+            return Some(b);
+        }
+        let a = *self.truth.get(i.checked_sub(1)?)?;
+        let f = (t - a.t).as_secs_f64() / (b.t - a.t).as_secs_f64();
+        let mix = |x: f64, y: f64| x + f * (y - x);
+        Some(TrueSample {
+            t,
+            x_m: mix(a.x_m, b.x_m),
+            y_m: mix(a.y_m, b.y_m),
+            heading_deg: wrap_deg(a.heading_deg + f * wrap_deg(b.heading_deg - a.heading_deg)),
+            speed_m_s: mix(a.speed_m_s, b.speed_m_s),
+        })
+    }
+
     /// The truth at the camera frame nearest `t`.
     pub fn truth_at(&self, t: Duration) -> Option<TrueSample> {
         let i = self.truth.partition_point(|s| s.t < t);
@@ -105,6 +126,16 @@ pub struct Measurements {
     /// has it, `TruePose::fish_contact`; counted for each fish touched, so a
     /// pair's touch counts twice).
     pub fish_contact_frames: u64,
+}
+
+/// The moment a twin state is for on a measurement's timeline: `t` now,
+/// and the wall clock's `wall_now_s` then; a state that states no moment is
+/// taken as for now.
+pub fn twin_moment(s: &TwinSnapshot, t: Duration, wall_now_s: f64) -> Duration {
+    match s.moment {
+        Some(m) => t.saturating_sub(Duration::from_secs_f64((wall_now_s - m.at_s).max(0.0))),
+        None => t,
+    }
 }
 
 /// Two fish whose origins are further apart than this cannot touch (two
@@ -165,13 +196,16 @@ impl Measurements {
     }
 
     /// One camera frame of fish `id`: its truth, the latest twin state
-    /// published of it, and how close it came to every other fish (`bodies`:
-    /// every fish's true pose and midline at this moment).
+    /// published of it with the moment it says it is for (on this
+    /// timeline: [`twin_moment`]), and how close it came to every other
+    /// fish (`bodies`: every fish's true pose and midline at this moment).
+    /// The twin is scored against the truth at its moment, interpolated
+    /// between camera frames, once per state, as a client would score it.
     pub fn camera_frame(
         &mut self,
         t: Duration,
         id: FishId,
-        twin: Option<&TwinSnapshot>,
+        twin: Option<(&TwinSnapshot, Duration)>,
         bodies: &BTreeMap<FishId, Body<'_>>,
     ) {
         let Some(me) = bodies.get(&id) else {
@@ -186,13 +220,15 @@ impl Measurements {
             heading_deg: truth.heading_deg,
             speed_m_s: truth.speed_m_s,
         });
-        if let Some(s) = twin {
-            m.twin_errors.push(TwinError {
-                t,
-                position_m: (s.x_m - truth.x_m).hypot(s.y_m - truth.y_m),
-                heading_deg: shoal_twin_service::twins::wrap_deg(s.heading_deg - truth.heading_deg)
-                    .abs(),
-            });
+        if let Some((s, at)) = twin {
+            let new = m.twin_errors.last().is_none_or(|e| e.t != at);
+            if let Some(truth) = m.truth_between(at).filter(|_| new) {
+                m.twin_errors.push(TwinError {
+                    t: at,
+                    position_m: (s.x_m - truth.x_m).hypot(s.y_m - truth.y_m),
+                    heading_deg: wrap_deg(s.heading_deg - truth.heading_deg).abs(),
+                });
+            }
         }
         // Each pair once a frame: from the fish with the higher id.
         for (other_id, other) in bodies.range(..id) {

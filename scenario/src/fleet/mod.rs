@@ -700,8 +700,11 @@ impl Fleet {
                 (*id, body)
             })
             .collect();
-        self.measure
-            .camera_frame(t, id, self.latest_twin.get(&id), &bodies);
+        let twin = self
+            .latest_twin
+            .get(&id)
+            .map(|s| (s, measure::twin_moment(s, t, now.wall_s)));
+        self.measure.camera_frame(t, id, twin, &bodies);
         self.put_json(self.keys.sim_truth(id), &sim_truth);
         if let Some(o) = observed {
             self.put_json(self.keys.fish(id, Topic::Observed), &o);
@@ -793,6 +796,7 @@ impl Fleet {
                 self.missions.twin(&s, now.wall_s);
                 self.latest_twin.insert(s.fish, s);
             }
+            TwinOutput::Confirmed(s) => self.put_json(self.keys.twin_confirmed(s.fish), &s),
             TwinOutput::Scene(id, scene) => {
                 if self.record {
                     self.put_json(self.keys.fish(id, Topic::Scene), &scene);

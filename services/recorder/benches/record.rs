@@ -97,6 +97,7 @@ fn fish_traffic(id: FishId, tick: u64) -> Vec<(Topic, u32, Vec<u8>, bool)> {
         tail_amplitude_pp_m: 0.061,
         source: TwinSource::Confirmed,
         estimate: None,
+        moment: None,
     };
     let j = |v: &dyn Erased| v.json();
     let frame: Vec<u8> = (0..29u8).map(|b| b.wrapping_mul(37) ^ tick as u8).collect();

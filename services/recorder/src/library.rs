@@ -317,6 +317,7 @@ mod tests {
             tail_amplitude_pp_m: 0.0,
             source: TwinSource::Confirmed,
             estimate: None,
+            moment: None,
         }
     }
 

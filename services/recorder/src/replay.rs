@@ -250,7 +250,14 @@ pub fn rerun_twin(
     let mut cut = Vec::new();
     for f in files {
         let err = for_each_message(f, |m| {
-            let Some((fish, topic)) = keys.parse_fish_key(&m.channel.topic) else {
+            // The twin's confirmed states: on `twin/confirmed`, or on `twin`
+            // in logs from before the now-cast (the now-casts on `twin` say
+            // their moment, and are a function of the service's clock).
+            let Some((fish, topic)) = keys
+                .parse_twin_confirmed(&m.channel.topic)
+                .map(|fish| (fish, Topic::Twin))
+                .or_else(|| keys.parse_fish_key(&m.channel.topic))
+            else {
                 return;
             };
             match topic {
@@ -300,8 +307,9 @@ pub fn rerun_twin(
                     }
                 }
                 Topic::Twin => match serde_json::from_slice::<Value>(&m.data) {
-                    // Predicted states come from the twin service's clock while
-                    // samples are missing: not a function of the log.
+                    // Now-casts and predicted states come from the twin
+                    // service's clock: not a function of the log.
+                    Ok(v) if v.get("moment").is_some() => {}
                     Ok(v) if v.get("source").and_then(Value::as_str) == Some("predicted") => {
                         *predicted.entry(fish).or_default() += 1;
                     }
@@ -514,9 +522,14 @@ pub fn rerun_twin_service(files: &[PathBuf], keys: &Keys) -> Result<TwinReport, 
                     let e = first_servo_tick.entry(fish).or_insert(b.first_tick);
                     *e = (*e).min(b.first_tick);
                 }
-            } else if let Some((fish, Topic::Twin)) = keys.parse_fish_key(&m.channel.topic) {
+            } else if let Some(fish) = keys.parse_twin_confirmed(&m.channel.topic).or_else(|| {
+                match keys.parse_fish_key(&m.channel.topic) {
+                    Some((fish, Topic::Twin)) => Some(fish),
+                    _ => None,
+                }
+            }) {
                 if let Ok(t) = serde_json::from_slice::<TwinSnapshot>(&m.data) {
-                    if t.source == TwinSource::Confirmed {
+                    if t.source == TwinSource::Confirmed && t.moment.is_none() {
                         let e = first_tick.entry(fish).or_insert(t.tick);
                         *e = (*e).min(t.tick);
                     }

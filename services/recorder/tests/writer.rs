@@ -230,6 +230,7 @@ fn fake_state(id: shoal_proto::FishId, tick: u64, x_m: f64) -> shoal_proto::mess
         tail_amplitude_pp_m: 0.0,
         source: shoal_proto::messages::TwinSource::Confirmed,
         estimate: None,
+        moment: None,
     }
 }
 

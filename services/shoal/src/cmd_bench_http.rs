@@ -50,6 +50,7 @@ fn snapshot(id: FishId, t_s: f64) -> TwinSnapshot {
         tail_amplitude_pp_m: 0.08,
         source: TwinSource::Confirmed,
         estimate: None,
+        moment: None,
     }
 }
 

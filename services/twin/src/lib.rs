@@ -5,8 +5,11 @@
 //! - in: `shoal/fish/*/servo` ([`shoal_proto::messages::ServoBatch`]),
 //!   `shoal/fish/*/telemetry` (the acked gait, for gap filling),
 //!   `shoal/fish/*/observed` (a tracker's pose, for residuals);
-//! - out: `shoal/fish/{id}/twin` ([`shoal_proto::messages::TwinSnapshot`], 25 Hz
-//!   of fish time while samples flow, 25 Hz of wall time while predicting),
+//! - out: `shoal/fish/{id}/twin` ([`shoal_proto::messages::TwinSnapshot`]: the
+//!   twin now, carried forward from the last servo sample to the moment it is
+//!   published, with that `moment`; at every report and every 25 Hz tick),
+//!   `shoal/fish/{id}/twin/confirmed` (the twin at every servo sample, 50 Hz
+//!   of fish time while samples flow),
 //!   `shoal/fish/{id}/scene` (`foxglove.SceneUpdate` JSON, 12.5 Hz),
 //!   `shoal/fish/{id}/twin/residual` (twin minus observed pose, one per
 //!   observation), `shoal/fish/{id}/twin/checkpoint` (the full lockstep, 1 Hz);
@@ -35,8 +38,11 @@
 //! - [`predict`]: the `twin/predict` answer, flown with `shoal_pilot`.
 //!
 //! # Resynchronisation
-//! While a fish's samples are silent for more than `predict_after` (250 ms of wall
-//! clock), the service publishes `source: predicted` states from a clone of the
+//! The now-casts on `twin` come from a clone of the lockstep at its last
+//! confirmed sample run forward by the gait generator, interpolated between
+//! servo ticks to the moment of publication. While a fish's samples are
+//! silent for more than `predict_after` (250 ms of wall
+//! clock), they say `source: predicted`; they come from the same clone of the
 //! lockstep run by the gait generator (the last acked gait, phase-locked to the
 //! last samples; after the failsafe time, the fish's failsafe ramp to straight).
 //! When samples resume, the confirmed lineage continues from its own last state:

@@ -49,9 +49,11 @@ pub struct TwinConfig {
     pub input_queue: usize,
     /// How long the start-up query for checkpoints waits for a storage.
     pub resume_timeout: Duration,
-    /// Estimated age of a batch's last sample when it arrives: the fish sends
-    /// its report right after the sample, then a 31-byte frame at 960 B/s (32 ms)
-    /// plus the radio's latency. Stamps wall times on states, for residuals.
+    /// Estimated age of a batch's last sample when it arrives
+    /// ([`shoal_proto::wire::REPORT_DELAY_S`] by default; 40 ms was assumed
+    /// before 2026-12-25 and cost the now-cast ~1 deg of heading p95).
+    /// Stamps wall times on states, for residuals, and is where the
+    /// now-cast starts.
     pub link_delay_s: f64,
     /// Publish a scene every n-th twin state (2: 12.5 Hz).
     pub scene_every: u64,
@@ -72,7 +74,7 @@ impl Default for TwinConfig {
             // 100 fish send ~5,000 inputs/s: over a second of slack.
             input_queue: 8192,
             resume_timeout: Duration::from_secs(1),
-            link_delay_s: 0.04,
+            link_delay_s: shoal_proto::wire::REPORT_DELAY_S,
             scene_every: 2,
         }
     }
@@ -106,6 +108,7 @@ enum Input {
 /// One fish's publishers, declared when its twin starts.
 struct Publishers {
     twin: Publisher<'static>,
+    confirmed: Publisher<'static>,
     scene: Publisher<'static>,
     residual: Publisher<'static>,
     checkpoint: Publisher<'static>,
@@ -117,6 +120,7 @@ impl Publishers {
     async fn declare(session: &Session, keys: &Keys, id: FishId) -> Result<Self, TwinError> {
         Ok(Publishers {
             twin: json_publisher(session, keys.fish(id, Topic::Twin)).await?,
+            confirmed: json_publisher(session, keys.twin_confirmed(id)).await?,
             scene: json_publisher(session, keys.fish(id, Topic::Scene)).await?,
             residual: json_publisher(session, keys.twin_residual(id)).await?,
             checkpoint: json_publisher(session, keys.twin_checkpoint(id)).await?,
@@ -163,7 +167,7 @@ async fn carry_out(
         let fish = match &out {
             TwinOutput::Params(id, _) | TwinOutput::Scene(id, _) => *id,
             TwinOutput::Placed(id, _) | TwinOutput::Assimilated(id, _) => *id,
-            TwinOutput::Twin(s) => s.fish,
+            TwinOutput::Twin(s) | TwinOutput::Confirmed(s) => s.fish,
             TwinOutput::Residual(r) => r.fish,
         };
         if !publishers.contains_key(&fish) {
@@ -193,6 +197,7 @@ async fn carry_out(
                 }
             }
             TwinOutput::Twin(s) => put(&p.twin, &s).await,
+            TwinOutput::Confirmed(s) => put(&p.confirmed, &s).await,
             TwinOutput::Scene(_, scene) => put(&p.scene, &scene).await,
             TwinOutput::Residual(r) => put(&p.residual, &r).await,
             TwinOutput::Placed(_, placed) => put(&p.placed, &placed).await,

@@ -16,7 +16,7 @@ use std::collections::{BTreeMap, VecDeque};
 
 use shoal_proto::clock::Now;
 use shoal_proto::messages::{
-    ObservedPose, ServoBatch, Telemetry, TwinAssimilation, TwinPlacement, TwinResidual,
+    ObservedPose, ServoBatch, Telemetry, TwinAssimilation, TwinMoment, TwinPlacement, TwinResidual,
     TwinSnapshot, TwinSource,
 };
 use shoal_proto::FishId;
@@ -31,8 +31,11 @@ use shoal_twin::lockstep::ServiceCheckpoint;
 pub enum TwinOutput {
     /// A new twin's effective parameters (`twin/params`, latched).
     Params(FishId, shoal_twin::FishParams),
-    /// A twin state (`twin`), confirmed or predicted.
+    /// The twin now (`twin`): carried forward from the last servo sample to
+    /// the moment it is published, with that moment in it (a now-cast).
     Twin(TwinSnapshot),
+    /// The twin at a servo sample the fish reported (`twin/confirmed`).
+    Confirmed(TwinSnapshot),
     /// Every `scene_every`-th state, drawn for Foxglove (`scene`).
     Scene(FishId, SceneUpdate),
     /// The twin minus an observation, before the correction (`twin/residual`).
@@ -58,10 +61,14 @@ struct Fish {
     /// its last sample.
     last_batch_at: Now,
     last_sample_wall_s: f64,
-    /// While samples are missing: the projection being published.
+    /// The projection from the last confirmed state that the now-casts are
+    /// taken from (made at the first one after a batch, advanced forward
+    /// only; the next batch drops it).
     predictor: Option<Predictor>,
-    /// The latest state published (confirmed or predicted), for the queryable.
+    /// The latest now-cast published, for the queryable.
     latest: TwinSnapshot,
+    /// When the last observation the estimator took was made.
+    last_observation_s: Option<f64>,
     /// Recent states (2 s) and observations not yet matched, for residuals.
     history: VecDeque<Stamped>,
     pending_obs: VecDeque<ObservedPose>,
@@ -103,14 +110,7 @@ pub struct FlightFrom {
 /// 960 B/s, the ack wait), ~0.1 s.
 pub const COMMAND_LEAD_S: f64 = 0.1;
 
-pub fn wrap_deg(d: f64) -> f64 {
-    let w = d.rem_euclid(360.0);
-    if w > 180.0 {
-        w - 360.0
-    } else {
-        w
-    }
-}
+pub use shoal_proto::angle::wrap_deg;
 
 impl Twins {
     /// Refuses parameters the model cannot run.
@@ -248,11 +248,13 @@ impl Twins {
         for s in states {
             let wall = fish.last_sample_wall_s
                 - (last_tick.saturating_sub(s.tick)) as f64 * batch.period_s;
-            fish.publish(s, wall, scene_every, &mut self.out);
+            fish.confirmed(s, wall, scene_every, &mut self.out);
         }
         if let Some(o) = fish.unplaced.take() {
             fish.place_from_observation(&o, &mut self.out);
         }
+        let silent = self.config.predict_after.as_secs_f64();
+        fish.nowcast(now, link_delay_s, silent, &mut self.out);
     }
 
     pub fn on_telemetry(&mut self, t: &Telemetry) {
@@ -281,22 +283,14 @@ impl Twins {
         }
     }
 
-    /// The predict tick: a fish whose samples have been silent for
-    /// `predict_after` is carried on by its twin's own projection.
+    /// The predict tick: every fish's twin now, between its reports (a fish
+    /// whose samples have been silent for `predict_after` is carried on by
+    /// its twin's own projection, and its state says `predicted`).
     pub fn tick(&mut self, now: Now) {
-        let after = self.config.predict_after.as_secs_f64();
-        let scene_every = self.config.scene_every;
+        let silent = self.config.predict_after.as_secs_f64();
+        let link_delay_s = self.config.link_delay_s;
         for fish in self.fleet.values_mut() {
-            let silent_s = now.since_s(fish.last_batch_at);
-            if silent_s < after {
-                continue;
-            }
-            let p = fish
-                .predictor
-                .get_or_insert_with(|| fish.lockstep.predictor());
-            let s = p.advance_to(silent_s);
-            let wall = fish.last_sample_wall_s + p.elapsed_s();
-            fish.publish(s, wall, scene_every, &mut self.out);
+            fish.nowcast(now, link_delay_s, silent, &mut self.out);
         }
     }
 
@@ -333,6 +327,7 @@ impl Twins {
             last_batch_at: now,
             last_sample_wall_s: now.wall_s,
             predictor: None,
+            last_observation_s: None,
             history: VecDeque::new(),
             pending_obs: VecDeque::new(),
             unplaced: None,
@@ -381,36 +376,57 @@ impl Fish {
             );
             out.push(TwinOutput::Placed(o.fish, p));
             self.history.clear();
+            self.predictor = None;
             self.latest = self.lockstep.latest();
         }
     }
 
-    /// Publish a state: twin, scene (every `scene_every`), and residuals.
+    /// The twin now: the projection from the last confirmed state carried
+    /// to `now` (the last sample was taken `link_delay_s` before its batch
+    /// arrived), stamped with the moment and how far ahead it reaches.
+    /// `predicted` once the fish has been silent `silent_s`.
     ///
-    /// Only a confirmed state (stepped from the fish's own servo samples)
-    /// is kept for matching observations: a projected one is a guess over a
-    /// silence that the next batch replaces, and matching the camera against
+    /// Published but never kept for matching observations: a projection is
+    /// a guess that the next batch replaces, and matching the camera against
     /// it would "correct" the twin by the guess's error (seen in a scenario
     /// with 0.1 % radio loss: every lost telemetry frame put a projection in
     /// the history, and the corrections swung the twin by up to 0.35 m).
-    fn publish(
+    fn nowcast(&mut self, now: Now, link_delay_s: f64, silent_s: f64, out: &mut Vec<TwinOutput>) {
+        // The monotonic clock: a wall clock stepped by NTP moves no twin.
+        let since_batch_s = now.since_s(self.last_batch_at);
+        let ahead_s = since_batch_s + link_delay_s;
+        let p = self
+            .predictor
+            .get_or_insert_with(|| self.lockstep.predictor());
+        let mut s = p.state_at(ahead_s);
+        s.source = if since_batch_s < silent_s {
+            TwinSource::Confirmed
+        } else {
+            TwinSource::Predicted
+        };
+        s.moment = Some(TwinMoment {
+            at_s: now.wall_s,
+            ahead_of_servo_s: ahead_s,
+            ahead_of_observation_s: self.last_observation_s.map(|t| now.wall_s - t),
+        });
+        out.push(TwinOutput::Twin(s.clone()));
+        self.latest = s;
+    }
+
+    /// Publish a confirmed state (`twin/confirmed`, the scene every
+    /// `scene_every`), keep it for the residuals, and match observations.
+    fn confirmed(
         &mut self,
         s: TwinSnapshot,
         wall_s: f64,
         scene_every: u64,
         out: &mut Vec<TwinOutput>,
     ) {
-        out.push(TwinOutput::Twin(s.clone()));
+        out.push(TwinOutput::Confirmed(s.clone()));
         if self.published % scene_every.max(1) == 0 {
             out.push(TwinOutput::Scene(s.fish, scene_update(&s, wall_s)));
         }
         self.published += 1;
-        let confirmed = s.source == TwinSource::Confirmed;
-        self.latest = s;
-        if !confirmed {
-            return;
-        }
-        let s = &self.latest;
         self.history.push_back(Stamped {
             wall_s,
             x_m: s.x_m,
@@ -467,6 +483,9 @@ impl Fish {
             let innovation = [obs.x_m - x, obs.y_m - y, wrap_deg(obs.heading_deg - h)];
             if let Some(a) = self.lockstep.assimilate(innovation, obs.t_s) {
                 out.push(TwinOutput::Assimilated(self.lockstep.id(), a));
+                // The now-casts go on from the corrected twin.
+                self.predictor = None;
+                self.last_observation_s = Some(obs.t_s);
                 let after = self.lockstep.twin().state();
                 let (dx, dy) = (after.x_m - before.x_m, after.y_m - before.y_m);
                 let dh = after.heading_unwrapped_deg - before.heading_unwrapped_deg;
@@ -481,5 +500,150 @@ impl Fish {
         while self.pending_obs.len() > 64 {
             self.pending_obs.pop_front();
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use shoal_proto::clock::Clock;
+    use shoal_proto::wire::GaitKind;
+    use shoal_proto::Gait;
+    use shoal_twin::gait::GaitGenerator;
+    use std::time::Duration;
+
+    const PERIOD_S: f64 = 0.02;
+
+    fn fish() -> FishId {
+        FishId::new(1).unwrap()
+    }
+
+    fn telemetry(tick: u64, gait: Gait) -> Telemetry {
+        Telemetry {
+            fish: fish(),
+            received_s: 0.0,
+            tick,
+            gait: GaitKind::of(&gait),
+            acked_gait: Some(gait),
+            failsafe: false,
+            battery_v: 8.0,
+            fish_crc_errors: 0,
+            fish_mac_rejects: 0,
+            fish_replay_rejects: 0,
+            servo_deg: vec![],
+        }
+    }
+
+    /// A fish swimming 4 s, reporting 5 samples a report, each report
+    /// arriving the link delay after its last sample, with the twin
+    /// service's ticks between: every output, with the clock's moment.
+    fn swim_through_the_twins() -> Vec<(f64, TwinOutput)> {
+        let config = TwinConfig::default();
+        let delay = config.link_delay_s;
+        let mut twins = Twins::new(config).unwrap();
+        let mut clock = Clock::starting_at(1_000.0);
+        let gait = Gait::Swim {
+            frequency_hz: 2.0,
+            amplitude_deg: 30.0,
+            bias_deg: 0.0,
+        };
+        let mut g = GaitGenerator::with_period(shoal_twin::ActiveBodyParams::default(), PERIOD_S);
+        g.set(gait);
+        let mut out = Vec::new();
+        for b in 0..40u64 {
+            let first_tick = b * 5;
+            let batch = ServoBatch {
+                fish: fish(),
+                first_tick,
+                period_s: PERIOD_S,
+                servo_deg: (0..5).map(|_| g.next_servo_deg()).collect(),
+                gap_ticks: 0,
+            };
+            let arrives = (first_tick + 4) as f64 * PERIOD_S + delay;
+            for t in [arrives, arrives + 0.04, arrives + 0.08] {
+                clock.advance_to(Duration::from_secs_f64(t));
+                let now = clock.now();
+                if t == arrives {
+                    twins.on_telemetry(&telemetry(first_tick, gait));
+                    twins.on_servo(&batch, now);
+                } else {
+                    twins.tick(now);
+                }
+                out.extend(twins.take_outputs().into_iter().map(|o| (now.wall_s, o)));
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn the_twin_is_published_for_the_moment_it_is_sent_and_says_how_far_ahead_it_reached() {
+        let out = swim_through_the_twins();
+        let delay = TwinConfig::default().link_delay_s;
+        let nowcasts: Vec<_> = out
+            .iter()
+            .filter_map(|(w, o)| match o {
+                TwinOutput::Twin(s) => Some((*w, s)),
+                _ => None,
+            })
+            .collect();
+        // One at each report and at each tick between.
+        assert_eq!(nowcasts.len(), 120);
+        for (i, (wall, s)) in nowcasts.iter().enumerate() {
+            let m = s.moment.expect("a now-cast says its moment");
+            assert_eq!(m.at_s, *wall);
+            let since_report = [0.0, 0.04, 0.08][i % 3];
+            assert!(
+                (m.ahead_of_servo_s - (delay + since_report)).abs() < 1e-9,
+                "{m:?}"
+            );
+            assert_eq!(s.source, TwinSource::Confirmed, "samples flow");
+        }
+        // The states at the servo samples say no moment: they are at their tick.
+        assert!(out.iter().all(|(_, o)| match o {
+            TwinOutput::Confirmed(s) => s.moment.is_none(),
+            _ => true,
+        }));
+    }
+
+    #[test]
+    fn a_now_cast_is_where_the_twin_turns_out_to_be_once_the_samples_arrive() {
+        // The fish runs the gait the twin carries it forward with: the
+        // now-cast must agree with the confirmed states of that moment
+        // (interpolated between them, 40 ms apart: well under 1 mm, ~0.6 deg
+        // of a 2 Hz head swing).
+        let out = swim_through_the_twins();
+        let base_wall = 1_000.0;
+        let confirmed: Vec<(f64, &TwinSnapshot)> = out
+            .iter()
+            .filter_map(|(_, o)| match o {
+                TwinOutput::Confirmed(s) => Some((base_wall + s.tick as f64 * PERIOD_S, s)),
+                _ => None,
+            })
+            .collect();
+        let mut worst = (0.0f64, 0.0f64);
+        let mut compared = 0;
+        for (_, o) in &out {
+            let TwinOutput::Twin(s) = o else { continue };
+            let at = s.moment.unwrap().at_s;
+            // After the gait's blend from rest, and before the last report.
+            if at < base_wall + 1.5 {
+                continue;
+            }
+            let i = confirmed.partition_point(|(w, _)| *w < at);
+            let (Some((wa, a)), Some((wb, b))) =
+                (confirmed.get(i.wrapping_sub(1)), confirmed.get(i))
+            else {
+                continue;
+            };
+            let f = (at - wa) / (wb - wa);
+            let (x, y) = (a.x_m + f * (b.x_m - a.x_m), a.y_m + f * (b.y_m - a.y_m));
+            let h = a.heading_deg + f * wrap_deg(b.heading_deg - a.heading_deg);
+            worst.0 = worst.0.max((s.x_m - x).hypot(s.y_m - y));
+            worst.1 = worst.1.max(wrap_deg(s.heading_deg - h).abs());
+            compared += 1;
+        }
+        println!("{compared} now-casts, worst {worst:?} (m, deg)");
+        assert!(compared > 60, "{compared} now-casts compared");
+        assert!(worst.0 < 0.001 && worst.1 < 1.5, "worst {worst:?} (m, deg)");
     }
 }

@@ -217,9 +217,7 @@ impl Score {
     }
 }
 
-fn wrap_deg(d: f64) -> f64 {
-    (d + 180.0).rem_euclid(360.0) - 180.0
-}
+use shoal_proto::angle::wrap_deg;
 
 /// Fly the twin with `params` through the recording (see the module docs)
 /// and score it against the observations.

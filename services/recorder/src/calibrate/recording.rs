@@ -16,7 +16,7 @@ use crate::read::{for_each_message, ReadError};
 /// Estimated age of a batch's last sample when the recorder logs it: the
 /// twin service's own figure (`TwinConfig::link_delay_s`), so calibration
 /// pairs samples with observations as the live twin does.
-pub const LINK_DELAY_S: f64 = 0.04;
+pub const LINK_DELAY_S: f64 = shoal_proto::wire::REPORT_DELAY_S;
 
 /// Ticks missing between two batches longer than this end the recording's
 /// usable part: the fish was not heard for seconds (out of range, rebooted).

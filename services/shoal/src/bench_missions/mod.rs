@@ -25,7 +25,7 @@ use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 use serde::Serialize;
 use shoal_proto::messages::{
-    Mission, MissionRequest, MissionState, SimTruth, TwinResidual, TwinSnapshot, TwinSource,
+    Mission, MissionRequest, MissionState, SimTruth, TwinResidual, TwinSnapshot,
 };
 use shoal_proto::stats::percentile;
 use shoal_proto::{FishId, Keys, Tank, Topic, TurnDirection};
@@ -60,21 +60,14 @@ impl Seen {
                 }
                 self.truth.push((id.get(), t));
             }
-        } else if let Some((id, topic)) = keys.parse_fish_key(key) {
-            match topic {
-                Topic::Twin => {
-                    if let Ok(t) = serde_json::from_slice::<TwinSnapshot>(bytes) {
-                        if t.source == TwinSource::Confirmed {
-                            self.twin_by_tick.insert((id.get(), t.tick), (t.x_m, t.y_m));
-                        }
-                    }
-                }
-                Topic::Mission => {
-                    if let Ok(m) = serde_json::from_slice::<Mission>(bytes) {
-                        self.missions.insert(m.id.clone(), m);
-                    }
-                }
-                _ => {}
+        } else if let Some(id) = keys.parse_twin_confirmed(key) {
+            // The twin at each servo tick, paired with the truth at that tick.
+            if let Ok(t) = serde_json::from_slice::<TwinSnapshot>(bytes) {
+                self.twin_by_tick.insert((id.get(), t.tick), (t.x_m, t.y_m));
+            }
+        } else if let Some((_, Topic::Mission)) = keys.parse_fish_key(key) {
+            if let Ok(m) = serde_json::from_slice::<Mission>(bytes) {
+                self.missions.insert(m.id.clone(), m);
             }
         } else if keys.parse_twin_residual(key).is_some() {
             if let Ok(r) = serde_json::from_slice::<TwinResidual>(bytes) {
@@ -97,7 +90,7 @@ impl Seen {
 fn watched_keys(keys: &Keys) -> [String; 4] {
     [
         keys.every_sim_truth(),
-        keys.every_fish(Topic::Twin),
+        keys.every_twin_confirmed(),
         keys.every_fish(Topic::Mission),
         keys.every_twin_residual(),
     ]

@@ -201,9 +201,13 @@ async fn camera_frames(
         let t = shared.t();
         let mut seen = shared.lock();
         let seen = &mut *seen;
+        let wall = shoal_proto::now_s();
         for id in statuses.keys() {
-            seen.measure
-                .camera_frame(t, *id, seen.latest_twin.get(id), &bodies);
+            let twin = seen
+                .latest_twin
+                .get(id)
+                .map(|s| (s, shoal_scenario::fleet::measure::twin_moment(s, t, wall)));
+            seen.measure.camera_frame(t, *id, twin, &bodies);
         }
     }
 }
