@@ -1,7 +1,9 @@
 //! What the twin service's per-fish work costs per 50 Hz servo sample: the
 //! lockstep open loop in open water, with the tank's walls, and with walls and
 //! the estimator taking a 30 Hz tracker's poses. Fish per core at 50 Hz is
-//! 1e9 / (50 * ns per sample).
+//! 1e9 / (50 * ns per sample). And the now-casts of one report: the twin
+//! carried from its last sample to the report's arrival and to the two
+//! 25 Hz ticks before the next (`nowcast_per_report`).
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use shoal_proto::messages::ServoBatch;
@@ -30,6 +32,7 @@ fn bench(c: &mut Criterion) {
             Some(EstimatorOptions::default()),
         ),
     ] {
+        let nowcast = walls.is_some() && estimator.is_some();
         let options = LockstepOptions {
             walls,
             estimator,
@@ -71,6 +74,42 @@ fn bench(c: &mut Criterion) {
                 std::hint::black_box(n)
             })
         });
+        if nowcast {
+            // The gait the fish acked, so the projection phase-locks to it.
+            l.on_telemetry(&telemetry(id, tick * 5));
+            batch(&mut l, &mut tick);
+            c.bench_function("nowcast_per_report", |b| {
+                b.iter(|| {
+                    let mut p = l.predictor();
+                    let mut last = None;
+                    for ahead_s in [0.034, 0.074, 0.114] {
+                        last = Some(p.state_at(ahead_s));
+                    }
+                    std::hint::black_box(last)
+                })
+            });
+        }
+    }
+}
+
+fn telemetry(fish: FishId, tick: u64) -> shoal_proto::messages::Telemetry {
+    let gait = Gait::Swim {
+        frequency_hz: 2.0,
+        amplitude_deg: 40.0,
+        bias_deg: 25.0,
+    };
+    shoal_proto::messages::Telemetry {
+        fish,
+        received_s: 0.0,
+        tick,
+        gait: shoal_proto::wire::GaitKind::of(&gait),
+        acked_gait: Some(gait),
+        failsafe: false,
+        battery_v: 8.0,
+        fish_crc_errors: 0,
+        fish_mac_rejects: 0,
+        fish_replay_rejects: 0,
+        servo_deg: vec![],
     }
 }
 
