@@ -274,6 +274,51 @@ pub struct TwinMoment {
     pub ahead_of_observation_s: Option<f64>,
 }
 
+/// The twin at a moment asked for: `GET /api/fish/{id}/twin?at=T` (or
+/// `?from=&to=&step=`), the `twin` queryable's `at=` / `from=&to=&step=`.
+/// A past moment is interpolated between the two states at servo samples
+/// around it (the twin service keeps the last `history_s`, 10 min by
+/// default); a moment after the fish's last sample is predicted from the
+/// live twin with its gait held.
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemas", derive(schemars::JsonSchema))]
+pub struct TwinAt {
+    pub fish: FishId,
+    /// The moment (UNIX seconds, the fleet's clock).
+    pub at_s: f64,
+    pub from: TwinAtSource,
+    /// The servo tick nearest the moment.
+    pub tick: u64,
+    pub x_m: f64,
+    pub y_m: f64,
+    /// Counter-clockwise from +x, in (-180, 180].
+    pub heading_deg: f64,
+    pub speed_m_s: f64,
+    pub yaw_rate_deg_s: f64,
+    pub servo_deg: f64,
+    pub phi_deg: f64,
+    pub theta_deg: [f64; 3],
+    /// For a prediction: seconds past the fish's last servo sample, and the
+    /// estimator's standard deviations carried over that lead.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub ahead_of_servo_s: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub estimate: Option<TwinEstimate>,
+}
+
+/// Where a [`TwinAt`] came from.
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "schemas", derive(schemars::JsonSchema))]
+#[serde(rename_all = "snake_case")]
+pub enum TwinAtSource {
+    /// The twin service's history of confirmed states, interpolated.
+    History,
+    /// Predicted from the live twin, its gait held.
+    Predicted,
+}
+
 /// How well the twin knows where its fish is, once assimilating observations.
 #[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]

@@ -226,17 +226,27 @@ pub async fn get_fish(
 }
 
 #[utoipa::path(get, path = "/api/fish/{id}/twin", tag = "fleet",
-    params(("id" = u8, Path, description = "Fish id, 1..=250")),
+    params(("id" = u8, Path, description = "Fish id, 1..=250"),
+        ("at" = Option<f64>, Query, description = "The twin at this moment (UNIX seconds): from the twin service's history (the last 10 min), or predicted with the fish's gait held if after its last servo sample (up to 60 s); answered as a TwinAt"),
+        ("from" = Option<f64>, Query, description = "With to: the twin at every step from this moment (UNIX seconds); answered as a list of TwinAt"),
+        ("to" = Option<f64>, Query, description = "With from: the last moment of the range (UNIX seconds)"),
+        ("step" = Option<f64>, Query, description = "With from and to: seconds between moments, default 0.1, at most 10,000 moments", minimum = 0.001)),
     responses(
-        (status = 200, description = "The twin's latest state, as the twin service published it", body = shoal_proto::messages::TwinSnapshot),
-        (status = 404, description = "Fish never seen, or no twin state yet", body = Problem, content_type = "application/problem+json"),
+        (status = 200, description = "Without parameters: the twin now, as the twin service last published it (its `moment` says which). With at: the twin then (TwinAt); with from/to: a list of TwinAt", body = shoal_proto::messages::TwinSnapshot),
+        (status = 400, description = "A parameter that is not a number, or a mix of at and from/to; names it", body = Problem, content_type = "application/problem+json"),
+        (status = 404, description = "Fish never seen, no twin state yet, or a moment outside what the twin knows (the detail names the range it knows)", body = Problem, content_type = "application/problem+json"),
+        (status = 503, description = "The twin service is not answering (with at, from/to)", body = Problem, content_type = "application/problem+json"),
     ))]
 pub async fn get_twin(
     _: Reader,
     State(state): State<AppState>,
     Path(id): Path<String>,
+    RawQuery(query): RawQuery,
 ) -> Result<Response, Problem> {
     let id = known_fish(&state, &id)?;
+    if let Some(moments) = twin_moments(query.as_deref())? {
+        return twin_at(&state, id, &moments).await;
+    }
     let bytes = state.inner.fleet.twin_json(id).flatten().ok_or_else(|| {
         Problem::not_found(format!(
             "fish {id} has no twin state yet: is the twin service running?"
@@ -251,6 +261,79 @@ pub async fn get_twin(
         Body::from(bytes),
     )
         .into_response())
+}
+
+/// The `at`, `from`, `to`, `step` of a twin query, each a number (None:
+/// none given, the latest is asked); what is not one is named.
+fn twin_moments(query: Option<&str>) -> Result<Option<Vec<(&'static str, f64)>>, Problem> {
+    let mut asked = Vec::new();
+    for pair in query.unwrap_or("").split('&').filter(|p| !p.is_empty()) {
+        let (k, v) = pair.split_once('=').unwrap_or((pair, ""));
+        let shown: String = v.chars().take(40).collect();
+        let Some(name) = ["at", "from", "to", "step"].into_iter().find(|n| *n == k) else {
+            let k: String = k.chars().take(40).collect();
+            return Err(Problem::bad_request(format!(
+                "{k} is not a parameter of /api/fish/{{id}}/twin: use at=, or from=, to= and step="
+            ))
+            .field(k));
+        };
+        match v.parse::<f64>() {
+            Ok(x) if x.is_finite() => asked.push((name, x)),
+            _ => {
+                return Err(Problem::bad_request(format!(
+                    "{name} = {shown} is not a number of {}",
+                    if name == "step" {
+                        "seconds"
+                    } else {
+                        "UNIX seconds"
+                    }
+                ))
+                .field(name)
+                .value(shown))
+            }
+        }
+    }
+    Ok((!asked.is_empty()).then_some(asked))
+}
+
+/// The twin of `fish` at the moments asked, from the twin service: one
+/// `TwinAt` for `at`, a list for a range.
+async fn twin_at(
+    state: &AppState,
+    fish: FishId,
+    asked: &[(&str, f64)],
+) -> Result<Response, Problem> {
+    let inner = &state.inner;
+    let params: Vec<String> = asked.iter().map(|(k, v)| format!("{k}={v}")).collect();
+    let selector = format!(
+        "{}?{}",
+        inner.config.keys.fish(fish, shoal_proto::Topic::Twin),
+        params.join(";")
+    );
+    let bytes = crate::missions::query_service(
+        &inner.session,
+        "the twin service",
+        &selector,
+        None,
+        inner.config.missions_timeout,
+    )
+    .await?;
+    let mut states: Vec<shoal_proto::messages::TwinAt> =
+        serde_json::from_slice(&bytes).map_err(|e| {
+            Problem::new(
+                StatusCode::BAD_GATEWAY,
+                format!("the twin service's answer is not a list of twin states: {e}"),
+            )
+        })?;
+    let single = asked.iter().any(|(k, _)| *k == "at");
+    match (single, states.len()) {
+        (true, 1) => Ok(json_response(StatusCode::OK, &states.remove(0))),
+        (true, n) => Err(Problem::new(
+            StatusCode::BAD_GATEWAY,
+            format!("the twin service answered {n} states for one moment"),
+        )),
+        (false, _) => Ok(json_response(StatusCode::OK, &states)),
+    }
 }
 
 /// Send a mission submission, remember what was created.

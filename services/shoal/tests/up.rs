@@ -324,6 +324,56 @@ async fn up_serves_three_sim_fish_that_swim_and_stops_on_sigint() {
     }
     drop(ws);
 
+    // The twin for any moment: the latest says which moment it is for (a
+    // now-cast: published a moment ago, carried past the last servo sample);
+    // a second ago from the history, a second ahead predicted, an hour ago
+    // refused naming what is known, a range as a list.
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    let r = http(&addr, "GET", "/api/fish/1/twin", None, None)
+        .await
+        .unwrap();
+    let now = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap()
+        .as_secs_f64();
+    let at = r.body["moment"]["at_s"].as_f64().expect("a moment");
+    assert!((now - at).abs() < 1.0, "{}", r.text);
+    assert!(
+        r.body["moment"]["ahead_of_servo_s"]
+            .as_f64()
+            .is_some_and(|a| a > 0.0),
+        "{}",
+        r.text
+    );
+    let get = |q: String| {
+        let addr = addr.clone();
+        async move {
+            http(&addr, "GET", &format!("/api/fish/1/twin?{q}"), None, None)
+                .await
+                .unwrap()
+        }
+    };
+    let past = get(format!("at={}", now - 0.3)).await;
+    assert_eq!(past.status, 200, "{}", past.text);
+    assert_eq!(past.body["from"], "history", "{}", past.text);
+    let ahead = get(format!("at={}", now + 1.0)).await;
+    assert_eq!(ahead.status, 200, "{}", ahead.text);
+    assert_eq!(ahead.body["from"], "predicted", "{}", ahead.text);
+    let long_ago = get(format!("at={}", now - 3600.0)).await;
+    assert_eq!(long_ago.status, 404, "{}", long_ago.text);
+    assert!(long_ago.text.contains("is known from"), "{}", long_ago.text);
+    let range = get(format!("from={}&to={}&step=0.1", now - 0.45, now - 0.25)).await;
+    assert_eq!(range.status, 200, "{}", range.text);
+    assert_eq!(
+        range.body.as_array().map(Vec::len),
+        Some(3),
+        "{}",
+        range.text
+    );
+    let bad = get("at=soon".into()).await;
+    assert_eq!(bad.status, 400, "{}", bad.text);
+    assert!(bad.text.contains("at = soon"), "{}", bad.text);
+
     // Ctrl-C: a clean exit, within 10 s.
     up.interrupt().await;
 }

@@ -62,6 +62,7 @@
 //!   counted in the log; a dropped servo batch is a gap the twin fills as above.
 
 pub mod checkpoint_writer;
+pub mod history;
 pub mod predict;
 pub mod scene;
 pub mod service;

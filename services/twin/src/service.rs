@@ -55,6 +55,8 @@ pub struct TwinConfig {
     /// Stamps wall times on states, for residuals, and is where the
     /// now-cast starts.
     pub link_delay_s: f64,
+    /// How much of each fish's past is kept for `twin?at=` (s): 10 min.
+    pub history_s: f64,
     /// Publish a scene every n-th twin state (2: 12.5 Hz).
     pub scene_every: u64,
 }
@@ -76,6 +78,7 @@ impl Default for TwinConfig {
             resume_timeout: Duration::from_secs(1),
             link_delay_s: shoal_proto::wire::REPORT_DELAY_S,
             scene_every: 2,
+            history_s: 600.0,
         }
     }
 }
@@ -379,14 +382,7 @@ pub async fn run(
             _ = checkpoint.tick() => save_checkpoints(disk.as_ref(), &twins, &publishers).await,
             query = twin_queryable.recv_async() => {
                 let Ok(query) = query else { break };
-                for id in twins.fish() {
-                    let key = keys.fish(id, Topic::Twin);
-                    if intersects(&key, query.key_expr()) {
-                        if let Some(Ok(json)) = twins.latest(id).map(serde_json::to_vec) {
-                            let _ = query.reply(key, json).encoding(Encoding::APPLICATION_JSON).await;
-                        }
-                    }
-                }
+                answer_twin(&query, &keys, &twins).await;
             }
             query = params_queryable.recv_async() => {
                 let Ok(query) = query else { break };
@@ -497,6 +493,77 @@ fn answer_predict(
             tracing::warn!("cannot answer {key}: {e}");
         }
     });
+}
+
+/// Answer a `twin` query: each matching fish's latest state (a now-cast),
+/// or, with `at=T` or `from=&to=&step=` (UNIX seconds), its twin at those
+/// moments ([`Twins::twin_at`]: a JSON array of `TwinAt`).
+async fn answer_twin(query: &zenoh::query::Query, keys: &Keys, twins: &Twins) {
+    let params = query.parameters();
+    let get = |name: &str| params.get(name);
+    let asked = moments_asked(get("at"), get("from"), get("to"), get("step"));
+    for id in twins.fish() {
+        let key = keys.fish(id, Topic::Twin);
+        if !intersects(&key, query.key_expr()) {
+            continue;
+        }
+        let answer = match &asked {
+            Ok(None) => twins
+                .latest(id)
+                .map(serde_json::to_vec)
+                .transpose()
+                .map_err(|e| (500u16, e.to_string())),
+            Ok(Some(moments)) => twins
+                .twin_at(id, moments)
+                .map_err(|e| (404, e.to_string()))
+                .and_then(|t| serde_json::to_vec(&t).map_err(|e| (500, e.to_string())))
+                .map(Some),
+            Err(e) => Err((400, e.clone())),
+        };
+        let _ = match answer {
+            Ok(Some(json)) => {
+                query
+                    .reply(key, json)
+                    .encoding(Encoding::APPLICATION_JSON)
+                    .await
+            }
+            Ok(None) => Ok(()),
+            Err((status, error)) => {
+                let refusal = serde_json::json!({ "error": error, "status": status });
+                query
+                    .reply_err(refusal.to_string())
+                    .encoding(Encoding::APPLICATION_JSON)
+                    .await
+            }
+        };
+    }
+}
+
+/// The moments a `twin` query asks for: none (the latest), `at`, or the
+/// range `from`..`to` every `step` (default 0.1 s); a value that is not a
+/// number, or a mix of the two forms, is named.
+pub fn moments_asked(
+    at: Option<&str>,
+    from: Option<&str>,
+    to: Option<&str>,
+    step: Option<&str>,
+) -> Result<Option<Vec<f64>>, String> {
+    let number = |name: &str, v: &str| {
+        v.parse::<f64>()
+            .ok()
+            .filter(|x| x.is_finite())
+            .ok_or_else(|| format!("{name} = {v:?} is not a number of UNIX seconds"))
+    };
+    match (at, from, to, step) {
+        (None, None, None, None) => Ok(None),
+        (Some(at), None, None, None) => Ok(Some(vec![number("at", at)?])),
+        (None, Some(from), Some(to), step) => {
+            let step = step.map(|s| number("step", s)).transpose()?.unwrap_or(0.1);
+            crate::history::moments(number("from", from)?, number("to", to)?, step).map(Some)
+        }
+        (Some(_), ..) => Err("give at=, or from= and to= (with step=), not both".into()),
+        _ => Err("a range needs both from= and to= (UNIX seconds; step= optional, 0.1 s)".into()),
+    }
 }
 
 fn intersects(key: &str, query: &KeyExpr<'_>) -> bool {

@@ -16,11 +16,12 @@ use std::collections::{BTreeMap, VecDeque};
 
 use shoal_proto::clock::Now;
 use shoal_proto::messages::{
-    ObservedPose, ServoBatch, Telemetry, TwinAssimilation, TwinMoment, TwinPlacement, TwinResidual,
-    TwinSnapshot, TwinSource,
+    ObservedPose, ServoBatch, Telemetry, TwinAssimilation, TwinAt, TwinMoment, TwinPlacement,
+    TwinResidual, TwinSnapshot, TwinSource,
 };
 use shoal_proto::FishId;
 
+use crate::history::{self, History, NotKnown};
 use crate::lockstep::{Lockstep, LockstepError, Predictor};
 use crate::scene::{scene_update, SceneUpdate};
 use crate::service::TwinConfig;
@@ -67,6 +68,8 @@ struct Fish {
     predictor: Option<Predictor>,
     /// The latest now-cast published, for the queryable.
     latest: TwinSnapshot,
+    /// Every confirmed state of the last `history_s`, for `twin?at=`.
+    past: History,
     /// When the last observation the estimator took was made.
     last_observation_s: Option<f64>,
     /// Recent states (2 s) and observations not yet matched, for residuals.
@@ -103,6 +106,26 @@ pub struct FlightFrom {
     /// Seconds ahead of the last confirmed state to fly from.
     pub lead_s: f64,
     pub mean_heading_deg: Option<f64>,
+}
+
+/// How far past a fish's last servo sample `twin?at=` predicts (s).
+pub const MAX_AHEAD_S: f64 = 60.0;
+
+/// Why the twin cannot say where a fish was or will be at a moment.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum TwinAtError {
+    #[error("fish {0} has no twin yet: no servo samples seen")]
+    NoTwin(FishId),
+    #[error(transparent)]
+    NotKnown(#[from] NotKnown),
+    #[error(
+        "{at_s:.3} (UNIX s) is {ahead_s:.1} s past fish {fish}'s last servo sample: the twin predicts at most {MAX_AHEAD_S:.0} s ahead"
+    )]
+    TooFar {
+        fish: FishId,
+        at_s: f64,
+        ahead_s: f64,
+    },
 }
 
 /// How long after a prediction a mission's first command takes effect on the
@@ -208,6 +231,39 @@ impl Twins {
             lead_s: now.since_s(f.last_batch_at) + self.config.link_delay_s + COMMAND_LEAD_S,
             mean_heading_deg: f.mean_heading_deg(),
         })
+    }
+
+    /// The twin of `fish` at each of `moments` (UNIX seconds, ascending):
+    /// from its history (interpolated between confirmed states), or, past
+    /// its last servo sample, predicted from the live twin with the gait it
+    /// runs held (the now-cast's projection, up to [`MAX_AHEAD_S`]).
+    pub fn twin_at(&self, fish: FishId, moments: &[f64]) -> Result<Vec<TwinAt>, TwinAtError> {
+        let f = self.fleet.get(&fish).ok_or(TwinAtError::NoTwin(fish))?;
+        let newest = f.past.span().map(|(_, to)| to);
+        let mut ahead: Option<Predictor> = None;
+        moments
+            .iter()
+            .map(|&at_s| match newest {
+                Some(last) if at_s > last => {
+                    let ahead_s = at_s - f.last_sample_wall_s;
+                    if ahead_s > MAX_AHEAD_S {
+                        return Err(TwinAtError::TooFar {
+                            fish,
+                            at_s,
+                            ahead_s,
+                        });
+                    }
+                    let p = ahead.get_or_insert_with(|| f.lockstep.predictor());
+                    Ok(history::predicted(&p.state_at(ahead_s), at_s, ahead_s))
+                }
+                _ => Ok(f.past.at(at_s)?),
+            })
+            .collect()
+    }
+
+    /// Bytes every fish's history takes.
+    pub fn history_bytes(&self) -> usize {
+        self.fleet.values().map(|f| f.past.bytes()).sum()
     }
 
     /// A servo batch arrived at `now`.
@@ -328,6 +384,7 @@ impl Twins {
             last_sample_wall_s: now.wall_s,
             predictor: None,
             last_observation_s: None,
+            past: History::new(id, config.history_s),
             history: VecDeque::new(),
             pending_obs: VecDeque::new(),
             unplaced: None,
@@ -423,6 +480,7 @@ impl Fish {
         out: &mut Vec<TwinOutput>,
     ) {
         out.push(TwinOutput::Confirmed(s.clone()));
+        self.past.push(wall_s, &s);
         if self.published % scene_every.max(1) == 0 {
             out.push(TwinOutput::Scene(s.fish, scene_update(&s, wall_s)));
         }
