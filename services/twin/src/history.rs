@@ -17,6 +17,10 @@ use shoal_proto::FishId;
 /// interpolated across it. Five reports' worth (the fish reports at 10 Hz).
 pub const MAX_GAP_S: f64 = 0.5;
 
+/// A state stamped this much before the last kept is a clock stepped back,
+/// not a late report.
+const CLOCK_STEP_S: f64 = 1.0;
+
 /// How many moments a range may ask for at once.
 pub const MAX_MOMENTS: usize = 10_000;
 
@@ -78,15 +82,21 @@ impl History {
         }
     }
 
-    /// Keep `s`, the state at wall time `at_s` (later than the last kept: an
-    /// earlier one, after a clock step or a restart's replay, restarts the
-    /// history rather than disorder it); drop what is older than `keep_s`.
+    /// Keep `s`, the state at wall time `at_s`; drop what is older than
+    /// `keep_s`. A state stamped no later than the last kept is dropped (the
+    /// stamps come from each report's arrival, so radio jitter can put a
+    /// report's first state a few milliseconds before the last one's); one
+    /// stamped far earlier (a clock stepped back) starts the history afresh.
     pub fn push(&mut self, at_s: f64, s: &TwinSnapshot) {
         if !at_s.is_finite() {
             return;
         }
-        if self.kept.back().is_some_and(|k| k.at_s >= at_s) {
-            self.kept.clear();
+        if let Some(last) = self.kept.back().map(|k| k.at_s) {
+            if last - at_s > CLOCK_STEP_S {
+                self.kept.clear();
+            } else if at_s <= last {
+                return;
+            }
         }
         let f = |v: f64| v as f32;
         self.kept.push_back(Kept {
@@ -289,6 +299,20 @@ mod tests {
         let e = h.at(101.0).unwrap_err().to_string();
         assert!(e.contains("silent from 100.040 to 103.000"), "{e}");
         assert!(h.at(103.0).is_ok());
+    }
+
+    #[test]
+    fn a_report_stamped_a_little_early_is_dropped_and_a_clock_step_starts_afresh() {
+        let mut h = History::new(fish(), 600.0);
+        h.push(100.00, &state(10, 1.00, 0.0));
+        h.push(100.04, &state(12, 1.01, 0.0));
+        // Jitter: the next report's first state stamped before the last.
+        h.push(100.03, &state(14, 1.02, 0.0));
+        assert_eq!(h.len(), 2);
+        assert_eq!(h.span(), Some((100.0, 100.04)));
+        // The clock stepped back 50 s.
+        h.push(50.0, &state(16, 1.03, 0.0));
+        assert_eq!(h.span(), Some((50.0, 50.0)));
     }
 
     #[test]

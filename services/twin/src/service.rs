@@ -481,13 +481,7 @@ fn answer_predict(
                     .encoding(Encoding::APPLICATION_JSON)
                     .await
             }
-            Err((status, error)) => {
-                let refusal = serde_json::json!({ "error": error, "status": status });
-                query
-                    .reply_err(refusal.to_string())
-                    .encoding(Encoding::APPLICATION_JSON)
-                    .await
-            }
+            Err((status, error)) => refuse(&query, status, &error).await,
         };
         if let Err(e) = sent {
             tracing::warn!("cannot answer {key}: {e}");
@@ -528,13 +522,7 @@ async fn answer_twin(query: &zenoh::query::Query, keys: &Keys, twins: &Twins) {
                     .await
             }
             Ok(None) => Ok(()),
-            Err((status, error)) => {
-                let refusal = serde_json::json!({ "error": error, "status": status });
-                query
-                    .reply_err(refusal.to_string())
-                    .encoding(Encoding::APPLICATION_JSON)
-                    .await
-            }
+            Err((status, error)) => refuse(&query, status, &error).await,
         };
     }
 }
@@ -564,6 +552,16 @@ pub fn moments_asked(
         (Some(_), ..) => Err("give at=, or from= and to= (with step=), not both".into()),
         _ => Err("a range needs both from= and to= (UNIX seconds; step= optional, 0.1 s)".into()),
     }
+}
+
+/// A refusal in the shape of the missions service's queryables,
+/// `{"error", "status"}`: the gateway passes the status on.
+async fn refuse(query: &zenoh::query::Query, status: u16, error: &str) -> zenoh::Result<()> {
+    let refusal = serde_json::json!({ "error": error, "status": status });
+    query
+        .reply_err(refusal.to_string())
+        .encoding(Encoding::APPLICATION_JSON)
+        .await
 }
 
 fn intersects(key: &str, query: &KeyExpr<'_>) -> bool {
